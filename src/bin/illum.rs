@@ -1,0 +1,464 @@
+//! The `illum` command line.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use serde::Serialize;
+
+use illum::compare::{self, Comparison};
+use illum::cpu::reference;
+use illum::gpu::{Gpu, GpuOptions, Timings};
+use illum::{io, Diagnostics, GBuffer, Image, Plan, Scene};
+
+#[derive(Parser)]
+#[command(
+    name = "illum",
+    version,
+    about = "Shade G-buffers with the classic illumination model on the GPU (Vulkan compute)",
+    long_about = "Shade G-buffers with the classic illumination model on the GPU.\n\n\
+        A G-buffer (per-pixel world normal, position and albedo, as an OpenEXR file in \
+        Blender's multilayer naming) and a scene (eye, material, lights, as JSON) go in; \
+        linear radiance comes out as EXR, or an sRGB PNG preview.\n\n\
+        Start with `illum demo`, which needs no input files. `illum conform` checks that \
+        this machine's Vulkan driver computes the model right.",
+    after_help = "Examples:\n  \
+        illum demo --out demo.png\n  \
+        illum shade --gbuffer frame.exr --scene scene.json --out frame.png --stats stats.json\n  \
+        illum conform --gbuffer frame.exr --scene scene.json --report report/\n  \
+        illum devices\n\n\
+        Exit status: 0 success, 1 conformance outside tolerance, 2 error."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+enum Backend {
+    /// Vulkan compute shader (f32).
+    Gpu,
+    /// CPU; runs the f64 reference until a fast f32 CPU path exists.
+    Cpu,
+    /// The f64 reference, the definition the others are held to.
+    Reference,
+}
+
+#[derive(clap::Args)]
+struct Inputs {
+    /// The G-buffer: an OpenEXR file with Normal, Position and DiffCol channels.
+    #[arg(long, value_name = "FRAME.exr")]
+    gbuffer: PathBuf,
+    /// The scene: eye, material and lights as JSON (see the README).
+    #[arg(long, value_name = "SCENE.json")]
+    scene: PathBuf,
+    /// The view layer to read when the EXR holds several (e.g. ViewLayer).
+    #[arg(long)]
+    layer: Option<String>,
+}
+
+#[derive(clap::Args)]
+struct DeviceArg {
+    /// Vulkan device: auto (a real GPU if any, else lavapipe), lavapipe, an index from
+    /// `illum devices`, or part of a device name.
+    #[arg(long, default_value = "auto", value_name = "D")]
+    device: String,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Shade a G-buffer and write the image.
+    Shade {
+        #[command(flatten)]
+        inputs: Inputs,
+        /// Output image: .exr (linear float RGB) or .png (8-bit sRGB, clamped).
+        #[arg(long, value_name = "OUT.exr|OUT.png")]
+        out: PathBuf,
+        #[arg(long, value_enum, default_value = "gpu")]
+        backend: Backend,
+        #[command(flatten)]
+        device: DeviceArg,
+        /// Write timings, G-buffer counts and the plan as JSON.
+        #[arg(long, value_name = "STATS.json")]
+        stats: Option<PathBuf>,
+        /// Leave nothing out (every term, channel and light), for comparison.
+        #[arg(long)]
+        full: bool,
+    },
+    /// Compare the GPU with the f64 reference; exit 1 when outside the tolerance.
+    Conform {
+        #[command(flatten)]
+        inputs: Inputs,
+        #[command(flatten)]
+        device: DeviceArg,
+        /// Write summary.txt, report.json and an error heatmap (heatmap.png) here.
+        #[arg(long, value_name = "DIR")]
+        report: Option<PathBuf>,
+        #[arg(long)]
+        full: bool,
+    },
+    /// Shade the embedded default scene (no input files needed).
+    Demo {
+        #[arg(long, default_value = "illum-demo.png", value_name = "FILE")]
+        out: PathBuf,
+        /// Image size, WIDTHxHEIGHT.
+        #[arg(long, default_value = "960x540")]
+        size: String,
+        #[arg(long, value_enum, default_value = "gpu")]
+        backend: Backend,
+        #[command(flatten)]
+        device: DeviceArg,
+        /// Also write the demo's G-buffer (EXR) and scene (JSON), to try `illum shade`.
+        #[arg(long, value_name = "FRAME.exr")]
+        write_gbuffer: Option<PathBuf>,
+        #[arg(long, value_name = "SCENE.json")]
+        write_scene: Option<PathBuf>,
+    },
+    /// List the Vulkan devices with their type and driver.
+    Devices {
+        /// As JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("illum: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        Command::Shade {
+            inputs,
+            out,
+            backend,
+            device,
+            stats,
+            full,
+        } => {
+            let start = Instant::now();
+            let (scene, gbuffer) = load(&inputs)?;
+            let plan = Plan::new(&scene, full);
+            let (image, mut shaded) = shade(&scene, &gbuffer, &plan, backend, &device.device)?;
+            io::write_image(&out, &image)?;
+            shaded.timings.total = start.elapsed().as_secs_f64() * 1e3;
+            if let Some(path) = stats {
+                write_stats(&path, &shaded, &scene, &gbuffer, &plan)?;
+            }
+            println!(
+                "{} {}x{}, {} lights on {} in {:.1} ms -> {}",
+                inputs.gbuffer.display(),
+                gbuffer.width(),
+                gbuffer.height(),
+                plan.lights.len(),
+                shaded.device,
+                shaded.timings.total,
+                out.display()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Conform {
+            inputs,
+            device,
+            report,
+            full,
+        } => {
+            let (scene, gbuffer) = load(&inputs)?;
+            conform(&scene, &gbuffer, Plan::new(&scene, full), &device.device, report.as_deref())
+        }
+        Command::Demo {
+            out,
+            size,
+            backend,
+            device,
+            write_gbuffer,
+            write_scene,
+        } => {
+            let (w, h) = parse_size(&size)?;
+            let (scene, gbuffer) = illum::demo::default_scene(w, h);
+            if let Some(p) = &write_gbuffer {
+                io::exr::write_gbuffer(p, &gbuffer, "ViewLayer", false)?;
+            }
+            if let Some(p) = &write_scene {
+                let text = serde_json::to_string_pretty(&scene)?;
+                io::write_atomically(p, |tmp| {
+                    std::fs::write(tmp, text).map_err(|source| illum::Error::Io {
+                        path: p.clone(),
+                        source,
+                    })
+                })?;
+            }
+            let plan = Plan::new(&scene, false);
+            let (image, shaded) = shade(&scene, &gbuffer, &plan, backend, &device.device)?;
+            io::write_image(&out, &image)?;
+            println!(
+                "demo: {w}x{h}, {} lights, on {}: {:.1} ms (compute {:.1} ms) -> {}",
+                plan.lights.len(),
+                shaded.device,
+                shaded.timings.total,
+                shaded.timings.compute,
+                out.display()
+            );
+            if backend == Backend::Gpu {
+                let c = compare::compare(&image, &reference::shade(&scene, &gbuffer));
+                println!(
+                    "demo: GPU vs f64 reference: max abs {:.2e}, max rel {:.2e}, {}",
+                    c.max_abs_err,
+                    c.max_rel_err,
+                    if c.within_tolerance() {
+                        "within the derived tolerance"
+                    } else {
+                        "OUTSIDE the derived tolerance (run `illum conform`)"
+                    }
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Devices { json } => {
+            let list = illum::gpu::list_devices()?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&list)?);
+            } else if list.is_empty() {
+                println!("no Vulkan devices found (install mesa-vulkan-drivers for lavapipe)");
+            } else {
+                for d in list {
+                    println!("{d}");
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32)> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .context("--size must be WIDTHxHEIGHT, e.g. 960x540")?;
+    let w: u32 = w.trim().parse().context("--size: bad width")?;
+    let h: u32 = h.trim().parse().context("--size: bad height")?;
+    anyhow::ensure!(
+        (1..=16384).contains(&w) && (1..=16384).contains(&h),
+        "--size: each side must be 1..=16384"
+    );
+    Ok((w, h))
+}
+
+fn load(inputs: &Inputs) -> Result<(Scene, GBuffer)> {
+    let scene = Scene::from_file(&inputs.scene)?;
+    let gbuffer = io::exr::read_gbuffer(&inputs.gbuffer, inputs.layer.as_deref())?;
+    Ok((scene, gbuffer))
+}
+
+struct Shaded {
+    backend: Backend,
+    device: String,
+    timings: Timings,
+}
+
+fn shade(
+    scene: &Scene,
+    gbuffer: &GBuffer,
+    plan: &Plan,
+    backend: Backend,
+    device: &str,
+) -> Result<(Image, Shaded)> {
+    match backend {
+        Backend::Gpu => {
+            let gpu = Gpu::new(GpuOptions {
+                device: device.to_string(),
+                ..Default::default()
+            })?;
+            let run = gpu.shade(scene, gbuffer, plan)?;
+            for m in gpu.take_validation_messages() {
+                eprintln!("illum: validation: {m}");
+            }
+            Ok((
+                run.image,
+                Shaded {
+                    backend,
+                    device: gpu.info().name.clone(),
+                    timings: run.timings,
+                },
+            ))
+        }
+        Backend::Cpu | Backend::Reference => {
+            illum::require_channels(gbuffer, plan)?;
+            let t = Instant::now();
+            let r = reference::shade(scene, gbuffer);
+            let compute = t.elapsed().as_secs_f64() * 1e3;
+            let image = Image {
+                width: r.width,
+                height: r.height,
+                pixels: r
+                    .value
+                    .iter()
+                    .map(|v| v.map(|c| c as f32))
+                    .collect(),
+            };
+            Ok((
+                image,
+                Shaded {
+                    backend,
+                    device: "cpu (f64 reference)".into(),
+                    timings: Timings {
+                        compute,
+                        total: compute,
+                        ..Default::default()
+                    },
+                },
+            ))
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct Stats<'a> {
+    backend: Backend,
+    device: &'a str,
+    width: u32,
+    height: u32,
+    lights: usize,
+    lights_evaluated: usize,
+    timings_ms: &'a Timings,
+    gbuffer: Diagnostics,
+    plan: PlanStats<'a>,
+}
+
+#[derive(Serialize)]
+struct PlanStats<'a> {
+    variant: String,
+    full: bool,
+    left_out: &'a [String],
+}
+
+fn write_stats(path: &Path, s: &Shaded, scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<()> {
+    let stats = Stats {
+        backend: s.backend,
+        device: &s.device,
+        width: g.width(),
+        height: g.height(),
+        lights: scene.lights.len(),
+        lights_evaluated: plan.lights.len(),
+        timings_ms: &s.timings,
+        gbuffer: g.diagnostics(),
+        plan: PlanStats {
+            variant: plan.variant.to_string(),
+            full: plan.full,
+            left_out: &plan.left_out,
+        },
+    };
+    let text = serde_json::to_string_pretty(&stats)?;
+    io::write_atomically(path, |tmp| {
+        std::fs::write(tmp, text).map_err(|source| illum::Error::Io {
+            path: path.into(),
+            source,
+        })
+    })?;
+    Ok(())
+}
+
+fn conform(
+    scene: &Scene,
+    gbuffer: &GBuffer,
+    plan: Plan,
+    device: &str,
+    report: Option<&Path>,
+) -> Result<ExitCode> {
+    let (image, shaded) = shade(scene, gbuffer, &plan, Backend::Gpu, device)?;
+    let reference = reference::shade(scene, gbuffer);
+    let c = compare::compare(&image, &reference);
+    let summary = summary_text(&c, &shaded.device, gbuffer, &plan);
+    print!("{summary}");
+    if let Some(dir) = report {
+        write_report(dir, &c, &summary, gbuffer)?;
+        println!("report written to {}", dir.display());
+    }
+    Ok(if c.within_tolerance() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}
+
+fn summary_text(c: &Comparison, device: &str, g: &GBuffer, plan: &Plan) -> String {
+    use std::fmt::Write;
+    let d = g.diagnostics();
+    let mut s = String::new();
+    let _ = writeln!(s, "device:          {device}");
+    let _ = writeln!(
+        s,
+        "image:           {}x{} ({} background, {} invalid, {} non-unit normals)",
+        g.width(),
+        g.height(),
+        d.background_pixels,
+        d.invalid_pixels,
+        d.non_unit_normals
+    );
+    let _ = writeln!(s, "variant:         {}", plan.variant);
+    let _ = writeln!(s, "max abs error:   {:.3e}", c.max_abs_err);
+    let _ = writeln!(s, "max rel error:   {:.3e}", c.max_rel_err);
+    let _ = writeln!(s, "rel L2 error:    {:.3e}", c.rel_l2_err);
+    let _ = writeln!(
+        s,
+        "tolerance:       per-channel derived bound (largest {:.3e}); worst error/bound = {:.3}",
+        c.max_bound, c.max_bound_ratio
+    );
+    let _ = writeln!(
+        s,
+        "result:          {} ({} channels over the bound, {} NaN/Inf class mismatches)",
+        if c.within_tolerance() { "PASS" } else { "FAIL" },
+        c.channels_over_bound,
+        c.class_mismatches
+    );
+    for (k, w) in c.worst.iter().take(5).enumerate() {
+        let i = (w.y * g.width() + w.x) as usize;
+        let pos = g.positions().map(|p| p[i]);
+        let _ = writeln!(
+            s,
+            "worst #{}: pixel ({}, {}) channel {}: gpu {:.7e} ref {:.7e} err {:.2e} bound {:.2e}; N {:?} P {:?}",
+            k + 1,
+            w.x,
+            w.y,
+            ["R", "G", "B"][w.channel],
+            w.computed,
+            w.reference,
+            w.abs_err,
+            w.bound,
+            g.normals()[i],
+            pos
+        );
+    }
+    s
+}
+
+fn write_report(dir: &Path, c: &Comparison, summary: &str, g: &GBuffer) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let text_path = dir.join("summary.txt");
+    io::write_atomically(&text_path, |tmp| {
+        std::fs::write(tmp, summary).map_err(|source| illum::Error::Io {
+            path: text_path.clone(),
+            source,
+        })
+    })?;
+    let json_path = dir.join("report.json");
+    let json = serde_json::to_string_pretty(c)?;
+    io::write_atomically(&json_path, |tmp| {
+        std::fs::write(tmp, json).map_err(|source| illum::Error::Io {
+            path: json_path.clone(),
+            source,
+        })
+    })?;
+    let heat = compare::heatmap(c, g.width(), g.height());
+    io::png::write_rgb8(&dir.join("heatmap.png"), g.width(), g.height(), &heat)?;
+    Ok(())
+}

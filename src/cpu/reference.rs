@@ -1,0 +1,226 @@
+//! The definition the GPU is held to: the model in f64, written as the formula reads.
+//!
+//! ```text
+//! C = ke + K_amb ⊙ c_obj ⊙ (a + Σ_i a_i)
+//!       + kd ⊙ c_obj ⊙ Σ_i δ_i (N·L_i) Id_i ⊙ d_i
+//!       + ks ⊙ Σ_i δ_i s_i^f Is_i ⊙ c_i,          δ_i = [N·L_i > 0], 0^0 = 1
+//! ```
+//!
+//! It evaluates the whole scene, never a [`crate::plan::Plan`]: comparing a planned
+//! backend with it is what shows that leaving work out changed nothing. Alongside each
+//! value it computes the error an f32 evaluator may make there ([`crate::tolerance`]).
+
+use glam::DVec3;
+
+use crate::gbuffer::{GBuffer, PixelClass};
+use crate::plan::{ambient_coefficient, light_weights};
+use crate::scene::{Light, Rgb, Scene, SpecularModel};
+use crate::tolerance::{self as tol, U};
+
+/// Reference radiance with its per-channel error bound for an f32 evaluator.
+#[derive(Clone, Debug)]
+pub struct Reference {
+    pub width: u32,
+    pub height: u32,
+    pub value: Vec<[f64; 3]>,
+    pub bound: Vec<[f64; 3]>,
+}
+
+fn v3(c: [f32; 3]) -> DVec3 {
+    DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64)
+}
+
+fn rgb(c: Rgb) -> DVec3 {
+    DVec3::from_array(c.0)
+}
+
+/// normalize(v), or `fallback` when v is shorter than the smallest normal f32
+/// (the shader's convention for a pixel at a light or at the eye).
+fn unit_or(v: DVec3, fallback: DVec3) -> DVec3 {
+    if v.abs().max_element() < f32::MIN_POSITIVE as f64 {
+        fallback
+    } else {
+        v / v.length()
+    }
+}
+
+/// Everything about one light that does not depend on the pixel.
+struct LightTerms {
+    light: Light,
+    diffuse: DVec3,
+    specular: DVec3,
+}
+
+/// Shades every pixel of `gbuffer` in f64. Positions must be present when the scene
+/// has point lights or a specular term, albedo when it has a diffuse or ambient term
+/// (see [`crate::require_channels`]).
+pub fn shade(scene: &Scene, gbuffer: &GBuffer) -> Reference {
+    let lights: Vec<LightTerms> = scene
+        .lights
+        .iter()
+        .map(|l| {
+            let (diffuse, specular) = light_weights(scene, l);
+            LightTerms {
+                light: l.clone(),
+                diffuse: rgb(diffuse),
+                specular: rgb(specular),
+            }
+        })
+        .collect();
+    let count = gbuffer.pixel_count();
+    let mut value = vec![[0.0; 3]; count];
+    let mut bound = vec![[0.0; 3]; count];
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let chunk = count.div_ceil(threads).max(1);
+    std::thread::scope(|s| {
+        for (k, (vs, bs)) in value
+            .chunks_mut(chunk)
+            .zip(bound.chunks_mut(chunk))
+            .enumerate()
+        {
+            let lights = &lights;
+            s.spawn(move || {
+                for (j, (v, b)) in vs.iter_mut().zip(bs.iter_mut()).enumerate() {
+                    let i = k * chunk + j;
+                    if gbuffer.classify(i) == PixelClass::Surface {
+                        let (c, e) = shade_pixel(scene, lights, gbuffer, i);
+                        *v = c.to_array();
+                        *b = e.to_array();
+                    }
+                }
+            });
+        }
+    });
+    Reference {
+        width: gbuffer.width(),
+        height: gbuffer.height(),
+        value,
+        bound,
+    }
+}
+
+/// One pixel: (radiance, bound on an f32 evaluator's error).
+fn shade_pixel(scene: &Scene, lights: &[LightTerms], g: &GBuffer, i: usize) -> (DVec3, DVec3) {
+    let m = &scene.material;
+    let f = m.shininess;
+    let eye = DVec3::from_array(scene.eye);
+    let n = v3(g.normals()[i]).normalize();
+    // Without positions only directional lights and no specular term are possible, so
+    // E is never used; the normal stands in.
+    let p = g.positions().map(|ps| v3(ps[i]));
+    let to_eye = p.map_or(n, |p| eye - p);
+    let e = unit_or(to_eye, n);
+    let p_rel_len = p.map_or(0.0, |p| (p - eye).length());
+
+    let eps_n = tol::normalized(0.0);
+    let eps_e = tol::normalized(U);
+    let r_eye = 2.0 * e.dot(n) * n - e;
+    let eps_r_eye = tol::cap(2.0 * tol::dot_unit(eps_e, eps_n) + 2.0 * eps_n + eps_e + 4.0 * U);
+
+    let mut diffuse_sum = DVec3::ZERO;
+    let mut diffuse_err = DVec3::ZERO;
+    let mut diffuse_mag = DVec3::ZERO;
+    let mut specular_sum = DVec3::ZERO;
+    let mut specular_err = DVec3::ZERO;
+    let mut specular_mag = DVec3::ZERO;
+
+    for lt in lights {
+        let (to_light, rho) = match &lt.light {
+            Light::Point { position, .. } => {
+                let lp = DVec3::from_array(*position);
+                let pp = p.unwrap_or(eye);
+                let lv = lp - pp;
+                (
+                    lv,
+                    tol::point_light_vector((lp - eye).length(), p_rel_len, lv.length()),
+                )
+            }
+            Light::Directional { direction, .. } => (-DVec3::from_array(*direction), U),
+        };
+        let l = unit_or(to_light, n);
+        let eps_l = tol::normalized(rho);
+        let n_dot_l = n.dot(l);
+        let d_ndl = tol::dot_unit(eps_n, eps_l);
+        let lit = n_dot_l > 0.0;
+        let ambiguous = n_dot_l.abs() <= d_ndl;
+
+        // Diffuse.
+        let dw = lt.diffuse;
+        if lit {
+            diffuse_sum += n_dot_l * dw;
+            diffuse_mag += (n_dot_l * dw).abs();
+        }
+        if ambiguous {
+            diffuse_err += dw.abs() * (n_dot_l.abs() + d_ndl);
+        } else if lit {
+            diffuse_err += dw.abs() * (d_ndl + n_dot_l * 2.0 * U);
+        }
+
+        // Specular.
+        let (s, ds) = match scene.specular_model {
+            SpecularModel::Phong => (r_eye.dot(l), tol::dot_unit(eps_r_eye, eps_l)),
+            SpecularModel::PhongLight => {
+                let r_light = 2.0 * n_dot_l * n - l;
+                let eps_r = tol::cap(2.0 * d_ndl + 2.0 * eps_n + eps_l + 4.0 * U);
+                (r_light.dot(e), tol::dot_unit(eps_r, eps_e))
+            }
+            SpecularModel::Blinn => {
+                let hv = e + l;
+                let h = unit_or(hv, n);
+                let hl = hv.length();
+                let eps_h = if hl > 0.0 {
+                    tol::normalized(2.0 * (eps_e + eps_l + U) / hl)
+                } else {
+                    2.0
+                };
+                (n.dot(h), tol::dot_unit(eps_n, eps_h))
+            }
+        };
+        let s = s.max(0.0);
+        let power = if f == 0.0 {
+            1.0
+        } else if s <= 0.0 {
+            0.0
+        } else {
+            s.powf(f)
+        };
+        let power_err = tol::power(s, ds, f);
+        let sw = lt.specular;
+        if lit {
+            specular_sum += power * sw;
+            specular_mag += (power * sw).abs();
+        }
+        if ambiguous {
+            let highest = if f == 0.0 {
+                1.0
+            } else {
+                (s + ds).min(1.0 + ds).powf(f)
+            };
+            specular_err += sw.abs() * (highest + power_err);
+        } else if lit {
+            specular_err += sw.abs() * (power_err + power * 2.0 * U);
+        }
+    }
+
+    let c_obj = g.albedo().map_or(DVec3::ONE, |a| v3(a[i]));
+    let kd = rgb(m.kd);
+    let ks = rgb(m.ks);
+    let ke = rgb(m.emission);
+    let ambient = rgb(ambient_coefficient(scene));
+
+    let constant = ke + ambient * c_obj;
+    let diffuse = kd * c_obj * diffuse_sum;
+    let specular = ks * specular_sum;
+    let radiance = constant + diffuse + specular;
+
+    let n_terms = lights.len() + 1;
+    let err = ke.abs() * U
+        + (ambient * c_obj).abs() * 3.0 * U
+        + (kd * c_obj).abs() * (diffuse_err + tol::gamma(n_terms) * diffuse_mag)
+        + diffuse.abs() * 3.0 * U
+        + ks.abs() * (specular_err + tol::gamma(n_terms) * specular_mag)
+        + specular.abs() * 2.0 * U
+        + (constant.abs() + diffuse.abs() + specular.abs()) * tol::gamma(4)
+        + DVec3::splat(8.0 * tol::FLUSH_FLOOR);
+    (radiance, err)
+}

@@ -1,0 +1,177 @@
+//! The G-buffer: per-pixel world normal, world position and albedo, row 0 at the top.
+//!
+//! Pixels are classified once, on the host, so every backend treats them alike:
+//! - *background*: the normal is exactly zero (what renderers write for the sky);
+//! - *invalid*: a non-finite or vanishing (below the smallest normal f32) normal, a
+//!   non-finite position or one beyond [`MAX_COORDINATE`], or a non-finite albedo.
+//!
+//! Both shade to exactly 0 and are counted; neither can put a NaN in the image.
+
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::scene::MAX_COORDINATE;
+
+/// One pixel's role.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PixelClass {
+    Surface,
+    Background,
+    Invalid,
+}
+
+/// Counts reported with every shaded image.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct Diagnostics {
+    pub background_pixels: u64,
+    pub invalid_pixels: u64,
+    /// Surface pixels whose normal length differs from 1 by more than 1e-3 (they are
+    /// normalised before use; anti-aliased edges of a real render look like this).
+    pub non_unit_normals: u64,
+}
+
+/// A G-buffer in memory. Positions and albedo may be absent when a scene needs them
+/// not (see [`crate::plan::Plan`]); a backend reports a clear error when they are
+/// needed but missing.
+#[derive(Clone, Debug)]
+pub struct GBuffer {
+    width: u32,
+    height: u32,
+    normals: Vec<[f32; 3]>,
+    positions: Option<Vec<[f32; 3]>>,
+    albedo: Option<Vec<[f32; 3]>>,
+    /// Where the data came from, for error messages.
+    origin: String,
+}
+
+impl GBuffer {
+    /// Builds a G-buffer, checking that every channel holds `width * height` pixels.
+    pub fn new(
+        width: u32,
+        height: u32,
+        normals: Vec<[f32; 3]>,
+        positions: Option<Vec<[f32; 3]>>,
+        albedo: Option<Vec<[f32; 3]>>,
+    ) -> Result<GBuffer> {
+        let origin = "G-buffer".to_string();
+        let pixels = width as u64 * height as u64;
+        if width == 0 || height == 0 {
+            return Err(Error::GBuffer {
+                origin,
+                message: format!("image is empty ({width}x{height})"),
+            });
+        }
+        let check = |name: &str, len: usize| -> Result<()> {
+            if len as u64 != pixels {
+                return Err(Error::GBuffer {
+                    origin: origin.clone(),
+                    message: format!(
+                        "size mismatch: {name} has {len} pixels, {width}x{height} needs {pixels}"
+                    ),
+                });
+            }
+            Ok(())
+        };
+        check("normals", normals.len())?;
+        if let Some(p) = &positions {
+            check("positions", p.len())?;
+        }
+        if let Some(a) = &albedo {
+            check("albedo", a.len())?;
+        }
+        Ok(GBuffer {
+            width,
+            height,
+            normals,
+            positions,
+            albedo,
+            origin,
+        })
+    }
+
+    /// Names the source (a file path) used in later error messages.
+    pub fn with_origin(mut self, origin: impl Into<String>) -> GBuffer {
+        self.origin = origin.into();
+        self
+    }
+
+    pub fn origin(&self) -> &str {
+        &self.origin
+    }
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+    pub fn pixel_count(&self) -> usize {
+        self.normals.len()
+    }
+    pub fn normals(&self) -> &[[f32; 3]] {
+        &self.normals
+    }
+    pub fn positions(&self) -> Option<&[[f32; 3]]> {
+        self.positions.as_deref()
+    }
+    pub fn albedo(&self) -> Option<&[[f32; 3]]> {
+        self.albedo.as_deref()
+    }
+
+    /// The role of pixel `i` (row-major, row 0 at the top).
+    pub fn classify(&self, i: usize) -> PixelClass {
+        let n = self.normals[i];
+        if n == [0.0; 3] || n == [-0.0; 3] || n.iter().all(|&c| c == 0.0) {
+            return PixelClass::Background;
+        }
+        let largest = n.iter().fold(0.0f32, |m, c| m.max(c.abs()));
+        if !n.iter().all(|c| c.is_finite()) || largest < f32::MIN_POSITIVE {
+            return PixelClass::Invalid;
+        }
+        if let Some(p) = &self.positions {
+            if p[i]
+                .iter()
+                .any(|c| !c.is_finite() || c.abs() as f64 > MAX_COORDINATE)
+            {
+                return PixelClass::Invalid;
+            }
+        }
+        if let Some(a) = &self.albedo {
+            if a[i].iter().any(|c| !c.is_finite()) {
+                return PixelClass::Invalid;
+            }
+        }
+        PixelClass::Surface
+    }
+
+    /// Counts of background, invalid and non-unit-normal pixels.
+    pub fn diagnostics(&self) -> Diagnostics {
+        let mut d = Diagnostics::default();
+        for i in 0..self.pixel_count() {
+            match self.classify(i) {
+                PixelClass::Background => d.background_pixels += 1,
+                PixelClass::Invalid => d.invalid_pixels += 1,
+                PixelClass::Surface => {
+                    let n = self.normals[i].map(|c| c as f64);
+                    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+                    if (len - 1.0).abs() > 1e-3 {
+                        d.non_unit_normals += 1;
+                    }
+                }
+            }
+        }
+        d
+    }
+
+    /// The pixel coordinates of index `i`, for messages.
+    pub fn xy(&self, i: usize) -> (u32, u32) {
+        ((i % self.width as usize) as u32, (i / self.width as usize) as u32)
+    }
+}
+
+/// A shaded image: linear radiance, RGB, row-major, row 0 at the top.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image {
+    pub width: u32,
+    pub height: u32,
+    pub pixels: Vec<[f32; 3]>,
+}

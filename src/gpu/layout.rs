@@ -1,0 +1,128 @@
+//! Host mirrors of the shader's storage and push-constant structs. Their layout is
+//! pinned against naga's own layout of `shaders/shade.wgsl` by the tests below
+//! (WGSL's `vec3` has a 16-byte alignment, so every vector here is a vec4).
+
+use bytemuck::{Pod, Zeroable};
+
+/// `Light` in the shader: 48 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuLight {
+    /// xyz: eye-relative position (w = 1) or unit vector towards the light (w = 0).
+    pub position: [f32; 4],
+    pub diffuse: [f32; 4],
+    pub specular: [f32; 4],
+}
+
+/// `Params` in the shader (push constants): 80 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuParams {
+    pub ambient: [f32; 4],
+    pub kd: [f32; 4],
+    pub ks: [f32; 4],
+    pub emission: [f32; 4],
+    pub shininess: f32,
+    pub pixel_count: u32,
+    pub light_count: u32,
+    pub first_chunk: u32,
+}
+
+/// Bytes per pixel of each packed `array<f32>` channel (3 floats, no padding).
+pub const PIXEL_STRIDE: u64 = 12;
+/// Bytes per light.
+pub const LIGHT_STRIDE: u64 = std::mem::size_of::<GpuLight>() as u64;
+/// Bindings, in order: lights, normals, positions, albedo, radiance.
+pub const BINDINGS: u32 = 5;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::mem::{offset_of, size_of};
+
+    /// (member name, offset) of a struct type in the parsed shader, and its size.
+    fn shader_layout(name: &str) -> (Vec<(String, u32)>, u32) {
+        let module = crate::shader::module().unwrap();
+        let mut layouter = naga::proc::Layouter::default();
+        layouter.update(module.to_ctx()).unwrap();
+        let (handle, ty) = module
+            .types
+            .iter()
+            .find(|(_, t)| t.name.as_deref() == Some(name))
+            .unwrap_or_else(|| panic!("struct {name} not in the shader"));
+        let naga::TypeInner::Struct { members, span } = &ty.inner else {
+            panic!("{name} is not a struct")
+        };
+        assert_eq!(layouter[handle].size, *span);
+        (
+            members
+                .iter()
+                .map(|m| (m.name.clone().unwrap(), m.offset))
+                .collect(),
+            *span,
+        )
+    }
+
+    #[test]
+    fn light_layout_matches_the_shader() {
+        let (members, size) = shader_layout("Light");
+        assert_eq!(size as usize, size_of::<GpuLight>());
+        let expected = [
+            ("position", offset_of!(GpuLight, position)),
+            ("diffuse", offset_of!(GpuLight, diffuse)),
+            ("specular", offset_of!(GpuLight, specular)),
+        ];
+        assert_eq!(members.len(), expected.len());
+        for ((name, off), (ename, eoff)) in members.iter().zip(expected) {
+            assert_eq!((name.as_str(), *off as usize), (ename, eoff));
+        }
+        assert_eq!(LIGHT_STRIDE, 48);
+    }
+
+    #[test]
+    fn params_layout_matches_the_shader() {
+        let (members, size) = shader_layout("Params");
+        assert_eq!(size as usize, size_of::<GpuParams>());
+        let expected = [
+            ("ambient", offset_of!(GpuParams, ambient)),
+            ("kd", offset_of!(GpuParams, kd)),
+            ("ks", offset_of!(GpuParams, ks)),
+            ("emission", offset_of!(GpuParams, emission)),
+            ("shininess", offset_of!(GpuParams, shininess)),
+            ("pixel_count", offset_of!(GpuParams, pixel_count)),
+            ("light_count", offset_of!(GpuParams, light_count)),
+            ("first_chunk", offset_of!(GpuParams, first_chunk)),
+        ];
+        assert_eq!(members.len(), expected.len());
+        for ((name, off), (ename, eoff)) in members.iter().zip(expected) {
+            assert_eq!((name.as_str(), *off as usize), (ename, eoff));
+        }
+        assert!(size <= 128, "push constants must fit Vulkan's guaranteed 128 bytes");
+    }
+
+    #[test]
+    fn a_vec3_would_have_been_padded() {
+        // Why every host vector is 4 wide: naga gives vec3<f32> a 16-byte alignment.
+        let mut module = naga::front::wgsl::parse_str(
+            "struct S { a: vec3<f32>, b: f32, c: vec3<f32> }
+             @group(0) @binding(0) var<storage> s: S;",
+        )
+        .unwrap();
+        let mut layouter = naga::proc::Layouter::default();
+        layouter.update(module.to_ctx()).unwrap();
+        let (_, ty) = module
+            .types
+            .iter()
+            .find(|(_, t)| t.name.as_deref() == Some("S"))
+            .unwrap();
+        let naga::TypeInner::Struct { members, span } = &ty.inner else {
+            unreachable!()
+        };
+        assert_eq!(
+            members.iter().map(|m| m.offset).collect::<Vec<_>>(),
+            [0, 12, 16]
+        );
+        assert_eq!(*span, 32);
+        module.types.clear();
+    }
+}

@@ -1,0 +1,287 @@
+//! The GPU backend: a safe evaluator over the private Vulkan layer.
+//!
+//! One [`Gpu`] owns an instance, a device and a cache of pipelines keyed by
+//! [`VariantKey`]; [`Gpu::shade`] uploads what the [`Plan`] needs, runs the passes and
+//! reads the radiance back.
+
+pub mod layout;
+mod passes;
+mod upload;
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::error::Result;
+use crate::gbuffer::{GBuffer, Image};
+use crate::plan::{Plan, VariantKey};
+use crate::scene::Scene;
+use crate::vk::{self, Buffer, BufferRange, ComputePipeline, MemoryUse, Pass};
+use layout::{GpuParams, BINDINGS, LIGHT_STRIDE, PIXEL_STRIDE};
+
+pub use crate::vk::{list_devices, DeviceInfo, DeviceType, Validation};
+
+/// How to open the GPU backend.
+#[derive(Clone, Debug)]
+pub struct GpuOptions {
+    /// `auto` (a real GPU if any, else lavapipe), `lavapipe`, an index from
+    /// `illum devices`, or a substring of a device name.
+    pub device: String,
+    pub validation: Validation,
+    /// Lower the pixels of one pass below the device's limit (tests use this to
+    /// exercise the splitting on any device).
+    pub max_pixels_per_pass: Option<u64>,
+    /// Lower the lights of one chunk below the device's limit.
+    pub max_lights_per_chunk: Option<u64>,
+}
+
+impl Default for GpuOptions {
+    fn default() -> Self {
+        GpuOptions {
+            device: "auto".into(),
+            validation: Validation::Auto,
+            max_pixels_per_pass: None,
+            max_lights_per_chunk: None,
+        }
+    }
+}
+
+/// Wall-clock time of each stage, in milliseconds.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Timings {
+    pub upload: f64,
+    /// Shader compilation and pipeline creation (0 when the variant was cached).
+    pub compile: f64,
+    pub compute: f64,
+    pub readback: f64,
+    pub total: f64,
+}
+
+/// The result of one GPU evaluation.
+#[derive(Clone, Debug)]
+pub struct GpuRun {
+    pub image: Image,
+    pub timings: Timings,
+    /// Dispatches submitted (pixel passes × light chunks).
+    pub dispatches: usize,
+}
+
+/// The GPU evaluator.
+pub struct Gpu {
+    device: Arc<vk::Device>,
+    pipelines: Mutex<HashMap<VariantKey, Arc<ComputePipeline>>>,
+    options: GpuOptions,
+}
+
+fn ms(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
+}
+
+impl Gpu {
+    /// Opens the device `options.device` names.
+    pub fn new(options: GpuOptions) -> Result<Gpu> {
+        let instance = vk::Instance::new(options.validation)?;
+        let device = vk::Device::new(instance, &options.device)?;
+        Ok(Gpu {
+            device,
+            pipelines: Mutex::new(HashMap::new()),
+            options,
+        })
+    }
+
+    /// The device in use.
+    pub fn info(&self) -> &DeviceInfo {
+        self.device.info()
+    }
+
+    /// Whether the validation layer is on for this evaluator.
+    pub fn validation_enabled(&self) -> bool {
+        self.device.instance().validation_enabled()
+    }
+
+    /// Takes every validation message reported since the last call.
+    pub fn take_validation_messages(&self) -> Vec<String> {
+        self.device.instance().canary().drain()
+    }
+
+    /// The pipeline of `key`, compiled on first use.
+    fn pipeline(&self, key: VariantKey) -> Result<(Arc<ComputePipeline>, bool)> {
+        let mut cache = self.pipelines.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(p) = cache.get(&key) {
+            return Ok((p.clone(), false));
+        }
+        let spirv = crate::shader::compile(&key)?;
+        let pipeline = Arc::new(ComputePipeline::new(
+            &self.device,
+            &spirv,
+            c"main",
+            BINDINGS,
+            std::mem::size_of::<GpuParams>() as u32,
+        )?);
+        cache.insert(key, pipeline.clone());
+        Ok((pipeline, true))
+    }
+
+    /// Compiles `key`'s pipeline now rather than on first use.
+    pub fn prepare(&self, key: VariantKey) -> Result<()> {
+        self.pipeline(key).map(|_| ())
+    }
+
+    /// Shades `gbuffer` under `scene`, doing what `plan` says.
+    pub fn shade(&self, scene: &Scene, gbuffer: &GBuffer, plan: &Plan) -> Result<GpuRun> {
+        crate::require_channels(gbuffer, plan)?;
+        let start = Instant::now();
+        let mut timings = Timings::default();
+        let pixels = gbuffer.pixel_count() as u64;
+        let channel_bytes = pixels * PIXEL_STRIDE;
+
+        // Upload.
+        let t = Instant::now();
+        let mut normals = Buffer::new(&self.device, channel_bytes, MemoryUse::Upload)?;
+        upload::fill_normals(as_f32(normals.bytes_mut()), gbuffer);
+        let positions = if plan.positions {
+            let mut b = Buffer::new(&self.device, channel_bytes, MemoryUse::Upload)?;
+            upload::fill_positions(as_f32(b.bytes_mut()), gbuffer, scene.eye);
+            Some(b)
+        } else {
+            None
+        };
+        let albedo = if plan.albedo {
+            let mut b = Buffer::new(&self.device, channel_bytes, MemoryUse::Upload)?;
+            upload::fill_albedo(as_f32(b.bytes_mut()), gbuffer);
+            Some(b)
+        } else {
+            None
+        };
+        let light_data = upload::lights(scene, plan);
+        let lights = if light_data.is_empty() {
+            None
+        } else {
+            let mut b = Buffer::new(
+                &self.device,
+                light_data.len() as u64 * LIGHT_STRIDE,
+                MemoryUse::Upload,
+            )?;
+            b.bytes_mut()[..light_data.len() * LIGHT_STRIDE as usize]
+                .copy_from_slice(bytemuck::cast_slice(&light_data));
+            Some(b)
+        };
+        // Stands in for every binding the variant does not read.
+        let unused = Buffer::new(&self.device, LIGHT_STRIDE, MemoryUse::Upload)?;
+        let radiance = Buffer::new(&self.device, channel_bytes, MemoryUse::Readback)?;
+        timings.upload = ms(t);
+
+        let t = Instant::now();
+        let (pipeline, compiled) = self.pipeline(plan.variant)?;
+        timings.compile = if compiled { ms(t) } else { 0.0 };
+
+        // Passes.
+        let limits = self.device.limits();
+        let pixel_spans = passes::pixel_passes(limits, pixels, self.options.max_pixels_per_pass);
+        let light_spans = passes::light_chunks(
+            limits,
+            light_data.len() as u64,
+            self.options.max_lights_per_chunk,
+        );
+        let base = upload::params(scene);
+        let mut work = Vec::new();
+        for &ps in &pixel_spans {
+            for (k, &ls) in light_spans.iter().enumerate() {
+                let params = GpuParams {
+                    pixel_count: ps.count as u32,
+                    light_count: ls.count as u32,
+                    first_chunk: (k == 0) as u32,
+                    ..base
+                };
+                let light_range = match &lights {
+                    Some(b) if ls.count > 0 => BufferRange {
+                        buffer: b,
+                        offset: ls.start * LIGHT_STRIDE,
+                        range: ls.count * LIGHT_STRIDE,
+                    },
+                    _ => BufferRange::whole(&unused),
+                };
+                work.push(Pass {
+                    bindings: vec![
+                        light_range,
+                        BufferRange {
+                            buffer: &normals,
+                            offset: ps.start * PIXEL_STRIDE,
+                            range: ps.count * PIXEL_STRIDE,
+                        },
+                        channel(positions.as_ref(), &unused, ps),
+                        channel(albedo.as_ref(), &unused, ps),
+                        BufferRange {
+                            buffer: &radiance,
+                            offset: ps.start * PIXEL_STRIDE,
+                            range: ps.count * PIXEL_STRIDE,
+                        },
+                    ],
+                    push: bytemuck::bytes_of(&params).to_vec(),
+                    groups: ps.count.div_ceil(crate::shader::WORKGROUP_SIZE as u64) as u32,
+                });
+            }
+        }
+        let t = Instant::now();
+        vk::run(&pipeline, &work)?;
+        timings.compute = ms(t);
+
+        let t = Instant::now();
+        let floats: &[f32] = bytemuck::cast_slice(&radiance.bytes()[..channel_bytes as usize]);
+        let image = Image {
+            width: gbuffer.width(),
+            height: gbuffer.height(),
+            pixels: floats
+                .chunks_exact(3)
+                .map(|c| [c[0], c[1], c[2]])
+                .collect(),
+        };
+        timings.readback = ms(t);
+        timings.total = ms(start);
+        Ok(GpuRun {
+            image,
+            timings,
+            dispatches: work.len(),
+        })
+    }
+}
+
+/// The pass's slice of a per-pixel channel, or the stand-in when it is not uploaded.
+fn channel<'a>(b: Option<&'a Buffer>, unused: &'a Buffer, span: passes::Span) -> BufferRange<'a> {
+    match b {
+        Some(b) => BufferRange {
+            buffer: b,
+            offset: span.start * PIXEL_STRIDE,
+            range: span.count * PIXEL_STRIDE,
+        },
+        None => BufferRange::whole(unused),
+    }
+}
+
+/// Views mapped bytes as floats. Vulkan maps memory at least 4-byte aligned
+/// (minMemoryMapAlignment ≥ 64), so the cast cannot fail.
+fn as_f32(bytes: &mut [u8]) -> &mut [f32] {
+    let usable = bytes.len() / 4 * 4;
+    bytemuck::cast_slice_mut(&mut bytes[..usable])
+}
+
+impl std::fmt::Debug for Gpu {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "Gpu({})", self.info())
+    }
+}
+
+/// Reports a device error with the devices found, for tests and the CLI.
+pub fn describe_devices() -> String {
+    match list_devices() {
+        Ok(list) if list.is_empty() => "no Vulkan devices found".into(),
+        Ok(list) => list
+            .iter()
+            .map(|d| d.to_string())
+            .collect::<Vec<_>>()
+            .join("\n"),
+        Err(e) => format!("cannot list Vulkan devices: {e}"),
+    }
+}

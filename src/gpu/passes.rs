@@ -1,0 +1,127 @@
+//! Splitting one evaluation into dispatches that respect the device's limits:
+//! `maxComputeWorkGroupCount[0]` and `maxStorageBufferRange` bound the pixels of one
+//! pass; `maxStorageBufferRange` bounds the lights of one chunk. Binding offsets must
+//! be multiples of `minStorageBufferOffsetAlignment`, so pass and chunk sizes are
+//! multiples of the matching unit.
+
+use super::layout::{LIGHT_STRIDE, PIXEL_STRIDE};
+use crate::shader::WORKGROUP_SIZE;
+use crate::vk::DeviceLimits;
+
+/// A half-open range `[start, start + count)` of pixels or lights.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Span {
+    pub start: u64,
+    pub count: u64,
+}
+
+fn gcd(a: u64, b: u64) -> u64 {
+    if b == 0 {
+        a
+    } else {
+        gcd(b, a % b)
+    }
+}
+
+/// The smallest count of `stride`-byte elements whose size is a multiple of `align`.
+fn unit(stride: u64, align: u64) -> u64 {
+    align / gcd(stride, align)
+}
+
+fn split(total: u64, max: u64, unit: u64) -> Vec<Span> {
+    let step = (max / unit).max(1) * unit;
+    let mut out = Vec::new();
+    let mut start = 0;
+    while start < total {
+        let count = step.min(total - start);
+        out.push(Span { start, count });
+        start += count;
+    }
+    out
+}
+
+/// Pixel passes for `pixels` pixels; `forced` lowers the limit (tests use it to
+/// exercise splitting on any device).
+pub fn pixel_passes(limits: &DeviceLimits, pixels: u64, forced: Option<u64>) -> Vec<Span> {
+    let by_groups = limits.max_workgroup_count_x as u64 * WORKGROUP_SIZE as u64;
+    let by_range = limits.max_storage_buffer_range / PIXEL_STRIDE;
+    let max = by_groups.min(by_range).min(forced.unwrap_or(u64::MAX));
+    split(
+        pixels,
+        max,
+        unit(PIXEL_STRIDE, limits.min_storage_buffer_offset_alignment),
+    )
+}
+
+/// Light chunks for `lights` lights (one empty chunk when there are none).
+pub fn light_chunks(limits: &DeviceLimits, lights: u64, forced: Option<u64>) -> Vec<Span> {
+    if lights == 0 {
+        return vec![Span { start: 0, count: 0 }];
+    }
+    let by_range = limits.max_storage_buffer_range / LIGHT_STRIDE;
+    let max = by_range.min(forced.unwrap_or(u64::MAX));
+    split(
+        lights,
+        max,
+        unit(LIGHT_STRIDE, limits.min_storage_buffer_offset_alignment),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn limits(groups: u32, range: u64, align: u64) -> DeviceLimits {
+        DeviceLimits {
+            max_workgroup_count_x: groups,
+            max_storage_buffer_range: range,
+            min_storage_buffer_offset_alignment: align,
+            max_push_constants_size: 128,
+        }
+    }
+
+    fn covers(spans: &[Span], total: u64) -> bool {
+        let mut next = 0;
+        for s in spans {
+            if s.start != next || s.count == 0 {
+                return false;
+            }
+            next += s.count;
+        }
+        next == total
+    }
+
+    #[test]
+    fn a_4k_image_needs_two_passes_at_65535_groups() {
+        let l = limits(65535, 1 << 27, 16);
+        let p = pixel_passes(&l, 3840 * 2160, None);
+        assert_eq!(p.len(), 2);
+        assert!(covers(&p, 3840 * 2160));
+        assert!(p.iter().all(|s| s.count <= 65535 * 64));
+    }
+
+    #[test]
+    fn offsets_respect_alignment_and_range() {
+        for align in [1, 4, 16, 64, 256] {
+            let l = limits(1000, 12_000, align);
+            let p = pixel_passes(&l, 123_457, None);
+            assert!(covers(&p, 123_457));
+            for s in &p {
+                assert_eq!(s.start * PIXEL_STRIDE % align, 0);
+                assert!(s.count * PIXEL_STRIDE <= 12_000);
+            }
+            let c = light_chunks(&l, 1001, None);
+            assert!(covers(&c, 1001));
+            for s in &c {
+                assert_eq!(s.start * LIGHT_STRIDE % align, 0);
+                assert!(s.count * LIGHT_STRIDE <= 12_000);
+            }
+        }
+    }
+
+    #[test]
+    fn no_lights_is_one_empty_chunk() {
+        let l = limits(65535, 1 << 27, 16);
+        assert_eq!(light_chunks(&l, 0, None), vec![Span { start: 0, count: 0 }]);
+    }
+}

@@ -1,0 +1,222 @@
+//! OpenEXR: G-buffers in (Blender's multilayer naming), linear RGB images out.
+//!
+//! A G-buffer is one part with float channels named `<layer>.<pass>.<component>` as
+//! Blender writes them (`ViewLayer.Normal.X`), or `<pass>.<component>` without a layer:
+//! normals `Normal.X/Y/Z`, positions `Position.X/Y/Z`, albedo `DiffCol.R/G/B` or
+//! `Diffuse Color.R/G/B`. Half and full floats are both read; row 0 is the top.
+
+use std::collections::BTreeSet;
+use std::path::Path;
+
+use exr::prelude::*;
+
+use crate::error::{Error as IllumError, Result};
+use crate::gbuffer::{GBuffer, Image as RadianceImage};
+
+const NORMAL: (&str, [&str; 3]) = ("Normal", ["X", "Y", "Z"]);
+const POSITION: (&str, [&str; 3]) = ("Position", ["X", "Y", "Z"]);
+const ALBEDO_NAMES: [&str; 2] = ["DiffCol", "Diffuse Color"];
+const RGB: [&str; 3] = ["R", "G", "B"];
+
+fn gbuffer_error(path: &Path, message: impl Into<String>) -> IllumError {
+    IllumError::GBuffer {
+        origin: path.display().to_string(),
+        message: message.into(),
+    }
+}
+
+/// Reads a G-buffer. `layer` picks a view layer when the file has several.
+pub fn read_gbuffer(path: &Path, layer: Option<&str>) -> Result<GBuffer> {
+    if !path.exists() {
+        return Err(IllumError::Io {
+            path: path.into(),
+            source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+        });
+    }
+    let image = read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .all_channels()
+        .all_layers()
+        .all_attributes()
+        .from_file(path)
+        .map_err(|e| gbuffer_error(path, format!("not a readable OpenEXR file: {e}")))?;
+    if image.layer_data.len() != 1 {
+        return Err(gbuffer_error(
+            path,
+            format!(
+                "{} parts; illum reads single-part files (Blender's multilayer EXR is one part)",
+                image.layer_data.len()
+            ),
+        ));
+    }
+    let part = &image.layer_data[0];
+    let (width, height) = (part.size.width(), part.size.height());
+    let channels = &part.channel_data.list;
+    let names: Vec<String> = channels.iter().map(|c| c.name.to_string()).collect();
+
+    // Which layer prefix: from the names that end in Normal.X.
+    let suffix = format!("{}.{}", NORMAL.0, NORMAL.1[0]);
+    let prefixes: BTreeSet<String> = names
+        .iter()
+        .filter_map(|n| n.strip_suffix(&suffix))
+        .filter(|p| p.is_empty() || p.ends_with('.'))
+        .map(str::to_string)
+        .collect();
+    let prefix = match layer {
+        Some(l) => {
+            let want = if l.is_empty() {
+                String::new()
+            } else {
+                format!("{l}.")
+            };
+            if !prefixes.contains(&want) {
+                return Err(gbuffer_error(
+                    path,
+                    format!(
+                        "no layer `{l}` with a {suffix} channel; layers found: {}",
+                        list(prefixes.iter().map(|p| p.trim_end_matches('.')))
+                    ),
+                ));
+            }
+            want
+        }
+        None => match prefixes.len() {
+            0 => {
+                return Err(gbuffer_error(
+                    path,
+                    format!(
+                        "no normal channels (<layer>.Normal.X/Y/Z or Normal.X/Y/Z); channels found: {}",
+                        list(names.iter().map(String::as_str))
+                    ),
+                ))
+            }
+            1 => prefixes.into_iter().next().expect("one element"),
+            _ => {
+                return Err(gbuffer_error(
+                    path,
+                    format!(
+                        "several view layers ({}); choose one with --layer",
+                        list(prefixes.iter().map(|p| p.trim_end_matches('.')))
+                    ),
+                ))
+            }
+        },
+    };
+
+    let find = |name: &str| channels.iter().find(|c| c.name.to_string() == name);
+    let samples = |full: &str| -> Result<Vec<f32>> {
+        let c = find(full).ok_or_else(|| gbuffer_error(path, format!("missing channel {full}")))?;
+        match &c.sample_data {
+            FlatSamples::F16(v) => Ok(v.iter().map(|h| h.to_f32()).collect()),
+            FlatSamples::F32(v) => Ok(v.clone()),
+            FlatSamples::U32(_) => Err(gbuffer_error(
+                path,
+                format!("channel {full} holds integers; G-buffer channels must be float"),
+            )),
+        }
+    };
+    // A pass: None when none of its channels exist, an error when only some do.
+    let pass = |pass: &str, comps: [&str; 3]| -> Result<Option<Vec<[f32; 3]>>> {
+        let full: Vec<String> = comps.iter().map(|c| format!("{prefix}{pass}.{c}")).collect();
+        let present = full.iter().filter(|n| find(n).is_some()).count();
+        if present == 0 {
+            return Ok(None);
+        }
+        let [x, y, z] = [samples(&full[0])?, samples(&full[1])?, samples(&full[2])?];
+        Ok(Some(
+            x.iter()
+                .zip(&y)
+                .zip(&z)
+                .map(|((&a, &b), &c)| [a, b, c])
+                .collect(),
+        ))
+    };
+    let normals = pass(NORMAL.0, NORMAL.1)?.expect("the prefix came from a Normal channel");
+    let positions = pass(POSITION.0, POSITION.1)?;
+    let mut albedo = None;
+    for name in ALBEDO_NAMES {
+        if let Some(a) = pass(name, RGB)? {
+            albedo = Some(a);
+            break;
+        }
+    }
+    let g = GBuffer::new(width as u32, height as u32, normals, positions, albedo)
+        .map_err(|e| match e {
+            IllumError::GBuffer { message, .. } => gbuffer_error(path, message),
+            other => other,
+        })?;
+    Ok(g.with_origin(path.display().to_string()))
+}
+
+fn list<'a>(items: impl Iterator<Item = &'a str>) -> String {
+    let v: Vec<String> = items
+        .map(|s| {
+            if s.is_empty() {
+                "(no layer)".to_string()
+            } else {
+                s.to_string()
+            }
+        })
+        .collect();
+    if v.is_empty() {
+        "none".into()
+    } else {
+        v.join(", ")
+    }
+}
+
+fn write_error(path: &Path) -> impl Fn(exr::error::Error) -> IllumError + '_ {
+    move |e| IllumError::Image {
+        path: path.into(),
+        message: e.to_string(),
+    }
+}
+
+/// Writes linear radiance as a float EXR with channels R, G, B, atomically.
+pub fn write_image(path: &Path, image: &RadianceImage) -> Result<()> {
+    let w = image.width as usize;
+    super::write_atomically(path, |tmp| {
+        write_rgb_file(tmp, w, image.height as usize, |x, y| {
+            let p = image.pixels[y * w + x];
+            (p[0], p[1], p[2])
+        })
+        .map_err(write_error(path))
+    })
+}
+
+/// Writes a G-buffer with Blender's channel names under `layer` (e.g. "ViewLayer";
+/// empty for none), as half floats when `half`. Useful for exchanging test data.
+pub fn write_gbuffer(path: &Path, g: &GBuffer, layer: &str, half: bool) -> Result<()> {
+    let prefix = if layer.is_empty() {
+        String::new()
+    } else {
+        format!("{layer}.")
+    };
+    let mut list: SmallVec<[AnyChannel<FlatSamples>; 4]> = SmallVec::new();
+    let mut add = |pass: &str, comps: [&str; 3], data: &[[f32; 3]]| {
+        for (k, comp) in comps.iter().enumerate() {
+            let v: Vec<f32> = data.iter().map(|p| p[k]).collect();
+            let samples = if half {
+                FlatSamples::F16(v.iter().map(|&f| f16::from_f32(f)).collect())
+            } else {
+                FlatSamples::F32(v)
+            };
+            list.push(AnyChannel::new(format!("{prefix}{pass}.{comp}").as_str(), samples));
+        }
+    };
+    add(NORMAL.0, NORMAL.1, g.normals());
+    if let Some(p) = g.positions() {
+        add(POSITION.0, POSITION.1, p);
+    }
+    if let Some(a) = g.albedo() {
+        add(ALBEDO_NAMES[0], RGB, a);
+    }
+    let image = Image::from_channels(
+        (g.width() as usize, g.height() as usize),
+        AnyChannels::sort(list),
+    );
+    super::write_atomically(path, |tmp| {
+        image.write().to_file(tmp).map_err(write_error(path))
+    })
+}

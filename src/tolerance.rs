@@ -1,0 +1,119 @@
+//! How far an f32 evaluator that follows Vulkan's precision rules may be from the f64
+//! reference: one place, used by every GPU-vs-reference and CPU-vs-reference check.
+//!
+//! The bound is computed per pixel and channel, alongside the reference value, by a
+//! first-order forward error analysis of the model as `shaders/shade.wgsl` evaluates
+//! it. u = 2^-24 is f32's unit roundoff. The rules used (Vulkan spec, "Precision and
+//! Operation of SPIR-V Instructions"):
+//!
+//! | operation              | Vulkan's bound                         | used here as |
+//! |------------------------|----------------------------------------|--------------|
+//! | `+ − ×`                | correctly rounded                      | u relative   |
+//! | `/`                    | 2.5 ULP (divisor in [2^-126, 2^126])  | 5u relative  |
+//! | `inverseSqrt`          | 2 ULP                                  | 4u relative  |
+//! | `dot`, `normalize`     | inherited from the above               | see below    |
+//! | `log2`                 | 3 ULP outside [0.5, 2]; 2^-21 absolute inside | as stated |
+//! | `exp2`                 | 3 + 2·\|x\| ULP                        | (3+2\|x\|)·2u |
+//! | `pow(x, y)`            | inherited from exp2(y·log2 x)          | composed below |
+//!
+//! A ULP is taken as 2u of the value (its worst case). Denormals may be flushed, so
+//! every result carries an absolute floor of [`FLUSH_FLOOR`] per operation that can
+//! produce one.
+//!
+//! Composition (each line a bound on the absolute error of a unit vector or a
+//! dot product of unit vectors, ε for a vector):
+//! - `safe_normalize` of a vector known to relative error ρ: ε = ρ + [`NORMALIZE_ERR`]
+//!   (dot 5u, inverseSqrt 4u → 2u in the length, one multiply u; the scaled path adds a
+//!   division, 5u: 7.5u fast, 12.5u scaled, rounded up to 14u).
+//! - N from an f32 normal: ε_N = 14u. E from −P (P rounded once on upload): ε_E = 15u.
+//! - L of a point light: L_v = l − p with l and p rounded on upload and one rounded
+//!   subtraction: ρ = u·(2(|l| + |p|)/|L_v| + 1); this is where large coordinates
+//!   cost accuracy, and why positions are made eye-relative in f64 on the host.
+//! - A dot of unit vectors a·b with errors ε_a, ε_b: ε_a + ε_b + 4u.
+//! - The mask δ = [N·L > 0] is *ambiguous* when |N·L| is within its error: the light's
+//!   whole contribution may then be counted or not, so it enters the bound whole.
+//! - s^f for a specular cosine s known to ±δs: the spread of the exact power over
+//!   [s − δs, s + δs], plus pow's own error ln2·(f·E_log2 + |y|·u) + (3 + 2|y|)·2u
+//!   relative, y = f·log2 s. E_log2 = 2^-21 for s in [0.5, 2] makes high shininess
+//!   expensive: Vulkan allows a relative error of about 3.3e-7·f there.
+//! - Sums over n lights in f32, in any order and in chunks: γ(n)·Σ|terms|, with
+//!   γ(n) = n·u/(1 − n·u) (Higham, Accuracy and Stability, §3.1).
+//! - Coefficients and light weights are combined in f64 on the host and rounded once:
+//!   u each; every final product and sum: u each.
+
+/// f32's unit roundoff, 2^-24.
+pub const U: f64 = 5.960_464_477_539_063e-8;
+/// Error of `safe_normalize` on an exactly known vector (see the module docs).
+pub const NORMALIZE_ERR: f64 = 14.0 * U;
+/// log2's absolute error bound on [0.5, 2].
+pub const LOG2_ABS_ERR: f64 = 4.768_371_582_031_25e-7; // 2^-21
+/// Results below the smallest normal f32 may be flushed to zero.
+pub const FLUSH_FLOOR: f64 = 1.175_494_350_822_287_5e-38;
+
+/// γ(n) = n·u / (1 − n·u), the relative error of an n-term float sum.
+pub fn gamma(n: usize) -> f64 {
+    let nu = n as f64 * U;
+    if nu >= 0.5 {
+        1.0
+    } else {
+        nu / (1.0 - nu)
+    }
+}
+
+/// Caps a vector error: a unit vector's error never exceeds 2.
+pub fn cap(e: f64) -> f64 {
+    e.min(2.0)
+}
+
+/// Error ε of the unit vector from `safe_normalize(v)` where v has relative error `rho`.
+pub fn normalized(rho: f64) -> f64 {
+    cap(rho + NORMALIZE_ERR)
+}
+
+/// Error of a dot product of two unit vectors with errors `ea` and `eb`.
+pub fn dot_unit(ea: f64, eb: f64) -> f64 {
+    ea + eb + 4.0 * U
+}
+
+/// Relative error of L_v = l − p computed in f32 from eye-relative l and p, both
+/// rounded on upload (`l_len`, `p_len`: their lengths; `lv_len`: |l − p|).
+pub fn point_light_vector(l_len: f64, p_len: f64, lv_len: f64) -> f64 {
+    if lv_len <= 0.0 {
+        return 2.0;
+    }
+    U * (2.0 * (l_len + p_len) / lv_len + 1.0)
+}
+
+/// Bound on |computed − exact| of `specular_power(s, f)` for s ∈ [0, 1] known to ±`ds`.
+pub fn power(s: f64, ds: f64, f: f64) -> f64 {
+    if f == 0.0 {
+        return 0.0;
+    }
+    let hi = (s + ds).min(1.0 + ds);
+    let lo = (s - ds).max(0.0);
+    let exact = s.powf(f);
+    let spread = (hi.powf(f) - exact).max(exact - lo.powf(f));
+    let at = hi.max(f32::MIN_POSITIVE as f64);
+    let log2 = at.log2();
+    let e_log2 = if (0.5..=2.0).contains(&at) {
+        LOG2_ABS_ERR
+    } else {
+        3.0 * 2.0 * U * log2.abs()
+    };
+    let y = (f * log2).abs();
+    let rel = std::f64::consts::LN_2 * (f * e_log2 + y * U) + (3.0 + 2.0 * y) * 2.0 * U;
+    spread + (exact + spread) * rel + FLUSH_FLOOR
+}
+
+/// The per-channel check: is `computed` within `bound` of `reference`?
+/// NaN and infinities are compared by class: they match only their own class.
+pub fn within(computed: f32, reference: f64, bound: f64) -> bool {
+    let c = computed as f64;
+    if reference.is_nan() || c.is_nan() {
+        return reference.is_nan() && c.is_nan();
+    }
+    if reference.is_infinite() || c.is_infinite() {
+        return reference == c;
+    }
+    (c - reference).abs() <= bound
+}

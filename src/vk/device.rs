@@ -1,0 +1,296 @@
+//! Device choice and the logical device with its compute queue.
+
+use std::fmt;
+use std::sync::{Arc, Mutex};
+
+use ash::vk;
+use serde::Serialize;
+
+use super::instance::{version_string, Instance};
+use crate::error::{Error, Result};
+
+/// The kind of a physical device, as Vulkan reports it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DeviceType {
+    DiscreteGpu,
+    IntegratedGpu,
+    VirtualGpu,
+    Cpu,
+    Other,
+}
+
+impl DeviceType {
+    fn from_vk(t: vk::PhysicalDeviceType) -> DeviceType {
+        match t {
+            vk::PhysicalDeviceType::DISCRETE_GPU => DeviceType::DiscreteGpu,
+            vk::PhysicalDeviceType::INTEGRATED_GPU => DeviceType::IntegratedGpu,
+            vk::PhysicalDeviceType::VIRTUAL_GPU => DeviceType::VirtualGpu,
+            vk::PhysicalDeviceType::CPU => DeviceType::Cpu,
+            _ => DeviceType::Other,
+        }
+    }
+
+    /// `auto` prefers real GPUs, then anything else, then a CPU device (lavapipe).
+    fn preference(self) -> u8 {
+        match self {
+            DeviceType::DiscreteGpu => 0,
+            DeviceType::IntegratedGpu => 1,
+            DeviceType::VirtualGpu => 2,
+            DeviceType::Other => 3,
+            DeviceType::Cpu => 4,
+        }
+    }
+}
+
+impl fmt::Display for DeviceType {
+    fn fmt(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        f.write_str(match self {
+            DeviceType::DiscreteGpu => "discrete GPU",
+            DeviceType::IntegratedGpu => "integrated GPU",
+            DeviceType::VirtualGpu => "virtual GPU",
+            DeviceType::Cpu => "CPU",
+            DeviceType::Other => "other",
+        })
+    }
+}
+
+/// What `illum devices` lists.
+#[derive(Clone, Debug, Serialize)]
+pub struct DeviceInfo {
+    pub index: usize,
+    pub name: String,
+    pub device_type: DeviceType,
+    pub driver: String,
+    pub api_version: String,
+    /// Whether a queue family supports compute (illum can run on it).
+    pub compute: bool,
+}
+
+impl DeviceInfo {
+    /// Lavapipe, Mesa's Vulkan on the CPU.
+    pub fn is_lavapipe(&self) -> bool {
+        self.device_type == DeviceType::Cpu || self.name.contains("llvmpipe")
+    }
+}
+
+impl fmt::Display for DeviceInfo {
+    fn fmt(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        write!(
+            f,
+            "{}: {} ({}, driver {}, Vulkan {})",
+            self.index, self.name, self.device_type, self.driver, self.api_version
+        )
+    }
+}
+
+/// The limits illum plans its passes by.
+#[derive(Clone, Copy, Debug)]
+pub struct DeviceLimits {
+    pub max_workgroup_count_x: u32,
+    pub max_storage_buffer_range: u64,
+    pub min_storage_buffer_offset_alignment: u64,
+    pub max_push_constants_size: u32,
+}
+
+struct Candidate {
+    physical: vk::PhysicalDevice,
+    info: DeviceInfo,
+    limits: DeviceLimits,
+    compute_family: Option<u32>,
+}
+
+fn candidates(instance: &Instance) -> Result<Vec<Candidate>> {
+    // SAFETY: plain queries on a live instance; the returned handles are owned by it.
+    let physicals = unsafe { instance.raw.enumerate_physical_devices() }
+        .map_err(Error::vk("vkEnumeratePhysicalDevices"))?;
+    let mut out = Vec::new();
+    for (index, physical) in physicals.into_iter().enumerate() {
+        // SAFETY: `physical` was just enumerated from this instance.
+        let props = unsafe { instance.raw.get_physical_device_properties(physical) };
+        let name = props
+            .device_name_as_c_str()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|_| "(unnamed)".into());
+        let mut driver = format!("version {:#x}", props.driver_version);
+        if props.api_version >= vk::API_VERSION_1_2 && instance.api_version >= vk::API_VERSION_1_2
+        {
+            let mut driver_props = vk::PhysicalDeviceDriverProperties::default();
+            let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut driver_props);
+            // SAFETY: both device and instance support Vulkan 1.2, where the driver
+            // properties struct is core; the chain lives for the call.
+            unsafe {
+                instance
+                    .raw
+                    .get_physical_device_properties2(physical, &mut props2)
+            };
+            let text = |r: std::result::Result<&std::ffi::CStr, _>| {
+                r.map(|s: &std::ffi::CStr| s.to_string_lossy().into_owned())
+                    .unwrap_or_default()
+            };
+            let d_name = text(driver_props.driver_name_as_c_str());
+            let d_info = text(driver_props.driver_info_as_c_str());
+            driver = if d_info.is_empty() {
+                d_name
+            } else {
+                format!("{d_name} {d_info}")
+            };
+        }
+        // SAFETY: as above.
+        let families =
+            unsafe { instance.raw.get_physical_device_queue_family_properties(physical) };
+        let compute_family = families
+            .iter()
+            .position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
+            .map(|i| i as u32);
+        let l = &props.limits;
+        out.push(Candidate {
+            physical,
+            info: DeviceInfo {
+                index,
+                name,
+                device_type: DeviceType::from_vk(props.device_type),
+                driver,
+                api_version: version_string(props.api_version),
+                compute: compute_family.is_some(),
+            },
+            limits: DeviceLimits {
+                max_workgroup_count_x: l.max_compute_work_group_count[0],
+                max_storage_buffer_range: l.max_storage_buffer_range as u64,
+                min_storage_buffer_offset_alignment: l.min_storage_buffer_offset_alignment.max(1),
+                max_push_constants_size: l.max_push_constants_size,
+            },
+            compute_family,
+        });
+    }
+    Ok(out)
+}
+
+/// Lists the devices the loader sees.
+pub fn list(instance: &Instance) -> Result<Vec<DeviceInfo>> {
+    Ok(candidates(instance)?.into_iter().map(|c| c.info).collect())
+}
+
+fn found_list(cands: &[Candidate]) -> String {
+    if cands.is_empty() {
+        return "none".into();
+    }
+    cands
+        .iter()
+        .map(|c| c.info.to_string())
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+/// Picks a device: `auto`, `lavapipe`, an index, or a name substring (case-insensitive).
+fn choose(cands: Vec<Candidate>, wanted: &str) -> Result<Candidate> {
+    if cands.is_empty() {
+        return Err(Error::NoDevice);
+    }
+    let not_found = |cands: &[Candidate]| Error::DeviceNotFound {
+        wanted: wanted.to_string(),
+        found: found_list(cands),
+    };
+    let usable = |c: &Candidate| c.compute_family.is_some();
+    let w = wanted.trim().to_lowercase();
+    let pick = match w.as_str() {
+        "auto" | "" => cands
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| usable(c))
+            .min_by_key(|(_, c)| c.info.device_type.preference())
+            .map(|(i, _)| i),
+        "lavapipe" | "llvmpipe" | "cpu" => cands
+            .iter()
+            .position(|c| usable(c) && c.info.is_lavapipe()),
+        _ => match w.parse::<usize>() {
+            Ok(i) => (i < cands.len() && usable(&cands[i])).then_some(i),
+            Err(_) => cands
+                .iter()
+                .position(|c| usable(c) && c.info.name.to_lowercase().contains(&w)),
+        },
+    };
+    match pick {
+        Some(i) => Ok(cands.into_iter().nth(i).expect("index from the same list")),
+        None => Err(not_found(&cands)),
+    }
+}
+
+/// A logical device with one compute queue.
+pub struct Device {
+    pub(super) raw: ash::Device,
+    pub(super) queue: Mutex<vk::Queue>,
+    pub(super) queue_family: u32,
+    pub(super) memory: vk::PhysicalDeviceMemoryProperties,
+    info: DeviceInfo,
+    limits: DeviceLimits,
+    instance: Arc<Instance>,
+}
+
+impl Device {
+    /// Opens the device `wanted` names (see `--device`).
+    pub fn new(instance: Arc<Instance>, wanted: &str) -> Result<Arc<Device>> {
+        let chosen = choose(candidates(&instance)?, wanted)?;
+        let queue_family = chosen
+            .compute_family
+            .expect("choose() only returns devices with a compute queue");
+        let priorities = [1.0f32];
+        let queue_info = vk::DeviceQueueCreateInfo::default()
+            .queue_family_index(queue_family)
+            .queue_priorities(&priorities);
+        let create_info =
+            vk::DeviceCreateInfo::default().queue_create_infos(std::slice::from_ref(&queue_info));
+        // SAFETY: the physical device belongs to this instance; the create info and
+        // its arrays outlive the call.
+        let raw = unsafe {
+            instance
+                .raw
+                .create_device(chosen.physical, &create_info, None)
+        }
+        .map_err(Error::vk("vkCreateDevice"))?;
+        // SAFETY: queue 0 of the family was requested above.
+        let queue = unsafe { raw.get_device_queue(queue_family, 0) };
+        // SAFETY: plain query.
+        let memory = unsafe {
+            instance
+                .raw
+                .get_physical_device_memory_properties(chosen.physical)
+        };
+        Ok(Arc::new(Device {
+            raw,
+            queue: Mutex::new(queue),
+            queue_family,
+            memory,
+            info: chosen.info,
+            limits: chosen.limits,
+            instance,
+        }))
+    }
+
+    pub fn info(&self) -> &DeviceInfo {
+        &self.info
+    }
+    pub fn limits(&self) -> &DeviceLimits {
+        &self.limits
+    }
+    pub fn instance(&self) -> &Arc<Instance> {
+        &self.instance
+    }
+}
+
+impl Drop for Device {
+    fn drop(&mut self) {
+        // SAFETY: every object made from this device holds an Arc<Device>, so none is
+        // alive; waiting for idle makes sure no submitted work still runs.
+        unsafe {
+            let _ = self.raw.device_wait_idle();
+            self.raw.destroy_device(None);
+        }
+    }
+}
+
+/// Lists devices on a fresh instance without validation.
+pub fn list_devices() -> Result<Vec<DeviceInfo>> {
+    let instance = Instance::new(super::Validation::Off)?;
+    list(&instance)
+}

@@ -1,0 +1,118 @@
+//! A compute pipeline over one descriptor set of storage buffers plus push constants.
+
+use std::sync::Arc;
+
+use ash::vk;
+
+use super::device::Device;
+use crate::error::{Error, Result};
+
+/// A compute pipeline: `bindings` storage buffers at bindings 0.., `push_size` bytes
+/// of push constants.
+pub struct ComputePipeline {
+    pub(super) pipeline: vk::Pipeline,
+    pub(super) layout: vk::PipelineLayout,
+    pub(super) set_layout: vk::DescriptorSetLayout,
+    pub(super) bindings: u32,
+    pub(super) push_size: u32,
+    pub(super) device: Arc<Device>,
+}
+
+impl ComputePipeline {
+    /// Builds a pipeline from SPIR-V words whose entry point is `entry`.
+    pub fn new(
+        device: &Arc<Device>,
+        spirv: &[u32],
+        entry: &std::ffi::CStr,
+        bindings: u32,
+        push_size: u32,
+    ) -> Result<ComputePipeline> {
+        if push_size > device.limits().max_push_constants_size || push_size % 4 != 0 {
+            return Err(Error::DeviceLimit(format!(
+                "{push_size} bytes of push constants; the device allows {}",
+                device.limits().max_push_constants_size
+            )));
+        }
+        if spirv.first() != Some(&0x0723_0203) {
+            return Err(Error::DeviceLimit("not a SPIR-V module".into()));
+        }
+        let raw = &device.raw;
+        let binding_info: Vec<_> = (0..bindings)
+            .map(|b| {
+                vk::DescriptorSetLayoutBinding::default()
+                    .binding(b)
+                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                    .descriptor_count(1)
+                    .stage_flags(vk::ShaderStageFlags::COMPUTE)
+            })
+            .collect();
+        let set_info = vk::DescriptorSetLayoutCreateInfo::default().bindings(&binding_info);
+        // SAFETY: valid create info; destroyed in Drop (or below on failure).
+        let set_layout = unsafe { raw.create_descriptor_set_layout(&set_info, None) }
+            .map_err(Error::vk("vkCreateDescriptorSetLayout"))?;
+        let mut this = ComputePipeline {
+            pipeline: vk::Pipeline::null(),
+            layout: vk::PipelineLayout::null(),
+            set_layout,
+            bindings,
+            push_size,
+            device: device.clone(),
+        };
+        let ranges = [vk::PushConstantRange::default()
+            .stage_flags(vk::ShaderStageFlags::COMPUTE)
+            .offset(0)
+            .size(push_size)];
+        let layouts = [set_layout];
+        let mut layout_info = vk::PipelineLayoutCreateInfo::default().set_layouts(&layouts);
+        if push_size > 0 {
+            layout_info = layout_info.push_constant_ranges(&ranges);
+        }
+        // SAFETY: valid create info; `this` destroys it on every path.
+        this.layout = unsafe { raw.create_pipeline_layout(&layout_info, None) }
+            .map_err(Error::vk("vkCreatePipelineLayout"))?;
+        let module_info = vk::ShaderModuleCreateInfo::default().code(spirv);
+        // SAFETY: `spirv` starts with the SPIR-V magic number and is 4-byte words;
+        // the validation layer (when on) validates the module itself.
+        let module = unsafe { raw.create_shader_module(&module_info, None) }
+            .map_err(Error::vk("vkCreateShaderModule"))?;
+        let stage = vk::PipelineShaderStageCreateInfo::default()
+            .stage(vk::ShaderStageFlags::COMPUTE)
+            .module(module)
+            .name(entry);
+        let info = vk::ComputePipelineCreateInfo::default()
+            .stage(stage)
+            .layout(this.layout);
+        // SAFETY: module and layout are live; the module may go once the pipeline is made.
+        let created = unsafe {
+            raw.create_compute_pipelines(vk::PipelineCache::null(), &[info], None)
+        };
+        // SAFETY: the pipeline (if any) no longer needs the module.
+        unsafe { raw.destroy_shader_module(module, None) };
+        this.pipeline = created
+            .map_err(|(_, result)| Error::Vulkan {
+                call: "vkCreateComputePipelines",
+                result,
+            })?
+            .into_iter()
+            .next()
+            .ok_or(Error::Vulkan {
+                call: "vkCreateComputePipelines",
+                result: vk::Result::ERROR_UNKNOWN,
+            })?;
+        Ok(this)
+    }
+}
+
+impl Drop for ComputePipeline {
+    fn drop(&mut self) {
+        // SAFETY: submissions using the pipeline complete before Pass::run returns;
+        // destroying null handles is a no-op.
+        unsafe {
+            self.device.raw.destroy_pipeline(self.pipeline, None);
+            self.device.raw.destroy_pipeline_layout(self.layout, None);
+            self.device
+                .raw
+                .destroy_descriptor_set_layout(self.set_layout, None);
+        }
+    }
+}
