@@ -54,7 +54,11 @@ impl Comparison {
 
 /// Compares `image` with `reference` channel by channel.
 pub fn compare(image: &Image, reference: &Reference) -> Comparison {
-    assert_eq!(image.pixels.len(), reference.value.len(), "image sizes differ");
+    assert_eq!(
+        image.pixels.len(),
+        reference.value.len(),
+        "image sizes differ"
+    );
     let peak = reference
         .value
         .iter()
@@ -163,7 +167,11 @@ pub fn heatmap(c: &Comparison, width: u32, height: u32) -> Vec<u8> {
         } else {
             // Within: blue (tiny) to yellow (at the bound), log scale over 4 decades.
             let t = (((r as f64).log10() + 4.0) / 4.0).clamp(0.0, 1.0) as f32;
-            [(255.0 * t) as u8, (255.0 * t) as u8, (255.0 * (1.0 - t)) as u8]
+            [
+                (255.0 * t) as u8,
+                (255.0 * t) as u8,
+                (255.0 * (1.0 - t)) as u8,
+            ]
         };
         out.extend_from_slice(&px);
     }

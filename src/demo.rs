@@ -120,8 +120,6 @@ fn emitter(color: [f64; 3], intensity: f64) -> Emitter {
     Emitter {
         color: Rgb(color),
         intensity,
-        diffuse: None,
-        specular: None,
-        ambient: Rgb::ZERO,
+        ..Default::default()
     }
 }

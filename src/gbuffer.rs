@@ -164,7 +164,10 @@ impl GBuffer {
 
     /// The pixel coordinates of index `i`, for messages.
     pub fn xy(&self, i: usize) -> (u32, u32) {
-        ((i % self.width as usize) as u32, (i / self.width as usize) as u32)
+        (
+            (i % self.width as usize) as u32,
+            (i / self.width as usize) as u32,
+        )
     }
 }
 

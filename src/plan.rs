@@ -112,8 +112,8 @@ pub fn light_weights(scene: &Scene, light: &Light) -> (Rgb, Rgb) {
         Rgb::ONE
     };
     (
-        e.diffuse_intensity().mul(diffuse_color),
-        e.specular_intensity().mul(e.color),
+        e.diffuse_intensity().times(diffuse_color),
+        e.specular_intensity().times(e.color),
     )
 }
 
@@ -126,8 +126,8 @@ pub fn ambient_coefficient(scene: &Scene) -> Rgb {
     let total = scene
         .lights
         .iter()
-        .fold(scene.ambient, |acc, l| acc.add(l.emitter().ambient));
-    k_amb.mul(total)
+        .fold(scene.ambient, |acc, l| acc.plus(l.emitter().ambient));
+    k_amb.times(total)
 }
 
 fn scene_specular(model: SpecularModel) -> SpecularVariant {

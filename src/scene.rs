@@ -31,10 +31,10 @@ impl Rgb {
     pub fn is_finite(&self) -> bool {
         self.0.iter().all(|c| c.is_finite())
     }
-    pub fn mul(self, o: Rgb) -> Rgb {
+    pub fn times(self, o: Rgb) -> Rgb {
         Rgb([self.0[0] * o.0[0], self.0[1] * o.0[1], self.0[2] * o.0[2]])
     }
-    pub fn add(self, o: Rgb) -> Rgb {
+    pub fn plus(self, o: Rgb) -> Rgb {
         Rgb([self.0[0] + o.0[0], self.0[1] + o.0[1], self.0[2] + o.0[2]])
     }
     pub fn scale(self, s: f64) -> Rgb {
@@ -142,28 +142,27 @@ impl Default for Material {
 
 /// What a light emits; shared by every kind of light.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct Emitter {
-    #[serde(default = "one")]
     pub color: Rgb,
-    #[serde(default = "unit")]
     pub intensity: f64,
     /// Diffuse intensity Id; defaults to `intensity`.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub diffuse: Option<Rgb>,
     /// Specular intensity Is; defaults to `intensity`.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub specular: Option<Rgb>,
     /// This light's ambient contribution a_i.
-    #[serde(default)]
     pub ambient: Rgb,
 }
 
-fn one() -> Rgb {
-    Rgb::ONE
-}
-fn unit() -> f64 {
-    1.0
+impl Default for Emitter {
+    fn default() -> Self {
+        Emitter {
+            color: Rgb::ONE,
+            intensity: 1.0,
+            diffuse: None,
+            specular: None,
+            ambient: Rgb::ZERO,
+        }
+    }
 }
 
 impl Emitter {
@@ -179,17 +178,15 @@ impl Emitter {
 
 /// A light source.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "type", rename_all = "lowercase")]
+#[serde(try_from = "LightFile", into = "LightFile")]
 pub enum Light {
     Point {
         position: [f64; 3],
-        #[serde(flatten)]
         emitter: Emitter,
     },
     Directional {
         /// The direction the light travels; L = −normalize(direction).
         direction: [f64; 3],
-        #[serde(flatten)]
         emitter: Emitter,
     },
 }
@@ -198,6 +195,97 @@ impl Light {
     pub fn emitter(&self) -> &Emitter {
         match self {
             Light::Point { emitter, .. } | Light::Directional { emitter, .. } => emitter,
+        }
+    }
+    pub fn emitter_mut(&mut self) -> &mut Emitter {
+        match self {
+            Light::Point { emitter, .. } | Light::Directional { emitter, .. } => emitter,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+enum LightKind {
+    Point,
+    Directional,
+}
+
+/// A light as written in the file: one flat object, strictly checked.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LightFile {
+    #[serde(rename = "type")]
+    kind: LightKind,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    position: Option<[f64; 3]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    direction: Option<[f64; 3]>,
+    #[serde(default = "one")]
+    color: Rgb,
+    #[serde(default = "unit")]
+    intensity: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    diffuse: Option<Rgb>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    specular: Option<Rgb>,
+    #[serde(default)]
+    ambient: Rgb,
+}
+
+fn one() -> Rgb {
+    Rgb::ONE
+}
+fn unit() -> f64 {
+    1.0
+}
+
+impl TryFrom<LightFile> for Light {
+    type Error = String;
+    fn try_from(f: LightFile) -> std::result::Result<Light, String> {
+        let emitter = Emitter {
+            color: f.color,
+            intensity: f.intensity,
+            diffuse: f.diffuse,
+            specular: f.specular,
+            ambient: f.ambient,
+        };
+        match (f.kind, f.position, f.direction) {
+            (LightKind::Point, Some(position), None) => Ok(Light::Point { position, emitter }),
+            (LightKind::Directional, None, Some(direction)) => {
+                Ok(Light::Directional { direction, emitter })
+            }
+            (LightKind::Point, _, Some(_)) => {
+                Err("a point light has a `position`, not a `direction`".into())
+            }
+            (LightKind::Point, None, None) => Err("a point light needs a `position`".into()),
+            (LightKind::Directional, Some(_), _) => {
+                Err("a directional light has a `direction`, not a `position`".into())
+            }
+            (LightKind::Directional, None, None) => {
+                Err("a directional light needs a `direction`".into())
+            }
+        }
+    }
+}
+
+impl From<Light> for LightFile {
+    fn from(l: Light) -> LightFile {
+        let (kind, position, direction, e) = match l {
+            Light::Point { position, emitter } => (LightKind::Point, Some(position), None, emitter),
+            Light::Directional { direction, emitter } => {
+                (LightKind::Directional, None, Some(direction), emitter)
+            }
+        };
+        LightFile {
+            kind,
+            position,
+            direction,
+            color: e.color,
+            intensity: e.intensity,
+            diffuse: e.diffuse,
+            specular: e.specular,
+            ambient: e.ambient,
         }
     }
 }
@@ -231,7 +319,11 @@ impl Scene {
             let key = e.path().to_string();
             Error::Scene {
                 origin: origin.into(),
-                key: if key == "." { "(top level)".into() } else { key },
+                key: if key == "." {
+                    "(top level)".into()
+                } else {
+                    key
+                },
                 message: e.into_inner().to_string(),
             }
         })?;
@@ -276,8 +368,11 @@ impl Scene {
             }
             let e = light.emitter();
             check_rgb(&key("color"), &e.color)?;
-            if !e.intensity.is_finite() {
-                return Err(Error::scene(key("intensity"), "must be finite"));
+            if !e.intensity.is_finite() || e.intensity.abs() > f32::MAX as f64 {
+                return Err(Error::scene(
+                    key("intensity"),
+                    format!("must be finite and fit in f32, got {}", e.intensity),
+                ));
             }
             if let Some(d) = &e.diffuse {
                 check_rgb(&key("diffuse"), d)?;

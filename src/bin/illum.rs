@@ -174,7 +174,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
             full,
         } => {
             let (scene, gbuffer) = load(&inputs)?;
-            conform(&scene, &gbuffer, Plan::new(&scene, full), &device.device, report.as_deref())
+            conform(
+                &scene,
+                &gbuffer,
+                Plan::new(&scene, full),
+                &device.device,
+                report.as_deref(),
+            )
         }
         Command::Demo {
             out,
@@ -299,11 +305,7 @@ fn shade(
             let image = Image {
                 width: r.width,
                 height: r.height,
-                pixels: r
-                    .value
-                    .iter()
-                    .map(|v| v.map(|c| c as f32))
-                    .collect(),
+                pixels: r.value.iter().map(|v| v.map(|c| c as f32)).collect(),
             };
             Ok((
                 image,

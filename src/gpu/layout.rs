@@ -97,7 +97,10 @@ mod tests {
         for ((name, off), (ename, eoff)) in members.iter().zip(expected) {
             assert_eq!((name.as_str(), *off as usize), (ename, eoff));
         }
-        assert!(size <= 128, "push constants must fit Vulkan's guaranteed 128 bytes");
+        assert!(
+            size <= 128,
+            "push constants must fit Vulkan's guaranteed 128 bytes"
+        );
     }
 
     #[test]

@@ -233,10 +233,7 @@ impl Gpu {
         let image = Image {
             width: gbuffer.width(),
             height: gbuffer.height(),
-            pixels: floats
-                .chunks_exact(3)
-                .map(|c| [c[0], c[1], c[2]])
-                .collect(),
+            pixels: floats.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
         };
         timings.readback = ms(t);
         timings.total = ms(start);

@@ -86,9 +86,9 @@ pub fn read_gbuffer(path: &Path, layer: Option<&str>) -> Result<GBuffer> {
                 return Err(gbuffer_error(
                     path,
                     format!(
-                        "no normal channels (<layer>.Normal.X/Y/Z or Normal.X/Y/Z); channels found: {}",
-                        list(names.iter().map(String::as_str))
-                    ),
+                    "no normal channels (<layer>.Normal.X/Y/Z or Normal.X/Y/Z); channels found: {}",
+                    list(names.iter().map(String::as_str))
+                ),
                 ))
             }
             1 => prefixes.into_iter().next().expect("one element"),
@@ -118,7 +118,10 @@ pub fn read_gbuffer(path: &Path, layer: Option<&str>) -> Result<GBuffer> {
     };
     // A pass: None when none of its channels exist, an error when only some do.
     let pass = |pass: &str, comps: [&str; 3]| -> Result<Option<Vec<[f32; 3]>>> {
-        let full: Vec<String> = comps.iter().map(|c| format!("{prefix}{pass}.{c}")).collect();
+        let full: Vec<String> = comps
+            .iter()
+            .map(|c| format!("{prefix}{pass}.{c}"))
+            .collect();
         let present = full.iter().filter(|n| find(n).is_some()).count();
         if present == 0 {
             return Ok(None);
@@ -141,11 +144,13 @@ pub fn read_gbuffer(path: &Path, layer: Option<&str>) -> Result<GBuffer> {
             break;
         }
     }
-    let g = GBuffer::new(width as u32, height as u32, normals, positions, albedo)
-        .map_err(|e| match e {
-            IllumError::GBuffer { message, .. } => gbuffer_error(path, message),
-            other => other,
-        })?;
+    let g =
+        GBuffer::new(width as u32, height as u32, normals, positions, albedo).map_err(
+            |e| match e {
+                IllumError::GBuffer { message, .. } => gbuffer_error(path, message),
+                other => other,
+            },
+        )?;
     Ok(g.with_origin(path.display().to_string()))
 }
 
@@ -202,7 +207,10 @@ pub fn write_gbuffer(path: &Path, g: &GBuffer, layer: &str, half: bool) -> Resul
             } else {
                 FlatSamples::F32(v)
             };
-            list.push(AnyChannel::new(format!("{prefix}{pass}.{comp}").as_str(), samples));
+            list.push(AnyChannel::new(
+                format!("{prefix}{pass}.{comp}").as_str(),
+                samples,
+            ));
         }
     };
     add(NORMAL.0, NORMAL.1, g.normals());

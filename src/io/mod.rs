@@ -50,8 +50,7 @@ pub fn write_image(path: &Path, image: &crate::Image) -> Result<()> {
         Some("png") => png::write_image(path, image),
         _ => Err(Error::Image {
             path: path.into(),
-            message: "unknown output format: use a .exr (linear float) or .png (sRGB) name"
-                .into(),
+            message: "unknown output format: use a .exr (linear float) or .png (sRGB) name".into(),
         }),
     }
 }

@@ -74,10 +74,13 @@ impl Buffer {
             .map_err(Error::vk("vkBindBufferMemory"))
             .map_err(cleanup)?;
         // SAFETY: the memory type is host-visible; mapped once for the buffer's life.
-        let mapped =
-            unsafe { device.raw.map_memory(memory, 0, vk::WHOLE_SIZE, vk::MemoryMapFlags::empty()) }
-                .map_err(Error::vk("vkMapMemory"))
-                .map_err(cleanup)? as *mut u8;
+        let mapped = unsafe {
+            device
+                .raw
+                .map_memory(memory, 0, vk::WHOLE_SIZE, vk::MemoryMapFlags::empty())
+        }
+        .map_err(Error::vk("vkMapMemory"))
+        .map_err(cleanup)? as *mut u8;
         Ok(Buffer {
             raw,
             memory,
@@ -133,7 +136,8 @@ fn memory_type(device: &Device, allowed: u32, usage: MemoryUse) -> Option<u32> {
         MemoryUse::Readback => F::HOST_CACHED,
     };
     let types = &device.memory.memory_types[..device.memory.memory_type_count as usize];
-    let fits = |i: usize, flags: F| allowed & (1 << i) != 0 && types[i].property_flags.contains(flags);
+    let fits =
+        |i: usize, flags: F| allowed & (1 << i) != 0 && types[i].property_flags.contains(flags);
     (0..types.len())
         .find(|&i| fits(i, required | preferred))
         .or_else(|| (0..types.len()).find(|&i| fits(i, required)))

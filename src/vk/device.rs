@@ -113,8 +113,7 @@ fn candidates(instance: &Instance) -> Result<Vec<Candidate>> {
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|_| "(unnamed)".into());
         let mut driver = format!("version {:#x}", props.driver_version);
-        if props.api_version >= vk::API_VERSION_1_2 && instance.api_version >= vk::API_VERSION_1_2
-        {
+        if props.api_version >= vk::API_VERSION_1_2 && instance.api_version >= vk::API_VERSION_1_2 {
             let mut driver_props = vk::PhysicalDeviceDriverProperties::default();
             let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut driver_props);
             // SAFETY: both device and instance support Vulkan 1.2, where the driver
@@ -137,8 +136,11 @@ fn candidates(instance: &Instance) -> Result<Vec<Candidate>> {
             };
         }
         // SAFETY: as above.
-        let families =
-            unsafe { instance.raw.get_physical_device_queue_family_properties(physical) };
+        let families = unsafe {
+            instance
+                .raw
+                .get_physical_device_queue_family_properties(physical)
+        };
         let compute_family = families
             .iter()
             .position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
@@ -200,9 +202,9 @@ fn choose(cands: Vec<Candidate>, wanted: &str) -> Result<Candidate> {
             .filter(|(_, c)| usable(c))
             .min_by_key(|(_, c)| c.info.device_type.preference())
             .map(|(i, _)| i),
-        "lavapipe" | "llvmpipe" | "cpu" => cands
-            .iter()
-            .position(|c| usable(c) && c.info.is_lavapipe()),
+        "lavapipe" | "llvmpipe" | "cpu" => {
+            cands.iter().position(|c| usable(c) && c.info.is_lavapipe())
+        }
         _ => match w.parse::<usize>() {
             Ok(i) => (i < cands.len() && usable(&cands[i])).then_some(i),
             Err(_) => cands

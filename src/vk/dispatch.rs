@@ -74,7 +74,9 @@ impl Pass<'_> {
             }
             if r.range == 0
                 || r.range > limits.max_storage_buffer_range
-                || r.offset.checked_add(r.range).is_none_or(|end| end > r.buffer.size())
+                || r.offset
+                    .checked_add(r.range)
+                    .is_none_or(|end| end > r.buffer.size())
             {
                 return fail(format!(
                     "binding {b}: range {}+{} outside a {}-byte buffer (or over the device's {})",

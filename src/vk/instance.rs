@@ -13,7 +13,8 @@ const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
 /// Whether to run under the Khronos validation layer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Validation {
-    /// On when the layer is installed (unless `ILLUM_VALIDATION=0`).
+    /// On when the layer is installed. `ILLUM_VALIDATION=0` turns it off,
+    /// `ILLUM_VALIDATION=1` makes it required.
     #[default]
     Auto,
     /// On; an error when the layer is missing. Tests use this.
@@ -51,7 +52,12 @@ impl Instance {
         }
         let api_version = loader_version.min(vk::API_VERSION_1_3);
 
-        let env_off = std::env::var("ILLUM_VALIDATION").is_ok_and(|v| v == "0");
+        let env = std::env::var("ILLUM_VALIDATION").ok();
+        let validation = match (validation, env.as_deref()) {
+            (Validation::Auto, Some("0")) => Validation::Off,
+            (Validation::Auto, Some("1")) => Validation::Required,
+            (v, _) => v,
+        };
         let layer_present = {
             // SAFETY: plain query on a loaded entry.
             let layers = unsafe { entry.enumerate_instance_layer_properties() }
@@ -63,7 +69,7 @@ impl Instance {
         let enable = match validation {
             Validation::Required if !layer_present => return Err(Error::ValidationLayerMissing),
             Validation::Required => true,
-            Validation::Auto => layer_present && !env_off,
+            Validation::Auto => layer_present,
             Validation::Off => false,
         };
 

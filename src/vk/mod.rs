@@ -29,3 +29,86 @@ pub use device::{list_devices, Device, DeviceInfo, DeviceLimits, DeviceType};
 pub use dispatch::{run, BufferRange, Pass};
 pub use instance::{Instance, Validation};
 pub use pipeline::ComputePipeline;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn device() -> std::sync::Arc<Device> {
+        let instance = Instance::new(Validation::Required)
+            .unwrap_or_else(|e| panic!("{e}\ndevices: {}", crate::gpu::describe_devices()));
+        let wanted = std::env::var("ILLUM_TEST_DEVICE").unwrap_or_else(|_| "auto".into());
+        Device::new(instance, &wanted)
+            .unwrap_or_else(|e| panic!("{e}\ndevices: {}", crate::gpu::describe_devices()))
+    }
+
+    #[test]
+    fn the_canary_catches_a_deliberate_misuse() {
+        let device = device();
+        assert!(device.instance().validation_enabled());
+        assert!(device.instance().canary().drain().is_empty());
+        device.misuse_for_canary_test();
+        let messages = device.instance().canary().drain();
+        assert!(
+            messages
+                .iter()
+                .any(|m| m.contains("VUID-VkBufferCreateInfo-usage")),
+            "the validation layer did not report the misuse: {messages:?}"
+        );
+    }
+
+    #[test]
+    fn checked_entry_points_reject_bad_passes_before_any_vulkan_call() {
+        let device = device();
+        let spirv = crate::shader::compile(&crate::plan::VariantKey::all()[0]).unwrap();
+        let pipeline = ComputePipeline::new(&device, &spirv, c"main", 5, 80).unwrap();
+        let buffer = Buffer::new(&device, 64, MemoryUse::Upload).unwrap();
+        let whole = BufferRange::whole(&buffer);
+        fn pass(bindings: Vec<BufferRange<'_>>, push: usize, groups: u32) -> Pass<'_> {
+            Pass {
+                bindings,
+                push: vec![0; push],
+                groups,
+            }
+        }
+        let cases = [
+            pass(vec![whole; 4], 80, 1),
+            pass(vec![whole; 5], 76, 1),
+            pass(vec![whole; 5], 80, 0),
+            pass(vec![whole; 5], 80, u32::MAX),
+            pass(
+                vec![
+                    BufferRange {
+                        buffer: &buffer,
+                        offset: 16,
+                        range: 64,
+                    };
+                    5
+                ],
+                80,
+                1,
+            ),
+            pass(
+                vec![
+                    BufferRange {
+                        buffer: &buffer,
+                        offset: 3,
+                        range: 16,
+                    };
+                    5
+                ],
+                80,
+                1,
+            ),
+        ];
+        for (k, p) in cases.iter().enumerate() {
+            let e = run(&pipeline, std::slice::from_ref(p));
+            assert!(
+                matches!(e, Err(crate::Error::DeviceLimit(_))),
+                "case {k} was not rejected"
+            );
+        }
+        drop(pipeline);
+        assert!(device.instance().canary().drain().is_empty());
+    }
+}

@@ -27,7 +27,7 @@ impl ComputePipeline {
         bindings: u32,
         push_size: u32,
     ) -> Result<ComputePipeline> {
-        if push_size > device.limits().max_push_constants_size || push_size % 4 != 0 {
+        if push_size > device.limits().max_push_constants_size || !push_size.is_multiple_of(4) {
             return Err(Error::DeviceLimit(format!(
                 "{push_size} bytes of push constants; the device allows {}",
                 device.limits().max_push_constants_size
@@ -83,9 +83,8 @@ impl ComputePipeline {
             .stage(stage)
             .layout(this.layout);
         // SAFETY: module and layout are live; the module may go once the pipeline is made.
-        let created = unsafe {
-            raw.create_compute_pipelines(vk::PipelineCache::null(), &[info], None)
-        };
+        let created =
+            unsafe { raw.create_compute_pipelines(vk::PipelineCache::null(), &[info], None) };
         // SAFETY: the pipeline (if any) no longer needs the module.
         unsafe { raw.destroy_shader_module(module, None) };
         this.pipeline = created
