@@ -23,6 +23,10 @@ override AMBIENT: bool = true;
 override EMISSION: bool = true;
 // Positions are read only when a point light or the specular term needs them.
 override POSITIONS: bool = true;
+// Compensated (Neumaier) light sums. Only sound when the host marks every float
+// operation NoContraction (src/shader.rs does): otherwise drivers may simplify the
+// compensation away, which lavapipe does.
+override COMPENSATED: bool = false;
 
 // Layout pinned by `gpu::layout` tests: 3 x vec4 = 48 bytes, no padding surprises.
 struct Light {
@@ -112,6 +116,18 @@ fn specular_power(s: f32, f: f32) -> f32 {
     return pow(s, f);
 }
 
+// Neumaier's compensated sum: `sum + comp` carries the running total with the
+// rounding error of every addition kept in `comp`.
+fn neumaier(sum: ptr<function, vec3<f32>>, comp: ptr<function, vec3<f32>>, x: vec3<f32>) {
+    let s = *sum;
+    let t = s + x;
+    let s_bigger = abs(s) >= abs(x);
+    let big = select(x, s, s_bigger);
+    let small = select(s, x, s_bigger);
+    *comp += (big - t) + small;
+    *sum = t;
+}
+
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
@@ -140,6 +156,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
 
     var diffuse_sum = vec3<f32>(0.0);
     var specular_sum = vec3<f32>(0.0);
+    var diffuse_comp = vec3<f32>(0.0);
+    var specular_comp = vec3<f32>(0.0);
     let f = params.shininess;
     for (var l = 0u; l < params.light_count; l++) {
         let light = lights[l];
@@ -149,7 +167,12 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         let n_dot_l = dot(n, ldir);
         if (n_dot_l > 0.0) {
             if (DIFFUSE) {
-                diffuse_sum += n_dot_l * light.diffuse.xyz;
+                let d = n_dot_l * light.diffuse.xyz;
+                if (COMPENSATED) {
+                    neumaier(&diffuse_sum, &diffuse_comp, d);
+                } else {
+                    diffuse_sum += d;
+                }
             }
             if (SPECULAR != 0u) {
                 var s = 0.0;
@@ -162,10 +185,18 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     let h = safe_normalize(e + ldir, n);
                     s = dot(n, h);
                 }
-                specular_sum += specular_power(max(s, 0.0), f) * light.specular.xyz;
+                let t = specular_power(max(s, 0.0), f) * light.specular.xyz;
+                if (COMPENSATED) {
+                    neumaier(&specular_sum, &specular_comp, t);
+                } else {
+                    specular_sum += t;
+                }
             }
         }
     }
+
+    diffuse_sum += diffuse_comp;
+    specular_sum += specular_comp;
 
     var c = vec3<f32>(0.0);
     var c_obj = vec3<f32>(1.0);

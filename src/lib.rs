@@ -25,6 +25,7 @@ pub mod io;
 pub mod plan;
 pub mod scene;
 pub mod shader;
+mod spirv;
 pub mod tolerance;
 mod vk;
 

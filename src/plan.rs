@@ -40,7 +40,13 @@ pub struct VariantKey {
     pub ambient: bool,
     pub emission: bool,
     pub positions: bool,
+    /// Compensated light sums (see [`COMPENSATE_FROM_LIGHTS`]).
+    pub compensated: bool,
 }
+
+/// Light counts from which the plan asks for compensated sums: below it, plain f32
+/// sums already meet the tolerance's γ(n) term with room to spare.
+pub const COMPENSATE_FROM_LIGHTS: usize = 16;
 
 impl VariantKey {
     /// Every variant a plan can request.
@@ -52,13 +58,14 @@ impl VariantKey {
             SpecularVariant::PhongLight,
             SpecularVariant::Blinn,
         ] {
-            for bits in 0..16u32 {
+            for bits in 0..32u32 {
                 keys.push(VariantKey {
                     specular,
                     diffuse: bits & 1 != 0,
                     ambient: bits & 2 != 0,
                     emission: bits & 4 != 0,
                     positions: bits & 8 != 0,
+                    compensated: bits & 16 != 0,
                 });
             }
         }
@@ -81,8 +88,12 @@ impl fmt::Display for VariantKey {
         };
         write!(
             f,
-            "{spec}-d{}-a{}-e{}-p{}",
-            self.diffuse as u8, self.ambient as u8, self.emission as u8, self.positions as u8
+            "{spec}-d{}-a{}-e{}-p{}{}",
+            self.diffuse as u8,
+            self.ambient as u8,
+            self.emission as u8,
+            self.positions as u8,
+            if self.compensated { "-kahan" } else { "" }
         )
     }
 }
@@ -150,6 +161,7 @@ impl Plan {
                     ambient: true,
                     emission: true,
                     positions: true,
+                    compensated: scene.lights.len() >= COMPENSATE_FROM_LIGHTS,
                 },
                 lights: (0..scene.lights.len()).collect(),
                 positions: true,
@@ -192,6 +204,7 @@ impl Plan {
             ambient,
             emission,
             positions,
+            compensated: lights.len() >= COMPENSATE_FROM_LIGHTS,
         };
         for (kept, name) in [
             (any_specular, "specular"),

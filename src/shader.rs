@@ -64,6 +64,7 @@ pub fn overrides(key: &VariantKey) -> naga::back::PipelineConstants {
         ("AMBIENT", flag(key.ambient)),
         ("EMISSION", flag(key.emission)),
         ("POSITIONS", flag(key.positions)),
+        ("COMPENSATED", flag(key.compensated)),
     ] {
         constants.insert(name.to_string(), value);
     }
@@ -72,8 +73,23 @@ pub fn overrides(key: &VariantKey) -> naga::back::PipelineConstants {
 
 /// Compiles the variant `key` to SPIR-V 1.3 words (Vulkan 1.1's version).
 pub fn compile(key: &VariantKey) -> Result<Vec<u32>> {
+    specialise(parsed()?, key)
+}
+
+/// Compiles `key` from another WGSL source with the same interface. For mutation
+/// tests of the conformance check itself; illum's own shader is [`SOURCE`].
+pub fn compile_source(source: &str, key: &VariantKey) -> Result<Vec<u32>> {
     let name = key.to_string();
-    let parsed = parsed()?;
+    let module = naga::front::wgsl::parse_str(source)
+        .map_err(|e| err(&name, "parse", e.emit_to_string(source)))?;
+    let info = validator()
+        .validate(&module)
+        .map_err(|e| err(&name, "validate", e.emit_to_string(source)))?;
+    specialise(&Parsed { module, info }, key)
+}
+
+fn specialise(parsed: &Parsed, key: &VariantKey) -> Result<Vec<u32>> {
+    let name = key.to_string();
     let constants = overrides(key);
     let (module, info) = naga::back::pipeline_constants::process_overrides(
         &parsed.module,
@@ -93,6 +109,11 @@ pub fn compile(key: &VariantKey) -> Result<Vec<u32>> {
         shader_stage: naga::ShaderStage::Compute,
         entry_point: ENTRY_POINT.to_string(),
     };
-    naga::back::spv::write_vec(&module, &info, &options, Some(&pipeline))
-        .map_err(|e| err(&name, "SPIR-V output", e))
+    let words = naga::back::spv::write_vec(&module, &info, &options, Some(&pipeline))
+        .map_err(|e| err(&name, "SPIR-V output", e))?;
+    Ok(if key.compensated {
+        crate::spirv::no_contraction(&words)
+    } else {
+        words
+    })
 }

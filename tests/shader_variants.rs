@@ -5,7 +5,7 @@ use illum::plan::VariantKey;
 #[test]
 fn every_variant_compiles_to_spirv() {
     let all = VariantKey::all();
-    assert_eq!(all.len(), 4 * 16);
+    assert_eq!(all.len(), 4 * 32);
     let mut seen = std::collections::HashSet::new();
     for key in all {
         assert!(seen.insert(key), "duplicate variant {key}");

@@ -35,6 +35,9 @@ pub struct GpuOptions {
     pub max_pixels_per_pass: Option<u64>,
     /// Lower the lights of one chunk below the device's limit.
     pub max_lights_per_chunk: Option<u64>,
+    /// WGSL to use instead of `shaders/shade.wgsl`, with the same interface. Only for
+    /// testing that conformance catches a wrong shader (mutation tests).
+    pub shader_source: Option<String>,
 }
 
 impl Default for GpuOptions {
@@ -44,6 +47,7 @@ impl Default for GpuOptions {
             validation: Validation::Auto,
             max_pixels_per_pass: None,
             max_lights_per_chunk: None,
+            shader_source: None,
         }
     }
 }
@@ -112,7 +116,10 @@ impl Gpu {
         if let Some(p) = cache.get(&key) {
             return Ok((p.clone(), false));
         }
-        let spirv = crate::shader::compile(&key)?;
+        let spirv = match &self.options.shader_source {
+            Some(source) => crate::shader::compile_source(source, &key)?,
+            None => crate::shader::compile(&key)?,
+        };
         let pipeline = Arc::new(ComputePipeline::new(
             &self.device,
             &spirv,
@@ -155,7 +162,8 @@ impl Gpu {
         } else {
             None
         };
-        let light_data = upload::lights(scene, plan);
+        let prescale = upload::Prescale::of(scene, plan);
+        let light_data = upload::lights(scene, plan, prescale);
         let lights = if light_data.is_empty() {
             None
         } else {
@@ -185,7 +193,7 @@ impl Gpu {
             light_data.len() as u64,
             self.options.max_lights_per_chunk,
         );
-        let base = upload::params(scene);
+        let base = upload::params(scene, prescale);
         let mut work = Vec::new();
         for &ps in &pixel_spans {
             for (k, &ls) in light_spans.iter().enumerate() {

@@ -60,8 +60,40 @@ fn rgb4(c: Rgb) -> [f32; 4] {
     [c.0[0] as f32, c.0[1] as f32, c.0[2] as f32, 0.0]
 }
 
-/// The plan's lights, weights combined in f64 and rounded once.
-pub fn lights(scene: &Scene, plan: &Plan) -> Vec<GpuLight> {
+/// Powers of two the diffuse and specular light weights are divided by (and kd, ks
+/// multiplied by) before upload, so the largest weight is about 1. Exact, and it keeps
+/// sums of many intensities near f32's limit from overflowing when the result itself
+/// is finite, and subnormal intensities from being flushed to zero.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Prescale {
+    pub diffuse: f64,
+    pub specular: f64,
+}
+
+impl Prescale {
+    pub fn of(scene: &Scene, plan: &Plan) -> Prescale {
+        let (mut d, mut s) = (0.0f64, 0.0f64);
+        for &i in &plan.lights {
+            let (dw, sw) = light_weights(scene, &scene.lights[i]);
+            d = dw.0.iter().fold(d, |m, c| m.max(c.abs()));
+            s = sw.0.iter().fold(s, |m, c| m.max(c.abs()));
+        }
+        let pow2 = |m: f64| {
+            if m > 0.0 && m.is_finite() {
+                2f64.powi(m.log2().round() as i32)
+            } else {
+                1.0
+            }
+        };
+        Prescale {
+            diffuse: pow2(d),
+            specular: pow2(s),
+        }
+    }
+}
+
+/// The plan's lights, weights combined in f64, prescaled and rounded once.
+pub fn lights(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<GpuLight> {
     let eye = DVec3::from_array(scene.eye);
     plan.lights
         .iter()
@@ -80,20 +112,20 @@ pub fn lights(scene: &Scene, plan: &Plan) -> Vec<GpuLight> {
             };
             GpuLight {
                 position,
-                diffuse: rgb4(diffuse),
-                specular: rgb4(specular),
+                diffuse: rgb4(diffuse.scale(1.0 / scale.diffuse)),
+                specular: rgb4(specular.scale(1.0 / scale.specular)),
             }
         })
         .collect()
 }
 
 /// Push constants, without the per-pass counts.
-pub fn params(scene: &Scene) -> GpuParams {
+pub fn params(scene: &Scene, scale: Prescale) -> GpuParams {
     let m = &scene.material;
     GpuParams {
         ambient: rgb4(ambient_coefficient(scene)),
-        kd: rgb4(m.kd),
-        ks: rgb4(m.ks),
+        kd: rgb4(m.kd.scale(scale.diffuse)),
+        ks: rgb4(m.ks.scale(scale.specular)),
         emission: rgb4(m.emission),
         shininess: m.shininess as f32,
         ..Default::default()

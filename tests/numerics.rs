@@ -1,0 +1,441 @@
+//! Stiff and extreme inputs: each has a documented behaviour, GPU and reference agree
+//! within the derived bound, and nothing turns finite input into NaN or infinity.
+
+mod common;
+
+use common::random::{self, Rng, SceneChoice};
+use common::{assert_within, gpu, gpu_shade, gpu_vs_reference, gpu_with};
+use illum::compare;
+use illum::cpu::reference;
+use illum::gpu::GpuOptions;
+use illum::scene::{Emitter, Light, Material, Rgb, Scene, SpecularModel};
+use illum::{GBuffer, Plan};
+
+fn point(position: [f64; 3], intensity: f64) -> Light {
+    Light::Point {
+        position,
+        emitter: Emitter {
+            intensity,
+            ..Default::default()
+        },
+    }
+}
+
+fn scene(lights: Vec<Light>, shininess: f64, model: SpecularModel) -> Scene {
+    Scene {
+        eye: [0.0, 0.0, 5.0],
+        ambient: Rgb::ZERO,
+        ambient_model: Default::default(),
+        specular_model: model,
+        diffuse_light_color: false,
+        material: Material {
+            kd: Rgb::grey(0.6),
+            ks: Rgb::grey(0.4),
+            shininess,
+            ..Default::default()
+        },
+        lights,
+    }
+}
+
+fn flat(normals: Vec<[f32; 3]>, positions: Vec<[f32; 3]>) -> GBuffer {
+    let n = normals.len() as u32;
+    let albedo = vec![[1.0f32; 3]; n as usize];
+    GBuffer::new(n, 1, normals, Some(positions), Some(albedo)).unwrap()
+}
+
+fn all_finite(image: &illum::Image) -> bool {
+    image.pixels.iter().flatten().all(|c| c.is_finite())
+}
+
+#[test]
+fn shininess_zero_makes_every_lit_highlight_one() {
+    // 0^0 = 1: a lit pixel whose specular cosine clamps to 0 still gets Is.
+    let gpu = gpu();
+    for model in [
+        SpecularModel::Phong,
+        SpecularModel::PhongLight,
+        SpecularModel::Blinn,
+    ] {
+        let s = scene(vec![point([5.0, 0.0, 0.1], 1.0)], 0.0, model);
+        let g = flat(
+            vec![[0.0, 0.0, 1.0]; 2],
+            vec![[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]],
+        );
+        let image = gpu_shade(&gpu, &s, &g);
+        let r = reference::shade(&s, &g);
+        assert_within(&compare::compare(&image, &r), &format!("{model:?}"));
+        // N·L > 0 (the light is barely above the surface), so ks·Is·1 = 0.4 is in there.
+        assert!(r.value[0][0] >= 0.4 && image.pixels[0][0] >= 0.4 - 1e-6);
+    }
+}
+
+#[test]
+fn huge_and_non_integer_shininess() {
+    let gpu = gpu();
+    for f in [0.5, 2.5, 33.3, 1e4, 1e6] {
+        for model in [
+            SpecularModel::Phong,
+            SpecularModel::PhongLight,
+            SpecularModel::Blinn,
+        ] {
+            let mut rng = Rng::new(f as u64 + 17);
+            let mut s = random::scene(
+                &mut rng,
+                SceneChoice {
+                    specular: Some(model),
+                    ..Default::default()
+                },
+            );
+            s.material.shininess = f;
+            let g = random::gbuffer(&mut rng, 24, 24);
+            let image = gpu_shade(&gpu, &s, &g);
+            assert!(all_finite(&image), "f = {f}");
+            let c = compare::compare(&image, &reference::shade(&s, &g));
+            assert_within(&c, &format!("f = {f}, {model:?}"));
+        }
+    }
+}
+
+#[test]
+fn grazing_light_switches_the_mask_without_surprises() {
+    // N·L from −1e-3 to +1e-3 through 0: within the bound (which admits either side of
+    // the mask only where |N·L| is within its own error), finite, and monotone in the
+    // diffuse term apart from the mask.
+    let gpu = gpu();
+    let n = 201;
+    let normals: Vec<[f32; 3]> = (0..n)
+        .map(|i| {
+            let t = (i as f32 - 100.0) * 1e-5;
+            [t, 0.0, 1.0]
+        })
+        .collect();
+    let s = Scene {
+        lights: vec![Light::Directional {
+            direction: [-1.0, 0.0, 0.0],
+            emitter: Emitter::default(),
+        }],
+        ..scene(vec![], 8.0, SpecularModel::Blinn)
+    };
+    let g = flat(normals, vec![[0.0; 3]; n]);
+    let image = gpu_shade(&gpu, &s, &g);
+    assert!(all_finite(&image));
+    assert_within(
+        &compare::compare(&image, &reference::shade(&s, &g)),
+        "grazing",
+    );
+    let diffuse: Vec<f32> = image.pixels.iter().map(|p| p[0]).collect();
+    assert!(diffuse[..100].iter().all(|&d| d <= 1e-6), "unlit side");
+    assert!(
+        diffuse.windows(2).skip(101).all(|w| w[1] + 1e-7 >= w[0]),
+        "monotone"
+    );
+}
+
+#[test]
+fn degenerate_vectors_follow_the_conventions() {
+    let gpu = gpu();
+    // Pixel 0 sits on the point light (L = N), pixel 1 at the eye (E = N), pixel 2 sees
+    // E = −L under Blinn (H = N): all finite and as the reference defines them.
+    let light = [0.5, 0.0, 1.0];
+    for model in [
+        SpecularModel::Phong,
+        SpecularModel::PhongLight,
+        SpecularModel::Blinn,
+    ] {
+        let s = Scene {
+            eye: [0.0, 0.0, 5.0],
+            ..scene(
+                vec![
+                    point(light, 1.0),
+                    Light::Directional {
+                        direction: [0.0, 0.0, 1.0], // travels towards +z: L = −z, E ≈ +z
+                        emitter: Emitter::default(),
+                    },
+                ],
+                10.0,
+                model,
+            )
+        };
+        let g = flat(
+            vec![[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]],
+            vec![light.map(|c| c as f32), [0.0, 0.0, 5.0], [0.0, 0.0, 0.0]],
+        );
+        let image = gpu_shade(&gpu, &s, &g);
+        assert!(all_finite(&image), "{model:?}: {:?}", image.pixels);
+        let r = reference::shade(&s, &g);
+        assert_within(&compare::compare(&image, &r), &format!("{model:?}"));
+        // At the light: L = N, so N·L = 1 and the diffuse part is kd·Id = 0.6.
+        assert!(r.value[0][0] >= 0.6, "{model:?}: {:?}", r.value[0]);
+    }
+}
+
+#[test]
+fn translating_the_scene_far_away_changes_nothing_beyond_the_bound() {
+    let gpu = gpu();
+    let mut rng = Rng::new(2024);
+    let base = random::scene(&mut rng, SceneChoice::default());
+    let g = random::gbuffer(&mut rng, 32, 16);
+    // Positions on a grid of the ULP at the offset stay exact in f32 after the move
+    // (2^20: ULP 1/8; 2^23: ULP 1), so both scenes hold the same geometry.
+    for (offset, grid) in [(2f64.powi(20), 8.0f32), (2f64.powi(23), 1.0)] {
+        let snap = |p: [f32; 3]| p.map(|c| (c * grid).round() / grid);
+        let near: Vec<[f32; 3]> = g.positions().unwrap().iter().map(|&p| snap(p)).collect();
+        let far: Vec<[f32; 3]> = near
+            .iter()
+            .map(|p| p.map(|c| (c as f64 + offset) as f32))
+            .collect();
+        for (a, b) in near.iter().zip(&far) {
+            for k in 0..3 {
+                assert_eq!(b[k] as f64 - offset, a[k] as f64, "not exact");
+            }
+        }
+        let mk = |pos: Vec<[f32; 3]>| {
+            GBuffer::new(
+                32,
+                16,
+                g.normals().to_vec(),
+                Some(pos),
+                g.albedo().map(|a| a.to_vec()),
+            )
+            .unwrap()
+        };
+        let (g_near, g_far) = (mk(near.clone()), mk(far));
+        let mut moved = base.clone();
+        let shift = |p: [f64; 3]| p.map(|c| c + offset);
+        moved.eye = shift(moved.eye);
+        for l in &mut moved.lights {
+            if let Light::Point { position, .. } = l {
+                *position = shift(*position);
+            }
+        }
+        let image_far = gpu_shade(&gpu, &moved, &g_far);
+        // Held to the untranslated reference: the translation must not show.
+        let c = compare::compare(&image_far, &reference::shade(&base, &g_near));
+        assert_within(&c, &format!("translated by {offset}"));
+        assert!(
+            c.max_rel_err < 1e-5,
+            "rel err {} at offset {offset}",
+            c.max_rel_err
+        );
+    }
+}
+
+#[test]
+fn tiny_and_huge_normals_normalise_without_underflow_or_overflow() {
+    let gpu = gpu();
+    let mut rng = Rng::new(99);
+    let s = random::scene(&mut rng, SceneChoice::default());
+    let g = random::gbuffer(&mut rng, 20, 10);
+    let unit = gpu_shade(&gpu, &s, &g);
+    for scale in [1e-30f32, 1e-20, 1e20, 1e30] {
+        let normals = g.normals().iter().map(|n| n.map(|c| c * scale)).collect();
+        let scaled = GBuffer::new(
+            20,
+            10,
+            normals,
+            g.positions().map(|p| p.to_vec()),
+            g.albedo().map(|a| a.to_vec()),
+        )
+        .unwrap();
+        let image = gpu_shade(&gpu, &s, &scaled);
+        assert!(all_finite(&image), "scale {scale}");
+        let c = compare::compare(&image, &reference::shade(&s, &scaled));
+        assert_within(&c, &format!("normals × {scale}"));
+        let drift = compare::compare(&image, &reference::shade(&s, &g));
+        assert_within(&drift, &format!("normals × {scale} vs unit normals"));
+        assert_eq!(image.pixels.len(), unit.pixels.len());
+    }
+}
+
+#[test]
+fn intensities_near_the_f32_limits() {
+    let gpu = gpu();
+    let normals = vec![[0.0f32, 0.0, 1.0]; 4];
+    let positions = vec![
+        [0.0f32; 3],
+        [0.5, 0.0, 0.0],
+        [0.0, 0.5, 0.0],
+        [-0.5, 0.0, 0.0],
+    ];
+    let g = flat(normals, positions);
+    // Ten lights of 3e38: their sum overflows f32, the result (kd = 1e-3) does not.
+    let mut huge = scene(
+        (0..10)
+            .map(|i| point([i as f64 * 0.1, 0.0, 2.0], 3e38))
+            .collect(),
+        4.0,
+        SpecularModel::Phong,
+    );
+    huge.material.kd = Rgb::grey(1e-3);
+    huge.material.ks = Rgb::grey(1e-3);
+    // Subnormal intensities, brought back by kd = ks = 1e30.
+    let mut tiny = scene(
+        (0..3)
+            .map(|i| point([i as f64 * 0.1, 0.0, 2.0], 1e-40))
+            .collect(),
+        4.0,
+        SpecularModel::Phong,
+    );
+    tiny.material.kd = Rgb::grey(1e30);
+    tiny.material.ks = Rgb::grey(1e30);
+    for (name, s) in [("huge", huge), ("subnormal", tiny)] {
+        let image = gpu_shade(&gpu, &s, &g);
+        assert!(all_finite(&image), "{name}: {:?}", image.pixels);
+        let r = reference::shade(&s, &g);
+        let c = compare::compare(&image, &r);
+        assert_within(&c, name);
+        assert!(image.pixels[0][0] > 0.0, "{name}: lost to flushing");
+        assert!(c.max_rel_err < 1e-5, "{name}: rel err {}", c.max_rel_err);
+    }
+}
+
+fn many_lights(n: usize, rng: &mut Rng) -> Vec<Light> {
+    (0..n)
+        .map(|_| {
+            // Intensities over 8 decades.
+            let intensity = 10f64.powf(rng.range(-8.0, 0.0));
+            let emitter = Emitter {
+                color: rng.rgb(0.2, 1.0),
+                intensity,
+                ..Default::default()
+            };
+            if rng.chance(0.5) {
+                Light::Point {
+                    position: [
+                        rng.range(-4.0, 4.0),
+                        rng.range(-4.0, 4.0),
+                        rng.range(1.0, 4.0),
+                    ],
+                    emitter,
+                }
+            } else {
+                Light::Directional {
+                    direction: [rng.range(-0.5, 0.5), rng.range(-0.5, 0.5), -1.0],
+                    emitter,
+                }
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn ten_thousand_lights_over_eight_decades_stay_within_2e_6() {
+    let gpu = gpu();
+    let mut rng = Rng::new(10_000);
+    let mut s = scene(many_lights(10_000, &mut rng), 8.0, SpecularModel::Blinn);
+    s.diffuse_light_color = true;
+    let g = random::gbuffer(&mut rng, 16, 8);
+    let plan = Plan::new(&s, false);
+    assert!(
+        plan.variant.compensated,
+        "the plan compensates long light sums"
+    );
+    let r = reference::shade(&s, &g);
+    let compensated = gpu.shade(&s, &g, &plan).unwrap().image;
+    let c = compare::compare(&compensated, &r);
+    assert_within(&c, "compensated");
+    let mut plain_plan = plan.clone();
+    plain_plan.variant.compensated = false;
+    let plain = gpu.shade(&s, &g, &plain_plan).unwrap().image;
+    let p = compare::compare(&plain, &r);
+    eprintln!(
+        "10,000 lights: max rel err compensated {:.3e}, plain {:.3e}",
+        c.max_rel_err, p.max_rel_err
+    );
+    assert!(c.max_rel_err <= 2e-6, "compensated: {:e}", c.max_rel_err);
+    // The compensation is real (not simplified away by the driver).
+    assert!(
+        c.max_rel_err < p.max_rel_err,
+        "{:e} vs {:e}",
+        c.max_rel_err,
+        p.max_rel_err
+    );
+}
+
+#[test]
+fn a_nan_pixel_does_not_leak_into_its_neighbours() {
+    let gpu = gpu();
+    let mut rng = Rng::new(5);
+    let s = random::scene(&mut rng, SceneChoice::default());
+    let g = random::gbuffer(&mut rng, 9, 9);
+    let mut normals = g.normals().to_vec();
+    let mut positions = g.positions().unwrap().to_vec();
+    normals[40] = [f32::NAN; 3];
+    positions[41] = [f32::INFINITY, 0.0, 0.0];
+    let poisoned = GBuffer::new(
+        9,
+        9,
+        normals,
+        Some(positions),
+        g.albedo().map(|a| a.to_vec()),
+    )
+    .unwrap();
+    let clean = gpu_shade(&gpu, &s, &g);
+    let dirty = gpu_shade(&gpu, &s, &poisoned);
+    for i in 0..81 {
+        if i != 40 && i != 41 {
+            assert_eq!(clean.pixels[i], dirty.pixels[i], "pixel {i}");
+        }
+    }
+    assert_eq!(dirty.pixels[40], [0.0; 3]);
+    assert_eq!(dirty.pixels[41], [0.0; 3]);
+}
+
+/// The conformance check must fail a wrong shader. Each mutation edits the real
+/// shader source (the edit is asserted to apply) and runs it through the same path.
+#[test]
+fn conformance_fails_a_wrong_shader() {
+    let source = illum::shader::SOURCE;
+    let mutations: [(&str, &str, &str); 4] = [
+        ("missing δ mask", "if (n_dot_l > 0.0) {", "if (true) {"),
+        (
+            "wrong reflection vector",
+            "let r_eye = 2.0 * dot(e, n) * n - e;",
+            "let r_eye = 2.0 * dot(e, n) * n + e;",
+        ),
+        (
+            "dropped light",
+            "for (var l = 0u; l < params.light_count; l++) {",
+            "for (var l = 1u; l < params.light_count; l++) {",
+        ),
+        (
+            "unnormalised normal",
+            "let n = safe_normalize(raw_normal, vec3<f32>(0.0, 0.0, 1.0));",
+            "let n = raw_normal;",
+        ),
+    ];
+    let mut rng = Rng::new(4242);
+    let s = random::scene(
+        &mut rng,
+        SceneChoice {
+            specular: Some(SpecularModel::Phong),
+            lights: Some(4),
+            ..Default::default()
+        },
+    );
+    let g = random::gbuffer(&mut rng, 24, 16);
+    assert_within(&gpu_vs_reference(&gpu(), &s, &g), "the real shader");
+    for (name, from, to) in mutations {
+        assert_eq!(
+            source.matches(from).count(),
+            1,
+            "{name}: edit does not apply"
+        );
+        let mutant = gpu_with(GpuOptions {
+            shader_source: Some(source.replace(from, to)),
+            ..Default::default()
+        });
+        let c = gpu_vs_reference(&mutant, &s, &g);
+        assert!(
+            !c.within_tolerance(),
+            "{name}: the mutant passed conformance (worst err/bound {})",
+            c.max_bound_ratio
+        );
+        assert!(
+            c.max_bound_ratio > 10.0,
+            "{name}: only {}",
+            c.max_bound_ratio
+        );
+    }
+}
