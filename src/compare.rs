@@ -177,3 +177,104 @@ pub fn heatmap(c: &Comparison, width: u32, height: u32) -> Vec<u8> {
     }
     out
 }
+
+/// Histogram of log10(err/bound) over every pixel with a non-zero error: bins of
+/// half a decade from 10^-8 to 10^2 (the last bin also holds everything above).
+pub fn ratio_histogram(c: &Comparison) -> Vec<(f64, u64)> {
+    const LO: f64 = -8.0;
+    const STEP: f64 = 0.5;
+    const BINS: usize = 20;
+    let mut counts = vec![0u64; BINS];
+    for &r in &c.ratio_map {
+        if r > 0.0 {
+            let k = (((r as f64).log10() - LO) / STEP).floor();
+            counts[(k.max(0.0) as usize).min(BINS - 1)] += 1;
+        }
+    }
+    counts
+        .into_iter()
+        .enumerate()
+        .map(|(k, n)| (LO + k as f64 * STEP, n))
+        .collect()
+}
+
+/// An SVG page showing `heatmap.png` with its colour legend.
+pub fn heatmap_svg(width: u32, height: u32, png_name: &str) -> String {
+    let w = width.max(200);
+    let bar_y = height + 16;
+    let mut s = format!(
+        "<svg xmlns='http://www.w3.org/2000/svg' width='{}' height='{}' font-family='sans-serif' font-size='11'>\n\
+         <rect width='100%' height='100%' fill='white'/>\n\
+         <image href='{png_name}' x='0' y='0' width='{width}' height='{height}' style='image-rendering:pixelated'/>\n\
+         <defs><linearGradient id='within'><stop offset='0' stop-color='rgb(0,0,255)'/>\
+         <stop offset='1' stop-color='rgb(255,255,0)'/></linearGradient></defs>\n",
+        w + 20,
+        height + 70
+    );
+    let bar_w = (w as f64 * 0.7).round();
+    s += &format!(
+        "<rect x='10' y='{bar_y}' width='{bar_w}' height='12' fill='url(#within)'/>\n\
+         <rect x='{}' y='{bar_y}' width='{}' height='12' fill='rgb(255,0,0)'/>\n",
+        10.0 + bar_w,
+        (w as f64 * 0.2).round()
+    );
+    for (k, label) in ["1e-4", "1e-3", "1e-2", "1e-1", "1"].iter().enumerate() {
+        let x = 10.0 + bar_w * k as f64 / 4.0;
+        s += &format!(
+            "<text x='{x}' y='{}' text-anchor='middle'>{label}</text>\n",
+            bar_y + 26
+        );
+    }
+    s += &format!(
+        "<text x='{}' y='{}' text-anchor='middle'>over</text>\n\
+         <text x='10' y='{}'>error / derived bound per pixel (log scale); black: exact or background</text>\n</svg>\n",
+        10.0 + bar_w + w as f64 * 0.1,
+        bar_y + 26,
+        bar_y + 44
+    );
+    s
+}
+
+/// An SVG bar chart of [`ratio_histogram`].
+pub fn histogram_svg(c: &Comparison) -> String {
+    let bins = ratio_histogram(c);
+    let max = bins.iter().map(|b| b.1).max().unwrap_or(0).max(1) as f64;
+    let (bw, h) = (24.0, 200.0);
+    let mut s = format!(
+        "<svg xmlns='http://www.w3.org/2000/svg' width='{}' height='{}' font-family='sans-serif' font-size='10'>\n\
+         <rect width='100%' height='100%' fill='white'/>\n\
+         <text x='10' y='14' font-size='12'>pixels by log10(error / bound); the red line is the bound</text>\n",
+        bins.len() as f64 * bw + 40.0,
+        h + 70.0
+    );
+    for (k, (lo, n)) in bins.iter().enumerate() {
+        let bh = if *n == 0 {
+            0.0
+        } else {
+            ((*n as f64).ln_1p() / max.ln_1p() * h).max(1.0)
+        };
+        let x = 20.0 + k as f64 * bw;
+        let colour = if *lo >= 0.0 {
+            "rgb(220,40,40)"
+        } else {
+            "rgb(70,110,200)"
+        };
+        s += &format!(
+            "<rect x='{x}' y='{}' width='{}' height='{bh}' fill='{colour}'><title>{n} pixels in [1e{lo}, 1e{})</title></rect>\n",
+            30.0 + h - bh,
+            bw - 2.0,
+            lo + 0.5
+        );
+        if k % 2 == 0 {
+            s += &format!("<text x='{x}' y='{}'>{lo}</text>\n", h + 44.0);
+        }
+    }
+    let bound_x = 20.0 + 16.0 * bw;
+    s += &format!(
+        "<line x1='{bound_x}' y1='30' x2='{bound_x}' y2='{}' stroke='red'/>\n\
+         <text x='20' y='{}'>log10(error / bound), bars on a log count scale</text>\n</svg>\n",
+        30.0 + h,
+        h + 60.0
+    );
+    s
+}

@@ -162,6 +162,29 @@ impl GBuffer {
         d
     }
 
+    /// An RGB8 picture of the pixel classes: surface grey, background black, invalid
+    /// red, non-unit normals yellow.
+    pub fn class_mask(&self) -> Vec<u8> {
+        let mut out = Vec::with_capacity(self.pixel_count() * 3);
+        for i in 0..self.pixel_count() {
+            let px = match self.classify(i) {
+                PixelClass::Background => [0, 0, 0],
+                PixelClass::Invalid => [230, 30, 30],
+                PixelClass::Surface => {
+                    let n = self.normals[i].map(|c| c as f64);
+                    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+                    if (len - 1.0).abs() > 1e-3 {
+                        [240, 210, 0]
+                    } else {
+                        [128, 128, 128]
+                    }
+                }
+            };
+            out.extend_from_slice(&px);
+        }
+        out
+    }
+
     /// The pixel coordinates of index `i`, for messages.
     pub fn xy(&self, i: usize) -> (u32, u32) {
         (

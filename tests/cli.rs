@@ -196,6 +196,25 @@ fn png_output_is_srgb_and_the_right_size() {
     assert!(o.status.success(), "{}", stderr(&o));
     let img = image::open(&out).unwrap().to_rgb8();
     assert_eq!(img.dimensions(), (33, 19));
+    let mask = f.dir.join("mask.png");
+    let o = illum(&[
+        "shade",
+        "--gbuffer",
+        s(&f.gbuffer),
+        "--scene",
+        s(&f.scene),
+        "--out",
+        s(&out),
+        "--mask",
+        s(&mask),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let m = image::open(&mask).unwrap().to_rgb8();
+    let g = illum::io::exr::read_gbuffer(&f.gbuffer, None).unwrap();
+    let red = m.pixels().filter(|p| p.0 == [230, 30, 30]).count() as u64;
+    let black = m.pixels().filter(|p| p.0 == [0, 0, 0]).count() as u64;
+    let d = g.diagnostics();
+    assert_eq!((black, red), (d.background_pixels, d.invalid_pixels));
     assert_eq!(illum::io::png::srgb8(0.5), 188);
     assert_eq!(illum::io::png::srgb8(2.0), 255);
     assert_eq!(illum::io::png::srgb8(f32::NAN), 0);
@@ -225,9 +244,35 @@ fn conform_passes_and_writes_a_report() {
     ] {
         assert!(text.contains(needle), "summary lacks {needle}: {text}");
     }
-    for file in ["summary.txt", "report.json", "heatmap.png"] {
+    for file in [
+        "summary.txt",
+        "report.json",
+        "heatmap.png",
+        "heatmap.svg",
+        "histogram.svg",
+        "mask.png",
+    ] {
         assert!(report.join(file).is_file(), "no {file}");
     }
+    assert!(
+        text.contains("worst #1: pixel ("),
+        "the summary points at the worst pixels: {text}"
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(report.join("report.json")).unwrap())
+            .unwrap();
+    for key in [
+        "max_abs_err",
+        "max_rel_err",
+        "rel_l2_err",
+        "max_bound",
+        "channels_over_bound",
+        "worst",
+    ] {
+        assert!(json.get(key).is_some(), "report.json lacks {key}");
+    }
+    let svg = std::fs::read_to_string(report.join("histogram.svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("bound"));
 }
 
 #[test]

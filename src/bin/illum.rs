@@ -87,6 +87,10 @@ enum Command {
         /// Leave nothing out (every term, channel and light), for comparison.
         #[arg(long)]
         full: bool,
+        /// Write a PNG of the pixel classes: surface grey, background black, invalid
+        /// red, non-unit normals yellow.
+        #[arg(long, value_name = "MASK.png")]
+        mask: Option<PathBuf>,
     },
     /// Compare the GPU with the f64 reference; exit 1 when outside the tolerance.
     Conform {
@@ -94,9 +98,11 @@ enum Command {
         inputs: Inputs,
         #[command(flatten)]
         device: DeviceArg,
-        /// Write summary.txt, report.json and an error heatmap (heatmap.png) here.
+        /// Write summary.txt, report.json, heatmap.png (+ heatmap.svg with its legend),
+        /// histogram.svg and mask.png (pixel classes) here.
         #[arg(long, value_name = "DIR")]
         report: Option<PathBuf>,
+        /// Leave nothing out (every term, channel and light), for comparison.
         #[arg(long)]
         full: bool,
     },
@@ -145,9 +151,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
             device,
             stats,
             full,
+            mask,
         } => {
             let start = Instant::now();
             let (scene, gbuffer) = load(&inputs)?;
+            if let Some(path) = &mask {
+                write_mask(path, &gbuffer)?;
+            }
             let plan = Plan::new(&scene, full);
             let (image, mut shaded) = shade(&scene, &gbuffer, &plan, backend, &device.device)?;
             io::write_image(&out, &image)?;
@@ -196,13 +206,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 io::exr::write_gbuffer(p, &gbuffer, "ViewLayer", false)?;
             }
             if let Some(p) = &write_scene {
-                let text = serde_json::to_string_pretty(&scene)?;
-                io::write_atomically(p, |tmp| {
-                    std::fs::write(tmp, text).map_err(|source| illum::Error::Io {
-                        path: p.clone(),
-                        source,
-                    })
-                })?;
+                write_text(p, &serde_json::to_string_pretty(&scene)?)?;
             }
             let plan = Plan::new(&scene, false);
             let (image, shaded) = shade(&scene, &gbuffer, &plan, backend, &device.device)?;
@@ -359,14 +363,7 @@ fn write_stats(path: &Path, s: &Shaded, scene: &Scene, g: &GBuffer, plan: &Plan)
             left_out: &plan.left_out,
         },
     };
-    let text = serde_json::to_string_pretty(&stats)?;
-    io::write_atomically(path, |tmp| {
-        std::fs::write(tmp, text).map_err(|source| illum::Error::Io {
-            path: path.into(),
-            source,
-        })
-    })?;
-    Ok(())
+    write_text(path, &serde_json::to_string_pretty(&stats)?)
 }
 
 fn conform(
@@ -445,22 +442,30 @@ fn summary_text(c: &Comparison, device: &str, g: &GBuffer, plan: &Plan) -> Strin
 
 fn write_report(dir: &Path, c: &Comparison, summary: &str, g: &GBuffer) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let text_path = dir.join("summary.txt");
-    io::write_atomically(&text_path, |tmp| {
-        std::fs::write(tmp, summary).map_err(|source| illum::Error::Io {
-            path: text_path.clone(),
-            source,
-        })
-    })?;
-    let json_path = dir.join("report.json");
-    let json = serde_json::to_string_pretty(c)?;
-    io::write_atomically(&json_path, |tmp| {
-        std::fs::write(tmp, json).map_err(|source| illum::Error::Io {
-            path: json_path.clone(),
-            source,
-        })
-    })?;
+    write_text(&dir.join("summary.txt"), summary)?;
+    write_text(&dir.join("report.json"), &serde_json::to_string_pretty(c)?)?;
     let heat = compare::heatmap(c, g.width(), g.height());
     io::png::write_rgb8(&dir.join("heatmap.png"), g.width(), g.height(), &heat)?;
+    write_text(
+        &dir.join("heatmap.svg"),
+        &compare::heatmap_svg(g.width(), g.height(), "heatmap.png"),
+    )?;
+    write_text(&dir.join("histogram.svg"), &compare::histogram_svg(c))?;
+    write_mask(&dir.join("mask.png"), g)?;
+    Ok(())
+}
+
+fn write_mask(path: &Path, g: &GBuffer) -> Result<()> {
+    io::png::write_rgb8(path, g.width(), g.height(), &g.class_mask())?;
+    Ok(())
+}
+
+fn write_text(path: &Path, text: &str) -> Result<()> {
+    io::write_atomically(path, |tmp| {
+        std::fs::write(tmp, text).map_err(|source| illum::Error::Io {
+            path: path.into(),
+            source,
+        })
+    })?;
     Ok(())
 }
