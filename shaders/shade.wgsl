@@ -27,8 +27,16 @@ override POSITIONS: bool = true;
 // operation NoContraction (src/shader.rs does): otherwise drivers may simplify the
 // compensation away, which lavapipe does.
 override COMPENSATED: bool = false;
+// Some light has attenuation, a spot cone or a range (reads the falloff fields).
+override FALLOFF: bool = false;
+// Some such light has an ambient part, which then varies per pixel.
+override LIGHT_AMBIENT: bool = false;
+// Per-pixel material layers read: 1 kd, 2 ks, 4 ka, 8 emission, 16 shininess.
+override MATERIAL: u32 = 0u;
+// Where K_amb comes from: 0 params.k_ambient, 1 the kd layer, 2 the ka layer.
+override AMBIENT_SOURCE: u32 = 0u;
 
-// Layout pinned by `gpu::layout` tests: 3 x vec4 = 48 bytes, no padding surprises.
+// Layout pinned by `gpu::layout` tests: 8 x vec4 = 128 bytes, no padding surprises.
 struct Light {
     // xyz: eye-relative position (w = 1) or unit vector towards the light (w = 0).
     position: vec4<f32>,
@@ -36,14 +44,31 @@ struct Light {
     diffuse: vec4<f32>,
     // Is times the light colour.
     specular: vec4<f32>,
+    // a_i of a light with falloff (the others' a_i are folded into params.ambient).
+    ambient: vec4<f32>,
+    // OpenGL: (constant, linear, quadratic, range); glTF: (1/range or 0, 0, 0, range).
+    // range: no contribution beyond it (MAX_F32 when unlimited).
+    attenuation: vec4<f32>,
+    // xyz: unit vector the spot points along.
+    spot_direction: vec4<f32>,
+    // OpenGL: (cos cutoff, exponent, 0, 0); glTF: (scale, offset, 0, 0).
+    spot: vec4<f32>,
+    // x: attenuation model (0 none, 1 OpenGL, 2 glTF); y: spot model (same codes).
+    models: vec4<u32>,
 }
 
 struct Params {
-    // K_amb * (a + sum_i a_i), per channel.
+    // a + the a_i of lights without falloff, divided by scale.z.
     ambient: vec4<f32>,
+    // K_amb (kd or ka) times scale.z.
+    k_ambient: vec4<f32>,
+    // kd times scale.x, ks times scale.y.
     kd: vec4<f32>,
     ks: vec4<f32>,
     emission: vec4<f32>,
+    // Powers of two the host divided the light weights by (diffuse, specular,
+    // ambient); material layers are multiplied by them.
+    scale: vec4<f32>,
     shininess: f32,
     // Pixels in this pass; the bindings start at the pass's first pixel.
     pixel_count: u32,
@@ -59,11 +84,18 @@ struct Params {
 @group(0) @binding(2) var<storage, read> positions: array<f32>;
 @group(0) @binding(3) var<storage, read> albedo: array<f32>;
 @group(0) @binding(4) var<storage, read_write> radiance: array<f32>;
+@group(0) @binding(5) var<storage, read> kd_layer: array<f32>;
+@group(0) @binding(6) var<storage, read> ks_layer: array<f32>;
+@group(0) @binding(7) var<storage, read> ka_layer: array<f32>;
+@group(0) @binding(8) var<storage, read> emission_layer: array<f32>;
+@group(0) @binding(9) var<storage, read> shininess_layer: array<f32>;
 
 var<immediate> params: Params;
 
 const MIN_NORMAL_F32: f32 = 1.17549435e-38;
 const MAX_F32: f32 = 3.40282347e38;
+// Attenuation treats shorter distances as this (scene::MIN_LIGHT_DISTANCE).
+const MIN_LIGHT_DISTANCE: f32 = 1e-6;
 
 fn load3_normals(i: u32) -> vec3<f32> {
     return vec3<f32>(normals[3u * i], normals[3u * i + 1u], normals[3u * i + 2u]);
@@ -75,6 +107,27 @@ fn load3_positions(i: u32) -> vec3<f32> {
 
 fn load3_albedo(i: u32) -> vec3<f32> {
     return vec3<f32>(albedo[3u * i], albedo[3u * i + 1u], albedo[3u * i + 2u]);
+}
+
+fn load3_layer(layer: u32, i: u32) -> vec3<f32> {
+    switch layer {
+        case 1u: {
+            return vec3<f32>(kd_layer[3u * i], kd_layer[3u * i + 1u], kd_layer[3u * i + 2u]);
+        }
+        case 2u: {
+            return vec3<f32>(ks_layer[3u * i], ks_layer[3u * i + 1u], ks_layer[3u * i + 2u]);
+        }
+        case 4u: {
+            return vec3<f32>(ka_layer[3u * i], ka_layer[3u * i + 1u], ka_layer[3u * i + 2u]);
+        }
+        default: {
+            return vec3<f32>(
+                emission_layer[3u * i],
+                emission_layer[3u * i + 1u],
+                emission_layer[3u * i + 2u]
+            );
+        }
+    }
 }
 
 fn store3(i: u32, c: vec3<f32>) {
@@ -116,6 +169,54 @@ fn specular_power(s: f32, f: f32) -> f32 {
     return pow(s, f);
 }
 
+// |v| without overflow or underflow (as in safe_normalize).
+fn safe_length(v: vec3<f32>) -> f32 {
+    let d = dot(v, v);
+    if (d >= 1e-30 && d <= 1e30) {
+        return sqrt(d);
+    }
+    let m = max(max(abs(v.x), abs(v.y)), abs(v.z));
+    if (!(m >= MIN_NORMAL_F32)) {
+        return 0.0;
+    }
+    let s = v / m;
+    return m * sqrt(dot(s, s));
+}
+
+// att * spot * [d <= range] for one light (1 for lights without falloff).
+fn falloff(light: Light, to_light: vec3<f32>, ldir: vec3<f32>) -> f32 {
+    let models = light.models;
+    let a = light.attenuation;
+    if (models.x == 0u && models.y == 0u && a.w >= MAX_F32) {
+        return 1.0;
+    }
+    let d = max(safe_length(to_light), MIN_LIGHT_DISTANCE);
+    if (d > a.w) {
+        return 0.0;
+    }
+    var att = 1.0;
+    if (models.x == 1u) {
+        att = 1.0 / (a.x + a.y * d + a.z * (d * d));
+    } else if (models.x == 2u) {
+        let q = d * a.x;
+        let q2 = q * q;
+        att = clamp(1.0 - q2 * q2, 0.0, 1.0) / (d * d);
+    }
+    var spot = 1.0;
+    let cd = dot(light.spot_direction.xyz, -ldir);
+    if (models.y == 1u) {
+        if (cd < light.spot.x) {
+            spot = 0.0;
+        } else {
+            spot = specular_power(max(cd, 0.0), light.spot.y);
+        }
+    } else if (models.y == 2u) {
+        let t = clamp(cd * light.spot.x + light.spot.y, 0.0, 1.0);
+        spot = t * t;
+    }
+    return att * spot;
+}
+
 // Neumaier's compensated sum: `sum + comp` carries the running total with the
 // rounding error of every addition kept in `comp`.
 fn neumaier(sum: ptr<function, vec3<f32>>, comp: ptr<function, vec3<f32>>, x: vec3<f32>) {
@@ -154,20 +255,32 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     // Phong's eye reflection is the same for every light: hoisted.
     let r_eye = 2.0 * dot(e, n) * n - e;
 
+    var f = params.shininess;
+    if ((MATERIAL & 16u) != 0u) {
+        f = shininess_layer[i];
+    }
+    // Later light chunks add only their lights' ambient parts.
+    var ambient_sum = select(vec3<f32>(0.0), params.ambient.xyz, first);
     var diffuse_sum = vec3<f32>(0.0);
     var specular_sum = vec3<f32>(0.0);
     var diffuse_comp = vec3<f32>(0.0);
     var specular_comp = vec3<f32>(0.0);
-    let f = params.shininess;
     for (var l = 0u; l < params.light_count; l++) {
         let light = lights[l];
         // Point lights: position - P; directional lights: the stored direction.
         let to_light = light.position.xyz - p * light.position.w;
         let ldir = safe_normalize(to_light, n);
+        var w = 1.0;
+        if (FALLOFF) {
+            w = falloff(light, to_light, ldir);
+            if (LIGHT_AMBIENT) {
+                ambient_sum += w * light.ambient.xyz;
+            }
+        }
         let n_dot_l = dot(n, ldir);
         if (n_dot_l > 0.0) {
             if (DIFFUSE) {
-                let d = n_dot_l * light.diffuse.xyz;
+                let d = (w * n_dot_l) * light.diffuse.xyz;
                 if (COMPENSATED) {
                     neumaier(&diffuse_sum, &diffuse_comp, d);
                 } else {
@@ -185,7 +298,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     let h = safe_normalize(e + ldir, n);
                     s = dot(n, h);
                 }
-                let t = specular_power(max(s, 0.0), f) * light.specular.xyz;
+                let t = (w * specular_power(max(s, 0.0), f)) * light.specular.xyz;
                 if (COMPENSATED) {
                     neumaier(&specular_sum, &specular_comp, t);
                 } else {
@@ -203,21 +316,39 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (DIFFUSE || AMBIENT) {
         c_obj = load3_albedo(i);
     }
+    var kd = params.kd.xyz;
+    if ((MATERIAL & 1u) != 0u) {
+        kd = load3_layer(1u, i) * params.scale.x;
+    }
+    var ks = params.ks.xyz;
+    if ((MATERIAL & 2u) != 0u) {
+        ks = load3_layer(2u, i) * params.scale.y;
+    }
+    var k_ambient = params.k_ambient.xyz;
+    if (AMBIENT_SOURCE != 0u) {
+        k_ambient = load3_layer(select(4u, 1u, AMBIENT_SOURCE == 1u), i) * params.scale.z;
+    }
+    var emission = params.emission.xyz;
+    if ((MATERIAL & 8u) != 0u) {
+        emission = load3_layer(8u, i);
+    }
     if (first) {
         if (EMISSION) {
-            c += params.emission.xyz;
-        }
-        if (AMBIENT) {
-            c += params.ambient.xyz * c_obj;
+            c += emission;
         }
     } else {
         c = vec3<f32>(radiance[3u * i], radiance[3u * i + 1u], radiance[3u * i + 2u]);
     }
+    // A light's ambient part varies per pixel only with falloff; otherwise the whole
+    // ambient term is added once, with the first chunk.
+    if (AMBIENT && (first || LIGHT_AMBIENT)) {
+        c += k_ambient * c_obj * ambient_sum;
+    }
     if (DIFFUSE) {
-        c += params.kd.xyz * c_obj * diffuse_sum;
+        c += kd * c_obj * diffuse_sum;
     }
     if (SPECULAR != 0u) {
-        c += params.ks.xyz * specular_sum;
+        c += ks * specular_sum;
     }
     store3(i, c);
 }

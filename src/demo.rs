@@ -35,10 +35,12 @@ pub fn default_scene(width: u32, height: u32) -> (Scene, GBuffer) {
             Light::Point {
                 position: [-2.5, 2.0, 2.0],
                 emitter: emitter([0.3, 0.5, 1.0], 0.9),
+                falloff: Default::default(),
             },
             Light::Point {
                 position: [2.2, 1.2, 1.5],
                 emitter: emitter([1.0, 0.45, 0.2], 0.8),
+                falloff: Default::default(),
             },
         ],
     };

@@ -3,7 +3,8 @@
 //! Pixels are classified once, on the host, so every backend treats them alike:
 //! - *background*: the normal is exactly zero (what renderers write for the sky);
 //! - *invalid*: a non-finite or vanishing (below the smallest normal f32) normal, a
-//!   non-finite position or one beyond [`MAX_COORDINATE`], or a non-finite albedo.
+//!   non-finite position or one beyond [`MAX_COORDINATE`], a non-finite albedo or
+//!   material value, or a negative shininess.
 //!
 //! Both shade to exactly 0 and are counted; neither can put a NaN in the image.
 
@@ -30,6 +31,47 @@ pub struct Diagnostics {
     pub non_unit_normals: u64,
 }
 
+/// Optional per-pixel material layers; each replaces the scene's coefficient of the
+/// same name for every pixel.
+#[derive(Clone, Debug, Default)]
+pub struct MaterialLayers {
+    pub kd: Option<Vec<[f32; 3]>>,
+    pub ks: Option<Vec<[f32; 3]>>,
+    pub ka: Option<Vec<[f32; 3]>>,
+    pub emission: Option<Vec<[f32; 3]>>,
+    pub shininess: Option<Vec<f32>>,
+}
+
+/// Which material layers a G-buffer holds (bits as the shader's `MATERIAL`).
+pub mod layer_bits {
+    pub const KD: u8 = 1;
+    pub const KS: u8 = 2;
+    pub const KA: u8 = 4;
+    pub const EMISSION: u8 = 8;
+    pub const SHININESS: u8 = 16;
+}
+
+impl MaterialLayers {
+    /// The bits of the layers present.
+    pub fn present(&self) -> u8 {
+        use layer_bits::*;
+        (self.kd.is_some() as u8 * KD)
+            | (self.ks.is_some() as u8 * KS)
+            | (self.ka.is_some() as u8 * KA)
+            | (self.emission.is_some() as u8 * EMISSION)
+            | (self.shininess.is_some() as u8 * SHININESS)
+    }
+
+    fn rgb_layers(&self) -> [(&'static str, Option<&Vec<[f32; 3]>>); 4] {
+        [
+            ("kd", self.kd.as_ref()),
+            ("ks", self.ks.as_ref()),
+            ("ka", self.ka.as_ref()),
+            ("emission", self.emission.as_ref()),
+        ]
+    }
+}
+
 /// A G-buffer in memory. Positions and albedo may be absent when a scene needs them
 /// not (see [`crate::plan::Plan`]); a backend reports a clear error when they are
 /// needed but missing.
@@ -40,6 +82,7 @@ pub struct GBuffer {
     normals: Vec<[f32; 3]>,
     positions: Option<Vec<[f32; 3]>>,
     albedo: Option<Vec<[f32; 3]>>,
+    materials: MaterialLayers,
     /// Where the data came from, for error messages.
     origin: String,
 }
@@ -85,8 +128,39 @@ impl GBuffer {
             normals,
             positions,
             albedo,
+            materials: MaterialLayers::default(),
             origin,
         })
+    }
+
+    /// Adds per-pixel material layers, checking their sizes.
+    pub fn with_materials(mut self, materials: MaterialLayers) -> Result<GBuffer> {
+        let pixels = self.pixel_count();
+        let mismatch = |name: &str, len: usize| Error::GBuffer {
+            origin: self.origin.clone(),
+            message: format!(
+                "size mismatch: material layer {name} has {len} pixels, {}x{} needs {pixels}",
+                self.width, self.height
+            ),
+        };
+        for (name, layer) in materials.rgb_layers() {
+            if let Some(l) = layer {
+                if l.len() != pixels {
+                    return Err(mismatch(name, l.len()));
+                }
+            }
+        }
+        if let Some(l) = &materials.shininess {
+            if l.len() != pixels {
+                return Err(mismatch("shininess", l.len()));
+            }
+        }
+        self.materials = materials;
+        Ok(self)
+    }
+
+    pub fn materials(&self) -> &MaterialLayers {
+        &self.materials
     }
 
     /// Names the source (a file path) used in later error messages.
@@ -137,6 +211,16 @@ impl GBuffer {
         }
         if let Some(a) = &self.albedo {
             if a[i].iter().any(|c| !c.is_finite()) {
+                return PixelClass::Invalid;
+            }
+        }
+        for (_, layer) in self.materials.rgb_layers() {
+            if layer.is_some_and(|l| l[i].iter().any(|c| !c.is_finite())) {
+                return PixelClass::Invalid;
+            }
+        }
+        if let Some(f) = &self.materials.shininess {
+            if !(f[i].is_finite() && f[i] >= 0.0) {
                 return PixelClass::Invalid;
             }
         }

@@ -32,6 +32,27 @@ impl SpecularVariant {
     }
 }
 
+/// Where the ambient coefficient K_amb comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+pub enum AmbientSource {
+    /// The scene's kd or ka (a push constant).
+    Constant,
+    /// The per-pixel kd layer (ambient model "diffuse").
+    KdLayer,
+    /// The per-pixel ka layer (ambient model "opengl").
+    KaLayer,
+}
+
+impl AmbientSource {
+    pub fn shader_code(self) -> u32 {
+        match self {
+            AmbientSource::Constant => 0,
+            AmbientSource::KdLayer => 1,
+            AmbientSource::KaLayer => 2,
+        }
+    }
+}
+
 /// Identifies one specialisation of `shaders/shade.wgsl`; pipelines are cached by it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
 pub struct VariantKey {
@@ -42,6 +63,13 @@ pub struct VariantKey {
     pub positions: bool,
     /// Compensated light sums (see [`COMPENSATE_FROM_LIGHTS`]).
     pub compensated: bool,
+    /// Some light has attenuation, a spot cone or a range.
+    pub falloff: bool,
+    /// Some light with falloff has an ambient part (so ambient varies per pixel).
+    pub light_ambient: bool,
+    /// Per-pixel material layers read ([`crate::gbuffer::layer_bits`]).
+    pub material: u8,
+    pub ambient_source: AmbientSource,
 }
 
 /// Light counts from which the plan asks for compensated sums: below it, plain f32
@@ -49,6 +77,25 @@ pub struct VariantKey {
 pub const COMPENSATE_FROM_LIGHTS: usize = 16;
 
 impl VariantKey {
+    /// Whether a plan can request this key: every flag that needs another is
+    /// accompanied by it, and no layer is read that no term uses.
+    pub fn is_valid(&self) -> bool {
+        use crate::gbuffer::layer_bits::*;
+        let has = |bit: u8| self.material & bit != 0;
+        let specular = self.specular != SpecularVariant::None;
+        (!self.light_ambient || (self.falloff && self.ambient))
+            && self.material < 32
+            && match self.ambient_source {
+                AmbientSource::Constant => !has(KA),
+                AmbientSource::KdLayer => self.ambient && has(KD) && !has(KA),
+                AmbientSource::KaLayer => self.ambient && has(KA),
+            }
+            && (!has(KD) || self.diffuse || self.ambient_source == AmbientSource::KdLayer)
+            && (!has(KS) || specular)
+            && (!has(SHININESS) || specular)
+            && (!has(EMISSION) || self.emission)
+    }
+
     /// Every variant a plan can request.
     pub fn all() -> Vec<VariantKey> {
         let mut keys = Vec::new();
@@ -58,15 +105,30 @@ impl VariantKey {
             SpecularVariant::PhongLight,
             SpecularVariant::Blinn,
         ] {
-            for bits in 0..32u32 {
-                keys.push(VariantKey {
-                    specular,
-                    diffuse: bits & 1 != 0,
-                    ambient: bits & 2 != 0,
-                    emission: bits & 4 != 0,
-                    positions: bits & 8 != 0,
-                    compensated: bits & 16 != 0,
-                });
+            for bits in 0..256u32 {
+                for material in 0..32u8 {
+                    for ambient_source in [
+                        AmbientSource::Constant,
+                        AmbientSource::KdLayer,
+                        AmbientSource::KaLayer,
+                    ] {
+                        let key = VariantKey {
+                            specular,
+                            diffuse: bits & 1 != 0,
+                            ambient: bits & 2 != 0,
+                            emission: bits & 4 != 0,
+                            positions: bits & 8 != 0,
+                            compensated: bits & 16 != 0,
+                            falloff: bits & 32 != 0,
+                            light_ambient: bits & 64 != 0,
+                            material,
+                            ambient_source,
+                        };
+                        if bits & 128 == 0 && key.is_valid() {
+                            keys.push(key);
+                        }
+                    }
+                }
             }
         }
         keys
@@ -88,13 +150,27 @@ impl fmt::Display for VariantKey {
         };
         write!(
             f,
-            "{spec}-d{}-a{}-e{}-p{}{}",
-            self.diffuse as u8,
-            self.ambient as u8,
-            self.emission as u8,
-            self.positions as u8,
-            if self.compensated { "-kahan" } else { "" }
-        )
+            "{spec}-d{}-a{}-e{}-p{}",
+            self.diffuse as u8, self.ambient as u8, self.emission as u8, self.positions as u8,
+        )?;
+        if self.compensated {
+            f.write_str("-kahan")?;
+        }
+        if self.falloff {
+            f.write_str(if self.light_ambient {
+                "-falloff+amb"
+            } else {
+                "-falloff"
+            })?;
+        }
+        if self.material != 0 {
+            write!(f, "-m{}", self.material)?;
+        }
+        match self.ambient_source {
+            AmbientSource::Constant => Ok(()),
+            AmbientSource::KdLayer => f.write_str("-kamb:kd"),
+            AmbientSource::KaLayer => f.write_str("-kamb:ka"),
+        }
     }
 }
 
@@ -112,6 +188,8 @@ pub struct Plan {
     pub left_out: Vec<String>,
     /// True when nothing may be left out (`--full`).
     pub full: bool,
+    /// The material layers of the G-buffer this plan was made for.
+    pub layers_available: u8,
 }
 
 /// The light's diffuse weight Id ⊙ d_i and specular weight Is ⊙ c_i.
@@ -128,17 +206,27 @@ pub fn light_weights(scene: &Scene, light: &Light) -> (Rgb, Rgb) {
     )
 }
 
-/// K_amb ⊙ (a + Σ a_i): the constant ambient coefficient.
-pub fn ambient_coefficient(scene: &Scene) -> Rgb {
-    let k_amb = match scene.ambient_model {
+/// The scene's K_amb: kd under the "diffuse" ambient model, ka under "opengl".
+pub fn ambient_material(scene: &Scene) -> Rgb {
+    match scene.ambient_model {
         AmbientModel::Diffuse => scene.material.kd,
         AmbientModel::Opengl => scene.material.ka,
-    };
-    let total = scene
+    }
+}
+
+/// Whether a light's contribution varies with distance or direction.
+pub fn has_falloff(light: &Light) -> bool {
+    matches!(light, Light::Point { falloff, .. } if !falloff.is_none())
+}
+
+/// a + Σ a_i over the lights without falloff: the ambient light that is the same
+/// at every pixel.
+pub fn constant_ambient_light(scene: &Scene) -> Rgb {
+    scene
         .lights
         .iter()
-        .fold(scene.ambient, |acc, l| acc.plus(l.emitter().ambient));
-    k_amb.times(total)
+        .filter(|l| !has_falloff(l))
+        .fold(scene.ambient, |acc, l| acc.plus(l.emitter().ambient))
 }
 
 fn scene_specular(model: SpecularModel) -> SpecularVariant {
@@ -150,61 +238,117 @@ fn scene_specular(model: SpecularModel) -> SpecularVariant {
 }
 
 impl Plan {
-    /// Analyses `scene`; with `full`, nothing is left out.
+    /// Analyses `scene` for a G-buffer without material layers; with `full`,
+    /// nothing is left out.
     pub fn new(scene: &Scene, full: bool) -> Plan {
+        Plan::with_layers(scene, 0, full)
+    }
+
+    /// Analyses `scene` for `gbuffer` (its material layers can switch terms on).
+    pub fn for_gbuffer(scene: &Scene, gbuffer: &crate::GBuffer, full: bool) -> Plan {
+        Plan::with_layers(scene, gbuffer.materials().present(), full)
+    }
+
+    /// Analyses `scene` for a G-buffer holding the material layers `layers`.
+    pub fn with_layers(scene: &Scene, layers: u8, full: bool) -> Plan {
+        use crate::gbuffer::layer_bits::*;
         let m = &scene.material;
+        let has = |bit: u8| layers & bit != 0;
+        let kd_any = !m.kd.is_zero() || has(KD);
+        let ks_any = !m.ks.is_zero() || has(KS);
+        let k_amb_any = match scene.ambient_model {
+            AmbientModel::Diffuse => kd_any,
+            AmbientModel::Opengl => !m.ka.is_zero() || has(KA),
+        };
+        let ambient_source = |ambient: bool| match scene.ambient_model {
+            AmbientModel::Diffuse if ambient && has(KD) => AmbientSource::KdLayer,
+            AmbientModel::Opengl if ambient && has(KA) => AmbientSource::KaLayer,
+            _ => AmbientSource::Constant,
+        };
+        let compensated = |n: usize| n >= COMPENSATE_FROM_LIGHTS;
         if full {
+            let variant = VariantKey {
+                specular: scene_specular(scene.specular_model),
+                diffuse: true,
+                ambient: true,
+                emission: true,
+                positions: true,
+                compensated: compensated(scene.lights.len()),
+                falloff: true,
+                light_ambient: true,
+                material: layers
+                    & if scene.ambient_model == AmbientModel::Opengl {
+                        KD | KS | KA | EMISSION | SHININESS
+                    } else {
+                        KD | KS | EMISSION | SHININESS
+                    },
+                ambient_source: ambient_source(true),
+            };
             return Plan {
-                variant: VariantKey {
-                    specular: scene_specular(scene.specular_model),
-                    diffuse: true,
-                    ambient: true,
-                    emission: true,
-                    positions: true,
-                    compensated: scene.lights.len() >= COMPENSATE_FROM_LIGHTS,
-                },
+                variant,
                 lights: (0..scene.lights.len()).collect(),
                 positions: true,
                 albedo: true,
                 left_out: Vec::new(),
                 full: true,
+                layers_available: layers,
             };
         }
         let mut left_out = Vec::new();
         let mut lights = Vec::new();
-        let mut any_diffuse = false;
-        let mut any_specular = false;
-        let mut any_point = false;
+        let (mut any_diffuse, mut any_specular, mut any_point) = (false, false, false);
+        let (mut any_falloff, mut any_light_ambient) = (false, false);
         for (i, light) in scene.lights.iter().enumerate() {
             let (d, s) = light_weights(scene, light);
-            let feeds_diffuse = !m.kd.is_zero() && !d.is_zero();
-            let feeds_specular = !m.ks.is_zero() && !s.is_zero();
-            if feeds_diffuse || feeds_specular {
+            let feeds_diffuse = kd_any && !d.is_zero();
+            let feeds_specular = ks_any && !s.is_zero();
+            let falloff = has_falloff(light);
+            let feeds_ambient = falloff && k_amb_any && !light.emitter().ambient.is_zero();
+            if feeds_diffuse || feeds_specular || feeds_ambient {
                 lights.push(i);
                 any_diffuse |= feeds_diffuse;
                 any_specular |= feeds_specular;
                 any_point |= matches!(light, Light::Point { .. });
+                any_falloff |= falloff;
+                any_light_ambient |= feeds_ambient;
             }
         }
         let dropped = scene.lights.len() - lights.len();
         if dropped > 0 {
             left_out.push(format!("lights:{dropped} zero intensity"));
         }
-        let ambient = !ambient_coefficient(scene).is_zero();
-        let emission = !m.emission.is_zero();
+        let ambient = k_amb_any && (!constant_ambient_light(scene).is_zero() || any_light_ambient);
+        let emission = !m.emission.is_zero() || has(EMISSION);
         let specular = if any_specular {
             scene_specular(scene.specular_model)
         } else {
             SpecularVariant::None
         };
         let positions = any_specular || any_point;
+        let source = ambient_source(ambient);
+        let mut material = 0;
+        for (bit, used) in [
+            (KD, any_diffuse || source == AmbientSource::KdLayer),
+            (KS, any_specular),
+            (KA, source == AmbientSource::KaLayer),
+            (EMISSION, emission),
+            (SHININESS, any_specular),
+        ] {
+            if has(bit) && used {
+                material |= bit;
+            }
+        }
         let variant = VariantKey {
             specular,
             diffuse: any_diffuse,
             ambient,
             emission,
             positions,
-            compensated: lights.len() >= COMPENSATE_FROM_LIGHTS,
+            compensated: compensated(lights.len()),
+            falloff: any_falloff,
+            light_ambient: any_light_ambient && ambient,
+            material,
+            ambient_source: source,
         };
         for (kept, name) in [
             (any_specular, "specular"),
@@ -213,8 +357,20 @@ impl Plan {
             (emission, "emission"),
             (positions, "positions"),
             (variant.reads_albedo(), "albedo"),
+            (any_falloff, "falloff"),
         ] {
             if !kept {
+                left_out.push(name.to_string());
+            }
+        }
+        for (bit, name) in [
+            (KD, "material:kd"),
+            (KS, "material:ks"),
+            (KA, "material:ka"),
+            (EMISSION, "material:emission"),
+            (SHININESS, "material:shininess"),
+        ] {
+            if has(bit) && material & bit == 0 {
                 left_out.push(name.to_string());
             }
         }
@@ -225,6 +381,29 @@ impl Plan {
             albedo: variant.reads_albedo(),
             left_out,
             full: false,
+            layers_available: layers,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_plan_variant_is_valid_and_listed() {
+        let all: std::collections::HashSet<_> = VariantKey::all().into_iter().collect();
+        let scene = crate::demo::default_scene(2, 2).0;
+        for layers in 0..32u8 {
+            for full in [false, true] {
+                for model in [AmbientModel::Diffuse, AmbientModel::Opengl] {
+                    let mut s = scene.clone();
+                    s.ambient_model = model;
+                    let plan = Plan::with_layers(&s, layers, full);
+                    assert!(plan.variant.is_valid(), "{}", plan.variant);
+                    assert!(all.contains(&plan.variant), "{}", plan.variant);
+                }
+            }
         }
     }
 }

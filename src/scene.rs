@@ -176,6 +176,63 @@ impl Emitter {
     }
 }
 
+/// Distance attenuation of a point (or spot) light; d is the distance to the light,
+/// clamped below at [`MIN_LIGHT_DISTANCE`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum Attenuation {
+    /// att = 1.
+    #[default]
+    None,
+    /// OpenGL: att = 1 / (constant + linear·d + quadratic·d²).
+    OpenGl {
+        constant: f64,
+        linear: f64,
+        quadratic: f64,
+    },
+    /// glTF (KHR_lights_punctual): att = clamp(1 − (d/range)⁴, 0, 1) / d², or 1/d²
+    /// without a range.
+    Gltf { range: Option<f64> },
+}
+
+/// A spot cone around `direction` (where the spot points, normalised on use).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Spot {
+    /// OpenGL: max(−L·ŝ, 0)^exponent inside the cone (−L·ŝ ≥ cos cutoff), 0 outside,
+    /// 1 everywhere when cutoff = 180°.
+    OpenGl {
+        direction: [f64; 3],
+        cutoff_deg: f64,
+        exponent: f64,
+    },
+    /// glTF: the smooth cone of KHR_lights_punctual, t = clamp((−L·ŝ − cos outer) /
+    /// max(cos inner − cos outer, 0.001), 0, 1), spot = t².
+    Gltf {
+        direction: [f64; 3],
+        inner_deg: f64,
+        outer_deg: f64,
+    },
+}
+
+/// How a point light's contribution falls off. att and spot multiply the light's
+/// diffuse, specular and ambient contributions; beyond `range` it contributes nothing.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Falloff {
+    pub attenuation: Attenuation,
+    pub spot: Option<Spot>,
+    pub range: Option<f64>,
+}
+
+impl Falloff {
+    /// True when the light reaches everything at full strength (att = spot = 1).
+    pub fn is_none(&self) -> bool {
+        *self == Falloff::default()
+    }
+}
+
+/// Attenuation treats every distance below this as this (a pixel at the light gets a
+/// large but finite weight).
+pub const MIN_LIGHT_DISTANCE: f64 = 1e-6;
+
 /// A light source.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(try_from = "LightFile", into = "LightFile")]
@@ -183,6 +240,7 @@ pub enum Light {
     Point {
         position: [f64; 3],
         emitter: Emitter,
+        falloff: Falloff,
     },
     Directional {
         /// The direction the light travels; L = −normalize(direction).
@@ -211,6 +269,147 @@ enum LightKind {
     Directional,
 }
 
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+enum AttenuationModel {
+    Opengl,
+    Gltf,
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct AttenuationFile {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    model: Option<AttenuationModel>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    constant: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    linear: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    quadratic: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    range: Option<f64>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SpotFile {
+    direction: [f64; 3],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    cutoff_deg: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    exponent: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    inner_deg: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    outer_deg: Option<f64>,
+}
+
+impl TryFrom<AttenuationFile> for Attenuation {
+    type Error = String;
+    fn try_from(a: AttenuationFile) -> std::result::Result<Self, String> {
+        let gl = a.constant.is_some() || a.linear.is_some() || a.quadratic.is_some();
+        match a.model {
+            Some(AttenuationModel::Gltf) if gl => Err(
+                "attenuation: the gltf model takes only `range`, not constant/linear/quadratic"
+                    .into(),
+            ),
+            Some(AttenuationModel::Gltf) => Ok(Attenuation::Gltf { range: a.range }),
+            _ if a.range.is_some() => Err(
+                "attenuation: `range` belongs to the gltf model (or to the light itself)".into(),
+            ),
+            Some(AttenuationModel::Opengl) | None if gl => Ok(Attenuation::OpenGl {
+                constant: a.constant.unwrap_or(1.0),
+                linear: a.linear.unwrap_or(0.0),
+                quadratic: a.quadratic.unwrap_or(0.0),
+            }),
+            _ => Err("attenuation: give constant/linear/quadratic, or \"model\": \"gltf\"".into()),
+        }
+    }
+}
+
+impl From<Attenuation> for Option<AttenuationFile> {
+    fn from(a: Attenuation) -> Self {
+        match a {
+            Attenuation::None => None,
+            Attenuation::OpenGl {
+                constant,
+                linear,
+                quadratic,
+            } => Some(AttenuationFile {
+                model: None,
+                constant: Some(constant),
+                linear: Some(linear),
+                quadratic: Some(quadratic),
+                range: None,
+            }),
+            Attenuation::Gltf { range } => Some(AttenuationFile {
+                model: Some(AttenuationModel::Gltf),
+                range,
+                ..Default::default()
+            }),
+        }
+    }
+}
+
+impl TryFrom<SpotFile> for Spot {
+    type Error = String;
+    fn try_from(f: SpotFile) -> std::result::Result<Self, String> {
+        let gl = f.cutoff_deg.is_some() || f.exponent.is_some();
+        let gltf = f.inner_deg.is_some() || f.outer_deg.is_some();
+        match (gl, gltf) {
+            (true, true) => Err(
+                "spot: give cutoff_deg/exponent (OpenGL) or inner_deg/outer_deg (glTF), not both"
+                    .into(),
+            ),
+            (true, false) => Ok(Spot::OpenGl {
+                direction: f.direction,
+                cutoff_deg: f
+                    .cutoff_deg
+                    .ok_or("spot: an OpenGL spot needs `cutoff_deg`")?,
+                exponent: f.exponent.unwrap_or(0.0),
+            }),
+            (false, true) => Ok(Spot::Gltf {
+                direction: f.direction,
+                inner_deg: f.inner_deg.unwrap_or(0.0),
+                outer_deg: f.outer_deg.ok_or("spot: a glTF spot needs `outer_deg`")?,
+            }),
+            (false, false) => Err(
+                "spot: give cutoff_deg (OpenGL) or outer_deg (glTF) besides the direction".into(),
+            ),
+        }
+    }
+}
+
+impl From<Spot> for SpotFile {
+    fn from(s: Spot) -> SpotFile {
+        match s {
+            Spot::OpenGl {
+                direction,
+                cutoff_deg,
+                exponent,
+            } => SpotFile {
+                direction,
+                cutoff_deg: Some(cutoff_deg),
+                exponent: Some(exponent),
+                inner_deg: None,
+                outer_deg: None,
+            },
+            Spot::Gltf {
+                direction,
+                inner_deg,
+                outer_deg,
+            } => SpotFile {
+                direction,
+                cutoff_deg: None,
+                exponent: None,
+                inner_deg: Some(inner_deg),
+                outer_deg: Some(outer_deg),
+            },
+        }
+    }
+}
+
 /// A light as written in the file: one flat object, strictly checked.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -231,6 +430,12 @@ struct LightFile {
     specular: Option<Rgb>,
     #[serde(default)]
     ambient: Rgb,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    attenuation: Option<AttenuationFile>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    spot: Option<SpotFile>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    range: Option<f64>,
 }
 
 fn one() -> Rgb {
@@ -250,11 +455,27 @@ impl TryFrom<LightFile> for Light {
             specular: f.specular,
             ambient: f.ambient,
         };
+        let falloff = Falloff {
+            attenuation: f
+                .attenuation
+                .map(Attenuation::try_from)
+                .transpose()?
+                .unwrap_or_default(),
+            spot: f.spot.map(Spot::try_from).transpose()?,
+            range: f.range,
+        };
         match (f.kind, f.position, f.direction) {
-            (LightKind::Point, Some(position), None) => Ok(Light::Point { position, emitter }),
-            (LightKind::Directional, None, Some(direction)) => {
+            (LightKind::Point, Some(position), None) => Ok(Light::Point {
+                position,
+                emitter,
+                falloff,
+            }),
+            (LightKind::Directional, None, Some(direction)) if falloff.is_none() => {
                 Ok(Light::Directional { direction, emitter })
             }
+            (LightKind::Directional, None, Some(_)) => Err(
+                "a directional light has no attenuation, spot or range (use a point light)".into(),
+            ),
             (LightKind::Point, _, Some(_)) => {
                 Err("a point light has a `position`, not a `direction`".into())
             }
@@ -271,11 +492,19 @@ impl TryFrom<LightFile> for Light {
 
 impl From<Light> for LightFile {
     fn from(l: Light) -> LightFile {
-        let (kind, position, direction, e) = match l {
-            Light::Point { position, emitter } => (LightKind::Point, Some(position), None, emitter),
-            Light::Directional { direction, emitter } => {
-                (LightKind::Directional, None, Some(direction), emitter)
-            }
+        let (kind, position, direction, e, falloff) = match l {
+            Light::Point {
+                position,
+                emitter,
+                falloff,
+            } => (LightKind::Point, Some(position), None, emitter, falloff),
+            Light::Directional { direction, emitter } => (
+                LightKind::Directional,
+                None,
+                Some(direction),
+                emitter,
+                Falloff::default(),
+            ),
         };
         LightFile {
             kind,
@@ -286,6 +515,9 @@ impl From<Light> for LightFile {
             diffuse: e.diffuse,
             specular: e.specular,
             ambient: e.ambient,
+            attenuation: falloff.attenuation.into(),
+            spot: falloff.spot.map(SpotFile::from),
+            range: falloff.range,
         }
     }
 }
@@ -358,12 +590,14 @@ impl Scene {
         for (i, light) in self.lights.iter().enumerate() {
             let key = |k: &str| format!("lights[{i}].{k}");
             match light {
-                Light::Point { position, .. } => check_point(&key("position"), position)?,
+                Light::Point {
+                    position, falloff, ..
+                } => {
+                    check_point(&key("position"), position)?;
+                    check_falloff(&key(""), falloff)?;
+                }
                 Light::Directional { direction, .. } => {
-                    check_point(&key("direction"), direction)?;
-                    if direction.iter().all(|&c| c == 0.0) {
-                        return Err(Error::scene(key("direction"), "must not be zero"));
-                    }
+                    check_direction(&key("direction"), direction)?;
                 }
             }
             let e = light.emitter();
@@ -384,6 +618,101 @@ impl Scene {
         }
         Ok(())
     }
+}
+
+fn check_falloff(prefix: &str, f: &Falloff) -> Result<()> {
+    let key = |k: &str| format!("{prefix}{k}");
+    let non_negative = |k: &str, v: f64| -> Result<()> {
+        if !v.is_finite() || v < 0.0 {
+            return Err(Error::scene(
+                key(k),
+                format!("must be finite and >= 0, got {v}"),
+            ));
+        }
+        Ok(())
+    };
+    let positive = |k: &str, v: f64| -> Result<()> {
+        if !v.is_finite() || v <= 0.0 {
+            return Err(Error::scene(
+                key(k),
+                format!("must be finite and > 0, got {v}"),
+            ));
+        }
+        Ok(())
+    };
+    if let Some(r) = f.range {
+        positive("range", r)?;
+    }
+    match f.attenuation {
+        Attenuation::None => {}
+        Attenuation::OpenGl {
+            constant,
+            linear,
+            quadratic,
+        } => {
+            non_negative("attenuation.constant", constant)?;
+            non_negative("attenuation.linear", linear)?;
+            non_negative("attenuation.quadratic", quadratic)?;
+            if constant == 0.0 && linear == 0.0 && quadratic == 0.0 {
+                return Err(Error::scene(
+                    key("attenuation"),
+                    "constant, linear and quadratic are all 0 (division by zero)",
+                ));
+            }
+        }
+        Attenuation::Gltf { range } => {
+            if let Some(r) = range {
+                positive("attenuation.range", r)?;
+            }
+        }
+    }
+    match f.spot {
+        None => {}
+        Some(Spot::OpenGl {
+            direction,
+            cutoff_deg,
+            exponent,
+        }) => {
+            check_direction(&key("spot.direction"), &direction)?;
+            if !(cutoff_deg.is_finite() && (0.0..=90.0).contains(&cutoff_deg)
+                || cutoff_deg == 180.0)
+            {
+                return Err(Error::scene(
+                    key("spot.cutoff_deg"),
+                    format!("must be in [0, 90] or exactly 180 (as in OpenGL), got {cutoff_deg}"),
+                ));
+            }
+            non_negative("spot.exponent", exponent)?;
+        }
+        Some(Spot::Gltf {
+            direction,
+            inner_deg,
+            outer_deg,
+        }) => {
+            check_direction(&key("spot.direction"), &direction)?;
+            if !(outer_deg.is_finite() && outer_deg > 0.0 && outer_deg <= 90.0) {
+                return Err(Error::scene(
+                    key("spot.outer_deg"),
+                    format!("must be in (0, 90], got {outer_deg}"),
+                ));
+            }
+            if !(inner_deg.is_finite() && inner_deg >= 0.0 && inner_deg < outer_deg) {
+                return Err(Error::scene(
+                    key("spot.inner_deg"),
+                    format!("must be in [0, outer_deg), got {inner_deg}"),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+fn check_direction(key: &str, d: &[f64; 3]) -> Result<()> {
+    check_point(key, d)?;
+    if d.iter().all(|&c| c == 0.0) {
+        return Err(Error::scene(key, "must not be zero"));
+    }
+    Ok(())
 }
 
 fn check_point(key: &str, p: &[f64; 3]) -> Result<()> {

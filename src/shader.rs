@@ -65,6 +65,10 @@ pub fn overrides(key: &VariantKey) -> naga::back::PipelineConstants {
         ("EMISSION", flag(key.emission)),
         ("POSITIONS", flag(key.positions)),
         ("COMPENSATED", flag(key.compensated)),
+        ("FALLOFF", flag(key.falloff)),
+        ("LIGHT_AMBIENT", flag(key.light_ambient)),
+        ("MATERIAL", key.material as f64),
+        ("AMBIENT_SOURCE", key.ambient_source.shader_code() as f64),
     ] {
         constants.insert(name.to_string(), value);
     }

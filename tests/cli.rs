@@ -445,3 +445,102 @@ fn a_size_mismatch_is_rejected_by_the_library() {
         "{e}"
     );
 }
+
+#[test]
+fn blender_glossy_color_is_ks_and_lights_adds_gltf_lights() {
+    let f = fixture("gloss", 12);
+    let g = illum::io::exr::read_gbuffer(&f.gbuffer, None).unwrap();
+    // Rewrite the frame with Blender's glossy colour pass beside the others.
+    let path = f.dir.join("glossy.exr");
+    {
+        let image = read()
+            .no_deep_data()
+            .largest_resolution_level()
+            .all_channels()
+            .first_valid_layer()
+            .all_attributes()
+            .from_file(&f.gbuffer)
+            .unwrap();
+        let mut list = image.layer_data.channel_data.list.clone();
+        for c in ["R", "G", "B"] {
+            list.push(AnyChannel::new(
+                format!("ViewLayer.GlossCol.{c}").as_str(),
+                FlatSamples::F32(vec![0.25; g.pixel_count()]),
+            ));
+        }
+        Image::from_channels(
+            (g.width() as usize, g.height() as usize),
+            AnyChannels::sort(list),
+        )
+        .write()
+        .to_file(&path)
+        .unwrap();
+    }
+    let layered = illum::io::exr::read_gbuffer(&path, None).unwrap();
+    assert_eq!(
+        layered.materials().ks.as_ref().map(|k| k[0]),
+        Some([0.25; 3]),
+        "GlossCol is read as ks"
+    );
+    let gltf = f.dir.join("lights.gltf");
+    std::fs::write(
+        &gltf,
+        r#"{"asset": {"version": "2.0"},
+            "extensions": {"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": 5}]}},
+            "nodes": [{"translation": [0, 0, 3], "extensions": {"KHR_lights_punctual": {"light": 0}}}]}"#,
+    )
+    .unwrap();
+    let stats = f.dir.join("stats.json");
+    let out = f.dir.join("out.exr");
+    let report = f.dir.join("report");
+    let o = illum(&[
+        "shade",
+        "--gbuffer",
+        s(&path),
+        "--scene",
+        s(&f.scene),
+        "--lights",
+        s(&gltf),
+        "--out",
+        s(&out),
+        "--stats",
+        s(&stats),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    assert_eq!(v["lights"], f.scene_value.lights.len() + 1);
+    let o = illum(&[
+        "conform",
+        "--gbuffer",
+        s(&path),
+        "--scene",
+        s(&f.scene),
+        "--lights",
+        s(&gltf),
+        "--report",
+        s(&report),
+    ]);
+    assert!(
+        o.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        stderr(&o)
+    );
+    let bad = f.dir.join("bad.gltf");
+    std::fs::write(&bad, "{}").unwrap();
+    let o = illum(&[
+        "shade",
+        "--gbuffer",
+        s(&path),
+        "--scene",
+        s(&f.scene),
+        "--lights",
+        s(&bad),
+        "--out",
+        s(&f.dir.join("never.exr")),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("bad.gltf"), "{}", stderr(&o));
+    assert!(!f.dir.join("never.exr").exists());
+}

@@ -32,7 +32,7 @@ fn every_option_combination_agrees_with_the_reference_and_the_formula() {
                         specular: Some(specular),
                         ambient: Some(ambient),
                         diffuse_light_color: Some(diffuse_light_color),
-                        lights: None,
+                        ..Default::default()
                     },
                 );
                 let g = random::gbuffer(&mut rng, 37, 23);
@@ -163,9 +163,33 @@ fn many_lights_are_neither_capped_nor_dropped() {
 }
 
 #[test]
-fn every_shader_variant_builds_a_pipeline_under_validation() {
+fn shader_variants_build_pipelines_under_validation() {
+    // Every variant compiles on the CPU (tests/shader_variants.rs); pipelines for all
+    // of them would take minutes on lavapipe, so a spread: every 16th key, which
+    // still covers each value of each flag.
     let gpu = gpu();
-    for key in illum::VariantKey::all() {
+    let all = illum::VariantKey::all();
+    let sample: Vec<_> = all.iter().step_by(16).copied().collect();
+    for flag in 0..9 {
+        let covered = |v: bool| {
+            sample.iter().any(|k| {
+                [
+                    k.diffuse,
+                    k.ambient,
+                    k.emission,
+                    k.positions,
+                    k.compensated,
+                    k.falloff,
+                    k.light_ambient,
+                    k.material != 0,
+                    k.ambient_source != illum::plan::AmbientSource::Constant,
+                ][flag]
+                    == v
+            })
+        };
+        assert!(covered(true) && covered(false), "flag {flag} not covered");
+    }
+    for key in sample {
         gpu.prepare(key)
             .unwrap_or_else(|e| panic!("variant {key}: {e}"));
     }

@@ -18,6 +18,7 @@ fn point(position: [f64; 3], intensity: f64) -> Light {
             intensity,
             ..Default::default()
         },
+        falloff: Default::default(),
     }
 }
 
@@ -308,6 +309,7 @@ fn many_lights(n: usize, rng: &mut Rng) -> Vec<Light> {
                         rng.range(1.0, 4.0),
                     ],
                     emitter,
+                    falloff: Default::default(),
                 }
             } else {
                 Light::Directional {

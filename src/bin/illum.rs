@@ -58,6 +58,10 @@ struct Inputs {
     /// The view layer to read when the EXR holds several (e.g. ViewLayer).
     #[arg(long)]
     layer: Option<String>,
+    /// Add the KHR_lights_punctual lights of a glTF file (.gltf or .glb) to the
+    /// scene's lights.
+    #[arg(long, value_name = "FILE.gltf|FILE.glb")]
+    lights: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -158,7 +162,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             if let Some(path) = &mask {
                 write_mask(path, &gbuffer)?;
             }
-            let plan = Plan::new(&scene, full);
+            let plan = Plan::for_gbuffer(&scene, &gbuffer, full);
             let (image, mut shaded) = shade(&scene, &gbuffer, &plan, backend, &device.device)?;
             io::write_image(&out, &image)?;
             shaded.timings.total = start.elapsed().as_secs_f64() * 1e3;
@@ -187,7 +191,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             conform(
                 &scene,
                 &gbuffer,
-                Plan::new(&scene, full),
+                Plan::for_gbuffer(&scene, &gbuffer, full),
                 &device.device,
                 report.as_deref(),
             )
@@ -208,7 +212,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             if let Some(p) = &write_scene {
                 write_text(p, &serde_json::to_string_pretty(&scene)?)?;
             }
-            let plan = Plan::new(&scene, false);
+            let plan = Plan::for_gbuffer(&scene, &gbuffer, false);
             let (image, shaded) = shade(&scene, &gbuffer, &plan, backend, &device.device)?;
             io::write_image(&out, &image)?;
             println!(
@@ -264,7 +268,13 @@ fn parse_size(s: &str) -> Result<(u32, u32)> {
 }
 
 fn load(inputs: &Inputs) -> Result<(Scene, GBuffer)> {
-    let scene = Scene::from_file(&inputs.scene)?;
+    let mut scene = Scene::from_file(&inputs.scene)?;
+    if let Some(path) = &inputs.lights {
+        scene.lights.extend(io::gltf::read_lights(path)?);
+        scene
+            .validate()
+            .with_context(|| format!("lights from {}", path.display()))?;
+    }
     let gbuffer = io::exr::read_gbuffer(&inputs.gbuffer, inputs.layer.as_deref())?;
     Ok((scene, gbuffer))
 }

@@ -13,8 +13,10 @@
 use glam::DVec3;
 
 use crate::gbuffer::{GBuffer, PixelClass};
-use crate::plan::{ambient_coefficient, light_weights};
-use crate::scene::{Light, Rgb, Scene, SpecularModel};
+use crate::plan::{ambient_material, light_weights};
+use crate::scene::{
+    Attenuation, Falloff, Light, Rgb, Scene, SpecularModel, Spot, MIN_LIGHT_DISTANCE,
+};
 use crate::tolerance::{self as tol, U};
 
 /// Reference radiance with its per-channel error bound for an f32 evaluator.
@@ -44,11 +46,79 @@ fn unit_or(v: DVec3, fallback: DVec3) -> DVec3 {
     }
 }
 
+/// KHR_lights_punctual's spot terms: t = clamp(cd·scale + offset, 0, 1).
+pub fn gltf_spot_terms(inner_deg: f64, outer_deg: f64) -> (f64, f64) {
+    let (ci, co) = (inner_deg.to_radians().cos(), outer_deg.to_radians().cos());
+    let scale = 1.0 / (ci - co).max(0.001);
+    (scale, -co * scale)
+}
+
+/// att · spot · [d ≤ range] at distance `d` from the light, with `cd` = −L·ŝ.
+pub fn falloff_weight(f: &Falloff, d: f64, cd: f64) -> f64 {
+    if f.is_none() {
+        return 1.0;
+    }
+    let d = d.max(MIN_LIGHT_DISTANCE);
+    if f.range.is_some_and(|r| d > r) {
+        return 0.0;
+    }
+    let att = match f.attenuation {
+        Attenuation::None => 1.0,
+        Attenuation::OpenGl {
+            constant,
+            linear,
+            quadratic,
+        } => 1.0 / (constant + linear * d + quadratic * d * d),
+        Attenuation::Gltf { range: None } => 1.0 / (d * d),
+        Attenuation::Gltf { range: Some(r) } => (1.0 - (d / r).powi(4)).clamp(0.0, 1.0) / (d * d),
+    };
+    let spot = match f.spot {
+        None => 1.0,
+        Some(Spot::OpenGl {
+            cutoff_deg,
+            exponent,
+            ..
+        }) => {
+            if cutoff_deg == 180.0 {
+                1.0
+            } else if cd < cutoff_deg.to_radians().cos() {
+                0.0
+            } else if exponent == 0.0 {
+                1.0
+            } else {
+                cd.max(0.0).powf(exponent)
+            }
+        }
+        Some(Spot::Gltf {
+            inner_deg,
+            outer_deg,
+            ..
+        }) => {
+            let (scale, offset) = gltf_spot_terms(inner_deg, outer_deg);
+            let t = (cd * scale + offset).clamp(0.0, 1.0);
+            t * t
+        }
+    };
+    att * spot
+}
+
+fn spot_direction(f: &Falloff) -> Option<DVec3> {
+    match f.spot {
+        Some(Spot::OpenGl { direction, .. }) | Some(Spot::Gltf { direction, .. }) => {
+            Some(DVec3::from_array(direction).normalize())
+        }
+        None => None,
+    }
+}
+
 /// Everything about one light that does not depend on the pixel.
 struct LightTerms {
     light: Light,
     diffuse: DVec3,
     specular: DVec3,
+    ambient: DVec3,
+    falloff: Falloff,
+    spot_direction: Option<DVec3>,
 }
 
 /// Shades every pixel of `gbuffer` in f64. Positions must be present when the scene
@@ -60,10 +130,17 @@ pub fn shade(scene: &Scene, gbuffer: &GBuffer) -> Reference {
         .iter()
         .map(|l| {
             let (diffuse, specular) = light_weights(scene, l);
+            let falloff = match l {
+                Light::Point { falloff, .. } => *falloff,
+                Light::Directional { .. } => Falloff::default(),
+            };
             LightTerms {
                 light: l.clone(),
                 diffuse: rgb(diffuse),
                 specular: rgb(specular),
+                ambient: rgb(l.emitter().ambient),
+                falloff,
+                spot_direction: spot_direction(&falloff),
             }
         })
         .collect();
@@ -102,7 +179,21 @@ pub fn shade(scene: &Scene, gbuffer: &GBuffer) -> Reference {
 /// One pixel: (radiance, bound on an f32 evaluator's error).
 fn shade_pixel(scene: &Scene, lights: &[LightTerms], g: &GBuffer, i: usize) -> (DVec3, DVec3) {
     let m = &scene.material;
-    let f = m.shininess;
+    let layers = g.materials();
+    let layer = |l: &Option<Vec<[f32; 3]>>, scene_value: Rgb| {
+        l.as_ref().map_or(rgb(scene_value), |v| v3(v[i]))
+    };
+    let kd = layer(&layers.kd, m.kd);
+    let ks = layer(&layers.ks, m.ks);
+    let ke = layer(&layers.emission, m.emission);
+    let k_amb = match scene.ambient_model {
+        crate::scene::AmbientModel::Diffuse => kd,
+        crate::scene::AmbientModel::Opengl => layer(&layers.ka, ambient_material(scene)),
+    };
+    let f = layers
+        .shininess
+        .as_ref()
+        .map_or(m.shininess, |v| v[i] as f64);
     let eye = DVec3::from_array(scene.eye);
     let n = v3(g.normals()[i]).normalize();
     // Without positions only directional lights and no specular term are possible, so
@@ -117,6 +208,8 @@ fn shade_pixel(scene: &Scene, lights: &[LightTerms], g: &GBuffer, i: usize) -> (
     let r_eye = 2.0 * e.dot(n) * n - e;
     let eps_r_eye = tol::cap(2.0 * tol::dot_unit(eps_e, eps_n) + 2.0 * eps_n + eps_e + 4.0 * U);
 
+    let mut ambient_sum = rgb(scene.ambient);
+    let mut ambient_err = DVec3::ZERO;
     let mut diffuse_sum = DVec3::ZERO;
     let mut diffuse_err = DVec3::ZERO;
     let mut diffuse_mag = DVec3::ZERO;
@@ -139,21 +232,45 @@ fn shade_pixel(scene: &Scene, lights: &[LightTerms], g: &GBuffer, i: usize) -> (
         };
         let l = unit_or(to_light, n);
         let eps_l = tol::normalized(rho);
+        // Falloff: w and a bound on its error, from the spread of w over the
+        // distance's and the cone cosine's error intervals.
+        let (w, w_err) = if lt.falloff.is_none() {
+            (1.0, 0.0)
+        } else {
+            let d = to_light.length();
+            let cd = lt.spot_direction.map_or(1.0, |s| s.dot(-l));
+            let dd = d * (rho + 4.0 * U);
+            let dcd = tol::dot_unit(tol::normalized(U), eps_l);
+            let w = falloff_weight(&lt.falloff, d, cd);
+            let mut spread = 0.0f64;
+            for (a, b) in [(d - dd, cd), (d + dd, cd), (d, cd - dcd), (d, cd + dcd)] {
+                spread = spread.max((falloff_weight(&lt.falloff, a, b) - w).abs());
+            }
+            // pow's own error for an OpenGL spot exponent, and 12 roundings.
+            let pow_err = match lt.falloff.spot {
+                Some(Spot::OpenGl { exponent, .. }) => tol::power(cd.max(0.0), dcd, exponent),
+                _ => 0.0,
+            };
+            (w, spread + w * (12.0 * U + pow_err))
+        };
+        ambient_sum += w * lt.ambient;
+        ambient_err += lt.ambient.abs() * (w * 2.0 * U + w_err);
         let n_dot_l = n.dot(l);
         let d_ndl = tol::dot_unit(eps_n, eps_l);
         let lit = n_dot_l > 0.0;
         let ambiguous = n_dot_l.abs() <= d_ndl;
 
         // Diffuse.
-        let dw = lt.diffuse;
+        let dw = lt.diffuse * w;
+        let dw_err = lt.diffuse.abs() * w_err;
         if lit {
             diffuse_sum += n_dot_l * dw;
             diffuse_mag += (n_dot_l * dw).abs();
         }
         if ambiguous {
-            diffuse_err += dw.abs() * (n_dot_l.abs() + d_ndl);
+            diffuse_err += (dw.abs() + dw_err) * (n_dot_l.abs() + d_ndl);
         } else if lit {
-            diffuse_err += dw.abs() * (d_ndl + n_dot_l * 2.0 * U);
+            diffuse_err += dw.abs() * (d_ndl + n_dot_l * 2.0 * U) + dw_err * (n_dot_l + d_ndl);
         }
 
         // Specular.
@@ -185,7 +302,8 @@ fn shade_pixel(scene: &Scene, lights: &[LightTerms], g: &GBuffer, i: usize) -> (
             s.powf(f)
         };
         let power_err = tol::power(s, ds, f);
-        let sw = lt.specular;
+        let sw = lt.specular * w;
+        let sw_err = lt.specular.abs() * w_err;
         if lit {
             specular_sum += power * sw;
             specular_mag += (power * sw).abs();
@@ -196,17 +314,14 @@ fn shade_pixel(scene: &Scene, lights: &[LightTerms], g: &GBuffer, i: usize) -> (
             } else {
                 (s + ds).min(1.0 + ds).powf(f)
             };
-            specular_err += sw.abs() * (highest + power_err);
+            specular_err += (sw.abs() + sw_err) * (highest + power_err);
         } else if lit {
-            specular_err += sw.abs() * (power_err + power * 2.0 * U);
+            specular_err += sw.abs() * (power_err + power * 2.0 * U) + sw_err * (power + power_err);
         }
     }
 
     let c_obj = g.albedo().map_or(DVec3::ONE, |a| v3(a[i]));
-    let kd = rgb(m.kd);
-    let ks = rgb(m.ks);
-    let ke = rgb(m.emission);
-    let ambient = rgb(ambient_coefficient(scene));
+    let ambient = k_amb * ambient_sum;
 
     let constant = ke + ambient * c_obj;
     let diffuse = kd * c_obj * diffuse_sum;
@@ -215,7 +330,8 @@ fn shade_pixel(scene: &Scene, lights: &[LightTerms], g: &GBuffer, i: usize) -> (
 
     let n_terms = lights.len() + 1;
     let err = ke.abs() * U
-        + (ambient * c_obj).abs() * 3.0 * U
+        + (ambient * c_obj).abs() * (3.0 * U + tol::gamma(n_terms))
+        + (k_amb * c_obj).abs() * ambient_err
         + (kd * c_obj).abs() * (diffuse_err + tol::gamma(n_terms) * diffuse_mag)
         + diffuse.abs() * 3.0 * U
         + ks.abs() * (specular_err + tol::gamma(n_terms) * specular_mag)

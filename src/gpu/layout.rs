@@ -4,7 +4,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-/// `Light` in the shader: 48 bytes.
+/// `Light` in the shader: 128 bytes (see the shader for each field's meaning).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuLight {
@@ -12,16 +12,23 @@ pub struct GpuLight {
     pub position: [f32; 4],
     pub diffuse: [f32; 4],
     pub specular: [f32; 4],
+    pub ambient: [f32; 4],
+    pub attenuation: [f32; 4],
+    pub spot_direction: [f32; 4],
+    pub spot: [f32; 4],
+    pub models: [u32; 4],
 }
 
-/// `Params` in the shader (push constants): 80 bytes.
+/// `Params` in the shader (push constants): 112 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuParams {
     pub ambient: [f32; 4],
+    pub k_ambient: [f32; 4],
     pub kd: [f32; 4],
     pub ks: [f32; 4],
     pub emission: [f32; 4],
+    pub scale: [f32; 4],
     pub shininess: f32,
     pub pixel_count: u32,
     pub light_count: u32,
@@ -32,8 +39,11 @@ pub struct GpuParams {
 pub const PIXEL_STRIDE: u64 = 12;
 /// Bytes per light.
 pub const LIGHT_STRIDE: u64 = std::mem::size_of::<GpuLight>() as u64;
-/// Bindings, in order: lights, normals, positions, albedo, radiance.
-pub const BINDINGS: u32 = 5;
+/// Bytes per pixel of the shininess layer.
+pub const SCALAR_STRIDE: u64 = 4;
+/// Bindings, in order: lights, normals, positions, albedo, radiance, then the
+/// material layers kd, ks, ka, emission, shininess.
+pub const BINDINGS: u32 = 10;
 
 #[cfg(test)]
 mod tests {
@@ -71,12 +81,17 @@ mod tests {
             ("position", offset_of!(GpuLight, position)),
             ("diffuse", offset_of!(GpuLight, diffuse)),
             ("specular", offset_of!(GpuLight, specular)),
+            ("ambient", offset_of!(GpuLight, ambient)),
+            ("attenuation", offset_of!(GpuLight, attenuation)),
+            ("spot_direction", offset_of!(GpuLight, spot_direction)),
+            ("spot", offset_of!(GpuLight, spot)),
+            ("models", offset_of!(GpuLight, models)),
         ];
         assert_eq!(members.len(), expected.len());
         for ((name, off), (ename, eoff)) in members.iter().zip(expected) {
             assert_eq!((name.as_str(), *off as usize), (ename, eoff));
         }
-        assert_eq!(LIGHT_STRIDE, 48);
+        assert_eq!(LIGHT_STRIDE, 128);
     }
 
     #[test]
@@ -85,9 +100,11 @@ mod tests {
         assert_eq!(size as usize, size_of::<GpuParams>());
         let expected = [
             ("ambient", offset_of!(GpuParams, ambient)),
+            ("k_ambient", offset_of!(GpuParams, k_ambient)),
             ("kd", offset_of!(GpuParams, kd)),
             ("ks", offset_of!(GpuParams, ks)),
             ("emission", offset_of!(GpuParams, emission)),
+            ("scale", offset_of!(GpuParams, scale)),
             ("shininess", offset_of!(GpuParams, shininess)),
             ("pixel_count", offset_of!(GpuParams, pixel_count)),
             ("light_count", offset_of!(GpuParams, light_count)),

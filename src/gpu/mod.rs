@@ -14,12 +14,12 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::gbuffer::{GBuffer, Image};
 use crate::plan::{Plan, VariantKey};
 use crate::scene::Scene;
 use crate::vk::{self, Buffer, BufferRange, ComputePipeline, MemoryUse, Pass};
-use layout::{GpuParams, BINDINGS, LIGHT_STRIDE, PIXEL_STRIDE};
+use layout::{GpuParams, BINDINGS, LIGHT_STRIDE, PIXEL_STRIDE, SCALAR_STRIDE};
 
 pub use crate::vk::{list_devices, DeviceInfo, DeviceType, Validation};
 
@@ -139,6 +139,14 @@ impl Gpu {
     /// Shades `gbuffer` under `scene`, doing what `plan` says.
     pub fn shade(&self, scene: &Scene, gbuffer: &GBuffer, plan: &Plan) -> Result<GpuRun> {
         crate::require_channels(gbuffer, plan)?;
+        if plan.layers_available != gbuffer.materials().present() {
+            return Err(Error::GBuffer {
+                origin: gbuffer.origin().to_string(),
+                message: "the plan was made for a G-buffer with other material layers \
+                          (use Plan::for_gbuffer)"
+                    .into(),
+            });
+        }
         let start = Instant::now();
         let mut timings = Timings::default();
         let pixels = gbuffer.pixel_count() as u64;
@@ -155,9 +163,25 @@ impl Gpu {
         } else {
             None
         };
-        let albedo = if plan.albedo {
+        let rgb_channel = |wanted: bool, data: Option<&[[f32; 3]]>| -> Result<Option<Buffer>> {
+            if !wanted {
+                return Ok(None);
+            }
             let mut b = Buffer::new(&self.device, channel_bytes, MemoryUse::Upload)?;
-            upload::fill_albedo(as_f32(b.bytes_mut()), gbuffer);
+            upload::fill_rgb(as_f32(b.bytes_mut()), gbuffer, data);
+            Ok(Some(b))
+        };
+        let albedo = rgb_channel(plan.albedo, gbuffer.albedo())?;
+        let layers = gbuffer.materials();
+        let bits = plan.variant.material;
+        use crate::gbuffer::layer_bits::*;
+        let kd_layer = rgb_channel(bits & KD != 0, layers.kd.as_deref())?;
+        let ks_layer = rgb_channel(bits & KS != 0, layers.ks.as_deref())?;
+        let ka_layer = rgb_channel(bits & KA != 0, layers.ka.as_deref())?;
+        let emission_layer = rgb_channel(bits & EMISSION != 0, layers.emission.as_deref())?;
+        let shininess_layer = if bits & SHININESS != 0 {
+            let mut b = Buffer::new(&self.device, pixels * SCALAR_STRIDE, MemoryUse::Upload)?;
+            upload::fill_scalar(as_f32(b.bytes_mut()), gbuffer, layers.shininess.as_deref());
             Some(b)
         } else {
             None
@@ -193,7 +217,7 @@ impl Gpu {
             light_data.len() as u64,
             self.options.max_lights_per_chunk,
         );
-        let base = upload::params(scene, prescale);
+        let base = upload::params(scene, plan, prescale);
         let mut work = Vec::new();
         for &ps in &pixel_spans {
             for (k, &ls) in light_spans.iter().enumerate() {
@@ -219,13 +243,18 @@ impl Gpu {
                             offset: ps.start * PIXEL_STRIDE,
                             range: ps.count * PIXEL_STRIDE,
                         },
-                        channel(positions.as_ref(), &unused, ps),
-                        channel(albedo.as_ref(), &unused, ps),
+                        channel(positions.as_ref(), &unused, ps, PIXEL_STRIDE),
+                        channel(albedo.as_ref(), &unused, ps, PIXEL_STRIDE),
                         BufferRange {
                             buffer: &radiance,
                             offset: ps.start * PIXEL_STRIDE,
                             range: ps.count * PIXEL_STRIDE,
                         },
+                        channel(kd_layer.as_ref(), &unused, ps, PIXEL_STRIDE),
+                        channel(ks_layer.as_ref(), &unused, ps, PIXEL_STRIDE),
+                        channel(ka_layer.as_ref(), &unused, ps, PIXEL_STRIDE),
+                        channel(emission_layer.as_ref(), &unused, ps, PIXEL_STRIDE),
+                        channel(shininess_layer.as_ref(), &unused, ps, SCALAR_STRIDE),
                     ],
                     push: bytemuck::bytes_of(&params).to_vec(),
                     groups: ps.count.div_ceil(crate::shader::WORKGROUP_SIZE as u64) as u32,
@@ -254,12 +283,17 @@ impl Gpu {
 }
 
 /// The pass's slice of a per-pixel channel, or the stand-in when it is not uploaded.
-fn channel<'a>(b: Option<&'a Buffer>, unused: &'a Buffer, span: passes::Span) -> BufferRange<'a> {
+fn channel<'a>(
+    b: Option<&'a Buffer>,
+    unused: &'a Buffer,
+    span: passes::Span,
+    stride: u64,
+) -> BufferRange<'a> {
     match b {
         Some(b) => BufferRange {
             buffer: b,
-            offset: span.start * PIXEL_STRIDE,
-            range: span.count * PIXEL_STRIDE,
+            offset: span.start * stride,
+            range: span.count * stride,
         },
         None => BufferRange::whole(unused),
     }

@@ -1,13 +1,15 @@
 //! Host-side preparation of what the shader reads: classified normals, eye-relative
 //! positions (subtracted in f64, so geometry far from the origin keeps its precision
-//! near the viewer), albedo, lights and push constants.
+//! near the viewer), albedo, material layers, lights and push constants.
 
 use glam::DVec3;
 
 use super::layout::{GpuLight, GpuParams};
 use crate::gbuffer::{GBuffer, PixelClass};
-use crate::plan::{ambient_coefficient, light_weights, Plan};
-use crate::scene::{Light, Rgb, Scene};
+use crate::plan::{
+    ambient_material, constant_ambient_light, has_falloff, light_weights, AmbientSource, Plan,
+};
+use crate::scene::{Attenuation, Light, Rgb, Scene, Spot};
 
 fn put(dst: &mut [f32], i: usize, v: [f32; 3]) {
     dst[3 * i..3 * i + 3].copy_from_slice(&v);
@@ -42,9 +44,10 @@ pub fn fill_positions(dst: &mut [f32], g: &GBuffer, eye: [f64; 3]) {
     }
 }
 
-/// Albedo; non-surface pixels get 0 so no NaN is ever read.
-pub fn fill_albedo(dst: &mut [f32], g: &GBuffer) {
-    if let Some(a) = g.albedo() {
+/// A per-pixel RGB channel (albedo or a material layer); non-surface pixels get 0 so
+/// no NaN is ever read.
+pub fn fill_rgb(dst: &mut [f32], g: &GBuffer, data: Option<&[[f32; 3]]>) {
+    if let Some(a) = data {
         for (i, c) in a.iter().enumerate() {
             let v = if g.classify(i) == PixelClass::Surface {
                 *c
@@ -56,31 +59,51 @@ pub fn fill_albedo(dst: &mut [f32], g: &GBuffer) {
     }
 }
 
-fn rgb4(c: Rgb) -> [f32; 4] {
-    [c.0[0] as f32, c.0[1] as f32, c.0[2] as f32, 0.0]
+/// The shininess layer; non-surface pixels get 0.
+pub fn fill_scalar(dst: &mut [f32], g: &GBuffer, data: Option<&[f32]>) {
+    if let Some(a) = data {
+        for (i, &c) in a.iter().enumerate() {
+            dst[i] = if g.classify(i) == PixelClass::Surface {
+                c
+            } else {
+                0.0
+            };
+        }
+    }
 }
 
-/// Powers of two the diffuse and specular light weights are divided by (and kd, ks
-/// multiplied by) before upload, so the largest weight is about 1. Exact, and it keeps
-/// sums of many intensities near f32's limit from overflowing when the result itself
-/// is finite, and subnormal intensities from being flushed to zero.
+/// Powers of two the diffuse, specular and ambient light weights are divided by (and
+/// the coefficients multiplied by) before upload, so the largest weight is about 1.
+/// Exact, and it keeps sums of many intensities near f32's limit from overflowing
+/// when the result itself is finite, and subnormal intensities from being flushed.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Prescale {
     pub diffuse: f64,
     pub specular: f64,
+    pub ambient: f64,
+}
+
+fn max_abs(m: f64, c: Rgb) -> f64 {
+    c.0.iter().fold(m, |m, v| m.max(v.abs()))
 }
 
 impl Prescale {
     pub fn of(scene: &Scene, plan: &Plan) -> Prescale {
         let (mut d, mut s) = (0.0f64, 0.0f64);
+        let mut a = max_abs(0.0, constant_ambient_light(scene));
         for &i in &plan.lights {
-            let (dw, sw) = light_weights(scene, &scene.lights[i]);
-            d = dw.0.iter().fold(d, |m, c| m.max(c.abs()));
-            s = sw.0.iter().fold(s, |m, c| m.max(c.abs()));
+            let light = &scene.lights[i];
+            let (dw, sw) = light_weights(scene, light);
+            d = max_abs(d, dw);
+            s = max_abs(s, sw);
+            if has_falloff(light) {
+                a = max_abs(a, light.emitter().ambient);
+            }
         }
         let pow2 = |m: f64| {
             if m > 0.0 && m.is_finite() {
-                2f64.powi(m.log2().round() as i32)
+                // Within f32's normal exponents, so the scale itself is a finite f32.
+                2f64.powi((m.log2().round() as i32).clamp(-126, 127))
             } else {
                 1.0
             }
@@ -88,8 +111,18 @@ impl Prescale {
         Prescale {
             diffuse: pow2(d),
             specular: pow2(s),
+            ambient: pow2(a),
         }
     }
+}
+
+fn rgb4(c: Rgb) -> [f32; 4] {
+    [c.0[0] as f32, c.0[1] as f32, c.0[2] as f32, 0.0]
+}
+
+fn vec4(v: DVec3, w: f32) -> [f32; 4] {
+    let v = v.as_vec3();
+    [v.x, v.y, v.z, w]
 }
 
 /// The plan's lights, weights combined in f64, prescaled and rounded once.
@@ -100,33 +133,100 @@ pub fn lights(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<GpuLight> {
         .map(|&i| {
             let light = &scene.lights[i];
             let (diffuse, specular) = light_weights(scene, light);
-            let position = match light {
-                Light::Point { position, .. } => {
-                    let rel = (DVec3::from_array(*position) - eye).as_vec3();
-                    [rel.x, rel.y, rel.z, 1.0]
-                }
-                Light::Directional { direction, .. } => {
-                    let to_light = (-DVec3::from_array(*direction).normalize()).as_vec3();
-                    [to_light.x, to_light.y, to_light.z, 0.0]
-                }
-            };
-            GpuLight {
-                position,
+            let mut g = GpuLight {
                 diffuse: rgb4(diffuse.scale(1.0 / scale.diffuse)),
                 specular: rgb4(specular.scale(1.0 / scale.specular)),
+                attenuation: [0.0, 0.0, 0.0, f32::MAX],
+                ..Default::default()
+            };
+            match light {
+                Light::Point {
+                    position,
+                    falloff,
+                    emitter,
+                } => {
+                    g.position = vec4(DVec3::from_array(*position) - eye, 1.0);
+                    if !falloff.is_none() {
+                        g.ambient = rgb4(emitter.ambient.scale(1.0 / scale.ambient));
+                    }
+                    let range = falloff.range.map_or(f32::MAX, |r| r as f32);
+                    g.attenuation = match falloff.attenuation {
+                        Attenuation::None => [0.0, 0.0, 0.0, range],
+                        Attenuation::OpenGl {
+                            constant,
+                            linear,
+                            quadratic,
+                        } => {
+                            g.models[0] = 1;
+                            [constant as f32, linear as f32, quadratic as f32, range]
+                        }
+                        Attenuation::Gltf { range: window } => {
+                            g.models[0] = 2;
+                            [window.map_or(0.0, |r| (1.0 / r) as f32), 0.0, 0.0, range]
+                        }
+                    };
+                    match falloff.spot {
+                        None => {}
+                        // A 180° cutoff is no spot at all (OpenGL's rule).
+                        Some(Spot::OpenGl {
+                            cutoff_deg: 180.0, ..
+                        }) => {}
+                        Some(Spot::OpenGl {
+                            direction,
+                            cutoff_deg,
+                            exponent,
+                        }) => {
+                            g.models[1] = 1;
+                            g.spot_direction = vec4(DVec3::from_array(direction).normalize(), 0.0);
+                            g.spot = [
+                                cutoff_deg.to_radians().cos() as f32,
+                                exponent as f32,
+                                0.0,
+                                0.0,
+                            ];
+                        }
+                        Some(Spot::Gltf {
+                            direction,
+                            inner_deg,
+                            outer_deg,
+                        }) => {
+                            g.models[1] = 2;
+                            g.spot_direction = vec4(DVec3::from_array(direction).normalize(), 0.0);
+                            let (scale, offset) =
+                                crate::cpu::reference::gltf_spot_terms(inner_deg, outer_deg);
+                            g.spot = [scale as f32, offset as f32, 0.0, 0.0];
+                        }
+                    }
+                }
+                Light::Directional { direction, .. } => {
+                    g.position = vec4(-DVec3::from_array(*direction).normalize(), 0.0);
+                }
             }
+            g
         })
         .collect()
 }
 
 /// Push constants, without the per-pass counts.
-pub fn params(scene: &Scene, scale: Prescale) -> GpuParams {
+pub fn params(scene: &Scene, plan: &Plan, scale: Prescale) -> GpuParams {
     let m = &scene.material;
+    let k_ambient = if plan.variant.ambient_source == AmbientSource::Constant {
+        ambient_material(scene)
+    } else {
+        Rgb::ZERO
+    };
     GpuParams {
-        ambient: rgb4(ambient_coefficient(scene)),
+        ambient: rgb4(constant_ambient_light(scene).scale(1.0 / scale.ambient)),
+        k_ambient: rgb4(k_ambient.scale(scale.ambient)),
         kd: rgb4(m.kd.scale(scale.diffuse)),
         ks: rgb4(m.ks.scale(scale.specular)),
         emission: rgb4(m.emission),
+        scale: [
+            scale.diffuse as f32,
+            scale.specular as f32,
+            scale.ambient as f32,
+            0.0,
+        ],
         shininess: m.shininess as f32,
         ..Default::default()
     }

@@ -4,6 +4,10 @@
 //! Blender writes them (`ViewLayer.Normal.X`), or `<pass>.<component>` without a layer:
 //! normals `Normal.X/Y/Z`, positions `Position.X/Y/Z`, albedo `DiffCol.R/G/B` or
 //! `Diffuse Color.R/G/B`. Half and full floats are both read; row 0 is the top.
+//!
+//! Optional per-pixel material layers, each replacing the scene's coefficient:
+//! `Kd.R/G/B`; `Ks.R/G/B` (or Blender's `GlossCol`/`Glossy Color`); `Ka.R/G/B`;
+//! `Ke.R/G/B` emission (or Blender's `Emit`/`Emission`); `Shininess.V` (or `.X`).
 
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -11,12 +15,18 @@ use std::path::Path;
 use exr::prelude::*;
 
 use crate::error::{Error as IllumError, Result};
-use crate::gbuffer::{GBuffer, Image as RadianceImage};
+use crate::gbuffer::{GBuffer, Image as RadianceImage, MaterialLayers};
 
 const NORMAL: (&str, [&str; 3]) = ("Normal", ["X", "Y", "Z"]);
 const POSITION: (&str, [&str; 3]) = ("Position", ["X", "Y", "Z"]);
 const ALBEDO_NAMES: [&str; 2] = ["DiffCol", "Diffuse Color"];
 const RGB: [&str; 3] = ["R", "G", "B"];
+/// Per-pixel material layers (each optional), first name is the one illum writes.
+const KD_NAMES: [&str; 1] = ["Kd"];
+const KS_NAMES: [&str; 3] = ["Ks", "GlossCol", "Glossy Color"];
+const KA_NAMES: [&str; 1] = ["Ka"];
+const EMISSION_NAMES: [&str; 3] = ["Ke", "Emit", "Emission"];
+const SHININESS_NAMES: [&str; 2] = ["Shininess.V", "Shininess.X"];
 
 fn gbuffer_error(path: &Path, message: impl Into<String>) -> IllumError {
     IllumError::GBuffer {
@@ -137,21 +147,39 @@ pub fn read_gbuffer(path: &Path, layer: Option<&str>) -> Result<GBuffer> {
     };
     let normals = pass(NORMAL.0, NORMAL.1)?.expect("the prefix came from a Normal channel");
     let positions = pass(POSITION.0, POSITION.1)?;
-    let mut albedo = None;
-    for name in ALBEDO_NAMES {
-        if let Some(a) = pass(name, RGB)? {
-            albedo = Some(a);
+    let first_of = |names: &[&str]| -> Result<Option<Vec<[f32; 3]>>> {
+        for name in names {
+            if let Some(a) = pass(name, RGB)? {
+                return Ok(Some(a));
+            }
+        }
+        Ok(None)
+    };
+    let albedo = first_of(&ALBEDO_NAMES)?;
+    let mut shininess = None;
+    for name in SHININESS_NAMES {
+        let full = format!("{prefix}{name}");
+        if find(&full).is_some() {
+            shininess = Some(samples(&full)?);
             break;
         }
     }
-    let g =
-        GBuffer::new(width as u32, height as u32, normals, positions, albedo).map_err(
-            |e| match e {
-                IllumError::GBuffer { message, .. } => gbuffer_error(path, message),
-                other => other,
-            },
-        )?;
-    Ok(g.with_origin(path.display().to_string()))
+    let materials = MaterialLayers {
+        kd: first_of(&KD_NAMES)?,
+        ks: first_of(&KS_NAMES)?,
+        ka: first_of(&KA_NAMES)?,
+        emission: first_of(&EMISSION_NAMES)?,
+        shininess,
+    };
+    let located = |e: IllumError| match e {
+        IllumError::GBuffer { message, .. } => gbuffer_error(path, message),
+        other => other,
+    };
+    GBuffer::new(width as u32, height as u32, normals, positions, albedo)
+        .map_err(located)?
+        .with_origin(path.display().to_string())
+        .with_materials(materials)
+        .map_err(located)
 }
 
 fn list<'a>(items: impl Iterator<Item = &'a str>) -> String {
@@ -219,6 +247,28 @@ pub fn write_gbuffer(path: &Path, g: &GBuffer, layer: &str, half: bool) -> Resul
     }
     if let Some(a) = g.albedo() {
         add(ALBEDO_NAMES[0], RGB, a);
+    }
+    let m = g.materials();
+    for (name, layer) in [
+        (KD_NAMES[0], &m.kd),
+        (KS_NAMES[0], &m.ks),
+        (KA_NAMES[0], &m.ka),
+        (EMISSION_NAMES[0], &m.emission),
+    ] {
+        if let Some(l) = layer {
+            add(name, RGB, l);
+        }
+    }
+    if let Some(f) = &m.shininess {
+        let samples = if half {
+            FlatSamples::F16(f.iter().map(|&v| f16::from_f32(v)).collect())
+        } else {
+            FlatSamples::F32(f.clone())
+        };
+        list.push(AnyChannel::new(
+            format!("{prefix}{}", SHININESS_NAMES[0]).as_str(),
+            samples,
+        ));
     }
     let image = Image::from_channels(
         (g.width() as usize, g.height() as usize),

@@ -5,6 +5,7 @@
 //! file under the real name (nor replaces a good one).
 
 pub mod exr;
+pub mod gltf;
 pub mod png;
 
 use std::path::{Path, PathBuf};

@@ -61,7 +61,9 @@ mod tests {
     fn checked_entry_points_reject_bad_passes_before_any_vulkan_call() {
         let device = device();
         let spirv = crate::shader::compile(&crate::plan::VariantKey::all()[0]).unwrap();
-        let pipeline = ComputePipeline::new(&device, &spirv, c"main", 5, 80).unwrap();
+        const B: usize = crate::gpu::layout::BINDINGS as usize;
+        const P: usize = std::mem::size_of::<crate::gpu::layout::GpuParams>();
+        let pipeline = ComputePipeline::new(&device, &spirv, c"main", B as u32, P as u32).unwrap();
         let buffer = Buffer::new(&device, 64, MemoryUse::Upload).unwrap();
         let whole = BufferRange::whole(&buffer);
         fn pass(bindings: Vec<BufferRange<'_>>, push: usize, groups: u32) -> Pass<'_> {
@@ -72,10 +74,10 @@ mod tests {
             }
         }
         let cases = [
-            pass(vec![whole; 4], 80, 1),
-            pass(vec![whole; 5], 76, 1),
-            pass(vec![whole; 5], 80, 0),
-            pass(vec![whole; 5], 80, u32::MAX),
+            pass(vec![whole; B - 1], P, 1),
+            pass(vec![whole; B], P - 4, 1),
+            pass(vec![whole; B], P, 0),
+            pass(vec![whole; B], P, u32::MAX),
             pass(
                 vec![
                     BufferRange {
@@ -83,9 +85,9 @@ mod tests {
                         offset: 16,
                         range: 64,
                     };
-                    5
+                    B
                 ],
-                80,
+                P,
                 1,
             ),
             pass(
@@ -95,9 +97,9 @@ mod tests {
                         offset: 3,
                         range: 16,
                     };
-                    5
+                    B
                 ],
-                80,
+                P,
                 1,
             ),
         ];

@@ -1,6 +1,8 @@
 //! Seeded random scenes and G-buffers that exercise every option.
 
-use illum::scene::{AmbientModel, Emitter, Light, Material, Rgb, Scene, SpecularModel};
+use illum::scene::{
+    AmbientModel, Attenuation, Emitter, Falloff, Light, Material, Rgb, Scene, SpecularModel, Spot,
+};
 use illum::GBuffer;
 
 /// SplitMix64: small, seedable, good enough for test inputs.
@@ -60,6 +62,58 @@ pub struct SceneChoice {
     pub ambient: Option<AmbientModel>,
     pub diffuse_light_color: Option<bool>,
     pub lights: Option<usize>,
+    /// Give point lights random attenuation, spot cones and ranges.
+    pub falloff: bool,
+}
+
+/// A random attenuation / spot / range, each of every model.
+pub fn falloff(rng: &mut Rng, position: [f64; 3]) -> Falloff {
+    let attenuation = match rng.below(3) {
+        0 => Attenuation::None,
+        1 => Attenuation::OpenGl {
+            constant: rng.range(0.5, 1.5),
+            linear: rng.range(0.0, 0.5),
+            quadratic: rng.range(0.0, 0.3),
+        },
+        _ => Attenuation::Gltf {
+            range: rng.chance(0.6).then(|| rng.range(2.0, 8.0)),
+        },
+    };
+    // Spots aim roughly at the G-buffer's box around the origin.
+    let aim = [
+        -position[0] + rng.range(-1.0, 1.0),
+        -position[1] + rng.range(-1.0, 1.0),
+        -position[2] + rng.range(-0.5, 0.5),
+    ];
+    let spot = match rng.below(3) {
+        0 => None,
+        1 => Some(Spot::OpenGl {
+            direction: aim,
+            cutoff_deg: if rng.chance(0.2) {
+                180.0
+            } else {
+                rng.range(10.0, 90.0)
+            },
+            exponent: if rng.chance(0.2) {
+                0.0
+            } else {
+                rng.range(0.5, 20.0)
+            },
+        }),
+        _ => {
+            let inner = rng.range(0.0, 30.0);
+            Some(Spot::Gltf {
+                direction: aim,
+                inner_deg: inner,
+                outer_deg: rng.range(inner + 1.0, 70.0),
+            })
+        }
+    };
+    Falloff {
+        attenuation,
+        spot,
+        range: rng.chance(0.3).then(|| rng.range(2.0, 8.0)),
+    }
 }
 
 /// A scene with values ≲ 1 (so the 1e-4 absolute check is meaningful).
@@ -89,13 +143,20 @@ pub fn scene(rng: &mut Rng, choice: SceneChoice) -> Scene {
                 },
             };
             if rng.chance(0.5) {
+                let position = [
+                    rng.range(-3.0, 3.0),
+                    rng.range(-3.0, 3.0),
+                    rng.range(1.0, 4.0),
+                ];
+                let falloff = if choice.falloff {
+                    falloff(rng, position)
+                } else {
+                    Falloff::default()
+                };
                 Light::Point {
-                    position: [
-                        rng.range(-3.0, 3.0),
-                        rng.range(-3.0, 3.0),
-                        rng.range(1.0, 4.0),
-                    ],
+                    position,
                     emitter,
+                    falloff,
                 }
             } else {
                 Light::Directional {
