@@ -35,6 +35,8 @@ override LIGHT_AMBIENT: bool = false;
 override MATERIAL: u32 = 0u;
 // Where K_amb comes from: 0 params.k_ambient, 1 the kd layer, 2 the ka layer.
 override AMBIENT_SOURCE: u32 = 0u;
+// Per-tile light lists (src/cull.rs) instead of every light at every pixel.
+override CULLED: bool = false;
 
 // Layout pinned by `gpu::layout` tests: 8 x vec4 = 128 bytes, no padding surprises.
 struct Light {
@@ -77,6 +79,12 @@ struct Params {
     // 1 for the first light chunk (writes the constant terms), 0 for later chunks
     // (adds to what earlier chunks wrote).
     first_chunk: u32,
+    // For tiled culling: the pass's first pixel, the image width, tiles per row and
+    // the tile edge in pixels.
+    pixel_base: u32,
+    width: u32,
+    tiles_x: u32,
+    tile_size: u32,
 }
 
 @group(0) @binding(0) var<storage, read> lights: array<Light>;
@@ -89,6 +97,10 @@ struct Params {
 @group(0) @binding(7) var<storage, read> ka_layer: array<f32>;
 @group(0) @binding(8) var<storage, read> emission_layer: array<f32>;
 @group(0) @binding(9) var<storage, read> shininess_layer: array<f32>;
+// Per tile: (first index into tile_lights, count).
+@group(0) @binding(10) var<storage, read> tile_ranges: array<vec2<u32>>;
+// Indices into `lights`.
+@group(0) @binding(11) var<storage, read> tile_lights: array<u32>;
 
 var<immediate> params: Params;
 
@@ -265,7 +277,21 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     var specular_sum = vec3<f32>(0.0);
     var diffuse_comp = vec3<f32>(0.0);
     var specular_comp = vec3<f32>(0.0);
-    for (var l = 0u; l < params.light_count; l++) {
+    var first_light = 0u;
+    var light_count = params.light_count;
+    if (CULLED) {
+        let pixel = params.pixel_base + i;
+        let x = pixel % params.width;
+        let y = pixel / params.width;
+        let range = tile_ranges[(y / params.tile_size) * params.tiles_x + x / params.tile_size];
+        first_light = range.x;
+        light_count = range.y;
+    }
+    for (var k = 0u; k < light_count; k++) {
+        var l = k;
+        if (CULLED) {
+            l = tile_lights[first_light + k];
+        }
         let light = lights[l];
         // Point lights: position - P; directional lights: the stored direction.
         let to_light = light.position.xyz - p * light.position.w;

@@ -17,6 +17,7 @@
 
 pub mod compare;
 pub mod cpu;
+pub mod cull;
 pub mod demo;
 pub mod error;
 pub mod gbuffer;

@@ -70,6 +70,8 @@ pub struct VariantKey {
     /// Per-pixel material layers read ([`crate::gbuffer::layer_bits`]).
     pub material: u8,
     pub ambient_source: AmbientSource,
+    /// Per-tile light lists ([`crate::cull`]) instead of every light at every pixel.
+    pub culled: bool,
 }
 
 /// Light counts from which the plan asks for compensated sums: below it, plain f32
@@ -105,7 +107,7 @@ impl VariantKey {
             SpecularVariant::PhongLight,
             SpecularVariant::Blinn,
         ] {
-            for bits in 0..256u32 {
+            for bits in 0..512u32 {
                 for material in 0..32u8 {
                     for ambient_source in [
                         AmbientSource::Constant,
@@ -123,6 +125,7 @@ impl VariantKey {
                             light_ambient: bits & 64 != 0,
                             material,
                             ambient_source,
+                            culled: bits & 256 != 0,
                         };
                         if bits & 128 == 0 && key.is_valid() {
                             keys.push(key);
@@ -167,10 +170,14 @@ impl fmt::Display for VariantKey {
             write!(f, "-m{}", self.material)?;
         }
         match self.ambient_source {
-            AmbientSource::Constant => Ok(()),
-            AmbientSource::KdLayer => f.write_str("-kamb:kd"),
-            AmbientSource::KaLayer => f.write_str("-kamb:ka"),
+            AmbientSource::Constant => {}
+            AmbientSource::KdLayer => f.write_str("-kamb:kd")?,
+            AmbientSource::KaLayer => f.write_str("-kamb:ka")?,
         }
+        if self.culled {
+            f.write_str("-tiled")?;
+        }
+        Ok(())
     }
 }
 
@@ -190,7 +197,13 @@ pub struct Plan {
     pub full: bool,
     /// The material layers of the G-buffer this plan was made for.
     pub layers_available: u8,
+    /// Per-tile light lists, when culling pays ([`VariantKey::culled`]).
+    #[serde(skip)]
+    pub tiles: Option<crate::cull::TileLists>,
 }
+
+/// Tiled culling is used when it removes at least this fraction of pixel-light pairs.
+pub const CULL_WHEN_SAVING: f64 = 0.2;
 
 /// The light's diffuse weight Id ⊙ d_i and specular weight Is ⊙ c_i.
 pub fn light_weights(scene: &Scene, light: &Light) -> (Rgb, Rgb) {
@@ -244,9 +257,36 @@ impl Plan {
         Plan::with_layers(scene, 0, full)
     }
 
-    /// Analyses `scene` for `gbuffer` (its material layers can switch terms on).
+    /// Analyses `scene` for `gbuffer`: its material layers can switch terms on, and
+    /// its positions let lights out of range be left out, globally and per tile.
     pub fn for_gbuffer(scene: &Scene, gbuffer: &crate::GBuffer, full: bool) -> Plan {
-        Plan::with_layers(scene, gbuffer.materials().present(), full)
+        let mut plan = Plan::with_layers(scene, gbuffer.materials().present(), full);
+        if full || plan.lights.is_empty() {
+            return plan;
+        }
+        if let Some((lo, hi)) = crate::cull::gbuffer_bounds(gbuffer) {
+            let before = plan.lights.len();
+            plan.lights
+                .retain(|&i| crate::cull::reaches_box(&scene.lights[i], lo, hi));
+            let dropped = before - plan.lights.len();
+            if dropped > 0 {
+                plan.left_out.push(format!("lights:{dropped} out of range"));
+            }
+        }
+        if plan.positions && plan.lights.len() >= 2 {
+            let ambient_in_play = plan.variant.light_ambient;
+            let tiles = crate::cull::build(scene, gbuffer, &plan.lights, ambient_in_play);
+            let saved = tiles.pixel_lights_unculled - tiles.pixel_lights;
+            if saved as f64 >= CULL_WHEN_SAVING * tiles.pixel_lights_unculled as f64 && saved > 0 {
+                plan.left_out.push(format!(
+                    "pixel-lights:{saved} of {} culled by tile",
+                    tiles.pixel_lights_unculled
+                ));
+                plan.variant.culled = true;
+                plan.tiles = Some(tiles);
+            }
+        }
+        plan
     }
 
     /// Analyses `scene` for a G-buffer holding the material layers `layers`.
@@ -265,7 +305,8 @@ impl Plan {
             AmbientModel::Opengl if ambient && has(KA) => AmbientSource::KaLayer,
             _ => AmbientSource::Constant,
         };
-        let compensated = |n: usize| n >= COMPENSATE_FROM_LIGHTS;
+        // By the scene's light count, so that planned and --full runs sum alike.
+        let compensated = scene.lights.len() >= COMPENSATE_FROM_LIGHTS;
         if full {
             let variant = VariantKey {
                 specular: scene_specular(scene.specular_model),
@@ -273,7 +314,7 @@ impl Plan {
                 ambient: true,
                 emission: true,
                 positions: true,
-                compensated: compensated(scene.lights.len()),
+                compensated,
                 falloff: true,
                 light_ambient: true,
                 material: layers
@@ -283,6 +324,7 @@ impl Plan {
                         KD | KS | EMISSION | SHININESS
                     },
                 ambient_source: ambient_source(true),
+                culled: false,
             };
             return Plan {
                 variant,
@@ -292,6 +334,7 @@ impl Plan {
                 left_out: Vec::new(),
                 full: true,
                 layers_available: layers,
+                tiles: None,
             };
         }
         let mut left_out = Vec::new();
@@ -344,11 +387,12 @@ impl Plan {
             ambient,
             emission,
             positions,
-            compensated: compensated(lights.len()),
+            compensated,
             falloff: any_falloff,
             light_ambient: any_light_ambient && ambient,
             material,
             ambient_source: source,
+            culled: false,
         };
         for (kept, name) in [
             (any_specular, "specular"),
@@ -382,6 +426,7 @@ impl Plan {
             left_out,
             full: false,
             layers_available: layers,
+            tiles: None,
         }
     }
 }

@@ -69,6 +69,7 @@ pub fn overrides(key: &VariantKey) -> naga::back::PipelineConstants {
         ("LIGHT_AMBIENT", flag(key.light_ambient)),
         ("MATERIAL", key.material as f64),
         ("AMBIENT_SOURCE", key.ambient_source.shader_code() as f64),
+        ("CULLED", flag(key.culled)),
     ] {
         constants.insert(name.to_string(), value);
     }

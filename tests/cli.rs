@@ -544,3 +544,45 @@ fn blender_glossy_color_is_ks_and_lights_adds_gltf_lights() {
     assert!(stderr(&o).contains("bad.gltf"), "{}", stderr(&o));
     assert!(!f.dir.join("never.exr").exists());
 }
+
+#[test]
+fn stats_explain_what_was_left_out_and_full_keeps_everything() {
+    let f = fixture("leftout", 13);
+    let mut scene = f.scene_value.clone();
+    scene.material.ks = illum::scene::Rgb::ZERO;
+    scene.material.emission = illum::scene::Rgb::ZERO;
+    let path = f.dir.join("diffuse.json");
+    std::fs::write(&path, serde_json::to_string(&scene).unwrap()).unwrap();
+    let read_stats = |full: bool| {
+        let stats = f.dir.join(format!("stats-{full}.json"));
+        let out = f.dir.join(format!("out-{full}.exr"));
+        let mut args = vec![
+            "shade",
+            "--gbuffer",
+            s(&f.gbuffer),
+            "--scene",
+            s(&path),
+            "--out",
+            s(&out),
+            "--stats",
+            s(&stats),
+        ];
+        if full {
+            args.push("--full");
+        }
+        let o = illum(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+        (v, read_rgb_exr(&out))
+    };
+    let (planned, a) = read_stats(false);
+    let (full, b) = read_stats(true);
+    let left_out: Vec<String> =
+        serde_json::from_value(planned["plan"]["left_out"].clone()).unwrap();
+    assert!(left_out.contains(&"specular".to_string()), "{left_out:?}");
+    assert!(left_out.contains(&"emission".to_string()), "{left_out:?}");
+    assert_eq!(full["plan"]["left_out"], serde_json::json!([]));
+    assert_eq!(full["plan"]["full"], true);
+    assert_eq!(a, b, "planned and --full images differ");
+}

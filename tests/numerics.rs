@@ -398,8 +398,8 @@ fn conformance_fails_a_wrong_shader() {
         ),
         (
             "dropped light",
-            "for (var l = 0u; l < params.light_count; l++) {",
-            "for (var l = 1u; l < params.light_count; l++) {",
+            "for (var k = 0u; k < light_count; k++) {",
+            "for (var k = 1u; k < light_count; k++) {",
         ),
         (
             "unnormalised normal",

@@ -19,7 +19,7 @@ pub struct GpuLight {
     pub models: [u32; 4],
 }
 
-/// `Params` in the shader (push constants): 112 bytes.
+/// `Params` in the shader (push constants): 128 bytes, Vulkan's guaranteed minimum.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuParams {
@@ -33,6 +33,10 @@ pub struct GpuParams {
     pub pixel_count: u32,
     pub light_count: u32,
     pub first_chunk: u32,
+    pub pixel_base: u32,
+    pub width: u32,
+    pub tiles_x: u32,
+    pub tile_size: u32,
 }
 
 /// Bytes per pixel of each packed `array<f32>` channel (3 floats, no padding).
@@ -41,9 +45,9 @@ pub const PIXEL_STRIDE: u64 = 12;
 pub const LIGHT_STRIDE: u64 = std::mem::size_of::<GpuLight>() as u64;
 /// Bytes per pixel of the shininess layer.
 pub const SCALAR_STRIDE: u64 = 4;
-/// Bindings, in order: lights, normals, positions, albedo, radiance, then the
-/// material layers kd, ks, ka, emission, shininess.
-pub const BINDINGS: u32 = 10;
+/// Bindings, in order: lights, normals, positions, albedo, radiance, the material
+/// layers kd, ks, ka, emission, shininess, then the tile ranges and tile light lists.
+pub const BINDINGS: u32 = 12;
 
 #[cfg(test)]
 mod tests {
@@ -109,6 +113,10 @@ mod tests {
             ("pixel_count", offset_of!(GpuParams, pixel_count)),
             ("light_count", offset_of!(GpuParams, light_count)),
             ("first_chunk", offset_of!(GpuParams, first_chunk)),
+            ("pixel_base", offset_of!(GpuParams, pixel_base)),
+            ("width", offset_of!(GpuParams, width)),
+            ("tiles_x", offset_of!(GpuParams, tiles_x)),
+            ("tile_size", offset_of!(GpuParams, tile_size)),
         ];
         assert_eq!(members.len(), expected.len());
         for ((name, off), (ename, eoff)) in members.iter().zip(expected) {

@@ -70,6 +70,14 @@ pub struct GpuRun {
     pub timings: Timings,
     /// Dispatches submitted (pixel passes × light chunks).
     pub dispatches: usize,
+    /// The variant that ran (the plan's, less culling when the device could not
+    /// take it).
+    pub variant: VariantKey,
+    /// Lights uploaded.
+    pub lights: usize,
+    /// Pixel-light pairs scheduled: pixels × lights, or the tile lists' surface
+    /// pixel × listed light pairs when culled.
+    pub pixel_lights: u64,
 }
 
 /// The GPU evaluator.
@@ -205,18 +213,55 @@ impl Gpu {
         let radiance = Buffer::new(&self.device, channel_bytes, MemoryUse::Readback)?;
         timings.upload = ms(t);
 
+        // Tiled culling binds every light at once; when the lists or the lights do not
+        // fit one binding (or light chunks are forced), shade without it: culling
+        // only ever saves time.
+        let limits = self.device.limits();
+        let fits = |bytes: u64| bytes <= limits.max_storage_buffer_range;
+        let tiles = plan.tiles.as_ref().filter(|t| {
+            plan.variant.culled
+                && self.options.max_lights_per_chunk.is_none()
+                && fits(light_data.len() as u64 * LIGHT_STRIDE)
+                && fits(t.indices.len() as u64 * 4)
+                && fits(t.ranges.len() as u64 * 8)
+        });
+        let variant = VariantKey {
+            culled: tiles.is_some(),
+            ..plan.variant
+        };
+        let tile_buffers = match tiles {
+            Some(t) => {
+                let mut ranges =
+                    Buffer::new(&self.device, t.ranges.len() as u64 * 8, MemoryUse::Upload)?;
+                ranges.bytes_mut()[..t.ranges.len() * 8]
+                    .copy_from_slice(bytemuck::cast_slice(&t.ranges));
+                let mut indices =
+                    Buffer::new(&self.device, t.indices.len() as u64 * 4, MemoryUse::Upload)?;
+                indices.bytes_mut()[..t.indices.len() * 4]
+                    .copy_from_slice(bytemuck::cast_slice(&t.indices));
+                Some((ranges, indices))
+            }
+            None => None,
+        };
+
         let t = Instant::now();
-        let (pipeline, compiled) = self.pipeline(plan.variant)?;
+        let (pipeline, compiled) = self.pipeline(variant)?;
         timings.compile = if compiled { ms(t) } else { 0.0 };
 
         // Passes.
-        let limits = self.device.limits();
         let pixel_spans = passes::pixel_passes(limits, pixels, self.options.max_pixels_per_pass);
-        let light_spans = passes::light_chunks(
-            limits,
-            light_data.len() as u64,
-            self.options.max_lights_per_chunk,
-        );
+        let light_spans = if tiles.is_some() {
+            vec![passes::Span {
+                start: 0,
+                count: light_data.len() as u64,
+            }]
+        } else {
+            passes::light_chunks(
+                limits,
+                light_data.len() as u64,
+                self.options.max_lights_per_chunk,
+            )
+        };
         let base = upload::params(scene, plan, prescale);
         let mut work = Vec::new();
         for &ps in &pixel_spans {
@@ -225,6 +270,10 @@ impl Gpu {
                     pixel_count: ps.count as u32,
                     light_count: ls.count as u32,
                     first_chunk: (k == 0) as u32,
+                    pixel_base: ps.start as u32,
+                    width: gbuffer.width(),
+                    tiles_x: tiles.map_or(0, |t| t.tiles_x),
+                    tile_size: crate::cull::TILE,
                     ..base
                 };
                 let light_range = match &lights {
@@ -255,6 +304,8 @@ impl Gpu {
                         channel(ka_layer.as_ref(), &unused, ps, PIXEL_STRIDE),
                         channel(emission_layer.as_ref(), &unused, ps, PIXEL_STRIDE),
                         channel(shininess_layer.as_ref(), &unused, ps, SCALAR_STRIDE),
+                        whole_or_unused(tile_buffers.as_ref().map(|t| &t.0), &unused),
+                        whole_or_unused(tile_buffers.as_ref().map(|t| &t.1), &unused),
                     ],
                     push: bytemuck::bytes_of(&params).to_vec(),
                     groups: ps.count.div_ceil(crate::shader::WORKGROUP_SIZE as u64) as u32,
@@ -278,6 +329,9 @@ impl Gpu {
             image,
             timings,
             dispatches: work.len(),
+            variant,
+            lights: light_data.len(),
+            pixel_lights: tiles.map_or(pixels * light_data.len() as u64, |t| t.pixel_lights),
         })
     }
 }
@@ -297,6 +351,10 @@ fn channel<'a>(
         },
         None => BufferRange::whole(unused),
     }
+}
+
+fn whole_or_unused<'a>(b: Option<&'a Buffer>, unused: &'a Buffer) -> BufferRange<'a> {
+    BufferRange::whole(b.unwrap_or(unused))
 }
 
 /// Views mapped bytes as floats. Vulkan maps memory at least 4-byte aligned

@@ -1,0 +1,312 @@
+//! Leaving out what a scene does not need: each omission happens, and changes nothing
+//! but the time (bit for bit where the arithmetic is the same).
+
+mod common;
+
+use common::random::{self, Rng, SceneChoice};
+use common::{assert_within, gpu};
+use illum::compare;
+use illum::cpu::reference;
+use illum::plan::SpecularVariant;
+use illum::scene::{Attenuation, Emitter, Falloff, Light, Rgb, Scene};
+use illum::{GBuffer, Plan};
+
+fn base(rng: &mut Rng) -> (Scene, GBuffer) {
+    let scene = random::scene(rng, SceneChoice::default());
+    let g = random::gbuffer(rng, 23, 17);
+    (scene, g)
+}
+
+fn without_positions(g: &GBuffer) -> GBuffer {
+    GBuffer::new(
+        g.width(),
+        g.height(),
+        g.normals().to_vec(),
+        None,
+        g.albedo().map(|a| a.to_vec()),
+    )
+    .unwrap()
+}
+
+fn without_albedo(g: &GBuffer) -> GBuffer {
+    GBuffer::new(
+        g.width(),
+        g.height(),
+        g.normals().to_vec(),
+        g.positions().map(|p| p.to_vec()),
+        None,
+    )
+    .unwrap()
+}
+
+/// Shades planned and --full; asserts bit-identical images and returns the plan.
+fn planned_equals_full(scene: &Scene, planned_g: &GBuffer, full_g: &GBuffer, what: &str) -> Plan {
+    let gpu = gpu();
+    let plan = Plan::for_gbuffer(scene, planned_g, false);
+    let full = Plan::for_gbuffer(scene, full_g, true);
+    assert!(full.left_out.is_empty());
+    let a = gpu.shade(scene, planned_g, &plan).unwrap().image;
+    let b = gpu.shade(scene, full_g, &full).unwrap().image;
+    assert_eq!(a.pixels, b.pixels, "{what}: planned and --full differ");
+    assert_within(
+        &compare::compare(&a, &reference::shade(scene, full_g)),
+        what,
+    );
+    plan
+}
+
+#[test]
+fn no_specular_term_when_ks_is_zero() {
+    let mut rng = Rng::new(1);
+    let (mut scene, g) = base(&mut rng);
+    scene.material.ks = Rgb::ZERO;
+    let plan = planned_equals_full(&scene, &g, &g, "ks = 0");
+    assert_eq!(plan.variant.specular, SpecularVariant::None);
+    assert!(plan.left_out.contains(&"specular".to_string()));
+}
+
+#[test]
+fn no_specular_term_when_no_light_has_a_specular_part() {
+    let mut rng = Rng::new(2);
+    let (mut scene, g) = base(&mut rng);
+    for l in &mut scene.lights {
+        l.emitter_mut().specular = Some(Rgb::ZERO);
+    }
+    let plan = planned_equals_full(&scene, &g, &g, "Is = 0");
+    assert_eq!(plan.variant.specular, SpecularVariant::None);
+}
+
+#[test]
+fn no_ambient_or_emission_when_zero() {
+    let mut rng = Rng::new(3);
+    let (mut scene, g) = base(&mut rng);
+    scene.ambient = Rgb::ZERO;
+    scene.material.emission = Rgb::ZERO;
+    for l in &mut scene.lights {
+        l.emitter_mut().ambient = Rgb::ZERO;
+    }
+    let plan = planned_equals_full(&scene, &g, &g, "no ambient");
+    assert!(
+        !plan.variant.ambient && !plan.variant.emission,
+        "{}",
+        plan.variant
+    );
+    for name in ["ambient", "emission"] {
+        assert!(
+            plan.left_out.contains(&name.to_string()),
+            "{:?}",
+            plan.left_out
+        );
+    }
+}
+
+#[test]
+fn positions_are_not_uploaded_for_directional_diffuse_scenes() {
+    let mut rng = Rng::new(4);
+    let (mut scene, g) = base(&mut rng);
+    scene.material.ks = Rgb::ZERO;
+    scene
+        .lights
+        .retain(|l| matches!(l, Light::Directional { .. }));
+    scene.lights.push(Light::Directional {
+        direction: [0.2, -0.3, -1.0],
+        emitter: Emitter::default(),
+    });
+    // The G-buffer without positions cannot be read for them: the plan must not.
+    let plan = planned_equals_full(&scene, &without_positions(&g), &g, "no positions");
+    assert!(!plan.positions && !plan.variant.positions);
+    assert!(plan.left_out.contains(&"positions".to_string()));
+    assert!(illum::require_channels(&without_positions(&g), &Plan::new(&scene, true)).is_err());
+}
+
+#[test]
+fn albedo_is_not_uploaded_when_only_specular_is_evaluated() {
+    let mut rng = Rng::new(5);
+    let (mut scene, g) = base(&mut rng);
+    scene.material.kd = Rgb::ZERO;
+    scene.ambient = Rgb::ZERO;
+    scene.ambient_model = illum::scene::AmbientModel::Diffuse;
+    scene.material.ks = Rgb::grey(0.5);
+    let plan = planned_equals_full(&scene, &without_albedo(&g), &g, "no albedo");
+    assert!(!plan.albedo);
+    assert!(plan.left_out.contains(&"albedo".to_string()));
+}
+
+#[test]
+fn zero_intensity_lights_are_not_evaluated() {
+    let mut rng = Rng::new(6);
+    let (mut scene, g) = base(&mut rng);
+    let n = scene.lights.len();
+    for _ in 0..3 {
+        scene.lights.push(Light::Directional {
+            direction: [0.0, 0.0, -1.0],
+            emitter: Emitter {
+                intensity: 0.0,
+                ..Default::default()
+            },
+        });
+    }
+    let plan = planned_equals_full(&scene, &g, &g, "zero lights");
+    assert_eq!(plan.lights.len(), n);
+    assert!(plan
+        .left_out
+        .contains(&"lights:3 zero intensity".to_string()));
+    let run = gpu().shade(&scene, &g, &plan).unwrap();
+    assert_eq!(run.lights, n, "only the lights that matter are uploaded");
+}
+
+fn small_lights(rng: &mut Rng, count: usize, range: f64) -> Vec<Light> {
+    (0..count)
+        .map(|_| Light::Point {
+            position: [
+                rng.range(-2.5, 2.5),
+                rng.range(-2.5, 2.5),
+                rng.range(-1.0, 1.0),
+            ],
+            emitter: Emitter {
+                color: rng.rgb(0.3, 1.0),
+                intensity: rng.range(0.05, 0.3),
+                ..Default::default()
+            },
+            falloff: Falloff {
+                attenuation: Attenuation::Gltf { range: Some(range) },
+                spot: None,
+                range: Some(range),
+            },
+        })
+        .collect()
+}
+
+#[test]
+fn lights_out_of_range_of_the_whole_gbuffer_are_left_out() {
+    let mut rng = Rng::new(7);
+    let (mut scene, g) = base(&mut rng);
+    for k in 0..4 {
+        scene.lights.push(Light::Point {
+            position: [50.0 + k as f64, 0.0, 0.0],
+            emitter: Emitter::default(),
+            falloff: Falloff {
+                range: Some(5.0),
+                ..Default::default()
+            },
+        });
+    }
+    let plan = Plan::for_gbuffer(&scene, &g, false);
+    assert!(
+        plan.left_out.contains(&"lights:4 out of range".to_string()),
+        "{:?}",
+        plan.left_out
+    );
+    planned_equals_full(&scene, &g, &g, "out of range");
+}
+
+#[test]
+fn tiled_culling_changes_nothing_but_the_work() {
+    let gpu = gpu();
+    let mut rng = Rng::new(8);
+    let mut scene = random::scene(&mut rng, SceneChoice::default());
+    scene.lights = small_lights(&mut rng, 300, 0.6);
+    // A larger G-buffer, so that tiles differ.
+    let g = random::gbuffer(&mut rng, 96, 64);
+    // Spread the positions over the image so each tile covers a patch of space.
+    let positions: Vec<[f32; 3]> = (0..96 * 64)
+        .map(|i| {
+            let (x, y) = ((i % 96) as f32, (i / 96) as f32);
+            [
+                x / 96.0 * 5.0 - 2.5,
+                y / 64.0 * 5.0 - 2.5,
+                g.positions().unwrap()[i][2] * 0.2,
+            ]
+        })
+        .collect();
+    let g = GBuffer::new(
+        96,
+        64,
+        g.normals().to_vec(),
+        Some(positions),
+        g.albedo().map(|a| a.to_vec()),
+    )
+    .unwrap();
+    let plan = Plan::for_gbuffer(&scene, &g, false);
+    assert!(plan.variant.culled, "{:?}", plan.left_out);
+    let tiles = plan.tiles.as_ref().unwrap();
+    assert!(
+        tiles.pixel_lights * 4 < tiles.pixel_lights_unculled,
+        "culling kept {} of {} pixel-lights",
+        tiles.pixel_lights,
+        tiles.pixel_lights_unculled
+    );
+    let culled = gpu.shade(&scene, &g, &plan).unwrap();
+    assert!(culled.variant.culled);
+    assert_eq!(culled.pixel_lights, tiles.pixel_lights);
+    let mut unculled_plan = plan.clone();
+    unculled_plan.variant.culled = false;
+    unculled_plan.tiles = None;
+    let unculled = gpu.shade(&scene, &g, &unculled_plan).unwrap();
+    // A culled light contributes exactly zero, and x + 0 = x: bit for bit.
+    assert_eq!(culled.image.pixels, unculled.image.pixels);
+    assert_within(
+        &compare::compare(&culled.image, &reference::shade(&scene, &g)),
+        "culled",
+    );
+}
+
+#[test]
+fn lights_behind_every_surface_of_a_tile_are_culled() {
+    let gpu = gpu();
+    let mut rng = Rng::new(9);
+    let mut scene = random::scene(&mut rng, SceneChoice::default());
+    // Left half of the image faces +x, right half −x; lights on each side.
+    let (w, h) = (64u32, 32u32);
+    let normals: Vec<[f32; 3]> = (0..w * h)
+        .map(|i| {
+            if i % w < w / 2 {
+                [1.0, 0.0, 0.1]
+            } else {
+                [-1.0, 0.0, 0.1]
+            }
+        })
+        .collect();
+    let positions: Vec<[f32; 3]> = (0..w * h)
+        .map(|i| {
+            [
+                (i % w) as f32 / w as f32 - 0.5,
+                (i / w) as f32 / h as f32 - 0.5,
+                0.0,
+            ]
+        })
+        .collect();
+    let g = GBuffer::new(
+        w,
+        h,
+        normals,
+        Some(positions),
+        Some(vec![[0.8; 3]; (w * h) as usize]),
+    )
+    .unwrap();
+    scene.lights = vec![
+        Light::Directional {
+            direction: [-1.0, 0.0, 0.0],
+            emitter: Emitter::default(),
+        },
+        Light::Directional {
+            direction: [1.0, 0.0, 0.0],
+            emitter: Emitter::default(),
+        },
+        Light::Point {
+            position: [5.0, 0.0, 0.0],
+            emitter: Emitter::default(),
+            falloff: Falloff::default(),
+        },
+    ];
+    let plan = Plan::for_gbuffer(&scene, &g, false);
+    assert!(plan.variant.culled, "{:?}", plan.left_out);
+    let tiles = plan.tiles.as_ref().unwrap();
+    assert!(tiles.ranges.iter().all(|r| r[1] < 3), "{:?}", tiles.ranges);
+    let culled = gpu.shade(&scene, &g, &plan).unwrap().image;
+    let full = gpu
+        .shade(&scene, &g, &Plan::for_gbuffer(&scene, &g, true))
+        .unwrap()
+        .image;
+    assert_eq!(culled.pixels, full.pixels);
+}
