@@ -15,6 +15,7 @@
 //! # Ok::<(), illum::Error>(())
 //! ```
 
+pub mod bench;
 pub mod compare;
 pub mod cpu;
 pub mod cull;

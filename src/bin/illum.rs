@@ -41,7 +41,7 @@ struct Cli {
 enum Backend {
     /// Vulkan compute shader (f32).
     Gpu,
-    /// CPU; runs the f64 reference until a fast f32 CPU path exists.
+    /// The fast CPU backend (f32, SIMD, every core).
     Cpu,
     /// The f64 reference, the definition the others are held to.
     Reference,
@@ -126,6 +126,37 @@ enum Command {
         write_gbuffer: Option<PathBuf>,
         #[arg(long, value_name = "SCENE.json")]
         write_scene: Option<PathBuf>,
+    },
+    /// Time variants against each other and the f64 reference: error against run time.
+    Bench {
+        /// Image sizes, comma-separated WIDTHxHEIGHT.
+        #[arg(long, default_value = "1920x1080,3840x2160")]
+        sizes: String,
+        /// Light counts, comma-separated.
+        #[arg(long, default_value = "1,16,256,4096")]
+        lights: String,
+        /// Variants, comma-separated (default, plain-sum, compensated, blinn,
+        /// integer-shininess, full, diffuse-only, diffuse-only-full, ranged-culled,
+        /// ranged-unculled), or `all`.
+        #[arg(long, default_value = "all")]
+        variants: String,
+        /// Backends, comma-separated: gpu, cpu.
+        #[arg(long, default_value = "gpu,cpu")]
+        backends: String,
+        /// Repeats of each case (interleaved); medians are reported.
+        #[arg(long, default_value = "5")]
+        repeats: usize,
+        #[command(flatten)]
+        device: DeviceArg,
+        /// Write the rows as JSON.
+        #[arg(long, value_name = "FILE.json")]
+        json: Option<PathBuf>,
+        /// Write the table as Markdown.
+        #[arg(long, value_name = "FILE.md")]
+        markdown: Option<PathBuf>,
+        /// Write the error-against-time plot (SVG).
+        #[arg(long, value_name = "FILE.svg")]
+        plot: Option<PathBuf>,
     },
     /// List the Vulkan devices with their type and driver.
     Devices {
@@ -238,6 +269,19 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Bench {
+            sizes,
+            lights,
+            variants,
+            backends,
+            repeats,
+            device,
+            json,
+            markdown,
+            plot,
+        } => bench(
+            &sizes, &lights, &variants, &backends, repeats, &device.device, json, markdown, plot,
+        ),
         Command::Devices { json } => {
             let list = illum::gpu::list_devices()?;
             if json {
@@ -311,7 +355,23 @@ fn shade(
                 },
             ))
         }
-        Backend::Cpu | Backend::Reference => {
+        Backend::Cpu => {
+            let run = illum::cpu::fast::shade(scene, gbuffer, plan)?;
+            Ok((
+                run.image,
+                Shaded {
+                    backend,
+                    device: "cpu (f32 SIMD)".into(),
+                    timings: Timings {
+                        upload: run.prepare_ms,
+                        compute: run.compute_ms,
+                        total: run.prepare_ms + run.compute_ms,
+                        ..Default::default()
+                    },
+                },
+            ))
+        }
+        Backend::Reference => {
             illum::require_channels(gbuffer, plan)?;
             let t = Instant::now();
             let r = reference::shade(scene, gbuffer);
@@ -478,4 +538,95 @@ fn write_text(path: &Path, text: &str) -> Result<()> {
         })
     })?;
     Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn bench(
+    sizes: &str,
+    lights: &str,
+    variants: &str,
+    backends: &str,
+    repeats: usize,
+    device: &str,
+    json: Option<PathBuf>,
+    markdown: Option<PathBuf>,
+    plot: Option<PathBuf>,
+) -> Result<ExitCode> {
+    use illum::bench::{self, Backend as B, Case, Variant};
+    let sizes: Vec<(u32, u32)> = sizes.split(',').map(parse_size).collect::<Result<_>>()?;
+    let lights: Vec<usize> = lights
+        .split(',')
+        .map(|l| l.trim().parse().with_context(|| format!("--lights: bad count `{l}`")))
+        .collect::<Result<_>>()?;
+    let variants: Vec<Variant> = if variants == "all" {
+        Variant::all().to_vec()
+    } else {
+        variants
+            .split(',')
+            .map(|v| Variant::parse(v.trim()).with_context(|| format!("--variants: unknown `{v}`")))
+            .collect::<Result<_>>()?
+    };
+    let backends: Vec<B> = backends
+        .split(',')
+        .map(|b| match b.trim() {
+            "gpu" => Ok(B::Gpu),
+            "cpu" => Ok(B::Cpu),
+            other => anyhow::bail!("--backends: unknown `{other}` (gpu, cpu)"),
+        })
+        .collect::<Result<_>>()?;
+    anyhow::ensure!(repeats >= 1, "--repeats must be at least 1");
+    let gpu = if backends.contains(&B::Gpu) {
+        Some(Gpu::new(GpuOptions {
+            device: device.to_string(),
+            validation: illum::gpu::Validation::Off,
+            ..Default::default()
+        })?)
+    } else {
+        None
+    };
+    eprintln!("bench: measuring the machine's FMA and memory limits");
+    let machine = bench::measure_machine();
+    let mut cases = Vec::new();
+    for &(width, height) in &sizes {
+        for &l in &lights {
+            for &variant in &variants {
+                for &backend in &backends {
+                    cases.push(Case {
+                        variant,
+                        backend,
+                        width,
+                        height,
+                        lights: l,
+                    });
+                }
+            }
+        }
+    }
+    if let Some(g) = &gpu {
+        eprintln!("bench: GPU device {}", g.info());
+    }
+    let rows = bench::run(&cases, repeats, gpu.as_ref(), &machine, |m| eprintln!("bench: {m}"))?;
+    let table = bench::markdown(&rows, &machine);
+    println!("{table}");
+    if let Some(p) = json {
+        #[derive(Serialize)]
+        struct Out<'a> {
+            machine: &'a bench::Machine,
+            device: Option<String>,
+            rows: &'a [bench::Row],
+        }
+        let out = Out {
+            machine: &machine,
+            device: gpu.as_ref().map(|g| g.info().to_string()),
+            rows: &rows,
+        };
+        write_text(&p, &serde_json::to_string_pretty(&out)?)?;
+    }
+    if let Some(p) = markdown {
+        write_text(&p, &table)?;
+    }
+    if let Some(p) = plot {
+        write_text(&p, &bench::plot_svg(&rows))?;
+    }
+    Ok(ExitCode::SUCCESS)
 }

@@ -1,4 +1,5 @@
-//! CPU backends. `reference` is the f64 definition of the model; until a fast f32
-//! path exists, `--backend cpu` runs it too.
+//! CPU backends: `reference`, the f64 definition of the model, and `fast`, the f32
+//! SIMD backend that follows the plan like the GPU.
 
+pub mod fast;
 pub mod reference;

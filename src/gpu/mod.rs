@@ -6,7 +6,7 @@
 
 pub mod layout;
 mod passes;
-mod upload;
+pub(crate) mod upload;
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};

@@ -1,0 +1,594 @@
+//! The fast CPU backend: f32, eight pixels at a time in structure-of-arrays lanes,
+//! every core, the widest vector instructions the CPU has (picked at run time).
+//!
+//! It follows the same [`Plan`] as the GPU (terms, channels, lights, tile lists) and
+//! the same conventions: it shades the very data the GPU is sent (eye-relative
+//! positions, classified normals, prescaled lights, from `gpu::upload`), with the
+//! shader's formulas. `pow` is exp2(f·log2 s) with polynomial log2 and exp2 accurate
+//! to a few ULP, inside the bound of [`crate::tolerance`].
+
+use std::time::Instant;
+
+use multiversion::multiversion;
+
+use crate::cull::{TileLists, TILE};
+use crate::error::{Error, Result};
+use crate::gbuffer::{layer_bits, GBuffer, Image};
+use crate::gpu::layout::{GpuLight, GpuParams};
+use crate::gpu::upload;
+use crate::plan::{AmbientSource, Plan, SpecularVariant};
+use crate::scene::Scene;
+
+/// Lanes per block.
+const L: usize = 8;
+type V = [f32; L];
+
+/// The result of one CPU evaluation.
+#[derive(Clone, Debug)]
+pub struct CpuRun {
+    pub image: Image,
+    /// Preparation (classification, eye-relative positions, lights), ms.
+    pub prepare_ms: f64,
+    /// Shading, ms.
+    pub compute_ms: f64,
+    /// Pixel-light pairs scheduled.
+    pub pixel_lights: u64,
+}
+
+/// Everything a block needs, prepared once.
+struct Inputs<'a> {
+    width: u32,
+    height: u32,
+    normals: &'a [f32],
+    positions: &'a [f32],
+    albedo: &'a [f32],
+    layers: [&'a [f32]; 4],
+    shininess: &'a [f32],
+    lights: &'a [GpuLight],
+    params: GpuParams,
+    plan: &'a Plan,
+}
+
+/// Shades `g` under `scene` as `plan` says.
+pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<CpuRun> {
+    crate::require_channels(g, plan)?;
+    if plan.layers_available != g.materials().present() {
+        return Err(Error::GBuffer {
+            origin: g.origin().to_string(),
+            message: "the plan was made for a G-buffer with other material layers \
+                      (use Plan::for_gbuffer)"
+                .into(),
+        });
+    }
+    let t = Instant::now();
+    let n = g.pixel_count();
+    let key = plan.variant;
+    let mut normals = vec![0.0f32; 3 * n];
+    upload::fill_normals(&mut normals, g);
+    let mut positions = Vec::new();
+    if plan.positions {
+        positions = vec![0.0f32; 3 * n];
+        upload::fill_positions(&mut positions, g, scene.eye);
+    }
+    let rgb = |wanted: bool, data: Option<&[[f32; 3]]>| {
+        if !wanted {
+            return Vec::new();
+        }
+        let mut v = vec![0.0f32; 3 * n];
+        upload::fill_rgb(&mut v, g, data);
+        v
+    };
+    let albedo = rgb(plan.albedo, g.albedo());
+    let m = g.materials();
+    let bits = key.material;
+    let kd = rgb(bits & layer_bits::KD != 0, m.kd.as_deref());
+    let ks = rgb(bits & layer_bits::KS != 0, m.ks.as_deref());
+    let ka = rgb(bits & layer_bits::KA != 0, m.ka.as_deref());
+    let ke = rgb(bits & layer_bits::EMISSION != 0, m.emission.as_deref());
+    let mut shininess = Vec::new();
+    if bits & layer_bits::SHININESS != 0 {
+        shininess = vec![0.0f32; n];
+        upload::fill_scalar(&mut shininess, g, m.shininess.as_deref());
+    }
+    let prescale = upload::Prescale::of(scene, plan);
+    let lights = upload::lights(scene, plan, prescale);
+    let params = upload::params(scene, plan, prescale);
+    let prepare_ms = t.elapsed().as_secs_f64() * 1e3;
+
+    let inputs = Inputs {
+        width: g.width(),
+        height: g.height(),
+        normals: &normals,
+        positions: &positions,
+        albedo: &albedo,
+        layers: [&kd, &ks, &ka, &ke],
+        shininess: &shininess,
+        lights: &lights,
+        params,
+        plan,
+    };
+    let tiles = plan.tiles.as_ref().filter(|_| key.culled);
+    let t = Instant::now();
+    let mut out = vec![[0.0f32; 3]; n];
+    let tiles_x = g.width().div_ceil(TILE);
+    let tile_rows = g.height().div_ceil(TILE) as usize;
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    // Tile rows are dealt out round-robin by an atomic counter: rows differ in cost.
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let row_pixels = (TILE * g.width()) as usize;
+    let chunks: Vec<std::sync::Mutex<&mut [[f32; 3]]>> =
+        out.chunks_mut(row_pixels).map(std::sync::Mutex::new).collect();
+    std::thread::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|| loop {
+                let ty = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                if ty >= tile_rows {
+                    break;
+                }
+                let mut rows = chunks[ty].lock().unwrap_or_else(|p| p.into_inner());
+                for tx in 0..tiles_x {
+                    shade_tile(&inputs, tiles, tx, ty as u32, &mut rows);
+                }
+            });
+        }
+    });
+    drop(chunks);
+    let compute_ms = t.elapsed().as_secs_f64() * 1e3;
+    let pixel_lights = tiles.map_or(n as u64 * lights.len() as u64, |t| t.pixel_lights);
+    Ok(CpuRun {
+        image: Image {
+            width: g.width(),
+            height: g.height(),
+            pixels: out,
+        },
+        prepare_ms,
+        compute_ms,
+        pixel_lights,
+    })
+}
+
+/// One 16×16 tile, in blocks of eight pixels along its rows.
+fn shade_tile(
+    inp: &Inputs,
+    tiles: Option<&TileLists>,
+    tx: u32,
+    ty: u32,
+    rows: &mut [[f32; 3]],
+) {
+    let all: Vec<u32>;
+    let list: &[u32] = match tiles {
+        Some(t) => {
+            let [first, count] = t.ranges[(ty * t.tiles_x + tx) as usize];
+            &t.indices[first as usize..(first + count) as usize]
+        }
+        None => {
+            all = (0..inp.lights.len() as u32).collect();
+            &all
+        }
+    };
+    let x0 = tx * TILE;
+    let x1 = (x0 + TILE).min(inp.width);
+    for y in ty * TILE..((ty + 1) * TILE).min(inp.height) {
+        let mut x = x0;
+        while x < x1 {
+            let count = ((x1 - x) as usize).min(L);
+            let first = (y * inp.width + x) as usize;
+            let block = shade_block(inp, list, first, count);
+            let local = ((y - ty * TILE) * inp.width + x) as usize;
+            rows[local..local + count].copy_from_slice(&block[..count]);
+            x += count as u32;
+        }
+    }
+}
+
+#[inline(always)]
+fn splat(v: f32) -> V {
+    [v; L]
+}
+
+fn lanes(src: &[f32], first: usize, count: usize, k: usize) -> V {
+    let mut v = [0.0; L];
+    for l in 0..count {
+        v[l] = src[3 * (first + l) + k];
+    }
+    v
+}
+
+/// Shades `count` (≤ 8) consecutive pixels from `first`.
+#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
+fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32; 3]; L] {
+    let key = inp.plan.variant;
+    let p = &inp.params;
+    let mut n = [lanes(inp.normals, first, count, 0), lanes(inp.normals, first, count, 1), lanes(inp.normals, first, count, 2)];
+    // Background (and padding) lanes have zero normals and shade to exactly 0.
+    let mut surface = [false; L];
+    for l in 0..L {
+        let m = n[0][l].abs().max(n[1][l].abs()).max(n[2][l].abs());
+        surface[l] = l < count && m >= f32::MIN_POSITIVE && m.is_finite();
+    }
+    if !surface.iter().any(|&s| s) {
+        return [[0.0; 3]; L];
+    }
+    let fallback_n = [[0.0; L], [0.0; L], [1.0; L]];
+    n = safe_normalize(n, fallback_n);
+    let pos = if key.positions {
+        [lanes(inp.positions, first, count, 0), lanes(inp.positions, first, count, 1), lanes(inp.positions, first, count, 2)]
+    } else {
+        [[0.0; L]; 3]
+    };
+    let e = safe_normalize([neg(pos[0]), neg(pos[1]), neg(pos[2])], n);
+    let e_dot_n = dot(e, n);
+    let r_eye = [0, 1, 2].map(|k| {
+        let mut v = [0.0; L];
+        for l in 0..L {
+            v[l] = 2.0 * e_dot_n[l] * n[k][l] - e[k][l];
+        }
+        v
+    });
+    let f: V = if key.material & layer_bits::SHININESS != 0 {
+        let mut v = [0.0; L];
+        for l in 0..count {
+            v[l] = inp.shininess[first + l];
+        }
+        v
+    } else {
+        splat(p.shininess)
+    };
+
+    let mut amb = [splat(p.ambient[0]), splat(p.ambient[1]), splat(p.ambient[2])];
+    let mut dsum = [[0.0f32; L]; 3];
+    let mut ssum = [[0.0f32; L]; 3];
+    let mut dcomp = [[0.0f32; L]; 3];
+    let mut scomp = [[0.0f32; L]; 3];
+    for &li in list {
+        let light = &inp.lights[li as usize];
+        let lp = light.position;
+        let to_light = [0, 1, 2].map(|k| {
+            let mut v = [0.0; L];
+            for l in 0..L {
+                v[l] = lp[k] - pos[k][l] * lp[3];
+            }
+            v
+        });
+        let ldir = safe_normalize(to_light, n);
+        let w = if key.falloff {
+            let w = falloff(light, to_light, ldir);
+            if key.light_ambient {
+                for k in 0..3 {
+                    for l in 0..L {
+                        amb[k][l] += w[l] * light.ambient[k];
+                    }
+                }
+            }
+            w
+        } else {
+            splat(1.0)
+        };
+        let ndl = dot(n, ldir);
+        let mut lit = [false; L];
+        for l in 0..L {
+            lit[l] = ndl[l] > 0.0;
+        }
+        if !lit.iter().any(|&b| b) {
+            continue;
+        }
+        if key.diffuse {
+            let mut t = [[0.0; L]; 3];
+            for k in 0..3 {
+                for l in 0..L {
+                    t[k][l] = if lit[l] { (w[l] * ndl[l]) * light.diffuse[k] } else { 0.0 };
+                }
+            }
+            accumulate(&mut dsum, &mut dcomp, t, key.compensated);
+        }
+        if key.specular != SpecularVariant::None {
+            let s: V = match key.specular {
+                SpecularVariant::Phong => dot(r_eye, ldir),
+                SpecularVariant::PhongLight => {
+                    let r = [0, 1, 2].map(|k| {
+                        let mut v = [0.0; L];
+                        for l in 0..L {
+                            v[l] = 2.0 * ndl[l] * n[k][l] - ldir[k][l];
+                        }
+                        v
+                    });
+                    dot(r, e)
+                }
+                _ => {
+                    let hv = [0, 1, 2].map(|k| {
+                        let mut v = [0.0; L];
+                        for l in 0..L {
+                            v[l] = e[k][l] + ldir[k][l];
+                        }
+                        v
+                    });
+                    dot(n, safe_normalize(hv, n))
+                }
+            };
+            let mut pw = [0.0; L];
+            for l in 0..L {
+                pw[l] = specular_power(s[l].max(0.0), f[l]);
+            }
+            let mut t = [[0.0; L]; 3];
+            for k in 0..3 {
+                for l in 0..L {
+                    t[k][l] = if lit[l] { (w[l] * pw[l]) * light.specular[k] } else { 0.0 };
+                }
+            }
+            accumulate(&mut ssum, &mut scomp, t, key.compensated);
+        }
+    }
+    for k in 0..3 {
+        for l in 0..L {
+            dsum[k][l] += dcomp[k][l];
+            ssum[k][l] += scomp[k][l];
+        }
+    }
+
+    let mut out = [[0.0f32; 3]; L];
+    let c_obj = if key.diffuse || key.ambient {
+        [lanes(inp.albedo, first, count, 0), lanes(inp.albedo, first, count, 1), lanes(inp.albedo, first, count, 2)]
+    } else {
+        [[1.0; L]; 3]
+    };
+    let layer = |bit: u8, idx: usize, fallback: [f32; 4], scale: f32| -> [V; 3] {
+        if key.material & bit != 0 {
+            [0, 1, 2].map(|k| {
+                let mut v = lanes(inp.layers[idx], first, count, k);
+                for x in v.iter_mut() {
+                    *x *= scale;
+                }
+                v
+            })
+        } else {
+            [splat(fallback[0]), splat(fallback[1]), splat(fallback[2])]
+        }
+    };
+    let kd = layer(layer_bits::KD, 0, p.kd, p.scale[0]);
+    let ks = layer(layer_bits::KS, 1, p.ks, p.scale[1]);
+    let k_amb = match key.ambient_source {
+        AmbientSource::Constant => [splat(p.k_ambient[0]), splat(p.k_ambient[1]), splat(p.k_ambient[2])],
+        AmbientSource::KdLayer => layer(layer_bits::KD, 0, p.kd, p.scale[2]),
+        AmbientSource::KaLayer => layer(layer_bits::KA, 2, p.k_ambient, p.scale[2]),
+    };
+    let ke = layer(layer_bits::EMISSION, 3, p.emission, 1.0);
+    for l in 0..L {
+        if !surface[l] {
+            continue;
+        }
+        for k in 0..3 {
+            let mut c = 0.0f32;
+            if key.emission {
+                c += ke[k][l];
+            }
+            if key.ambient {
+                c += k_amb[k][l] * c_obj[k][l] * amb[k][l];
+            }
+            if key.diffuse {
+                c += kd[k][l] * c_obj[k][l] * dsum[k][l];
+            }
+            if key.specular != SpecularVariant::None {
+                c += ks[k][l] * ssum[k][l];
+            }
+            out[l][k] = c;
+        }
+    }
+    out
+}
+
+#[inline(always)]
+fn neg(v: V) -> V {
+    v.map(|x| -x)
+}
+
+#[inline(always)]
+fn dot(a: [V; 3], b: [V; 3]) -> V {
+    let mut d = [0.0; L];
+    for l in 0..L {
+        d[l] = a[0][l] * b[0][l] + a[1][l] * b[1][l] + a[2][l] * b[2][l];
+    }
+    d
+}
+
+/// The shader's safe_normalize, lane by lane: the fast path for lengths in about
+/// [1e-15, 1e15], rescaling outside it, `fallback` below the smallest normal f32.
+#[inline(always)]
+fn safe_normalize(v: [V; 3], fallback: [V; 3]) -> [V; 3] {
+    let d = dot(v, v);
+    let mut out = [[0.0; L]; 3];
+    let mut slow = false;
+    for l in 0..L {
+        let inv = 1.0 / d[l].sqrt();
+        slow |= !(d[l] >= 1e-30 && d[l] <= 1e30);
+        for k in 0..3 {
+            out[k][l] = v[k][l] * inv;
+        }
+    }
+    if slow {
+        for l in 0..L {
+            if d[l] >= 1e-30 && d[l] <= 1e30 {
+                continue;
+            }
+            let m = v[0][l].abs().max(v[1][l].abs()).max(v[2][l].abs());
+            if !(m >= f32::MIN_POSITIVE && m <= f32::MAX) {
+                for k in 0..3 {
+                    out[k][l] = fallback[k][l];
+                }
+                continue;
+            }
+            let s = [v[0][l] / m, v[1][l] / m, v[2][l] / m];
+            let inv = 1.0 / (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt();
+            for k in 0..3 {
+                out[k][l] = s[k] * inv;
+            }
+        }
+    }
+    out
+}
+
+#[inline(always)]
+fn accumulate(sum: &mut [V; 3], comp: &mut [V; 3], x: [V; 3], compensated: bool) {
+    for k in 0..3 {
+        for l in 0..L {
+            let s = sum[k][l];
+            let t = s + x[k][l];
+            if compensated {
+                // Neumaier; Rust never reassociates or contracts f32 arithmetic.
+                let (big, small) = if s.abs() >= x[k][l].abs() { (s, x[k][l]) } else { (x[k][l], s) };
+                comp[k][l] += (big - t) + small;
+            }
+            sum[k][l] = t;
+        }
+    }
+}
+
+/// att · spot · [d ≤ range], as the shader's `falloff`.
+#[inline(always)]
+fn falloff(light: &GpuLight, to_light: [V; 3], ldir: [V; 3]) -> V {
+    let [mx, my, ..] = light.models;
+    let a = light.attenuation;
+    if mx == 0 && my == 0 && a[3] >= f32::MAX {
+        return splat(1.0);
+    }
+    let mut w = [0.0; L];
+    for l in 0..L {
+        let v = [to_light[0][l], to_light[1][l], to_light[2][l]];
+        let d = safe_length(v).max(1e-6);
+        if d > a[3] {
+            continue;
+        }
+        let att = match mx {
+            1 => 1.0 / (a[0] + a[1] * d + a[2] * (d * d)),
+            2 => {
+                let q = d * a[0];
+                let q2 = q * q;
+                (1.0 - q2 * q2).clamp(0.0, 1.0) / (d * d)
+            }
+            _ => 1.0,
+        };
+        let s = light.spot_direction;
+        let cd = -(s[0] * ldir[0][l] + s[1] * ldir[1][l] + s[2] * ldir[2][l]);
+        let spot = match my {
+            1 => {
+                if cd < light.spot[0] {
+                    0.0
+                } else {
+                    specular_power(cd.max(0.0), light.spot[1])
+                }
+            }
+            2 => {
+                let t = (cd * light.spot[0] + light.spot[1]).clamp(0.0, 1.0);
+                t * t
+            }
+            _ => 1.0,
+        };
+        w[l] = att * spot;
+    }
+    w
+}
+
+fn safe_length(v: [f32; 3]) -> f32 {
+    let d = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+    if (1e-30..=1e30).contains(&d) {
+        return d.sqrt();
+    }
+    let m = v[0].abs().max(v[1].abs()).max(v[2].abs());
+    if m < f32::MIN_POSITIVE {
+        return 0.0;
+    }
+    let s = [v[0] / m, v[1] / m, v[2] / m];
+    m * (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt()
+}
+
+/// s^f with 0^0 = 1, as the shader's `specular_power`.
+#[inline(always)]
+fn specular_power(s: f32, f: f32) -> f32 {
+    if f == 0.0 {
+        1.0
+    } else if s <= 0.0 {
+        0.0
+    } else {
+        exp2(f * log2(s))
+    }
+}
+
+/// log2 of a positive, finite x: exponent plus 2·atanh((m−1)/(m+1))/ln 2 for the
+/// mantissa m in [√½, √2); about 1 ULP. Subnormal x is scaled up first.
+#[inline(always)]
+pub fn log2(x: f32) -> f32 {
+    let (x, bias) = if x < f32::MIN_POSITIVE {
+        (x * 16_777_216.0, -24.0)
+    } else {
+        (x, 0.0)
+    };
+    let bits = x.to_bits();
+    let mut e = ((bits >> 23) & 0xff) as i32 - 127;
+    let mut m = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000);
+    if m > std::f32::consts::SQRT_2 {
+        m *= 0.5;
+        e += 1;
+    }
+    let t = (m - 1.0) / (m + 1.0);
+    let t2 = t * t;
+    // 2·atanh(t) = 2t(1 + t²/3 + t⁴/5 + t⁶/7 + t⁸/9), |t| ≤ 0.1716.
+    let p = 1.0 + t2 * (1.0 / 3.0 + t2 * (0.2 + t2 * (1.0 / 7.0 + t2 * (1.0 / 9.0))));
+    e as f32 + bias + (2.0 * std::f32::consts::LOG2_E) * t * p
+}
+
+/// 2^y for finite y: 2^round(y) by the exponent bits times a degree-7 polynomial
+/// for 2^r, r in [−½, ½]; about 1 ULP; 0 below 2^-126 (flushed, as drivers may).
+#[inline(always)]
+pub fn exp2(y: f32) -> f32 {
+    if y < -126.0 {
+        return 0.0;
+    }
+    if y >= 128.0 {
+        return f32::INFINITY;
+    }
+    let k = y.round();
+    let r = (y - k) * std::f32::consts::LN_2;
+    // e^r, |r| ≤ 0.347: Taylor to r⁷ (error < 2e-9 relative).
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0
+                    + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    let scale = f32::from_bits(((k as i32 + 127) as u32) << 23);
+    if k > 127.0 {
+        // 2^128 itself is not an f32: split the scale.
+        return p * 2.0 * f32::from_bits(((k as i32 + 126) as u32) << 23);
+    }
+    p * scale
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log2_and_exp2_are_within_a_few_ulp() {
+        let mut worst_log = 0.0f64;
+        let mut x = 1e-38f32;
+        while x < 1e38 {
+            let got = log2(x) as f64;
+            let want = (x as f64).log2();
+            let ulp = (want.abs().max(1.0) as f32).to_bits();
+            let ulp = f32::from_bits(ulp + 1) as f64 - f32::from_bits(ulp) as f64;
+            worst_log = worst_log.max((got - want).abs() / ulp);
+            x *= 1.013;
+        }
+        assert!(worst_log <= 4.0, "log2: {worst_log} ULP");
+        let mut worst_exp = 0.0f64;
+        let mut y = -125.9f32;
+        while y < 127.9 {
+            let got = exp2(y) as f64;
+            let want = 2f64.powf(y as f64);
+            worst_exp = worst_exp.max((got - want).abs() / want / f32::EPSILON as f64);
+            y += 0.0173;
+        }
+        assert!(worst_exp <= 4.0, "exp2: {worst_exp} ULP");
+        assert_eq!(exp2(-200.0), 0.0);
+        assert_eq!(specular_power(0.0, 0.0), 1.0);
+        assert_eq!(specular_power(0.0, 3.0), 0.0);
+    }
+}
