@@ -292,21 +292,23 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         if (CULLED) {
             l = tile_lights[first_light + k];
         }
-        let light = lights[l];
+        // Fields are loaded one by one: a whole-struct load reads all 128 bytes, and
+        // lavapipe then loads the falloff fields even when FALLOFF is off.
+        let light_position = lights[l].position;
         // Point lights: position - P; directional lights: the stored direction.
-        let to_light = light.position.xyz - p * light.position.w;
+        let to_light = light_position.xyz - p * light_position.w;
         let ldir = safe_normalize(to_light, n);
         var w = 1.0;
         if (FALLOFF) {
-            w = falloff(light, to_light, ldir);
+            w = falloff(lights[l], to_light, ldir);
             if (LIGHT_AMBIENT) {
-                ambient_sum += w * light.ambient.xyz;
+                ambient_sum += w * lights[l].ambient.xyz;
             }
         }
         let n_dot_l = dot(n, ldir);
         if (n_dot_l > 0.0) {
             if (DIFFUSE) {
-                let d = (w * n_dot_l) * light.diffuse.xyz;
+                let d = (w * n_dot_l) * lights[l].diffuse.xyz;
                 if (COMPENSATED) {
                     neumaier(&diffuse_sum, &diffuse_comp, d);
                 } else {
@@ -324,7 +326,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     let h = safe_normalize(e + ldir, n);
                     s = dot(n, h);
                 }
-                let t = (w * specular_power(max(s, 0.0), f)) * light.specular.xyz;
+                let t = (w * specular_power(max(s, 0.0), f)) * lights[l].specular.xyz;
                 if (COMPENSATED) {
                     neumaier(&specular_sum, &specular_comp, t);
                 } else {

@@ -218,13 +218,12 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     };
     let e = safe_normalize([neg(pos[0]), neg(pos[1]), neg(pos[2])], n);
     let e_dot_n = dot(e, n);
-    let r_eye = [0, 1, 2].map(|k| {
-        let mut v = [0.0; L];
+    let mut r_eye = [[0.0; L]; 3];
+    for k in 0..3 {
         for l in 0..L {
-            v[l] = 2.0 * e_dot_n[l] * n[k][l] - e[k][l];
+            r_eye[k][l] = 2.0 * e_dot_n[l] * n[k][l] - e[k][l];
         }
-        v
-    });
+    }
     let f: V = if key.material & layer_bits::SHININESS != 0 {
         let mut v = [0.0; L];
         for l in 0..count {
@@ -243,13 +242,39 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     for &li in list {
         let light = &inp.lights[li as usize];
         let lp = light.position;
-        let to_light = [0, 1, 2].map(|k| {
-            let mut v = [0.0; L];
-            for l in 0..L {
-                v[l] = lp[k] - pos[k][l] * lp[3];
+        // The common case, fused into one vectorisable pass over the lanes: no falloff
+        // and every light vector in safe_normalize's fast range.
+        if !key.falloff && in_fast_range(&pos, lp) {
+            let mut st = Lanes {
+                n: &n,
+                p: &pos,
+                e: &e,
+                r_eye: &r_eye,
+                f: &f,
+                dsum: &mut dsum,
+                ssum: &mut ssum,
+                dcomp: &mut dcomp,
+                scomp: &mut scomp,
+            };
+            let spec = key.specular.shader_code();
+            match (spec, key.compensated, key.diffuse) {
+                (0, false, _) => fast_light::<0, false>(&mut st, light, key.diffuse),
+                (0, true, _) => fast_light::<0, true>(&mut st, light, key.diffuse),
+                (1, false, _) => fast_light::<1, false>(&mut st, light, key.diffuse),
+                (1, true, _) => fast_light::<1, true>(&mut st, light, key.diffuse),
+                (2, false, _) => fast_light::<2, false>(&mut st, light, key.diffuse),
+                (2, true, _) => fast_light::<2, true>(&mut st, light, key.diffuse),
+                (_, false, _) => fast_light::<3, false>(&mut st, light, key.diffuse),
+                (_, true, _) => fast_light::<3, true>(&mut st, light, key.diffuse),
             }
-            v
-        });
+            continue;
+        }
+        let mut to_light = [[0.0; L]; 3];
+        for k in 0..3 {
+            for l in 0..L {
+                to_light[k][l] = lp[k] - pos[k][l] * lp[3];
+            }
+        }
         let ldir = safe_normalize(to_light, n);
         let w = if key.falloff {
             let w = falloff(light, to_light, ldir);
@@ -285,30 +310,25 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
             let s: V = match key.specular {
                 SpecularVariant::Phong => dot(r_eye, ldir),
                 SpecularVariant::PhongLight => {
-                    let r = [0, 1, 2].map(|k| {
-                        let mut v = [0.0; L];
+                    let mut r = [[0.0; L]; 3];
+                    for k in 0..3 {
                         for l in 0..L {
-                            v[l] = 2.0 * ndl[l] * n[k][l] - ldir[k][l];
+                            r[k][l] = 2.0 * ndl[l] * n[k][l] - ldir[k][l];
                         }
-                        v
-                    });
+                    }
                     dot(r, e)
                 }
                 _ => {
-                    let hv = [0, 1, 2].map(|k| {
-                        let mut v = [0.0; L];
+                    let mut hv = [[0.0; L]; 3];
+                    for k in 0..3 {
                         for l in 0..L {
-                            v[l] = e[k][l] + ldir[k][l];
+                            hv[k][l] = e[k][l] + ldir[k][l];
                         }
-                        v
-                    });
+                    }
                     dot(n, safe_normalize(hv, n))
                 }
             };
-            let mut pw = [0.0; L];
-            for l in 0..L {
-                pw[l] = specular_power(s[l].max(0.0), f[l]);
-            }
+            let pw = specular_power_v(s, f);
             let mut t = [[0.0; L]; 3];
             for k in 0..3 {
                 for l in 0..L {
@@ -333,13 +353,14 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     };
     let layer = |bit: u8, idx: usize, fallback: [f32; 4], scale: f32| -> [V; 3] {
         if key.material & bit != 0 {
-            [0, 1, 2].map(|k| {
-                let mut v = lanes(inp.layers[idx], first, count, k);
-                for x in v.iter_mut() {
+            let mut out = [[0.0; L]; 3];
+            for (k, o) in out.iter_mut().enumerate() {
+                *o = lanes(inp.layers[idx], first, count, k);
+                for x in o.iter_mut() {
                     *x *= scale;
                 }
-                v
-            })
+            }
+            out
         } else {
             [splat(fallback[0]), splat(fallback[1]), splat(fallback[2])]
         }
@@ -376,9 +397,107 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     out
 }
 
+/// The per-pixel state the fused light pass reads and accumulates into.
+struct Lanes<'a> {
+    n: &'a [V; 3],
+    p: &'a [V; 3],
+    e: &'a [V; 3],
+    r_eye: &'a [V; 3],
+    f: &'a V,
+    dsum: &'a mut [V; 3],
+    ssum: &'a mut [V; 3],
+    dcomp: &'a mut [V; 3],
+    scomp: &'a mut [V; 3],
+}
+
+/// Whether every lane's light vector is in safe_normalize's fast range.
+#[inline(always)]
+fn in_fast_range(p: &[V; 3], lp: [f32; 4]) -> bool {
+    let mut ok = true;
+    for l in 0..L {
+        let t = [
+            lp[0] - p[0][l] * lp[3],
+            lp[1] - p[1][l] * lp[3],
+            lp[2] - p[2][l] * lp[3],
+        ];
+        let d = t[0] * t[0] + t[1] * t[1] + t[2] * t[2];
+        ok &= (1e-30..=1e30).contains(&d);
+    }
+    ok
+}
+
+#[inline(always)]
+fn add_to(sum: &mut f32, comp: &mut f32, x: f32, compensated: bool) {
+    let s = *sum;
+    let t = s + x;
+    if compensated {
+        let (big, small) = if s.abs() >= x.abs() { (s, x) } else { (x, s) };
+        *comp += (big - t) + small;
+    }
+    *sum = t;
+}
+
+/// One light on every lane, the shader's arithmetic, branch-free so that it
+/// vectorises. `SPEC` is the shader's SPECULAR code.
+#[inline(always)]
+fn fast_light<const SPEC: u32, const COMP: bool>(st: &mut Lanes, light: &GpuLight, diffuse: bool) {
+    let lp = light.position;
+    for l in 0..L {
+        let (nx, ny, nz) = (st.n[0][l], st.n[1][l], st.n[2][l]);
+        let tx = lp[0] - st.p[0][l] * lp[3];
+        let ty = lp[1] - st.p[1][l] * lp[3];
+        let tz = lp[2] - st.p[2][l] * lp[3];
+        let inv = 1.0 / (tx * tx + ty * ty + tz * tz).sqrt();
+        let (lx, ly, lz) = (tx * inv, ty * inv, tz * inv);
+        let ndl = nx * lx + ny * ly + nz * lz;
+        let lit = ndl > 0.0;
+        if diffuse {
+            for k in 0..3 {
+                let t = if lit { ndl * light.diffuse[k] } else { 0.0 };
+                add_to(&mut st.dsum[k][l], &mut st.dcomp[k][l], t, COMP);
+            }
+        }
+        if SPEC != 0 {
+            let (ex, ey, ez) = (st.e[0][l], st.e[1][l], st.e[2][l]);
+            let s = match SPEC {
+                1 => st.r_eye[0][l] * lx + st.r_eye[1][l] * ly + st.r_eye[2][l] * lz,
+                2 => {
+                    let (rx, ry, rz) = (2.0 * ndl * nx - lx, 2.0 * ndl * ny - ly, 2.0 * ndl * nz - lz);
+                    rx * ex + ry * ey + rz * ez
+                }
+                _ => {
+                    let (hx, hy, hz) = (ex + lx, ey + ly, ez + lz);
+                    let hh = hx * hx + hy * hy + hz * hz;
+                    // E = −L: H falls back to N (then N·H = 1).
+                    let hinv = 1.0 / hh.sqrt();
+                    let nh = (nx * hx + ny * hy + nz * hz) * hinv;
+                    if hh >= 1e-30 {
+                        nh
+                    } else {
+                        1.0
+                    }
+                }
+            };
+            let f = st.f[l];
+            let x = s.max(f32::MIN_POSITIVE);
+            let pw = exp2_lane(f * log2_lane(x));
+            let pw = if s <= 0.0 { 0.0 } else { pw };
+            let pw = if f == 0.0 { 1.0 } else { pw };
+            for k in 0..3 {
+                let t = if lit { pw * light.specular[k] } else { 0.0 };
+                add_to(&mut st.ssum[k][l], &mut st.scomp[k][l], t, COMP);
+            }
+        }
+    }
+}
+
 #[inline(always)]
 fn neg(v: V) -> V {
-    v.map(|x| -x)
+    let mut o = [0.0; L];
+    for l in 0..L {
+        o[l] = -v[l];
+    }
+    o
 }
 
 #[inline(always)]
@@ -498,6 +617,55 @@ fn safe_length(v: [f32; 3]) -> f32 {
     }
     let s = [v[0] / m, v[1] / m, v[2] / m];
     m * (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt()
+}
+
+/// `specular_power` on every lane at once, without branches (so it vectorises):
+/// s is clamped at 0 here.
+#[inline(always)]
+fn specular_power_v(s: V, f: V) -> V {
+    let mut out = [0.0; L];
+    for l in 0..L {
+        let x = s[l].max(f32::MIN_POSITIVE);
+        let p = exp2_lane(f[l] * log2_lane(x));
+        let p = if s[l] <= 0.0 { 0.0 } else { p };
+        out[l] = if f[l] == 0.0 { 1.0 } else { p };
+    }
+    out
+}
+
+/// log2 for x in [2^-126, f32::MAX], branch-free (see [`log2`]).
+#[inline(always)]
+fn log2_lane(x: f32) -> f32 {
+    let bits = x.to_bits();
+    let e = ((bits >> 23) & 0xff) as i32 - 127;
+    let m = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000);
+    let big = m > std::f32::consts::SQRT_2;
+    let m = if big { m * 0.5 } else { m };
+    let e = if big { e + 1 } else { e };
+    let t = (m - 1.0) / (m + 1.0);
+    let t2 = t * t;
+    let p = 1.0 + t2 * (1.0 / 3.0 + t2 * (0.2 + t2 * (1.0 / 7.0 + t2 * (1.0 / 9.0))));
+    e as f32 + (2.0 * std::f32::consts::LOG2_E) * t * p
+}
+
+/// 2^y, branch-free: 0 below −126 (flushed), clamped at 2^127.99.
+#[inline(always)]
+fn exp2_lane(y: f32) -> f32 {
+    let yc = y.clamp(-126.0, 127.0);
+    let k = yc.round_ties_even();
+    let r = (yc - k) * std::f32::consts::LN_2;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0
+                    + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    let scale = f32::from_bits(((k as i32 + 127) as u32) << 23);
+    let v = p * scale;
+    if y < -126.0 {
+        0.0
+    } else {
+        v
+    }
 }
 
 /// s^f with 0^0 = 1, as the shader's `specular_power`.
