@@ -140,7 +140,10 @@ pub fn measure_machine() -> Machine {
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let fma = std::thread::scope(|s| {
         let handles: Vec<_> = (0..threads).map(|_| s.spawn(fma_rate)).collect();
-        handles.into_iter().map(|h| h.join().unwrap_or(0.0)).sum::<f64>()
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or(0.0))
+            .sum::<f64>()
     });
     Machine {
         threads,
@@ -208,7 +211,11 @@ pub fn scene_for(width: u32, height: u32, lights: usize, variant: Variant) -> (S
                 // Small lights scattered just above the floor and around the spheres.
                 let r = 0.6;
                 Light::Point {
-                    position: [next() * 12.0 - 6.0, 0.05 + next() * 1.5, next() * 10.0 - 6.0],
+                    position: [
+                        next() * 12.0 - 6.0,
+                        0.05 + next() * 1.5,
+                        next() * 10.0 - 6.0,
+                    ],
                     emitter,
                     falloff: Falloff {
                         attenuation: Attenuation::Gltf { range: Some(r) },
@@ -357,7 +364,12 @@ pub fn run(
                     let gpu = gpu.expect("GPU cases need a GPU");
                     let run = gpu.shade(&p.scene, &p.g, &p.plan)?;
                     let t = run.timings;
-                    (run.image, t.compute, t.upload + t.compute + t.readback, run.pixel_lights)
+                    (
+                        run.image,
+                        t.compute,
+                        t.upload + t.compute + t.readback,
+                        run.pixel_lights,
+                    )
                 }
                 Backend::Cpu => {
                     let run = crate::cpu::fast::shade(&p.scene, &p.g, &p.plan)?;
@@ -507,10 +519,15 @@ pub fn plot_svg(rows: &[Row]) -> String {
         let y = sy(10f64.powi(e));
         s += &format!("<line x1='{pad}' y1='{y}' x2='{}' y2='{y}' stroke='#ddd'/><text x='{}' y='{y}' text-anchor='end'>1e{e}</text>\n", w - pad, pad - 4.0);
     }
-    let palette = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"];
+    let palette = [
+        "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
+        "#bcbd22", "#17becf",
+    ];
     let front = pareto(rows);
     for ((r, p), f) in rows.iter().zip(&pts).zip(front) {
-        let k = Variant::parse(&r.variant).map_or(0, |v| Variant::all().iter().position(|&x| x == v).unwrap_or(0));
+        let k = Variant::parse(&r.variant).map_or(0, |v| {
+            Variant::all().iter().position(|&x| x == v).unwrap_or(0)
+        });
         let colour = palette[k % palette.len()];
         let (x, y) = (sx(p.0), sy(p.1));
         s += &format!(

@@ -586,3 +586,51 @@ fn stats_explain_what_was_left_out_and_full_keeps_everything() {
     assert_eq!(full["plan"]["full"], true);
     assert_eq!(a, b, "planned and --full images differ");
 }
+
+#[test]
+fn batch_shades_many_frames_and_reports_the_bad_one() {
+    let f = fixture("batch", 14);
+    let mut frames = Vec::new();
+    for k in 0..3 {
+        let mut rng = Rng::new(100 + k);
+        let g = random::gbuffer(&mut rng, 21, 9);
+        let p = f.dir.join(format!("frame_{k:04}.exr"));
+        write_blender_style(&p, &g, None);
+        frames.push(p);
+    }
+    let out = f.dir.join("out");
+    let mut args = vec![
+        "batch",
+        "--scene",
+        s(&f.scene),
+        "--out-dir",
+        s(&out),
+        "--format",
+        "png",
+    ];
+    args.extend(frames.iter().map(|p| s(p)));
+    let o = illum(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("[3/3]"), "progress: {}", stderr(&o));
+    for k in 0..3 {
+        assert!(out.join(format!("frame_{k:04}.png")).is_file());
+    }
+    // One unreadable frame: reported by name, the others still written, exit 2.
+    let bad = f.dir.join("frame_bad.exr");
+    std::fs::write(&bad, b"nope").unwrap();
+    let out2 = f.dir.join("out2");
+    let o = illum(&[
+        "batch",
+        "--scene",
+        s(&f.scene),
+        "--out-dir",
+        s(&out2),
+        s(&frames[0]),
+        s(&bad),
+        s(&frames[1]),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("frame_bad.exr"), "{}", stderr(&o));
+    assert!(out2.join("frame_0000.exr").is_file() && out2.join("frame_0001.exr").is_file());
+    assert!(!out2.join("frame_bad.exr").exists());
+}

@@ -96,6 +96,35 @@ enum Command {
         #[arg(long, value_name = "MASK.png")]
         mask: Option<PathBuf>,
     },
+    /// Shade many frames with one scene: frames are read, shaded and written in
+    /// parallel stages, with progress; a bad frame is reported and skipped.
+    Batch {
+        /// The scene: eye, material and lights as JSON.
+        #[arg(long, value_name = "SCENE.json")]
+        scene: PathBuf,
+        /// Where the images go, named after each frame.
+        #[arg(long, value_name = "DIR")]
+        out_dir: PathBuf,
+        /// Output format: exr (linear float) or png (sRGB).
+        #[arg(long, default_value = "exr")]
+        format: String,
+        #[arg(long, value_enum, default_value = "gpu")]
+        backend: Backend,
+        #[command(flatten)]
+        device: DeviceArg,
+        /// The view layer to read when the EXRs hold several.
+        #[arg(long)]
+        layer: Option<String>,
+        /// Add the KHR_lights_punctual lights of a glTF file.
+        #[arg(long, value_name = "FILE.gltf|FILE.glb")]
+        lights: Option<PathBuf>,
+        /// Leave nothing out, for comparison.
+        #[arg(long)]
+        full: bool,
+        /// The G-buffer frames (OpenEXR).
+        #[arg(required = true, value_name = "FRAME.exr")]
+        frames: Vec<PathBuf>,
+    },
     /// Compare the GPU with the f64 reference; exit 1 when outside the tolerance.
     Conform {
         #[command(flatten)]
@@ -269,6 +298,27 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Batch {
+            scene,
+            out_dir,
+            format,
+            backend,
+            device,
+            layer,
+            lights,
+            full,
+            frames,
+        } => batch(BatchArgs {
+            scene,
+            out_dir,
+            format,
+            backend,
+            device: device.device,
+            layer,
+            lights,
+            full,
+            frames,
+        }),
         Command::Bench {
             sizes,
             lights,
@@ -280,7 +330,15 @@ fn run(cli: Cli) -> Result<ExitCode> {
             markdown,
             plot,
         } => bench(
-            &sizes, &lights, &variants, &backends, repeats, &device.device, json, markdown, plot,
+            &sizes,
+            &lights,
+            &variants,
+            &backends,
+            repeats,
+            &device.device,
+            json,
+            markdown,
+            plot,
         ),
         Command::Devices { json } => {
             let list = illum::gpu::list_devices()?;
@@ -556,7 +614,11 @@ fn bench(
     let sizes: Vec<(u32, u32)> = sizes.split(',').map(parse_size).collect::<Result<_>>()?;
     let lights: Vec<usize> = lights
         .split(',')
-        .map(|l| l.trim().parse().with_context(|| format!("--lights: bad count `{l}`")))
+        .map(|l| {
+            l.trim()
+                .parse()
+                .with_context(|| format!("--lights: bad count `{l}`"))
+        })
         .collect::<Result<_>>()?;
     let variants: Vec<Variant> = if variants == "all" {
         Variant::all().to_vec()
@@ -605,7 +667,9 @@ fn bench(
     if let Some(g) = &gpu {
         eprintln!("bench: GPU device {}", g.info());
     }
-    let rows = bench::run(&cases, repeats, gpu.as_ref(), &machine, |m| eprintln!("bench: {m}"))?;
+    let rows = bench::run(&cases, repeats, gpu.as_ref(), &machine, |m| {
+        eprintln!("bench: {m}")
+    })?;
     let table = bench::markdown(&rows, &machine);
     println!("{table}");
     if let Some(p) = json {
@@ -629,4 +693,153 @@ fn bench(
         write_text(&p, &bench::plot_svg(&rows))?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+struct BatchArgs {
+    scene: PathBuf,
+    out_dir: PathBuf,
+    format: String,
+    backend: Backend,
+    device: String,
+    layer: Option<String>,
+    lights: Option<PathBuf>,
+    full: bool,
+    frames: Vec<PathBuf>,
+}
+
+/// Three stages on three threads, joined by bounded queues: decode the next EXR,
+/// shade the current frame, encode and write the previous one. Device, pipelines and
+/// the scene are made once.
+fn batch(a: BatchArgs) -> Result<ExitCode> {
+    use std::sync::mpsc::sync_channel;
+    anyhow::ensure!(
+        a.format == "exr" || a.format == "png",
+        "--format must be exr or png, got `{}`",
+        a.format
+    );
+    let mut scene = Scene::from_file(&a.scene)?;
+    if let Some(path) = &a.lights {
+        scene.lights.extend(io::gltf::read_lights(path)?);
+        scene.validate()?;
+    }
+    std::fs::create_dir_all(&a.out_dir)
+        .with_context(|| format!("creating {}", a.out_dir.display()))?;
+    let outputs: Vec<PathBuf> = a
+        .frames
+        .iter()
+        .map(|f| {
+            let stem = f
+                .file_stem()
+                .map_or("frame".into(), |s| s.to_string_lossy().into_owned());
+            a.out_dir.join(format!("{stem}.{}", a.format))
+        })
+        .collect();
+    for (f, o) in a.frames.iter().zip(&outputs) {
+        anyhow::ensure!(
+            f.canonicalize().ok() != o.canonicalize().ok() || !o.exists(),
+            "{} would overwrite its own input",
+            o.display()
+        );
+    }
+    let gpu = match a.backend {
+        Backend::Gpu => Some(Gpu::new(GpuOptions {
+            device: a.device.clone(),
+            ..Default::default()
+        })?),
+        _ => None,
+    };
+    let total = a.frames.len();
+    let start = Instant::now();
+    let mut failed: Vec<String> = Vec::new();
+    std::thread::scope(|s| -> Result<()> {
+        let (read_tx, read_rx) = sync_channel::<(usize, illum::Result<GBuffer>)>(2);
+        let (write_tx, write_rx) = sync_channel::<(usize, Image, f64)>(2);
+        let frames = &a.frames;
+        let layer = a.layer.clone();
+        s.spawn(move || {
+            for (k, f) in frames.iter().enumerate() {
+                if read_tx
+                    .send((k, io::exr::read_gbuffer(f, layer.as_deref())))
+                    .is_err()
+                {
+                    break;
+                }
+            }
+        });
+        let outputs = &outputs;
+        let writer = s.spawn(move || {
+            let mut errors = Vec::new();
+            for (k, image, ms) in write_rx {
+                match io::write_image(&outputs[k], &image) {
+                    Ok(()) => {
+                        let done = k + 1;
+                        let elapsed = start.elapsed().as_secs_f64();
+                        let eta = elapsed / done as f64 * (total - done) as f64;
+                        eprintln!(
+                            "[{done}/{total}] {} ({ms:.1} ms shading; {elapsed:.1} s elapsed, ~{eta:.0} s left)",
+                            outputs[k].display()
+                        );
+                    }
+                    Err(e) => errors.push(format!("{}: {e}", outputs[k].display())),
+                }
+            }
+            errors
+        });
+        for (k, gbuffer) in read_rx {
+            let shaded = gbuffer.map_err(anyhow::Error::from).and_then(|g| {
+                let plan = Plan::for_gbuffer(&scene, &g, a.full);
+                let t = Instant::now();
+                let image = match &gpu {
+                    Some(gpu) => gpu.shade(&scene, &g, &plan)?.image,
+                    None => match a.backend {
+                        Backend::Cpu => illum::cpu::fast::shade(&scene, &g, &plan)?.image,
+                        _ => {
+                            illum::require_channels(&g, &plan)?;
+                            let r = reference::shade(&scene, &g);
+                            Image {
+                                width: r.width,
+                                height: r.height,
+                                pixels: r.value.iter().map(|v| v.map(|c| c as f32)).collect(),
+                            }
+                        }
+                    },
+                };
+                Ok((image, t.elapsed().as_secs_f64() * 1e3))
+            });
+            match shaded {
+                Ok((image, ms)) => {
+                    if write_tx.send((k, image, ms)).is_err() {
+                        break;
+                    }
+                }
+                Err(e) => {
+                    eprintln!("[{}/{total}] {}: {e:#}", k + 1, a.frames[k].display());
+                    failed.push(format!("{}: {e:#}", a.frames[k].display()));
+                }
+            }
+        }
+        drop(write_tx);
+        failed.extend(writer.join().expect("writer thread"));
+        Ok(())
+    })?;
+    if let Some(g) = &gpu {
+        for m in g.take_validation_messages() {
+            eprintln!("illum: validation: {m}");
+        }
+    }
+    let secs = start.elapsed().as_secs_f64();
+    if failed.is_empty() {
+        println!(
+            "batch: {total} frames in {secs:.2} s ({:.1} frames/s) -> {}",
+            total as f64 / secs,
+            a.out_dir.display()
+        );
+        Ok(ExitCode::SUCCESS)
+    } else {
+        anyhow::bail!(
+            "{} of {total} frames failed (the others were written): {}",
+            failed.len(),
+            failed.join("; ")
+        )
+    }
 }

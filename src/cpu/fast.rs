@@ -7,6 +7,10 @@
 //! shader's formulas. `pow` is exp2(f·log2 s) with polynomial log2 and exp2 accurate
 //! to a few ULP, inside the bound of [`crate::tolerance`].
 
+// Lane loops index several arrays by the same lane: that is the shape LLVM
+// vectorises, and iterators over one of them would hide it.
+#![allow(clippy::needless_range_loop)]
+
 use std::time::Instant;
 
 use multiversion::multiversion;
@@ -116,8 +120,10 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<CpuRun> {
     // Tile rows are dealt out round-robin by an atomic counter: rows differ in cost.
     let next = std::sync::atomic::AtomicUsize::new(0);
     let row_pixels = (TILE * g.width()) as usize;
-    let chunks: Vec<std::sync::Mutex<&mut [[f32; 3]]>> =
-        out.chunks_mut(row_pixels).map(std::sync::Mutex::new).collect();
+    let chunks: Vec<std::sync::Mutex<&mut [[f32; 3]]>> = out
+        .chunks_mut(row_pixels)
+        .map(std::sync::Mutex::new)
+        .collect();
     std::thread::scope(|s| {
         for _ in 0..threads {
             s.spawn(|| loop {
@@ -148,13 +154,7 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<CpuRun> {
 }
 
 /// One 16×16 tile, in blocks of eight pixels along its rows.
-fn shade_tile(
-    inp: &Inputs,
-    tiles: Option<&TileLists>,
-    tx: u32,
-    ty: u32,
-    rows: &mut [[f32; 3]],
-) {
+fn shade_tile(inp: &Inputs, tiles: Option<&TileLists>, tx: u32, ty: u32, rows: &mut [[f32; 3]]) {
     let all: Vec<u32>;
     let list: &[u32] = match tiles {
         Some(t) => {
@@ -199,7 +199,11 @@ fn lanes(src: &[f32], first: usize, count: usize, k: usize) -> V {
 fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32; 3]; L] {
     let key = inp.plan.variant;
     let p = &inp.params;
-    let mut n = [lanes(inp.normals, first, count, 0), lanes(inp.normals, first, count, 1), lanes(inp.normals, first, count, 2)];
+    let mut n = [
+        lanes(inp.normals, first, count, 0),
+        lanes(inp.normals, first, count, 1),
+        lanes(inp.normals, first, count, 2),
+    ];
     // Background (and padding) lanes have zero normals and shade to exactly 0.
     let mut surface = [false; L];
     for l in 0..L {
@@ -212,7 +216,11 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     let fallback_n = [[0.0; L], [0.0; L], [1.0; L]];
     n = safe_normalize(n, fallback_n);
     let pos = if key.positions {
-        [lanes(inp.positions, first, count, 0), lanes(inp.positions, first, count, 1), lanes(inp.positions, first, count, 2)]
+        [
+            lanes(inp.positions, first, count, 0),
+            lanes(inp.positions, first, count, 1),
+            lanes(inp.positions, first, count, 2),
+        ]
     } else {
         [[0.0; L]; 3]
     };
@@ -226,15 +234,17 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     }
     let f: V = if key.material & layer_bits::SHININESS != 0 {
         let mut v = [0.0; L];
-        for l in 0..count {
-            v[l] = inp.shininess[first + l];
-        }
+        v[..count].copy_from_slice(&inp.shininess[first..first + count]);
         v
     } else {
         splat(p.shininess)
     };
 
-    let mut amb = [splat(p.ambient[0]), splat(p.ambient[1]), splat(p.ambient[2])];
+    let mut amb = [
+        splat(p.ambient[0]),
+        splat(p.ambient[1]),
+        splat(p.ambient[2]),
+    ];
     let mut dsum = [[0.0f32; L]; 3];
     let mut ssum = [[0.0f32; L]; 3];
     let mut dcomp = [[0.0f32; L]; 3];
@@ -301,7 +311,11 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
             let mut t = [[0.0; L]; 3];
             for k in 0..3 {
                 for l in 0..L {
-                    t[k][l] = if lit[l] { (w[l] * ndl[l]) * light.diffuse[k] } else { 0.0 };
+                    t[k][l] = if lit[l] {
+                        (w[l] * ndl[l]) * light.diffuse[k]
+                    } else {
+                        0.0
+                    };
                 }
             }
             accumulate(&mut dsum, &mut dcomp, t, key.compensated);
@@ -332,7 +346,11 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
             let mut t = [[0.0; L]; 3];
             for k in 0..3 {
                 for l in 0..L {
-                    t[k][l] = if lit[l] { (w[l] * pw[l]) * light.specular[k] } else { 0.0 };
+                    t[k][l] = if lit[l] {
+                        (w[l] * pw[l]) * light.specular[k]
+                    } else {
+                        0.0
+                    };
                 }
             }
             accumulate(&mut ssum, &mut scomp, t, key.compensated);
@@ -347,7 +365,11 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
 
     let mut out = [[0.0f32; 3]; L];
     let c_obj = if key.diffuse || key.ambient {
-        [lanes(inp.albedo, first, count, 0), lanes(inp.albedo, first, count, 1), lanes(inp.albedo, first, count, 2)]
+        [
+            lanes(inp.albedo, first, count, 0),
+            lanes(inp.albedo, first, count, 1),
+            lanes(inp.albedo, first, count, 2),
+        ]
     } else {
         [[1.0; L]; 3]
     };
@@ -368,7 +390,11 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     let kd = layer(layer_bits::KD, 0, p.kd, p.scale[0]);
     let ks = layer(layer_bits::KS, 1, p.ks, p.scale[1]);
     let k_amb = match key.ambient_source {
-        AmbientSource::Constant => [splat(p.k_ambient[0]), splat(p.k_ambient[1]), splat(p.k_ambient[2])],
+        AmbientSource::Constant => [
+            splat(p.k_ambient[0]),
+            splat(p.k_ambient[1]),
+            splat(p.k_ambient[2]),
+        ],
         AmbientSource::KdLayer => layer(layer_bits::KD, 0, p.kd, p.scale[2]),
         AmbientSource::KaLayer => layer(layer_bits::KA, 2, p.k_ambient, p.scale[2]),
     };
@@ -462,7 +488,11 @@ fn fast_light<const SPEC: u32, const COMP: bool>(st: &mut Lanes, light: &GpuLigh
             let s = match SPEC {
                 1 => st.r_eye[0][l] * lx + st.r_eye[1][l] * ly + st.r_eye[2][l] * lz,
                 2 => {
-                    let (rx, ry, rz) = (2.0 * ndl * nx - lx, 2.0 * ndl * ny - ly, 2.0 * ndl * nz - lz);
+                    let (rx, ry, rz) = (
+                        2.0 * ndl * nx - lx,
+                        2.0 * ndl * ny - ly,
+                        2.0 * ndl * nz - lz,
+                    );
                     rx * ex + ry * ey + rz * ez
                 }
                 _ => {
@@ -529,7 +559,7 @@ fn safe_normalize(v: [V; 3], fallback: [V; 3]) -> [V; 3] {
                 continue;
             }
             let m = v[0][l].abs().max(v[1][l].abs()).max(v[2][l].abs());
-            if !(m >= f32::MIN_POSITIVE && m <= f32::MAX) {
+            if !(f32::MIN_POSITIVE..=f32::MAX).contains(&m) {
                 for k in 0..3 {
                     out[k][l] = fallback[k][l];
                 }
@@ -553,7 +583,11 @@ fn accumulate(sum: &mut [V; 3], comp: &mut [V; 3], x: [V; 3], compensated: bool)
             let t = s + x[k][l];
             if compensated {
                 // Neumaier; Rust never reassociates or contracts f32 arithmetic.
-                let (big, small) = if s.abs() >= x[k][l].abs() { (s, x[k][l]) } else { (x[k][l], s) };
+                let (big, small) = if s.abs() >= x[k][l].abs() {
+                    (s, x[k][l])
+                } else {
+                    (x[k][l], s)
+                };
                 comp[k][l] += (big - t) + small;
             }
             sum[k][l] = t;
@@ -658,7 +692,8 @@ fn exp2_lane(y: f32) -> f32 {
         + r * (1.0
             + r * (0.5
                 + r * (1.0 / 6.0
-                    + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+                    + r * (1.0 / 24.0
+                        + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
     let scale = f32::from_bits(((k as i32 + 127) as u32) << 23);
     let v = p * scale;
     if y < -126.0 {
@@ -720,7 +755,8 @@ pub fn exp2(y: f32) -> f32 {
         + r * (1.0
             + r * (0.5
                 + r * (1.0 / 6.0
-                    + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+                    + r * (1.0 / 24.0
+                        + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
     let scale = f32::from_bits(((k as i32 + 127) as u32) << 23);
     if k > 127.0 {
         // 2^128 itself is not an f32: split the scale.
