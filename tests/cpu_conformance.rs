@@ -128,9 +128,15 @@ fn material_layers_and_tiled_culling() {
             ..Default::default()
         },
     );
-    for l in &mut scene.lights {
-        if let Light::Point { falloff, .. } = l {
-            falloff.range = Some(1.5);
+    // Keep only point lights, each reaching 0.8 units: most tiles see few of them.
+    scene.lights.retain(|l| matches!(l, Light::Point { .. }));
+    for (k, l) in scene.lights.iter_mut().enumerate() {
+        if let Light::Point {
+            falloff, position, ..
+        } = l
+        {
+            *position = [(k % 7) as f64 - 3.0, (k / 7 % 6) as f64 - 3.0, 0.5];
+            falloff.range = Some(0.8);
         }
     }
     let g = random::gbuffer(&mut rng, 64, 48);
