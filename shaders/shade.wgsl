@@ -23,9 +23,9 @@ override AMBIENT: bool = true;
 override EMISSION: bool = true;
 // Positions are read only when a point light or the specular term needs them.
 override POSITIONS: bool = true;
-// Compensated (Neumaier) light sums. Only sound when the host marks every float
-// operation NoContraction (src/shader.rs does): otherwise drivers may simplify the
-// compensation away, which lavapipe does.
+// Compensated (Neumaier) light sums. Only guaranteed when the host marks every float
+// operation NoContraction (src/shader.rs does): otherwise SPIR-V lets a driver
+// simplify the compensation away.
 override COMPENSATED: bool = false;
 // Some light has attenuation, a spot cone or a range (reads the falloff fields).
 override FALLOFF: bool = false;

@@ -27,11 +27,12 @@ pub enum Variant {
     Compensated,
     /// Blinn's halfway vector instead of Phong's reflection.
     Blinn,
-    /// Integer shininess (32), where `pow` could be exact repeated squaring.
+    /// Shininess 32 instead of the demo's 40 (the same `pow` code: there is no
+    /// separate integer path).
     IntegerShininess,
     /// `--full`: nothing left out.
     Full,
-    /// ks = 0: the planned run leaves the specular term and positions... out.
+    /// ks = 0: the planned run leaves the specular term out.
     DiffuseOnly,
     /// ks = 0 under `--full`.
     DiffuseOnlyFull,
@@ -70,6 +71,18 @@ impl Variant {
             Variant::RangedCulled,
             Variant::RangedUnculled,
         ]
+    }
+
+    /// Variants of one class shade the same image (they differ only in how), so
+    /// only they can be compared for the Pareto front.
+    pub fn image_class(self) -> &'static str {
+        match self {
+            Variant::Default | Variant::PlainSum | Variant::Compensated | Variant::Full => "base",
+            Variant::Blinn => "blinn",
+            Variant::IntegerShininess => "shininess-32",
+            Variant::DiffuseOnly | Variant::DiffuseOnlyFull => "diffuse",
+            Variant::RangedCulled | Variant::RangedUnculled => "ranged",
+        }
     }
 
     pub fn parse(s: &str) -> Option<Variant> {
@@ -443,13 +456,16 @@ pub fn fitted_exponent(points: &[(f64, f64)]) -> f64 {
 }
 
 /// Rows on the Pareto front of (time, error): no other row is both faster and more
-/// accurate, among rows of the same size and light count.
+/// accurate, among rows that shade the same image (size, light count, image class).
 pub fn pareto(rows: &[Row]) -> Vec<bool> {
+    let class = |r: &Row| Variant::parse(&r.variant).map(Variant::image_class);
     rows.iter()
         .map(|a| {
             !rows.iter().any(|b| {
                 b.width == a.width
+                    && b.height == a.height
                     && b.lights == a.lights
+                    && class(b) == class(a)
                     && b.ms <= a.ms
                     && b.max_rel_err <= a.max_rel_err
                     && (b.ms < a.ms || b.max_rel_err < a.max_rel_err)
@@ -485,6 +501,68 @@ pub fn markdown(rows: &[Row], machine: &Machine) -> String {
             r.rel_l2_err,
             if f { "yes" } else { "" }
         );
+    }
+    let scaling = scaling_markdown(rows);
+    if scaling.lines().count() > 2 {
+        s += "\nScaling (time ∝ work^exponent):\n\n";
+        s += &scaling;
+    }
+    s
+}
+
+/// How time grows with pixels (same light count) and with lights (same size): the
+/// least-squares exponent of each group of two or more rows.
+pub fn scaling_markdown(rows: &[Row]) -> String {
+    let mut s = String::from(
+        "| variant | backend | grows with | held fixed | points | fitted exponent |\n|---|---|---|---|---|---|\n",
+    );
+    let mut seen = Vec::new();
+    for r in rows {
+        let by_pixels: Vec<(f64, f64)> = rows
+            .iter()
+            .filter(|o| o.variant == r.variant && o.backend == r.backend && o.lights == r.lights)
+            .map(|o| ((o.width * o.height) as f64, o.ms))
+            .collect();
+        let key = (r.variant.clone(), r.backend, "pixels", r.lights as u64);
+        if by_pixels.len() >= 2 && !seen.contains(&key) {
+            s += &format!(
+                "| {} | {:?} | pixels | {} lights | {} | {:.2} |\n",
+                r.variant,
+                r.backend,
+                r.lights,
+                by_pixels.len(),
+                fitted_exponent(&by_pixels)
+            );
+            seen.push(key);
+        }
+        let by_lights: Vec<(f64, f64)> = rows
+            .iter()
+            .filter(|o| {
+                o.variant == r.variant
+                    && o.backend == r.backend
+                    && o.width == r.width
+                    && o.height == r.height
+            })
+            .map(|o| (o.lights as f64, o.ms))
+            .collect();
+        let key = (
+            r.variant.clone(),
+            r.backend,
+            "lights",
+            (r.width * r.height) as u64,
+        );
+        if by_lights.len() >= 2 && !seen.contains(&key) {
+            s += &format!(
+                "| {} | {:?} | lights | {}x{} | {} | {:.2} |\n",
+                r.variant,
+                r.backend,
+                r.width,
+                r.height,
+                by_lights.len(),
+                fitted_exponent(&by_lights)
+            );
+            seen.push(key);
+        }
     }
     s
 }

@@ -1,10 +1,12 @@
 //! A post-pass over naga's SPIR-V: marks every float add, subtract and multiply
 //! `NoContraction`.
 //!
-//! naga has no way to ask for it, and without it a driver may fuse, reassociate or
-//! simplify float arithmetic: `(big − t) + small` in a compensated sum becomes 0
-//! (lavapipe's NIR does exactly that). With the decoration the compiler must evaluate
-//! each operation as written, rounding each result.
+//! naga has no way to ask for it, and without it SPIR-V lets a driver fuse,
+//! reassociate or simplify float arithmetic: `(big − t) + small` in a compensated sum
+//! may become 0. With the decoration the compiler must evaluate each operation as
+//! written, rounding each result. (Measured here: Mesa 22.3's lavapipe gives the same
+//! 10,000-light error with or without it, 6.7e-7; the decoration is the guarantee for
+//! drivers that do simplify.)
 
 const OP_DECORATE: u32 = 71;
 const OP_MEMBER_DECORATE: u32 = 72;
