@@ -8,7 +8,7 @@
 //! ```no_run
 //! use illum::{demo, gpu::{Gpu, GpuOptions}, Plan};
 //! let (scene, gbuffer) = demo::default_scene(320, 180);
-//! let plan = Plan::new(&scene, false);
+//! let plan = Plan::for_gbuffer(&scene, &gbuffer, false); // what this scene needs
 //! let gpu = Gpu::new(GpuOptions::default())?;
 //! let run = gpu.shade(&scene, &gbuffer, &plan)?;
 //! println!("{} pixels in {:.1} ms", run.image.pixels.len(), run.timings.total);
