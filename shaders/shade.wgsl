@@ -27,6 +27,9 @@ override POSITIONS: bool = true;
 // operation NoContraction (src/shader.rs does): otherwise SPIR-V lets a driver
 // simplify the compensation away.
 override COMPENSATED: bool = false;
+// Blocked light sums: plain partial sums of SUM_BLOCK lights added into the total.
+override BLOCKED: bool = false;
+const SUM_BLOCK: u32 = 32u;
 // Some light has attenuation, a spot cone or a range (reads the falloff fields).
 override FALLOFF: bool = false;
 // Some such light has an ambient part, which then varies per pixel.
@@ -277,6 +280,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     var specular_sum = vec3<f32>(0.0);
     var diffuse_comp = vec3<f32>(0.0);
     var specular_comp = vec3<f32>(0.0);
+    var diffuse_block = vec3<f32>(0.0);
+    var specular_block = vec3<f32>(0.0);
     var first_light = 0u;
     var light_count = params.light_count;
     if (CULLED) {
@@ -311,6 +316,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 let d = (w * n_dot_l) * lights[l].diffuse.xyz;
                 if (COMPENSATED) {
                     neumaier(&diffuse_sum, &diffuse_comp, d);
+                } else if (BLOCKED) {
+                    diffuse_block += d;
                 } else {
                     diffuse_sum += d;
                 }
@@ -329,12 +336,22 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 let t = (w * specular_power(max(s, 0.0), f)) * lights[l].specular.xyz;
                 if (COMPENSATED) {
                     neumaier(&specular_sum, &specular_comp, t);
+                } else if (BLOCKED) {
+                    specular_block += t;
                 } else {
                     specular_sum += t;
                 }
             }
         }
+        if (BLOCKED && (k + 1u) % SUM_BLOCK == 0u) {
+            diffuse_sum += diffuse_block;
+            specular_sum += specular_block;
+            diffuse_block = vec3<f32>(0.0);
+            specular_block = vec3<f32>(0.0);
+        }
     }
+    diffuse_sum += diffuse_block;
+    specular_sum += specular_block;
 
     diffuse_sum += diffuse_comp;
     specular_sum += specular_comp;

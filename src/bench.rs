@@ -25,6 +25,8 @@ pub enum Variant {
     PlainSum,
     /// Neumaier sums with NoContraction, whatever the light count.
     Compensated,
+    /// Plain partial sums of 32 lights added into the total.
+    BlockedSum,
     /// Blinn's halfway vector instead of Phong's reflection.
     Blinn,
     /// Shininess 32 instead of the demo's 40 (the same `pow` code: there is no
@@ -48,6 +50,7 @@ impl Variant {
             Variant::Default => "default",
             Variant::PlainSum => "plain-sum",
             Variant::Compensated => "compensated",
+            Variant::BlockedSum => "blocked-sum",
             Variant::Blinn => "blinn",
             Variant::IntegerShininess => "integer-shininess",
             Variant::Full => "full",
@@ -58,11 +61,12 @@ impl Variant {
         }
     }
 
-    pub fn all() -> [Variant; 10] {
+    pub fn all() -> [Variant; 11] {
         [
             Variant::Default,
             Variant::PlainSum,
             Variant::Compensated,
+            Variant::BlockedSum,
             Variant::Blinn,
             Variant::IntegerShininess,
             Variant::Full,
@@ -77,7 +81,11 @@ impl Variant {
     /// only they can be compared for the Pareto front.
     pub fn image_class(self) -> &'static str {
         match self {
-            Variant::Default | Variant::PlainSum | Variant::Compensated | Variant::Full => "base",
+            Variant::Default
+            | Variant::PlainSum
+            | Variant::Compensated
+            | Variant::BlockedSum
+            | Variant::Full => "base",
             Variant::Blinn => "blinn",
             Variant::IntegerShininess => "shininess-32",
             Variant::DiffuseOnly | Variant::DiffuseOnlyFull => "diffuse",
@@ -143,6 +151,7 @@ pub fn flops_per_pixel_light(variant: Variant) -> f64 {
         Variant::DiffuseOnly | Variant::DiffuseOnlyFull => 27.0,
         Variant::Blinn => 54.0,
         Variant::Compensated => 63.0,
+        Variant::BlockedSum => 48.0,
         Variant::RangedCulled | Variant::RangedUnculled => 60.0,
         _ => 47.0,
     }
@@ -266,6 +275,10 @@ pub fn plan_for(scene: &Scene, g: &GBuffer, variant: Variant) -> Plan {
     match variant {
         Variant::PlainSum => plan.variant.compensated = false,
         Variant::Compensated => plan.variant.compensated = true,
+        Variant::BlockedSum => {
+            plan.variant.compensated = false;
+            plan.variant.blocked = true;
+        }
         Variant::RangedUnculled => {
             plan.variant.culled = false;
             plan.tiles = None;

@@ -36,8 +36,17 @@ pub use gbuffer::{Diagnostics, GBuffer, Image};
 pub use plan::{Plan, VariantKey};
 pub use scene::Scene;
 
-/// Checks that `gbuffer` has every channel `plan` reads.
+/// Checks that `gbuffer` has every channel `plan` reads, and the material layers the
+/// plan was made for.
 pub fn require_channels(gbuffer: &GBuffer, plan: &Plan) -> Result<()> {
+    if plan.layers_available != gbuffer.materials().present() {
+        return Err(Error::GBuffer {
+            origin: gbuffer.origin().to_string(),
+            message: "the plan was made for a G-buffer with other material layers \
+                      (use Plan::for_gbuffer)"
+                .into(),
+        });
+    }
     let missing = |what: &str, channels: &str, why: &str| Error::GBuffer {
         origin: gbuffer.origin().to_string(),
         message: format!("no {what} channels ({channels}); this scene needs them for {why}"),

@@ -63,6 +63,9 @@ pub struct VariantKey {
     pub positions: bool,
     /// Compensated light sums (see [`COMPENSATE_FROM_LIGHTS`]).
     pub compensated: bool,
+    /// Blocked light sums: plain f32 partial sums of [`SUM_BLOCK`] lights, added into
+    /// the total (an alternative to compensation that `illum bench` measures).
+    pub blocked: bool,
     /// Some light has attenuation, a spot cone or a range.
     pub falloff: bool,
     /// Some light with falloff has an ambient part (so ambient varies per pixel).
@@ -73,6 +76,9 @@ pub struct VariantKey {
     /// Per-tile light lists ([`crate::cull`]) instead of every light at every pixel.
     pub culled: bool,
 }
+
+/// Lights per partial sum of a blocked variant.
+pub const SUM_BLOCK: u32 = 32;
 
 /// Light counts from which the plan asks for compensated sums: below it, plain f32
 /// sums already meet the tolerance's γ(n) term with room to spare.
@@ -85,7 +91,8 @@ impl VariantKey {
         use crate::gbuffer::layer_bits::*;
         let has = |bit: u8| self.material & bit != 0;
         let specular = self.specular != SpecularVariant::None;
-        (!self.light_ambient || (self.falloff && self.ambient))
+        !(self.compensated && self.blocked)
+            && (!self.light_ambient || (self.falloff && self.ambient))
             && self.material < 32
             && match self.ambient_source {
                 AmbientSource::Constant => !has(KA),
@@ -107,7 +114,7 @@ impl VariantKey {
             SpecularVariant::PhongLight,
             SpecularVariant::Blinn,
         ] {
-            for bits in 0..512u32 {
+            for bits in 0..1024u32 {
                 for material in 0..32u8 {
                     for ambient_source in [
                         AmbientSource::Constant,
@@ -126,6 +133,7 @@ impl VariantKey {
                             material,
                             ambient_source,
                             culled: bits & 256 != 0,
+                            blocked: bits & 512 != 0,
                         };
                         if bits & 128 == 0 && key.is_valid() {
                             keys.push(key);
@@ -158,6 +166,9 @@ impl fmt::Display for VariantKey {
         )?;
         if self.compensated {
             f.write_str("-kahan")?;
+        }
+        if self.blocked {
+            f.write_str("-blocked")?;
         }
         if self.falloff {
             f.write_str(if self.light_ambient {
@@ -315,6 +326,7 @@ impl Plan {
                 emission: true,
                 positions: true,
                 compensated,
+                blocked: false,
                 falloff: true,
                 light_ambient: true,
                 material: layers
@@ -388,6 +400,7 @@ impl Plan {
             emission,
             positions,
             compensated,
+            blocked: false,
             falloff: any_falloff,
             light_ambient: any_light_ambient && ambient,
             material,

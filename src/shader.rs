@@ -65,6 +65,7 @@ pub fn overrides(key: &VariantKey) -> naga::back::PipelineConstants {
         ("EMISSION", flag(key.emission)),
         ("POSITIONS", flag(key.positions)),
         ("COMPENSATED", flag(key.compensated)),
+        ("BLOCKED", flag(key.blocked)),
         ("FALLOFF", flag(key.falloff)),
         ("LIGHT_AMBIENT", flag(key.light_ambient)),
         ("MATERIAL", key.material as f64),

@@ -115,6 +115,20 @@ fn ten_thousand_lights_stay_within_2e_6() {
     let g = random::gbuffer(&mut rng, 16, 8);
     let c = check(&scene, &g, "10,000 lights");
     assert!(c.max_rel_err <= 2e-6, "{:e}", c.max_rel_err);
+    let r = reference::shade(&scene, &g);
+    let mut errors = Vec::new();
+    for (compensated, blocked) in [(false, false), (false, true)] {
+        let mut plan = Plan::for_gbuffer(&scene, &g, false);
+        plan.variant.compensated = compensated;
+        plan.variant.blocked = blocked;
+        let e = compare::compare(&fast::shade(&scene, &g, &plan).unwrap().image, &r);
+        assert_within(&e, "alternative sums");
+        errors.push(e.max_rel_err);
+    }
+    eprintln!(
+        "CPU, 10,000 lights: max rel err compensated {:.3e}, blocked (32) {:.3e}, plain {:.3e}",
+        c.max_rel_err, errors[1], errors[0]
+    );
 }
 
 #[test]

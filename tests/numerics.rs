@@ -341,9 +341,15 @@ fn ten_thousand_lights_over_eight_decades_stay_within_2e_6() {
     plain_plan.variant.compensated = false;
     let plain = gpu.shade(&s, &g, &plain_plan).unwrap().image;
     let p = compare::compare(&plain, &r);
+    let mut blocked_plan = plain_plan.clone();
+    blocked_plan.variant.blocked = true;
+    let blocked = gpu.shade(&s, &g, &blocked_plan).unwrap().image;
+    let b = compare::compare(&blocked, &r);
+    assert_within(&b, "blocked");
+    assert_within(&p, "plain");
     eprintln!(
-        "10,000 lights: max rel err compensated {:.3e}, plain {:.3e}",
-        c.max_rel_err, p.max_rel_err
+        "10,000 lights: max rel err compensated {:.3e}, blocked (32) {:.3e}, plain {:.3e}",
+        c.max_rel_err, b.max_rel_err, p.max_rel_err
     );
     assert!(c.max_rel_err <= 2e-6, "compensated: {:e}", c.max_rel_err);
     // The compensation is real (not simplified away by the driver).

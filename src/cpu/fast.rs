@@ -16,7 +16,7 @@ use std::time::Instant;
 use multiversion::multiversion;
 
 use crate::cull::{TileLists, TILE};
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::gbuffer::{layer_bits, GBuffer, Image};
 use crate::gpu::layout::{GpuLight, GpuParams};
 use crate::gpu::upload;
@@ -56,14 +56,6 @@ struct Inputs<'a> {
 /// Shades `g` under `scene` as `plan` says.
 pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<CpuRun> {
     crate::require_channels(g, plan)?;
-    if plan.layers_available != g.materials().present() {
-        return Err(Error::GBuffer {
-            origin: g.origin().to_string(),
-            message: "the plan was made for a G-buffer with other material layers \
-                      (use Plan::for_gbuffer)"
-                .into(),
-        });
-    }
     let t = Instant::now();
     let n = g.pixel_count();
     let key = plan.variant;
@@ -249,7 +241,19 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     let mut ssum = [[0.0f32; L]; 3];
     let mut dcomp = [[0.0f32; L]; 3];
     let mut scomp = [[0.0f32; L]; 3];
-    for &li in list {
+    // Blocked sums gather SUM_BLOCK lights in (dblock, sblock) before adding them in.
+    let mut dblock = [[0.0f32; L]; 3];
+    let mut sblock = [[0.0f32; L]; 3];
+    for (k, &li) in list.iter().enumerate() {
+        if key.blocked && k > 0 && k % crate::plan::SUM_BLOCK as usize == 0 {
+            flush(&mut dsum, &mut dblock);
+            flush(&mut ssum, &mut sblock);
+        }
+        let (dtarget, starget) = if key.blocked {
+            (&mut dblock, &mut sblock)
+        } else {
+            (&mut dsum, &mut ssum)
+        };
         let light = &inp.lights[li as usize];
         let lp = light.position;
         // The common case, fused into one vectorisable pass over the lanes: no falloff
@@ -261,8 +265,8 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
                 e: &e,
                 r_eye: &r_eye,
                 f: &f,
-                dsum: &mut dsum,
-                ssum: &mut ssum,
+                dsum: dtarget,
+                ssum: starget,
                 dcomp: &mut dcomp,
                 scomp: &mut scomp,
             };
@@ -308,17 +312,12 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
             continue;
         }
         if key.diffuse {
-            let mut t = [[0.0; L]; 3];
-            for k in 0..3 {
-                for l in 0..L {
-                    t[k][l] = if lit[l] {
-                        (w[l] * ndl[l]) * light.diffuse[k]
-                    } else {
-                        0.0
-                    };
-                }
+            let mut factor = [0.0; L];
+            for l in 0..L {
+                factor[l] = w[l] * ndl[l];
             }
-            accumulate(&mut dsum, &mut dcomp, t, key.compensated);
+            let t = masked_terms(&lit, &factor, light.diffuse);
+            accumulate(dtarget, &mut dcomp, t, key.compensated);
         }
         if key.specular != SpecularVariant::None {
             let s: V = match key.specular {
@@ -343,19 +342,16 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
                 }
             };
             let pw = specular_power_v(s, f);
-            let mut t = [[0.0; L]; 3];
-            for k in 0..3 {
-                for l in 0..L {
-                    t[k][l] = if lit[l] {
-                        (w[l] * pw[l]) * light.specular[k]
-                    } else {
-                        0.0
-                    };
-                }
+            let mut factor = [0.0; L];
+            for l in 0..L {
+                factor[l] = w[l] * pw[l];
             }
-            accumulate(&mut ssum, &mut scomp, t, key.compensated);
+            let t = masked_terms(&lit, &factor, light.specular);
+            accumulate(starget, &mut scomp, t, key.compensated);
         }
     }
+    flush(&mut dsum, &mut dblock);
+    flush(&mut ssum, &mut sblock);
     for k in 0..3 {
         for l in 0..L {
             dsum[k][l] += dcomp[k][l];
@@ -573,6 +569,29 @@ fn safe_normalize(v: [V; 3], fallback: [V; 3]) -> [V; 3] {
         }
     }
     out
+}
+
+/// Adds a block's partial sums into the total and empties the block.
+#[inline(always)]
+fn flush(sum: &mut [V; 3], block: &mut [V; 3]) {
+    for k in 0..3 {
+        for l in 0..L {
+            sum[k][l] += block[k][l];
+            block[k][l] = 0.0;
+        }
+    }
+}
+
+/// factor · weight per lane where `lit`, else 0: one light's term.
+#[inline(always)]
+fn masked_terms(lit: &[bool; L], factor: &V, weight: [f32; 4]) -> [V; 3] {
+    let mut t = [[0.0; L]; 3];
+    for k in 0..3 {
+        for l in 0..L {
+            t[k][l] = if lit[l] { factor[l] * weight[k] } else { 0.0 };
+        }
+    }
+    t
 }
 
 #[inline(always)]

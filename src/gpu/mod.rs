@@ -14,7 +14,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::gbuffer::{GBuffer, Image};
 use crate::plan::{Plan, VariantKey};
 use crate::scene::Scene;
@@ -147,14 +147,6 @@ impl Gpu {
     /// Shades `gbuffer` under `scene`, doing what `plan` says.
     pub fn shade(&self, scene: &Scene, gbuffer: &GBuffer, plan: &Plan) -> Result<GpuRun> {
         crate::require_channels(gbuffer, plan)?;
-        if plan.layers_available != gbuffer.materials().present() {
-            return Err(Error::GBuffer {
-                origin: gbuffer.origin().to_string(),
-                message: "the plan was made for a G-buffer with other material layers \
-                          (use Plan::for_gbuffer)"
-                    .into(),
-            });
-        }
         let start = Instant::now();
         let mut timings = Timings::default();
         let pixels = gbuffer.pixel_count() as u64;
