@@ -634,3 +634,58 @@ fn batch_shades_many_frames_and_reports_the_bad_one() {
     assert!(out2.join("frame_0000.exr").is_file() && out2.join("frame_0001.exr").is_file());
     assert!(!out2.join("frame_bad.exr").exists());
 }
+
+#[test]
+fn bench_writes_the_error_against_time_table_json_and_plot() {
+    let dir = tempdir("bench");
+    let (json, md, svg) = (dir.join("b.json"), dir.join("b.md"), dir.join("b.svg"));
+    let o = illum(&[
+        "bench",
+        "--sizes",
+        "48x32,64x36",
+        "--lights",
+        "1,20",
+        "--variants",
+        "default,plain-sum,ranged-culled",
+        "--repeats",
+        "2",
+        "--json",
+        s(&json),
+        "--markdown",
+        s(&md),
+        "--plot",
+        s(&svg),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(
+        rows.len(),
+        2 * 2 * 3 * 2,
+        "sizes × lights × variants × backends"
+    );
+    for r in rows {
+        for key in [
+            "variant",
+            "backend",
+            "width",
+            "height",
+            "lights",
+            "ms",
+            "pixel_lights_per_s",
+            "max_rel_err",
+            "rel_l2_err",
+        ] {
+            assert!(r.get(key).is_some(), "row lacks {key}: {r}");
+        }
+        assert!(r["max_rel_err"].as_f64().unwrap() < 1e-3, "{r}");
+    }
+    assert!(v["machine"]["fma_gflops"].as_f64().unwrap() > 0.0);
+    let table = std::fs::read_to_string(&md).unwrap();
+    assert!(
+        table.contains("| variant |") && table.contains("fitted exponent"),
+        "{table}"
+    );
+    assert!(std::fs::read_to_string(&svg).unwrap().contains("<circle"));
+}

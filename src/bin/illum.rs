@@ -157,6 +157,10 @@ enum Command {
         write_scene: Option<PathBuf>,
     },
     /// Time variants against each other and the f64 reference: error against run time.
+    ///
+    /// The default matrix (1080p and 4K, 1 to 4,096 lights, every variant, both
+    /// backends, 5 repeats) takes hours on lavapipe; BENCHMARKS.md lists the subsets
+    /// measured and their commands.
     Bench {
         /// Image sizes, comma-separated WIDTHxHEIGHT.
         #[arg(long, default_value = "1920x1080,3840x2160")]
@@ -164,9 +168,9 @@ enum Command {
         /// Light counts, comma-separated.
         #[arg(long, default_value = "1,16,256,4096")]
         lights: String,
-        /// Variants, comma-separated (default, plain-sum, compensated, blinn,
-        /// integer-shininess, full, diffuse-only, diffuse-only-full, ranged-culled,
-        /// ranged-unculled), or `all`.
+        /// Variants, comma-separated (default, plain-sum, compensated, blocked-sum,
+        /// blinn, integer-shininess, full, diffuse-only, diffuse-only-full,
+        /// ranged-culled, ranged-unculled), or `all`.
         #[arg(long, default_value = "all")]
         variants: String,
         /// Backends, comma-separated: gpu, cpu.
