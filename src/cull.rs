@@ -79,11 +79,8 @@ fn tile_bounds(g: &GBuffer, tx: u32, ty: u32) -> Option<TileBounds> {
     }
     let cone = (sum.length() > 1e-9).then(|| {
         let axis = sum.normalize();
-        let half_angle = normals
-            .iter()
-            .map(|n| n.dot(axis).clamp(-1.0, 1.0).acos())
-            .fold(0.0f64, f64::max);
-        (axis, half_angle)
+        let min_cos = normals.iter().map(|n| n.dot(axis)).fold(1.0f64, f64::min);
+        (axis, min_cos.clamp(-1.0, 1.0).acos())
     });
     Some(TileBounds {
         lo,

@@ -85,6 +85,8 @@ pub struct GBuffer {
     materials: MaterialLayers,
     /// Where the data came from, for error messages.
     origin: String,
+    /// Every pixel's class, computed on first use (every backend and the plan ask).
+    classes: std::sync::OnceLock<Vec<PixelClass>>,
 }
 
 impl GBuffer {
@@ -130,6 +132,7 @@ impl GBuffer {
             albedo,
             materials: MaterialLayers::default(),
             origin,
+            classes: std::sync::OnceLock::new(),
         })
     }
 
@@ -156,6 +159,7 @@ impl GBuffer {
             }
         }
         self.materials = materials;
+        self.classes = std::sync::OnceLock::new();
         Ok(self)
     }
 
@@ -193,6 +197,19 @@ impl GBuffer {
 
     /// The role of pixel `i` (row-major, row 0 at the top).
     pub fn classify(&self, i: usize) -> PixelClass {
+        self.classes()[i]
+    }
+
+    /// Every pixel's class, row-major.
+    pub fn classes(&self) -> &[PixelClass] {
+        self.classes.get_or_init(|| {
+            (0..self.pixel_count())
+                .map(|i| self.classify_uncached(i))
+                .collect()
+        })
+    }
+
+    fn classify_uncached(&self, i: usize) -> PixelClass {
         let n = self.normals[i];
         if n == [0.0; 3] || n == [-0.0; 3] || n.iter().all(|&c| c == 0.0) {
             return PixelClass::Background;
