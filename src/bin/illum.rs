@@ -230,14 +230,18 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let (image, mut shaded) = shade(&scene, &gbuffer, &plan, backend, &device.device)?;
             io::write_image(&out, &image)?;
             shaded.timings.total = start.elapsed().as_secs_f64() * 1e3;
+            let diagnostics = gbuffer.diagnostics();
             if let Some(path) = stats {
                 write_stats(&path, &shaded, &scene, &gbuffer, &plan)?;
             }
             println!(
-                "{} {}x{}, {} lights on {} in {:.1} ms -> {}",
+                "{} {}x{} ({} background, {} invalid, {} non-unit normals), {} lights on {} in {:.1} ms -> {}",
                 inputs.gbuffer.display(),
                 gbuffer.width(),
                 gbuffer.height(),
+                diagnostics.background_pixels,
+                diagnostics.invalid_pixels,
+                diagnostics.non_unit_normals,
                 plan.lights.len(),
                 shaded.device,
                 shaded.timings.total,
