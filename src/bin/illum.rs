@@ -232,7 +232,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             shaded.timings.total = start.elapsed().as_secs_f64() * 1e3;
             let diagnostics = gbuffer.diagnostics();
             if let Some(path) = stats {
-                write_stats(&path, &shaded, &scene, &gbuffer, &plan)?;
+                write_stats(&path, &shaded, &scene, &gbuffer, &plan, &diagnostics)?;
             }
             println!(
                 "{} {}x{} ({} background, {} invalid, {} non-unit normals), {} lights on {} in {:.1} ms -> {}",
@@ -483,7 +483,14 @@ struct PlanStats<'a> {
     left_out: &'a [String],
 }
 
-fn write_stats(path: &Path, s: &Shaded, scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<()> {
+fn write_stats(
+    path: &Path,
+    s: &Shaded,
+    scene: &Scene,
+    g: &GBuffer,
+    plan: &Plan,
+    diagnostics: &Diagnostics,
+) -> Result<()> {
     let stats = Stats {
         backend: s.backend,
         device: &s.device,
@@ -492,7 +499,7 @@ fn write_stats(path: &Path, s: &Shaded, scene: &Scene, g: &GBuffer, plan: &Plan)
         lights: scene.lights.len(),
         lights_evaluated: plan.lights.len(),
         timings_ms: &s.timings,
-        gbuffer: g.diagnostics(),
+        gbuffer: diagnostics.clone(),
         plan: PlanStats {
             variant: plan.variant.to_string(),
             full: plan.full,

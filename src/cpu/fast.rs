@@ -504,11 +504,7 @@ fn fast_light<const SPEC: u32, const COMP: bool>(st: &mut Lanes, light: &GpuLigh
                     }
                 }
             };
-            let f = st.f[l];
-            let x = s.max(f32::MIN_POSITIVE);
-            let pw = exp2_lane(f * log2_lane(x));
-            let pw = if s <= 0.0 { 0.0 } else { pw };
-            let pw = if f == 0.0 { 1.0 } else { pw };
+            let pw = specular_power(s, st.f[l]);
             for k in 0..3 {
                 let t = if lit { pw * light.specular[k] } else { 0.0 };
                 add_to(&mut st.ssum[k][l], &mut st.scomp[k][l], t, COMP);
@@ -672,21 +668,18 @@ fn safe_length(v: [f32; 3]) -> f32 {
     m * (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt()
 }
 
-/// `specular_power` on every lane at once, without branches (so it vectorises):
-/// s is clamped at 0 here.
+/// [`specular_power`] on every lane at once.
 #[inline(always)]
 fn specular_power_v(s: V, f: V) -> V {
     let mut out = [0.0; L];
     for l in 0..L {
-        let x = s[l].max(f32::MIN_POSITIVE);
-        let p = exp2_lane(f[l] * log2_lane(x));
-        let p = if s[l] <= 0.0 { 0.0 } else { p };
-        out[l] = if f[l] == 0.0 { 1.0 } else { p };
+        out[l] = specular_power(s[l], f[l]);
     }
     out
 }
 
-/// log2 for x in [2^-126, f32::MAX], branch-free (see [`log2`]).
+/// log2 for x in [2^-126, f32::MAX], branch-free: the exponent plus
+/// 2·atanh((m−1)/(m+1))/ln 2 for the mantissa m in [√½, √2); about 1 ULP.
 #[inline(always)]
 fn log2_lane(x: f32) -> f32 {
     let bits = x.to_bits();
@@ -701,7 +694,9 @@ fn log2_lane(x: f32) -> f32 {
     e as f32 + (2.0 * std::f32::consts::LOG2_E) * t * p
 }
 
-/// 2^y, branch-free: 0 below −126 (flushed), clamped at 2^127.99.
+/// 2^y, branch-free: 2^round(y) by the exponent bits times a degree-7 polynomial for
+/// 2^r, r in [−½, ½]; about 1 ULP; 0 below −126 (flushed, as drivers may), clamped
+/// at 2^127.
 #[inline(always)]
 fn exp2_lane(y: f32) -> f32 {
     let yc = y.clamp(-126.0, 127.0);
@@ -722,66 +717,18 @@ fn exp2_lane(y: f32) -> f32 {
     }
 }
 
-/// s^f with 0^0 = 1, as the shader's `specular_power`.
+/// s^f with 0^0 = 1 and s ≤ 0 giving 0, as the shader's `specular_power`; without
+/// branches, so that it vectorises. Subnormal s is taken as the smallest normal f32
+/// (s^f is then below the flush floor for f ≥ 1, as on a device that flushes).
 #[inline(always)]
 fn specular_power(s: f32, f: f32) -> f32 {
+    let p = exp2_lane(f * log2_lane(s.max(f32::MIN_POSITIVE)));
+    let p = if s <= 0.0 { 0.0 } else { p };
     if f == 0.0 {
         1.0
-    } else if s <= 0.0 {
-        0.0
     } else {
-        exp2(f * log2(s))
+        p
     }
-}
-
-/// log2 of a positive, finite x: exponent plus 2·atanh((m−1)/(m+1))/ln 2 for the
-/// mantissa m in [√½, √2); about 1 ULP. Subnormal x is scaled up first.
-#[inline(always)]
-pub fn log2(x: f32) -> f32 {
-    let (x, bias) = if x < f32::MIN_POSITIVE {
-        (x * 16_777_216.0, -24.0)
-    } else {
-        (x, 0.0)
-    };
-    let bits = x.to_bits();
-    let mut e = ((bits >> 23) & 0xff) as i32 - 127;
-    let mut m = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000);
-    if m > std::f32::consts::SQRT_2 {
-        m *= 0.5;
-        e += 1;
-    }
-    let t = (m - 1.0) / (m + 1.0);
-    let t2 = t * t;
-    // 2·atanh(t) = 2t(1 + t²/3 + t⁴/5 + t⁶/7 + t⁸/9), |t| ≤ 0.1716.
-    let p = 1.0 + t2 * (1.0 / 3.0 + t2 * (0.2 + t2 * (1.0 / 7.0 + t2 * (1.0 / 9.0))));
-    e as f32 + bias + (2.0 * std::f32::consts::LOG2_E) * t * p
-}
-
-/// 2^y for finite y: 2^round(y) by the exponent bits times a degree-7 polynomial
-/// for 2^r, r in [−½, ½]; about 1 ULP; 0 below 2^-126 (flushed, as drivers may).
-#[inline(always)]
-pub fn exp2(y: f32) -> f32 {
-    if y < -126.0 {
-        return 0.0;
-    }
-    if y >= 128.0 {
-        return f32::INFINITY;
-    }
-    let k = y.round();
-    let r = (y - k) * std::f32::consts::LN_2;
-    // e^r, |r| ≤ 0.347: Taylor to r⁷ (error < 2e-9 relative).
-    let p = 1.0
-        + r * (1.0
-            + r * (0.5
-                + r * (1.0 / 6.0
-                    + r * (1.0 / 24.0
-                        + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
-    let scale = f32::from_bits(((k as i32 + 127) as u32) << 23);
-    if k > 127.0 {
-        // 2^128 itself is not an f32: split the scale.
-        return p * 2.0 * f32::from_bits(((k as i32 + 126) as u32) << 23);
-    }
-    p * scale
 }
 
 #[cfg(test)]
@@ -791,9 +738,9 @@ mod tests {
     #[test]
     fn log2_and_exp2_are_within_a_few_ulp() {
         let mut worst_log = 0.0f64;
-        let mut x = 1e-38f32;
+        let mut x = f32::MIN_POSITIVE;
         while x < 1e38 {
-            let got = log2(x) as f64;
+            let got = log2_lane(x) as f64;
             let want = (x as f64).log2();
             let ulp = (want.abs().max(1.0) as f32).to_bits();
             let ulp = f32::from_bits(ulp + 1) as f64 - f32::from_bits(ulp) as f64;
@@ -803,14 +750,14 @@ mod tests {
         assert!(worst_log <= 4.0, "log2: {worst_log} ULP");
         let mut worst_exp = 0.0f64;
         let mut y = -125.9f32;
-        while y < 127.9 {
-            let got = exp2(y) as f64;
+        while y < 127.0 {
+            let got = exp2_lane(y) as f64;
             let want = 2f64.powf(y as f64);
             worst_exp = worst_exp.max((got - want).abs() / want / f32::EPSILON as f64);
             y += 0.0173;
         }
         assert!(worst_exp <= 4.0, "exp2: {worst_exp} ULP");
-        assert_eq!(exp2(-200.0), 0.0);
+        assert_eq!(exp2_lane(-200.0), 0.0);
         assert_eq!(specular_power(0.0, 0.0), 1.0);
         assert_eq!(specular_power(0.0, 3.0), 0.0);
     }
