@@ -90,20 +90,29 @@ struct Params {
     tile_size: u32,
 }
 
-@group(0) @binding(0) var<storage, read> lights: array<Light>;
-@group(0) @binding(1) var<storage, read> normals: array<f32>;
-@group(0) @binding(2) var<storage, read> positions: array<f32>;
-@group(0) @binding(3) var<storage, read> albedo: array<f32>;
-@group(0) @binding(4) var<storage, read_write> radiance: array<f32>;
-@group(0) @binding(5) var<storage, read> kd_layer: array<f32>;
-@group(0) @binding(6) var<storage, read> ks_layer: array<f32>;
-@group(0) @binding(7) var<storage, read> ka_layer: array<f32>;
-@group(0) @binding(8) var<storage, read> emission_layer: array<f32>;
+// The lights of this chunk: a uniform buffer, because every invocation reads the same
+// light at the same time (a constant cache on GPUs; lavapipe loads uniform buffers
+// without the per-lane loop it runs for storage buffers). 512 lights = 64 KiB, the
+// common maxUniformBufferRange; the host never binds or reads more than the device's
+// range (src/gpu/passes.rs).
+const UNIFORM_LIGHTS: u32 = 512u;
+@group(0) @binding(0) var<uniform> chunk_lights: array<Light, UNIFORM_LIGHTS>;
+// Per-pixel channels, one vec4 per pixel (w unused): one load per channel and pixel.
+@group(0) @binding(1) var<storage, read> normals: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> positions: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> albedo: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read_write> radiance: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> kd_layer: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read> ks_layer: array<vec4<f32>>;
+@group(0) @binding(7) var<storage, read> ka_layer: array<vec4<f32>>;
+@group(0) @binding(8) var<storage, read> emission_layer: array<vec4<f32>>;
 @group(0) @binding(9) var<storage, read> shininess_layer: array<f32>;
 // Per tile: (first index into tile_lights, count).
 @group(0) @binding(10) var<storage, read> tile_ranges: array<vec2<u32>>;
-// Indices into `lights`.
+// Indices into `all_lights`.
 @group(0) @binding(11) var<storage, read> tile_lights: array<u32>;
+// Every light, for tiled culling (its lists index all of them, beyond one chunk).
+@group(0) @binding(12) var<storage, read> all_lights: array<Light>;
 
 var<immediate> params: Params;
 
@@ -112,43 +121,63 @@ const MAX_F32: f32 = 3.40282347e38;
 // Attenuation treats shorter distances as this (scene::MIN_LIGHT_DISTANCE).
 const MIN_LIGHT_DISTANCE: f32 = 1e-6;
 
-fn load3_normals(i: u32) -> vec3<f32> {
-    return vec3<f32>(normals[3u * i], normals[3u * i + 1u], normals[3u * i + 2u]);
-}
-
-fn load3_positions(i: u32) -> vec3<f32> {
-    return vec3<f32>(positions[3u * i], positions[3u * i + 1u], positions[3u * i + 2u]);
-}
-
-fn load3_albedo(i: u32) -> vec3<f32> {
-    return vec3<f32>(albedo[3u * i], albedo[3u * i + 1u], albedo[3u * i + 2u]);
-}
-
 fn load3_layer(layer: u32, i: u32) -> vec3<f32> {
     switch layer {
         case 1u: {
-            return vec3<f32>(kd_layer[3u * i], kd_layer[3u * i + 1u], kd_layer[3u * i + 2u]);
+            return kd_layer[i].xyz;
         }
         case 2u: {
-            return vec3<f32>(ks_layer[3u * i], ks_layer[3u * i + 1u], ks_layer[3u * i + 2u]);
+            return ks_layer[i].xyz;
         }
         case 4u: {
-            return vec3<f32>(ka_layer[3u * i], ka_layer[3u * i + 1u], ka_layer[3u * i + 2u]);
+            return ka_layer[i].xyz;
         }
         default: {
-            return vec3<f32>(
-                emission_layer[3u * i],
-                emission_layer[3u * i + 1u],
-                emission_layer[3u * i + 2u]
-            );
+            return emission_layer[i].xyz;
         }
     }
 }
 
 fn store3(i: u32, c: vec3<f32>) {
-    radiance[3u * i] = c.x;
-    radiance[3u * i + 1u] = c.y;
-    radiance[3u * i + 2u] = c.z;
+    radiance[i] = vec4<f32>(c, 0.0);
+}
+
+// Light l's fields, from the chunk or (tiled culling) from all lights. Fields are
+// loaded one by one: a whole-struct load reads all 128 bytes, and lavapipe then loads
+// the falloff fields even when FALLOFF is off.
+fn light_position(l: u32) -> vec4<f32> {
+    if (CULLED) {
+        return all_lights[l].position;
+    }
+    return chunk_lights[l].position;
+}
+
+fn light_diffuse(l: u32) -> vec3<f32> {
+    if (CULLED) {
+        return all_lights[l].diffuse.xyz;
+    }
+    return chunk_lights[l].diffuse.xyz;
+}
+
+fn light_specular(l: u32) -> vec3<f32> {
+    if (CULLED) {
+        return all_lights[l].specular.xyz;
+    }
+    return chunk_lights[l].specular.xyz;
+}
+
+fn light_ambient(l: u32) -> vec3<f32> {
+    if (CULLED) {
+        return all_lights[l].ambient.xyz;
+    }
+    return chunk_lights[l].ambient.xyz;
+}
+
+fn light_struct(l: u32) -> Light {
+    if (CULLED) {
+        return all_lights[l];
+    }
+    return chunk_lights[l];
 }
 
 // Finite test on the bit pattern: drivers may assume no NaN in float compares.
@@ -158,19 +187,20 @@ fn all_finite(v: vec3<f32>) -> bool {
 }
 
 // normalize() that neither underflows nor overflows: dot(v, v) leaves f32's range
-// for |v| outside about [1e-19, 1e19], so such vectors are scaled by their largest
-// component first. Vectors shorter than the smallest normal f32 are degenerate.
+// for |v| outside about [1e-19, 1e19], so every vector is first scaled by the power of
+// two 2^-e of its largest component m in [2^e, 2^(e+1)), exactly, with bit operations.
+// Vectors shorter than the smallest normal f32 (or not finite) are degenerate.
+// Branch-free: lavapipe executes both sides of a branch, so a rarely taken slow path
+// would cost every pixel-light (its division alone cost more than this scaling).
 fn safe_normalize(v: vec3<f32>, fallback: vec3<f32>) -> vec3<f32> {
-    let d = dot(v, v);
-    if (d >= 1e-30 && d <= 1e30) {
-        return v * inverseSqrt(d);
-    }
-    let m = max(max(abs(v.x), abs(v.y)), abs(v.z));
-    if (!(m >= MIN_NORMAL_F32) || !(m <= MAX_F32)) {
-        return fallback;
-    }
-    let s = v / m;
-    return s * inverseSqrt(dot(s, s));
+    let a = abs(v);
+    let m = max(max(a.x, a.y), a.z);
+    // The exponent field of m, capped at 2^126 so that 2^-e stays a normal f32.
+    let biased = min(bitcast<u32>(m) & 0x7f800000u, 0x7e800000u);
+    // 2^-e has the exponent field 254 - (e + 127): (254 << 23) = 0x7f000000.
+    let s = v * bitcast<f32>(0x7f000000u - biased);
+    let r = s * inverseSqrt(dot(s, s));
+    return select(fallback, r, m >= MIN_NORMAL_F32 && m <= MAX_F32);
 }
 
 // s^f with 0^0 = 1 and s <= 0 giving 0 (s is already clamped at 0 by the caller).
@@ -252,7 +282,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let first = params.first_chunk != 0u;
 
-    let raw_normal = load3_normals(i);
+    let raw_normal = normals[i].xyz;
     let nmax = max(max(abs(raw_normal.x), abs(raw_normal.y)), abs(raw_normal.z));
     if (!all_finite(raw_normal) || !(nmax >= MIN_NORMAL_F32)) {
         if (first) {
@@ -264,7 +294,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
 
     var p = vec3<f32>(0.0);
     if (POSITIONS) {
-        p = load3_positions(i);
+        p = positions[i].xyz;
     }
     let e = safe_normalize(-p, n);
     // Phong's eye reflection is the same for every light: hoisted.
@@ -297,23 +327,21 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         if (CULLED) {
             l = tile_lights[first_light + k];
         }
-        // Fields are loaded one by one: a whole-struct load reads all 128 bytes, and
-        // lavapipe then loads the falloff fields even when FALLOFF is off.
-        let light_position = lights[l].position;
+        let light_position = light_position(l);
         // Point lights: position - P; directional lights: the stored direction.
         let to_light = light_position.xyz - p * light_position.w;
         let ldir = safe_normalize(to_light, n);
         var w = 1.0;
         if (FALLOFF) {
-            w = falloff(lights[l], to_light, ldir);
+            w = falloff(light_struct(l), to_light, ldir);
             if (LIGHT_AMBIENT) {
-                ambient_sum += w * lights[l].ambient.xyz;
+                ambient_sum += w * light_ambient(l);
             }
         }
         let n_dot_l = dot(n, ldir);
         if (n_dot_l > 0.0) {
             if (DIFFUSE) {
-                let d = (w * n_dot_l) * lights[l].diffuse.xyz;
+                let d = (w * n_dot_l) * light_diffuse(l);
                 if (COMPENSATED) {
                     neumaier(&diffuse_sum, &diffuse_comp, d);
                 } else if (BLOCKED) {
@@ -333,7 +361,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     let h = safe_normalize(e + ldir, n);
                     s = dot(n, h);
                 }
-                let t = (w * specular_power(max(s, 0.0), f)) * lights[l].specular.xyz;
+                let t = (w * specular_power(max(s, 0.0), f)) * light_specular(l);
                 if (COMPENSATED) {
                     neumaier(&specular_sum, &specular_comp, t);
                 } else if (BLOCKED) {
@@ -359,7 +387,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     var c = vec3<f32>(0.0);
     var c_obj = vec3<f32>(1.0);
     if (DIFFUSE || AMBIENT) {
-        c_obj = load3_albedo(i);
+        c_obj = albedo[i].xyz;
     }
     var kd = params.kd.xyz;
     if ((MATERIAL & 1u) != 0u) {
@@ -382,7 +410,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             c += emission;
         }
     } else {
-        c = vec3<f32>(radiance[3u * i], radiance[3u * i + 1u], radiance[3u * i + 2u]);
+        c = radiance[i].xyz;
     }
     // A light's ambient part varies per pixel only with falloff; otherwise the whole
     // ambient term is added once, with the first chunk.

@@ -18,7 +18,7 @@ use multiversion::multiversion;
 use crate::cull::{TileLists, TILE};
 use crate::error::Result;
 use crate::gbuffer::{layer_bits, GBuffer, Image};
-use crate::gpu::layout::{GpuLight, GpuParams};
+use crate::gpu::layout::{GpuLight, GpuParams, PIXEL_FLOATS};
 use crate::gpu::upload;
 use crate::plan::{AmbientSource, Plan, SpecularVariant};
 use crate::scene::Scene;
@@ -59,18 +59,18 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<CpuRun> {
     let t = Instant::now();
     let n = g.pixel_count();
     let key = plan.variant;
-    let mut normals = vec![0.0f32; 3 * n];
+    let mut normals = vec![0.0f32; PIXEL_FLOATS * n];
     upload::fill_normals(&mut normals, g);
     let mut positions = Vec::new();
     if plan.positions {
-        positions = vec![0.0f32; 3 * n];
+        positions = vec![0.0f32; PIXEL_FLOATS * n];
         upload::fill_positions(&mut positions, g, scene.eye);
     }
     let rgb = |wanted: bool, data: Option<&[[f32; 3]]>| {
         if !wanted {
             return Vec::new();
         }
-        let mut v = vec![0.0f32; 3 * n];
+        let mut v = vec![0.0f32; PIXEL_FLOATS * n];
         upload::fill_rgb(&mut v, g, data);
         v
     };
@@ -181,7 +181,7 @@ fn splat(v: f32) -> V {
 fn lanes(src: &[f32], first: usize, count: usize, k: usize) -> V {
     let mut v = [0.0; L];
     for l in 0..count {
-        v[l] = src[3 * (first + l) + k];
+        v[l] = src[PIXEL_FLOATS * (first + l) + k];
     }
     v
 }

@@ -4,6 +4,8 @@
 
 use bytemuck::{Pod, Zeroable};
 
+use crate::vk::BindingKind;
+
 /// `Light` in the shader: 128 bytes (see the shader for each field's meaning).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -39,15 +41,26 @@ pub struct GpuParams {
     pub tile_size: u32,
 }
 
-/// Bytes per pixel of each packed `array<f32>` channel (3 floats, no padding).
-pub const PIXEL_STRIDE: u64 = 12;
+/// Floats per pixel of each per-pixel channel: `array<vec4<f32>>`, w unused. One
+/// 16-byte load per channel and pixel instead of three 4-byte ones (lavapipe runs a
+/// per-lane loop for every storage-buffer load).
+pub const PIXEL_FLOATS: usize = 4;
+/// Bytes per pixel of each per-pixel channel.
+pub const PIXEL_STRIDE: u64 = PIXEL_FLOATS as u64 * 4;
 /// Bytes per light.
 pub const LIGHT_STRIDE: u64 = std::mem::size_of::<GpuLight>() as u64;
 /// Bytes per pixel of the shininess layer.
 pub const SCALAR_STRIDE: u64 = 4;
-/// Bindings, in order: lights, normals, positions, albedo, radiance, the material
-/// layers kd, ks, ka, emission, shininess, then the tile ranges and tile light lists.
-pub const BINDINGS: u32 = 12;
+/// Lights one uniform binding holds (`UNIFORM_LIGHTS` in the shader): 64 KiB.
+pub const UNIFORM_LIGHTS: u64 = 512;
+/// Bindings, in order: a chunk of lights (uniform), normals, positions, albedo,
+/// radiance, the material layers kd, ks, ka, emission, shininess, the tile ranges, the
+/// tile light lists, and every light (storage; read only by tiled culling, whose
+/// lists index all of them).
+pub const BINDING_KINDS: [BindingKind; 13] = {
+    use BindingKind::{Storage as S, Uniform as U};
+    [U, S, S, S, S, S, S, S, S, S, S, S, S]
+};
 
 #[cfg(test)]
 mod tests {
@@ -126,6 +139,42 @@ mod tests {
             size <= 128,
             "push constants must fit Vulkan's guaranteed 128 bytes"
         );
+    }
+
+    #[test]
+    fn bindings_match_the_shader() {
+        let module = crate::shader::module().unwrap();
+        let mut seen = 0;
+        for (_, var) in module.global_variables.iter() {
+            let Some(binding) = &var.binding else {
+                continue;
+            };
+            assert_eq!(binding.group, 0);
+            let kind = match var.space {
+                naga::AddressSpace::Uniform => BindingKind::Uniform,
+                naga::AddressSpace::Storage { .. } => BindingKind::Storage,
+                other => panic!("binding {} in {other:?}", binding.binding),
+            };
+            assert_eq!(
+                BINDING_KINDS[binding.binding as usize], kind,
+                "binding {}",
+                binding.binding
+            );
+            if kind == BindingKind::Uniform {
+                let naga::TypeInner::Array { size, stride, .. } = module.types[var.ty].inner else {
+                    panic!("the uniform binding is not an array of lights")
+                };
+                assert_eq!(stride as u64, LIGHT_STRIDE);
+                assert_eq!(
+                    size,
+                    naga::ArraySize::Constant(
+                        std::num::NonZeroU32::new(UNIFORM_LIGHTS as u32).unwrap()
+                    )
+                );
+            }
+            seen += 1;
+        }
+        assert_eq!(seen, BINDING_KINDS.len());
     }
 
     #[test]

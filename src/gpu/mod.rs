@@ -19,7 +19,7 @@ use crate::gbuffer::{GBuffer, Image};
 use crate::plan::{Plan, VariantKey};
 use crate::scene::Scene;
 use crate::vk::{self, Buffer, BufferRange, ComputePipeline, MemoryUse, Pass};
-use layout::{GpuParams, BINDINGS, LIGHT_STRIDE, PIXEL_STRIDE, SCALAR_STRIDE};
+use layout::{GpuParams, BINDING_KINDS, LIGHT_STRIDE, PIXEL_FLOATS, PIXEL_STRIDE, SCALAR_STRIDE};
 
 pub use crate::vk::{list_devices, DeviceInfo, DeviceType, Validation};
 
@@ -132,7 +132,7 @@ impl Gpu {
             &self.device,
             &spirv,
             c"main",
-            BINDINGS,
+            &BINDING_KINDS,
             std::mem::size_of::<GpuParams>() as u32,
         )?);
         cache.insert(key, pipeline.clone());
@@ -202,6 +202,7 @@ impl Gpu {
         };
         // Stands in for every binding the variant does not read.
         let unused = Buffer::new(&self.device, LIGHT_STRIDE, MemoryUse::Upload)?;
+        let unused_range = BufferRange::whole(&unused);
         let radiance = Buffer::new(&self.device, channel_bytes, MemoryUse::Readback)?;
         timings.upload = ms(t);
 
@@ -268,17 +269,23 @@ impl Gpu {
                     tile_size: crate::cull::TILE,
                     ..base
                 };
-                let light_range = match &lights {
-                    Some(b) if ls.count > 0 => BufferRange {
-                        buffer: b,
-                        offset: ls.start * LIGHT_STRIDE,
-                        range: ls.count * LIGHT_STRIDE,
-                    },
-                    _ => BufferRange::whole(&unused),
+                // Tiled culling reads every light from the storage binding; otherwise
+                // the chunk's lights come from the uniform one.
+                let (chunk_range, all_range) = match &lights {
+                    Some(b) if tiles.is_some() => (unused_range, BufferRange::whole(b)),
+                    Some(b) if ls.count > 0 => (
+                        BufferRange {
+                            buffer: b,
+                            offset: ls.start * LIGHT_STRIDE,
+                            range: ls.count * LIGHT_STRIDE,
+                        },
+                        unused_range,
+                    ),
+                    _ => (unused_range, unused_range),
                 };
                 work.push(Pass {
                     bindings: vec![
-                        light_range,
+                        chunk_range,
                         BufferRange {
                             buffer: &normals,
                             offset: ps.start * PIXEL_STRIDE,
@@ -298,6 +305,7 @@ impl Gpu {
                         channel(shininess_layer.as_ref(), &unused, ps, SCALAR_STRIDE),
                         whole_or_unused(tile_buffers.as_ref().map(|t| &t.0), &unused),
                         whole_or_unused(tile_buffers.as_ref().map(|t| &t.1), &unused),
+                        all_range,
                     ],
                     push: bytemuck::bytes_of(&params).to_vec(),
                     groups: ps.count.div_ceil(crate::shader::WORKGROUP_SIZE as u64) as u32,
@@ -313,7 +321,10 @@ impl Gpu {
         let image = Image {
             width: gbuffer.width(),
             height: gbuffer.height(),
-            pixels: floats.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+            pixels: floats
+                .chunks_exact(PIXEL_FLOATS)
+                .map(|c| [c[0], c[1], c[2]])
+                .collect(),
         };
         timings.readback = ms(t);
         timings.total = ms(start);

@@ -1,10 +1,11 @@
 //! Splitting one evaluation into dispatches that respect the device's limits:
 //! `maxComputeWorkGroupCount[0]` and `maxStorageBufferRange` bound the pixels of one
-//! pass; `maxStorageBufferRange` bounds the lights of one chunk. Binding offsets must
-//! be multiples of `minStorageBufferOffsetAlignment`, so pass and chunk sizes are
+//! pass; the shader's uniform light array and `maxUniformBufferRange` bound the lights
+//! of one chunk. Binding offsets must be multiples of `minStorageBufferOffsetAlignment`
+//! (pixels) and `minUniformBufferOffsetAlignment` (lights), so pass and chunk sizes are
 //! multiples of the matching unit.
 
-use super::layout::{LIGHT_STRIDE, PIXEL_STRIDE};
+use super::layout::{LIGHT_STRIDE, PIXEL_STRIDE, UNIFORM_LIGHTS};
 use crate::shader::WORKGROUP_SIZE;
 use crate::vk::DeviceLimits;
 
@@ -58,12 +59,12 @@ pub fn light_chunks(limits: &DeviceLimits, lights: u64, forced: Option<u64>) -> 
     if lights == 0 {
         return vec![Span { start: 0, count: 0 }];
     }
-    let by_range = limits.max_storage_buffer_range / LIGHT_STRIDE;
-    let max = by_range.min(forced.unwrap_or(u64::MAX));
+    let by_range = limits.max_uniform_buffer_range / LIGHT_STRIDE;
+    let max = by_range.min(UNIFORM_LIGHTS).min(forced.unwrap_or(u64::MAX));
     split(
         lights,
         max,
-        unit(LIGHT_STRIDE, limits.min_storage_buffer_offset_alignment),
+        unit(LIGHT_STRIDE, limits.min_uniform_buffer_offset_alignment),
     )
 }
 
@@ -76,6 +77,8 @@ mod tests {
             max_workgroup_count_x: groups,
             max_storage_buffer_range: range,
             min_storage_buffer_offset_alignment: align,
+            max_uniform_buffer_range: range,
+            min_uniform_buffer_offset_alignment: align,
             max_push_constants_size: 128,
         }
     }

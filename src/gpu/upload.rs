@@ -4,7 +4,7 @@
 
 use glam::DVec3;
 
-use super::layout::{GpuLight, GpuParams};
+use super::layout::{GpuLight, GpuParams, PIXEL_FLOATS};
 use crate::gbuffer::{GBuffer, PixelClass};
 use crate::plan::{
     ambient_material, constant_ambient_light, has_falloff, light_weights, AmbientSource, Plan,
@@ -12,7 +12,8 @@ use crate::plan::{
 use crate::scene::{Attenuation, Light, Rgb, Scene, Spot};
 
 fn put(dst: &mut [f32], i: usize, v: [f32; 3]) {
-    dst[3 * i..3 * i + 3].copy_from_slice(&v);
+    let at = PIXEL_FLOATS * i;
+    dst[at..at + 3].copy_from_slice(&v);
 }
 
 /// Normals, with every pixel that is not a surface written as (0, 0, 0): the shader's

@@ -1,4 +1,5 @@
-//! Storage buffers in host-visible, coherent memory, mapped for their whole life.
+//! Buffers in host-visible, coherent memory, mapped for their whole life. Every buffer
+//! may be bound as a storage or a uniform buffer.
 
 use std::sync::Arc;
 
@@ -16,7 +17,7 @@ pub enum MemoryUse {
     Readback,
 }
 
-/// A storage buffer, persistently mapped.
+/// A buffer, persistently mapped.
 pub struct Buffer {
     raw: vk::Buffer,
     memory: vk::DeviceMemory,
@@ -37,7 +38,7 @@ impl Buffer {
         let size = size.max(16);
         let info = vk::BufferCreateInfo::default()
             .size(size)
-            .usage(vk::BufferUsageFlags::STORAGE_BUFFER)
+            .usage(vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::UNIFORM_BUFFER)
             .sharing_mode(vk::SharingMode::EXCLUSIVE);
         // SAFETY: valid create info; the buffer is destroyed in Drop or below.
         let raw = unsafe { device.raw.create_buffer(&info, None) }

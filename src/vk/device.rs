@@ -90,6 +90,8 @@ pub struct DeviceLimits {
     pub max_workgroup_count_x: u32,
     pub max_storage_buffer_range: u64,
     pub min_storage_buffer_offset_alignment: u64,
+    pub max_uniform_buffer_range: u64,
+    pub min_uniform_buffer_offset_alignment: u64,
     pub max_push_constants_size: u32,
 }
 
@@ -160,6 +162,8 @@ fn candidates(instance: &Instance) -> Result<Vec<Candidate>> {
                 max_workgroup_count_x: l.max_compute_work_group_count[0],
                 max_storage_buffer_range: l.max_storage_buffer_range as u64,
                 min_storage_buffer_offset_alignment: l.min_storage_buffer_offset_alignment.max(1),
+                max_uniform_buffer_range: l.max_uniform_buffer_range as u64,
+                min_uniform_buffer_offset_alignment: l.min_uniform_buffer_offset_alignment.max(1),
                 max_push_constants_size: l.max_push_constants_size,
             },
             compute_family,

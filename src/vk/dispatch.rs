@@ -6,7 +6,7 @@ use ash::vk;
 
 use super::buffer::Buffer;
 use super::device::Device;
-use super::pipeline::ComputePipeline;
+use super::pipeline::{BindingKind, ComputePipeline};
 use crate::error::{Error, Result};
 
 /// A byte range of a buffer bound to one binding.
@@ -42,11 +42,11 @@ impl Pass<'_> {
         let device = &pipeline.device;
         let limits = device.limits();
         let fail = |m: String| Err(Error::DeviceLimit(format!("pass {k}: {m}")));
-        if self.bindings.len() != pipeline.bindings as usize {
+        if self.bindings.len() != pipeline.bindings.len() {
             return fail(format!(
                 "{} bindings for a pipeline with {}",
                 self.bindings.len(),
-                pipeline.bindings
+                pipeline.bindings.len()
             ));
         }
         if self.push.len() != pipeline.push_size as usize {
@@ -62,18 +62,28 @@ impl Pass<'_> {
                 self.groups, limits.max_workgroup_count_x
             ));
         }
-        for (b, r) in self.bindings.iter().enumerate() {
+        for (b, (r, kind)) in self.bindings.iter().zip(&pipeline.bindings).enumerate() {
             if !Arc::ptr_eq(r.buffer.device(), device) {
                 return fail(format!("binding {b}: buffer belongs to another device"));
             }
-            if r.offset % limits.min_storage_buffer_offset_alignment != 0 {
+            let (alignment, max_range) = match kind {
+                BindingKind::Storage => (
+                    limits.min_storage_buffer_offset_alignment,
+                    limits.max_storage_buffer_range,
+                ),
+                BindingKind::Uniform => (
+                    limits.min_uniform_buffer_offset_alignment,
+                    limits.max_uniform_buffer_range,
+                ),
+            };
+            if r.offset % alignment != 0 {
                 return fail(format!(
-                    "binding {b}: offset {} is not a multiple of {}",
-                    r.offset, limits.min_storage_buffer_offset_alignment
+                    "binding {b}: offset {} is not a multiple of {alignment}",
+                    r.offset
                 ));
             }
             if r.range == 0
-                || r.range > limits.max_storage_buffer_range
+                || r.range > max_range
                 || r.offset
                     .checked_add(r.range)
                     .is_none_or(|end| end > r.buffer.size())
@@ -83,7 +93,7 @@ impl Pass<'_> {
                     r.offset,
                     r.range,
                     r.buffer.size(),
-                    limits.max_storage_buffer_range
+                    max_range
                 ));
             }
         }
@@ -136,10 +146,15 @@ unsafe fn run_unchecked(pipeline: &ComputePipeline, passes: &[Pass]) -> Result<(
         fence: vk::Fence::null(),
     };
     let sets_needed = passes.len() as u32;
-    let pool_sizes = [vk::DescriptorPoolSize {
-        ty: vk::DescriptorType::STORAGE_BUFFER,
-        descriptor_count: sets_needed * pipeline.bindings,
-    }];
+    let count = |kind| pipeline.bindings.iter().filter(|&&k| k == kind).count() as u32;
+    let pool_sizes: Vec<vk::DescriptorPoolSize> = [BindingKind::Storage, BindingKind::Uniform]
+        .into_iter()
+        .filter(|&kind| count(kind) > 0)
+        .map(|kind| vk::DescriptorPoolSize {
+            ty: kind.descriptor_type(),
+            descriptor_count: sets_needed * count(kind),
+        })
+        .collect();
     let pool_info = vk::DescriptorPoolCreateInfo::default()
         .max_sets(sets_needed)
         .pool_sizes(&pool_sizes);
@@ -166,19 +181,21 @@ unsafe fn run_unchecked(pipeline: &ComputePipeline, passes: &[Pass]) -> Result<(
                 .collect()
         })
         .collect();
-    let writes: Vec<vk::WriteDescriptorSet> = sets
-        .iter()
-        .zip(&infos)
-        .flat_map(|(&set, pass_infos)| {
-            pass_infos.iter().enumerate().map(move |(b, info)| {
-                vk::WriteDescriptorSet::default()
-                    .dst_set(set)
-                    .dst_binding(b as u32)
-                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
-                    .buffer_info(std::slice::from_ref(info))
+    let writes: Vec<vk::WriteDescriptorSet> =
+        sets.iter()
+            .zip(&infos)
+            .flat_map(|(&set, pass_infos)| {
+                pass_infos.iter().zip(&pipeline.bindings).enumerate().map(
+                    move |(b, (info, kind))| {
+                        vk::WriteDescriptorSet::default()
+                            .dst_set(set)
+                            .dst_binding(b as u32)
+                            .descriptor_type(kind.descriptor_type())
+                            .buffer_info(std::slice::from_ref(info))
+                    },
+                )
             })
-        })
-        .collect();
+            .collect();
     unsafe { d.update_descriptor_sets(&writes, &[]) };
 
     let cmd_pool_info = vk::CommandPoolCreateInfo::default()

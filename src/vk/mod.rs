@@ -28,7 +28,7 @@ pub use buffer::{Buffer, MemoryUse};
 pub use device::{list_devices, Device, DeviceInfo, DeviceLimits, DeviceType};
 pub use dispatch::{run, BufferRange, Pass};
 pub use instance::{Instance, Validation};
-pub use pipeline::ComputePipeline;
+pub use pipeline::{BindingKind, ComputePipeline};
 
 #[cfg(test)]
 mod tests {
@@ -61,11 +61,11 @@ mod tests {
     fn checked_entry_points_reject_bad_passes_before_any_vulkan_call() {
         let device = device();
         let spirv = crate::shader::compile(&crate::plan::VariantKey::all()[0]).unwrap();
-        const B: usize = crate::gpu::layout::BINDINGS as usize;
+        let kinds = &crate::gpu::layout::BINDING_KINDS;
+        const B: usize = crate::gpu::layout::BINDING_KINDS.len();
         const P: usize = std::mem::size_of::<crate::gpu::layout::GpuParams>();
-        let pipeline = ComputePipeline::new(&device, &spirv, c"main", B as u32, P as u32).unwrap();
+        let pipeline = ComputePipeline::new(&device, &spirv, c"main", kinds, P as u32).unwrap();
         let buffer = Buffer::new(&device, 64, MemoryUse::Upload).unwrap();
-        let whole = BufferRange::whole(&buffer);
         fn pass(bindings: Vec<BufferRange<'_>>, push: usize, groups: u32) -> Pass<'_> {
             Pass {
                 bindings,
@@ -73,6 +73,19 @@ mod tests {
                 groups,
             }
         }
+        let whole = BufferRange::whole(&buffer);
+        let uniform_limit = device.limits().max_uniform_buffer_range;
+        let big = Buffer::new(&device, uniform_limit + 64, MemoryUse::Upload).unwrap();
+        let uniform = kinds
+            .iter()
+            .position(|&k| k == BindingKind::Uniform)
+            .unwrap();
+        let mut over_uniform_range = vec![whole; B];
+        over_uniform_range[uniform] = BufferRange {
+            buffer: &big,
+            offset: 0,
+            range: uniform_limit + 64,
+        };
         let cases = [
             pass(vec![whole; B - 1], P, 1),
             pass(vec![whole; B], P - 4, 1),
@@ -102,6 +115,7 @@ mod tests {
                 P,
                 1,
             ),
+            pass(over_uniform_range, P, 1),
         ];
         for (k, p) in cases.iter().enumerate() {
             let e = run(&pipeline, std::slice::from_ref(p));

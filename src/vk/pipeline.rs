@@ -1,4 +1,5 @@
-//! A compute pipeline over one descriptor set of storage buffers plus push constants.
+//! A compute pipeline over one descriptor set of storage and uniform buffers plus push
+//! constants.
 
 use std::sync::Arc;
 
@@ -7,13 +8,31 @@ use ash::vk;
 use super::device::Device;
 use crate::error::{Error, Result};
 
-/// A compute pipeline: `bindings` storage buffers at bindings 0.., `push_size` bytes
-/// of push constants.
+/// What a binding holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BindingKind {
+    Storage,
+    /// Read-only data every invocation reads at the same index: drivers serve it from
+    /// a constant cache (lavapipe: without its per-lane storage-buffer loop).
+    Uniform,
+}
+
+impl BindingKind {
+    pub(super) fn descriptor_type(self) -> vk::DescriptorType {
+        match self {
+            BindingKind::Storage => vk::DescriptorType::STORAGE_BUFFER,
+            BindingKind::Uniform => vk::DescriptorType::UNIFORM_BUFFER,
+        }
+    }
+}
+
+/// A compute pipeline: one buffer binding per entry of `bindings` at bindings 0..,
+/// `push_size` bytes of push constants.
 pub struct ComputePipeline {
     pub(super) pipeline: vk::Pipeline,
     pub(super) layout: vk::PipelineLayout,
     pub(super) set_layout: vk::DescriptorSetLayout,
-    pub(super) bindings: u32,
+    pub(super) bindings: Vec<BindingKind>,
     pub(super) push_size: u32,
     pub(super) device: Arc<Device>,
 }
@@ -24,7 +43,7 @@ impl ComputePipeline {
         device: &Arc<Device>,
         spirv: &[u32],
         entry: &std::ffi::CStr,
-        bindings: u32,
+        bindings: &[BindingKind],
         push_size: u32,
     ) -> Result<ComputePipeline> {
         if push_size > device.limits().max_push_constants_size || !push_size.is_multiple_of(4) {
@@ -37,11 +56,13 @@ impl ComputePipeline {
             return Err(Error::DeviceLimit("not a SPIR-V module".into()));
         }
         let raw = &device.raw;
-        let binding_info: Vec<_> = (0..bindings)
-            .map(|b| {
+        let binding_info: Vec<_> = bindings
+            .iter()
+            .enumerate()
+            .map(|(b, kind)| {
                 vk::DescriptorSetLayoutBinding::default()
-                    .binding(b)
-                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                    .binding(b as u32)
+                    .descriptor_type(kind.descriptor_type())
                     .descriptor_count(1)
                     .stage_flags(vk::ShaderStageFlags::COMPUTE)
             })
@@ -54,7 +75,7 @@ impl ComputePipeline {
             pipeline: vk::Pipeline::null(),
             layout: vk::PipelineLayout::null(),
             set_layout,
-            bindings,
+            bindings: bindings.to_vec(),
             push_size,
             device: device.clone(),
         };
