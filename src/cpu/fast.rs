@@ -1,5 +1,11 @@
-//! The fast CPU backend: f32, eight pixels at a time in structure-of-arrays lanes,
-//! every core, the widest vector instructions the CPU has (picked at run time).
+//! The fast CPU backend: f32, sixteen pixels (one tile row) at a time in
+//! structure-of-arrays lanes, every core, the widest vector instructions the CPU has
+//! (picked at run time).
+//!
+//! Every lane loop is branch-free arithmetic, so that LLVM vectorises it: normalising
+//! scales by a power of two found with bit operations (no rarely taken branch), and
+//! `exp2` rounds with an added constant (Rust's saturating float-to-int `as` does not
+//! vectorise).
 //!
 //! It follows the same [`Plan`] as the GPU (terms, channels, lights, tile lists) and
 //! the same conventions: it shades the very data the GPU is sent (eye-relative
@@ -23,8 +29,8 @@ use crate::gpu::upload;
 use crate::plan::{AmbientSource, Plan, SpecularVariant};
 use crate::scene::Scene;
 
-/// Lanes per block.
-const L: usize = 8;
+/// Lanes per block: a tile row; 512-bit vectors on AVX-512, two 256-bit ones on AVX2.
+const L: usize = 16;
 type V = [f32; L];
 
 /// The result of one CPU evaluation.
@@ -145,7 +151,7 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<CpuRun> {
     })
 }
 
-/// One 16×16 tile, in blocks of eight pixels along its rows.
+/// One 16×16 tile, a block of sixteen pixels per row.
 fn shade_tile(inp: &Inputs, tiles: Option<&TileLists>, tx: u32, ty: u32, rows: &mut [[f32; 3]]) {
     let all: Vec<u32>;
     let list: &[u32] = match tiles {
@@ -186,7 +192,7 @@ fn lanes(src: &[f32], first: usize, count: usize, k: usize) -> V {
     v
 }
 
-/// Shades `count` (≤ 8) consecutive pixels from `first`.
+/// Shades `count` (≤ L) consecutive pixels from `first`.
 #[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
 fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32; 3]; L] {
     let key = inp.plan.variant;
@@ -256,9 +262,8 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
         };
         let light = &inp.lights[li as usize];
         let lp = light.position;
-        // The common case, fused into one vectorisable pass over the lanes: no falloff
-        // and every light vector in safe_normalize's fast range.
-        if !key.falloff && in_fast_range(&pos, lp) {
+        // The common case, fused into one vectorisable pass over the lanes: no falloff.
+        if !key.falloff {
             let mut st = Lanes {
                 n: &n,
                 p: &pos,
@@ -432,22 +437,6 @@ struct Lanes<'a> {
     scomp: &'a mut [V; 3],
 }
 
-/// Whether every lane's light vector is in safe_normalize's fast range.
-#[inline(always)]
-fn in_fast_range(p: &[V; 3], lp: [f32; 4]) -> bool {
-    let mut ok = true;
-    for l in 0..L {
-        let t = [
-            lp[0] - p[0][l] * lp[3],
-            lp[1] - p[1][l] * lp[3],
-            lp[2] - p[2][l] * lp[3],
-        ];
-        let d = t[0] * t[0] + t[1] * t[1] + t[2] * t[2];
-        ok &= (1e-30..=1e30).contains(&d);
-    }
-    ok
-}
-
 #[inline(always)]
 fn add_to(sum: &mut f32, comp: &mut f32, x: f32, compensated: bool) {
     let s = *sum;
@@ -466,11 +455,12 @@ fn fast_light<const SPEC: u32, const COMP: bool>(st: &mut Lanes, light: &GpuLigh
     let lp = light.position;
     for l in 0..L {
         let (nx, ny, nz) = (st.n[0][l], st.n[1][l], st.n[2][l]);
-        let tx = lp[0] - st.p[0][l] * lp[3];
-        let ty = lp[1] - st.p[1][l] * lp[3];
-        let tz = lp[2] - st.p[2][l] * lp[3];
-        let inv = 1.0 / (tx * tx + ty * ty + tz * tz).sqrt();
-        let (lx, ly, lz) = (tx * inv, ty * inv, tz * inv);
+        let t = [
+            lp[0] - st.p[0][l] * lp[3],
+            lp[1] - st.p[1][l] * lp[3],
+            lp[2] - st.p[2][l] * lp[3],
+        ];
+        let [lx, ly, lz] = normalize_lane(t, [nx, ny, nz]);
         let ndl = nx * lx + ny * ly + nz * lz;
         let lit = ndl > 0.0;
         if diffuse {
@@ -531,37 +521,37 @@ fn dot(a: [V; 3], b: [V; 3]) -> V {
     d
 }
 
-/// The shader's safe_normalize, lane by lane: the fast path for lengths in about
-/// [1e-15, 1e15], rescaling outside it, `fallback` below the smallest normal f32.
+/// The shader's safe_normalize on one lane: `v` scaled exactly by the power of two
+/// 2^-e of its largest component m in [2^e, 2^(e+1)) (bit operations, so neither the
+/// squares overflow nor underflow), then normalised; `fallback` when m is below the
+/// smallest normal f32 or not finite. Branch-free, so that lane loops vectorise.
+#[inline(always)]
+fn normalize_lane(v: [f32; 3], fallback: [f32; 3]) -> [f32; 3] {
+    let m = v[0].abs().max(v[1].abs()).max(v[2].abs());
+    // The exponent field of m, capped so that 2^-e stays a normal f32.
+    let biased = (m.to_bits() & 0x7f80_0000).min(0x7e80_0000);
+    let scale = f32::from_bits(0x7f00_0000 - biased);
+    let s = [v[0] * scale, v[1] * scale, v[2] * scale];
+    let inv = 1.0 / (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt();
+    let ok = (f32::MIN_POSITIVE..=f32::MAX).contains(&m);
+    [
+        if ok { s[0] * inv } else { fallback[0] },
+        if ok { s[1] * inv } else { fallback[1] },
+        if ok { s[2] * inv } else { fallback[2] },
+    ]
+}
+
+/// [`normalize_lane`] on every lane.
 #[inline(always)]
 fn safe_normalize(v: [V; 3], fallback: [V; 3]) -> [V; 3] {
-    let d = dot(v, v);
     let mut out = [[0.0; L]; 3];
-    let mut slow = false;
     for l in 0..L {
-        let inv = 1.0 / d[l].sqrt();
-        slow |= !(d[l] >= 1e-30 && d[l] <= 1e30);
+        let r = normalize_lane(
+            [v[0][l], v[1][l], v[2][l]],
+            [fallback[0][l], fallback[1][l], fallback[2][l]],
+        );
         for k in 0..3 {
-            out[k][l] = v[k][l] * inv;
-        }
-    }
-    if slow {
-        for l in 0..L {
-            if d[l] >= 1e-30 && d[l] <= 1e30 {
-                continue;
-            }
-            let m = v[0][l].abs().max(v[1][l].abs()).max(v[2][l].abs());
-            if !(f32::MIN_POSITIVE..=f32::MAX).contains(&m) {
-                for k in 0..3 {
-                    out[k][l] = fallback[k][l];
-                }
-                continue;
-            }
-            let s = [v[0][l] / m, v[1][l] / m, v[2][l] / m];
-            let inv = 1.0 / (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt();
-            for k in 0..3 {
-                out[k][l] = s[k] * inv;
-            }
+            out[k][l] = r[k];
         }
     }
     out
@@ -700,7 +690,13 @@ fn log2_lane(x: f32) -> f32 {
 #[inline(always)]
 fn exp2_lane(y: f32) -> f32 {
     let yc = y.clamp(-126.0, 127.0);
-    let k = yc.round_ties_even();
+    // Rounding to the nearest integer by adding 1.5·2^23: the sum's low mantissa bits
+    // then hold k + 2^22, read without a float-to-int conversion (Rust's saturating
+    // `as` does not vectorise).
+    const ROUNDER: f32 = 12_582_912.0;
+    let shifted = yc + ROUNDER;
+    let k = shifted - ROUNDER;
+    let k_bits = shifted.to_bits().wrapping_sub(ROUNDER.to_bits());
     let r = (yc - k) * std::f32::consts::LN_2;
     let p = 1.0
         + r * (1.0
@@ -708,7 +704,7 @@ fn exp2_lane(y: f32) -> f32 {
                 + r * (1.0 / 6.0
                     + r * (1.0 / 24.0
                         + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
-    let scale = f32::from_bits(((k as i32 + 127) as u32) << 23);
+    let scale = f32::from_bits(k_bits.wrapping_add(127) << 23);
     let v = p * scale;
     if y < -126.0 {
         0.0
