@@ -203,9 +203,21 @@ impl GBuffer {
     /// Every pixel's class, row-major.
     pub fn classes(&self) -> &[PixelClass] {
         self.classes.get_or_init(|| {
-            (0..self.pixel_count())
-                .map(|i| self.classify_uncached(i))
-                .collect()
+            // Every core takes a contiguous share of the pixels.
+            let n = self.pixel_count();
+            let threads = std::thread::available_parallelism().map_or(1, |t| t.get());
+            let mut out = vec![PixelClass::Background; n];
+            let per = n.div_ceil(threads).max(1);
+            std::thread::scope(|s| {
+                for (k, part) in out.chunks_mut(per).enumerate() {
+                    s.spawn(move || {
+                        for (j, c) in part.iter_mut().enumerate() {
+                            *c = self.classify_uncached(k * per + j);
+                        }
+                    });
+                }
+            });
+            out
         })
     }
 

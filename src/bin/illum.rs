@@ -222,14 +222,25 @@ fn run(cli: Cli) -> Result<ExitCode> {
             mask,
         } => {
             let start = Instant::now();
+            let since = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
+            // Device creation overlaps reading the inputs.
+            let early = (backend == Backend::Gpu).then(|| open_gpu(&device.device));
             let (scene, gbuffer) = load(&inputs)?;
+            let read_ms = since(start);
             if let Some(path) = &mask {
                 write_mask(path, &gbuffer)?;
             }
+            let t = Instant::now();
             let plan = Plan::for_gbuffer(&scene, &gbuffer, full);
-            let (image, mut shaded) = shade(&scene, &gbuffer, &plan, backend, &device.device)?;
+            let plan_ms = since(t);
+            let t = Instant::now();
+            let (image, mut shaded) =
+                shade(&scene, &gbuffer, &plan, backend, &device.device, early)?;
+            let shade_ms = since(t);
+            let t = Instant::now();
             io::write_image(&out, &image)?;
-            shaded.timings.total = start.elapsed().as_secs_f64() * 1e3;
+            let write_ms = since(t);
+            shaded.timings.total = since(start);
             let diagnostics = gbuffer.diagnostics();
             if let Some(path) = stats {
                 write_stats(&path, &shaded, &scene, &gbuffer, &plan, &diagnostics)?;
@@ -246,6 +257,12 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 shaded.device,
                 shaded.timings.total,
                 out.display()
+            );
+            let tm = &shaded.timings;
+            println!(
+                "  read {read_ms:.0} ms, plan {plan_ms:.0} ms, shade {shade_ms:.0} ms (upload {:.0}, \
+                 compile {:.0}, compute {:.0}, readback {:.0}), write {write_ms:.0} ms",
+                tm.upload, tm.compile, tm.compute, tm.readback
             );
             Ok(ExitCode::SUCCESS)
         }
@@ -281,7 +298,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 write_text(p, &serde_json::to_string_pretty(&scene)?)?;
             }
             let plan = Plan::for_gbuffer(&scene, &gbuffer, false);
-            let (image, shaded) = shade(&scene, &gbuffer, &plan, backend, &device.device)?;
+            let (image, shaded) = shade(&scene, &gbuffer, &plan, backend, &device.device, None)?;
             io::write_image(&out, &image)?;
             println!(
                 "demo: {w}x{h}, {} lights, on {}: {:.1} ms (compute {:.1} ms) -> {}",
@@ -395,19 +412,32 @@ struct Shaded {
     timings: Timings,
 }
 
+/// Opens the GPU backend on another thread.
+fn open_gpu(device: &str) -> std::thread::JoinHandle<illum::Result<Gpu>> {
+    let device = device.to_string();
+    std::thread::spawn(move || {
+        Gpu::new(GpuOptions {
+            device,
+            ..Default::default()
+        })
+    })
+}
+
+/// Shades with `backend`; `early`: the GPU backend, already being opened.
 fn shade(
     scene: &Scene,
     gbuffer: &GBuffer,
     plan: &Plan,
     backend: Backend,
     device: &str,
+    early: Option<std::thread::JoinHandle<illum::Result<Gpu>>>,
 ) -> Result<(Image, Shaded)> {
     match backend {
         Backend::Gpu => {
-            let gpu = Gpu::new(GpuOptions {
-                device: device.to_string(),
-                ..Default::default()
-            })?;
+            let gpu = early
+                .unwrap_or_else(|| open_gpu(device))
+                .join()
+                .unwrap_or_else(|p| std::panic::resume_unwind(p))?;
             let run = gpu.shade(scene, gbuffer, plan)?;
             for m in gpu.take_validation_messages() {
                 eprintln!("illum: validation: {m}");
@@ -516,7 +546,7 @@ fn conform(
     device: &str,
     report: Option<&Path>,
 ) -> Result<ExitCode> {
-    let (image, shaded) = shade(scene, gbuffer, &plan, Backend::Gpu, device)?;
+    let (image, shaded) = shade(scene, gbuffer, &plan, Backend::Gpu, device, None)?;
     let reference = reference::shade(scene, gbuffer);
     let c = compare::compare(&image, &reference);
     let summary = summary_text(&c, &shaded.device, gbuffer, &plan);

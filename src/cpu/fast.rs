@@ -19,12 +19,13 @@
 
 use std::time::Instant;
 
+use glam::DVec3;
 use multiversion::multiversion;
 
 use crate::cull::{TileLists, TILE};
 use crate::error::Result;
-use crate::gbuffer::{layer_bits, GBuffer, Image};
-use crate::gpu::layout::{GpuLight, GpuParams, PIXEL_FLOATS};
+use crate::gbuffer::{layer_bits, GBuffer, Image, PixelClass};
+use crate::gpu::layout::{GpuLight, GpuParams};
 use crate::gpu::upload;
 use crate::plan::{AmbientSource, Plan, SpecularVariant};
 use crate::scene::Scene;
@@ -45,18 +46,32 @@ pub struct CpuRun {
     pub pixel_lights: u64,
 }
 
-/// Everything a block needs, prepared once.
+/// Everything a block needs. The channels are the G-buffer's own (nothing is copied):
+/// a block reads its lanes the way `gpu::upload` fills the GPU's buffers (0 for a
+/// pixel that is not a surface or a channel that is absent, positions made
+/// eye-relative in f64).
 struct Inputs<'a> {
     width: u32,
     height: u32,
-    normals: &'a [f32],
-    positions: &'a [f32],
-    albedo: &'a [f32],
-    layers: [&'a [f32]; 4],
+    classes: &'a [PixelClass],
+    normals: &'a [[f32; 3]],
+    /// Empty when the plan does not read positions.
+    positions: &'a [[f32; 3]],
+    eye: DVec3,
+    albedo: &'a [[f32; 3]],
+    layers: [&'a [[f32; 3]]; 4],
     shininess: &'a [f32],
     lights: &'a [GpuLight],
     params: GpuParams,
     plan: &'a Plan,
+}
+
+/// `data` when `wanted`, else (and when absent) empty.
+fn channel(wanted: bool, data: Option<&[[f32; 3]]>) -> &[[f32; 3]] {
+    match data {
+        Some(d) if wanted => d,
+        _ => &[],
+    }
 }
 
 /// Shades `g` under `scene` as `plan` says.
@@ -65,33 +80,9 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<CpuRun> {
     let t = Instant::now();
     let n = g.pixel_count();
     let key = plan.variant;
-    let mut normals = vec![0.0f32; PIXEL_FLOATS * n];
-    upload::fill_normals(&mut normals, g);
-    let mut positions = Vec::new();
-    if plan.positions {
-        positions = vec![0.0f32; PIXEL_FLOATS * n];
-        upload::fill_positions(&mut positions, g, scene.eye);
-    }
-    let rgb = |wanted: bool, data: Option<&[[f32; 3]]>| {
-        if !wanted {
-            return Vec::new();
-        }
-        let mut v = vec![0.0f32; PIXEL_FLOATS * n];
-        upload::fill_rgb(&mut v, g, data);
-        v
-    };
-    let albedo = rgb(plan.albedo, g.albedo());
+    let classes = g.classes();
     let m = g.materials();
     let bits = key.material;
-    let kd = rgb(bits & layer_bits::KD != 0, m.kd.as_deref());
-    let ks = rgb(bits & layer_bits::KS != 0, m.ks.as_deref());
-    let ka = rgb(bits & layer_bits::KA != 0, m.ka.as_deref());
-    let ke = rgb(bits & layer_bits::EMISSION != 0, m.emission.as_deref());
-    let mut shininess = Vec::new();
-    if bits & layer_bits::SHININESS != 0 {
-        shininess = vec![0.0f32; n];
-        upload::fill_scalar(&mut shininess, g, m.shininess.as_deref());
-    }
     let prescale = upload::Prescale::of(scene, plan);
     let lights = upload::lights(scene, plan, prescale);
     let params = upload::params(scene, plan, prescale);
@@ -100,11 +91,22 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<CpuRun> {
     let inputs = Inputs {
         width: g.width(),
         height: g.height(),
-        normals: &normals,
-        positions: &positions,
-        albedo: &albedo,
-        layers: [&kd, &ks, &ka, &ke],
-        shininess: &shininess,
+        classes,
+        normals: g.normals(),
+        positions: channel(plan.positions, g.positions()),
+        eye: DVec3::from_array(scene.eye),
+        albedo: channel(plan.albedo, g.albedo()),
+        layers: [
+            channel(bits & layer_bits::KD != 0, m.kd.as_deref()),
+            channel(bits & layer_bits::KS != 0, m.ks.as_deref()),
+            channel(bits & layer_bits::KA != 0, m.ka.as_deref()),
+            channel(bits & layer_bits::EMISSION != 0, m.emission.as_deref()),
+        ],
+        shininess: if bits & layer_bits::SHININESS != 0 {
+            m.shininess.as_deref().unwrap_or(&[])
+        } else {
+            &[]
+        },
         lights: &lights,
         params,
         plan,
@@ -184,10 +186,36 @@ fn splat(v: f32) -> V {
     [v; L]
 }
 
-fn lanes(src: &[f32], first: usize, count: usize, k: usize) -> V {
-    let mut v = [0.0; L];
+/// The lanes of an RGB or vector channel: 0 for lanes past `count`, pixels that are
+/// not surfaces and an absent channel (as `gpu::upload::fill_rgb` writes them).
+fn lanes(inp: &Inputs, src: &[[f32; 3]], first: usize, count: usize) -> [V; 3] {
+    let mut v = [[0.0; L]; 3];
+    if src.is_empty() {
+        return v;
+    }
     for l in 0..count {
-        v[l] = src[PIXEL_FLOATS * (first + l) + k];
+        if inp.classes[first + l] == PixelClass::Surface {
+            for k in 0..3 {
+                v[k][l] = src[first + l][k];
+            }
+        }
+    }
+    v
+}
+
+/// Eye-relative positions, as `gpu::upload::fill_positions` writes them.
+fn position_lanes(inp: &Inputs, first: usize, count: usize) -> [V; 3] {
+    let mut v = [[0.0; L]; 3];
+    if inp.positions.is_empty() {
+        return v;
+    }
+    for l in 0..count {
+        if inp.classes[first + l] == PixelClass::Surface {
+            let p = upload::eye_relative(inp.positions[first + l], inp.eye);
+            for k in 0..3 {
+                v[k][l] = p[k];
+            }
+        }
     }
     v
 }
@@ -197,11 +225,7 @@ fn lanes(src: &[f32], first: usize, count: usize, k: usize) -> V {
 fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32; 3]; L] {
     let key = inp.plan.variant;
     let p = &inp.params;
-    let mut n = [
-        lanes(inp.normals, first, count, 0),
-        lanes(inp.normals, first, count, 1),
-        lanes(inp.normals, first, count, 2),
-    ];
+    let mut n = lanes(inp, inp.normals, first, count);
     // Background (and padding) lanes have zero normals and shade to exactly 0.
     let mut surface = [false; L];
     for l in 0..L {
@@ -214,11 +238,7 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     let fallback_n = [[0.0; L], [0.0; L], [1.0; L]];
     n = safe_normalize(n, fallback_n);
     let pos = if key.positions {
-        [
-            lanes(inp.positions, first, count, 0),
-            lanes(inp.positions, first, count, 1),
-            lanes(inp.positions, first, count, 2),
-        ]
+        position_lanes(inp, first, count)
     } else {
         [[0.0; L]; 3]
     };
@@ -232,7 +252,13 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     }
     let f: V = if key.material & layer_bits::SHININESS != 0 {
         let mut v = [0.0; L];
-        v[..count].copy_from_slice(&inp.shininess[first..first + count]);
+        if !inp.shininess.is_empty() {
+            for l in 0..count {
+                if inp.classes[first + l] == PixelClass::Surface {
+                    v[l] = inp.shininess[first + l];
+                }
+            }
+        }
         v
     } else {
         splat(p.shininess)
@@ -366,19 +392,14 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
 
     let mut out = [[0.0f32; 3]; L];
     let c_obj = if key.diffuse || key.ambient {
-        [
-            lanes(inp.albedo, first, count, 0),
-            lanes(inp.albedo, first, count, 1),
-            lanes(inp.albedo, first, count, 2),
-        ]
+        lanes(inp, inp.albedo, first, count)
     } else {
         [[1.0; L]; 3]
     };
     let layer = |bit: u8, idx: usize, fallback: [f32; 4], scale: f32| -> [V; 3] {
         if key.material & bit != 0 {
-            let mut out = [[0.0; L]; 3];
-            for (k, o) in out.iter_mut().enumerate() {
-                *o = lanes(inp.layers[idx], first, count, k);
+            let mut out = lanes(inp, inp.layers[idx], first, count);
+            for o in out.iter_mut() {
                 for x in o.iter_mut() {
                     *x *= scale;
                 }

@@ -29,14 +29,21 @@ pub fn fill_normals(dst: &mut [f32], g: &GBuffer) {
     }
 }
 
+/// `p` relative to the eye, subtracted in f64 and rounded once.
+#[inline]
+pub fn eye_relative(p: [f32; 3], eye: DVec3) -> [f32; 3] {
+    (DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) - eye)
+        .as_vec3()
+        .to_array()
+}
+
 /// Positions relative to the eye, subtracted in f64 and rounded once.
 pub fn fill_positions(dst: &mut [f32], g: &GBuffer, eye: [f64; 3]) {
     let eye = DVec3::from_array(eye);
     if let Some(ps) = g.positions() {
         for (i, p) in ps.iter().enumerate() {
             let v = if g.classify(i) == PixelClass::Surface {
-                let rel = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) - eye;
-                rel.as_vec3().to_array()
+                eye_relative(*p, eye)
             } else {
                 [0.0; 3]
             };

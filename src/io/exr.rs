@@ -115,16 +115,19 @@ pub fn read_gbuffer(path: &Path, layer: Option<&str>) -> Result<GBuffer> {
     };
 
     let find = |name: &str| channels.iter().find(|c| c.name.to_string() == name);
-    let samples = |full: &str| -> Result<Vec<f32>> {
+    let column = |full: &str| -> Result<&FlatSamples> {
         let c = find(full).ok_or_else(|| gbuffer_error(path, format!("missing channel {full}")))?;
         match &c.sample_data {
-            FlatSamples::F16(v) => Ok(v.iter().map(|h| h.to_f32()).collect()),
-            FlatSamples::F32(v) => Ok(v.clone()),
             FlatSamples::U32(_) => Err(gbuffer_error(
                 path,
                 format!("channel {full} holds integers; G-buffer channels must be float"),
             )),
+            floats => Ok(floats),
         }
+    };
+    let samples = |full: &str| -> Result<Vec<f32>> {
+        let c = column(full)?;
+        Ok((0..c.len()).map(|i| sample_at(c, i)).collect())
     };
     // A pass: None when none of its channels exist, an error when only some do.
     let pass = |pass: &str, comps: [&str; 3]| -> Result<Option<Vec<[f32; 3]>>> {
@@ -136,14 +139,8 @@ pub fn read_gbuffer(path: &Path, layer: Option<&str>) -> Result<GBuffer> {
         if present == 0 {
             return Ok(None);
         }
-        let [x, y, z] = [samples(&full[0])?, samples(&full[1])?, samples(&full[2])?];
-        Ok(Some(
-            x.iter()
-                .zip(&y)
-                .zip(&z)
-                .map(|((&a, &b), &c)| [a, b, c])
-                .collect(),
-        ))
+        let [x, y, z] = [column(&full[0])?, column(&full[1])?, column(&full[2])?];
+        Ok(Some(interleave(x, y, z)))
     };
     let normals = pass(NORMAL.0, NORMAL.1)?.expect("the prefix came from a Normal channel");
     let positions = pass(POSITION.0, POSITION.1)?;
@@ -180,6 +177,32 @@ pub fn read_gbuffer(path: &Path, layer: Option<&str>) -> Result<GBuffer> {
         .with_origin(path.display().to_string())
         .with_materials(materials)
         .map_err(located)
+}
+
+/// Sample `i` of a float channel as f32.
+fn sample_at(c: &FlatSamples, i: usize) -> f32 {
+    match c {
+        FlatSamples::F16(v) => v[i].to_f32(),
+        FlatSamples::F32(v) => v[i],
+        FlatSamples::U32(v) => v[i] as f32,
+    }
+}
+
+/// Three channels as one vector per pixel (as long as the shortest: a length that
+/// is not the pixel count is the G-buffer's to report).
+fn interleave(x: &FlatSamples, y: &FlatSamples, z: &FlatSamples) -> Vec<[f32; 3]> {
+    if let (FlatSamples::F32(a), FlatSamples::F32(b), FlatSamples::F32(c)) = (x, y, z) {
+        return a
+            .iter()
+            .zip(b)
+            .zip(c)
+            .map(|((&a, &b), &c)| [a, b, c])
+            .collect();
+    }
+    let n = x.len().min(y.len()).min(z.len());
+    (0..n)
+        .map(|i| [sample_at(x, i), sample_at(y, i), sample_at(z, i)])
+        .collect()
 }
 
 fn list<'a>(items: impl Iterator<Item = &'a str>) -> String {
