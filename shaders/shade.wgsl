@@ -262,127 +262,158 @@ fn falloff(light: Light, to_light: vec3<f32>, ldir: vec3<f32>) -> f32 {
     return att * spot;
 }
 
-// Neumaier's compensated sum: `sum + comp` carries the running total with the
-// rounding error of every addition kept in `comp`.
-fn neumaier(sum: ptr<function, vec3<f32>>, comp: ptr<function, vec3<f32>>, x: vec3<f32>) {
-    let s = *sum;
+// A running total with the rounding error of every addition kept in `comp`.
+struct Compensated {
+    sum: vec3<f32>,
+    comp: vec3<f32>,
+}
+
+// Neumaier's compensated sum: adds x to `acc`. (By value: naga cannot pass a pointer
+// to a struct member as a function argument.)
+fn neumaier(acc: Compensated, x: vec3<f32>) -> Compensated {
+    let s = acc.sum;
     let t = s + x;
     let s_bigger = abs(s) >= abs(x);
     let big = select(x, s, s_bigger);
     let small = select(s, x, s_bigger);
-    *comp += (big - t) + small;
-    *sum = t;
+    return Compensated(t, acc.comp + ((big - t) + small));
 }
 
-@compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    if (i >= params.pixel_count) {
-        return;
-    }
-    let first = params.first_chunk != 0u;
-
-    let raw_normal = normals[i].xyz;
-    let nmax = max(max(abs(raw_normal.x), abs(raw_normal.y)), abs(raw_normal.z));
-    if (!all_finite(raw_normal) || !(nmax >= MIN_NORMAL_F32)) {
-        if (first) {
-            store3(i, vec3<f32>(0.0));
-        }
-        return;
-    }
-    let n = safe_normalize(raw_normal, vec3<f32>(0.0, 0.0, 1.0));
-
-    var p = vec3<f32>(0.0);
-    if (POSITIONS) {
-        p = positions[i].xyz;
-    }
-    let e = safe_normalize(-p, n);
+// What the light loop needs of one pixel.
+struct Pixel {
+    n: vec3<f32>,
+    p: vec3<f32>,
+    e: vec3<f32>,
     // Phong's eye reflection is the same for every light: hoisted.
-    let r_eye = 2.0 * dot(e, n) * n - e;
+    r_eye: vec3<f32>,
+    f: f32,
+}
 
-    var f = params.shininess;
+// The running light sums of one pixel.
+struct Sums {
+    ambient: vec3<f32>,
+    diffuse: vec3<f32>,
+    specular: vec3<f32>,
+    // Neumaier's compensations (COMPENSATED).
+    diffuse_comp: vec3<f32>,
+    specular_comp: vec3<f32>,
+    // The current block's partial sums (BLOCKED).
+    diffuse_block: vec3<f32>,
+    specular_block: vec3<f32>,
+}
+
+// Whether a (classified) normal marks a surface: background pixels have zero normals.
+fn is_surface(raw_normal: vec3<f32>) -> bool {
+    let nmax = max(max(abs(raw_normal.x), abs(raw_normal.y)), abs(raw_normal.z));
+    return all_finite(raw_normal) && nmax >= MIN_NORMAL_F32;
+}
+
+fn load_pixel(i: u32, raw_normal: vec3<f32>) -> Pixel {
+    var px: Pixel;
+    px.n = safe_normalize(raw_normal, vec3<f32>(0.0, 0.0, 1.0));
+    px.p = vec3<f32>(0.0);
+    if (POSITIONS) {
+        px.p = positions[i].xyz;
+    }
+    px.e = safe_normalize(-px.p, px.n);
+    px.r_eye = 2.0 * dot(px.e, px.n) * px.n - px.e;
+    px.f = params.shininess;
     if ((MATERIAL & 16u) != 0u) {
-        f = shininess_layer[i];
+        px.f = shininess_layer[i];
     }
-    // Later light chunks add only their lights' ambient parts.
-    var ambient_sum = select(vec3<f32>(0.0), params.ambient.xyz, first);
-    var diffuse_sum = vec3<f32>(0.0);
-    var specular_sum = vec3<f32>(0.0);
-    var diffuse_comp = vec3<f32>(0.0);
-    var specular_comp = vec3<f32>(0.0);
-    var diffuse_block = vec3<f32>(0.0);
-    var specular_block = vec3<f32>(0.0);
-    var first_light = 0u;
-    var light_count = params.light_count;
-    if (CULLED) {
-        let pixel = params.pixel_base + i;
-        let x = pixel % params.width;
-        let y = pixel / params.width;
-        let range = tile_ranges[(y / params.tile_size) * params.tiles_x + x / params.tile_size];
-        first_light = range.x;
-        light_count = range.y;
-    }
-    for (var k = 0u; k < light_count; k++) {
-        var l = k;
-        if (CULLED) {
-            l = tile_lights[first_light + k];
-        }
-        let light_position = light_position(l);
-        // Point lights: position - P; directional lights: the stored direction.
-        let to_light = light_position.xyz - p * light_position.w;
-        let ldir = safe_normalize(to_light, n);
-        var w = 1.0;
-        if (FALLOFF) {
-            w = falloff(light_struct(l), to_light, ldir);
-            if (LIGHT_AMBIENT) {
-                ambient_sum += w * light_ambient(l);
-            }
-        }
-        let n_dot_l = dot(n, ldir);
-        if (n_dot_l > 0.0) {
-            if (DIFFUSE) {
-                let d = (w * n_dot_l) * light_diffuse(l);
-                if (COMPENSATED) {
-                    neumaier(&diffuse_sum, &diffuse_comp, d);
-                } else if (BLOCKED) {
-                    diffuse_block += d;
-                } else {
-                    diffuse_sum += d;
-                }
-            }
-            if (SPECULAR != 0u) {
-                var s = 0.0;
-                if (SPECULAR == 1u) {
-                    s = dot(r_eye, ldir);
-                } else if (SPECULAR == 2u) {
-                    let r_light = 2.0 * n_dot_l * n - ldir;
-                    s = dot(r_light, e);
-                } else {
-                    let h = safe_normalize(e + ldir, n);
-                    s = dot(n, h);
-                }
-                let t = (w * specular_power(max(s, 0.0), f)) * light_specular(l);
-                if (COMPENSATED) {
-                    neumaier(&specular_sum, &specular_comp, t);
-                } else if (BLOCKED) {
-                    specular_block += t;
-                } else {
-                    specular_sum += t;
-                }
-            }
-        }
-        if (BLOCKED && (k + 1u) % SUM_BLOCK == 0u) {
-            diffuse_sum += diffuse_block;
-            specular_sum += specular_block;
-            diffuse_block = vec3<f32>(0.0);
-            specular_block = vec3<f32>(0.0);
-        }
-    }
-    diffuse_sum += diffuse_block;
-    specular_sum += specular_block;
+    return px;
+}
 
-    diffuse_sum += diffuse_comp;
-    specular_sum += specular_comp;
+fn start_sums() -> Sums {
+    var sums: Sums;
+    // Later light chunks add only their lights' ambient parts.
+    sums.ambient = select(vec3<f32>(0.0), params.ambient.xyz, params.first_chunk != 0u);
+    sums.diffuse = vec3<f32>(0.0);
+    sums.specular = vec3<f32>(0.0);
+    sums.diffuse_comp = vec3<f32>(0.0);
+    sums.specular_comp = vec3<f32>(0.0);
+    sums.diffuse_block = vec3<f32>(0.0);
+    sums.specular_block = vec3<f32>(0.0);
+    return sums;
+}
+
+// One light's terms at one pixel, added to `sums`. `l` indexes the light only for
+// its falloff fields (FALLOFF); the other fields come as arguments.
+fn add_light(
+    px: Pixel,
+    light_position: vec4<f32>,
+    light_diffuse: vec3<f32>,
+    light_specular: vec3<f32>,
+    l: u32,
+    sums: ptr<function, Sums>,
+) {
+    // Point lights: position - P; directional lights: the stored direction.
+    let to_light = light_position.xyz - px.p * light_position.w;
+    let ldir = safe_normalize(to_light, px.n);
+    var w = 1.0;
+    if (FALLOFF) {
+        w = falloff(light_struct(l), to_light, ldir);
+        if (LIGHT_AMBIENT) {
+            (*sums).ambient += w * light_ambient(l);
+        }
+    }
+    let n_dot_l = dot(px.n, ldir);
+    if (n_dot_l > 0.0) {
+        if (DIFFUSE) {
+            let d = (w * n_dot_l) * light_diffuse;
+            if (COMPENSATED) {
+                let r = neumaier(Compensated((*sums).diffuse, (*sums).diffuse_comp), d);
+                (*sums).diffuse = r.sum;
+                (*sums).diffuse_comp = r.comp;
+            } else if (BLOCKED) {
+                (*sums).diffuse_block += d;
+            } else {
+                (*sums).diffuse += d;
+            }
+        }
+        if (SPECULAR != 0u) {
+            var s = 0.0;
+            if (SPECULAR == 1u) {
+                s = dot(px.r_eye, ldir);
+            } else if (SPECULAR == 2u) {
+                let r_light = 2.0 * n_dot_l * px.n - ldir;
+                s = dot(r_light, px.e);
+            } else {
+                let h = safe_normalize(px.e + ldir, px.n);
+                s = dot(px.n, h);
+            }
+            let t = (w * specular_power(max(s, 0.0), px.f)) * light_specular;
+            if (COMPENSATED) {
+                let r = neumaier(Compensated((*sums).specular, (*sums).specular_comp), t);
+                (*sums).specular = r.sum;
+                (*sums).specular_comp = r.comp;
+            } else if (BLOCKED) {
+                (*sums).specular_block += t;
+            } else {
+                (*sums).specular += t;
+            }
+        }
+    }
+}
+
+// Adds the block's partial sums into the totals (BLOCKED), after `done` lights.
+fn end_block(done: u32, sums: ptr<function, Sums>) {
+    if (BLOCKED && done % SUM_BLOCK == 0u) {
+        (*sums).diffuse += (*sums).diffuse_block;
+        (*sums).specular += (*sums).specular_block;
+        (*sums).diffuse_block = vec3<f32>(0.0);
+        (*sums).specular_block = vec3<f32>(0.0);
+    }
+}
+
+// Combines the sums with the material terms and writes pixel i.
+fn finish(i: u32, sums_in: Sums) {
+    var sums = sums_in;
+    let first = params.first_chunk != 0u;
+    sums.diffuse += sums.diffuse_block;
+    sums.specular += sums.specular_block;
+    sums.diffuse += sums.diffuse_comp;
+    sums.specular += sums.specular_comp;
 
     var c = vec3<f32>(0.0);
     var c_obj = vec3<f32>(1.0);
@@ -415,13 +446,117 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     // A light's ambient part varies per pixel only with falloff; otherwise the whole
     // ambient term is added once, with the first chunk.
     if (AMBIENT && (first || LIGHT_AMBIENT)) {
-        c += k_ambient * c_obj * ambient_sum;
+        c += k_ambient * c_obj * sums.ambient;
     }
     if (DIFFUSE) {
-        c += kd * c_obj * diffuse_sum;
+        c += kd * c_obj * sums.diffuse;
     }
     if (SPECULAR != 0u) {
-        c += ks * specular_sum;
+        c += ks * sums.specular;
     }
     store3(i, c);
+}
+
+// One light at a time, each read by every invocation.
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if (i >= params.pixel_count) {
+        return;
+    }
+    let raw_normal = normals[i].xyz;
+    if (!is_surface(raw_normal)) {
+        if (params.first_chunk != 0u) {
+            store3(i, vec3<f32>(0.0));
+        }
+        return;
+    }
+    let px = load_pixel(i, raw_normal);
+    var sums = start_sums();
+    var first_light = 0u;
+    var light_count = params.light_count;
+    if (CULLED) {
+        let pixel = params.pixel_base + i;
+        let x = pixel % params.width;
+        let y = pixel / params.width;
+        let range = tile_ranges[(y / params.tile_size) * params.tiles_x + x / params.tile_size];
+        first_light = range.x;
+        light_count = range.y;
+    }
+    for (var k = 0u; k < light_count; k++) {
+        var l = k;
+        if (CULLED) {
+            l = tile_lights[first_light + k];
+        }
+        add_light(px, light_position(l), light_diffuse(l), light_specular(l), l, &sums);
+        end_block(k + 1u, &sums);
+    }
+    finish(i, sums);
+}
+
+// Lights in groups of LIGHT_GROUP (for variants without falloff or culling, on
+// devices whose subgroups hold at least LIGHT_GROUP invocations): invocation j of a
+// subgroup reads light g + j % LIGHT_GROUP, and subgroupShuffle hands each light to
+// every invocation. On lavapipe a uniform-buffer read at an index it cannot prove
+// uniform is a per-lane gather of every component; this way one gather serves
+// LIGHT_GROUP lights. The lights are added in the same order as by `main`, with the
+// same arithmetic. Every invocation of a subgroup with a surface pixel runs the loop
+// (a shuffle needs its source active): pixels past the end and background pixels are
+// discarded only after it.
+const LIGHT_GROUP: u32 = 8u;
+
+@compute @workgroup_size(64)
+fn main_grouped(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(subgroup_invocation_id) lane: u32,
+) {
+    let i = gid.x;
+    let in_range = i < params.pixel_count;
+    let at = select(0u, i, in_range);
+    let raw_normal = normals[at].xyz;
+    let surface = in_range && is_surface(raw_normal);
+    // A subgroup without a surface pixel leaves at once, all together.
+    if (subgroupAll(!surface)) {
+        if (in_range && params.first_chunk != 0u) {
+            store3(i, vec3<f32>(0.0));
+        }
+        return;
+    }
+    let px = load_pixel(at, raw_normal);
+    var sums = start_sums();
+    let count = params.light_count;
+    // Whole groups, then the rest one at a time (lavapipe would run every member of
+    // a partial group, masked).
+    let grouped = count - count % LIGHT_GROUP;
+    for (var g = 0u; g < grouped; g += LIGHT_GROUP) {
+        let l = g + lane % LIGHT_GROUP;
+        let lp = chunk_lights[l].position;
+        var ld = vec3<f32>(0.0);
+        if (DIFFUSE) {
+            ld = chunk_lights[l].diffuse.xyz;
+        }
+        var ls = vec3<f32>(0.0);
+        if (SPECULAR != 0u) {
+            ls = chunk_lights[l].specular.xyz;
+        }
+        // (`g` stands in for the light index, which only falloff reads.)
+        for (var j = 0u; j < LIGHT_GROUP; j++) {
+            add_light(px, subgroupShuffle(lp, j), subgroupShuffle(ld, j), subgroupShuffle(ls, j), g, &sums);
+            end_block(g + j + 1u, &sums);
+        }
+    }
+    for (var k = grouped; k < count; k++) {
+        add_light(px, light_position(k), light_diffuse(k), light_specular(k), k, &sums);
+        end_block(k + 1u, &sums);
+    }
+    if (!in_range) {
+        return;
+    }
+    if (!surface) {
+        if (params.first_chunk != 0u) {
+            store3(i, vec3<f32>(0.0));
+        }
+        return;
+    }
+    finish(i, sums);
 }

@@ -42,6 +42,9 @@ pub enum Variant {
     RangedCulled,
     /// The same lights without culling.
     RangedUnculled,
+    /// The default plan, every light read by every invocation (no subgroup light
+    /// groups; GPU only, the CPU runs it as `default`).
+    EachLight,
 }
 
 impl Variant {
@@ -58,10 +61,11 @@ impl Variant {
             Variant::DiffuseOnlyFull => "diffuse-only-full",
             Variant::RangedCulled => "ranged-culled",
             Variant::RangedUnculled => "ranged-unculled",
+            Variant::EachLight => "each-light",
         }
     }
 
-    pub fn all() -> [Variant; 11] {
+    pub fn all() -> [Variant; 12] {
         [
             Variant::Default,
             Variant::PlainSum,
@@ -74,6 +78,7 @@ impl Variant {
             Variant::DiffuseOnlyFull,
             Variant::RangedCulled,
             Variant::RangedUnculled,
+            Variant::EachLight,
         ]
     }
 
@@ -85,6 +90,7 @@ impl Variant {
             | Variant::PlainSum
             | Variant::Compensated
             | Variant::BlockedSum
+            | Variant::EachLight
             | Variant::Full => "base",
             Variant::Blinn => "blinn",
             Variant::IntegerShininess => "shininess-32",
@@ -379,7 +385,7 @@ pub fn run(
     if let Some(gpu) = gpu {
         for (c, p) in cases.iter().zip(&prepared) {
             if c.backend == Backend::Gpu {
-                gpu.prepare(p.plan.variant)?;
+                gpu.prepare(p.plan.variant, p.plan.lights.len())?;
             }
         }
     }
@@ -388,7 +394,8 @@ pub fn run(
             let (image, compute, total, pixel_lights) = match c.backend {
                 Backend::Gpu => {
                     let gpu = gpu.expect("GPU cases need a GPU");
-                    let run = gpu.shade(&p.scene, &p.g, &p.plan)?;
+                    let groups = c.variant != Variant::EachLight;
+                    let run = gpu.shade_with(&p.scene, &p.g, &p.plan, groups)?;
                     let t = run.timings;
                     (
                         run.image,

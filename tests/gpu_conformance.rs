@@ -190,7 +190,10 @@ fn shader_variants_build_pipelines_under_validation() {
         assert!(covered(true) && covered(false), "flag {flag} not covered");
     }
     for key in sample {
-        gpu.prepare(key)
-            .unwrap_or_else(|e| panic!("variant {key}: {e}"));
+        // One light: the one-at-a-time loop; many: the grouped one where it applies.
+        for lights in [1, illum::shader::GROUPED_FROM_LIGHTS] {
+            gpu.prepare(key, lights)
+                .unwrap_or_else(|e| panic!("variant {key}, {lights} lights: {e}"));
+        }
     }
 }

@@ -395,36 +395,81 @@ fn a_nan_pixel_does_not_leak_into_its_neighbours() {
 #[test]
 fn conformance_fails_a_wrong_shader() {
     let source = illum::shader::SOURCE;
-    let mutations: [(&str, &str, &str); 4] = [
-        ("missing δ mask", "if (n_dot_l > 0.0) {", "if (true) {"),
+    // A scene of 4 lights runs the one-at-a-time light loop; one of 20 runs the grouped
+    // loop (16 lights in two groups, 4 one at a time). Each mutant names the light
+    // counts whose loop it breaks.
+    let grouped = illum::shader::GROUPED_FROM_LIGHTS + 4;
+    let mutations: [(&str, &str, &str, &[usize]); 6] = [
+        (
+            "missing δ mask",
+            "if (n_dot_l > 0.0) {",
+            "if (true) {",
+            &[4, grouped],
+        ),
         (
             "wrong reflection vector",
-            "let r_eye = 2.0 * dot(e, n) * n - e;",
-            "let r_eye = 2.0 * dot(e, n) * n + e;",
+            "px.r_eye = 2.0 * dot(px.e, px.n) * px.n - px.e;",
+            "px.r_eye = 2.0 * dot(px.e, px.n) * px.n + px.e;",
+            &[4, grouped],
         ),
         (
             "dropped light",
             "for (var k = 0u; k < light_count; k++) {",
             "for (var k = 1u; k < light_count; k++) {",
+            &[4],
+        ),
+        (
+            "dropped light of a group",
+            "for (var j = 0u; j < LIGHT_GROUP; j++) {",
+            "for (var j = 1u; j < LIGHT_GROUP; j++) {",
+            &[grouped],
+        ),
+        (
+            "one light for a whole group",
+            "let l = g + lane % LIGHT_GROUP;",
+            "let l = g;",
+            &[grouped],
         ),
         (
             "unnormalised normal",
-            "let n = safe_normalize(raw_normal, vec3<f32>(0.0, 0.0, 1.0));",
-            "let n = raw_normal;",
+            "px.n = safe_normalize(raw_normal, vec3<f32>(0.0, 0.0, 1.0));",
+            "px.n = raw_normal;",
+            &[4, grouped],
         ),
     ];
     let mut rng = Rng::new(4242);
-    let s = random::scene(
-        &mut rng,
-        SceneChoice {
-            specular: Some(SpecularModel::Phong),
-            lights: Some(4),
-            ..Default::default()
-        },
-    );
+    let scenes: Vec<(usize, Scene)> = [4, grouped]
+        .into_iter()
+        .map(|lights| {
+            let s = random::scene(
+                &mut rng,
+                SceneChoice {
+                    specular: Some(SpecularModel::Phong),
+                    lights: Some(lights),
+                    falloff: false,
+                    ..Default::default()
+                },
+            );
+            (lights, s)
+        })
+        .collect();
     let g = random::gbuffer(&mut rng, 24, 16);
-    assert_within(&gpu_vs_reference(&gpu(), &s, &g), "the real shader");
-    for (name, from, to) in mutations {
+    let real = gpu();
+    for (lights, s) in &scenes {
+        let plan = Plan::for_gbuffer(s, &g, false);
+        let expected = if *lights >= illum::shader::GROUPED_FROM_LIGHTS {
+            illum::shader::LightLoop::Grouped
+        } else {
+            illum::shader::LightLoop::Each
+        };
+        assert_eq!(
+            real.light_loop(&plan.variant, *lights),
+            expected,
+            "{lights} lights"
+        );
+        assert_within(&gpu_vs_reference(&real, s, &g), "the real shader");
+    }
+    for (name, from, to, counts) in mutations {
         assert_eq!(
             source.matches(from).count(),
             1,
@@ -434,16 +479,72 @@ fn conformance_fails_a_wrong_shader() {
             shader_source: Some(source.replace(from, to)),
             ..Default::default()
         });
-        let c = gpu_vs_reference(&mutant, &s, &g);
-        assert!(
-            !c.within_tolerance(),
-            "{name}: the mutant passed conformance (worst err/bound {})",
-            c.max_bound_ratio
+        for (lights, s) in scenes.iter().filter(|(l, _)| counts.contains(l)) {
+            let c = gpu_vs_reference(&mutant, s, &g);
+            assert!(
+                !c.within_tolerance(),
+                "{name}, {lights} lights: the mutant passed conformance (worst err/bound {})",
+                c.max_bound_ratio
+            );
+            assert!(
+                c.max_bound_ratio > 10.0,
+                "{name}, {lights} lights: only {}",
+                c.max_bound_ratio
+            );
+        }
+    }
+}
+
+#[test]
+fn grouped_and_one_at_a_time_light_loops_agree_bit_for_bit() {
+    // Same lights, same order, same arithmetic: the two loops must give one image.
+    let gpu = gpu();
+    let mut rng = Rng::new(77);
+    for (k, lights) in [16usize, 21, 40, 67].into_iter().enumerate() {
+        let scene = random::scene(
+            &mut rng,
+            SceneChoice {
+                lights: Some(lights),
+                falloff: false,
+                ..Default::default()
+            },
         );
-        assert!(
-            c.max_bound_ratio > 10.0,
-            "{name}: only {}",
-            c.max_bound_ratio
+        let g = random::gbuffer(&mut rng, 37, 11);
+        let mut plan = Plan::for_gbuffer(&scene, &g, false);
+        // Every accumulation scheme: compensated (the plan's, from 16 lights), blocked,
+        // plain.
+        if k == 1 {
+            plan.variant.compensated = false;
+            plan.variant.blocked = true;
+        } else if k == 2 {
+            plan.variant.compensated = false;
+        }
+        assert_eq!(
+            gpu.light_loop(&plan.variant, lights),
+            illum::shader::LightLoop::Grouped,
+            "lavapipe groups lights"
         );
+        let grouped = gpu.shade_with(&scene, &g, &plan, true).unwrap();
+        let each = gpu.shade_with(&scene, &g, &plan, false).unwrap();
+        assert_eq!(grouped.light_loop, illum::shader::LightLoop::Grouped);
+        assert_eq!(each.light_loop, illum::shader::LightLoop::Each);
+        for (i, (a, b)) in grouped
+            .image
+            .pixels
+            .iter()
+            .zip(&each.image.pixels)
+            .enumerate()
+        {
+            for c in 0..3 {
+                assert!(
+                    a[c].to_bits() == b[c].to_bits() || (a[c].is_nan() && b[c].is_nan()),
+                    "{lights} lights, {}: pixel {i} channel {c}: grouped {} vs one at a time {}",
+                    plan.variant,
+                    a[c],
+                    b[c]
+                );
+            }
+        }
+        assert!(gpu.take_validation_messages().is_empty());
     }
 }

@@ -1,6 +1,7 @@
 //! CPU only: every variant a plan can request compiles from shaders/ to SPIR-V.
 
 use illum::plan::VariantKey;
+use illum::shader::{LightLoop, GROUPED_FROM_LIGHTS, LIGHT_GROUP};
 
 #[test]
 fn every_variant_compiles_to_spirv() {
@@ -8,12 +9,51 @@ fn every_variant_compiles_to_spirv() {
     assert!(all.len() > 1000, "{} variants", all.len());
     eprintln!("{} variants", all.len());
     let mut seen = std::collections::HashSet::new();
+    let mut grouped = 0;
     for key in all {
         assert!(seen.insert(key), "duplicate variant {key}");
         let words = illum::shader::compile(&key).unwrap_or_else(|e| panic!("{key}: {e}"));
         assert_eq!(words[0], 0x0723_0203, "{key}: SPIR-V magic");
         assert_eq!(words[1], 0x0001_0300, "{key}: SPIR-V 1.3");
+        // The grouped light loop, for every variant that can run it.
+        if LightLoop::for_variant(&key, GROUPED_FROM_LIGHTS, LIGHT_GROUP, true)
+            == LightLoop::Grouped
+        {
+            grouped += 1;
+            let words = illum::shader::compile_loop(&key, LightLoop::Grouped)
+                .unwrap_or_else(|e| panic!("{key}, grouped: {e}"));
+            assert_eq!(words[1], 0x0001_0300, "{key}, grouped: SPIR-V 1.3");
+        }
     }
+    assert!(grouped > 1000, "{grouped} grouped variants");
+}
+
+/// SPIR-V's capability declarations: `OpCapability` (opcode 17) with its operand.
+fn capabilities(words: &[u32]) -> Vec<u32> {
+    let mut out = Vec::new();
+    let mut at = 5;
+    while at < words.len() {
+        let (count, op) = ((words[at] >> 16) as usize, words[at] & 0xffff);
+        if op == 17 {
+            out.push(words[at + 1]);
+        }
+        at += count.max(1);
+    }
+    out
+}
+
+#[test]
+fn only_the_grouped_loop_needs_subgroups() {
+    // Devices without subgroup operations must still run every variant one light at
+    // a time: that module may not declare a GroupNonUniform* capability (61..=66).
+    let key = VariantKey::all()[0];
+    let each = capabilities(&illum::shader::compile(&key).unwrap());
+    assert!(
+        each.iter().all(|c| !(61..=66).contains(c)),
+        "one-at-a-time module declares {each:?}"
+    );
+    let grouped = capabilities(&illum::shader::compile_loop(&key, LightLoop::Grouped).unwrap());
+    assert!(grouped.contains(&61), "grouped module declares {grouped:?}");
 }
 
 #[test]

@@ -170,7 +170,7 @@ enum Command {
         lights: String,
         /// Variants, comma-separated (default, plain-sum, compensated, blocked-sum,
         /// blinn, integer-shininess, full, diffuse-only, diffuse-only-full,
-        /// ranged-culled, ranged-unculled), or `all`.
+        /// ranged-culled, ranged-unculled, each-light), or `all`.
         #[arg(long, default_value = "all")]
         variants: String,
         /// Backends, comma-separated: gpu, cpu.

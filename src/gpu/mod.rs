@@ -18,6 +18,7 @@ use crate::error::Result;
 use crate::gbuffer::{GBuffer, Image};
 use crate::plan::{Plan, VariantKey};
 use crate::scene::Scene;
+pub use crate::shader::LightLoop;
 use crate::vk::{self, Buffer, BufferRange, ComputePipeline, MemoryUse, Pass};
 use layout::{GpuParams, BINDING_KINDS, LIGHT_STRIDE, PIXEL_FLOATS, PIXEL_STRIDE, SCALAR_STRIDE};
 
@@ -38,6 +39,9 @@ pub struct GpuOptions {
     /// WGSL to use instead of `shaders/shade.wgsl`, with the same interface. Only for
     /// testing that conformance catches a wrong shader (mutation tests).
     pub shader_source: Option<String>,
+    /// Read lights in subgroup-broadcast groups where the device and the variant
+    /// allow ([`crate::shader::LightLoop`]); off: one light at a time everywhere.
+    pub light_groups: bool,
 }
 
 impl Default for GpuOptions {
@@ -48,6 +52,7 @@ impl Default for GpuOptions {
             max_pixels_per_pass: None,
             max_lights_per_chunk: None,
             shader_source: None,
+            light_groups: true,
         }
     }
 }
@@ -73,6 +78,8 @@ pub struct GpuRun {
     /// The variant that ran (the plan's, less culling when the device could not
     /// take it).
     pub variant: VariantKey,
+    /// How the shader read the lights.
+    pub light_loop: LightLoop,
     /// Lights uploaded.
     pub lights: usize,
     /// Pixel-light pairs scheduled: pixels × lights, or the tile lists' surface
@@ -83,7 +90,7 @@ pub struct GpuRun {
 /// The GPU evaluator.
 pub struct Gpu {
     device: Arc<vk::Device>,
-    pipelines: Mutex<HashMap<VariantKey, Arc<ComputePipeline>>>,
+    pipelines: Mutex<HashMap<(VariantKey, LightLoop), Arc<ComputePipeline>>>,
     options: GpuOptions,
 }
 
@@ -118,34 +125,65 @@ impl Gpu {
         self.device.instance().canary().drain()
     }
 
-    /// The pipeline of `key`, compiled on first use.
-    fn pipeline(&self, key: VariantKey) -> Result<(Arc<ComputePipeline>, bool)> {
+    /// The light loop this evaluator uses for `key` with `lights` lights.
+    pub fn light_loop(&self, key: &VariantKey, lights: usize) -> LightLoop {
+        let limits = self.device.limits();
+        LightLoop::for_variant(
+            key,
+            lights,
+            limits.subgroup_size,
+            limits.subgroup_shuffle && self.options.light_groups,
+        )
+    }
+
+    /// The pipeline of `key` with `light_loop`, compiled on first use (and whether it
+    /// was compiled now).
+    fn pipeline(
+        &self,
+        key: VariantKey,
+        light_loop: LightLoop,
+    ) -> Result<(Arc<ComputePipeline>, bool)> {
         let mut cache = self.pipelines.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some(p) = cache.get(&key) {
+        if let Some(p) = cache.get(&(key, light_loop)) {
             return Ok((p.clone(), false));
         }
         let spirv = match &self.options.shader_source {
-            Some(source) => crate::shader::compile_source(source, &key)?,
-            None => crate::shader::compile(&key)?,
+            Some(source) => crate::shader::compile_source(source, &key, light_loop)?,
+            None => crate::shader::compile_loop(&key, light_loop)?,
         };
+        let entry = std::ffi::CString::new(light_loop.entry_point()).expect("no NUL in names");
         let pipeline = Arc::new(ComputePipeline::new(
             &self.device,
             &spirv,
-            c"main",
+            &entry,
             &BINDING_KINDS,
             std::mem::size_of::<GpuParams>() as u32,
         )?);
-        cache.insert(key, pipeline.clone());
+        cache.insert((key, light_loop), pipeline.clone());
         Ok((pipeline, true))
     }
 
-    /// Compiles `key`'s pipeline now rather than on first use.
-    pub fn prepare(&self, key: VariantKey) -> Result<()> {
-        self.pipeline(key).map(|_| ())
+    /// Compiles the pipeline for `key` with `lights` lights now rather than on first
+    /// use.
+    pub fn prepare(&self, key: VariantKey, lights: usize) -> Result<()> {
+        self.pipeline(key, self.light_loop(&key, lights))
+            .map(|_| ())
     }
 
     /// Shades `gbuffer` under `scene`, doing what `plan` says.
     pub fn shade(&self, scene: &Scene, gbuffer: &GBuffer, plan: &Plan) -> Result<GpuRun> {
+        self.shade_with(scene, gbuffer, plan, true)
+    }
+
+    /// As [`Gpu::shade`]; `light_groups: false` reads one light at a time even where
+    /// grouped reads are possible (to measure or test the two against each other).
+    pub fn shade_with(
+        &self,
+        scene: &Scene,
+        gbuffer: &GBuffer,
+        plan: &Plan,
+        light_groups: bool,
+    ) -> Result<GpuRun> {
         crate::require_channels(gbuffer, plan)?;
         let start = Instant::now();
         let mut timings = Timings::default();
@@ -238,7 +276,12 @@ impl Gpu {
         };
 
         let t = Instant::now();
-        let (pipeline, compiled) = self.pipeline(variant)?;
+        let light_loop = if light_groups {
+            self.light_loop(&variant, light_data.len())
+        } else {
+            LightLoop::Each
+        };
+        let (pipeline, compiled) = self.pipeline(variant, light_loop)?;
         timings.compile = if compiled { ms(t) } else { 0.0 };
 
         // Passes.
@@ -333,6 +376,7 @@ impl Gpu {
             timings,
             dispatches: work.len(),
             variant,
+            light_loop,
             lights: light_data.len(),
             pixel_lights: tiles.map_or(pixels * light_data.len() as u64, |t| t.pixel_lights),
         })

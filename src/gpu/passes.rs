@@ -80,6 +80,8 @@ mod tests {
             max_uniform_buffer_range: range,
             min_uniform_buffer_offset_alignment: align,
             max_push_constants_size: 128,
+            subgroup_size: 8,
+            subgroup_shuffle: true,
         }
     }
 

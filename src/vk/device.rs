@@ -93,6 +93,11 @@ pub struct DeviceLimits {
     pub max_uniform_buffer_range: u64,
     pub min_uniform_buffer_offset_alignment: u64,
     pub max_push_constants_size: u32,
+    /// Invocations per subgroup (0 before Vulkan 1.1).
+    pub subgroup_size: u32,
+    /// Compute shaders may use subgroupAll and subgroupShuffle (basic, vote and
+    /// shuffle operations).
+    pub subgroup_shuffle: bool,
 }
 
 struct Candidate {
@@ -137,6 +142,17 @@ fn candidates(instance: &Instance) -> Result<Vec<Candidate>> {
                 format!("{d_name} {d_info}")
             };
         }
+        let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
+        if props.api_version >= vk::API_VERSION_1_1 {
+            let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut subgroup);
+            // SAFETY: device and instance support Vulkan 1.1, where the subgroup
+            // properties struct is core; the chain lives for the call.
+            unsafe {
+                instance
+                    .raw
+                    .get_physical_device_properties2(physical, &mut props2)
+            };
+        }
         // SAFETY: as above.
         let families = unsafe {
             instance
@@ -165,6 +181,15 @@ fn candidates(instance: &Instance) -> Result<Vec<Candidate>> {
                 max_uniform_buffer_range: l.max_uniform_buffer_range as u64,
                 min_uniform_buffer_offset_alignment: l.min_uniform_buffer_offset_alignment.max(1),
                 max_push_constants_size: l.max_push_constants_size,
+                subgroup_size: subgroup.subgroup_size,
+                subgroup_shuffle: subgroup
+                    .supported_stages
+                    .contains(vk::ShaderStageFlags::COMPUTE)
+                    && subgroup.supported_operations.contains(
+                        vk::SubgroupFeatureFlags::BASIC
+                            | vk::SubgroupFeatureFlags::VOTE
+                            | vk::SubgroupFeatureFlags::SHUFFLE,
+                    ),
             },
             compute_family,
         });
