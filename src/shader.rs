@@ -30,7 +30,7 @@ pub enum LightLoop {
 }
 
 /// Light counts from which grouped reads pay: on lavapipe the grouped entry point
-/// costs about 1,500 more x86 instructions per 8 pixels whatever the light count
+/// costs about 1,500–1,800 more x86 instructions per 8 pixels whatever the light count
 /// (valgrind, 64×64), and saves about 140 per 8 pixel-lights.
 pub const GROUPED_FROM_LIGHTS: usize = 16;
 
