@@ -192,38 +192,48 @@ impl Gpu {
 
         // Upload.
         let t = Instant::now();
-        let mut normals = Buffer::new(&self.device, channel_bytes, MemoryUse::Upload)?;
-        upload::fill_normals(as_f32(normals.bytes_mut()), gbuffer);
-        let positions = if plan.positions {
-            let mut b = Buffer::new(&self.device, channel_bytes, MemoryUse::Upload)?;
-            upload::fill_positions(as_f32(b.bytes_mut()), gbuffer, scene.eye);
-            Some(b)
-        } else {
-            None
-        };
-        let rgb_channel = |wanted: bool, data: Option<&[[f32; 3]]>| -> Result<Option<Buffer>> {
-            if !wanted {
-                return Ok(None);
-            }
-            let mut b = Buffer::new(&self.device, channel_bytes, MemoryUse::Upload)?;
-            upload::fill_rgb(as_f32(b.bytes_mut()), gbuffer, data);
-            Ok(Some(b))
-        };
-        let albedo = rgb_channel(plan.albedo, gbuffer.albedo())?;
         let layers = gbuffer.materials();
         let bits = plan.variant.material;
         use crate::gbuffer::layer_bits::*;
-        let kd_layer = rgb_channel(bits & KD != 0, layers.kd.as_deref())?;
-        let ks_layer = rgb_channel(bits & KS != 0, layers.ks.as_deref())?;
-        let ka_layer = rgb_channel(bits & KA != 0, layers.ka.as_deref())?;
-        let emission_layer = rgb_channel(bits & EMISSION != 0, layers.emission.as_deref())?;
-        let shininess_layer = if bits & SHININESS != 0 {
-            let mut b = Buffer::new(&self.device, pixels * SCALAR_STRIDE, MemoryUse::Upload)?;
-            upload::fill_scalar(as_f32(b.bytes_mut()), gbuffer, layers.shininess.as_deref());
-            Some(b)
-        } else {
-            None
+        let upload_buffer = |wanted: bool| -> Result<Option<Buffer>> {
+            wanted
+                .then(|| Buffer::new(&self.device, channel_bytes, MemoryUse::Upload))
+                .transpose()
         };
+        let mut normals = Buffer::new(&self.device, channel_bytes, MemoryUse::Upload)?;
+        let mut positions = upload_buffer(plan.positions)?;
+        let mut albedo = upload_buffer(plan.albedo)?;
+        let mut kd_layer = upload_buffer(bits & KD != 0)?;
+        let mut ks_layer = upload_buffer(bits & KS != 0)?;
+        let mut ka_layer = upload_buffer(bits & KA != 0)?;
+        let mut emission_layer = upload_buffer(bits & EMISSION != 0)?;
+        let mut shininess_layer = (bits & SHININESS != 0)
+            .then(|| Buffer::new(&self.device, pixels * SCALAR_STRIDE, MemoryUse::Upload))
+            .transpose()?;
+        // Each channel is filled on its own thread (they are independent), after the
+        // pixel classes they all read are computed (on every core).
+        gbuffer.classes();
+        std::thread::scope(|s| {
+            s.spawn(|| upload::fill_normals(as_f32(normals.bytes_mut()), gbuffer));
+            if let Some(b) = positions.as_mut() {
+                s.spawn(|| upload::fill_positions(as_f32(b.bytes_mut()), gbuffer, scene.eye));
+            }
+            for (b, data) in [
+                (albedo.as_mut(), gbuffer.albedo()),
+                (kd_layer.as_mut(), layers.kd.as_deref()),
+                (ks_layer.as_mut(), layers.ks.as_deref()),
+                (ka_layer.as_mut(), layers.ka.as_deref()),
+                (emission_layer.as_mut(), layers.emission.as_deref()),
+            ] {
+                if let Some(b) = b {
+                    s.spawn(move || upload::fill_rgb(as_f32(b.bytes_mut()), gbuffer, data));
+                }
+            }
+            if let Some(b) = shininess_layer.as_mut() {
+                let data = layers.shininess.as_deref();
+                s.spawn(move || upload::fill_scalar(as_f32(b.bytes_mut()), gbuffer, data));
+            }
+        });
         let prescale = upload::Prescale::of(scene, plan);
         let light_data = upload::lights(scene, plan, prescale);
         let lights = if light_data.is_empty() {
