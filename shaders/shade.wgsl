@@ -262,21 +262,44 @@ fn falloff(light: Light, to_light: vec3<f32>, ldir: vec3<f32>) -> f32 {
     return att * spot;
 }
 
-// A running total with the rounding error of every addition kept in `comp`.
-struct Compensated {
+// One term's running light sum over the lights, by the variant's scheme.
+struct LightSum {
     sum: vec3<f32>,
+    // Neumaier's compensation: the rounding errors of the additions (COMPENSATED).
     comp: vec3<f32>,
+    // The current block's partial sum (BLOCKED).
+    block: vec3<f32>,
 }
 
-// Neumaier's compensated sum: adds x to `acc`. (By value: naga cannot pass a pointer
-// to a struct member as a function argument.)
-fn neumaier(acc: Compensated, x: vec3<f32>) -> Compensated {
-    let s = acc.sum;
-    let t = s + x;
-    let s_bigger = abs(s) >= abs(x);
-    let big = select(x, s, s_bigger);
-    let small = select(s, x, s_bigger);
-    return Compensated(t, acc.comp + ((big - t) + small));
+// Adds one light's term x. (By value: naga cannot pass a pointer to a struct member
+// as a function argument.)
+fn accumulate(acc: LightSum, x: vec3<f32>) -> LightSum {
+    var out = acc;
+    if (COMPENSATED) {
+        // Neumaier's compensated sum: `sum + comp` carries the running total.
+        let s = acc.sum;
+        let t = s + x;
+        let s_bigger = abs(s) >= abs(x);
+        let big = select(x, s, s_bigger);
+        let small = select(s, x, s_bigger);
+        out.comp = acc.comp + ((big - t) + small);
+        out.sum = t;
+    } else if (BLOCKED) {
+        out.block = acc.block + x;
+    } else {
+        out.sum = acc.sum + x;
+    }
+    return out;
+}
+
+// Adds the block's partial sum into the total (BLOCKED).
+fn flush_block(acc: LightSum) -> LightSum {
+    return LightSum(acc.sum + acc.block, acc.comp, vec3<f32>(0.0));
+}
+
+// The finished sum: the last block and the compensation added in.
+fn total(acc: LightSum) -> vec3<f32> {
+    return (acc.sum + acc.block) + acc.comp;
 }
 
 // What the light loop needs of one pixel.
@@ -292,14 +315,8 @@ struct Pixel {
 // The running light sums of one pixel.
 struct Sums {
     ambient: vec3<f32>,
-    diffuse: vec3<f32>,
-    specular: vec3<f32>,
-    // Neumaier's compensations (COMPENSATED).
-    diffuse_comp: vec3<f32>,
-    specular_comp: vec3<f32>,
-    // The current block's partial sums (BLOCKED).
-    diffuse_block: vec3<f32>,
-    specular_block: vec3<f32>,
+    diffuse: LightSum,
+    specular: LightSum,
 }
 
 // Whether a (classified) normal marks a surface: background pixels have zero normals.
@@ -328,12 +345,9 @@ fn start_sums() -> Sums {
     var sums: Sums;
     // Later light chunks add only their lights' ambient parts.
     sums.ambient = select(vec3<f32>(0.0), params.ambient.xyz, params.first_chunk != 0u);
-    sums.diffuse = vec3<f32>(0.0);
-    sums.specular = vec3<f32>(0.0);
-    sums.diffuse_comp = vec3<f32>(0.0);
-    sums.specular_comp = vec3<f32>(0.0);
-    sums.diffuse_block = vec3<f32>(0.0);
-    sums.specular_block = vec3<f32>(0.0);
+    let zero = vec3<f32>(0.0);
+    sums.diffuse = LightSum(zero, zero, zero);
+    sums.specular = LightSum(zero, zero, zero);
     return sums;
 }
 
@@ -360,16 +374,7 @@ fn add_light(
     let n_dot_l = dot(px.n, ldir);
     if (n_dot_l > 0.0) {
         if (DIFFUSE) {
-            let d = (w * n_dot_l) * light_diffuse;
-            if (COMPENSATED) {
-                let r = neumaier(Compensated((*sums).diffuse, (*sums).diffuse_comp), d);
-                (*sums).diffuse = r.sum;
-                (*sums).diffuse_comp = r.comp;
-            } else if (BLOCKED) {
-                (*sums).diffuse_block += d;
-            } else {
-                (*sums).diffuse += d;
-            }
+            (*sums).diffuse = accumulate((*sums).diffuse, (w * n_dot_l) * light_diffuse);
         }
         if (SPECULAR != 0u) {
             var s = 0.0;
@@ -383,15 +388,7 @@ fn add_light(
                 s = dot(px.n, h);
             }
             let t = (w * specular_power(max(s, 0.0), px.f)) * light_specular;
-            if (COMPENSATED) {
-                let r = neumaier(Compensated((*sums).specular, (*sums).specular_comp), t);
-                (*sums).specular = r.sum;
-                (*sums).specular_comp = r.comp;
-            } else if (BLOCKED) {
-                (*sums).specular_block += t;
-            } else {
-                (*sums).specular += t;
-            }
+            (*sums).specular = accumulate((*sums).specular, t);
         }
     }
 }
@@ -399,21 +396,14 @@ fn add_light(
 // Adds the block's partial sums into the totals (BLOCKED), after `done` lights.
 fn end_block(done: u32, sums: ptr<function, Sums>) {
     if (BLOCKED && done % SUM_BLOCK == 0u) {
-        (*sums).diffuse += (*sums).diffuse_block;
-        (*sums).specular += (*sums).specular_block;
-        (*sums).diffuse_block = vec3<f32>(0.0);
-        (*sums).specular_block = vec3<f32>(0.0);
+        (*sums).diffuse = flush_block((*sums).diffuse);
+        (*sums).specular = flush_block((*sums).specular);
     }
 }
 
 // Combines the sums with the material terms and writes pixel i.
-fn finish(i: u32, sums_in: Sums) {
-    var sums = sums_in;
+fn finish(i: u32, sums: Sums) {
     let first = params.first_chunk != 0u;
-    sums.diffuse += sums.diffuse_block;
-    sums.specular += sums.specular_block;
-    sums.diffuse += sums.diffuse_comp;
-    sums.specular += sums.specular_comp;
 
     var c = vec3<f32>(0.0);
     var c_obj = vec3<f32>(1.0);
@@ -449,10 +439,10 @@ fn finish(i: u32, sums_in: Sums) {
         c += k_ambient * c_obj * sums.ambient;
     }
     if (DIFFUSE) {
-        c += kd * c_obj * sums.diffuse;
+        c += kd * c_obj * total(sums.diffuse);
     }
     if (SPECULAR != 0u) {
-        c += ks * sums.specular;
+        c += ks * total(sums.specular);
     }
     store3(i, c);
 }
