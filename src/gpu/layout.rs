@@ -178,6 +178,25 @@ mod tests {
     }
 
     #[test]
+    fn shader_constants_match_the_host() {
+        let module = crate::shader::module().unwrap();
+        let constant = |name: &str| -> u32 {
+            let (_, c) = module
+                .constants
+                .iter()
+                .find(|(_, c)| c.name.as_deref() == Some(name))
+                .unwrap_or_else(|| panic!("no constant {name} in the shader"));
+            match module.global_expressions[c.init] {
+                naga::Expression::Literal(naga::Literal::U32(v)) => v,
+                ref other => panic!("{name} = {other:?}"),
+            }
+        };
+        assert_eq!(constant("SUM_BLOCK"), crate::plan::SUM_BLOCK);
+        assert_eq!(constant("LIGHT_GROUP"), crate::shader::LIGHT_GROUP);
+        assert_eq!(constant("UNIFORM_LIGHTS") as u64, UNIFORM_LIGHTS);
+    }
+
+    #[test]
     fn a_vec3_would_have_been_padded() {
         // Why every host vector is 4 wide: naga gives vec3<f32> a 16-byte alignment.
         let mut module = naga::front::wgsl::parse_str(
