@@ -532,8 +532,10 @@ fn main_grouped(
         // (`g` stands in for the light index, which only falloff reads.)
         for (var j = 0u; j < LIGHT_GROUP; j++) {
             add_light(px, subgroupShuffle(lp, j), subgroupShuffle(ld, j), subgroupShuffle(ls, j), g, &sums);
-            end_block(g + j + 1u, &sums);
         }
+        // SUM_BLOCK is a multiple of LIGHT_GROUP: only a group's last light can end a
+        // block. (Checked once per group: lavapipe would run a per-light flush masked.)
+        end_block(g + LIGHT_GROUP, &sums);
     }
     for (var k = grouped; k < count; k++) {
         add_light(px, light_position(k), light_diffuse(k), light_specular(k), k, &sums);

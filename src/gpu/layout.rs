@@ -194,6 +194,8 @@ mod tests {
         assert_eq!(constant("SUM_BLOCK"), crate::plan::SUM_BLOCK);
         assert_eq!(constant("LIGHT_GROUP"), crate::shader::LIGHT_GROUP);
         assert_eq!(constant("UNIFORM_LIGHTS") as u64, UNIFORM_LIGHTS);
+        // main_grouped ends blocks only at the last light of a group.
+        assert_eq!(crate::plan::SUM_BLOCK % crate::shader::LIGHT_GROUP, 0);
     }
 
     #[test]
