@@ -23,8 +23,9 @@
 //! Composition (each line a bound on the absolute error of a unit vector or a
 //! dot product of unit vectors, ε for a vector):
 //! - `safe_normalize` of a vector known to relative error ρ: ε = ρ + [`NORMALIZE_ERR`]
-//!   (dot 5u, inverseSqrt 4u → 2u in the length, one multiply u; the scaled path adds a
-//!   division, 5u: 7.5u fast, 12.5u scaled, rounded up to 14u).
+//!   (dot 5u, inverseSqrt 4u → 2u in the length, one multiply u: 7.5u; the scaling by a
+//!   power of two that comes first is exact. 14u leaves room for an implementation that
+//!   scales by a division instead, 5u more).
 //! - N from an f32 normal: ε_N = 14u. E from −P (P rounded once on upload): ε_E = 15u.
 //! - L of a point light: L_v = l − p with l and p rounded on upload and one rounded
 //!   subtraction: ρ = u·(2(|l| + |p|)/|L_v| + 1); this is where large coordinates
