@@ -102,10 +102,9 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<CpuRun> {
             channel(bits & layer_bits::KA != 0, m.ka.as_deref()),
             channel(bits & layer_bits::EMISSION != 0, m.emission.as_deref()),
         ],
-        shininess: if bits & layer_bits::SHININESS != 0 {
-            m.shininess.as_deref().unwrap_or(&[])
-        } else {
-            &[]
+        shininess: match m.shininess.as_deref() {
+            Some(d) if bits & layer_bits::SHININESS != 0 => d,
+            _ => &[],
         },
         lights: &lights,
         params,
@@ -186,38 +185,41 @@ fn splat(v: f32) -> V {
     [v; L]
 }
 
-/// The lanes of an RGB or vector channel: 0 for lanes past `count`, pixels that are
-/// not surfaces and an absent channel (as `gpu::upload::fill_rgb` writes them).
-fn lanes(inp: &Inputs, src: &[[f32; 3]], first: usize, count: usize) -> [V; 3] {
-    let mut v = [[0.0; L]; 3];
-    if src.is_empty() {
-        return v;
-    }
+/// `count` lanes of a per-pixel channel from `first`, by `upload::surface_value`'s
+/// rule (0 for a pixel that is not a surface), and 0 past `count`.
+fn surface_lanes<const C: usize>(
+    inp: &Inputs,
+    first: usize,
+    count: usize,
+    value: impl Fn(usize) -> [f32; C],
+) -> [V; C] {
+    let mut v = [[0.0; L]; C];
     for l in 0..count {
-        if inp.classes[first + l] == PixelClass::Surface {
-            for k in 0..3 {
-                v[k][l] = src[first + l][k];
-            }
+        let x = upload::surface_value(inp.classes, first + l, || value(first + l));
+        for k in 0..C {
+            v[k][l] = x[k];
         }
     }
     v
 }
 
+/// The lanes of a normal or RGB channel; an absent channel is 0 (as
+/// `gpu::upload::fill_rgb` leaves it).
+fn lanes(inp: &Inputs, src: &[[f32; 3]], first: usize, count: usize) -> [V; 3] {
+    if src.is_empty() {
+        return [[0.0; L]; 3];
+    }
+    surface_lanes(inp, first, count, |i| src[i])
+}
+
 /// Eye-relative positions, as `gpu::upload::fill_positions` writes them.
 fn position_lanes(inp: &Inputs, first: usize, count: usize) -> [V; 3] {
-    let mut v = [[0.0; L]; 3];
     if inp.positions.is_empty() {
-        return v;
+        return [[0.0; L]; 3];
     }
-    for l in 0..count {
-        if inp.classes[first + l] == PixelClass::Surface {
-            let p = upload::eye_relative(inp.positions[first + l], inp.eye);
-            for k in 0..3 {
-                v[k][l] = p[k];
-            }
-        }
-    }
-    v
+    surface_lanes(inp, first, count, |i| {
+        upload::eye_relative(inp.positions[i], inp.eye)
+    })
 }
 
 /// Shades `count` (≤ L) consecutive pixels from `first`.
@@ -251,15 +253,12 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
         }
     }
     let f: V = if key.material & layer_bits::SHININESS != 0 {
-        let mut v = [0.0; L];
-        if !inp.shininess.is_empty() {
-            for l in 0..count {
-                if inp.classes[first + l] == PixelClass::Surface {
-                    v[l] = inp.shininess[first + l];
-                }
-            }
+        if inp.shininess.is_empty() {
+            [0.0; L]
+        } else {
+            let [v] = surface_lanes(inp, first, count, |i| [inp.shininess[i]]);
+            v
         }
-        v
     } else {
         splat(p.shininess)
     };

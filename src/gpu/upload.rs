@@ -11,22 +11,41 @@ use crate::plan::{
 };
 use crate::scene::{Attenuation, Light, Rgb, Scene, Spot};
 
-fn put(dst: &mut [f32], i: usize, v: [f32; 3]) {
-    let at = PIXEL_FLOATS * i;
-    dst[at..at + 3].copy_from_slice(&v);
+/// What the shader reads of pixel `i` of a per-pixel channel: `value` for a surface
+/// pixel, 0 for every other (for normals, the shader's background marker; for the
+/// other channels, so that no NaN is ever read). The one rule the GPU's buffers and
+/// the CPU backend's lanes both follow; this is where the host's classification
+/// reaches the shading.
+#[inline(always)]
+pub fn surface_value<const C: usize>(
+    classes: &[PixelClass],
+    i: usize,
+    value: impl FnOnce() -> [f32; C],
+) -> [f32; C] {
+    if classes[i] == PixelClass::Surface {
+        value()
+    } else {
+        [0.0; C]
+    }
 }
 
-/// Normals, with every pixel that is not a surface written as (0, 0, 0): the shader's
-/// background marker. This is where the host's classification reaches the GPU.
-pub fn fill_normals(dst: &mut [f32], g: &GBuffer) {
-    for (i, n) in g.normals().iter().enumerate() {
-        let v = if g.classify(i) == PixelClass::Surface {
-            *n
-        } else {
-            [0.0; 3]
-        };
-        put(dst, i, v);
+/// Writes every pixel's `surface_value` into `dst`, `stride` floats per pixel.
+fn fill<const C: usize>(
+    dst: &mut [f32],
+    stride: usize,
+    g: &GBuffer,
+    value: impl Fn(usize) -> [f32; C],
+) {
+    let classes = g.classes();
+    for (i, out) in dst.chunks_exact_mut(stride).take(classes.len()).enumerate() {
+        out[..C].copy_from_slice(&surface_value(classes, i, || value(i)));
     }
+}
+
+/// Normals, (0, 0, 0) for every pixel that is not a surface.
+pub fn fill_normals(dst: &mut [f32], g: &GBuffer) {
+    let normals = g.normals();
+    fill(dst, PIXEL_FLOATS, g, |i| normals[i]);
 }
 
 /// `p` relative to the eye, subtracted in f64 and rounded once.
@@ -41,42 +60,21 @@ pub fn eye_relative(p: [f32; 3], eye: DVec3) -> [f32; 3] {
 pub fn fill_positions(dst: &mut [f32], g: &GBuffer, eye: [f64; 3]) {
     let eye = DVec3::from_array(eye);
     if let Some(ps) = g.positions() {
-        for (i, p) in ps.iter().enumerate() {
-            let v = if g.classify(i) == PixelClass::Surface {
-                eye_relative(*p, eye)
-            } else {
-                [0.0; 3]
-            };
-            put(dst, i, v);
-        }
+        fill(dst, PIXEL_FLOATS, g, |i| eye_relative(ps[i], eye));
     }
 }
 
-/// A per-pixel RGB channel (albedo or a material layer); non-surface pixels get 0 so
-/// no NaN is ever read.
+/// A per-pixel RGB channel (albedo or a material layer).
 pub fn fill_rgb(dst: &mut [f32], g: &GBuffer, data: Option<&[[f32; 3]]>) {
     if let Some(a) = data {
-        for (i, c) in a.iter().enumerate() {
-            let v = if g.classify(i) == PixelClass::Surface {
-                *c
-            } else {
-                [0.0; 3]
-            };
-            put(dst, i, v);
-        }
+        fill(dst, PIXEL_FLOATS, g, |i| a[i]);
     }
 }
 
-/// The shininess layer; non-surface pixels get 0.
+/// The shininess layer, one float per pixel.
 pub fn fill_scalar(dst: &mut [f32], g: &GBuffer, data: Option<&[f32]>) {
     if let Some(a) = data {
-        for (i, &c) in a.iter().enumerate() {
-            dst[i] = if g.classify(i) == PixelClass::Surface {
-                c
-            } else {
-                0.0
-            };
-        }
+        fill(dst, 1, g, |i| [a[i]]);
     }
 }
 
