@@ -28,6 +28,21 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// `illum shade --gbuffer G --scene S --out O`, then `extra`.
+fn shade(gbuffer: &str, scene: &str, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "shade",
+        "--gbuffer",
+        gbuffer,
+        "--scene",
+        scene,
+        "--out",
+        s(out),
+    ];
+    args.extend_from_slice(extra);
+    illum(&args)
+}
+
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
@@ -136,19 +151,12 @@ fn shade_on_a_blender_style_exr_matches_the_formula_on_every_backend() {
     for backend in ["gpu", "cpu", "reference"] {
         let out = f.dir.join(format!("{backend}.exr"));
         let stats = f.dir.join(format!("{backend}.json"));
-        let o = illum(&[
-            "shade",
-            "--gbuffer",
+        let o = shade(
             s(&f.gbuffer),
-            "--scene",
             s(&f.scene),
-            "--out",
-            s(&out),
-            "--backend",
-            backend,
-            "--stats",
-            s(&stats),
-        ]);
+            &out,
+            &["--backend", backend, "--stats", s(&stats)],
+        );
         assert!(o.status.success(), "{backend}: {}", stderr(&o));
         assert!(!stderr(&o).contains("validation"), "{}", stderr(&o));
         let pixels = read_rgb_exr(&out);
@@ -184,30 +192,12 @@ fn shade_on_a_blender_style_exr_matches_the_formula_on_every_backend() {
 fn png_output_is_srgb_and_the_right_size() {
     let f = fixture("png", 6);
     let out = f.dir.join("out.png");
-    let o = illum(&[
-        "shade",
-        "--gbuffer",
-        s(&f.gbuffer),
-        "--scene",
-        s(&f.scene),
-        "--out",
-        s(&out),
-    ]);
+    let o = shade(s(&f.gbuffer), s(&f.scene), &out, &[]);
     assert!(o.status.success(), "{}", stderr(&o));
     let img = image::open(&out).unwrap().to_rgb8();
     assert_eq!(img.dimensions(), (33, 19));
     let mask = f.dir.join("mask.png");
-    let o = illum(&[
-        "shade",
-        "--gbuffer",
-        s(&f.gbuffer),
-        "--scene",
-        s(&f.scene),
-        "--out",
-        s(&out),
-        "--mask",
-        s(&mask),
-    ]);
+    let o = shade(s(&f.gbuffer), s(&f.scene), &out, &["--mask", s(&mask)]);
     assert!(o.status.success(), "{}", stderr(&o));
     let m = image::open(&mask).unwrap().to_rgb8();
     let g = illum::io::exr::read_gbuffer(&f.gbuffer, None).unwrap();
@@ -293,15 +283,7 @@ fn demo_runs_and_its_files_feed_shade() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(String::from_utf8_lossy(&o.stdout).contains("within the derived tolerance"));
     let out = dir.join("again.exr");
-    let o = illum(&[
-        "shade",
-        "--gbuffer",
-        s(&exr),
-        "--scene",
-        s(&json),
-        "--out",
-        s(&out),
-    ]);
+    let o = shade(s(&exr), s(&json), &out, &[]);
     assert!(o.status.success(), "{}", stderr(&o));
 }
 
@@ -376,15 +358,7 @@ fn bad_input_is_named_and_leaves_no_output() {
     for (k, (inputs, needle)) in cases.iter().enumerate() {
         for ext in ["png", "exr"] {
             let out = f.dir.join(format!("out-{k}.{ext}"));
-            let o = illum(&[
-                "shade",
-                "--gbuffer",
-                &inputs[0],
-                "--scene",
-                &inputs[1],
-                "--out",
-                s(&out),
-            ]);
+            let o = shade(&inputs[0], &inputs[1], &out, &[]);
             let err = stderr(&o);
             assert_eq!(o.status.code(), Some(2), "case {k}: {err}");
             assert!(err.contains(needle), "case {k}: `{needle}` not in: {err}");
@@ -397,15 +371,7 @@ fn bad_input_is_named_and_leaves_no_output() {
         }
     }
     // An unknown output format fails before anything is written.
-    let o = illum(&[
-        "shade",
-        "--gbuffer",
-        &gb,
-        "--scene",
-        &sc,
-        "--out",
-        s(&f.dir.join("out.tiff")),
-    ]);
+    let o = shade(&gb, &sc, &f.dir.join("out.tiff"), &[]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains(".exr"), "{}", stderr(&o));
     // No temporary files are left behind either.
@@ -422,15 +388,7 @@ fn a_failed_run_does_not_replace_an_existing_output() {
     std::fs::write(&out, b"previous").unwrap();
     let bad = f.dir.join("bad.json");
     std::fs::write(&bad, "{").unwrap();
-    let o = illum(&[
-        "shade",
-        "--gbuffer",
-        s(&f.gbuffer),
-        "--scene",
-        s(&bad),
-        "--out",
-        s(&out),
-    ]);
+    let o = shade(s(&f.gbuffer), s(&bad), &out, &[]);
     assert_eq!(o.status.code(), Some(2));
     assert_eq!(std::fs::read(&out).unwrap(), b"previous");
 }
@@ -493,19 +451,12 @@ fn blender_glossy_color_is_ks_and_lights_adds_gltf_lights() {
     let stats = f.dir.join("stats.json");
     let out = f.dir.join("out.exr");
     let report = f.dir.join("report");
-    let o = illum(&[
-        "shade",
-        "--gbuffer",
+    let o = shade(
         s(&path),
-        "--scene",
         s(&f.scene),
-        "--lights",
-        s(&gltf),
-        "--out",
-        s(&out),
-        "--stats",
-        s(&stats),
-    ]);
+        &out,
+        &["--lights", s(&gltf), "--stats", s(&stats)],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
@@ -529,17 +480,12 @@ fn blender_glossy_color_is_ks_and_lights_adds_gltf_lights() {
     );
     let bad = f.dir.join("bad.gltf");
     std::fs::write(&bad, "{}").unwrap();
-    let o = illum(&[
-        "shade",
-        "--gbuffer",
+    let o = shade(
         s(&path),
-        "--scene",
         s(&f.scene),
-        "--lights",
-        s(&bad),
-        "--out",
-        s(&f.dir.join("never.exr")),
-    ]);
+        &f.dir.join("never.exr"),
+        &["--lights", s(&bad)],
+    );
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("bad.gltf"), "{}", stderr(&o));
     assert!(!f.dir.join("never.exr").exists());
@@ -556,21 +502,11 @@ fn stats_explain_what_was_left_out_and_full_keeps_everything() {
     let read_stats = |full: bool| {
         let stats = f.dir.join(format!("stats-{full}.json"));
         let out = f.dir.join(format!("out-{full}.exr"));
-        let mut args = vec![
-            "shade",
-            "--gbuffer",
-            s(&f.gbuffer),
-            "--scene",
-            s(&path),
-            "--out",
-            s(&out),
-            "--stats",
-            s(&stats),
-        ];
+        let mut extra = vec!["--stats", s(&stats)];
         if full {
-            args.push("--full");
+            extra.push("--full");
         }
-        let o = illum(&args);
+        let o = shade(s(&f.gbuffer), s(&path), &out, &extra);
         assert!(o.status.success(), "{}", stderr(&o));
         let v: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();

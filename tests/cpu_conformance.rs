@@ -17,10 +17,12 @@ fn cpu(scene: &Scene, g: &GBuffer) -> Image {
         .image
 }
 
-fn check(scene: &Scene, g: &GBuffer, what: &str) -> compare::Comparison {
-    let c = compare::compare(&cpu(scene, g), &reference::shade(scene, g));
+/// Shades on the CPU, asserts the image within the bound, and returns both.
+fn check(scene: &Scene, g: &GBuffer, what: &str) -> (compare::Comparison, Image) {
+    let image = cpu(scene, g);
+    let c = compare::compare(&image, &reference::shade(scene, g));
     assert_within(&c, what);
-    c
+    (c, image)
 }
 
 #[test]
@@ -47,14 +49,14 @@ fn every_option_combination() {
                         },
                     );
                     let g = random::gbuffer(&mut rng, 37, 23);
-                    check(
+                    let (_, image) = check(
                         &scene,
                         &g,
                         &format!("{specular:?}/{ambient:?}/{tint}/{falloff}"),
                     );
                     if !falloff {
                         let formula = common::formula::shade(&scene, &g);
-                        let d = common::formula::max_abs_diff(&cpu(&scene, &g).pixels, &formula);
+                        let d = common::formula::max_abs_diff(&image.pixels, &formula);
                         assert!(d <= 1e-4, "CPU vs formula max abs {d:e}");
                     }
                 }
@@ -92,9 +94,8 @@ fn extreme_inputs() {
             e.diffuse = None;
             e.specular = None;
         }
-        let image = cpu(&s, &g);
+        let (_, image) = check(&s, &g, &format!("intensity {intensity:e}"));
         assert!(image.pixels.iter().flatten().all(|c| c.is_finite()));
-        check(&s, &g, &format!("intensity {intensity:e}"));
     }
 }
 
@@ -113,7 +114,7 @@ fn ten_thousand_lights_stay_within_2e_6() {
         })
         .collect();
     let g = random::gbuffer(&mut rng, 16, 8);
-    let c = check(&scene, &g, "10,000 lights");
+    let (c, _) = check(&scene, &g, "10,000 lights");
     assert!(c.max_rel_err <= 2e-6, "{:e}", c.max_rel_err);
     let r = reference::shade(&scene, &g);
     let mut errors = Vec::new();
@@ -207,10 +208,9 @@ fn background_and_degenerate_pixels() {
     positions[2] = [f32::INFINITY, 0.0, 0.0];
     positions[3] = scene.eye.map(|c| c as f32);
     let g = GBuffer::new(9, 1, normals, Some(positions), Some(vec![[0.5; 3]; 9])).unwrap();
-    let image = cpu(&scene, &g);
+    let (_, image) = check(&scene, &g, "degenerate");
     assert_eq!(&image.pixels[..3], &[[0.0; 3]; 3]);
     assert!(image.pixels.iter().flatten().all(|c| c.is_finite()));
-    check(&scene, &g, "degenerate");
 }
 
 #[test]
