@@ -8,9 +8,9 @@
 //! vectorise).
 //!
 //! It follows the same [`Plan`] as the GPU (terms, channels, lights, tile lists) and
-//! the same conventions: it shades the very data the GPU is sent (eye-relative
-//! positions, classified normals, prescaled lights, from `gpu::upload`), with the
-//! shader's formulas. `pow` is exp2(f·log2 s) with polynomial log2 and exp2 accurate
+//! the same conventions: it reads the G-buffer in place by the rules the GPU's buffers
+//! are filled by (`gpu::upload::surface_value`, eye-relative positions) and shades the
+//! same prescaled lights, with the shader's formulas. `pow` is exp2(f·log2 s) with polynomial log2 and exp2 accurate
 //! to a few ULP, inside the bound of [`crate::tolerance`].
 
 // Lane loops index several arrays by the same lane: that is the shape LLVM
