@@ -15,7 +15,6 @@
 //! # Ok::<(), illum::Error>(())
 //! ```
 
-pub mod bench;
 pub mod compare;
 pub mod cpu;
 pub mod cull;

@@ -1,0 +1,119 @@
+//! `illum bench`: error against run time, over a matrix of cases.
+
+mod measure;
+mod present;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use serde::Serialize;
+
+use illum::gpu::{Gpu, GpuOptions};
+
+use crate::common::{self, DeviceArg};
+use measure::{Backend, Case, Variant};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Image sizes, comma-separated WIDTHxHEIGHT.
+    #[arg(long, default_value = "1920x1080,3840x2160", value_delimiter = ',',
+          value_parser = common::parse_size)]
+    sizes: Vec<(u32, u32)>,
+    /// Light counts, comma-separated.
+    #[arg(long, default_value = "1,16,256,4096", value_delimiter = ',')]
+    lights: Vec<usize>,
+    /// Variants, comma-separated (default, plain-sum, compensated, blocked-sum,
+    /// blinn, integer-shininess, full, diffuse-only, diffuse-only-full,
+    /// ranged-culled, ranged-unculled, each-light), or `all`.
+    #[arg(long, default_value = "all", value_delimiter = ',')]
+    variants: Vec<String>,
+    /// Backends, comma-separated: gpu, cpu.
+    #[arg(long, default_value = "gpu,cpu", value_delimiter = ',', value_enum)]
+    backends: Vec<Backend>,
+    /// Repeats of each case (interleaved); medians are reported.
+    #[arg(long, default_value = "5", value_parser = clap::value_parser!(u32).range(1..))]
+    repeats: u32,
+    #[command(flatten)]
+    device: DeviceArg,
+    /// Write the rows as JSON.
+    #[arg(long, value_name = "FILE.json")]
+    json: Option<PathBuf>,
+    /// Write the table as Markdown.
+    #[arg(long, value_name = "FILE.md")]
+    markdown: Option<PathBuf>,
+    /// Write the error-against-time plot (SVG).
+    #[arg(long, value_name = "FILE.svg")]
+    plot: Option<PathBuf>,
+}
+
+fn variants(names: &[String]) -> Result<Vec<Variant>> {
+    if names.iter().any(|v| v == "all") {
+        return Ok(Variant::all().to_vec());
+    }
+    names
+        .iter()
+        .map(|v| Variant::parse(v.trim()).with_context(|| format!("--variants: unknown `{v}`")))
+        .collect()
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    let variants = variants(&a.variants)?;
+    let repeats = a.repeats as usize;
+    let gpu = if a.backends.contains(&Backend::Gpu) {
+        Some(Gpu::new(GpuOptions {
+            device: a.device.device.clone(),
+            validation: illum::gpu::Validation::Off,
+            ..Default::default()
+        })?)
+    } else {
+        None
+    };
+    eprintln!("bench: measuring the machine's FMA and memory limits");
+    let machine = measure::measure_machine();
+    let mut cases = Vec::new();
+    for &(width, height) in &a.sizes {
+        for &lights in &a.lights {
+            for &variant in &variants {
+                for &backend in &a.backends {
+                    cases.push(Case {
+                        variant,
+                        backend,
+                        width,
+                        height,
+                        lights,
+                    });
+                }
+            }
+        }
+    }
+    if let Some(g) = &gpu {
+        eprintln!("bench: GPU device {}", g.info());
+    }
+    let rows = measure::run(&cases, repeats, gpu.as_ref(), &machine, |m| {
+        eprintln!("bench: {m}")
+    })?;
+    let table = present::markdown(&rows, &machine);
+    println!("{table}");
+    if let Some(p) = &a.json {
+        #[derive(Serialize)]
+        struct Out<'a> {
+            machine: &'a measure::Machine,
+            device: Option<String>,
+            rows: &'a [measure::Row],
+        }
+        let out = Out {
+            machine: &machine,
+            device: gpu.as_ref().map(|g| g.info().to_string()),
+            rows: &rows,
+        };
+        common::write_text(p, &serde_json::to_string_pretty(&out)?)?;
+    }
+    if let Some(p) = &a.markdown {
+        common::write_text(p, &table)?;
+    }
+    if let Some(p) = &a.plot {
+        common::write_text(p, &present::plot_svg(&rows))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}

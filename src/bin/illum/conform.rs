@@ -1,0 +1,53 @@
+//! `illum conform`: the GPU against the f64 reference on one G-buffer and scene.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Result;
+
+use illum::compare;
+use illum::cpu::reference;
+use illum::Plan;
+
+use crate::common::{self, BackendArg, DeviceArg, Inputs};
+use crate::report;
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    inputs: Inputs,
+    #[command(flatten)]
+    device: DeviceArg,
+    /// Write summary.txt, report.json, heatmap.png (+ heatmap.svg with its legend),
+    /// histogram.svg and mask.png (pixel classes) here.
+    #[arg(long, value_name = "DIR")]
+    report: Option<PathBuf>,
+    /// Leave nothing out (every term, channel and light), for comparison.
+    #[arg(long)]
+    full: bool,
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    let (scene, gbuffer) = common::load(&a.inputs)?;
+    let plan = Plan::for_gbuffer(&scene, &gbuffer, a.full);
+    let (image, shaded) = common::shade(
+        &scene,
+        &gbuffer,
+        &plan,
+        BackendArg::Gpu,
+        &a.device.device,
+        None,
+    )?;
+    let c = compare::compare(&image, &reference::shade(&scene, &gbuffer));
+    let summary = report::summary_text(&c, &shaded.device, &gbuffer, &plan);
+    print!("{summary}");
+    if let Some(dir) = &a.report {
+        report::write(dir, &c, &summary, &gbuffer)?;
+        println!("report written to {}", dir.display());
+    }
+    Ok(if c.within_tolerance() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}

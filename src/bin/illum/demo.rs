@@ -1,0 +1,67 @@
+//! `illum demo`: the embedded scene, shaded and checked, with no input files.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Result;
+
+use illum::compare;
+use illum::cpu::reference;
+use illum::{io, Plan};
+
+use crate::common::{self, BackendArg, DeviceArg};
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[arg(long, default_value = "illum-demo.png", value_name = "FILE")]
+    out: PathBuf,
+    /// Image size, WIDTHxHEIGHT.
+    #[arg(long, default_value = "960x540", value_parser = common::parse_size)]
+    size: (u32, u32),
+    #[arg(long, value_enum, default_value = "gpu")]
+    backend: BackendArg,
+    #[command(flatten)]
+    device: DeviceArg,
+    /// Also write the demo's G-buffer (EXR) and scene (JSON), to try `illum shade`.
+    #[arg(long, value_name = "FRAME.exr")]
+    write_gbuffer: Option<PathBuf>,
+    #[arg(long, value_name = "SCENE.json")]
+    write_scene: Option<PathBuf>,
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    let (w, h) = a.size;
+    let (scene, gbuffer) = illum::demo::default_scene(w, h);
+    if let Some(p) = &a.write_gbuffer {
+        io::exr::write_gbuffer(p, &gbuffer, "ViewLayer", false)?;
+    }
+    if let Some(p) = &a.write_scene {
+        common::write_text(p, &serde_json::to_string_pretty(&scene)?)?;
+    }
+    let plan = Plan::for_gbuffer(&scene, &gbuffer, false);
+    let (image, shaded) =
+        common::shade(&scene, &gbuffer, &plan, a.backend, &a.device.device, None)?;
+    io::write_image(&a.out, &image)?;
+    println!(
+        "demo: {w}x{h}, {} lights, on {}: {:.1} ms (compute {:.1} ms) -> {}",
+        plan.lights.len(),
+        shaded.device,
+        shaded.timings.total,
+        shaded.timings.compute,
+        a.out.display()
+    );
+    if a.backend == BackendArg::Gpu {
+        let c = compare::compare(&image, &reference::shade(&scene, &gbuffer));
+        println!(
+            "demo: GPU vs f64 reference: max abs {:.2e}, max rel {:.2e}, {}",
+            c.max_abs_err,
+            c.max_rel_err,
+            if c.within_tolerance() {
+                "within the derived tolerance"
+            } else {
+                "OUTSIDE the derived tolerance (run `illum conform`)"
+            }
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,129 @@
+//! `illum shade`: one G-buffer in, one image out, with stats and a class mask.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::Result;
+use serde::Serialize;
+
+use illum::gpu::Timings;
+use illum::{io, Diagnostics, GBuffer, Plan, Scene};
+
+use crate::common::{self, BackendArg, DeviceArg, Inputs, Shaded};
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    inputs: Inputs,
+    /// Output image: .exr (linear float RGB) or .png (8-bit sRGB, clamped).
+    #[arg(long, value_name = "OUT.exr|OUT.png")]
+    out: PathBuf,
+    #[arg(long, value_enum, default_value = "gpu")]
+    backend: BackendArg,
+    #[command(flatten)]
+    device: DeviceArg,
+    /// Write timings, G-buffer counts and the plan as JSON.
+    #[arg(long, value_name = "STATS.json")]
+    stats: Option<PathBuf>,
+    /// Leave nothing out (every term, channel and light), for comparison.
+    #[arg(long)]
+    full: bool,
+    /// Write a PNG of the pixel classes: surface grey, background black, invalid
+    /// red, non-unit normals yellow.
+    #[arg(long, value_name = "MASK.png")]
+    mask: Option<PathBuf>,
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    let start = Instant::now();
+    let since = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
+    // Device creation overlaps reading the inputs.
+    let early = (a.backend == BackendArg::Gpu).then(|| common::open_gpu(&a.device.device));
+    let (scene, gbuffer) = common::load(&a.inputs)?;
+    let read_ms = since(start);
+    if let Some(path) = &a.mask {
+        common::write_mask(path, &gbuffer)?;
+    }
+    let t = Instant::now();
+    let plan = Plan::for_gbuffer(&scene, &gbuffer, a.full);
+    let plan_ms = since(t);
+    let t = Instant::now();
+    let (image, mut shaded) =
+        common::shade(&scene, &gbuffer, &plan, a.backend, &a.device.device, early)?;
+    let shade_ms = since(t);
+    let t = Instant::now();
+    io::write_image(&a.out, &image)?;
+    let write_ms = since(t);
+    shaded.timings.total = since(start);
+    let diagnostics = gbuffer.diagnostics();
+    if let Some(path) = &a.stats {
+        write_stats(path, &shaded, &scene, &gbuffer, &plan, &diagnostics)?;
+    }
+    println!(
+        "{} {}x{} ({} background, {} invalid, {} non-unit normals), {} lights on {} in {:.1} ms -> {}",
+        a.inputs.gbuffer.display(),
+        gbuffer.width(),
+        gbuffer.height(),
+        diagnostics.background_pixels,
+        diagnostics.invalid_pixels,
+        diagnostics.non_unit_normals,
+        plan.lights.len(),
+        shaded.device,
+        shaded.timings.total,
+        a.out.display()
+    );
+    let tm = &shaded.timings;
+    println!(
+        "  read {read_ms:.0} ms, plan {plan_ms:.0} ms, shade {shade_ms:.0} ms (upload {:.0}, \
+         compile {:.0}, compute {:.0}, readback {:.0}), write {write_ms:.0} ms",
+        tm.upload, tm.compile, tm.compute, tm.readback
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+#[derive(Serialize)]
+struct Stats<'a> {
+    backend: BackendArg,
+    device: &'a str,
+    width: u32,
+    height: u32,
+    lights: usize,
+    lights_evaluated: usize,
+    timings_ms: &'a Timings,
+    gbuffer: Diagnostics,
+    plan: PlanStats<'a>,
+}
+
+#[derive(Serialize)]
+struct PlanStats<'a> {
+    variant: String,
+    full: bool,
+    left_out: &'a [String],
+}
+
+fn write_stats(
+    path: &Path,
+    s: &Shaded,
+    scene: &Scene,
+    g: &GBuffer,
+    plan: &Plan,
+    diagnostics: &Diagnostics,
+) -> Result<()> {
+    let stats = Stats {
+        backend: s.backend,
+        device: &s.device,
+        width: g.width(),
+        height: g.height(),
+        lights: scene.lights.len(),
+        lights_evaluated: plan.lights.len(),
+        timings_ms: &s.timings,
+        gbuffer: diagnostics.clone(),
+        plan: PlanStats {
+            variant: plan.variant.to_string(),
+            full: plan.full,
+            left_out: &plan.left_out,
+        },
+    };
+    common::write_text(path, &serde_json::to_string_pretty(&stats)?)
+}
