@@ -197,7 +197,7 @@ pub fn build(scene: &Scene, g: &GBuffer, lights: &[usize], ambient_in_play: bool
                                     for (k, &li) in lights.iter().enumerate() {
                                         let light = &scene.lights[li];
                                         let ambient_part = ambient_in_play
-                                            && crate::plan::has_falloff(light)
+                                            && light.has_falloff()
                                             && !light.emitter().ambient.is_zero();
                                         if may_reach(light, ambient_part, &b) {
                                             indices.push(k as u32);

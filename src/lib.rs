@@ -23,6 +23,7 @@ pub mod error;
 pub mod gbuffer;
 pub mod gpu;
 pub mod io;
+pub mod kernel;
 pub mod plan;
 pub mod scene;
 pub mod shader;

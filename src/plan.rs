@@ -9,7 +9,7 @@
 use serde::Serialize;
 use std::fmt;
 
-use crate::scene::{AmbientModel, Light, Rgb, Scene, SpecularModel};
+use crate::scene::{AmbientModel, Light, Scene, SpecularModel};
 
 /// Which specular formula the shader variant evaluates, if any.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
@@ -216,43 +216,6 @@ pub struct Plan {
 /// Tiled culling is used when it removes at least this fraction of pixel-light pairs.
 pub const CULL_WHEN_SAVING: f64 = 0.2;
 
-/// The light's diffuse weight Id ⊙ d_i and specular weight Is ⊙ c_i.
-pub fn light_weights(scene: &Scene, light: &Light) -> (Rgb, Rgb) {
-    let e = light.emitter();
-    let diffuse_color = if scene.diffuse_light_color {
-        e.color
-    } else {
-        Rgb::ONE
-    };
-    (
-        e.diffuse_intensity().times(diffuse_color),
-        e.specular_intensity().times(e.color),
-    )
-}
-
-/// The scene's K_amb: kd under the "diffuse" ambient model, ka under "opengl".
-pub fn ambient_material(scene: &Scene) -> Rgb {
-    match scene.ambient_model {
-        AmbientModel::Diffuse => scene.material.kd,
-        AmbientModel::Opengl => scene.material.ka,
-    }
-}
-
-/// Whether a light's contribution varies with distance or direction.
-pub fn has_falloff(light: &Light) -> bool {
-    matches!(light, Light::Point { falloff, .. } if !falloff.is_none())
-}
-
-/// a + Σ a_i over the lights without falloff: the ambient light that is the same
-/// at every pixel.
-pub fn constant_ambient_light(scene: &Scene) -> Rgb {
-    scene
-        .lights
-        .iter()
-        .filter(|l| !has_falloff(l))
-        .fold(scene.ambient, |acc, l| acc.plus(l.emitter().ambient))
-}
-
 fn scene_specular(model: SpecularModel) -> SpecularVariant {
     match model {
         SpecularModel::Phong => SpecularVariant::Phong,
@@ -354,10 +317,10 @@ impl Plan {
         let (mut any_diffuse, mut any_specular, mut any_point) = (false, false, false);
         let (mut any_falloff, mut any_light_ambient) = (false, false);
         for (i, light) in scene.lights.iter().enumerate() {
-            let (d, s) = light_weights(scene, light);
+            let (d, s) = scene.light_weights(light);
             let feeds_diffuse = kd_any && !d.is_zero();
             let feeds_specular = ks_any && !s.is_zero();
-            let falloff = has_falloff(light);
+            let falloff = light.has_falloff();
             let feeds_ambient = falloff && k_amb_any && !light.emitter().ambient.is_zero();
             if feeds_diffuse || feeds_specular || feeds_ambient {
                 lights.push(i);
@@ -372,7 +335,7 @@ impl Plan {
         if dropped > 0 {
             left_out.push(format!("lights:{dropped} zero intensity"));
         }
-        let ambient = k_amb_any && (!constant_ambient_light(scene).is_zero() || any_light_ambient);
+        let ambient = k_amb_any && (!scene.constant_ambient_light().is_zero() || any_light_ambient);
         let emission = !m.emission.is_zero() || has(EMISSION);
         let specular = if any_specular {
             scene_specular(scene.specular_model)

@@ -9,7 +9,7 @@
 //!
 //! It follows the same [`Plan`] as the GPU (terms, channels, lights, tile lists) and
 //! the same conventions: it reads the G-buffer in place by the rules the GPU's buffers
-//! are filled by (`gpu::upload::surface_value`, eye-relative positions) and shades the
+//! are filled by (`gpu::pack::surface_value`, eye-relative positions) and shades the
 //! same prescaled lights, with the shader's formulas. `pow` is exp2(f·log2 s) with polynomial log2 and exp2 accurate
 //! to a few ULP, inside the bound of [`crate::tolerance`].
 
@@ -25,8 +25,8 @@ use multiversion::multiversion;
 use crate::cull::{TileLists, TILE};
 use crate::error::Result;
 use crate::gbuffer::{layer_bits, GBuffer, Image, PixelClass};
-use crate::gpu::layout::{GpuLight, GpuParams};
-use crate::gpu::upload;
+use crate::kernel::layout::{PackedLight, PackedParams};
+use crate::kernel::pack;
 use crate::plan::{AmbientSource, Plan, SpecularVariant};
 use crate::scene::Scene;
 
@@ -61,8 +61,8 @@ struct Inputs<'a> {
     albedo: &'a [[f32; 3]],
     layers: [&'a [[f32; 3]]; 4],
     shininess: &'a [f32],
-    lights: &'a [GpuLight],
-    params: GpuParams,
+    lights: &'a [PackedLight],
+    params: PackedParams,
     plan: &'a Plan,
 }
 
@@ -83,9 +83,9 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<CpuRun> {
     let classes = g.classes();
     let m = g.materials();
     let bits = key.material;
-    let prescale = upload::Prescale::of(scene, plan);
-    let lights = upload::lights(scene, plan, prescale);
-    let params = upload::params(scene, plan, prescale);
+    let prescale = pack::Prescale::of(scene, plan);
+    let lights = pack::lights(scene, plan, prescale);
+    let params = pack::params(scene, plan, prescale);
     let prepare_ms = t.elapsed().as_secs_f64() * 1e3;
 
     let inputs = Inputs {
@@ -185,7 +185,7 @@ fn splat(v: f32) -> V {
     [v; L]
 }
 
-/// `count` lanes of a per-pixel channel from `first`, by `upload::surface_value`'s
+/// `count` lanes of a per-pixel channel from `first`, by `pack::surface_value`'s
 /// rule (0 for a pixel that is not a surface), and 0 past `count`.
 fn surface_lanes<const C: usize>(
     inp: &Inputs,
@@ -195,7 +195,7 @@ fn surface_lanes<const C: usize>(
 ) -> [V; C] {
     let mut v = [[0.0; L]; C];
     for l in 0..count {
-        let x = upload::surface_value(inp.classes, first + l, || value(first + l));
+        let x = pack::surface_value(inp.classes, first + l, || value(first + l));
         for k in 0..C {
             v[k][l] = x[k];
         }
@@ -204,7 +204,7 @@ fn surface_lanes<const C: usize>(
 }
 
 /// The lanes of a normal or RGB channel; an absent channel is 0 (as
-/// `gpu::upload::fill_rgb` leaves it).
+/// `gpu::pack::fill_rgb` leaves it).
 fn lanes(inp: &Inputs, src: &[[f32; 3]], first: usize, count: usize) -> [V; 3] {
     if src.is_empty() {
         return [[0.0; L]; 3];
@@ -212,13 +212,13 @@ fn lanes(inp: &Inputs, src: &[[f32; 3]], first: usize, count: usize) -> [V; 3] {
     surface_lanes(inp, first, count, |i| src[i])
 }
 
-/// Eye-relative positions, as `gpu::upload::fill_positions` writes them.
+/// Eye-relative positions, as `gpu::pack::fill_positions` writes them.
 fn position_lanes(inp: &Inputs, first: usize, count: usize) -> [V; 3] {
     if inp.positions.is_empty() {
         return [[0.0; L]; 3];
     }
     surface_lanes(inp, first, count, |i| {
-        upload::eye_relative(inp.positions[i], inp.eye)
+        pack::eye_relative(inp.positions[i], inp.eye)
     })
 }
 
@@ -471,7 +471,7 @@ fn add_to(sum: &mut f32, comp: &mut f32, x: f32, compensated: bool) {
 /// One light on every lane, the shader's arithmetic, branch-free so that it
 /// vectorises. `SPEC` is the shader's SPECULAR code.
 #[inline(always)]
-fn fast_light<const SPEC: u32, const COMP: bool>(st: &mut Lanes, light: &GpuLight, diffuse: bool) {
+fn fast_light<const SPEC: u32, const COMP: bool>(st: &mut Lanes, light: &PackedLight, diffuse: bool) {
     let lp = light.position;
     for l in 0..L {
         let (nx, ny, nz) = (st.n[0][l], st.n[1][l], st.n[2][l]);
@@ -622,7 +622,7 @@ fn accumulate(sum: &mut [V; 3], comp: &mut [V; 3], x: [V; 3], compensated: bool)
 
 /// att · spot · [d ≤ range], as the shader's `falloff`.
 #[inline(always)]
-fn falloff(light: &GpuLight, to_light: [V; 3], ldir: [V; 3]) -> V {
+fn falloff(light: &PackedLight, to_light: [V; 3], ldir: [V; 3]) -> V {
     let [mx, my, ..] = light.models;
     let a = light.attenuation;
     if mx == 0 && my == 0 && a[3] >= f32::MAX {

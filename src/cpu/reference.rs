@@ -13,7 +13,6 @@
 use glam::DVec3;
 
 use crate::gbuffer::{GBuffer, PixelClass};
-use crate::plan::{ambient_material, light_weights};
 use crate::scene::{
     Attenuation, Falloff, Light, Rgb, Scene, SpecularModel, Spot, MIN_LIGHT_DISTANCE,
 };
@@ -44,13 +43,6 @@ fn unit_or(v: DVec3, fallback: DVec3) -> DVec3 {
     } else {
         v / v.length()
     }
-}
-
-/// KHR_lights_punctual's spot terms: t = clamp(cd·scale + offset, 0, 1).
-pub fn gltf_spot_terms(inner_deg: f64, outer_deg: f64) -> (f64, f64) {
-    let (ci, co) = (inner_deg.to_radians().cos(), outer_deg.to_radians().cos());
-    let scale = 1.0 / (ci - co).max(0.001);
-    (scale, -co * scale)
 }
 
 /// att · spot · [d ≤ range] at distance `d` from the light, with `cd` = −L·ŝ.
@@ -89,12 +81,8 @@ pub fn falloff_weight(f: &Falloff, d: f64, cd: f64) -> f64 {
                 cd.max(0.0).powf(exponent)
             }
         }
-        Some(Spot::Gltf {
-            inner_deg,
-            outer_deg,
-            ..
-        }) => {
-            let (scale, offset) = gltf_spot_terms(inner_deg, outer_deg);
+        Some(spot @ Spot::Gltf { .. }) => {
+            let (scale, offset) = spot.gltf_terms().unwrap_or((0.0, 0.0));
             let t = (cd * scale + offset).clamp(0.0, 1.0);
             t * t
         }
@@ -129,7 +117,7 @@ pub fn shade(scene: &Scene, gbuffer: &GBuffer) -> Reference {
         .lights
         .iter()
         .map(|l| {
-            let (diffuse, specular) = light_weights(scene, l);
+            let (diffuse, specular) = scene.light_weights(l);
             let falloff = match l {
                 Light::Point { falloff, .. } => *falloff,
                 Light::Directional { .. } => Falloff::default(),
@@ -188,7 +176,7 @@ fn shade_pixel(scene: &Scene, lights: &[LightTerms], g: &GBuffer, i: usize) -> (
     let ke = layer(&layers.emission, m.emission);
     let k_amb = match scene.ambient_model {
         crate::scene::AmbientModel::Diffuse => kd,
-        crate::scene::AmbientModel::Opengl => layer(&layers.ka, ambient_material(scene)),
+        crate::scene::AmbientModel::Opengl => layer(&layers.ka, scene.ambient_material()),
     };
     let f = layers
         .shininess

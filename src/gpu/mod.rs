@@ -4,9 +4,8 @@
 //! [`VariantKey`]; [`Gpu::shade`] uploads what the [`Plan`] needs, runs the passes and
 //! reads the radiance back.
 
-pub mod layout;
+mod bindings;
 mod passes;
-pub(crate) mod upload;
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -20,7 +19,9 @@ use crate::plan::{Plan, VariantKey};
 use crate::scene::Scene;
 pub use crate::shader::LightLoop;
 use crate::vk::{self, Buffer, BufferRange, ComputePipeline, MemoryUse, Pass};
-use layout::{GpuParams, BINDING_KINDS, LIGHT_STRIDE, PIXEL_FLOATS, PIXEL_STRIDE, SCALAR_STRIDE};
+use crate::kernel::layout::{PackedParams, LIGHT_STRIDE, PIXEL_FLOATS, PIXEL_STRIDE, SCALAR_STRIDE};
+use crate::kernel::pack;
+use bindings::BINDING_KINDS;
 
 pub use crate::vk::{list_devices, DeviceInfo, DeviceType, Validation};
 
@@ -157,7 +158,7 @@ impl Gpu {
             &spirv,
             &entry,
             &BINDING_KINDS,
-            std::mem::size_of::<GpuParams>() as u32,
+            std::mem::size_of::<PackedParams>() as u32,
         )?);
         cache.insert((key, light_loop), pipeline.clone());
         Ok((pipeline, true))
@@ -214,9 +215,9 @@ impl Gpu {
         // pixel classes they all read are computed (on every core).
         gbuffer.classes();
         std::thread::scope(|s| {
-            s.spawn(|| upload::fill_normals(as_f32(normals.bytes_mut()), gbuffer));
+            s.spawn(|| pack::fill_normals(as_f32(normals.bytes_mut()), gbuffer));
             if let Some(b) = positions.as_mut() {
-                s.spawn(|| upload::fill_positions(as_f32(b.bytes_mut()), gbuffer, scene.eye));
+                s.spawn(|| pack::fill_positions(as_f32(b.bytes_mut()), gbuffer, scene.eye));
             }
             for (b, data) in [
                 (albedo.as_mut(), gbuffer.albedo()),
@@ -226,16 +227,16 @@ impl Gpu {
                 (emission_layer.as_mut(), layers.emission.as_deref()),
             ] {
                 if let Some(b) = b {
-                    s.spawn(move || upload::fill_rgb(as_f32(b.bytes_mut()), gbuffer, data));
+                    s.spawn(move || pack::fill_rgb(as_f32(b.bytes_mut()), gbuffer, data));
                 }
             }
             if let Some(b) = shininess_layer.as_mut() {
                 let data = layers.shininess.as_deref();
-                s.spawn(move || upload::fill_scalar(as_f32(b.bytes_mut()), gbuffer, data));
+                s.spawn(move || pack::fill_scalar(as_f32(b.bytes_mut()), gbuffer, data));
             }
         });
-        let prescale = upload::Prescale::of(scene, plan);
-        let light_data = upload::lights(scene, plan, prescale);
+        let prescale = pack::Prescale::of(scene, plan);
+        let light_data = pack::lights(scene, plan, prescale);
         let lights = if light_data.is_empty() {
             None
         } else {
@@ -308,11 +309,11 @@ impl Gpu {
                 self.options.max_lights_per_chunk,
             )
         };
-        let base = upload::params(scene, plan, prescale);
+        let base = pack::params(scene, plan, prescale);
         let mut work = Vec::new();
         for &ps in &pixel_spans {
             for (k, &ls) in light_spans.iter().enumerate() {
-                let params = GpuParams {
+                let params = PackedParams {
                     pixel_count: ps.count as u32,
                     light_count: ls.count as u32,
                     first_chunk: (k == 0) as u32,

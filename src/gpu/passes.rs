@@ -5,7 +5,7 @@
 //! (pixels) and `minUniformBufferOffsetAlignment` (lights), so pass and chunk sizes are
 //! multiples of the matching unit.
 
-use super::layout::{LIGHT_STRIDE, PIXEL_STRIDE, UNIFORM_LIGHTS};
+use crate::kernel::layout::{LIGHT_STRIDE, PIXEL_STRIDE, UNIFORM_LIGHTS};
 use crate::shader::WORKGROUP_SIZE;
 use crate::vk::DeviceLimits;
 

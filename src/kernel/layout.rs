@@ -1,15 +1,14 @@
-//! Host mirrors of the shader's storage and push-constant structs. Their layout is
+//! The packed inputs both f32 backends read: host mirrors of the shader's storage
+//! and push-constant structs. Their layout is
 //! pinned against naga's own layout of `shaders/shade.wgsl` by the tests below
 //! (WGSL's `vec3` has a 16-byte alignment, so every vector here is a vec4).
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::vk::BindingKind;
-
 /// `Light` in the shader: 128 bytes (see the shader for each field's meaning).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GpuLight {
+pub struct PackedLight {
     /// xyz: eye-relative position (w = 1) or unit vector towards the light (w = 0).
     pub position: [f32; 4],
     pub diffuse: [f32; 4],
@@ -24,7 +23,7 @@ pub struct GpuLight {
 /// `Params` in the shader (push constants): 128 bytes, Vulkan's guaranteed minimum.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct GpuParams {
+pub struct PackedParams {
     pub ambient: [f32; 4],
     pub k_ambient: [f32; 4],
     pub kd: [f32; 4],
@@ -48,20 +47,11 @@ pub const PIXEL_FLOATS: usize = 4;
 /// Bytes per pixel of each per-pixel channel.
 pub const PIXEL_STRIDE: u64 = PIXEL_FLOATS as u64 * 4;
 /// Bytes per light.
-pub const LIGHT_STRIDE: u64 = std::mem::size_of::<GpuLight>() as u64;
+pub const LIGHT_STRIDE: u64 = std::mem::size_of::<PackedLight>() as u64;
 /// Bytes per pixel of the shininess layer.
 pub const SCALAR_STRIDE: u64 = 4;
 /// Lights one uniform binding holds (`UNIFORM_LIGHTS` in the shader): 64 KiB.
 pub const UNIFORM_LIGHTS: u64 = 512;
-/// Bindings, in order: a chunk of lights (uniform), normals, positions, albedo,
-/// radiance, the material layers kd, ks, ka, emission, shininess, the tile ranges, the
-/// tile light lists, and every light (storage; read only by tiled culling, whose
-/// lists index all of them).
-pub const BINDING_KINDS: [BindingKind; 13] = {
-    use BindingKind::{Storage as S, Uniform as U};
-    [U, S, S, S, S, S, S, S, S, S, S, S, S]
-};
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -93,16 +83,16 @@ mod tests {
     #[test]
     fn light_layout_matches_the_shader() {
         let (members, size) = shader_layout("Light");
-        assert_eq!(size as usize, size_of::<GpuLight>());
+        assert_eq!(size as usize, size_of::<PackedLight>());
         let expected = [
-            ("position", offset_of!(GpuLight, position)),
-            ("diffuse", offset_of!(GpuLight, diffuse)),
-            ("specular", offset_of!(GpuLight, specular)),
-            ("ambient", offset_of!(GpuLight, ambient)),
-            ("attenuation", offset_of!(GpuLight, attenuation)),
-            ("spot_direction", offset_of!(GpuLight, spot_direction)),
-            ("spot", offset_of!(GpuLight, spot)),
-            ("models", offset_of!(GpuLight, models)),
+            ("position", offset_of!(PackedLight, position)),
+            ("diffuse", offset_of!(PackedLight, diffuse)),
+            ("specular", offset_of!(PackedLight, specular)),
+            ("ambient", offset_of!(PackedLight, ambient)),
+            ("attenuation", offset_of!(PackedLight, attenuation)),
+            ("spot_direction", offset_of!(PackedLight, spot_direction)),
+            ("spot", offset_of!(PackedLight, spot)),
+            ("models", offset_of!(PackedLight, models)),
         ];
         assert_eq!(members.len(), expected.len());
         for ((name, off), (ename, eoff)) in members.iter().zip(expected) {
@@ -114,22 +104,22 @@ mod tests {
     #[test]
     fn params_layout_matches_the_shader() {
         let (members, size) = shader_layout("Params");
-        assert_eq!(size as usize, size_of::<GpuParams>());
+        assert_eq!(size as usize, size_of::<PackedParams>());
         let expected = [
-            ("ambient", offset_of!(GpuParams, ambient)),
-            ("k_ambient", offset_of!(GpuParams, k_ambient)),
-            ("kd", offset_of!(GpuParams, kd)),
-            ("ks", offset_of!(GpuParams, ks)),
-            ("emission", offset_of!(GpuParams, emission)),
-            ("scale", offset_of!(GpuParams, scale)),
-            ("shininess", offset_of!(GpuParams, shininess)),
-            ("pixel_count", offset_of!(GpuParams, pixel_count)),
-            ("light_count", offset_of!(GpuParams, light_count)),
-            ("first_chunk", offset_of!(GpuParams, first_chunk)),
-            ("pixel_base", offset_of!(GpuParams, pixel_base)),
-            ("width", offset_of!(GpuParams, width)),
-            ("tiles_x", offset_of!(GpuParams, tiles_x)),
-            ("tile_size", offset_of!(GpuParams, tile_size)),
+            ("ambient", offset_of!(PackedParams, ambient)),
+            ("k_ambient", offset_of!(PackedParams, k_ambient)),
+            ("kd", offset_of!(PackedParams, kd)),
+            ("ks", offset_of!(PackedParams, ks)),
+            ("emission", offset_of!(PackedParams, emission)),
+            ("scale", offset_of!(PackedParams, scale)),
+            ("shininess", offset_of!(PackedParams, shininess)),
+            ("pixel_count", offset_of!(PackedParams, pixel_count)),
+            ("light_count", offset_of!(PackedParams, light_count)),
+            ("first_chunk", offset_of!(PackedParams, first_chunk)),
+            ("pixel_base", offset_of!(PackedParams, pixel_base)),
+            ("width", offset_of!(PackedParams, width)),
+            ("tiles_x", offset_of!(PackedParams, tiles_x)),
+            ("tile_size", offset_of!(PackedParams, tile_size)),
         ];
         assert_eq!(members.len(), expected.len());
         for ((name, off), (ename, eoff)) in members.iter().zip(expected) {
@@ -139,42 +129,6 @@ mod tests {
             size <= 128,
             "push constants must fit Vulkan's guaranteed 128 bytes"
         );
-    }
-
-    #[test]
-    fn bindings_match_the_shader() {
-        let module = crate::shader::module().unwrap();
-        let mut seen = 0;
-        for (_, var) in module.global_variables.iter() {
-            let Some(binding) = &var.binding else {
-                continue;
-            };
-            assert_eq!(binding.group, 0);
-            let kind = match var.space {
-                naga::AddressSpace::Uniform => BindingKind::Uniform,
-                naga::AddressSpace::Storage { .. } => BindingKind::Storage,
-                other => panic!("binding {} in {other:?}", binding.binding),
-            };
-            assert_eq!(
-                BINDING_KINDS[binding.binding as usize], kind,
-                "binding {}",
-                binding.binding
-            );
-            if kind == BindingKind::Uniform {
-                let naga::TypeInner::Array { size, stride, .. } = module.types[var.ty].inner else {
-                    panic!("the uniform binding is not an array of lights")
-                };
-                assert_eq!(stride as u64, LIGHT_STRIDE);
-                assert_eq!(
-                    size,
-                    naga::ArraySize::Constant(
-                        std::num::NonZeroU32::new(UNIFORM_LIGHTS as u32).unwrap()
-                    )
-                );
-            }
-            seen += 1;
-        }
-        assert_eq!(seen, BINDING_KINDS.len());
     }
 
     #[test]

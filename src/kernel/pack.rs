@@ -4,11 +4,9 @@
 
 use glam::DVec3;
 
-use super::layout::{GpuLight, GpuParams, PIXEL_FLOATS};
+use super::layout::{PackedLight, PackedParams, PIXEL_FLOATS};
 use crate::gbuffer::{GBuffer, PixelClass};
-use crate::plan::{
-    ambient_material, constant_ambient_light, has_falloff, light_weights, AmbientSource, Plan,
-};
+use crate::plan::{AmbientSource, Plan};
 use crate::scene::{Attenuation, Light, Rgb, Scene, Spot};
 
 /// What the shader reads of pixel `i` of a per-pixel channel: `value` for a surface
@@ -96,13 +94,13 @@ fn max_abs(m: f64, c: Rgb) -> f64 {
 impl Prescale {
     pub fn of(scene: &Scene, plan: &Plan) -> Prescale {
         let (mut d, mut s) = (0.0f64, 0.0f64);
-        let mut a = max_abs(0.0, constant_ambient_light(scene));
+        let mut a = max_abs(0.0, scene.constant_ambient_light());
         for &i in &plan.lights {
             let light = &scene.lights[i];
-            let (dw, sw) = light_weights(scene, light);
+            let (dw, sw) = scene.light_weights(light);
             d = max_abs(d, dw);
             s = max_abs(s, sw);
-            if has_falloff(light) {
+            if light.has_falloff() {
                 a = max_abs(a, light.emitter().ambient);
             }
         }
@@ -132,14 +130,14 @@ fn vec4(v: DVec3, w: f32) -> [f32; 4] {
 }
 
 /// The plan's lights, weights combined in f64, prescaled and rounded once.
-pub fn lights(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<GpuLight> {
+pub fn lights(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<PackedLight> {
     let eye = DVec3::from_array(scene.eye);
     plan.lights
         .iter()
         .map(|&i| {
             let light = &scene.lights[i];
-            let (diffuse, specular) = light_weights(scene, light);
-            let mut g = GpuLight {
+            let (diffuse, specular) = scene.light_weights(light);
+            let mut g = PackedLight {
                 diffuse: rgb4(diffuse.scale(1.0 / scale.diffuse)),
                 specular: rgb4(specular.scale(1.0 / scale.specular)),
                 attenuation: [0.0, 0.0, 0.0, f32::MAX],
@@ -191,15 +189,10 @@ pub fn lights(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<GpuLight> {
                                 0.0,
                             ];
                         }
-                        Some(Spot::Gltf {
-                            direction,
-                            inner_deg,
-                            outer_deg,
-                        }) => {
+                        Some(spot @ Spot::Gltf { direction, .. }) => {
                             g.models[1] = 2;
                             g.spot_direction = vec4(DVec3::from_array(direction).normalize(), 0.0);
-                            let (scale, offset) =
-                                crate::cpu::reference::gltf_spot_terms(inner_deg, outer_deg);
+                            let (scale, offset) = spot.gltf_terms().unwrap_or((0.0, 0.0));
                             g.spot = [scale as f32, offset as f32, 0.0, 0.0];
                         }
                     }
@@ -214,15 +207,15 @@ pub fn lights(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<GpuLight> {
 }
 
 /// Push constants, without the per-pass counts.
-pub fn params(scene: &Scene, plan: &Plan, scale: Prescale) -> GpuParams {
+pub fn params(scene: &Scene, plan: &Plan, scale: Prescale) -> PackedParams {
     let m = &scene.material;
     let k_ambient = if plan.variant.ambient_source == AmbientSource::Constant {
-        ambient_material(scene)
+        scene.ambient_material()
     } else {
         Rgb::ZERO
     };
-    GpuParams {
-        ambient: rgb4(constant_ambient_light(scene).scale(1.0 / scale.ambient)),
+    PackedParams {
+        ambient: rgb4(scene.constant_ambient_light().scale(1.0 / scale.ambient)),
         k_ambient: rgb4(k_ambient.scale(scale.ambient)),
         kd: rgb4(m.kd.scale(scale.diffuse)),
         ks: rgb4(m.ks.scale(scale.specular)),
