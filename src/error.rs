@@ -3,8 +3,10 @@
 
 use std::path::PathBuf;
 
-/// Everything that can go wrong in illum.
+/// Everything that can go wrong in illum. New variants may be added, so match with
+/// a wildcard arm.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// The Vulkan loader library could not be loaded.
     #[error(
@@ -73,6 +75,20 @@ pub enum Error {
     #[error("{origin}: {message}")]
     GBuffer { origin: String, message: String },
 
+    /// The G-buffer lacks channels the plan reads.
+    #[error("{origin}: no {channels} channels; this scene needs them for {needed_for}")]
+    MissingChannel {
+        origin: String,
+        /// The channel names looked for, e.g. `Position.X/Y/Z`.
+        channels: &'static str,
+        /// The terms that read them.
+        needed_for: &'static str,
+    },
+
+    /// A plan was used with a scene or G-buffer it was not made for.
+    #[error("{0}; make the plan from the scene and G-buffer it shades (Plan::for_gbuffer)")]
+    PlanMismatch(PlanMismatch),
+
     /// An image file could not be decoded or encoded.
     #[error("{}: {message}", path.display())]
     Image { path: PathBuf, message: String },
@@ -112,6 +128,28 @@ impl From<ash::vk::Result> for Error {
             result,
         }
     }
+}
+
+/// How a plan and the scene or G-buffer it is used with disagree.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum PlanMismatch {
+    #[error("the plan was made for another scene (or this scene before it changed)")]
+    Scene,
+    #[error("the plan was made for a {plan:?} G-buffer, not {gbuffer:?}")]
+    Size {
+        plan: (u32, u32),
+        gbuffer: (u32, u32),
+    },
+    #[error(
+        "the plan was made for a G-buffer with material layers {plan:#07b}, not {gbuffer:#07b}"
+    )]
+    Layers { plan: u8, gbuffer: u8 },
+    #[error(
+        "the plan's range dropping or tiles were computed from another G-buffer's positions \
+         and normals"
+    )]
+    Content,
 }
 
 /// illum's result type.

@@ -87,6 +87,24 @@ pub struct GBuffer {
     origin: String,
     /// Every pixel's class, computed on first use (every backend and the plan ask).
     classes: std::sync::OnceLock<Vec<PixelClass>>,
+    /// Names this data: fresh for every G-buffer built, shared by its clones (the
+    /// data never changes after construction).
+    content: u64,
+}
+
+/// What a G-buffer is without its data: its size and which material layers it holds.
+/// A plan for GPU-resident inputs is made from this.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GBufferDesc {
+    pub width: u32,
+    pub height: u32,
+    /// [`layer_bits`] of the material layers present.
+    pub layers: u8,
+}
+
+fn next_content_id() -> u64 {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+    NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
 }
 
 impl GBuffer {
@@ -133,6 +151,7 @@ impl GBuffer {
             materials: MaterialLayers::default(),
             origin,
             classes: std::sync::OnceLock::new(),
+            content: next_content_id(),
         })
     }
 
@@ -160,6 +179,7 @@ impl GBuffer {
         }
         self.materials = materials;
         self.classes = std::sync::OnceLock::new();
+        self.content = next_content_id();
         Ok(self)
     }
 
@@ -175,6 +195,19 @@ impl GBuffer {
 
     pub fn origin(&self) -> &str {
         &self.origin
+    }
+    /// Identifies this G-buffer's data: two G-buffers share it only when one is a
+    /// clone of the other. A plan that depends on the data (range dropping, tiles)
+    /// checks it.
+    pub fn content_id(&self) -> u64 {
+        self.content
+    }
+    pub fn description(&self) -> GBufferDesc {
+        GBufferDesc {
+            width: self.width,
+            height: self.height,
+            layers: self.materials.present(),
+        }
     }
     pub fn width(&self) -> u32 {
         self.width

@@ -2,19 +2,24 @@
 //! shader, and checks the result against an f64 reference.
 //!
 //! The data flows one way:
-//! G-buffer + [`Scene`] → [`Plan`] (what this scene needs) → a backend
-//! ([`gpu::Gpu`], [`cpu::reference`]) → [`Image`] + report.
+//! G-buffer + [`Scene`] → [`Plan`] (what this scene needs, checked) → a [`Backend`]
+//! ([`gpu::Gpu`], [`FastCpu`], [`ReferenceCpu`]) → [`Run`] (the image and what ran).
 //!
 //! ```no_run
-//! use illum::{demo, gpu::{Gpu, GpuOptions}, Plan};
+//! use illum::{demo, gpu::{Gpu, GpuOptions}, Backend, Plan, PlanOptions};
 //! let (scene, gbuffer) = demo::default_scene(320, 180);
-//! let plan = Plan::for_gbuffer(&scene, &gbuffer, false); // what this scene needs
+//! let plan = Plan::for_gbuffer(&scene, &gbuffer, PlanOptions::new())?; // validates the scene
 //! let gpu = Gpu::new(GpuOptions::default())?;
 //! let run = gpu.shade(&scene, &gbuffer, &plan)?;
-//! println!("{} pixels in {:.1} ms", run.image.pixels.len(), run.timings.total);
+//! println!("{} pixels in {:.1} ms, variant {:?}", run.image.pixels.len(), run.timings.total, run.variant);
 //! # Ok::<(), illum::Error>(())
 //! ```
+//!
+//! The library builds without the command line's dependencies
+//! (`default-features = false`), and re-exports [`ash`] so that callers name the
+//! same Vulkan bindings.
 
+pub mod backend;
 pub mod compare;
 pub mod cpu;
 pub mod cull;
@@ -31,39 +36,9 @@ mod spirv;
 pub mod tolerance;
 mod vk;
 
-pub use error::{Error, Result};
-pub use gbuffer::{Diagnostics, GBuffer, Image};
-pub use plan::{Plan, VariantKey};
+pub use ash;
+pub use backend::{Backend, BackendKind, FastCpu, ReferenceCpu, Run, Timings};
+pub use error::{Error, PlanMismatch, Result};
+pub use gbuffer::{Diagnostics, GBuffer, GBufferDesc, Image};
+pub use plan::{Plan, PlanOptions, SumScheme, VariantKey};
 pub use scene::Scene;
-
-/// Checks that `gbuffer` has every channel `plan` reads, and the material layers the
-/// plan was made for.
-pub fn require_channels(gbuffer: &GBuffer, plan: &Plan) -> Result<()> {
-    if plan.layers_available != gbuffer.materials().present() {
-        return Err(Error::GBuffer {
-            origin: gbuffer.origin().to_string(),
-            message: "the plan was made for a G-buffer with other material layers \
-                      (use Plan::for_gbuffer)"
-                .into(),
-        });
-    }
-    let missing = |what: &str, channels: &str, why: &str| Error::GBuffer {
-        origin: gbuffer.origin().to_string(),
-        message: format!("no {what} channels ({channels}); this scene needs them for {why}"),
-    };
-    if plan.positions && gbuffer.positions().is_none() {
-        return Err(missing(
-            "position",
-            "Position.X/Y/Z",
-            "its point lights or specular term",
-        ));
-    }
-    if plan.albedo && gbuffer.albedo().is_none() {
-        return Err(missing(
-            "albedo",
-            "DiffCol.R/G/B or Diffuse Color.R/G/B",
-            "its diffuse or ambient term",
-        ));
-    }
-    Ok(())
-}

@@ -125,8 +125,8 @@ pub fn overrides(key: &VariantKey) -> naga::back::PipelineConstants {
         ("AMBIENT", flag(key.ambient)),
         ("EMISSION", flag(key.emission)),
         ("POSITIONS", flag(key.positions)),
-        ("COMPENSATED", flag(key.compensated)),
-        ("BLOCKED", flag(key.blocked)),
+        ("COMPENSATED", flag(key.compensated())),
+        ("BLOCKED", flag(key.blocked())),
         ("FALLOFF", flag(key.falloff)),
         ("LIGHT_AMBIENT", flag(key.light_ambient)),
         ("MATERIAL", key.material as f64),
@@ -188,7 +188,7 @@ fn specialise(parsed: &Parsed, key: &VariantKey, light_loop: LightLoop) -> Resul
     };
     let words = naga::back::spv::write_vec(&module, &info, &options, Some(&pipeline))
         .map_err(|e| err(&name, "SPIR-V output", e))?;
-    Ok(if key.compensated {
+    Ok(if key.compensated() {
         crate::spirv::no_contraction(&words)
     } else {
         words

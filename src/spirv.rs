@@ -82,7 +82,7 @@ mod tests {
     #[test]
     fn every_float_add_is_decorated_once() {
         let key = crate::plan::VariantKey {
-            compensated: true,
+            sums: crate::plan::SumScheme::Compensated,
             ..crate::plan::VariantKey::all()[63]
         };
         let words = crate::shader::compile(&key).unwrap();

@@ -9,10 +9,10 @@ use illum::compare;
 use illum::cpu::{fast, reference};
 use illum::gbuffer::MaterialLayers;
 use illum::scene::{AmbientModel, Emitter, Light, Rgb, SpecularModel};
-use illum::{GBuffer, Image, Plan, Scene};
+use illum::{Backend, GBuffer, Image, Plan, PlanOptions, Scene, SumScheme};
 
 fn cpu(scene: &Scene, g: &GBuffer) -> Image {
-    fast::shade(scene, g, &Plan::for_gbuffer(scene, g, false))
+    fast::shade(scene, g, &common::plan(scene, g))
         .expect("CPU shade")
         .image
 }
@@ -118,10 +118,8 @@ fn ten_thousand_lights_stay_within_2e_6() {
     assert!(c.max_rel_err <= 2e-6, "{:e}", c.max_rel_err);
     let r = reference::shade(&scene, &g);
     let mut errors = Vec::new();
-    for (compensated, blocked) in [(false, false), (false, true)] {
-        let mut plan = Plan::for_gbuffer(&scene, &g, false);
-        plan.variant.compensated = compensated;
-        plan.variant.blocked = blocked;
+    for sums in [SumScheme::Plain, SumScheme::Blocked] {
+        let plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new().sums(sums)).unwrap();
         let e = compare::compare(&fast::shade(&scene, &g, &plan).unwrap().image, &r);
         assert_within(&e, "alternative sums");
         errors.push(e.max_rel_err);
@@ -180,12 +178,10 @@ fn material_layers_and_tiled_culling() {
         ..Default::default()
     })
     .unwrap();
-    let plan = Plan::for_gbuffer(&scene, &g, false);
-    assert!(plan.variant.culled, "{:?}", plan.left_out);
+    let plan = common::plan(&scene, &g);
+    assert!(plan.variant().culled, "{:?}", plan.left_out());
     let culled = fast::shade(&scene, &g, &plan).unwrap().image;
-    let mut unculled_plan = plan.clone();
-    unculled_plan.variant.culled = false;
-    unculled_plan.tiles = None;
+    let unculled_plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new().culling(false)).unwrap();
     let unculled = fast::shade(&scene, &g, &unculled_plan).unwrap().image;
     assert_eq!(
         culled.pixels, unculled.pixels,
@@ -220,8 +216,8 @@ fn the_cpu_and_gpu_follow_the_same_plan() {
     let mut scene = random::scene(&mut rng, SceneChoice::default());
     scene.material.ks = Rgb::ZERO;
     let g = random::gbuffer(&mut rng, 20, 20);
-    let plan = Plan::for_gbuffer(&scene, &g, false);
-    assert!(plan.left_out.contains(&"specular".to_string()));
+    let plan = common::plan(&scene, &g);
+    assert!(plan.left_out().contains(&"specular".to_string()));
     let a = fast::shade(&scene, &g, &plan).unwrap().image;
     let b = gpu.shade(&scene, &g, &plan).unwrap().image;
     let r = reference::shade(&scene, &g);

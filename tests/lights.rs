@@ -7,31 +7,37 @@ mod common;
 use std::path::PathBuf;
 
 use common::random::{self, Rng, SceneChoice};
-use common::{assert_within, gpu, gpu_vs_reference};
+use common::{assert_every_backend_within, assert_within, gpu};
 use illum::compare;
 use illum::cpu::reference;
 use illum::gbuffer::MaterialLayers;
 use illum::scene::{
     AmbientModel, Attenuation, Emitter, Falloff, Light, Material, Rgb, Scene, SpecularModel, Spot,
 };
-use illum::{GBuffer, Plan};
+use illum::{GBuffer, Plan, PlanOptions};
 
 #[test]
 fn random_falloff_scenes_agree_with_the_reference() {
     let gpu = gpu();
-    for seed in 300..316 {
-        let mut rng = Rng::new(seed);
-        let count = 2 + rng.below(6);
-        let scene = random::scene(
-            &mut rng,
-            SceneChoice {
-                falloff: true,
-                lights: Some(count),
-                ..Default::default()
-            },
-        );
-        let g = random::gbuffer(&mut rng, 27, 19);
-        assert_within(&gpu_vs_reference(&gpu, &scene, &g), &format!("seed {seed}"));
+    for backend in common::backends(&gpu) {
+        let _on = common::on(backend);
+        for seed in 300..316 {
+            let mut rng = Rng::new(seed);
+            let count = 2 + rng.below(6);
+            let scene = random::scene(
+                &mut rng,
+                SceneChoice {
+                    falloff: true,
+                    lights: Some(count),
+                    ..Default::default()
+                },
+            );
+            let g = random::gbuffer(&mut rng, 27, 19);
+            assert_within(
+                &common::vs_reference(backend, &scene, &g),
+                &format!("seed {seed}"),
+            );
+        }
     }
 }
 
@@ -63,57 +69,60 @@ fn one_light_scene(falloff: Falloff, ambient: f64) -> Scene {
 #[test]
 fn every_attenuation_and_spot_model_agrees_with_the_reference() {
     let gpu = gpu();
-    let attenuations = [
-        Attenuation::None,
-        Attenuation::OpenGl {
-            constant: 1.0,
-            linear: 0.3,
-            quadratic: 0.2,
-        },
-        Attenuation::OpenGl {
-            constant: 0.0,
-            linear: 0.0,
-            quadratic: 1.0,
-        },
-        Attenuation::Gltf { range: None },
-        Attenuation::Gltf { range: Some(2.5) },
-    ];
-    let spots = [
-        None,
-        Some(Spot::OpenGl {
-            direction: [0.0, 0.0, -1.0],
-            cutoff_deg: 35.0,
-            exponent: 4.0,
-        }),
-        Some(Spot::OpenGl {
-            direction: [0.0, 0.0, -1.0],
-            cutoff_deg: 90.0,
-            exponent: 0.0,
-        }),
-        Some(Spot::OpenGl {
-            direction: [0.0, 0.0, -1.0],
-            cutoff_deg: 180.0,
-            exponent: 3.0,
-        }),
-        Some(Spot::Gltf {
-            direction: [0.1, 0.0, -1.0],
-            inner_deg: 10.0,
-            outer_deg: 40.0,
-        }),
-    ];
-    let mut rng = Rng::new(77);
-    let g = random::gbuffer(&mut rng, 31, 23);
-    for attenuation in attenuations {
-        for spot in spots {
-            for range in [None, Some(2.2)] {
-                let falloff = Falloff {
-                    attenuation,
-                    spot,
-                    range,
-                };
-                let scene = one_light_scene(falloff, 0.05);
-                let c = gpu_vs_reference(&gpu, &scene, &g);
-                assert_within(&c, &format!("{falloff:?}"));
+    for backend in common::backends(&gpu) {
+        let _on = common::on(backend);
+        let attenuations = [
+            Attenuation::None,
+            Attenuation::OpenGl {
+                constant: 1.0,
+                linear: 0.3,
+                quadratic: 0.2,
+            },
+            Attenuation::OpenGl {
+                constant: 0.0,
+                linear: 0.0,
+                quadratic: 1.0,
+            },
+            Attenuation::Gltf { range: None },
+            Attenuation::Gltf { range: Some(2.5) },
+        ];
+        let spots = [
+            None,
+            Some(Spot::OpenGl {
+                direction: [0.0, 0.0, -1.0],
+                cutoff_deg: 35.0,
+                exponent: 4.0,
+            }),
+            Some(Spot::OpenGl {
+                direction: [0.0, 0.0, -1.0],
+                cutoff_deg: 90.0,
+                exponent: 0.0,
+            }),
+            Some(Spot::OpenGl {
+                direction: [0.0, 0.0, -1.0],
+                cutoff_deg: 180.0,
+                exponent: 3.0,
+            }),
+            Some(Spot::Gltf {
+                direction: [0.1, 0.0, -1.0],
+                inner_deg: 10.0,
+                outer_deg: 40.0,
+            }),
+        ];
+        let mut rng = Rng::new(77);
+        let g = random::gbuffer(&mut rng, 31, 23);
+        for attenuation in attenuations {
+            for spot in spots {
+                for range in [None, Some(2.2)] {
+                    let falloff = Falloff {
+                        attenuation,
+                        spot,
+                        range,
+                    };
+                    let scene = one_light_scene(falloff, 0.05);
+                    let c = common::vs_reference(backend, &scene, &g);
+                    assert_within(&c, &format!("{falloff:?}"));
+                }
             }
         }
     }
@@ -141,51 +150,57 @@ fn falloff_scales_the_lights_ambient_part_too() {
         Some(vec![[1.0; 3]; 2]),
     )
     .unwrap();
-    let plan = Plan::new(&scene, false);
-    assert!(plan.variant.light_ambient, "{}", plan.variant);
-    let image = gpu.shade(&scene, &g, &plan).unwrap().image;
-    assert_within(
-        &compare::compare(&image, &reference::shade(&scene, &g)),
-        "ambient",
-    );
-    // d = 1 and 2: kd·a_i/d² = 0.35 and 0.0875, lit or not.
-    assert!(
-        (image.pixels[0][0] - 0.35).abs() < 1e-6,
-        "{:?}",
-        image.pixels
-    );
-    assert!(
-        (image.pixels[1][0] - 0.0875).abs() < 1e-6,
-        "{:?}",
-        image.pixels
-    );
+    let plan = common::plan(&scene, &g);
+    assert!(plan.variant().light_ambient, "{}", plan.variant());
+    for backend in common::backends(&gpu) {
+        let _on = common::on(backend);
+        let image = backend.shade(&scene, &g, &plan).unwrap().image;
+        assert_within(
+            &compare::compare(&image, &reference::shade(&scene, &g)),
+            "ambient",
+        );
+        // d = 1 and 2: kd·a_i/d² = 0.35 and 0.0875, lit or not.
+        assert!(
+            (image.pixels[0][0] - 0.35).abs() < 1e-6,
+            "{:?}",
+            image.pixels
+        );
+        assert!(
+            (image.pixels[1][0] - 0.0875).abs() < 1e-6,
+            "{:?}",
+            image.pixels
+        );
+    }
 }
 
 #[test]
 fn a_light_out_of_range_contributes_nothing() {
     let gpu = gpu();
-    let mut rng = Rng::new(12);
-    let g = random::gbuffer(&mut rng, 16, 16);
-    let near = one_light_scene(Falloff::default(), 0.0);
-    let mut with_far = near.clone();
-    with_far.lights.push(Light::Point {
-        position: [100.0, 0.0, 0.0],
-        emitter: Emitter {
-            intensity: 50.0,
-            ambient: Rgb::grey(1.0),
-            ..Default::default()
-        },
-        falloff: Falloff {
-            range: Some(10.0),
-            ..Default::default()
-        },
-    });
-    let a = common::gpu_shade(&gpu, &near, &g);
-    let b = common::gpu_shade(&gpu, &with_far, &g);
-    assert_eq!(
-        a.pixels, b.pixels,
-        "the out-of-range light changed the image"
-    );
+    for backend in common::backends(&gpu) {
+        let _on = common::on(backend);
+        let mut rng = Rng::new(12);
+        let g = random::gbuffer(&mut rng, 16, 16);
+        let near = one_light_scene(Falloff::default(), 0.0);
+        let mut with_far = near.clone();
+        with_far.lights.push(Light::Point {
+            position: [100.0, 0.0, 0.0],
+            emitter: Emitter {
+                intensity: 50.0,
+                ambient: Rgb::grey(1.0),
+                ..Default::default()
+            },
+            falloff: Falloff {
+                range: Some(10.0),
+                ..Default::default()
+            },
+        });
+        let a = common::shade(backend, &near, &g);
+        let b = common::shade(backend, &with_far, &g);
+        assert_eq!(
+            a.pixels, b.pixels,
+            "the out-of-range light changed the image"
+        );
+    }
 }
 
 // --- The OpenGL 2.1 fixed-function profile ---
@@ -335,101 +350,105 @@ fn gl_to_scene(gl: &GlState) -> Scene {
 #[test]
 fn the_opengl_profile_reproduces_the_gl_2_1_lighting_equation() {
     let gpu = gpu();
-    for seed in 0..6 {
-        let mut rng = Rng::new(500 + seed);
-        let rgb =
-            |rng: &mut Rng, hi: f64| [rng.range(0.0, hi), rng.range(0.0, hi), rng.range(0.0, hi)];
-        let lights = (0..4)
-            .map(|k| {
-                let w: f64 = match k {
-                    0 => 0.0, // directional
-                    1 => 1.0,
-                    2 => 2.0, // homogeneous: the point is xyz / 2
-                    _ => 0.5,
-                };
-                let xyz = [
-                    rng.range(-2.0, 2.0),
-                    rng.range(-2.0, 2.0),
-                    rng.range(1.0, 3.0),
-                ];
-                GlLight {
-                    position: [
-                        xyz[0] * w.max(0.5),
-                        xyz[1] * w.max(0.5),
-                        xyz[2] * w.max(0.5),
-                        w,
-                    ],
-                    ambient: rgb(&mut rng, 0.1),
-                    diffuse: rgb(&mut rng, 0.5),
-                    specular: rgb(&mut rng, 0.5),
-                    spot_direction: [-xyz[0] * 0.5, -xyz[1] * 0.5, -xyz[2]],
-                    spot_exponent: if k == 1 { 0.0 } else { rng.range(0.0, 10.0) },
-                    // GL's default 180 on the directional light: illum has no spot
-                    // cone for lights at infinity (see the README).
-                    spot_cutoff: if k == 3 || w == 0.0 {
-                        180.0
-                    } else {
-                        rng.range(20.0, 90.0)
-                    },
-                    attenuation: [
-                        rng.range(0.5, 1.0),
-                        rng.range(0.0, 0.3),
-                        rng.range(0.0, 0.2),
-                    ],
+    for backend in common::backends(&gpu) {
+        let _on = common::on(backend);
+        for seed in 0..6 {
+            let mut rng = Rng::new(500 + seed);
+            let rgb = |rng: &mut Rng, hi: f64| {
+                [rng.range(0.0, hi), rng.range(0.0, hi), rng.range(0.0, hi)]
+            };
+            let lights = (0..4)
+                .map(|k| {
+                    let w: f64 = match k {
+                        0 => 0.0, // directional
+                        1 => 1.0,
+                        2 => 2.0, // homogeneous: the point is xyz / 2
+                        _ => 0.5,
+                    };
+                    let xyz = [
+                        rng.range(-2.0, 2.0),
+                        rng.range(-2.0, 2.0),
+                        rng.range(1.0, 3.0),
+                    ];
+                    GlLight {
+                        position: [
+                            xyz[0] * w.max(0.5),
+                            xyz[1] * w.max(0.5),
+                            xyz[2] * w.max(0.5),
+                            w,
+                        ],
+                        ambient: rgb(&mut rng, 0.1),
+                        diffuse: rgb(&mut rng, 0.5),
+                        specular: rgb(&mut rng, 0.5),
+                        spot_direction: [-xyz[0] * 0.5, -xyz[1] * 0.5, -xyz[2]],
+                        spot_exponent: if k == 1 { 0.0 } else { rng.range(0.0, 10.0) },
+                        // GL's default 180 on the directional light: illum has no spot
+                        // cone for lights at infinity (see the README).
+                        spot_cutoff: if k == 3 || w == 0.0 {
+                            180.0
+                        } else {
+                            rng.range(20.0, 90.0)
+                        },
+                        attenuation: [
+                            rng.range(0.5, 1.0),
+                            rng.range(0.0, 0.3),
+                            rng.range(0.0, 0.2),
+                        ],
+                    }
+                })
+                .collect();
+            let gl = GlState {
+                scene_ambient: rgb(&mut rng, 0.2),
+                ka: rgb(&mut rng, 0.5),
+                kd: rgb(&mut rng, 0.8),
+                ks: rgb(&mut rng, 0.5),
+                ke: rgb(&mut rng, 0.05),
+                shininess: [0.0, 5.0, 30.0, 128.0][seed as usize % 4],
+                eye: [
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
+                    rng.range(3.0, 5.0),
+                ],
+                lights,
+            };
+            let scene = gl_to_scene(&gl);
+            scene.validate().unwrap();
+            let g = random::gbuffer(&mut rng, 24, 18);
+            // GL has no albedo texture: c_obj = 1.
+            let g = GBuffer::new(
+                24,
+                18,
+                g.normals().to_vec(),
+                g.positions().map(|p| p.to_vec()),
+                Some(vec![[1.0; 3]; 24 * 18]),
+            )
+            .unwrap();
+            let image = common::shade(backend, &scene, &g);
+            let r = reference::shade(&scene, &g);
+            assert_within(&compare::compare(&image, &r), &format!("GL seed {seed}"));
+            let mut worst = 0.0f64;
+            for i in 0..g.pixel_count() {
+                if g.classify(i) != illum::gbuffer::PixelClass::Surface {
+                    continue;
                 }
-            })
-            .collect();
-        let gl = GlState {
-            scene_ambient: rgb(&mut rng, 0.2),
-            ka: rgb(&mut rng, 0.5),
-            kd: rgb(&mut rng, 0.8),
-            ks: rgb(&mut rng, 0.5),
-            ke: rgb(&mut rng, 0.05),
-            shininess: [0.0, 5.0, 30.0, 128.0][seed as usize % 4],
-            eye: [
-                rng.range(-1.0, 1.0),
-                rng.range(-1.0, 1.0),
-                rng.range(3.0, 5.0),
-            ],
-            lights,
-        };
-        let scene = gl_to_scene(&gl);
-        scene.validate().unwrap();
-        let g = random::gbuffer(&mut rng, 24, 18);
-        // GL has no albedo texture: c_obj = 1.
-        let g = GBuffer::new(
-            24,
-            18,
-            g.normals().to_vec(),
-            g.positions().map(|p| p.to_vec()),
-            Some(vec![[1.0; 3]; 24 * 18]),
-        )
-        .unwrap();
-        let image = common::gpu_shade(&gpu, &scene, &g);
-        let r = reference::shade(&scene, &g);
-        assert_within(&compare::compare(&image, &r), &format!("GL seed {seed}"));
-        let mut worst = 0.0f64;
-        for i in 0..g.pixel_count() {
-            if g.classify(i) != illum::gbuffer::PixelClass::Surface {
-                continue;
+                let n = g.normals()[i].map(|c| c as f64);
+                let v = g.positions().unwrap()[i].map(|c| c as f64);
+                let want = gl_lighting(&gl, n, v);
+                for k in 0..3 {
+                    worst = worst.max((image.pixels[i][k] as f64 - want[k]).abs());
+                    assert!(
+                        (r.value[i][k] - want[k]).abs() <= 1e-9,
+                        "reference vs GL at pixel {i}: {} vs {}",
+                        r.value[i][k],
+                        want[k]
+                    );
+                }
             }
-            let n = g.normals()[i].map(|c| c as f64);
-            let v = g.positions().unwrap()[i].map(|c| c as f64);
-            let want = gl_lighting(&gl, n, v);
-            for k in 0..3 {
-                worst = worst.max((image.pixels[i][k] as f64 - want[k]).abs());
-                assert!(
-                    (r.value[i][k] - want[k]).abs() <= 1e-9,
-                    "reference vs GL at pixel {i}: {} vs {}",
-                    r.value[i][k],
-                    want[k]
-                );
-            }
+            assert!(
+                worst <= 1e-4,
+                "GL seed {seed}: GPU vs GL 2.1 max abs {worst:e}"
+            );
         }
-        assert!(
-            worst <= 1e-4,
-            "GL seed {seed}: GPU vs GL 2.1 max abs {worst:e}"
-        );
     }
 }
 
@@ -544,7 +563,7 @@ fn gltf_lights_are_read_with_their_node_transforms() {
     scene.lights = illum::io::gltf::read_lights(&gltf).unwrap();
     scene.validate().unwrap();
     let g = random::gbuffer(&mut rng, 20, 20);
-    assert_within(&gpu_vs_reference(&gpu(), &scene, &g), "glTF lights");
+    assert_every_backend_within(&gpu(), &scene, &g, "glTF lights");
 }
 
 #[test]
@@ -652,11 +671,14 @@ fn uniform_material_layers_equal_the_scene_material() {
         ] {
             *c = Rgb(c.0.map(|v| v as f32 as f64));
         }
-        let plan = Plan::for_gbuffer(&scene, &layered, false);
-        assert_ne!(plan.variant.material, 0, "{}", plan.variant);
-        let image = gpu.shade(&scene, &layered, &plan).unwrap().image;
+        let plan = common::plan(&scene, &layered);
+        assert_ne!(plan.variant().material, 0, "{}", plan.variant());
         let r = reference::shade(&rounded, &g);
-        assert_within(&compare::compare(&image, &r), &format!("{model:?} layers"));
+        for backend in common::backends(&gpu) {
+            let image = backend.shade(&scene, &layered, &plan).unwrap().image;
+            let what = format!("{:?}: {model:?} layers", backend.kind());
+            assert_within(&compare::compare(&image, &r), &what);
+        }
     }
 }
 
@@ -681,10 +703,13 @@ fn varying_layers_change_each_pixel_as_documented() {
             ..Default::default()
         },
     );
-    let plan = Plan::for_gbuffer(&scene, &layered, false);
-    let image = gpu.shade(&scene, &layered, &plan).unwrap().image;
+    let plan = common::plan(&scene, &layered);
     let r = reference::shade(&scene, &layered);
-    assert_within(&compare::compare(&image, &r), "varying layers");
+    for backend in common::backends(&gpu) {
+        let image = backend.shade(&scene, &layered, &plan).unwrap().image;
+        let what = format!("{:?}: varying layers", backend.kind());
+        assert_within(&compare::compare(&image, &r), &what);
+    }
     // Pixel by pixel, the reference with the layers is the scene with that pixel's
     // ks and shininess.
     for i in [0usize, 3, 10, 50, 100] {
@@ -709,11 +734,11 @@ fn absent_layers_cost_nothing_and_unused_ones_are_not_uploaded() {
     let mut rng = Rng::new(63);
     let scene = random::scene(&mut rng, SceneChoice::default());
     let g = random::gbuffer(&mut rng, 4, 4);
-    assert_eq!(
-        Plan::for_gbuffer(&scene, &g, false),
-        Plan::new(&scene, false)
-    );
-    assert_eq!(Plan::new(&scene, false).variant.material, 0);
+    let plain = Plan::for_description(&scene, g.description(), PlanOptions::new()).unwrap();
+    let planned = common::plan(&scene, &g);
+    assert_eq!(planned.variant(), plain.variant());
+    assert_eq!(planned.lights(), plain.lights());
+    assert_eq!(plain.variant().material, 0);
     // A ks layer in a scene whose lights have no specular part is left out.
     let mut dull = scene.clone();
     for l in &mut dull.lights {
@@ -726,11 +751,11 @@ fn absent_layers_cost_nothing_and_unused_ones_are_not_uploaded() {
             ..Default::default()
         },
     );
-    let plan = Plan::for_gbuffer(&dull, &layered, false);
-    assert_eq!(plan.variant.material, 0);
+    let plan = common::plan(&dull, &layered);
+    assert_eq!(plan.variant().material, 0);
     assert!(
-        plan.left_out.contains(&"material:ks".to_string()),
+        plan.left_out().contains(&"material:ks".to_string()),
         "{:?}",
-        plan.left_out
+        plan.left_out()
     );
 }

@@ -4,12 +4,12 @@
 mod common;
 
 use common::random::{self, Rng, SceneChoice};
-use common::{assert_within, gpu, gpu_shade, gpu_vs_reference, gpu_with};
+use common::{assert_within, gpu, gpu_with, vs_reference};
 use illum::compare;
 use illum::cpu::reference;
 use illum::gpu::GpuOptions;
 use illum::scene::{Emitter, Light, Material, Rgb, Scene, SpecularModel};
-use illum::{GBuffer, Plan};
+use illum::{Backend, GBuffer, Plan, PlanOptions, SumScheme};
 
 fn point(position: [f64; 3], intensity: f64) -> Light {
     Light::Point {
@@ -53,47 +53,53 @@ fn all_finite(image: &illum::Image) -> bool {
 fn shininess_zero_makes_every_lit_highlight_one() {
     // 0^0 = 1: a lit pixel whose specular cosine clamps to 0 still gets Is.
     let gpu = gpu();
-    for model in [
-        SpecularModel::Phong,
-        SpecularModel::PhongLight,
-        SpecularModel::Blinn,
-    ] {
-        let s = scene(vec![point([5.0, 0.0, 0.1], 1.0)], 0.0, model);
-        let g = flat(
-            vec![[0.0, 0.0, 1.0]; 2],
-            vec![[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]],
-        );
-        let image = gpu_shade(&gpu, &s, &g);
-        let r = reference::shade(&s, &g);
-        assert_within(&compare::compare(&image, &r), &format!("{model:?}"));
-        // N·L > 0 (the light is barely above the surface), so ks·Is·1 = 0.4 is in there.
-        assert!(r.value[0][0] >= 0.4 && image.pixels[0][0] >= 0.4 - 1e-6);
+    for b in common::backends(&gpu) {
+        let _on = common::on(b);
+        for model in [
+            SpecularModel::Phong,
+            SpecularModel::PhongLight,
+            SpecularModel::Blinn,
+        ] {
+            let s = scene(vec![point([5.0, 0.0, 0.1], 1.0)], 0.0, model);
+            let g = flat(
+                vec![[0.0, 0.0, 1.0]; 2],
+                vec![[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]],
+            );
+            let image = common::shade(b, &s, &g);
+            let r = reference::shade(&s, &g);
+            assert_within(&compare::compare(&image, &r), &format!("{model:?}"));
+            // N·L > 0 (the light is barely above the surface), so ks·Is·1 = 0.4 is in there.
+            assert!(r.value[0][0] >= 0.4 && image.pixels[0][0] >= 0.4 - 1e-6);
+        }
     }
 }
 
 #[test]
 fn huge_and_non_integer_shininess() {
     let gpu = gpu();
-    for f in [0.5, 2.5, 33.3, 1e4, 1e6] {
-        for model in [
-            SpecularModel::Phong,
-            SpecularModel::PhongLight,
-            SpecularModel::Blinn,
-        ] {
-            let mut rng = Rng::new(f as u64 + 17);
-            let mut s = random::scene(
-                &mut rng,
-                SceneChoice {
-                    specular: Some(model),
-                    ..Default::default()
-                },
-            );
-            s.material.shininess = f;
-            let g = random::gbuffer(&mut rng, 24, 24);
-            let image = gpu_shade(&gpu, &s, &g);
-            assert!(all_finite(&image), "f = {f}");
-            let c = compare::compare(&image, &reference::shade(&s, &g));
-            assert_within(&c, &format!("f = {f}, {model:?}"));
+    for b in common::backends(&gpu) {
+        let _on = common::on(b);
+        for f in [0.5, 2.5, 33.3, 1e4, 1e6] {
+            for model in [
+                SpecularModel::Phong,
+                SpecularModel::PhongLight,
+                SpecularModel::Blinn,
+            ] {
+                let mut rng = Rng::new(f as u64 + 17);
+                let mut s = random::scene(
+                    &mut rng,
+                    SceneChoice {
+                        specular: Some(model),
+                        ..Default::default()
+                    },
+                );
+                s.material.shininess = f;
+                let g = random::gbuffer(&mut rng, 24, 24);
+                let image = common::shade(b, &s, &g);
+                assert!(all_finite(&image), "f = {f}");
+                let c = compare::compare(&image, &reference::shade(&s, &g));
+                assert_within(&c, &format!("f = {f}, {model:?}"));
+            }
         }
     }
 }
@@ -104,190 +110,205 @@ fn grazing_light_switches_the_mask_without_surprises() {
     // the mask only where |N·L| is within its own error), finite, and monotone in the
     // diffuse term apart from the mask.
     let gpu = gpu();
-    let n = 201;
-    let normals: Vec<[f32; 3]> = (0..n)
-        .map(|i| {
-            let t = (i as f32 - 100.0) * 1e-5;
-            [t, 0.0, 1.0]
-        })
-        .collect();
-    let s = Scene {
-        lights: vec![Light::Directional {
-            direction: [-1.0, 0.0, 0.0],
-            emitter: Emitter::default(),
-        }],
-        ..scene(vec![], 8.0, SpecularModel::Blinn)
-    };
-    let g = flat(normals, vec![[0.0; 3]; n]);
-    let image = gpu_shade(&gpu, &s, &g);
-    assert!(all_finite(&image));
-    assert_within(
-        &compare::compare(&image, &reference::shade(&s, &g)),
-        "grazing",
-    );
-    let diffuse: Vec<f32> = image.pixels.iter().map(|p| p[0]).collect();
-    assert!(diffuse[..100].iter().all(|&d| d <= 1e-6), "unlit side");
-    assert!(
-        diffuse.windows(2).skip(101).all(|w| w[1] + 1e-7 >= w[0]),
-        "monotone"
-    );
+    for b in common::backends(&gpu) {
+        let _on = common::on(b);
+        let n = 201;
+        let normals: Vec<[f32; 3]> = (0..n)
+            .map(|i| {
+                let t = (i as f32 - 100.0) * 1e-5;
+                [t, 0.0, 1.0]
+            })
+            .collect();
+        let s = Scene {
+            lights: vec![Light::Directional {
+                direction: [-1.0, 0.0, 0.0],
+                emitter: Emitter::default(),
+            }],
+            ..scene(vec![], 8.0, SpecularModel::Blinn)
+        };
+        let g = flat(normals, vec![[0.0; 3]; n]);
+        let image = common::shade(b, &s, &g);
+        assert!(all_finite(&image));
+        assert_within(
+            &compare::compare(&image, &reference::shade(&s, &g)),
+            "grazing",
+        );
+        let diffuse: Vec<f32> = image.pixels.iter().map(|p| p[0]).collect();
+        assert!(diffuse[..100].iter().all(|&d| d <= 1e-6), "unlit side");
+        assert!(
+            diffuse.windows(2).skip(101).all(|w| w[1] + 1e-7 >= w[0]),
+            "monotone"
+        );
+    }
 }
 
 #[test]
 fn degenerate_vectors_follow_the_conventions() {
     let gpu = gpu();
-    // Pixel 0 sits on the point light (L = N), pixel 1 at the eye (E = N), pixel 2 sees
-    // E = −L under Blinn (H = N): all finite and as the reference defines them.
-    let light = [0.5, 0.0, 1.0];
-    for model in [
-        SpecularModel::Phong,
-        SpecularModel::PhongLight,
-        SpecularModel::Blinn,
-    ] {
-        let s = Scene {
-            eye: [0.0, 0.0, 5.0],
-            ..scene(
-                vec![
-                    point(light, 1.0),
-                    Light::Directional {
-                        direction: [0.0, 0.0, 1.0], // travels towards +z: L = −z, E ≈ +z
-                        emitter: Emitter::default(),
-                    },
-                ],
-                10.0,
-                model,
-            )
-        };
-        let g = flat(
-            vec![[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]],
-            vec![light.map(|c| c as f32), [0.0, 0.0, 5.0], [0.0, 0.0, 0.0]],
-        );
-        let image = gpu_shade(&gpu, &s, &g);
-        assert!(all_finite(&image), "{model:?}: {:?}", image.pixels);
-        let r = reference::shade(&s, &g);
-        assert_within(&compare::compare(&image, &r), &format!("{model:?}"));
-        // At the light: L = N, so N·L = 1 and the diffuse part is kd·Id = 0.6.
-        assert!(r.value[0][0] >= 0.6, "{model:?}: {:?}", r.value[0]);
+    for b in common::backends(&gpu) {
+        let _on = common::on(b);
+        // Pixel 0 sits on the point light (L = N), pixel 1 at the eye (E = N), pixel 2 sees
+        // E = −L under Blinn (H = N): all finite and as the reference defines them.
+        let light = [0.5, 0.0, 1.0];
+        for model in [
+            SpecularModel::Phong,
+            SpecularModel::PhongLight,
+            SpecularModel::Blinn,
+        ] {
+            let s = Scene {
+                eye: [0.0, 0.0, 5.0],
+                ..scene(
+                    vec![
+                        point(light, 1.0),
+                        Light::Directional {
+                            direction: [0.0, 0.0, 1.0], // travels towards +z: L = −z, E ≈ +z
+                            emitter: Emitter::default(),
+                        },
+                    ],
+                    10.0,
+                    model,
+                )
+            };
+            let g = flat(
+                vec![[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]],
+                vec![light.map(|c| c as f32), [0.0, 0.0, 5.0], [0.0, 0.0, 0.0]],
+            );
+            let image = common::shade(b, &s, &g);
+            assert!(all_finite(&image), "{model:?}: {:?}", image.pixels);
+            let r = reference::shade(&s, &g);
+            assert_within(&compare::compare(&image, &r), &format!("{model:?}"));
+            // At the light: L = N, so N·L = 1 and the diffuse part is kd·Id = 0.6.
+            assert!(r.value[0][0] >= 0.6, "{model:?}: {:?}", r.value[0]);
+        }
     }
 }
 
 #[test]
 fn translating_the_scene_far_away_changes_nothing_beyond_the_bound() {
     let gpu = gpu();
-    let mut rng = Rng::new(2024);
-    let base = random::scene(&mut rng, SceneChoice::default());
-    let g = random::gbuffer(&mut rng, 32, 16);
-    // Positions on a grid of the ULP at the offset stay exact in f32 after the move
-    // (2^20: ULP 1/8; 2^23: ULP 1), so both scenes hold the same geometry.
-    for (offset, grid) in [(2f64.powi(20), 8.0f32), (2f64.powi(23), 1.0)] {
-        let snap = |p: [f32; 3]| p.map(|c| (c * grid).round() / grid);
-        let near: Vec<[f32; 3]> = g.positions().unwrap().iter().map(|&p| snap(p)).collect();
-        let far: Vec<[f32; 3]> = near
-            .iter()
-            .map(|p| p.map(|c| (c as f64 + offset) as f32))
-            .collect();
-        for (a, b) in near.iter().zip(&far) {
-            for k in 0..3 {
-                assert_eq!(b[k] as f64 - offset, a[k] as f64, "not exact");
+    for b in common::backends(&gpu) {
+        let _on = common::on(b);
+        let mut rng = Rng::new(2024);
+        let base = random::scene(&mut rng, SceneChoice::default());
+        let g = random::gbuffer(&mut rng, 32, 16);
+        // Positions on a grid of the ULP at the offset stay exact in f32 after the move
+        // (2^20: ULP 1/8; 2^23: ULP 1), so both scenes hold the same geometry.
+        for (offset, grid) in [(2f64.powi(20), 8.0f32), (2f64.powi(23), 1.0)] {
+            let snap = |p: [f32; 3]| p.map(|c| (c * grid).round() / grid);
+            let near: Vec<[f32; 3]> = g.positions().unwrap().iter().map(|&p| snap(p)).collect();
+            let far: Vec<[f32; 3]> = near
+                .iter()
+                .map(|p| p.map(|c| (c as f64 + offset) as f32))
+                .collect();
+            for (a, b) in near.iter().zip(&far) {
+                for k in 0..3 {
+                    assert_eq!(b[k] as f64 - offset, a[k] as f64, "not exact");
+                }
             }
-        }
-        let mk = |pos: Vec<[f32; 3]>| {
-            GBuffer::new(
-                32,
-                16,
-                g.normals().to_vec(),
-                Some(pos),
-                g.albedo().map(|a| a.to_vec()),
-            )
-            .unwrap()
-        };
-        let (g_near, g_far) = (mk(near.clone()), mk(far));
-        let mut moved = base.clone();
-        let shift = |p: [f64; 3]| p.map(|c| c + offset);
-        moved.eye = shift(moved.eye);
-        for l in &mut moved.lights {
-            if let Light::Point { position, .. } = l {
-                *position = shift(*position);
+            let mk = |pos: Vec<[f32; 3]>| {
+                GBuffer::new(
+                    32,
+                    16,
+                    g.normals().to_vec(),
+                    Some(pos),
+                    g.albedo().map(|a| a.to_vec()),
+                )
+                .unwrap()
+            };
+            let (g_near, g_far) = (mk(near.clone()), mk(far));
+            let mut moved = base.clone();
+            let shift = |p: [f64; 3]| p.map(|c| c + offset);
+            moved.eye = shift(moved.eye);
+            for l in &mut moved.lights {
+                if let Light::Point { position, .. } = l {
+                    *position = shift(*position);
+                }
             }
+            let image_far = common::shade(b, &moved, &g_far);
+            // Held to the untranslated reference: the translation must not show.
+            let c = compare::compare(&image_far, &reference::shade(&base, &g_near));
+            assert_within(&c, &format!("translated by {offset}"));
+            assert!(
+                c.max_rel_err < 1e-5,
+                "rel err {} at offset {offset}",
+                c.max_rel_err
+            );
         }
-        let image_far = gpu_shade(&gpu, &moved, &g_far);
-        // Held to the untranslated reference: the translation must not show.
-        let c = compare::compare(&image_far, &reference::shade(&base, &g_near));
-        assert_within(&c, &format!("translated by {offset}"));
-        assert!(
-            c.max_rel_err < 1e-5,
-            "rel err {} at offset {offset}",
-            c.max_rel_err
-        );
     }
 }
 
 #[test]
 fn tiny_and_huge_normals_normalise_without_underflow_or_overflow() {
     let gpu = gpu();
-    let mut rng = Rng::new(99);
-    let s = random::scene(&mut rng, SceneChoice::default());
-    let g = random::gbuffer(&mut rng, 20, 10);
-    let unit = gpu_shade(&gpu, &s, &g);
-    for scale in [1e-30f32, 1e-20, 1e20, 1e30] {
-        let normals = g.normals().iter().map(|n| n.map(|c| c * scale)).collect();
-        let scaled = GBuffer::new(
-            20,
-            10,
-            normals,
-            g.positions().map(|p| p.to_vec()),
-            g.albedo().map(|a| a.to_vec()),
-        )
-        .unwrap();
-        let image = gpu_shade(&gpu, &s, &scaled);
-        assert!(all_finite(&image), "scale {scale}");
-        let c = compare::compare(&image, &reference::shade(&s, &scaled));
-        assert_within(&c, &format!("normals × {scale}"));
-        let drift = compare::compare(&image, &reference::shade(&s, &g));
-        assert_within(&drift, &format!("normals × {scale} vs unit normals"));
-        assert_eq!(image.pixels.len(), unit.pixels.len());
+    for b in common::backends(&gpu) {
+        let _on = common::on(b);
+        let mut rng = Rng::new(99);
+        let s = random::scene(&mut rng, SceneChoice::default());
+        let g = random::gbuffer(&mut rng, 20, 10);
+        let unit = common::shade(b, &s, &g);
+        for scale in [1e-30f32, 1e-20, 1e20, 1e30] {
+            let normals = g.normals().iter().map(|n| n.map(|c| c * scale)).collect();
+            let scaled = GBuffer::new(
+                20,
+                10,
+                normals,
+                g.positions().map(|p| p.to_vec()),
+                g.albedo().map(|a| a.to_vec()),
+            )
+            .unwrap();
+            let image = common::shade(b, &s, &scaled);
+            assert!(all_finite(&image), "scale {scale}");
+            let c = compare::compare(&image, &reference::shade(&s, &scaled));
+            assert_within(&c, &format!("normals × {scale}"));
+            let drift = compare::compare(&image, &reference::shade(&s, &g));
+            assert_within(&drift, &format!("normals × {scale} vs unit normals"));
+            assert_eq!(image.pixels.len(), unit.pixels.len());
+        }
     }
 }
 
 #[test]
 fn intensities_near_the_f32_limits() {
     let gpu = gpu();
-    let normals = vec![[0.0f32, 0.0, 1.0]; 4];
-    let positions = vec![
-        [0.0f32; 3],
-        [0.5, 0.0, 0.0],
-        [0.0, 0.5, 0.0],
-        [-0.5, 0.0, 0.0],
-    ];
-    let g = flat(normals, positions);
-    // Ten lights of 3e38: their sum overflows f32, the result (kd = 1e-3) does not.
-    let mut huge = scene(
-        (0..10)
-            .map(|i| point([i as f64 * 0.1, 0.0, 2.0], 3e38))
-            .collect(),
-        4.0,
-        SpecularModel::Phong,
-    );
-    huge.material.kd = Rgb::grey(1e-3);
-    huge.material.ks = Rgb::grey(1e-3);
-    // Subnormal intensities, brought back by kd = ks = 1e30.
-    let mut tiny = scene(
-        (0..3)
-            .map(|i| point([i as f64 * 0.1, 0.0, 2.0], 1e-40))
-            .collect(),
-        4.0,
-        SpecularModel::Phong,
-    );
-    tiny.material.kd = Rgb::grey(1e30);
-    tiny.material.ks = Rgb::grey(1e30);
-    for (name, s) in [("huge", huge), ("subnormal", tiny)] {
-        let image = gpu_shade(&gpu, &s, &g);
-        assert!(all_finite(&image), "{name}: {:?}", image.pixels);
-        let r = reference::shade(&s, &g);
-        let c = compare::compare(&image, &r);
-        assert_within(&c, name);
-        assert!(image.pixels[0][0] > 0.0, "{name}: lost to flushing");
-        assert!(c.max_rel_err < 1e-5, "{name}: rel err {}", c.max_rel_err);
+    for b in common::backends(&gpu) {
+        let _on = common::on(b);
+        let normals = vec![[0.0f32, 0.0, 1.0]; 4];
+        let positions = vec![
+            [0.0f32; 3],
+            [0.5, 0.0, 0.0],
+            [0.0, 0.5, 0.0],
+            [-0.5, 0.0, 0.0],
+        ];
+        let g = flat(normals, positions);
+        // Ten lights of 3e38: their sum overflows f32, the result (kd = 1e-3) does not.
+        let mut huge = scene(
+            (0..10)
+                .map(|i| point([i as f64 * 0.1, 0.0, 2.0], 3e38))
+                .collect(),
+            4.0,
+            SpecularModel::Phong,
+        );
+        huge.material.kd = Rgb::grey(1e-3);
+        huge.material.ks = Rgb::grey(1e-3);
+        // Subnormal intensities, brought back by kd = ks = 1e30.
+        let mut tiny = scene(
+            (0..3)
+                .map(|i| point([i as f64 * 0.1, 0.0, 2.0], 1e-40))
+                .collect(),
+            4.0,
+            SpecularModel::Phong,
+        );
+        tiny.material.kd = Rgb::grey(1e30);
+        tiny.material.ks = Rgb::grey(1e30);
+        for (name, s) in [("huge", huge), ("subnormal", tiny)] {
+            let image = common::shade(b, &s, &g);
+            assert!(all_finite(&image), "{name}: {:?}", image.pixels);
+            let r = reference::shade(&s, &g);
+            let c = compare::compare(&image, &r);
+            assert_within(&c, name);
+            assert!(image.pixels[0][0] > 0.0, "{name}: lost to flushing");
+            assert!(c.max_rel_err < 1e-5, "{name}: rel err {}", c.max_rel_err);
+        }
     }
 }
 
@@ -328,66 +349,69 @@ fn ten_thousand_lights_over_eight_decades_stay_within_2e_6() {
     let mut s = scene(many_lights(10_000, &mut rng), 8.0, SpecularModel::Blinn);
     s.diffuse_light_color = true;
     let g = random::gbuffer(&mut rng, 16, 8);
-    let plan = Plan::new(&s, false);
+    let plan = common::plan(&s, &g);
     assert!(
-        plan.variant.compensated,
+        plan.variant().compensated(),
         "the plan compensates long light sums"
     );
     let r = reference::shade(&s, &g);
-    let compensated = gpu.shade(&s, &g, &plan).unwrap().image;
-    let c = compare::compare(&compensated, &r);
-    assert_within(&c, "compensated");
-    let mut plain_plan = plan.clone();
-    plain_plan.variant.compensated = false;
-    let plain = gpu.shade(&s, &g, &plain_plan).unwrap().image;
-    let p = compare::compare(&plain, &r);
-    let mut blocked_plan = plain_plan.clone();
-    blocked_plan.variant.blocked = true;
-    let blocked = gpu.shade(&s, &g, &blocked_plan).unwrap().image;
-    let b = compare::compare(&blocked, &r);
-    assert_within(&b, "blocked");
-    assert_within(&p, "plain");
-    eprintln!(
-        "10,000 lights: max rel err compensated {:.3e}, blocked (32) {:.3e}, plain {:.3e}",
-        c.max_rel_err, b.max_rel_err, p.max_rel_err
+    let with_sums = |b: &dyn Backend, sums| {
+        let plan = Plan::for_gbuffer(&s, &g, PlanOptions::new().sums(sums)).unwrap();
+        compare::compare(&b.shade(&s, &g, &plan).unwrap().image, &r)
+    };
+    for backend in common::backends(&gpu) {
+        let _on = common::on(backend);
+        let c = compare::compare(&backend.shade(&s, &g, &plan).unwrap().image, &r);
+        assert_within(&c, "compensated");
+        let p = with_sums(backend, SumScheme::Plain);
+        let b = with_sums(backend, SumScheme::Blocked);
+        assert_within(&b, "blocked");
+        assert_within(&p, "plain");
+        eprintln!(
+        "10,000 lights, {:?}: max rel err compensated {:.3e}, blocked (32) {:.3e}, plain {:.3e}",
+        backend.kind(), c.max_rel_err, b.max_rel_err, p.max_rel_err
     );
-    assert!(c.max_rel_err <= 2e-6, "compensated: {:e}", c.max_rel_err);
-    // The compensation is real (not simplified away by the driver).
-    assert!(
-        c.max_rel_err < p.max_rel_err,
-        "{:e} vs {:e}",
-        c.max_rel_err,
-        p.max_rel_err
-    );
+        assert!(c.max_rel_err <= 2e-6, "compensated: {:e}", c.max_rel_err);
+        // The compensation is real (not simplified away by the driver).
+        assert!(
+            c.max_rel_err < p.max_rel_err,
+            "{:e} vs {:e}",
+            c.max_rel_err,
+            p.max_rel_err
+        );
+    }
 }
 
 #[test]
 fn a_nan_pixel_does_not_leak_into_its_neighbours() {
     let gpu = gpu();
-    let mut rng = Rng::new(5);
-    let s = random::scene(&mut rng, SceneChoice::default());
-    let g = random::gbuffer(&mut rng, 9, 9);
-    let mut normals = g.normals().to_vec();
-    let mut positions = g.positions().unwrap().to_vec();
-    normals[40] = [f32::NAN; 3];
-    positions[41] = [f32::INFINITY, 0.0, 0.0];
-    let poisoned = GBuffer::new(
-        9,
-        9,
-        normals,
-        Some(positions),
-        g.albedo().map(|a| a.to_vec()),
-    )
-    .unwrap();
-    let clean = gpu_shade(&gpu, &s, &g);
-    let dirty = gpu_shade(&gpu, &s, &poisoned);
-    for i in 0..81 {
-        if i != 40 && i != 41 {
-            assert_eq!(clean.pixels[i], dirty.pixels[i], "pixel {i}");
+    for b in common::backends(&gpu) {
+        let _on = common::on(b);
+        let mut rng = Rng::new(5);
+        let s = random::scene(&mut rng, SceneChoice::default());
+        let g = random::gbuffer(&mut rng, 9, 9);
+        let mut normals = g.normals().to_vec();
+        let mut positions = g.positions().unwrap().to_vec();
+        normals[40] = [f32::NAN; 3];
+        positions[41] = [f32::INFINITY, 0.0, 0.0];
+        let poisoned = GBuffer::new(
+            9,
+            9,
+            normals,
+            Some(positions),
+            g.albedo().map(|a| a.to_vec()),
+        )
+        .unwrap();
+        let clean = common::shade(b, &s, &g);
+        let dirty = common::shade(b, &s, &poisoned);
+        for i in 0..81 {
+            if i != 40 && i != 41 {
+                assert_eq!(clean.pixels[i], dirty.pixels[i], "pixel {i}");
+            }
         }
+        assert_eq!(dirty.pixels[40], [0.0; 3]);
+        assert_eq!(dirty.pixels[41], [0.0; 3]);
     }
-    assert_eq!(dirty.pixels[40], [0.0; 3]);
-    assert_eq!(dirty.pixels[41], [0.0; 3]);
 }
 
 /// The conformance check must fail a wrong shader. Each mutation edits the real
@@ -456,18 +480,18 @@ fn conformance_fails_a_wrong_shader() {
     let g = random::gbuffer(&mut rng, 24, 16);
     let real = gpu();
     for (lights, s) in &scenes {
-        let plan = Plan::for_gbuffer(s, &g, false);
+        let plan = common::plan(s, &g);
         let expected = if *lights >= illum::shader::GROUPED_FROM_LIGHTS {
             illum::shader::LightLoop::Grouped
         } else {
             illum::shader::LightLoop::Each
         };
         assert_eq!(
-            real.light_loop(&plan.variant, *lights),
+            real.light_loop(&plan.variant(), *lights),
             expected,
             "{lights} lights"
         );
-        assert_within(&gpu_vs_reference(&real, s, &g), "the real shader");
+        assert_within(&vs_reference(&real, s, &g), "the real shader");
     }
     for (name, from, to, counts) in mutations {
         assert_eq!(
@@ -480,7 +504,7 @@ fn conformance_fails_a_wrong_shader() {
             ..Default::default()
         });
         for (lights, s) in scenes.iter().filter(|(l, _)| counts.contains(l)) {
-            let c = gpu_vs_reference(&mutant, s, &g);
+            let c = vs_reference(&mutant, s, &g);
             assert!(
                 !c.within_tolerance(),
                 "{name}, {lights} lights: the mutant passed conformance (worst err/bound {})",
@@ -510,24 +534,23 @@ fn grouped_and_one_at_a_time_light_loops_agree_bit_for_bit() {
             },
         );
         let g = random::gbuffer(&mut rng, 37, 11);
-        let mut plan = Plan::for_gbuffer(&scene, &g, false);
         // Every accumulation scheme: compensated (the plan's, from 16 lights), blocked,
         // plain.
-        if k == 1 {
-            plan.variant.compensated = false;
-            plan.variant.blocked = true;
-        } else if k == 2 {
-            plan.variant.compensated = false;
-        }
+        let options = match k {
+            1 => PlanOptions::new().sums(SumScheme::Blocked),
+            2 => PlanOptions::new().sums(SumScheme::Plain),
+            _ => PlanOptions::new(),
+        };
+        let plan = Plan::for_gbuffer(&scene, &g, options).unwrap();
         assert_eq!(
-            gpu.light_loop(&plan.variant, lights),
+            gpu.light_loop(&plan.variant(), lights),
             illum::shader::LightLoop::Grouped,
             "lavapipe groups lights"
         );
         let grouped = gpu.shade_with(&scene, &g, &plan, true).unwrap();
         let each = gpu.shade_with(&scene, &g, &plan, false).unwrap();
-        assert_eq!(grouped.light_loop, illum::shader::LightLoop::Grouped);
-        assert_eq!(each.light_loop, illum::shader::LightLoop::Each);
+        assert_eq!(grouped.light_loop, Some(illum::shader::LightLoop::Grouped));
+        assert_eq!(each.light_loop, Some(illum::shader::LightLoop::Each));
         for (i, (a, b)) in grouped
             .image
             .pixels
@@ -539,7 +562,7 @@ fn grouped_and_one_at_a_time_light_loops_agree_bit_for_bit() {
                 assert!(
                     a[c].to_bits() == b[c].to_bits() || (a[c].is_nan() && b[c].is_nan()),
                     "{lights} lights, {}: pixel {i} channel {c}: grouped {} vs one at a time {}",
-                    plan.variant,
+                    plan.variant(),
                     a[c],
                     b[c]
                 );

@@ -4,12 +4,12 @@
 mod common;
 
 use common::random::{self, Rng, SceneChoice};
-use common::{assert_within, gpu};
+use common::{assert_within, backends, gpu};
 use illum::compare;
 use illum::cpu::reference;
 use illum::plan::SpecularVariant;
 use illum::scene::{Attenuation, Emitter, Falloff, Light, Rgb, Scene};
-use illum::{GBuffer, Plan};
+use illum::{Backend, Error, GBuffer, Plan, PlanMismatch, PlanOptions};
 
 fn base(rng: &mut Rng) -> (Scene, GBuffer) {
     let scene = random::scene(rng, SceneChoice::default());
@@ -40,18 +40,22 @@ fn without_albedo(g: &GBuffer) -> GBuffer {
 }
 
 /// Shades planned and --full; asserts bit-identical images and returns the plan.
+/// On every backend.
 fn planned_equals_full(scene: &Scene, planned_g: &GBuffer, full_g: &GBuffer, what: &str) -> Plan {
     let gpu = gpu();
-    let plan = Plan::for_gbuffer(scene, planned_g, false);
-    let full = Plan::for_gbuffer(scene, full_g, true);
-    assert!(full.left_out.is_empty());
-    let a = gpu.shade(scene, planned_g, &plan).unwrap().image;
-    let b = gpu.shade(scene, full_g, &full).unwrap().image;
-    assert_eq!(a.pixels, b.pixels, "{what}: planned and --full differ");
-    assert_within(
-        &compare::compare(&a, &reference::shade(scene, full_g)),
-        what,
-    );
+    let plan = common::plan(scene, planned_g);
+    let full = Plan::for_gbuffer(scene, full_g, PlanOptions::new().full(true)).unwrap();
+    assert!(full.left_out().is_empty());
+    for backend in backends(&gpu) {
+        let what = format!("{:?}: {what}", backend.kind());
+        let a = backend.shade(scene, planned_g, &plan).unwrap().image;
+        let b = backend.shade(scene, full_g, &full).unwrap().image;
+        assert_eq!(a.pixels, b.pixels, "{what}: planned and --full differ");
+        assert_within(
+            &compare::compare(&a, &reference::shade(scene, full_g)),
+            &what,
+        );
+    }
     plan
 }
 
@@ -61,8 +65,8 @@ fn no_specular_term_when_ks_is_zero() {
     let (mut scene, g) = base(&mut rng);
     scene.material.ks = Rgb::ZERO;
     let plan = planned_equals_full(&scene, &g, &g, "ks = 0");
-    assert_eq!(plan.variant.specular, SpecularVariant::None);
-    assert!(plan.left_out.contains(&"specular".to_string()));
+    assert_eq!(plan.variant().specular, SpecularVariant::None);
+    assert!(plan.left_out().contains(&"specular".to_string()));
 }
 
 #[test]
@@ -73,7 +77,7 @@ fn no_specular_term_when_no_light_has_a_specular_part() {
         l.emitter_mut().specular = Some(Rgb::ZERO);
     }
     let plan = planned_equals_full(&scene, &g, &g, "Is = 0");
-    assert_eq!(plan.variant.specular, SpecularVariant::None);
+    assert_eq!(plan.variant().specular, SpecularVariant::None);
 }
 
 #[test]
@@ -87,15 +91,15 @@ fn no_ambient_or_emission_when_zero() {
     }
     let plan = planned_equals_full(&scene, &g, &g, "no ambient");
     assert!(
-        !plan.variant.ambient && !plan.variant.emission,
+        !plan.variant().ambient && !plan.variant().emission,
         "{}",
-        plan.variant
+        plan.variant()
     );
     for name in ["ambient", "emission"] {
         assert!(
-            plan.left_out.contains(&name.to_string()),
+            plan.left_out().contains(&name.to_string()),
             "{:?}",
-            plan.left_out
+            plan.left_out()
         );
     }
 }
@@ -114,9 +118,13 @@ fn positions_are_not_uploaded_for_directional_diffuse_scenes() {
     });
     // The G-buffer without positions cannot be read for them: the plan must not.
     let plan = planned_equals_full(&scene, &without_positions(&g), &g, "no positions");
-    assert!(!plan.positions && !plan.variant.positions);
-    assert!(plan.left_out.contains(&"positions".to_string()));
-    assert!(illum::require_channels(&without_positions(&g), &Plan::new(&scene, true)).is_err());
+    assert!(!plan.reads_positions() && !plan.variant().positions);
+    assert!(plan.left_out().contains(&"positions".to_string()));
+    let full = Plan::for_gbuffer(&scene, &g, PlanOptions::new().full(true)).unwrap();
+    assert!(matches!(
+        full.check(&scene, &without_positions(&g)),
+        Err(Error::MissingChannel { .. })
+    ));
 }
 
 #[test]
@@ -128,8 +136,8 @@ fn albedo_is_not_uploaded_when_only_specular_is_evaluated() {
     scene.ambient_model = illum::scene::AmbientModel::Diffuse;
     scene.material.ks = Rgb::grey(0.5);
     let plan = planned_equals_full(&scene, &without_albedo(&g), &g, "no albedo");
-    assert!(!plan.albedo);
-    assert!(plan.left_out.contains(&"albedo".to_string()));
+    assert!(!plan.reads_albedo());
+    assert!(plan.left_out().contains(&"albedo".to_string()));
 }
 
 #[test]
@@ -147,9 +155,9 @@ fn zero_intensity_lights_are_not_evaluated() {
         });
     }
     let plan = planned_equals_full(&scene, &g, &g, "zero lights");
-    assert_eq!(plan.lights.len(), n);
+    assert_eq!(plan.lights().len(), n);
     assert!(plan
-        .left_out
+        .left_out()
         .contains(&"lights:3 zero intensity".to_string()));
     let run = gpu().shade(&scene, &g, &plan).unwrap();
     assert_eq!(run.lights, n, "only the lights that matter are uploaded");
@@ -191,11 +199,12 @@ fn lights_out_of_range_of_the_whole_gbuffer_are_left_out() {
             },
         });
     }
-    let plan = Plan::for_gbuffer(&scene, &g, false);
+    let plan = common::plan(&scene, &g);
     assert!(
-        plan.left_out.contains(&"lights:4 out of range".to_string()),
+        plan.left_out()
+            .contains(&"lights:4 out of range".to_string()),
         "{:?}",
-        plan.left_out
+        plan.left_out()
     );
     planned_equals_full(&scene, &g, &g, "out of range");
 }
@@ -227,28 +236,30 @@ fn tiled_culling_changes_nothing_but_the_work() {
         g.albedo().map(|a| a.to_vec()),
     )
     .unwrap();
-    let plan = Plan::for_gbuffer(&scene, &g, false);
-    assert!(plan.variant.culled, "{:?}", plan.left_out);
-    let tiles = plan.tiles.as_ref().unwrap();
+    let plan = common::plan(&scene, &g);
+    assert!(plan.variant().culled, "{:?}", plan.left_out());
+    let tiles = plan.tiles().unwrap();
     assert!(
         tiles.pixel_lights * 4 < tiles.pixel_lights_unculled,
         "culling kept {} of {} pixel-lights",
         tiles.pixel_lights,
         tiles.pixel_lights_unculled
     );
-    let culled = gpu.shade(&scene, &g, &plan).unwrap();
-    assert!(culled.variant.culled);
-    assert_eq!(culled.pixel_lights, tiles.pixel_lights);
-    let mut unculled_plan = plan.clone();
-    unculled_plan.variant.culled = false;
-    unculled_plan.tiles = None;
-    let unculled = gpu.shade(&scene, &g, &unculled_plan).unwrap();
-    // A culled light contributes exactly zero, and x + 0 = x: bit for bit.
-    assert_eq!(culled.image.pixels, unculled.image.pixels);
-    assert_within(
-        &compare::compare(&culled.image, &reference::shade(&scene, &g)),
-        "culled",
-    );
+    let unculled_plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new().culling(false)).unwrap();
+    assert!(!unculled_plan.variant().culled);
+    for backend in backends(&gpu) {
+        let _on = common::on(backend);
+        let culled = backend.shade(&scene, &g, &plan).unwrap();
+        assert!(culled.variant.unwrap().culled);
+        assert_eq!(culled.pixel_lights, tiles.pixel_lights);
+        let unculled = backend.shade(&scene, &g, &unculled_plan).unwrap();
+        // A culled light contributes exactly zero, and x + 0 = x: bit for bit.
+        assert_eq!(culled.image.pixels, unculled.image.pixels);
+        assert_within(
+            &compare::compare(&culled.image, &reference::shade(&scene, &g)),
+            "culled",
+        );
+    }
 }
 
 #[test]
@@ -299,14 +310,149 @@ fn lights_behind_every_surface_of_a_tile_are_culled() {
             falloff: Falloff::default(),
         },
     ];
-    let plan = Plan::for_gbuffer(&scene, &g, false);
-    assert!(plan.variant.culled, "{:?}", plan.left_out);
-    let tiles = plan.tiles.as_ref().unwrap();
+    let plan = common::plan(&scene, &g);
+    assert!(plan.variant().culled, "{:?}", plan.left_out());
+    let tiles = plan.tiles().unwrap();
     assert!(tiles.ranges.iter().all(|r| r[1] < 3), "{:?}", tiles.ranges);
-    let culled = gpu.shade(&scene, &g, &plan).unwrap().image;
-    let full = gpu
-        .shade(&scene, &g, &Plan::for_gbuffer(&scene, &g, true))
-        .unwrap()
-        .image;
-    assert_eq!(culled.pixels, full.pixels);
+    let full_plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new().full(true)).unwrap();
+    for backend in backends(&gpu) {
+        let culled = backend.shade(&scene, &g, &plan).unwrap().image;
+        let full = backend.shade(&scene, &g, &full_plan).unwrap().image;
+        assert_eq!(culled.pixels, full.pixels, "{:?}", backend.kind());
+    }
+}
+
+/// A plan made for one scene and G-buffer, used with another: a typed error on every
+/// backend, never a panic, a wrong image or an out-of-bounds read.
+fn assert_mismatch(
+    gpu: &common::CheckedGpu,
+    plan: &Plan,
+    scene: &Scene,
+    g: &GBuffer,
+    expected: fn(&PlanMismatch) -> bool,
+    what: &str,
+) {
+    let backends: [&dyn Backend; 3] = [&**gpu, &illum::FastCpu, &illum::ReferenceCpu];
+    for backend in backends {
+        match backend.shade(scene, g, plan) {
+            Err(Error::PlanMismatch(m)) if expected(&m) => {}
+            Err(e) => panic!("{what}, {:?}: wrong error {e}", backend.kind()),
+            Ok(_) => panic!("{what}, {:?}: shaded with a stale plan", backend.kind()),
+        }
+    }
+}
+
+#[test]
+fn a_plan_with_more_lights_than_the_scene_is_an_error() {
+    let gpu = gpu();
+    let mut rng = Rng::new(20);
+    let (mut scene, g) = base(&mut rng);
+    scene.lights.extend(small_lights(&mut rng, 3, 10.0));
+    let plan = common::plan(&scene, &g);
+    let mut fewer = scene.clone();
+    fewer.lights.truncate(1);
+    assert_mismatch(
+        &gpu,
+        &plan,
+        &fewer,
+        &g,
+        |m| *m == PlanMismatch::Scene,
+        "fewer lights",
+    );
+}
+
+#[test]
+fn ranged_lights_moved_under_a_tiled_plan_are_an_error() {
+    let gpu = gpu();
+    let mut rng = Rng::new(21);
+    let mut scene = random::scene(&mut rng, SceneChoice::default());
+    scene.lights = small_lights(&mut rng, 60, 0.6);
+    let g = random::gbuffer(&mut rng, 64, 48);
+    let plan = common::plan(&scene, &g);
+    let mut moved = scene.clone();
+    for l in &mut moved.lights {
+        if let Light::Point { position, .. } = l {
+            position[0] += 1.5;
+        }
+    }
+    assert_mismatch(
+        &gpu,
+        &plan,
+        &moved,
+        &g,
+        |m| *m == PlanMismatch::Scene,
+        "moved lights",
+    );
+}
+
+#[test]
+fn a_plan_for_another_size_or_gbuffer_is_an_error() {
+    let gpu = gpu();
+    let (scene, small) = illum::demo::default_scene(320, 180);
+    let (_, large) = illum::demo::default_scene(640, 360);
+    let plan = common::plan(&scene, &small);
+    assert_mismatch(
+        &gpu,
+        &plan,
+        &scene,
+        &large,
+        |m| matches!(m, PlanMismatch::Size { .. }),
+        "320x180 plan on 640x360",
+    );
+    // Same size, other data: a plan whose tiles came from `small`'s positions.
+    let mut ranged = scene.clone();
+    let mut rng = Rng::new(22);
+    ranged.lights = small_lights(&mut rng, 80, 0.3);
+    for l in &mut ranged.lights {
+        if let Light::Point { position, .. } = l {
+            position[1] = 0.1;
+        }
+    }
+    let tiled = common::plan(&ranged, &small);
+    assert!(tiled.variant().culled || tiled.lights().len() < ranged.lights.len());
+    let (_, other) = illum::demo::default_scene(320, 180);
+    assert_mismatch(
+        &gpu,
+        &tiled,
+        &ranged,
+        &other,
+        |m| *m == PlanMismatch::Content,
+        "tiles from another G-buffer",
+    );
+    // A clone is the same data.
+    let run = gpu.shade(&ranged, &small.clone(), &tiled).unwrap();
+    assert_eq!(run.image.width, 320);
+}
+
+#[test]
+fn scenes_built_in_code_are_validated_before_they_shade() {
+    let mut rng = Rng::new(23);
+    let (scene, g) = base(&mut rng);
+    let mut bad = Vec::new();
+    let mut s = scene.clone();
+    s.lights.push(Light::Point {
+        position: [f64::NAN, 0.0, 0.0],
+        emitter: Emitter::default(),
+        falloff: Falloff::default(),
+    });
+    bad.push((s, "lights[", "NaN light position"));
+    let mut s = scene.clone();
+    s.lights.push(Light::Directional {
+        direction: [0.0; 3],
+        emitter: Emitter::default(),
+    });
+    bad.push((s, "direction", "zero direction"));
+    let mut s = scene.clone();
+    s.material.shininess = -1.0;
+    bad.push((s, "material.shininess", "negative shininess"));
+    let mut s = scene.clone();
+    s.lights[0].emitter_mut().intensity = 1e300;
+    bad.push((s, "intensity", "intensity 1e300"));
+    for (s, key, what) in bad {
+        match Plan::for_gbuffer(&s, &g, PlanOptions::new()) {
+            Err(Error::Scene { key: k, .. }) => assert!(k.contains(key), "{what}: key {k}"),
+            Err(e) => panic!("{what}: wrong error {e}"),
+            Ok(_) => panic!("{what}: an invalid scene was planned"),
+        }
+    }
 }

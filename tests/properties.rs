@@ -9,7 +9,7 @@ use common::random::{self, Rng, SceneChoice};
 use illum::compare;
 use illum::cpu::reference;
 use illum::scene::{Light, SpecularModel};
-use illum::{GBuffer, Plan};
+use illum::{Backend, GBuffer, Plan, PlanOptions};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, TestRunner};
 
@@ -105,26 +105,34 @@ fn gpu_matches_the_reference_on_extreme_random_inputs() {
                 g.albedo().map(|a| a.to_vec()),
             )
             .unwrap();
-            let image = gpu
-                .shade(&scene, &g, &Plan::new(&scene, false))
-                .map_err(|e| TestCaseError::fail(e.to_string()))?
-                .image;
+            let plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new())
+                .map_err(|e| TestCaseError::fail(e.to_string()))?;
             let r = reference::shade(&scene, &g);
-            let c = compare::compare(&image, &r);
             let finite_reference = r.value.iter().flatten().all(|v| v.abs() < f32::MAX as f64);
-            if finite_reference {
+            let cpu = illum::FastCpu;
+            let backends: [&dyn Backend; 2] = [&gpu.gpu, &cpu];
+            for backend in backends {
+                let image = backend
+                    .shade(&scene, &g, &plan)
+                    .map_err(|e| TestCaseError::fail(e.to_string()))?
+                    .image;
+                let c = compare::compare(&image, &r);
+                if finite_reference {
+                    prop_assert!(
+                        image.pixels.iter().flatten().all(|c| c.is_finite()),
+                        "{:?}: non-finite output from finite input",
+                        backend.kind()
+                    );
+                }
                 prop_assert!(
-                    image.pixels.iter().flatten().all(|c| c.is_finite()),
-                    "non-finite output from finite input"
+                    c.within_tolerance(),
+                    "{:?}: {} over the bound, worst ratio {}, worst {:?}",
+                    backend.kind(),
+                    c.channels_over_bound,
+                    c.max_bound_ratio,
+                    c.worst.first()
                 );
             }
-            prop_assert!(
-                c.within_tolerance(),
-                "{} over the bound, worst ratio {}, worst {:?}",
-                c.channels_over_bound,
-                c.max_bound_ratio,
-                c.worst.first()
-            );
             let messages = gpu.take_validation_messages();
             prop_assert!(messages.is_empty(), "validation: {messages:?}");
             Ok(())

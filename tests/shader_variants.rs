@@ -72,9 +72,10 @@ fn each_variant_is_its_own_module() {
 #[test]
 fn plans_request_only_listed_variants() {
     let all = VariantKey::all();
-    let scene = illum::demo::default_scene(4, 4).0;
+    let (scene, g) = illum::demo::default_scene(4, 4);
     for full in [false, true] {
-        let plan = illum::Plan::new(&scene, full);
-        assert!(all.contains(&plan.variant));
+        let options = illum::PlanOptions::new().full(full);
+        let plan = illum::Plan::for_gbuffer(&scene, &g, options).unwrap();
+        assert!(all.contains(&plan.variant()));
     }
 }

@@ -22,6 +22,7 @@ use std::time::Instant;
 use glam::DVec3;
 use multiversion::multiversion;
 
+use crate::backend::{Backend, BackendKind, FastCpu, Run, Timings};
 use crate::cull::{TileLists, TILE};
 use crate::error::Result;
 use crate::gbuffer::{layer_bits, GBuffer, Image, PixelClass};
@@ -33,18 +34,6 @@ use crate::scene::Scene;
 /// Lanes per block: a tile row; 512-bit vectors on AVX-512, two 256-bit ones on AVX2.
 const L: usize = 16;
 type V = [f32; L];
-
-/// The result of one CPU evaluation.
-#[derive(Clone, Debug)]
-pub struct CpuRun {
-    pub image: Image,
-    /// Preparation (classification, eye-relative positions, lights), ms.
-    pub prepare_ms: f64,
-    /// Shading, ms.
-    pub compute_ms: f64,
-    /// Pixel-light pairs scheduled.
-    pub pixel_lights: u64,
-}
 
 /// Everything a block needs. The channels are the G-buffer's own (nothing is copied):
 /// a block reads its lanes the way `gpu::upload` fills the GPU's buffers (0 for a
@@ -75,11 +64,11 @@ fn channel(wanted: bool, data: Option<&[[f32; 3]]>) -> &[[f32; 3]] {
 }
 
 /// Shades `g` under `scene` as `plan` says.
-pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<CpuRun> {
-    crate::require_channels(g, plan)?;
+pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<Run> {
+    plan.check(scene, g)?;
     let t = Instant::now();
     let n = g.pixel_count();
-    let key = plan.variant;
+    let key = plan.variant();
     let classes = g.classes();
     let m = g.materials();
     let bits = key.material;
@@ -93,9 +82,9 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<CpuRun> {
         height: g.height(),
         classes,
         normals: g.normals(),
-        positions: channel(plan.positions, g.positions()),
+        positions: channel(plan.reads_positions(), g.positions()),
         eye: DVec3::from_array(scene.eye),
-        albedo: channel(plan.albedo, g.albedo()),
+        albedo: channel(plan.reads_albedo(), g.albedo()),
         layers: [
             channel(bits & layer_bits::KD != 0, m.kd.as_deref()),
             channel(bits & layer_bits::KS != 0, m.ks.as_deref()),
@@ -110,7 +99,7 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<CpuRun> {
         params,
         plan,
     };
-    let tiles = plan.tiles.as_ref().filter(|_| key.culled);
+    let tiles = plan.tiles();
     let t = Instant::now();
     let mut out = vec![[0.0f32; 3]; n];
     let tiles_x = g.width().div_ceil(TILE);
@@ -140,15 +129,25 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<CpuRun> {
     drop(chunks);
     let compute_ms = t.elapsed().as_secs_f64() * 1e3;
     let pixel_lights = tiles.map_or(n as u64 * lights.len() as u64, |t| t.pixel_lights);
-    Ok(CpuRun {
+    Ok(Run {
         image: Image {
             width: g.width(),
             height: g.height(),
             pixels: out,
         },
-        prepare_ms,
-        compute_ms,
+        backend: BackendKind::Cpu,
+        device: FastCpu.device_name(),
+        variant: Some(key),
+        lights: lights.len(),
         pixel_lights,
+        dispatches: 1,
+        light_loop: None,
+        timings: Timings {
+            upload: prepare_ms,
+            compute: compute_ms,
+            total: prepare_ms + compute_ms,
+            ..Default::default()
+        },
     })
 }
 
@@ -225,7 +224,7 @@ fn position_lanes(inp: &Inputs, first: usize, count: usize) -> [V; 3] {
 /// Shades `count` (≤ L) consecutive pixels from `first`.
 #[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
 fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32; 3]; L] {
-    let key = inp.plan.variant;
+    let key = inp.plan.variant();
     let p = &inp.params;
     let mut n = lanes(inp, inp.normals, first, count);
     // Background (and padding) lanes have zero normals and shade to exactly 0.
@@ -276,11 +275,11 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     let mut dblock = [[0.0f32; L]; 3];
     let mut sblock = [[0.0f32; L]; 3];
     for (k, &li) in list.iter().enumerate() {
-        if key.blocked && k > 0 && k % crate::plan::SUM_BLOCK as usize == 0 {
+        if key.blocked() && k > 0 && k % crate::plan::SUM_BLOCK as usize == 0 {
             flush(&mut dsum, &mut dblock);
             flush(&mut ssum, &mut sblock);
         }
-        let (dtarget, starget) = if key.blocked {
+        let (dtarget, starget) = if key.blocked() {
             (&mut dblock, &mut sblock)
         } else {
             (&mut dsum, &mut ssum)
@@ -301,7 +300,7 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
                 scomp: &mut scomp,
             };
             let spec = key.specular.shader_code();
-            match (spec, key.compensated, key.diffuse) {
+            match (spec, key.compensated(), key.diffuse) {
                 (0, false, _) => fast_light::<0, false>(&mut st, light, key.diffuse),
                 (0, true, _) => fast_light::<0, true>(&mut st, light, key.diffuse),
                 (1, false, _) => fast_light::<1, false>(&mut st, light, key.diffuse),
@@ -347,7 +346,7 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
                 factor[l] = w[l] * ndl[l];
             }
             let t = masked_terms(&lit, &factor, light.diffuse);
-            accumulate(dtarget, &mut dcomp, t, key.compensated);
+            accumulate(dtarget, &mut dcomp, t, key.compensated());
         }
         if key.specular != SpecularVariant::None {
             let s: V = match key.specular {
@@ -377,7 +376,7 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
                 factor[l] = w[l] * pw[l];
             }
             let t = masked_terms(&lit, &factor, light.specular);
-            accumulate(starget, &mut scomp, t, key.compensated);
+            accumulate(starget, &mut scomp, t, key.compensated());
         }
     }
     flush(&mut dsum, &mut dblock);
@@ -471,7 +470,11 @@ fn add_to(sum: &mut f32, comp: &mut f32, x: f32, compensated: bool) {
 /// One light on every lane, the shader's arithmetic, branch-free so that it
 /// vectorises. `SPEC` is the shader's SPECULAR code.
 #[inline(always)]
-fn fast_light<const SPEC: u32, const COMP: bool>(st: &mut Lanes, light: &PackedLight, diffuse: bool) {
+fn fast_light<const SPEC: u32, const COMP: bool>(
+    st: &mut Lanes,
+    light: &PackedLight,
+    diffuse: bool,
+) {
     let lp = light.position;
     for l in 0..L {
         let (nx, ny, nz) = (st.n[0][l], st.n[1][l], st.n[2][l]);
@@ -502,16 +505,9 @@ fn fast_light<const SPEC: u32, const COMP: bool>(st: &mut Lanes, light: &PackedL
                     rx * ex + ry * ey + rz * ez
                 }
                 _ => {
-                    let (hx, hy, hz) = (ex + lx, ey + ly, ez + lz);
-                    let hh = hx * hx + hy * hy + hz * hz;
-                    // E = −L: H falls back to N (then N·H = 1).
-                    let hinv = 1.0 / hh.sqrt();
-                    let nh = (nx * hx + ny * hy + nz * hz) * hinv;
-                    if hh >= 1e-30 {
-                        nh
-                    } else {
-                        1.0
-                    }
+                    // As the shader: H = safe_normalize(E + L, N) (E = −L gives N).
+                    let [hx, hy, hz] = normalize_lane([ex + lx, ey + ly, ez + lz], [nx, ny, nz]);
+                    nx * hx + ny * hy + nz * hz
                 }
             };
             let pw = specular_power(s, st.f[l]);

@@ -27,6 +27,17 @@ pub struct Reference {
     pub bound: Vec<[f64; 3]>,
 }
 
+impl Reference {
+    /// The values rounded to f32: the image an f32 backend should approach.
+    pub fn to_image(&self) -> crate::Image {
+        crate::Image {
+            width: self.width,
+            height: self.height,
+            pixels: self.value.iter().map(|v| v.map(|c| c as f32)).collect(),
+        }
+    }
+}
+
 fn v3(c: [f32; 3]) -> DVec3 {
     DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64)
 }

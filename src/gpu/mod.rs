@@ -4,23 +4,24 @@
 //! [`VariantKey`]; [`Gpu::shade`] uploads what the [`Plan`] needs, runs the passes and
 //! reads the radiance back.
 
-mod bindings;
+pub(crate) mod bindings;
 mod passes;
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use serde::Serialize;
-
+use crate::backend::{Backend, BackendKind, Run};
 use crate::error::Result;
 use crate::gbuffer::{GBuffer, Image};
+use crate::kernel::layout::{
+    PackedParams, LIGHT_STRIDE, PIXEL_FLOATS, PIXEL_STRIDE, SCALAR_STRIDE,
+};
+use crate::kernel::pack;
 use crate::plan::{Plan, VariantKey};
 use crate::scene::Scene;
 pub use crate::shader::LightLoop;
 use crate::vk::{self, Buffer, BufferRange, ComputePipeline, MemoryUse, Pass};
-use crate::kernel::layout::{PackedParams, LIGHT_STRIDE, PIXEL_FLOATS, PIXEL_STRIDE, SCALAR_STRIDE};
-use crate::kernel::pack;
 use bindings::BINDING_KINDS;
 
 pub use crate::vk::{list_devices, DeviceInfo, DeviceType, Validation};
@@ -58,35 +59,7 @@ impl Default for GpuOptions {
     }
 }
 
-/// Wall-clock time of each stage, in milliseconds.
-#[derive(Clone, Debug, Default, Serialize)]
-pub struct Timings {
-    pub upload: f64,
-    /// Shader compilation and pipeline creation (0 when the variant was cached).
-    pub compile: f64,
-    pub compute: f64,
-    pub readback: f64,
-    pub total: f64,
-}
-
-/// The result of one GPU evaluation.
-#[derive(Clone, Debug)]
-pub struct GpuRun {
-    pub image: Image,
-    pub timings: Timings,
-    /// Dispatches submitted (pixel passes × light chunks).
-    pub dispatches: usize,
-    /// The variant that ran (the plan's, less culling when the device could not
-    /// take it).
-    pub variant: VariantKey,
-    /// How the shader read the lights.
-    pub light_loop: LightLoop,
-    /// Lights uploaded.
-    pub lights: usize,
-    /// Pixel-light pairs scheduled: pixels × lights, or the tile lists' surface
-    /// pixel × listed light pairs when culled.
-    pub pixel_lights: u64,
-}
+pub use crate::backend::Timings;
 
 /// The GPU evaluator.
 pub struct Gpu {
@@ -171,21 +144,17 @@ impl Gpu {
             .map(|_| ())
     }
 
-    /// Shades `gbuffer` under `scene`, doing what `plan` says.
-    pub fn shade(&self, scene: &Scene, gbuffer: &GBuffer, plan: &Plan) -> Result<GpuRun> {
-        self.shade_with(scene, gbuffer, plan, true)
-    }
-
-    /// As [`Gpu::shade`]; `light_groups: false` reads one light at a time even where
-    /// grouped reads are possible (to measure or test the two against each other).
+    /// As [`Backend::shade`]; `light_groups: false` reads one light at a time even
+    /// where grouped reads are possible (to measure or test the two against each
+    /// other).
     pub fn shade_with(
         &self,
         scene: &Scene,
         gbuffer: &GBuffer,
         plan: &Plan,
         light_groups: bool,
-    ) -> Result<GpuRun> {
-        crate::require_channels(gbuffer, plan)?;
+    ) -> Result<Run> {
+        plan.check(scene, gbuffer)?;
         let start = Instant::now();
         let mut timings = Timings::default();
         let pixels = gbuffer.pixel_count() as u64;
@@ -194,7 +163,7 @@ impl Gpu {
         // Upload.
         let t = Instant::now();
         let layers = gbuffer.materials();
-        let bits = plan.variant.material;
+        let bits = plan.variant().material;
         use crate::gbuffer::layer_bits::*;
         let upload_buffer = |wanted: bool| -> Result<Option<Buffer>> {
             wanted
@@ -202,8 +171,8 @@ impl Gpu {
                 .transpose()
         };
         let mut normals = Buffer::new(&self.device, channel_bytes, MemoryUse::Upload)?;
-        let mut positions = upload_buffer(plan.positions)?;
-        let mut albedo = upload_buffer(plan.albedo)?;
+        let mut positions = upload_buffer(plan.reads_positions())?;
+        let mut albedo = upload_buffer(plan.reads_albedo())?;
         let mut kd_layer = upload_buffer(bits & KD != 0)?;
         let mut ks_layer = upload_buffer(bits & KS != 0)?;
         let mut ka_layer = upload_buffer(bits & KA != 0)?;
@@ -260,8 +229,8 @@ impl Gpu {
         // only ever saves time.
         let limits = self.device.limits();
         let fits = |bytes: u64| bytes <= limits.max_storage_buffer_range;
-        let tiles = plan.tiles.as_ref().filter(|t| {
-            plan.variant.culled
+        let tiles = plan.tiles().filter(|t| {
+            plan.variant().culled
                 && self.options.max_lights_per_chunk.is_none()
                 && fits(light_data.len() as u64 * LIGHT_STRIDE)
                 && fits(t.indices.len() as u64 * 4)
@@ -269,7 +238,7 @@ impl Gpu {
         });
         let variant = VariantKey {
             culled: tiles.is_some(),
-            ..plan.variant
+            ..plan.variant()
         };
         let tile_buffers = match tiles {
             Some(t) => {
@@ -382,14 +351,16 @@ impl Gpu {
         };
         timings.readback = ms(t);
         timings.total = ms(start);
-        Ok(GpuRun {
+        Ok(Run {
             image,
-            timings,
-            dispatches: work.len(),
-            variant,
-            light_loop,
+            backend: BackendKind::Gpu,
+            device: self.info().name.clone(),
+            variant: Some(variant),
             lights: light_data.len(),
             pixel_lights: tiles.map_or(pixels * light_data.len() as u64, |t| t.pixel_lights),
+            dispatches: work.len(),
+            light_loop: Some(light_loop),
+            timings,
         })
     }
 }
@@ -420,6 +391,21 @@ fn whole_or_unused<'a>(b: Option<&'a Buffer>, unused: &'a Buffer) -> BufferRange
 fn as_f32(bytes: &mut [u8]) -> &mut [f32] {
     let usable = bytes.len() / 4 * 4;
     bytemuck::cast_slice_mut(&mut bytes[..usable])
+}
+
+impl Backend for Gpu {
+    fn kind(&self) -> BackendKind {
+        BackendKind::Gpu
+    }
+    fn device_name(&self) -> String {
+        self.info().name.clone()
+    }
+    fn shade(&self, scene: &Scene, gbuffer: &GBuffer, plan: &Plan) -> Result<Run> {
+        self.shade_with(scene, gbuffer, plan, true)
+    }
+    fn take_validation_messages(&self) -> Vec<String> {
+        Gpu::take_validation_messages(self)
+    }
 }
 
 impl std::fmt::Debug for Gpu {

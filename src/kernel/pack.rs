@@ -95,7 +95,7 @@ impl Prescale {
     pub fn of(scene: &Scene, plan: &Plan) -> Prescale {
         let (mut d, mut s) = (0.0f64, 0.0f64);
         let mut a = max_abs(0.0, scene.constant_ambient_light());
-        for &i in &plan.lights {
+        for &i in plan.lights() {
             let light = &scene.lights[i];
             let (dw, sw) = scene.light_weights(light);
             d = max_abs(d, dw);
@@ -132,7 +132,7 @@ fn vec4(v: DVec3, w: f32) -> [f32; 4] {
 /// The plan's lights, weights combined in f64, prescaled and rounded once.
 pub fn lights(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<PackedLight> {
     let eye = DVec3::from_array(scene.eye);
-    plan.lights
+    plan.lights()
         .iter()
         .map(|&i| {
             let light = &scene.lights[i];
@@ -209,7 +209,7 @@ pub fn lights(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<PackedLight> {
 /// Push constants, without the per-pass counts.
 pub fn params(scene: &Scene, plan: &Plan, scale: Prescale) -> PackedParams {
     let m = &scene.material;
-    let k_ambient = if plan.variant.ambient_source == AmbientSource::Constant {
+    let k_ambient = if plan.variant().ambient_source == AmbientSource::Constant {
         scene.ambient_material()
     } else {
         Rgb::ZERO

@@ -3,7 +3,6 @@
 //! Parsing is strict: unknown keys are errors, and every error names the key
 //! (`lights[2].intensity`), so a typo never silently falls back to a default.
 
-
 mod file;
 mod light;
 mod validate;
@@ -226,5 +225,115 @@ impl Scene {
             .iter()
             .filter(|l| !l.has_falloff())
             .fold(self.ambient, |acc, l| acc.plus(l.emitter().ambient))
+    }
+}
+
+/// A digest of a scene's every value, bit for bit. A plan keeps the one of the scene
+/// it was made from, so that shading another scene (or this one, changed) with it is
+/// an error rather than a wrong image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Fingerprint(u64);
+
+struct Digest(std::collections::hash_map::DefaultHasher);
+
+impl Digest {
+    fn u(&mut self, v: u64) {
+        std::hash::Hasher::write_u64(&mut self.0, v);
+    }
+    fn f(&mut self, v: f64) {
+        self.u(v.to_bits());
+    }
+    fn fs(&mut self, v: &[f64]) {
+        v.iter().for_each(|&x| self.f(x));
+    }
+    fn opt(&mut self, v: Option<f64>) {
+        self.u(v.is_some() as u64);
+        self.f(v.unwrap_or(0.0));
+    }
+    fn opt_rgb(&mut self, v: &Option<Rgb>) {
+        self.u(v.is_some() as u64);
+        self.fs(&v.unwrap_or_default().0);
+    }
+    fn light(&mut self, light: &Light) {
+        let e = light.emitter();
+        self.fs(&e.color.0);
+        self.f(e.intensity);
+        self.opt_rgb(&e.diffuse);
+        self.opt_rgb(&e.specular);
+        self.fs(&e.ambient.0);
+        match light {
+            Light::Directional { direction, .. } => {
+                self.u(0);
+                self.fs(direction);
+            }
+            Light::Point {
+                position, falloff, ..
+            } => {
+                self.u(1);
+                self.fs(position);
+                self.falloff(falloff);
+            }
+        }
+    }
+    fn falloff(&mut self, f: &Falloff) {
+        match f.attenuation {
+            Attenuation::None => self.u(0),
+            Attenuation::OpenGl {
+                constant,
+                linear,
+                quadratic,
+            } => {
+                self.u(1);
+                self.fs(&[constant, linear, quadratic]);
+            }
+            Attenuation::Gltf { range } => {
+                self.u(2);
+                self.opt(range);
+            }
+        }
+        match f.spot {
+            None => self.u(0),
+            Some(Spot::OpenGl {
+                direction,
+                cutoff_deg,
+                exponent,
+            }) => {
+                self.u(1);
+                self.fs(&direction);
+                self.fs(&[cutoff_deg, exponent]);
+            }
+            Some(Spot::Gltf {
+                direction,
+                inner_deg,
+                outer_deg,
+            }) => {
+                self.u(2);
+                self.fs(&direction);
+                self.fs(&[inner_deg, outer_deg]);
+            }
+        }
+        self.opt(f.range);
+    }
+}
+
+impl Scene {
+    /// This scene's [`Fingerprint`].
+    pub fn fingerprint(&self) -> Fingerprint {
+        let mut d = Digest(Default::default());
+        d.fs(&self.eye);
+        d.fs(&self.ambient.0);
+        d.u(self.ambient_model as u64);
+        d.u(self.specular_model as u64);
+        d.u(self.diffuse_light_color as u64);
+        let m = &self.material;
+        for c in [m.kd, m.ks, m.ka, m.emission] {
+            d.fs(&c.0);
+        }
+        d.f(m.shininess);
+        d.u(self.lights.len() as u64);
+        for light in &self.lights {
+            d.light(light);
+        }
+        Fingerprint(std::hash::Hasher::finish(&d.0))
     }
 }

@@ -61,8 +61,8 @@ mod tests {
     fn checked_entry_points_reject_bad_passes_before_any_vulkan_call() {
         let device = device();
         let spirv = crate::shader::compile(&crate::plan::VariantKey::all()[0]).unwrap();
-        let kinds = &crate::kernel::layout::BINDING_KINDS;
-        const B: usize = crate::kernel::layout::BINDING_KINDS.len();
+        let kinds = &crate::gpu::bindings::BINDING_KINDS;
+        const B: usize = crate::gpu::bindings::BINDING_KINDS.len();
         const P: usize = std::mem::size_of::<crate::kernel::layout::PackedParams>();
         let pipeline = ComputePipeline::new(&device, &spirv, c"main", kinds, P as u32).unwrap();
         let buffer = Buffer::new(&device, 64, MemoryUse::Upload).unwrap();

@@ -1,5 +1,5 @@
-//! Shared test helpers: a validated GPU, seeded random scenes, an independent f64
-//! implementation of the formula.
+//! Shared test helpers: a validated GPU, every backend a scenario runs on, seeded
+//! random scenes, an independent f64 implementation of the formula.
 #![allow(dead_code)]
 
 pub mod formula;
@@ -8,7 +8,7 @@ pub mod random;
 use illum::compare::{self, Comparison};
 use illum::cpu::reference;
 use illum::gpu::{Gpu, GpuOptions, Validation};
-use illum::{GBuffer, Image, Plan, Scene};
+use illum::{Backend, BackendKind, FastCpu, GBuffer, Image, Plan, PlanOptions, Run, Scene};
 
 /// A GPU evaluator under the validation layer. Dropping it fails the test if the
 /// layer reported anything (the canary is per instance, so per test).
@@ -34,6 +34,24 @@ impl Drop for CheckedGpu {
             );
         }
     }
+}
+
+impl Backend for CheckedGpu {
+    fn kind(&self) -> BackendKind {
+        self.gpu.kind()
+    }
+    fn device_name(&self) -> String {
+        self.gpu.device_name()
+    }
+    fn shade(&self, scene: &Scene, g: &GBuffer, plan: &Plan) -> illum::Result<Run> {
+        Backend::shade(&self.gpu, scene, g, plan)
+    }
+}
+
+/// Every f32 backend a scenario runs on: the GPU under validation and the fast CPU
+/// backend. Scenario tests loop over these, through the helpers below.
+pub fn backends(gpu: &CheckedGpu) -> [&dyn Backend; 2] {
+    [gpu, &FastCpu]
 }
 
 /// The device tests run on: `ILLUM_TEST_DEVICE`, else `auto`.
@@ -63,17 +81,33 @@ pub fn gpu() -> CheckedGpu {
     gpu_with(GpuOptions::default())
 }
 
-/// Shades on the GPU with the scene's own plan.
-pub fn gpu_shade(gpu: &Gpu, scene: &Scene, g: &GBuffer) -> Image {
-    gpu.shade(scene, g, &Plan::new(scene, false))
-        .expect("GPU shade")
+/// Production's plan for `scene` on `g` (range dropping and tiled culling).
+pub fn plan(scene: &Scene, g: &GBuffer) -> Plan {
+    Plan::for_gbuffer(scene, g, PlanOptions::new()).expect("a valid scene")
+}
+
+/// Shades on `backend` with production's plan.
+pub fn shade(backend: &dyn Backend, scene: &Scene, g: &GBuffer) -> Image {
+    backend
+        .shade(scene, g, &plan(scene, g))
+        .unwrap_or_else(|e| panic!("{:?} shade: {e}", backend.kind()))
         .image
 }
 
-/// GPU vs the f64 reference.
-pub fn gpu_vs_reference(gpu: &Gpu, scene: &Scene, g: &GBuffer) -> Comparison {
-    let image = gpu_shade(gpu, scene, g);
+/// `backend` vs the f64 reference, with production's plan.
+pub fn vs_reference(backend: &dyn Backend, scene: &Scene, g: &GBuffer) -> Comparison {
+    let image = shade(backend, scene, g);
     compare::compare(&image, &reference::shade(scene, g))
+}
+
+/// Asserts that every backend is within the derived bound of the reference.
+pub fn assert_every_backend_within(gpu: &CheckedGpu, scene: &Scene, g: &GBuffer, what: &str) {
+    for b in backends(gpu) {
+        assert_within(
+            &vs_reference(b, scene, g),
+            &format!("{:?}: {what}", b.kind()),
+        );
+    }
 }
 
 /// Panics with the worst pixels when `c` is outside the derived tolerance.
@@ -88,4 +122,19 @@ pub fn assert_within(c: &Comparison, what: &str) {
         c.max_abs_err,
         &c.worst[..c.worst.len().min(3)]
     );
+}
+
+/// Names the backend in a failing test's output: hold it while testing `backend`.
+pub struct On(BackendKind);
+
+pub fn on(backend: &dyn Backend) -> On {
+    On(backend.kind())
+}
+
+impl Drop for On {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            eprintln!("(while testing the {:?} backend)", self.0);
+        }
+    }
 }

@@ -7,9 +7,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::ValueEnum;
 
-use illum::cpu::reference;
-use illum::gpu::{Gpu, GpuOptions};
-use illum::{io, GBuffer, Image, Plan};
+use illum::{io, GBuffer, Image, Plan, PlanOptions};
 
 use crate::common::{self, BackendArg, DeviceArg};
 
@@ -84,13 +82,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             o.display()
         );
     }
-    let gpu = match a.backend {
-        BackendArg::Gpu => Some(Gpu::new(GpuOptions {
-            device: a.device.device.clone(),
-            ..Default::default()
-        })?),
-        _ => None,
-    };
+    let backend = common::open(a.backend, &a.device.device)?;
     let total = a.frames.len();
     let start = Instant::now();
     let mut failed: Vec<String> = Vec::new();
@@ -130,23 +122,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
         });
         for (k, gbuffer) in read_rx {
             let shaded = gbuffer.map_err(anyhow::Error::from).and_then(|g| {
-                let plan = Plan::for_gbuffer(&scene, &g, a.full);
+                let plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new().full(a.full))?;
                 let t = Instant::now();
-                let image = match &gpu {
-                    Some(gpu) => gpu.shade(&scene, &g, &plan)?.image,
-                    None => match a.backend {
-                        BackendArg::Cpu => illum::cpu::fast::shade(&scene, &g, &plan)?.image,
-                        _ => {
-                            illum::require_channels(&g, &plan)?;
-                            let r = reference::shade(&scene, &g);
-                            Image {
-                                width: r.width,
-                                height: r.height,
-                                pixels: r.value.iter().map(|v| v.map(|c| c as f32)).collect(),
-                            }
-                        }
-                    },
-                };
+                let image = common::shade(backend.as_ref(), &scene, &g, &plan)?.image;
                 Ok((image, t.elapsed().as_secs_f64() * 1e3))
             });
             match shaded {
@@ -165,11 +143,6 @@ pub fn run(a: Args) -> Result<ExitCode> {
         failed.extend(writer.join().expect("writer thread"));
         Ok(())
     })?;
-    if let Some(g) = &gpu {
-        for m in g.take_validation_messages() {
-            eprintln!("illum: validation: {m}");
-        }
-    }
     let secs = start.elapsed().as_secs_f64();
     if failed.is_empty() {
         println!(

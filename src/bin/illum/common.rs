@@ -3,19 +3,14 @@
 
 use std::path::{Path, PathBuf};
 
-use std::time::Instant;
-
 use anyhow::{Context, Result};
 use clap::ValueEnum;
-use serde::Serialize;
 
-use illum::cpu::reference;
-use illum::gpu::{Gpu, GpuOptions, Timings};
-use illum::{io, GBuffer, Image, Plan, Scene};
+use illum::gpu::{Gpu, GpuOptions};
+use illum::{io, Backend, FastCpu, GBuffer, Plan, ReferenceCpu, Run, Scene};
 
 /// Which backend shades.
-#[derive(Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
-#[serde(rename_all = "lowercase")]
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum BackendArg {
     /// Vulkan compute shader (f32).
     Gpu,
@@ -97,90 +92,74 @@ pub fn write_text(path: &Path, text: &str) -> Result<()> {
     Ok(())
 }
 
-/// What a command reports about the backend that shaded.
-pub struct Shaded {
-    pub backend: BackendArg,
-    pub device: String,
-    pub timings: Timings,
-}
-
-/// Opens the GPU backend on another thread.
-pub fn open_gpu(device: &str) -> std::thread::JoinHandle<illum::Result<Gpu>> {
-    let device = device.to_string();
-    std::thread::spawn(move || {
-        Gpu::new(GpuOptions {
-            device,
-            ..Default::default()
-        })
-    })
-}
-
-/// Shades with `backend`; `early`: the GPU backend, already being opened.
-pub fn shade(
-    scene: &Scene,
-    gbuffer: &GBuffer,
-    plan: &Plan,
+/// A backend being opened. The GPU's device is created on another thread while the
+/// inputs are read; the thread is always joined, also when the command fails before
+/// it needs the device, because a process that exits while a thread is inside
+/// `vkCreateDevice` runs the driver's destructors under it (and crashes).
+pub struct Opening {
+    gpu: Option<std::thread::JoinHandle<illum::Result<Gpu>>>,
     backend: BackendArg,
-    device: &str,
-    early: Option<std::thread::JoinHandle<illum::Result<Gpu>>>,
-) -> Result<(Image, Shaded)> {
-    match backend {
-        BackendArg::Gpu => {
-            let gpu = early
-                .unwrap_or_else(|| open_gpu(device))
-                .join()
-                .unwrap_or_else(|p| std::panic::resume_unwind(p))?;
-            let run = gpu.shade(scene, gbuffer, plan)?;
-            for m in gpu.take_validation_messages() {
-                eprintln!("illum: validation: {m}");
-            }
-            Ok((
-                run.image,
-                Shaded {
-                    backend,
-                    device: gpu.info().name.clone(),
-                    timings: run.timings,
-                },
-            ))
-        }
-        BackendArg::Cpu => {
-            let run = illum::cpu::fast::shade(scene, gbuffer, plan)?;
-            Ok((
-                run.image,
-                Shaded {
-                    backend,
-                    device: "cpu (f32 SIMD)".into(),
-                    timings: Timings {
-                        upload: run.prepare_ms,
-                        compute: run.compute_ms,
-                        total: run.prepare_ms + run.compute_ms,
-                        ..Default::default()
-                    },
-                },
-            ))
-        }
-        BackendArg::Reference => {
-            illum::require_channels(gbuffer, plan)?;
-            let t = Instant::now();
-            let r = reference::shade(scene, gbuffer);
-            let compute = t.elapsed().as_secs_f64() * 1e3;
-            let image = Image {
-                width: r.width,
-                height: r.height,
-                pixels: r.value.iter().map(|v| v.map(|c| c as f32)).collect(),
-            };
-            Ok((
-                image,
-                Shaded {
-                    backend,
-                    device: "cpu (f64 reference)".into(),
-                    timings: Timings {
-                        compute,
-                        total: compute,
-                        ..Default::default()
-                    },
-                },
-            ))
+}
+
+impl Opening {
+    pub fn start(backend: BackendArg, device: &str) -> Opening {
+        let gpu = (backend == BackendArg::Gpu).then(|| {
+            let device = device.to_string();
+            std::thread::spawn(move || {
+                Gpu::new(GpuOptions {
+                    device,
+                    ..Default::default()
+                })
+            })
+        });
+        Opening { gpu, backend }
+    }
+
+    /// The opened backend.
+    pub fn finish(mut self) -> Result<Box<dyn Backend>> {
+        Ok(match self.backend {
+            BackendArg::Gpu => Box::new(join(self.gpu.take())?),
+            BackendArg::Cpu => Box::new(FastCpu),
+            BackendArg::Reference => Box::new(ReferenceCpu),
+        })
+    }
+}
+
+fn join(handle: Option<std::thread::JoinHandle<illum::Result<Gpu>>>) -> Result<Gpu> {
+    let handle = handle.context("the GPU was not being opened")?;
+    match handle.join() {
+        Ok(gpu) => Ok(gpu?),
+        Err(panic) => std::panic::resume_unwind(panic),
+    }
+}
+
+impl Drop for Opening {
+    fn drop(&mut self) {
+        if let Some(handle) = self.gpu.take() {
+            // Dropping the device here, before the process exits, is the point.
+            let _ = handle.join();
         }
     }
+}
+
+/// Opens `backend` on this thread.
+pub fn open(backend: BackendArg, device: &str) -> Result<Box<dyn Backend>> {
+    Opening::start(backend, device).finish()
+}
+
+/// Shades with `backend` and prints what its validation layer reported.
+pub fn shade(backend: &dyn Backend, scene: &Scene, gbuffer: &GBuffer, plan: &Plan) -> Result<Run> {
+    let run = backend.shade(scene, gbuffer, plan);
+    for m in backend.take_validation_messages() {
+        eprintln!("illum: validation: {m}");
+    }
+    Ok(run?)
+}
+
+/// The variant a run names in reports.
+pub fn variant_name(run: &Run) -> String {
+    run.variant.map_or_else(
+        || "reference (every term and light)".into(),
+        |v| v.to_string(),
+    )
 }

@@ -7,7 +7,7 @@ use anyhow::Result;
 
 use illum::compare;
 use illum::cpu::reference;
-use illum::Plan;
+use illum::{Plan, PlanOptions};
 
 use crate::common::{self, BackendArg, DeviceArg, Inputs};
 use crate::report;
@@ -29,17 +29,11 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<ExitCode> {
     let (scene, gbuffer) = common::load(&a.inputs)?;
-    let plan = Plan::for_gbuffer(&scene, &gbuffer, a.full);
-    let (image, shaded) = common::shade(
-        &scene,
-        &gbuffer,
-        &plan,
-        BackendArg::Gpu,
-        &a.device.device,
-        None,
-    )?;
-    let c = compare::compare(&image, &reference::shade(&scene, &gbuffer));
-    let summary = report::summary_text(&c, &shaded.device, &gbuffer, &plan);
+    let plan = Plan::for_gbuffer(&scene, &gbuffer, PlanOptions::new().full(a.full))?;
+    let gpu = common::open(BackendArg::Gpu, &a.device.device)?;
+    let run = common::shade(gpu.as_ref(), &scene, &gbuffer, &plan)?;
+    let c = compare::compare(&run.image, &reference::shade(&scene, &gbuffer));
+    let summary = report::summary_text(&c, &run, &gbuffer);
     print!("{summary}");
     if let Some(dir) = &a.report {
         report::write(dir, &c, &summary, &gbuffer)?;

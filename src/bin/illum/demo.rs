@@ -7,7 +7,7 @@ use anyhow::Result;
 
 use illum::compare;
 use illum::cpu::reference;
-use illum::{io, Plan};
+use illum::{io, Plan, PlanOptions};
 
 use crate::common::{self, BackendArg, DeviceArg};
 
@@ -38,20 +38,20 @@ pub fn run(a: Args) -> Result<ExitCode> {
     if let Some(p) = &a.write_scene {
         common::write_text(p, &serde_json::to_string_pretty(&scene)?)?;
     }
-    let plan = Plan::for_gbuffer(&scene, &gbuffer, false);
-    let (image, shaded) =
-        common::shade(&scene, &gbuffer, &plan, a.backend, &a.device.device, None)?;
-    io::write_image(&a.out, &image)?;
+    let plan = Plan::for_gbuffer(&scene, &gbuffer, PlanOptions::new())?;
+    let backend = common::open(a.backend, &a.device.device)?;
+    let run = common::shade(backend.as_ref(), &scene, &gbuffer, &plan)?;
+    io::write_image(&a.out, &run.image)?;
     println!(
         "demo: {w}x{h}, {} lights, on {}: {:.1} ms (compute {:.1} ms) -> {}",
-        plan.lights.len(),
-        shaded.device,
-        shaded.timings.total,
-        shaded.timings.compute,
+        run.lights,
+        run.device,
+        run.timings.total,
+        run.timings.compute,
         a.out.display()
     );
     if a.backend == BackendArg::Gpu {
-        let c = compare::compare(&image, &reference::shade(&scene, &gbuffer));
+        let c = compare::compare(&run.image, &reference::shade(&scene, &gbuffer));
         println!(
             "demo: GPU vs f64 reference: max abs {:.2e}, max rel {:.2e}, {}",
             c.max_abs_err,

@@ -6,14 +6,14 @@ use std::path::Path;
 use anyhow::{Context, Result};
 
 use illum::compare::{self, Comparison};
-use illum::{io, GBuffer, Plan};
+use illum::{io, GBuffer, Run};
 
 use crate::common;
 
-pub fn summary_text(c: &Comparison, device: &str, g: &GBuffer, plan: &Plan) -> String {
+pub fn summary_text(c: &Comparison, run: &Run, g: &GBuffer) -> String {
     let d = g.diagnostics();
     let mut s = String::new();
-    let _ = writeln!(s, "device:          {device}");
+    let _ = writeln!(s, "device:          {}", run.device);
     let _ = writeln!(
         s,
         "image:           {}x{} ({} background, {} invalid, {} non-unit normals)",
@@ -23,7 +23,7 @@ pub fn summary_text(c: &Comparison, device: &str, g: &GBuffer, plan: &Plan) -> S
         d.invalid_pixels,
         d.non_unit_normals
     );
-    let _ = writeln!(s, "variant:         {}", plan.variant);
+    let _ = writeln!(s, "variant:         {}", common::variant_name(run));
     let _ = writeln!(s, "max abs error:   {:.3e}", c.max_abs_err);
     let _ = writeln!(s, "max rel error:   {:.3e}", c.max_rel_err);
     let _ = writeln!(s, "rel L2 error:    {:.3e}", c.rel_l2_err);

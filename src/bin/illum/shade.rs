@@ -7,10 +7,9 @@ use std::time::Instant;
 use anyhow::Result;
 use serde::Serialize;
 
-use illum::gpu::Timings;
-use illum::{io, Diagnostics, GBuffer, Plan, Scene};
+use illum::{io, BackendKind, Diagnostics, Plan, PlanOptions, Run, Scene, Timings};
 
-use crate::common::{self, BackendArg, DeviceArg, Inputs, Shaded};
+use crate::common::{self, BackendArg, DeviceArg, Inputs, Opening};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -39,26 +38,26 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let start = Instant::now();
     let since = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
     // Device creation overlaps reading the inputs.
-    let early = (a.backend == BackendArg::Gpu).then(|| common::open_gpu(&a.device.device));
+    let opening = Opening::start(a.backend, &a.device.device);
     let (scene, gbuffer) = common::load(&a.inputs)?;
     let read_ms = since(start);
     if let Some(path) = &a.mask {
         common::write_mask(path, &gbuffer)?;
     }
     let t = Instant::now();
-    let plan = Plan::for_gbuffer(&scene, &gbuffer, a.full);
+    let plan = Plan::for_gbuffer(&scene, &gbuffer, PlanOptions::new().full(a.full))?;
     let plan_ms = since(t);
     let t = Instant::now();
-    let (image, mut shaded) =
-        common::shade(&scene, &gbuffer, &plan, a.backend, &a.device.device, early)?;
+    let backend = opening.finish()?;
+    let mut run = common::shade(backend.as_ref(), &scene, &gbuffer, &plan)?;
     let shade_ms = since(t);
     let t = Instant::now();
-    io::write_image(&a.out, &image)?;
+    io::write_image(&a.out, &run.image)?;
     let write_ms = since(t);
-    shaded.timings.total = since(start);
+    run.timings.total = since(start);
     let diagnostics = gbuffer.diagnostics();
     if let Some(path) = &a.stats {
-        write_stats(path, &shaded, &scene, &gbuffer, &plan, &diagnostics)?;
+        write_stats(path, &run, &scene, &plan, &diagnostics)?;
     }
     println!(
         "{} {}x{} ({} background, {} invalid, {} non-unit normals), {} lights on {} in {:.1} ms -> {}",
@@ -68,12 +67,12 @@ pub fn run(a: Args) -> Result<ExitCode> {
         diagnostics.background_pixels,
         diagnostics.invalid_pixels,
         diagnostics.non_unit_normals,
-        plan.lights.len(),
-        shaded.device,
-        shaded.timings.total,
+        run.lights,
+        run.device,
+        run.timings.total,
         a.out.display()
     );
-    let tm = &shaded.timings;
+    let tm = &run.timings;
     println!(
         "  read {read_ms:.0} ms, plan {plan_ms:.0} ms, shade {shade_ms:.0} ms (upload {:.0}, \
          compile {:.0}, compute {:.0}, readback {:.0}), write {write_ms:.0} ms",
@@ -84,7 +83,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
 
 #[derive(Serialize)]
 struct Stats<'a> {
-    backend: BackendArg,
+    backend: BackendKind,
     device: &'a str,
     width: u32,
     height: u32,
@@ -102,27 +101,28 @@ struct PlanStats<'a> {
     left_out: &'a [String],
 }
 
+/// What ran, as the run records it (a backend may run another variant than the
+/// plan's, e.g. the GPU without tiled culling that does not fit its limits).
 fn write_stats(
     path: &Path,
-    s: &Shaded,
+    run: &Run,
     scene: &Scene,
-    g: &GBuffer,
     plan: &Plan,
     diagnostics: &Diagnostics,
 ) -> Result<()> {
     let stats = Stats {
-        backend: s.backend,
-        device: &s.device,
-        width: g.width(),
-        height: g.height(),
+        backend: run.backend,
+        device: &run.device,
+        width: run.image.width,
+        height: run.image.height,
         lights: scene.lights.len(),
-        lights_evaluated: plan.lights.len(),
-        timings_ms: &s.timings,
+        lights_evaluated: run.lights,
+        timings_ms: &run.timings,
         gbuffer: diagnostics.clone(),
         plan: PlanStats {
-            variant: plan.variant.to_string(),
-            full: plan.full,
-            left_out: &plan.left_out,
+            variant: common::variant_name(run),
+            full: plan.is_full(),
+            left_out: plan.left_out(),
         },
     };
     common::write_text(path, &serde_json::to_string_pretty(&stats)?)

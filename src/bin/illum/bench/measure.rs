@@ -11,8 +11,9 @@ use illum::compare;
 use illum::cpu::reference;
 use illum::gpu::Gpu;
 use illum::scene::{Attenuation, Emitter, Falloff, Light, Rgb, Scene, SpecularModel};
+use illum::Backend as _;
 use illum::Result;
-use illum::{GBuffer, Image, Plan};
+use illum::{FastCpu, GBuffer, Image, Plan, PlanOptions, SumScheme};
 
 /// What one variant changes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -274,23 +275,16 @@ pub fn scene_for(width: u32, height: u32, lights: usize, variant: Variant) -> (S
 }
 
 /// The plan a variant runs.
-pub fn plan_for(scene: &Scene, g: &GBuffer, variant: Variant) -> Plan {
-    let full = matches!(variant, Variant::Full | Variant::DiffuseOnlyFull);
-    let mut plan = Plan::for_gbuffer(scene, g, full);
-    match variant {
-        Variant::PlainSum => plan.variant.compensated = false,
-        Variant::Compensated => plan.variant.compensated = true,
-        Variant::BlockedSum => {
-            plan.variant.compensated = false;
-            plan.variant.blocked = true;
-        }
-        Variant::RangedUnculled => {
-            plan.variant.culled = false;
-            plan.tiles = None;
-        }
-        _ => {}
-    }
-    plan
+pub fn plan_for(scene: &Scene, g: &GBuffer, variant: Variant) -> Result<Plan> {
+    let options = match variant {
+        Variant::Full | Variant::DiffuseOnlyFull => PlanOptions::new().full(true),
+        Variant::PlainSum => PlanOptions::new().sums(SumScheme::Plain),
+        Variant::Compensated => PlanOptions::new().sums(SumScheme::Compensated),
+        Variant::BlockedSum => PlanOptions::new().sums(SumScheme::Blocked),
+        Variant::RangedUnculled => PlanOptions::new().culling(false),
+        _ => PlanOptions::new(),
+    };
+    Plan::for_gbuffer(scene, g, options)
 }
 
 /// Evenly spaced pixel indices, at most `n`.
@@ -367,51 +361,47 @@ pub fn run(
         .iter()
         .map(|c| {
             let (scene, g) = scene_for(c.width, c.height, c.lights, c.variant);
-            let plan = plan_for(&scene, &g, c.variant);
-            Prepared {
+            let plan = plan_for(&scene, &g, c.variant)?;
+            Ok(Prepared {
                 scene,
                 g,
-                shader_variant: plan.variant.to_string(),
                 plan,
                 compute: Vec::new(),
                 total: Vec::new(),
                 last: None,
+                shader_variant: String::new(),
                 pixel_lights: 0,
-            }
+            })
         })
-        .collect();
+        .collect::<Result<_>>()?;
     // Warm-up: compile every pipeline once, outside the timings.
     if let Some(gpu) = gpu {
         for (c, p) in cases.iter().zip(&prepared) {
             if c.backend == Backend::Gpu {
-                gpu.prepare(p.plan.variant, p.plan.lights.len())?;
+                gpu.prepare(p.plan.variant(), p.plan.lights().len())?;
             }
         }
     }
     for r in 0..repeats {
         for (k, (c, p)) in cases.iter().zip(prepared.iter_mut()).enumerate() {
-            let (image, compute, total, pixel_lights) = match c.backend {
+            let run = match c.backend {
                 Backend::Gpu => {
                     let gpu = gpu.expect("GPU cases need a GPU");
                     let groups = c.variant != Variant::EachLight;
-                    let run = gpu.shade_with(&p.scene, &p.g, &p.plan, groups)?;
-                    let t = run.timings;
-                    (
-                        run.image,
-                        t.compute,
-                        t.upload + t.compute + t.readback,
-                        run.pixel_lights,
-                    )
+                    gpu.shade_with(&p.scene, &p.g, &p.plan, groups)?
                 }
-                Backend::Cpu => {
-                    let run = illum::cpu::fast::shade(&p.scene, &p.g, &p.plan)?;
-                    (run.image, run.compute_ms, run.compute_ms, run.pixel_lights)
-                }
+                Backend::Cpu => FastCpu.shade(&p.scene, &p.g, &p.plan)?,
             };
+            let t = &run.timings;
+            let compute = t.compute;
             p.compute.push(compute);
-            p.total.push(total);
-            p.pixel_lights = pixel_lights;
-            p.last = Some(image);
+            p.total.push(match c.backend {
+                Backend::Gpu => t.upload + t.compute + t.readback,
+                Backend::Cpu => t.compute,
+            });
+            p.pixel_lights = run.pixel_lights;
+            p.shader_variant = run.variant.map(|v| v.to_string()).unwrap_or_default();
+            p.last = Some(run.image);
             progress(&format!(
                 "repeat {}/{repeats}, case {}/{}: {} {:?} {}x{} {} lights: {compute:.1} ms",
                 r + 1,

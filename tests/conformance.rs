@@ -1,15 +1,16 @@
-//! GPU vs the f64 reference on lavapipe (or whatever `ILLUM_TEST_DEVICE` names),
-//! under the validation layer, through the one tolerance helper.
+//! Every backend vs the f64 reference: the GPU on lavapipe (or whatever
+//! `ILLUM_TEST_DEVICE` names) under the validation layer, and the fast CPU backend,
+//! through the one tolerance helper and production's plan.
 
 mod common;
 
 use common::random::{self, Rng, SceneChoice};
-use common::{assert_within, gpu, gpu_shade, gpu_vs_reference, gpu_with};
+use common::{assert_every_backend_within, assert_within, backends, gpu, gpu_with, shade};
 use illum::compare;
 use illum::cpu::reference;
 use illum::gpu::GpuOptions;
 use illum::scene::{AmbientModel, SpecularModel};
-use illum::Plan;
+use illum::{Backend, Plan, PlanOptions};
 
 const SPECULAR_MODELS: [SpecularModel; 3] = [
     SpecularModel::Phong,
@@ -36,18 +37,22 @@ fn every_option_combination_agrees_with_the_reference_and_the_formula() {
                     },
                 );
                 let g = random::gbuffer(&mut rng, 37, 23);
-                let image = gpu_shade(&gpu, &scene, &g);
-                let what = format!("{specular:?}/{ambient:?}/tint {diffuse_light_color}");
-                let c = compare::compare(&image, &reference::shade(&scene, &g));
-                assert_within(&c, &what);
-                // The contract: agree with an independent f64 formula to 1e-4.
-                let formula = common::formula::shade(&scene, &g);
-                let d = common::formula::max_abs_diff(&image.pixels, &formula);
-                assert!(d <= 1e-4, "{what}: GPU vs formula max abs {d:e}");
                 let r = reference::shade(&scene, &g);
+                let formula = common::formula::shade(&scene, &g);
+                for b in backends(&gpu) {
+                    let image = shade(b, &scene, &g);
+                    let what = format!(
+                        "{:?}: {specular:?}/{ambient:?}/tint {diffuse_light_color}",
+                        b.kind()
+                    );
+                    assert_within(&compare::compare(&image, &r), &what);
+                    // The contract: agree with an independent f64 formula to 1e-4.
+                    let d = common::formula::max_abs_diff(&image.pixels, &formula);
+                    assert!(d <= 1e-4, "{what}: backend vs formula max abs {d:e}");
+                }
                 let rf: Vec<[f32; 3]> = r.value.iter().map(|v| v.map(|c| c as f32)).collect();
                 let d = common::formula::max_abs_diff(&rf, &formula);
-                assert!(d <= 1e-6, "{what}: reference vs formula max abs {d:e}");
+                assert!(d <= 1e-6, "reference vs formula max abs {d:e}");
             }
         }
     }
@@ -60,7 +65,7 @@ fn seeded_random_scenes_agree_with_the_reference() {
         let mut rng = Rng::new(seed);
         let scene = random::scene(&mut rng, SceneChoice::default());
         let g = random::gbuffer(&mut rng, 29, 31);
-        assert_within(&gpu_vs_reference(&gpu, &scene, &g), &format!("seed {seed}"));
+        assert_every_backend_within(&gpu, &scene, &g, &format!("seed {seed}"));
     }
 }
 
@@ -71,7 +76,7 @@ fn sizes_that_are_not_multiples_of_the_workgroup() {
     let scene = random::scene(&mut rng, SceneChoice::default());
     for (w, h) in [(1, 1), (7, 3), (65, 1), (1, 129), (63, 2)] {
         let g = random::gbuffer(&mut rng, w, h);
-        assert_within(&gpu_vs_reference(&gpu, &scene, &g), &format!("{w}x{h}"));
+        assert_every_backend_within(&gpu, &scene, &g, &format!("{w}x{h}"));
     }
 }
 
@@ -92,10 +97,13 @@ fn split_passes_and_light_chunks_match_one_dispatch() {
         },
     );
     let g = random::gbuffer(&mut rng, 41, 17);
-    let plan = Plan::new(&scene, false);
+    let plan = common::plan(&scene, &g);
     let run = split.shade(&scene, &g, &plan).unwrap();
-    let expected = (41 * 17usize).div_ceil(100) * plan.lights.len().div_ceil(3);
-    assert!(plan.lights.len() > 6, "the test needs several light chunks");
+    let expected = (41 * 17usize).div_ceil(100) * plan.lights().len().div_ceil(3);
+    assert!(
+        plan.lights().len() > 6,
+        "the test needs several light chunks"
+    );
     assert_eq!(run.dispatches, expected, "pixel passes × light chunks");
     let r = reference::shade(&scene, &g);
     assert_within(&compare::compare(&run.image, &r), "split");
@@ -121,15 +129,17 @@ fn background_and_invalid_pixels_shade_to_exactly_zero() {
     let g = illum::GBuffer::new(4, 2, normals, Some(positions), Some(albedo)).unwrap();
     let d = g.diagnostics();
     assert_eq!((d.background_pixels, d.invalid_pixels), (1, 5));
-    let image = gpu_shade(&gpu, &scene, &g);
-    for (i, px) in image.pixels.iter().enumerate().take(6) {
-        assert_eq!(*px, [0.0; 3], "pixel {i}");
+    for b in backends(&gpu) {
+        let image = shade(b, &scene, &g);
+        for (i, px) in image.pixels.iter().enumerate().take(6) {
+            assert_eq!(*px, [0.0; 3], "{:?}: pixel {i}", b.kind());
+        }
+        assert!(image.pixels.iter().flatten().all(|c| c.is_finite()));
+        assert_within(
+            &compare::compare(&image, &reference::shade(&scene, &g)),
+            &format!("{:?}: degenerate pixels", b.kind()),
+        );
     }
-    assert!(image.pixels.iter().flatten().all(|c| c.is_finite()));
-    assert_within(
-        &compare::compare(&image, &reference::shade(&scene, &g)),
-        "degenerate pixels",
-    );
 }
 
 #[test]
@@ -150,16 +160,18 @@ fn many_lights_are_neither_capped_nor_dropped() {
         emitter.specular = None;
     }
     let g = random::gbuffer(&mut rng, 16, 9);
-    let c = gpu_vs_reference(&gpu, &scene, &g);
-    assert_within(&c, "700 lights");
+    assert_every_backend_within(&gpu, &scene, &g, "700 lights");
     // Dropping the last light must be visible at this tolerance.
     let mut fewer = scene.clone();
     fewer.lights.pop();
-    let dropped = compare::compare(&gpu_shade(&gpu, &fewer, &g), &reference::shade(&scene, &g));
-    assert!(
-        !dropped.within_tolerance(),
-        "a dropped light went unnoticed"
-    );
+    for b in backends(&gpu) {
+        let dropped = compare::compare(&shade(b, &fewer, &g), &reference::shade(&scene, &g));
+        assert!(
+            !dropped.within_tolerance(),
+            "{:?}: a dropped light went unnoticed",
+            b.kind()
+        );
+    }
 }
 
 #[test]
@@ -178,7 +190,7 @@ fn shader_variants_build_pipelines_under_validation() {
                     k.ambient,
                     k.emission,
                     k.positions,
-                    k.compensated,
+                    k.compensated(),
                     k.falloff,
                     k.light_ambient,
                     k.material != 0,
@@ -196,4 +208,57 @@ fn shader_variants_build_pipelines_under_validation() {
                 .unwrap_or_else(|e| panic!("variant {key}, {lights} lights: {e}"));
         }
     }
+}
+
+/// A scene whose small ranged lights tiled culling pays for.
+fn ranged_scene() -> (illum::Scene, illum::GBuffer) {
+    let (mut scene, g) = illum::demo::default_scene(96, 64);
+    let mut rng = Rng::new(5);
+    scene.lights = (0..40)
+        .map(|_| illum::scene::Light::Point {
+            position: [rng.range(-3.0, 3.0), 0.3, rng.range(-6.0, 0.0)],
+            emitter: illum::scene::Emitter::default(),
+            falloff: illum::scene::Falloff {
+                attenuation: illum::scene::Attenuation::Gltf { range: Some(1.0) },
+                range: Some(1.0),
+                spot: None,
+            },
+        })
+        .collect();
+    (scene, g)
+}
+
+#[test]
+fn the_run_names_the_variant_that_ran_when_the_gpu_drops_tiling() {
+    let (scene, g) = ranged_scene();
+    let plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new()).unwrap();
+    assert!(plan.variant().culled, "{:?}", plan.left_out());
+    // Forced light chunks cannot bind every light at once, so the GPU shades
+    // without the tile lists.
+    let chunked = gpu_with(GpuOptions {
+        max_lights_per_chunk: Some(7),
+        ..Default::default()
+    });
+    let run = chunked.shade(&scene, &g, &plan).unwrap();
+    let ran = run.variant.expect("the GPU runs a variant");
+    assert!(!ran.culled, "the run must not claim tiles it did not use");
+    assert_eq!(
+        illum::VariantKey {
+            culled: true,
+            ..ran
+        },
+        plan.variant()
+    );
+    assert_eq!(
+        run.pixel_lights,
+        g.pixel_count() as u64 * plan.lights().len() as u64
+    );
+    let tiled = gpu().shade(&scene, &g, &plan).unwrap();
+    assert!(tiled.variant.unwrap().culled);
+    assert!(tiled.pixel_lights < run.pixel_lights);
+    let r = reference::shade(&scene, &g);
+    assert_within(&compare::compare(&run.image, &r), "chunked, untiled");
+    assert_within(&compare::compare(&tiled.image, &r), "tiled");
+    let cpu = illum::FastCpu.shade(&scene, &g, &plan).unwrap();
+    assert!(cpu.variant.unwrap().culled);
 }

@@ -1,0 +1,165 @@
+//! The scene analysis: which terms, channels and lights a scene needs. A term is
+//! left out only when it is exactly zero for every pixel; a light only when it
+//! contributes exactly zero to every term.
+
+use super::variant::{
+    AmbientSource, SpecularVariant, SumScheme, VariantKey, COMPENSATE_FROM_LIGHTS,
+};
+use crate::scene::{AmbientModel, Light, Scene, SpecularModel};
+
+/// The content-independent part of a plan.
+pub(super) struct Analysis {
+    pub variant: VariantKey,
+    pub lights: Vec<usize>,
+    pub positions: bool,
+    pub albedo: bool,
+    pub left_out: Vec<String>,
+}
+
+fn scene_specular(model: SpecularModel) -> SpecularVariant {
+    match model {
+        SpecularModel::Phong => SpecularVariant::Phong,
+        SpecularModel::PhongLight => SpecularVariant::PhongLight,
+        SpecularModel::Blinn => SpecularVariant::Blinn,
+    }
+}
+
+/// What `scene` needs on a G-buffer holding the material layers `layers`, before
+/// anything that depends on the G-buffer's content (range dropping, tiles).
+pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumScheme>) -> Analysis {
+    use crate::gbuffer::layer_bits::*;
+    let m = &scene.material;
+    let has = |bit: u8| layers & bit != 0;
+    let kd_any = !m.kd.is_zero() || has(KD);
+    let ks_any = !m.ks.is_zero() || has(KS);
+    let k_amb_any = match scene.ambient_model {
+        AmbientModel::Diffuse => kd_any,
+        AmbientModel::Opengl => !m.ka.is_zero() || has(KA),
+    };
+    let ambient_source = |ambient: bool| match scene.ambient_model {
+        AmbientModel::Diffuse if ambient && has(KD) => AmbientSource::KdLayer,
+        AmbientModel::Opengl if ambient && has(KA) => AmbientSource::KaLayer,
+        _ => AmbientSource::Constant,
+    };
+    // By the scene's light count, so that planned and --full runs sum alike.
+    let sums = sums.unwrap_or(if scene.lights.len() >= COMPENSATE_FROM_LIGHTS {
+        SumScheme::Compensated
+    } else {
+        SumScheme::Plain
+    });
+    if full {
+        let variant = VariantKey {
+            specular: scene_specular(scene.specular_model),
+            diffuse: true,
+            ambient: true,
+            emission: true,
+            positions: true,
+            sums,
+            falloff: true,
+            light_ambient: true,
+            material: layers
+                & if scene.ambient_model == AmbientModel::Opengl {
+                    KD | KS | KA | EMISSION | SHININESS
+                } else {
+                    KD | KS | EMISSION | SHININESS
+                },
+            ambient_source: ambient_source(true),
+            culled: false,
+        };
+        return Analysis {
+            variant,
+            lights: (0..scene.lights.len()).collect(),
+            positions: true,
+            albedo: true,
+            left_out: Vec::new(),
+        };
+    }
+    let mut left_out = Vec::new();
+    let mut lights = Vec::new();
+    let (mut any_diffuse, mut any_specular, mut any_point) = (false, false, false);
+    let (mut any_falloff, mut any_light_ambient) = (false, false);
+    for (i, light) in scene.lights.iter().enumerate() {
+        let (d, s) = scene.light_weights(light);
+        let feeds_diffuse = kd_any && !d.is_zero();
+        let feeds_specular = ks_any && !s.is_zero();
+        let falloff = light.has_falloff();
+        let feeds_ambient = falloff && k_amb_any && !light.emitter().ambient.is_zero();
+        if feeds_diffuse || feeds_specular || feeds_ambient {
+            lights.push(i);
+            any_diffuse |= feeds_diffuse;
+            any_specular |= feeds_specular;
+            any_point |= matches!(light, Light::Point { .. });
+            any_falloff |= falloff;
+            any_light_ambient |= feeds_ambient;
+        }
+    }
+    let dropped = scene.lights.len() - lights.len();
+    if dropped > 0 {
+        left_out.push(format!("lights:{dropped} zero intensity"));
+    }
+    let ambient = k_amb_any && (!scene.constant_ambient_light().is_zero() || any_light_ambient);
+    let emission = !m.emission.is_zero() || has(EMISSION);
+    let specular = if any_specular {
+        scene_specular(scene.specular_model)
+    } else {
+        SpecularVariant::None
+    };
+    let positions = any_specular || any_point;
+    let source = ambient_source(ambient);
+    let mut material = 0;
+    for (bit, used) in [
+        (KD, any_diffuse || source == AmbientSource::KdLayer),
+        (KS, any_specular),
+        (KA, source == AmbientSource::KaLayer),
+        (EMISSION, emission),
+        (SHININESS, any_specular),
+    ] {
+        if has(bit) && used {
+            material |= bit;
+        }
+    }
+    let variant = VariantKey {
+        specular,
+        diffuse: any_diffuse,
+        ambient,
+        emission,
+        positions,
+        sums,
+        falloff: any_falloff,
+        light_ambient: any_light_ambient && ambient,
+        material,
+        ambient_source: source,
+        culled: false,
+    };
+    for (kept, name) in [
+        (any_specular, "specular"),
+        (any_diffuse, "diffuse"),
+        (ambient, "ambient"),
+        (emission, "emission"),
+        (positions, "positions"),
+        (variant.reads_albedo(), "albedo"),
+        (any_falloff, "falloff"),
+    ] {
+        if !kept {
+            left_out.push(name.to_string());
+        }
+    }
+    for (bit, name) in [
+        (KD, "material:kd"),
+        (KS, "material:ks"),
+        (KA, "material:ka"),
+        (EMISSION, "material:emission"),
+        (SHININESS, "material:shininess"),
+    ] {
+        if has(bit) && material & bit == 0 {
+            left_out.push(name.to_string());
+        }
+    }
+    Analysis {
+        variant,
+        lights,
+        positions,
+        albedo: variant.reads_albedo(),
+        left_out,
+    }
+}

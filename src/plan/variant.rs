@@ -1,0 +1,208 @@
+//! The shader variants a plan can ask for: one key per specialisation of
+//! `shaders/shade.wgsl`, which both f32 backends also follow.
+
+use serde::Serialize;
+use std::fmt;
+
+/// How an f32 backend adds up the light sums. Every scheme is held to the same
+/// derived bound; they differ in error and time (`illum bench`, BENCHMARKS.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SumScheme {
+    /// Plain f32 sums.
+    Plain,
+    /// Neumaier's compensated sums (the plan's choice from
+    /// [`COMPENSATE_FROM_LIGHTS`] lights).
+    Compensated,
+    /// Plain f32 partial sums of [`SUM_BLOCK`] lights, added into the total.
+    Blocked,
+}
+
+impl SumScheme {
+    pub const ALL: [SumScheme; 3] = [SumScheme::Plain, SumScheme::Compensated, SumScheme::Blocked];
+}
+
+/// Which specular formula the shader variant evaluates, if any.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+pub enum SpecularVariant {
+    None,
+    Phong,
+    PhongLight,
+    Blinn,
+}
+
+impl SpecularVariant {
+    /// The value of the shader's `SPECULAR` override.
+    pub fn shader_code(self) -> u32 {
+        match self {
+            SpecularVariant::None => 0,
+            SpecularVariant::Phong => 1,
+            SpecularVariant::PhongLight => 2,
+            SpecularVariant::Blinn => 3,
+        }
+    }
+}
+
+/// Where the ambient coefficient K_amb comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+pub enum AmbientSource {
+    /// The scene's kd or ka (a push constant).
+    Constant,
+    /// The per-pixel kd layer (ambient model "diffuse").
+    KdLayer,
+    /// The per-pixel ka layer (ambient model "opengl").
+    KaLayer,
+}
+
+impl AmbientSource {
+    pub fn shader_code(self) -> u32 {
+        match self {
+            AmbientSource::Constant => 0,
+            AmbientSource::KdLayer => 1,
+            AmbientSource::KaLayer => 2,
+        }
+    }
+}
+
+/// Identifies one specialisation of `shaders/shade.wgsl`; pipelines are cached by it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+pub struct VariantKey {
+    pub specular: SpecularVariant,
+    pub diffuse: bool,
+    pub ambient: bool,
+    pub emission: bool,
+    pub positions: bool,
+    /// How light sums are added up.
+    pub sums: SumScheme,
+    /// Some light has attenuation, a spot cone or a range.
+    pub falloff: bool,
+    /// Some light with falloff has an ambient part (so ambient varies per pixel).
+    pub light_ambient: bool,
+    /// Per-pixel material layers read ([`crate::gbuffer::layer_bits`]).
+    pub material: u8,
+    pub ambient_source: AmbientSource,
+    /// Per-tile light lists ([`crate::cull`]) instead of every light at every pixel.
+    pub culled: bool,
+}
+
+/// Lights per partial sum of a blocked variant.
+pub const SUM_BLOCK: u32 = 32;
+
+/// Light counts from which the plan asks for compensated sums: below it, plain f32
+/// sums already meet the tolerance's γ(n) term with room to spare.
+pub const COMPENSATE_FROM_LIGHTS: usize = 16;
+
+impl VariantKey {
+    /// Whether a plan can request this key: every flag that needs another is
+    /// accompanied by it, and no layer is read that no term uses.
+    pub fn is_valid(&self) -> bool {
+        use crate::gbuffer::layer_bits::*;
+        let has = |bit: u8| self.material & bit != 0;
+        let specular = self.specular != SpecularVariant::None;
+        (!self.light_ambient || (self.falloff && self.ambient))
+            && self.material < 32
+            && match self.ambient_source {
+                AmbientSource::Constant => !has(KA),
+                AmbientSource::KdLayer => self.ambient && has(KD) && !has(KA),
+                AmbientSource::KaLayer => self.ambient && has(KA),
+            }
+            && (!has(KD) || self.diffuse || self.ambient_source == AmbientSource::KdLayer)
+            && (!has(KS) || specular)
+            && (!has(SHININESS) || specular)
+            && (!has(EMISSION) || self.emission)
+    }
+
+    /// Every variant a plan can request.
+    pub fn all() -> Vec<VariantKey> {
+        let mut keys = Vec::new();
+        for specular in [
+            SpecularVariant::None,
+            SpecularVariant::Phong,
+            SpecularVariant::PhongLight,
+            SpecularVariant::Blinn,
+        ] {
+            for (bits, sums) in (0..128u32).flat_map(|b| SumScheme::ALL.map(|s| (b, s))) {
+                for material in 0..32u8 {
+                    for ambient_source in [
+                        AmbientSource::Constant,
+                        AmbientSource::KdLayer,
+                        AmbientSource::KaLayer,
+                    ] {
+                        let key = VariantKey {
+                            specular,
+                            diffuse: bits & 1 != 0,
+                            ambient: bits & 2 != 0,
+                            emission: bits & 4 != 0,
+                            positions: bits & 8 != 0,
+                            sums,
+                            falloff: bits & 32 != 0,
+                            light_ambient: bits & 64 != 0,
+                            material,
+                            ambient_source,
+                            culled: bits & 16 != 0,
+                        };
+                        if key.is_valid() {
+                            keys.push(key);
+                        }
+                    }
+                }
+            }
+        }
+        keys
+    }
+
+    /// Whether light sums are compensated.
+    pub fn compensated(&self) -> bool {
+        self.sums == SumScheme::Compensated
+    }
+
+    /// Whether light sums are blocked.
+    pub fn blocked(&self) -> bool {
+        self.sums == SumScheme::Blocked
+    }
+
+    /// Whether the variant reads the albedo channel.
+    pub fn reads_albedo(&self) -> bool {
+        self.diffuse || self.ambient
+    }
+}
+
+impl fmt::Display for VariantKey {
+    fn fmt(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        let spec = match self.specular {
+            SpecularVariant::None => "nospec",
+            SpecularVariant::Phong => "phong",
+            SpecularVariant::PhongLight => "phonglight",
+            SpecularVariant::Blinn => "blinn",
+        };
+        write!(
+            f,
+            "{spec}-d{}-a{}-e{}-p{}",
+            self.diffuse as u8, self.ambient as u8, self.emission as u8, self.positions as u8,
+        )?;
+        match self.sums {
+            SumScheme::Plain => {}
+            SumScheme::Compensated => f.write_str("-kahan")?,
+            SumScheme::Blocked => f.write_str("-blocked")?,
+        }
+        if self.falloff {
+            f.write_str(if self.light_ambient {
+                "-falloff+amb"
+            } else {
+                "-falloff"
+            })?;
+        }
+        if self.material != 0 {
+            write!(f, "-m{}", self.material)?;
+        }
+        match self.ambient_source {
+            AmbientSource::Constant => {}
+            AmbientSource::KdLayer => f.write_str("-kamb:kd")?,
+            AmbientSource::KaLayer => f.write_str("-kamb:ka")?,
+        }
+        if self.culled {
+            f.write_str("-tiled")?;
+        }
+        Ok(())
+    }
+}
