@@ -38,9 +38,54 @@ pub enum Error {
         result: ash::vk::Result,
     },
 
-    /// The device cannot run the shader as planned.
-    #[error("device limit: {0}")]
-    DeviceLimit(String),
+    /// The Vulkan loader implements an older Vulkan than illum needs. Both versions are
+    /// packed Vulkan versions (`vk::make_api_version`).
+    #[error(
+        "the Vulkan loader supports only Vulkan {}; illum needs Vulkan {}",
+        crate::vk::version_string(*found),
+        crate::vk::version_string(*needed)
+    )]
+    LoaderTooOld { found: u32, needed: u32 },
+
+    /// Work needs more of a device limit than the device offers: `needed` against the
+    /// device's `available`. The evaluator plans its passes within the limits, so this
+    /// means a device below the limits illum relies on, or a bug in the plan.
+    #[error("{}device limit {limit}: {needed} needed, the device allows {available}", site(*pass, *binding))]
+    DeviceLimit {
+        limit: Limit,
+        needed: u64,
+        available: u64,
+        /// The dispatch it was found in, when it was one.
+        pass: Option<usize>,
+        /// The binding of that dispatch, when the limit is per binding.
+        binding: Option<usize>,
+    },
+
+    /// A binding's offset is not a multiple of the device's alignment `limit`.
+    #[error(
+        "pass {pass}, binding {binding}: offset {offset} is not a multiple of {limit} = {alignment}"
+    )]
+    Misaligned {
+        pass: usize,
+        binding: usize,
+        offset: u64,
+        alignment: u64,
+        limit: Limit,
+    },
+
+    /// A dispatch does not match the pipeline it was recorded with (a bug in illum,
+    /// caught before any Vulkan call).
+    #[error("{}{mismatch}", site(Some(*pass), *binding))]
+    PassMismatch {
+        pass: usize,
+        binding: Option<usize>,
+        mismatch: Mismatch,
+    },
+
+    /// A pipeline was asked for with an invalid interface (a bug in illum, caught before
+    /// any Vulkan call).
+    #[error("pipeline: {0}")]
+    PipelineInterface(Mismatch),
 
     /// No memory type fits a buffer.
     #[error("no Vulkan memory type is host-visible for a {bytes}-byte buffer")]
@@ -102,6 +147,91 @@ impl Error {
             },
             other => other,
         }
+    }
+}
+
+impl Error {
+    /// Whether the failure belongs to this attempt, not to the input or the machine: the
+    /// device was lost or memory ran out. A new [`crate::gpu::Gpu`] may succeed where this
+    /// one failed (a lost device stays lost).
+    pub fn is_transient(&self) -> bool {
+        use ash::vk::Result as R;
+        matches!(
+            self,
+            Error::Vulkan {
+                result: R::ERROR_DEVICE_LOST
+                    | R::ERROR_OUT_OF_DEVICE_MEMORY
+                    | R::ERROR_OUT_OF_HOST_MEMORY,
+                ..
+            }
+        )
+    }
+
+    /// Whether this machine has no Vulkan illum can use: no loader, a loader older than
+    /// Vulkan 1.1, no device, or none that matches the device asked for.
+    pub fn is_no_device(&self) -> bool {
+        matches!(
+            self,
+            Error::NoDevice
+                | Error::DeviceNotFound { .. }
+                | Error::LoaderMissing { .. }
+                | Error::LoaderTooOld { .. }
+        )
+    }
+}
+
+/// A Vulkan device limit, by its name in `VkPhysicalDeviceLimits`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Limit {
+    MaxComputeWorkGroupCountX,
+    MaxPushConstantsSize,
+    MaxStorageBufferRange,
+    MaxUniformBufferRange,
+    MinStorageBufferOffsetAlignment,
+    MinUniformBufferOffsetAlignment,
+}
+
+impl std::fmt::Display for Limit {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(match self {
+            Limit::MaxComputeWorkGroupCountX => "maxComputeWorkGroupCount[0]",
+            Limit::MaxPushConstantsSize => "maxPushConstantsSize",
+            Limit::MaxStorageBufferRange => "maxStorageBufferRange",
+            Limit::MaxUniformBufferRange => "maxUniformBufferRange",
+            Limit::MinStorageBufferOffsetAlignment => "minStorageBufferOffsetAlignment",
+            Limit::MinUniformBufferOffsetAlignment => "minUniformBufferOffsetAlignment",
+        })
+    }
+}
+
+/// How a dispatch or a pipeline interface is malformed, with the numbers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum Mismatch {
+    #[error("{given} bindings for a pipeline with {expected}")]
+    BindingCount { given: usize, expected: usize },
+    #[error("{given} bytes of push constants for a pipeline with {expected}")]
+    PushConstantBytes { given: usize, expected: usize },
+    #[error("{bytes} bytes of push constants is not a multiple of 4")]
+    PushConstantsUnaligned { bytes: u32 },
+    #[error("the code does not start with the SPIR-V magic number")]
+    NotSpirv,
+    #[error("no workgroups")]
+    NoWorkgroups,
+    #[error("the buffer belongs to another device")]
+    ForeignBuffer,
+    #[error("range {offset}+{range} is empty or outside a {size}-byte buffer")]
+    OutsideBuffer { offset: u64, range: u64, size: u64 },
+}
+
+/// "pass 3, binding 4: " (or less) in front of a message.
+fn site(pass: Option<usize>, binding: Option<usize>) -> String {
+    match (pass, binding) {
+        (Some(p), Some(b)) => format!("pass {p}, binding {b}: "),
+        (Some(p), None) => format!("pass {p}: "),
+        (None, Some(b)) => format!("binding {b}: "),
+        (None, None) => String::new(),
     }
 }
 

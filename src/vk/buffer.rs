@@ -46,7 +46,7 @@ impl Buffer {
         // SAFETY: `raw` is a live buffer of this device.
         let req = unsafe { device.raw.get_buffer_memory_requirements(raw) };
         let Some(type_index) = memory_type(device, req.memory_type_bits, usage) else {
-            // SAFETY: the buffer has no memory bound and is not in use.
+            // SAFETY: the buffer has no memory bound and was never used.
             unsafe { device.raw.destroy_buffer(raw, None) };
             return Err(Error::NoMemoryType { bytes: size });
         };
@@ -54,7 +54,7 @@ impl Buffer {
             .allocation_size(req.size)
             .memory_type_index(type_index);
         let cleanup_buffer = |e| {
-            // SAFETY: the buffer is not in use.
+            // SAFETY: the buffer was never used.
             unsafe { device.raw.destroy_buffer(raw, None) };
             e
         };
@@ -63,7 +63,7 @@ impl Buffer {
             .map_err(Error::vk("vkAllocateMemory"))
             .map_err(cleanup_buffer)?;
         let cleanup = |e| {
-            // SAFETY: neither object is in use.
+            // SAFETY: neither object was ever used.
             unsafe {
                 device.raw.destroy_buffer(raw, None);
                 device.raw.free_memory(memory, None);
@@ -104,7 +104,7 @@ impl Buffer {
     }
 
     /// The mapped bytes, for the host to fill. No GPU work may use the buffer now:
-    /// [`super::Pass`] submissions wait for completion before returning, so none does.
+    /// [`super::run`] returns only after its submission ended, so none does.
     pub fn bytes_mut(&mut self) -> &mut [u8] {
         // SAFETY: `mapped` points to `size` bytes of mapped, coherent memory owned by
         // this buffer; &mut self makes this the only reference.
@@ -120,8 +120,11 @@ impl Buffer {
 
 impl Drop for Buffer {
     fn drop(&mut self) {
-        // SAFETY: submissions complete before Pass::run returns, so the GPU no longer
-        // uses the buffer; freeing mapped memory unmaps it.
+        if !self.device.may_destroy() {
+            return;
+        }
+        // SAFETY: `vk::run` returns only after its submission ended, so no work uses
+        // the buffer or its memory; freeing mapped memory unmaps it.
         unsafe {
             self.device.raw.destroy_buffer(self.raw, None);
             self.device.raw.free_memory(self.memory, None);

@@ -46,3 +46,21 @@ pub(super) unsafe extern "system" fn callback(
     canary.push(format!("[{severity:?} {types:?}] {message}"));
     vk::FALSE
 }
+
+impl super::Device {
+    /// Test hook for the canary: creates a buffer with no usage flags, which the
+    /// validation layer must report (VUID-VkBufferCreateInfo-usage-requiredbitmask).
+    #[cfg(test)]
+    pub(crate) fn misuse_for_canary_test(&self) {
+        let info = vk::BufferCreateInfo::default()
+            .size(64)
+            .usage(vk::BufferUsageFlags::empty())
+            .sharing_mode(vk::SharingMode::EXCLUSIVE);
+        // SAFETY: deliberately invalid usage flags; drivers accept the call (the usage
+        // is only a hint to them), and the layer only reports it.
+        if let Ok(b) = unsafe { self.raw.create_buffer(&info, None) } {
+            // SAFETY: the buffer was just created, has no memory and is not in use.
+            unsafe { self.raw.destroy_buffer(b, None) };
+        }
+    }
+}

@@ -1,6 +1,7 @@
 //! Device choice and the logical device with its compute queue.
 
 use std::fmt;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 use ash::vk;
@@ -255,6 +256,9 @@ pub struct Device {
     pub(super) memory: vk::PhysicalDeviceMemoryProperties,
     info: DeviceInfo,
     limits: DeviceLimits,
+    /// Set for good when submitted work may still run and no wait could end it (see
+    /// [`Device::settle`]).
+    unsettled: AtomicBool,
     instance: Arc<Instance>,
 }
 
@@ -294,8 +298,43 @@ impl Device {
             memory,
             info: chosen.info,
             limits: chosen.limits,
+            unsettled: AtomicBool::new(false),
             instance,
         }))
+    }
+
+    /// The one wait for a submission whose fence cannot be trusted (its wait failed, or
+    /// the submit itself did): blocks until nothing submitted to the queue can still
+    /// run, so that what that work uses may be destroyed. `vkQueueWaitIdle` first,
+    /// `vkDeviceWaitIdle` as the last resort. A lost device counts as idle: waits on it
+    /// return in finite time and it executes nothing more.
+    ///
+    /// Returns false when neither wait succeeded. The device is then unsettled for good
+    /// and [`Device::may_destroy`] says no from then on: leaking is sound, destroying
+    /// under pending work is not.
+    pub(super) fn settle(&self) -> bool {
+        let idle = |r: ash::prelude::VkResult<()>| {
+            matches!(r, Ok(()) | Err(vk::Result::ERROR_DEVICE_LOST))
+        };
+        let queue = self.queue.lock().unwrap_or_else(|p| p.into_inner());
+        // SAFETY: the queue is this device's, and holding its lock is the external
+        // synchronisation vkQueueWaitIdle needs.
+        let settled = idle(unsafe { self.raw.queue_wait_idle(*queue) }) || {
+            // SAFETY: vkDeviceWaitIdle needs every queue of the device externally
+            // synchronised; the device has one queue, and its lock is held.
+            idle(unsafe { self.raw.device_wait_idle() })
+        };
+        drop(queue);
+        if !settled {
+            self.unsettled.store(true, Ordering::SeqCst);
+        }
+        settled
+    }
+
+    /// Whether objects of this device may be destroyed: false once [`Device::settle`]
+    /// failed, since the GPU may still use any of them.
+    pub(super) fn may_destroy(&self) -> bool {
+        !self.unsettled.load(Ordering::SeqCst)
     }
 
     pub fn info(&self) -> &DeviceInfo {
@@ -311,12 +350,20 @@ impl Device {
 
 impl Drop for Device {
     fn drop(&mut self) {
-        // SAFETY: every object made from this device holds an Arc<Device>, so none is
-        // alive; waiting for idle makes sure no submitted work still runs.
-        unsafe {
-            let _ = self.raw.device_wait_idle();
-            self.raw.destroy_device(None);
+        if !self.may_destroy() {
+            // Its objects were leaked, so the device and the instance must outlive the
+            // process: vkDestroyDevice and vkDestroyInstance need their children gone.
+            std::mem::forget(self.instance.clone());
+            return;
         }
+        // Every submission ended before its `vk::run` returned, so this returns at once;
+        // it is the gate the specification recommends before vkDestroyDevice. Its
+        // result is not needed: a failure here leaves no work of ours pending.
+        // SAFETY: `&mut self` means no other thread holds the queue.
+        let _ = unsafe { self.raw.device_wait_idle() };
+        // SAFETY: every object made from this device holds an Arc<Device>, so none is
+        // alive, and no submitted work runs any more (above).
+        unsafe { self.raw.destroy_device(None) };
     }
 }
 

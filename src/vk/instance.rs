@@ -45,10 +45,10 @@ impl Instance {
             .map_err(Error::vk("vkEnumerateInstanceVersion"))?
             .unwrap_or(vk::API_VERSION_1_0);
         if loader_version < vk::API_VERSION_1_1 {
-            return Err(Error::DeviceLimit(format!(
-                "the Vulkan loader supports only {}; illum needs Vulkan 1.1",
-                version_string(loader_version)
-            )));
+            return Err(Error::LoaderTooOld {
+                found: loader_version,
+                needed: vk::API_VERSION_1_1,
+            });
         }
         let api_version = loader_version.min(vk::API_VERSION_1_3);
 
@@ -150,14 +150,15 @@ impl Instance {
 
 impl Drop for Instance {
     fn drop(&mut self) {
-        // SAFETY: every child object holds an Arc<Instance>, so none is alive now; the
-        // messenger goes just before the instance so destruction is still reported.
-        unsafe {
-            if let Some((loader, messenger)) = self.messenger.take() {
-                loader.destroy_debug_utils_messenger(messenger, None);
-            }
-            self.raw.destroy_instance(None);
+        // The messenger goes just before the instance, so that destroying the instance
+        // is still reported to the canary.
+        if let Some((loader, messenger)) = self.messenger.take() {
+            // SAFETY: the messenger is this instance's and no other thread uses it.
+            unsafe { loader.destroy_debug_utils_messenger(messenger, None) };
         }
+        // SAFETY: every child object holds an Arc<Instance> (devices; a device leaked
+        // after a failed wait keeps its Arc for good), so none is alive now.
+        unsafe { self.raw.destroy_instance(None) };
     }
 }
 

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use ash::vk;
 
 use super::device::Device;
-use crate::error::{Error, Result};
+use crate::error::{Error, Limit, Mismatch, Result};
 
 /// What a binding holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -46,14 +46,23 @@ impl ComputePipeline {
         bindings: &[BindingKind],
         push_size: u32,
     ) -> Result<ComputePipeline> {
-        if push_size > device.limits().max_push_constants_size || !push_size.is_multiple_of(4) {
-            return Err(Error::DeviceLimit(format!(
-                "{push_size} bytes of push constants; the device allows {}",
-                device.limits().max_push_constants_size
-            )));
+        let max_push = device.limits().max_push_constants_size;
+        if push_size > max_push {
+            return Err(Error::DeviceLimit {
+                limit: Limit::MaxPushConstantsSize,
+                needed: push_size.into(),
+                available: max_push.into(),
+                pass: None,
+                binding: None,
+            });
+        }
+        if !push_size.is_multiple_of(4) {
+            return Err(Error::PipelineInterface(Mismatch::PushConstantsUnaligned {
+                bytes: push_size,
+            }));
         }
         if spirv.first() != Some(&0x0723_0203) {
-            return Err(Error::DeviceLimit("not a SPIR-V module".into()));
+            return Err(Error::PipelineInterface(Mismatch::NotSpirv));
         }
         let raw = &device.raw;
         let binding_info: Vec<_> = bindings
@@ -68,7 +77,8 @@ impl ComputePipeline {
             })
             .collect();
         let set_info = vk::DescriptorSetLayoutCreateInfo::default().bindings(&binding_info);
-        // SAFETY: valid create info; destroyed in Drop (or below on failure).
+        // SAFETY: the create info and its bindings outlive the call; `this` (below)
+        // destroys the layout on every path.
         let set_layout = unsafe { raw.create_descriptor_set_layout(&set_info, None) }
             .map_err(Error::vk("vkCreateDescriptorSetLayout"))?;
         let mut this = ComputePipeline {
@@ -88,12 +98,14 @@ impl ComputePipeline {
         if push_size > 0 {
             layout_info = layout_info.push_constant_ranges(&ranges);
         }
-        // SAFETY: valid create info; `this` destroys it on every path.
+        // SAFETY: the create info and its arrays outlive the call; the set layout is
+        // live; `this` destroys the pipeline layout on every path.
         this.layout = unsafe { raw.create_pipeline_layout(&layout_info, None) }
             .map_err(Error::vk("vkCreatePipelineLayout"))?;
         let module_info = vk::ShaderModuleCreateInfo::default().code(spirv);
-        // SAFETY: `spirv` starts with the SPIR-V magic number and is 4-byte words;
-        // the validation layer (when on) validates the module itself.
+        // SAFETY: the words are naga's SPIR-V output for a module naga validated
+        // (`crate::shader`, the only source of modules), checked above to start with the
+        // magic number; the validation layer, when on, validates the module again.
         let module = unsafe { raw.create_shader_module(&module_info, None) }
             .map_err(Error::vk("vkCreateShaderModule"))?;
         let stage = vk::PipelineShaderStageCreateInfo::default()
@@ -103,10 +115,11 @@ impl ComputePipeline {
         let info = vk::ComputePipelineCreateInfo::default()
             .stage(stage)
             .layout(this.layout);
-        // SAFETY: module and layout are live; the module may go once the pipeline is made.
+        // SAFETY: module and layout are live, `entry` names an entry point of the module
+        // (or creation fails), and the infos outlive the call.
         let created =
             unsafe { raw.create_compute_pipelines(vk::PipelineCache::null(), &[info], None) };
-        // SAFETY: the pipeline (if any) no longer needs the module.
+        // SAFETY: a pipeline, once created, no longer needs its module.
         unsafe { raw.destroy_shader_module(module, None) };
         this.pipeline = created
             .map_err(|(_, result)| Error::Vulkan {
@@ -125,8 +138,11 @@ impl ComputePipeline {
 
 impl Drop for ComputePipeline {
     fn drop(&mut self) {
-        // SAFETY: submissions using the pipeline complete before Pass::run returns;
-        // destroying null handles is a no-op.
+        if !self.device.may_destroy() {
+            return;
+        }
+        // SAFETY: `vk::run` returns only after its submission ended, so no work uses
+        // the pipeline; destroying null handles (a failed `new`) is a no-op.
         unsafe {
             self.device.raw.destroy_pipeline(self.pipeline, None);
             self.device.raw.destroy_pipeline_layout(self.layout, None);

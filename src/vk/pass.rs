@@ -1,0 +1,145 @@
+//! One dispatch as the evaluator describes it, and the checks, in safe code, that make
+//! recording it sound.
+
+use std::sync::Arc;
+
+use super::buffer::Buffer;
+use super::pipeline::{BindingKind, ComputePipeline};
+use crate::error::{Error, Limit, Mismatch, Result};
+
+/// A byte range of a buffer bound to one binding.
+#[derive(Clone, Copy)]
+pub struct BufferRange<'a> {
+    pub buffer: &'a Buffer,
+    pub offset: u64,
+    pub range: u64,
+}
+
+impl<'a> BufferRange<'a> {
+    /// The whole buffer.
+    pub fn whole(buffer: &'a Buffer) -> BufferRange<'a> {
+        BufferRange {
+            buffer,
+            offset: 0,
+            range: buffer.size(),
+        }
+    }
+}
+
+/// One dispatch: its bindings (binding i = `bindings[i]`), push constants and
+/// workgroup count along x.
+pub struct Pass<'a> {
+    pub bindings: Vec<BufferRange<'a>>,
+    pub push: Vec<u8>,
+    pub groups: u32,
+}
+
+/// Passes that [`Checked::new`] accepted for one pipeline. Holding one is what the
+/// recording's `unsafe` blocks rely on: every binding is an in-bounds, aligned range of
+/// a live buffer of the pipeline's device, within the device's range limits; the push
+/// constants fill the pipeline's range exactly; the workgroup count is within the
+/// device's limit.
+pub(super) struct Checked<'p, 'a> {
+    pub(super) pipeline: &'p ComputePipeline,
+    pub(super) passes: &'p [Pass<'a>],
+}
+
+impl<'p, 'a> Checked<'p, 'a> {
+    pub(super) fn new(pipeline: &'p ComputePipeline, passes: &'p [Pass<'a>]) -> Result<Self> {
+        for (k, p) in passes.iter().enumerate() {
+            check(p, pipeline, k)?;
+        }
+        Ok(Checked { pipeline, passes })
+    }
+}
+
+fn check(pass: &Pass, pipeline: &ComputePipeline, k: usize) -> Result<()> {
+    let device = &pipeline.device;
+    let limits = device.limits();
+    let mismatch = |binding, mismatch| {
+        Err(Error::PassMismatch {
+            pass: k,
+            binding,
+            mismatch,
+        })
+    };
+    if pass.bindings.len() != pipeline.bindings.len() {
+        return mismatch(
+            None,
+            Mismatch::BindingCount {
+                given: pass.bindings.len(),
+                expected: pipeline.bindings.len(),
+            },
+        );
+    }
+    if pass.push.len() != pipeline.push_size as usize {
+        return mismatch(
+            None,
+            Mismatch::PushConstantBytes {
+                given: pass.push.len(),
+                expected: pipeline.push_size as usize,
+            },
+        );
+    }
+    if pass.groups == 0 {
+        return mismatch(None, Mismatch::NoWorkgroups);
+    }
+    if pass.groups > limits.max_workgroup_count_x {
+        return Err(Error::DeviceLimit {
+            limit: Limit::MaxComputeWorkGroupCountX,
+            needed: pass.groups.into(),
+            available: limits.max_workgroup_count_x.into(),
+            pass: Some(k),
+            binding: None,
+        });
+    }
+    for (b, (r, kind)) in pass.bindings.iter().zip(&pipeline.bindings).enumerate() {
+        if !Arc::ptr_eq(r.buffer.device(), device) {
+            return mismatch(Some(b), Mismatch::ForeignBuffer);
+        }
+        let (alignment, alignment_limit, max_range, range_limit) = match kind {
+            BindingKind::Storage => (
+                limits.min_storage_buffer_offset_alignment,
+                Limit::MinStorageBufferOffsetAlignment,
+                limits.max_storage_buffer_range,
+                Limit::MaxStorageBufferRange,
+            ),
+            BindingKind::Uniform => (
+                limits.min_uniform_buffer_offset_alignment,
+                Limit::MinUniformBufferOffsetAlignment,
+                limits.max_uniform_buffer_range,
+                Limit::MaxUniformBufferRange,
+            ),
+        };
+        if r.offset % alignment != 0 {
+            return Err(Error::Misaligned {
+                pass: k,
+                binding: b,
+                offset: r.offset,
+                alignment,
+                limit: alignment_limit,
+            });
+        }
+        let size = r.buffer.size();
+        if r.range == 0 || r.offset.checked_add(r.range).is_none_or(|end| end > size) {
+            return mismatch(
+                Some(b),
+                Mismatch::OutsideBuffer {
+                    offset: r.offset,
+                    range: r.range,
+                    size,
+                },
+            );
+        }
+        if r.range > max_range {
+            return Err(Error::DeviceLimit {
+                limit: range_limit,
+                needed: r.range,
+                available: max_range,
+                pass: Some(k),
+                binding: Some(b),
+            });
+        }
+    }
+    Ok(())
+}
