@@ -14,12 +14,13 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use crate::cull::TileLists;
 use crate::error::Result;
 use crate::gbuffer::{GBuffer, Image};
 use crate::plan::{Plan, VariantKey};
 use crate::scene::Scene;
 pub use crate::shader::LightLoop;
-use crate::vk::{self, Buffer, BufferRange, ComputePipeline, MemoryUse, Pass};
+use crate::vk::{self, Buffer, ComputePipeline, MemoryUse};
 use layout::{GpuParams, BINDING_KINDS, LIGHT_STRIDE, PIXEL_FLOATS, PIXEL_STRIDE, SCALAR_STRIDE};
 
 pub use crate::vk::{list_devices, DeviceInfo, DeviceType, Validation};
@@ -188,100 +189,26 @@ impl Gpu {
         let start = Instant::now();
         let mut timings = Timings::default();
         let pixels = gbuffer.pixel_count() as u64;
-        let channel_bytes = pixels * PIXEL_STRIDE;
 
-        // Upload.
         let t = Instant::now();
-        let layers = gbuffer.materials();
-        let bits = plan.variant.material;
-        use crate::gbuffer::layer_bits::*;
-        let upload_buffer = |wanted: bool| -> Result<Option<Buffer>> {
-            wanted
-                .then(|| Buffer::new(&self.device, channel_bytes, MemoryUse::Upload))
-                .transpose()
-        };
-        let mut normals = Buffer::new(&self.device, channel_bytes, MemoryUse::Upload)?;
-        let mut positions = upload_buffer(plan.positions)?;
-        let mut albedo = upload_buffer(plan.albedo)?;
-        let mut kd_layer = upload_buffer(bits & KD != 0)?;
-        let mut ks_layer = upload_buffer(bits & KS != 0)?;
-        let mut ka_layer = upload_buffer(bits & KA != 0)?;
-        let mut emission_layer = upload_buffer(bits & EMISSION != 0)?;
-        let mut shininess_layer = (bits & SHININESS != 0)
-            .then(|| Buffer::new(&self.device, pixels * SCALAR_STRIDE, MemoryUse::Upload))
-            .transpose()?;
-        // Each channel is filled on its own thread (they are independent), after the
-        // pixel classes they all read are computed (on every core).
-        gbuffer.classes();
-        std::thread::scope(|s| {
-            s.spawn(|| upload::fill_normals(as_f32(normals.bytes_mut()), gbuffer));
-            if let Some(b) = positions.as_mut() {
-                s.spawn(|| upload::fill_positions(as_f32(b.bytes_mut()), gbuffer, scene.eye));
-            }
-            for (b, data) in [
-                (albedo.as_mut(), gbuffer.albedo()),
-                (kd_layer.as_mut(), layers.kd.as_deref()),
-                (ks_layer.as_mut(), layers.ks.as_deref()),
-                (ka_layer.as_mut(), layers.ka.as_deref()),
-                (emission_layer.as_mut(), layers.emission.as_deref()),
-            ] {
-                if let Some(b) = b {
-                    s.spawn(move || upload::fill_rgb(as_f32(b.bytes_mut()), gbuffer, data));
-                }
-            }
-            if let Some(b) = shininess_layer.as_mut() {
-                let data = layers.shininess.as_deref();
-                s.spawn(move || upload::fill_scalar(as_f32(b.bytes_mut()), gbuffer, data));
-            }
-        });
+        let channels = self.upload_channels(scene, gbuffer, plan)?;
         let prescale = upload::Prescale::of(scene, plan);
         let light_data = upload::lights(scene, plan, prescale);
-        let lights = if light_data.is_empty() {
-            None
-        } else {
-            let mut b = Buffer::new(
-                &self.device,
-                light_data.len() as u64 * LIGHT_STRIDE,
-                MemoryUse::Upload,
-            )?;
-            b.bytes_mut()[..light_data.len() * LIGHT_STRIDE as usize]
-                .copy_from_slice(bytemuck::cast_slice(&light_data));
-            Some(b)
-        };
+        let lights = (!light_data.is_empty())
+            .then(|| self.upload(&light_data))
+            .transpose()?;
         // Stands in for every binding the variant does not read.
         let unused = Buffer::new(&self.device, LIGHT_STRIDE, MemoryUse::Upload)?;
-        let unused_range = BufferRange::whole(&unused);
-        let radiance = Buffer::new(&self.device, channel_bytes, MemoryUse::Readback)?;
+        let radiance = Buffer::new(&self.device, pixels * PIXEL_STRIDE, MemoryUse::Readback)?;
         timings.upload = ms(t);
 
-        // Tiled culling binds every light at once; when the lists or the lights do not
-        // fit one binding (or light chunks are forced), shade without it: culling
-        // only ever saves time.
-        let limits = self.device.limits();
-        let fits = |bytes: u64| bytes <= limits.max_storage_buffer_range;
-        let tiles = plan.tiles.as_ref().filter(|t| {
-            plan.variant.culled
-                && self.options.max_lights_per_chunk.is_none()
-                && fits(light_data.len() as u64 * LIGHT_STRIDE)
-                && fits(t.indices.len() as u64 * 4)
-                && fits(t.ranges.len() as u64 * 8)
-        });
+        let tiles = self.tiles_that_fit(plan, light_data.len());
         let variant = VariantKey {
             culled: tiles.is_some(),
             ..plan.variant
         };
         let tile_buffers = match tiles {
-            Some(t) => {
-                let mut ranges =
-                    Buffer::new(&self.device, t.ranges.len() as u64 * 8, MemoryUse::Upload)?;
-                ranges.bytes_mut()[..t.ranges.len() * 8]
-                    .copy_from_slice(bytemuck::cast_slice(&t.ranges));
-                let mut indices =
-                    Buffer::new(&self.device, t.indices.len() as u64 * 4, MemoryUse::Upload)?;
-                indices.bytes_mut()[..t.indices.len() * 4]
-                    .copy_from_slice(bytemuck::cast_slice(&t.indices));
-                Some((ranges, indices))
-            }
+            Some(t) => Some((self.upload(&t.ranges)?, self.upload(&t.indices)?)),
             None => None,
         };
 
@@ -294,7 +221,7 @@ impl Gpu {
         let (pipeline, compiled) = self.pipeline(variant, light_loop)?;
         timings.compile = if compiled { ms(t) } else { 0.0 };
 
-        // Passes.
+        let limits = self.device.limits();
         let pixel_spans = passes::pixel_passes(limits, pixels, self.options.max_pixels_per_pass);
         let light_spans = if tiles.is_some() {
             vec![passes::Span {
@@ -308,77 +235,26 @@ impl Gpu {
                 self.options.max_lights_per_chunk,
             )
         };
-        let base = upload::params(scene, plan, prescale);
-        let mut work = Vec::new();
-        for &ps in &pixel_spans {
-            for (k, &ls) in light_spans.iter().enumerate() {
-                let params = GpuParams {
-                    pixel_count: ps.count as u32,
-                    light_count: ls.count as u32,
-                    first_chunk: (k == 0) as u32,
-                    pixel_base: ps.start as u32,
-                    width: gbuffer.width(),
-                    tiles_x: tiles.map_or(0, |t| t.tiles_x),
-                    tile_size: crate::cull::TILE,
-                    ..base
-                };
-                // Tiled culling reads every light from the storage binding; otherwise
-                // the chunk's lights come from the uniform one.
-                let (chunk_range, all_range) = match &lights {
-                    Some(b) if tiles.is_some() => (unused_range, BufferRange::whole(b)),
-                    Some(b) if ls.count > 0 => (
-                        BufferRange {
-                            buffer: b,
-                            offset: ls.start * LIGHT_STRIDE,
-                            range: ls.count * LIGHT_STRIDE,
-                        },
-                        unused_range,
-                    ),
-                    _ => (unused_range, unused_range),
-                };
-                work.push(Pass {
-                    bindings: vec![
-                        chunk_range,
-                        BufferRange {
-                            buffer: &normals,
-                            offset: ps.start * PIXEL_STRIDE,
-                            range: ps.count * PIXEL_STRIDE,
-                        },
-                        channel(positions.as_ref(), &unused, ps, PIXEL_STRIDE),
-                        channel(albedo.as_ref(), &unused, ps, PIXEL_STRIDE),
-                        BufferRange {
-                            buffer: &radiance,
-                            offset: ps.start * PIXEL_STRIDE,
-                            range: ps.count * PIXEL_STRIDE,
-                        },
-                        channel(kd_layer.as_ref(), &unused, ps, PIXEL_STRIDE),
-                        channel(ks_layer.as_ref(), &unused, ps, PIXEL_STRIDE),
-                        channel(ka_layer.as_ref(), &unused, ps, PIXEL_STRIDE),
-                        channel(emission_layer.as_ref(), &unused, ps, PIXEL_STRIDE),
-                        channel(shininess_layer.as_ref(), &unused, ps, SCALAR_STRIDE),
-                        whole_or_unused(tile_buffers.as_ref().map(|t| &t.0), &unused),
-                        whole_or_unused(tile_buffers.as_ref().map(|t| &t.1), &unused),
-                        all_range,
-                    ],
-                    push: bytemuck::bytes_of(&params).to_vec(),
-                    groups: ps.count.div_ceil(crate::shader::WORKGROUP_SIZE as u64) as u32,
-                });
-            }
-        }
+        let inputs = passes::Inputs {
+            channels: &channels,
+            lights: lights.as_ref(),
+            tiles: tile_buffers.as_ref(),
+            unused: &unused,
+            radiance: &radiance,
+        };
+        let base = GpuParams {
+            width: gbuffer.width(),
+            tiles_x: tiles.map_or(0, |t| t.tiles_x),
+            tile_size: crate::cull::TILE,
+            ..upload::params(scene, plan, prescale)
+        };
+        let work = passes::dispatches(&inputs, &pixel_spans, &light_spans, base);
         let t = Instant::now();
         vk::run(&pipeline, &work)?;
         timings.compute = ms(t);
 
         let t = Instant::now();
-        let floats: &[f32] = bytemuck::cast_slice(&radiance.bytes()[..channel_bytes as usize]);
-        let image = Image {
-            width: gbuffer.width(),
-            height: gbuffer.height(),
-            pixels: floats
-                .chunks_exact(PIXEL_FLOATS)
-                .map(|c| [c[0], c[1], c[2]])
-                .collect(),
-        };
+        let image = read_radiance(&radiance, gbuffer);
         timings.readback = ms(t);
         timings.total = ms(start);
         Ok(GpuRun {
@@ -391,27 +267,102 @@ impl Gpu {
             pixel_lights: tiles.map_or(pixels * light_data.len() as u64, |t| t.pixel_lights),
         })
     }
-}
 
-/// The pass's slice of a per-pixel channel, or the stand-in when it is not uploaded.
-fn channel<'a>(
-    b: Option<&'a Buffer>,
-    unused: &'a Buffer,
-    span: passes::Span,
-    stride: u64,
-) -> BufferRange<'a> {
-    match b {
-        Some(b) => BufferRange {
-            buffer: b,
-            offset: span.start * stride,
-            range: span.count * stride,
-        },
-        None => BufferRange::whole(unused),
+    /// One buffer per per-pixel channel the plan reads, filled.
+    fn upload_channels(&self, scene: &Scene, gbuffer: &GBuffer, plan: &Plan) -> Result<Channels> {
+        use crate::gbuffer::layer_bits::*;
+        let pixels = gbuffer.pixel_count() as u64;
+        let bits = plan.variant.material;
+        let buffer = |wanted: bool, stride: u64| -> Result<Option<Buffer>> {
+            wanted
+                .then(|| Buffer::new(&self.device, pixels * stride, MemoryUse::Upload))
+                .transpose()
+        };
+        let mut c = Channels {
+            normals: Buffer::new(&self.device, pixels * PIXEL_STRIDE, MemoryUse::Upload)?,
+            positions: buffer(plan.positions, PIXEL_STRIDE)?,
+            albedo: buffer(plan.albedo, PIXEL_STRIDE)?,
+            kd: buffer(bits & KD != 0, PIXEL_STRIDE)?,
+            ks: buffer(bits & KS != 0, PIXEL_STRIDE)?,
+            ka: buffer(bits & KA != 0, PIXEL_STRIDE)?,
+            emission: buffer(bits & EMISSION != 0, PIXEL_STRIDE)?,
+            shininess: buffer(bits & SHININESS != 0, SCALAR_STRIDE)?,
+        };
+        let layers = gbuffer.materials();
+        // Each channel is filled on its own thread (they are independent), after the
+        // pixel classes they all read are computed (on every core).
+        gbuffer.classes();
+        std::thread::scope(|s| {
+            s.spawn(|| upload::fill_normals(as_f32(c.normals.bytes_mut()), gbuffer));
+            if let Some(b) = c.positions.as_mut() {
+                s.spawn(|| upload::fill_positions(as_f32(b.bytes_mut()), gbuffer, scene.eye));
+            }
+            for (b, data) in [
+                (c.albedo.as_mut(), gbuffer.albedo()),
+                (c.kd.as_mut(), layers.kd.as_deref()),
+                (c.ks.as_mut(), layers.ks.as_deref()),
+                (c.ka.as_mut(), layers.ka.as_deref()),
+                (c.emission.as_mut(), layers.emission.as_deref()),
+            ] {
+                if let Some(b) = b {
+                    s.spawn(move || upload::fill_rgb(as_f32(b.bytes_mut()), gbuffer, data));
+                }
+            }
+            if let Some(b) = c.shininess.as_mut() {
+                let data = layers.shininess.as_deref();
+                s.spawn(move || upload::fill_scalar(as_f32(b.bytes_mut()), gbuffer, data));
+            }
+        });
+        Ok(c)
+    }
+
+    /// A buffer holding `data`.
+    fn upload<T: bytemuck::Pod>(&self, data: &[T]) -> Result<Buffer> {
+        let bytes: &[u8] = bytemuck::cast_slice(data);
+        let mut b = Buffer::new(&self.device, bytes.len() as u64, MemoryUse::Upload)?;
+        b.bytes_mut()[..bytes.len()].copy_from_slice(bytes);
+        Ok(b)
+    }
+
+    /// The plan's tile lists, when the variant is culled and they fit. Tiled culling
+    /// binds every light at once; when the lists or the lights do not fit one binding
+    /// (or light chunks are forced), shade without it: culling only ever saves time.
+    fn tiles_that_fit<'p>(&self, plan: &'p Plan, lights: usize) -> Option<&'p TileLists> {
+        let fits = |bytes: u64| bytes <= self.device.limits().max_storage_buffer_range;
+        plan.tiles.as_ref().filter(|t| {
+            plan.variant.culled
+                && self.options.max_lights_per_chunk.is_none()
+                && fits(lights as u64 * LIGHT_STRIDE)
+                && fits(t.indices.len() as u64 * 4)
+                && fits(t.ranges.len() as u64 * 8)
+        })
     }
 }
 
-fn whole_or_unused<'a>(b: Option<&'a Buffer>, unused: &'a Buffer) -> BufferRange<'a> {
-    BufferRange::whole(b.unwrap_or(unused))
+/// The per-pixel inputs of one evaluation: a buffer for each channel the plan reads.
+struct Channels {
+    normals: Buffer,
+    positions: Option<Buffer>,
+    albedo: Option<Buffer>,
+    kd: Option<Buffer>,
+    ks: Option<Buffer>,
+    ka: Option<Buffer>,
+    emission: Option<Buffer>,
+    shininess: Option<Buffer>,
+}
+
+/// The image in `radiance`, which a finished submission wrote.
+fn read_radiance(radiance: &Buffer, gbuffer: &GBuffer) -> Image {
+    let bytes = gbuffer.pixel_count() * PIXEL_STRIDE as usize;
+    let floats: &[f32] = bytemuck::cast_slice(&radiance.bytes()[..bytes]);
+    Image {
+        width: gbuffer.width(),
+        height: gbuffer.height(),
+        pixels: floats
+            .chunks_exact(PIXEL_FLOATS)
+            .map(|c| [c[0], c[1], c[2]])
+            .collect(),
+    }
 }
 
 /// Views mapped bytes as floats. Vulkan maps memory at least 4-byte aligned

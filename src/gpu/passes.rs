@@ -5,9 +5,10 @@
 //! (pixels) and `minUniformBufferOffsetAlignment` (lights), so pass and chunk sizes are
 //! multiples of the matching unit.
 
-use super::layout::{LIGHT_STRIDE, PIXEL_STRIDE, UNIFORM_LIGHTS};
+use super::layout::{GpuParams, LIGHT_STRIDE, PIXEL_STRIDE, SCALAR_STRIDE, UNIFORM_LIGHTS};
+use super::Channels;
 use crate::shader::WORKGROUP_SIZE;
-use crate::vk::DeviceLimits;
+use crate::vk::{Buffer, BufferRange, DeviceLimits, Pass};
 
 /// A half-open range `[start, start + count)` of pixels or lights.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -66,6 +67,95 @@ pub fn light_chunks(limits: &DeviceLimits, lights: u64, forced: Option<u64>) -> 
         max,
         unit(LIGHT_STRIDE, limits.min_uniform_buffer_offset_alignment),
     )
+}
+
+/// Everything one evaluation binds.
+pub(super) struct Inputs<'a> {
+    pub channels: &'a Channels,
+    pub lights: Option<&'a Buffer>,
+    /// The tile ranges and the tile light lists, when the variant is culled.
+    pub tiles: Option<&'a (Buffer, Buffer)>,
+    /// Stands in for every binding the variant does not read.
+    pub unused: &'a Buffer,
+    pub radiance: &'a Buffer,
+}
+
+/// One dispatch per pixel pass and light chunk, light chunks innermost, with the
+/// bindings in [`super::layout::BINDING_KINDS`] order. `base` holds what every
+/// dispatch shares.
+pub(super) fn dispatches<'a>(
+    inputs: &Inputs<'a>,
+    pixel_spans: &[Span],
+    light_spans: &[Span],
+    base: GpuParams,
+) -> Vec<Pass<'a>> {
+    let unused = BufferRange::whole(inputs.unused);
+    let mut work = Vec::new();
+    for &ps in pixel_spans {
+        for (k, &ls) in light_spans.iter().enumerate() {
+            let params = GpuParams {
+                pixel_count: ps.count as u32,
+                light_count: ls.count as u32,
+                first_chunk: (k == 0) as u32,
+                pixel_base: ps.start as u32,
+                ..base
+            };
+            // Tiled culling reads every light from the storage binding; otherwise
+            // the chunk's lights come from the uniform one.
+            let (chunk_range, all_range) = match inputs.lights {
+                Some(b) if inputs.tiles.is_some() => (unused, BufferRange::whole(b)),
+                Some(b) if ls.count > 0 => (
+                    BufferRange {
+                        buffer: b,
+                        offset: ls.start * LIGHT_STRIDE,
+                        range: ls.count * LIGHT_STRIDE,
+                    },
+                    unused,
+                ),
+                _ => (unused, unused),
+            };
+            let c = inputs.channels;
+            let pixel = |b: Option<&'a Buffer>, stride| channel(b, inputs.unused, ps, stride);
+            let whole = |b: Option<&'a Buffer>| BufferRange::whole(b.unwrap_or(inputs.unused));
+            work.push(Pass {
+                bindings: vec![
+                    chunk_range,
+                    pixel(Some(&c.normals), PIXEL_STRIDE),
+                    pixel(c.positions.as_ref(), PIXEL_STRIDE),
+                    pixel(c.albedo.as_ref(), PIXEL_STRIDE),
+                    pixel(Some(inputs.radiance), PIXEL_STRIDE),
+                    pixel(c.kd.as_ref(), PIXEL_STRIDE),
+                    pixel(c.ks.as_ref(), PIXEL_STRIDE),
+                    pixel(c.ka.as_ref(), PIXEL_STRIDE),
+                    pixel(c.emission.as_ref(), PIXEL_STRIDE),
+                    pixel(c.shininess.as_ref(), SCALAR_STRIDE),
+                    whole(inputs.tiles.map(|t| &t.0)),
+                    whole(inputs.tiles.map(|t| &t.1)),
+                    all_range,
+                ],
+                push: bytemuck::bytes_of(&params).to_vec(),
+                groups: ps.count.div_ceil(WORKGROUP_SIZE as u64) as u32,
+            });
+        }
+    }
+    work
+}
+
+/// The pass's slice of a per-pixel channel, or the stand-in when it is not uploaded.
+fn channel<'a>(
+    b: Option<&'a Buffer>,
+    unused: &'a Buffer,
+    span: Span,
+    stride: u64,
+) -> BufferRange<'a> {
+    match b {
+        Some(b) => BufferRange {
+            buffer: b,
+            offset: span.start * stride,
+            range: span.count * stride,
+        },
+        None => BufferRange::whole(unused),
+    }
 }
 
 #[cfg(test)]
