@@ -29,6 +29,7 @@ pub mod gbuffer;
 pub mod gpu;
 pub mod io;
 pub mod kernel;
+pub mod mutants;
 pub mod plan;
 pub mod scene;
 pub mod shader;

@@ -759,3 +759,36 @@ fn absent_layers_cost_nothing_and_unused_ones_are_not_uploaded() {
         plan.left_out()
     );
 }
+
+/// Every attenuation, spot and range model against the oracle written from the
+/// OpenGL and KHR_lights_punctual texts (`common::formula`), on every backend and the
+/// reference, so that a wrong cone or window shared by all of them still fails.
+#[test]
+fn falloff_models_agree_with_the_gl_and_khr_texts() {
+    let gpu = gpu();
+    for seed in 0..24 {
+        let mut rng = Rng::new(7000 + seed);
+        let scene = random::scene(
+            &mut rng,
+            SceneChoice {
+                falloff: true,
+                lights: Some(6),
+                ..Default::default()
+            },
+        );
+        let g = random::gbuffer(&mut rng, 21, 13);
+        let formula = common::formula::shade(&scene, &g);
+        let r = reference::shade(&scene, &g).to_image();
+        let d = common::formula::max_rel_diff(&r.pixels, &formula);
+        assert!(d <= 1e-6, "seed {seed}: reference vs the texts {d:e}");
+        for backend in common::backends(&gpu) {
+            let image = common::shade(backend, &scene, &g);
+            let d = common::formula::max_rel_diff(&image.pixels, &formula);
+            assert!(
+                d <= 1e-4,
+                "seed {seed}, {:?}: vs the texts {d:e}",
+                backend.kind()
+            );
+        }
+    }
+}

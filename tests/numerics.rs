@@ -147,38 +147,23 @@ fn degenerate_vectors_follow_the_conventions() {
     let gpu = gpu();
     for b in common::backends(&gpu) {
         let _on = common::on(b);
-        // Pixel 0 sits on the point light (L = N), pixel 1 at the eye (E = N), pixel 2 sees
-        // E = −L under Blinn (H = N): all finite and as the reference defines them.
-        let light = [0.5, 0.0, 1.0];
         for model in [
             SpecularModel::Phong,
             SpecularModel::PhongLight,
             SpecularModel::Blinn,
         ] {
-            let s = Scene {
-                eye: [0.0, 0.0, 5.0],
-                ..scene(
-                    vec![
-                        point(light, 1.0),
-                        Light::Directional {
-                            direction: [0.0, 0.0, 1.0], // travels towards +z: L = −z, E ≈ +z
-                            emitter: Emitter::default(),
-                        },
-                    ],
-                    10.0,
-                    model,
-                )
-            };
-            let g = flat(
-                vec![[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]],
-                vec![light.map(|c| c as f32), [0.0, 0.0, 5.0], [0.0, 0.0, 0.0]],
-            );
+            let (s, g) = common::degenerate_scene(model);
             let image = common::shade(b, &s, &g);
             assert!(all_finite(&image), "{model:?}: {:?}", image.pixels);
             let r = reference::shade(&s, &g);
             assert_within(&compare::compare(&image, &r), &format!("{model:?}"));
+            common::check_conventions(&image, &r).unwrap_or_else(|e| panic!("{model:?}: {e}"));
             // At the light: L = N, so N·L = 1 and the diffuse part is kd·Id = 0.6.
             assert!(r.value[0][0] >= 0.6, "{model:?}: {:?}", r.value[0]);
+            // Blinn's E = −L at pixel 3: H = N, so that light's highlight is ks·Is.
+            if model == SpecularModel::Blinn {
+                assert!(r.value[3][0] >= 0.4, "{:?}", r.value[3]);
+            }
         }
     }
 }
@@ -569,5 +554,43 @@ fn grouped_and_one_at_a_time_light_loops_agree_bit_for_bit() {
             }
         }
         assert!(gpu.take_validation_messages().is_empty());
+    }
+}
+
+#[test]
+fn the_degenerate_conventions_are_held_in_the_shader_too() {
+    // The bound gives up where a direction comes from a zero vector, so these two
+    // mutants pass conformance; the conventions' own check must catch them.
+    let mutations = [
+        (
+            "no fallback at a light",
+            "let ldir = safe_normalize(to_light, px.n);",
+            "let ldir = safe_normalize(to_light, -px.n);",
+        ),
+        (
+            "no Blinn fallback",
+            "let h = safe_normalize(px.e + ldir, px.n);",
+            "let h = safe_normalize(px.e + ldir, vec3<f32>(0.0));",
+        ),
+    ];
+    let source = illum::shader::SOURCE;
+    for (name, from, to) in mutations {
+        assert_eq!(
+            source.matches(from).count(),
+            1,
+            "{name}: edit does not apply"
+        );
+        let mutant = gpu_with(GpuOptions {
+            shader_source: Some(source.replace(from, to)),
+            ..Default::default()
+        });
+        let caught = [SpecularModel::Phong, SpecularModel::Blinn]
+            .into_iter()
+            .any(|model| {
+                let (s, g) = common::degenerate_scene(model);
+                let image = common::shade(&mutant, &s, &g);
+                common::check_conventions(&image, &reference::shade(&s, &g)).is_err()
+            });
+        assert!(caught, "{name}: the mutant kept the conventions");
     }
 }

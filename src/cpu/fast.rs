@@ -28,6 +28,7 @@ use crate::error::Result;
 use crate::gbuffer::{layer_bits, GBuffer, Image, PixelClass};
 use crate::kernel::layout::{PackedLight, PackedParams};
 use crate::kernel::pack;
+use crate::mutants::{self, Mutant};
 use crate::plan::{AmbientSource, Plan, SpecularVariant};
 use crate::scene::Scene;
 
@@ -237,7 +238,9 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
         return [[0.0; 3]; L];
     }
     let fallback_n = [[0.0; L], [0.0; L], [1.0; L]];
-    n = safe_normalize(n, fallback_n);
+    if !mutants::on(Mutant::UnnormalisedNormal) {
+        n = safe_normalize(n, fallback_n);
+    }
     let pos = if key.positions {
         position_lanes(inp, first, count)
     } else {
@@ -248,7 +251,11 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     let mut r_eye = [[0.0; L]; 3];
     for k in 0..3 {
         for l in 0..L {
-            r_eye[k][l] = 2.0 * e_dot_n[l] * n[k][l] - e[k][l];
+            r_eye[k][l] = if mutants::on(Mutant::WrongReflection) {
+                2.0 * e_dot_n[l] * n[k][l] + e[k][l]
+            } else {
+                2.0 * e_dot_n[l] * n[k][l] - e[k][l]
+            };
         }
     }
     let f: V = if key.material & layer_bits::SHININESS != 0 {
@@ -274,6 +281,11 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     // Blocked sums gather SUM_BLOCK lights in (dblock, sblock) before adding them in.
     let mut dblock = [[0.0f32; L]; 3];
     let mut sblock = [[0.0f32; L]; 3];
+    let list = if mutants::on(Mutant::DroppedLight) && !list.is_empty() {
+        &list[..list.len() - 1]
+    } else {
+        list
+    };
     for (k, &li) in list.iter().enumerate() {
         if key.blocked() && k > 0 && k % crate::plan::SUM_BLOCK as usize == 0 {
             flush(&mut dsum, &mut dblock);
@@ -318,7 +330,7 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
                 to_light[k][l] = lp[k] - pos[k][l] * lp[3];
             }
         }
-        let ldir = safe_normalize(to_light, n);
+        let ldir = safe_normalize(to_light, at_light_fallback(n));
         let w = if key.falloff {
             let w = falloff(light, to_light, ldir);
             if key.light_ambient {
@@ -335,7 +347,7 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
         let ndl = dot(n, ldir);
         let mut lit = [false; L];
         for l in 0..L {
-            lit[l] = ndl[l] > 0.0;
+            lit[l] = ndl[l] > 0.0 || mutants::on(Mutant::NoDeltaMask);
         }
         if !lit.iter().any(|&b| b) {
             continue;
@@ -367,7 +379,7 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
                             hv[k][l] = e[k][l] + ldir[k][l];
                         }
                     }
-                    dot(n, safe_normalize(hv, n))
+                    dot(n, safe_normalize(hv, blinn_fallback(n)))
                 }
             };
             let pw = specular_power_v(s, f);
@@ -483,9 +495,10 @@ fn fast_light<const SPEC: u32, const COMP: bool>(
             lp[1] - st.p[1][l] * lp[3],
             lp[2] - st.p[2][l] * lp[3],
         ];
-        let [lx, ly, lz] = normalize_lane(t, [nx, ny, nz]);
+        let [fx, fy, fz] = at_light_fallback_lane([nx, ny, nz]);
+        let [lx, ly, lz] = normalize_lane(t, [fx, fy, fz]);
         let ndl = nx * lx + ny * ly + nz * lz;
-        let lit = ndl > 0.0;
+        let lit = ndl > 0.0 || mutants::on(Mutant::NoDeltaMask);
         if diffuse {
             for k in 0..3 {
                 let t = if lit { ndl * light.diffuse[k] } else { 0.0 };
@@ -506,7 +519,8 @@ fn fast_light<const SPEC: u32, const COMP: bool>(
                 }
                 _ => {
                     // As the shader: H = safe_normalize(E + L, N) (E = −L gives N).
-                    let [hx, hy, hz] = normalize_lane([ex + lx, ey + ly, ez + lz], [nx, ny, nz]);
+                    let fallback = blinn_fallback_lane([nx, ny, nz]);
+                    let [hx, hy, hz] = normalize_lane([ex + lx, ey + ly, ez + lz], fallback);
                     nx * hx + ny * hy + nz * hz
                 }
             };
@@ -516,6 +530,44 @@ fn fast_light<const SPEC: u32, const COMP: bool>(
                 add_to(&mut st.ssum[k][l], &mut st.scomp[k][l], t, COMP);
             }
         }
+    }
+}
+
+/// What L is for a pixel at a point light: N (the shader's convention).
+#[inline(always)]
+fn at_light_fallback(n: [V; 3]) -> [V; 3] {
+    if mutants::on(Mutant::AtLightNoFallback) {
+        [neg(n[0]), neg(n[1]), neg(n[2])]
+    } else {
+        n
+    }
+}
+
+#[inline(always)]
+fn at_light_fallback_lane(n: [f32; 3]) -> [f32; 3] {
+    if mutants::on(Mutant::AtLightNoFallback) {
+        n.map(|c| -c)
+    } else {
+        n
+    }
+}
+
+/// What H is when E = −L under Blinn: N (the shader's convention).
+#[inline(always)]
+fn blinn_fallback(n: [V; 3]) -> [V; 3] {
+    if mutants::on(Mutant::BlinnNoFallback) {
+        [[0.0; L]; 3]
+    } else {
+        n
+    }
+}
+
+#[inline(always)]
+fn blinn_fallback_lane(n: [f32; 3]) -> [f32; 3] {
+    if mutants::on(Mutant::BlinnNoFallback) {
+        [0.0; 3]
+    } else {
+        n
     }
 }
 

@@ -145,6 +145,9 @@ impl Spot {
             } => {
                 let (ci, co) = (inner_deg.to_radians().cos(), outer_deg.to_radians().cos());
                 let scale = 1.0 / (ci - co).max(0.001);
+                if crate::mutants::on(crate::mutants::Mutant::GltfSpotFromInner) {
+                    return Some((scale, -ci * scale));
+                }
                 Some((scale, -co * scale))
             }
             Spot::OpenGl { .. } => None,

@@ -1,7 +1,12 @@
 //! The contract's formula, written again from the README, independently of
-//! `illum::cpu::reference`: what both backends are checked against to 1e-4.
+//! `illum::cpu::reference`: what both backends are checked against to 1e-4. The
+//! falloffs are written from their own texts: OpenGL 2.1 §2.14.1 for attenuation and
+//! spot cones, and KHR_lights_punctual for glTF's range window and smooth cone (its
+//! reference code: `lightAngleScale = 1 / max(0.001, cos(inner) − cos(outer))`,
+//! `lightAngleOffset = −cos(outer) · lightAngleScale`, `t = saturate(cd · scale +
+//! offset)`, weight t²).
 
-use illum::scene::{AmbientModel, Light, Scene, SpecularModel};
+use illum::scene::{AmbientModel, Attenuation, Falloff, Light, Scene, SpecularModel, Spot};
 use illum::GBuffer;
 
 type V = [f64; 3];
@@ -28,6 +33,64 @@ fn unit(a: V, fallback: V) -> V {
     } else {
         scale(a, 1.0 / l)
     }
+}
+
+/// att · spot · [d ≤ range] of a point light at `light_pos` seen from `p`.
+fn falloff_weight(f: &Falloff, light_pos: V, p: V) -> f64 {
+    let to_surface = sub(p, light_pos);
+    let d = dot(to_surface, to_surface).sqrt();
+    if f.range.is_some_and(|r| d > r) {
+        return 0.0;
+    }
+    // illum clamps the distance at 1e-6 so a pixel at the light stays finite.
+    let dc = d.max(1e-6);
+    let att = match f.attenuation {
+        Attenuation::None => 1.0,
+        Attenuation::OpenGl {
+            constant,
+            linear,
+            quadratic,
+        } => 1.0 / (constant + linear * dc + quadratic * dc * dc),
+        Attenuation::Gltf { range } => {
+            let window = range.map_or(1.0, |r| (1.0 - (dc / r).powi(4)).clamp(0.0, 1.0));
+            window / (dc * dc)
+        }
+    };
+    let dir_to_surface = unit(to_surface, [0.0; 3]);
+    let spot = match f.spot {
+        None => 1.0,
+        Some(Spot::OpenGl {
+            direction,
+            cutoff_deg,
+            exponent,
+        }) => {
+            if cutoff_deg == 180.0 {
+                1.0
+            } else {
+                let cd = dot(unit(direction, [0.0; 3]), dir_to_surface);
+                if cd < cutoff_deg.to_radians().cos() {
+                    0.0
+                } else if exponent == 0.0 {
+                    1.0
+                } else {
+                    cd.max(0.0).powf(exponent)
+                }
+            }
+        }
+        Some(Spot::Gltf {
+            direction,
+            inner_deg,
+            outer_deg,
+        }) => {
+            let cos_outer = outer_deg.to_radians().cos();
+            let light_angle_scale = 1.0 / (inner_deg.to_radians().cos() - cos_outer).max(0.001);
+            let light_angle_offset = -cos_outer * light_angle_scale;
+            let cd = dot(unit(direction, [0.0; 3]), dir_to_surface);
+            let t = (cd * light_angle_scale + light_angle_offset).clamp(0.0, 1.0);
+            t * t
+        }
+    };
+    att * spot
 }
 
 /// C for every pixel; background and invalid pixels (zero or non-finite normal,
@@ -57,7 +120,13 @@ pub fn shade(scene: &Scene, g: &GBuffer) -> Vec<V> {
             let mut specular = [0.0; 3];
             for light in &scene.lights {
                 let em = light.emitter();
-                a_total = add(a_total, em.ambient.0);
+                let w = match light {
+                    Light::Point {
+                        position, falloff, ..
+                    } => falloff_weight(falloff, *position, p),
+                    Light::Directional { .. } => 1.0,
+                };
+                a_total = add(a_total, scale(em.ambient.0, w));
                 let l = match light {
                     Light::Point { position, .. } => unit(sub(*position, p), n),
                     Light::Directional { direction, .. } => scale(unit(*direction, [0.0; 3]), -1.0),
@@ -73,7 +142,7 @@ pub fn shade(scene: &Scene, g: &GBuffer) -> Vec<V> {
                 } else {
                     [1.0; 3]
                 };
-                diffuse = add(diffuse, scale(mul(id, d_i), ndl));
+                diffuse = add(diffuse, scale(mul(id, d_i), w * ndl));
                 let s = match scene.specular_model {
                     SpecularModel::Phong => {
                         let r = sub(scale(n, 2.0 * dot(e, n)), e);
@@ -91,7 +160,7 @@ pub fn shade(scene: &Scene, g: &GBuffer) -> Vec<V> {
                 } else {
                     s.powf(m.shininess)
                 };
-                specular = add(specular, scale(mul(is, em.color.0), pow));
+                specular = add(specular, scale(mul(is, em.color.0), w * pow));
             }
             add(
                 add(m.emission.0, mul(mul(k_amb, c_obj), a_total)),
@@ -99,6 +168,16 @@ pub fn shade(scene: &Scene, g: &GBuffer) -> Vec<V> {
             )
         })
         .collect()
+}
+
+/// max |image − formula| / max(1, |formula|) over all channels: falloffs make
+/// values range over decades.
+pub fn max_rel_diff(image: &[[f32; 3]], formula: &[V]) -> f64 {
+    image
+        .iter()
+        .zip(formula)
+        .flat_map(|(a, b)| (0..3).map(move |k| (a[k] as f64 - b[k]).abs() / b[k].abs().max(1.0)))
+        .fold(0.0, f64::max)
 }
 
 /// max |image − formula| over all channels.

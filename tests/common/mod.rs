@@ -8,6 +8,7 @@ pub mod random;
 use illum::compare::{self, Comparison};
 use illum::cpu::reference;
 use illum::gpu::{Gpu, GpuOptions, Validation};
+use illum::scene::{Emitter, Falloff, Light, Material, Rgb, SpecularModel};
 use illum::{Backend, BackendKind, FastCpu, GBuffer, Image, Plan, PlanOptions, Run, Scene};
 
 /// A GPU evaluator under the validation layer. Dropping it fails the test if the
@@ -137,4 +138,71 @@ impl Drop for On {
             eprintln!("(while testing the {:?} backend)", self.0);
         }
     }
+}
+
+/// The degenerate vectors and their conventions: pixel 0 sits on a point light
+/// (L = N), pixel 1 at the eye (E = N), and pixel 3, seen from behind its surface
+/// and lit from the front, has E = −L for the second directional light (Blinn's
+/// H = N). Pixel 2 is an ordinary one.
+pub fn degenerate_scene(model: SpecularModel) -> (Scene, GBuffer) {
+    let light = [0.5, 0.0, 1.0];
+    let scene = Scene {
+        eye: [0.0, 0.0, 5.0],
+        ambient: Rgb::ZERO,
+        ambient_model: Default::default(),
+        specular_model: model,
+        diffuse_light_color: false,
+        material: Material {
+            kd: Rgb::grey(0.6),
+            ks: Rgb::grey(0.4),
+            shininess: 10.0,
+            ..Default::default()
+        },
+        lights: vec![
+            Light::Point {
+                position: light,
+                emitter: Emitter::default(),
+                falloff: Falloff::default(),
+            },
+            Light::Directional {
+                direction: [0.0, 0.0, 1.0],
+                emitter: Emitter::default(),
+            },
+            Light::Directional {
+                direction: [0.0, 0.0, -1.0],
+                emitter: Emitter::default(),
+            },
+        ],
+    };
+    let g = GBuffer::new(
+        4,
+        1,
+        vec![[0.0, 0.0, 1.0]; 4],
+        Some(vec![
+            light.map(|c| c as f32),
+            [0.0, 0.0, 5.0],
+            [0.0, 0.0, 0.0],
+            [0.0, 0.0, 10.0],
+        ]),
+        Some(vec![[1.0; 3]; 4]),
+    )
+    .unwrap();
+    (scene, g)
+}
+
+/// The degenerate pixels of [`degenerate_scene`] take the conventions' values. The
+/// bound cannot hold them (a direction from a zero vector has no error analysis), so
+/// they are checked as the definitions they are: equal up to rounding.
+pub fn check_conventions(image: &Image, r: &reference::Reference) -> Result<(), String> {
+    for i in [0, 1, 3] {
+        for k in 0..3 {
+            let (got, want) = (image.pixels[i][k] as f64, r.value[i][k]);
+            if (got - want).abs() > 1e-5 * want.abs().max(1e-3) {
+                return Err(format!(
+                    "pixel {i} channel {k}: {got} where the convention gives {want}"
+                ));
+            }
+        }
+    }
+    Ok(())
 }
