@@ -122,7 +122,7 @@ struct LightTerms {
 
 /// Shades every pixel of `gbuffer` in f64. Positions must be present when the scene
 /// has point lights or a specular term, albedo when it has a diffuse or ambient term
-/// (see [`crate::require_channels`]).
+/// (see [`crate::Plan::check`]).
 pub fn shade(scene: &Scene, gbuffer: &GBuffer) -> Reference {
     let lights: Vec<LightTerms> = scene
         .lights
@@ -175,8 +175,75 @@ pub fn shade(scene: &Scene, gbuffer: &GBuffer) -> Reference {
     }
 }
 
-/// One pixel: (radiance, bound on an f32 evaluator's error).
-fn shade_pixel(scene: &Scene, lights: &[LightTerms], g: &GBuffer, i: usize) -> (DVec3, DVec3) {
+/// Falloff: w and a bound on its error, from the spread of w over the distance's
+/// and the cone cosine's error intervals.
+fn falloff_with_bound(
+    lt: &LightTerms,
+    to_light: DVec3,
+    l: DVec3,
+    rho: f64,
+    eps_l: f64,
+) -> (f64, f64) {
+    if lt.falloff.is_none() {
+        return (1.0, 0.0);
+    }
+    let d = to_light.length();
+    let cd = lt.spot_direction.map_or(1.0, |s| s.dot(-l));
+    let dd = d * (rho + 4.0 * U);
+    let dcd = tol::dot_unit(tol::normalized(U), eps_l);
+    let w = falloff_weight(&lt.falloff, d, cd);
+    let mut spread = 0.0f64;
+    for (a, b) in [(d - dd, cd), (d + dd, cd), (d, cd - dcd), (d, cd + dcd)] {
+        spread = spread.max((falloff_weight(&lt.falloff, a, b) - w).abs());
+    }
+    // pow's own error for an OpenGL spot exponent, and 12 roundings.
+    let pow_err = match lt.falloff.spot {
+        Some(Spot::OpenGl { exponent, .. }) => tol::power(cd.max(0.0), dcd, exponent),
+        _ => 0.0,
+    };
+    (w, spread + w * (12.0 * U + pow_err))
+}
+
+/// One pixel's unit vectors with their error bounds, for one light.
+struct Vectors {
+    n: DVec3,
+    e: DVec3,
+    l: DVec3,
+    r_eye: DVec3,
+    eps_n: f64,
+    eps_e: f64,
+    eps_l: f64,
+    eps_r_eye: f64,
+    n_dot_l: f64,
+    d_ndl: f64,
+}
+
+/// The specular cosine of `model` (before clamping at 0) and a bound on its error.
+fn specular_cosine(model: SpecularModel, v: &Vectors) -> (f64, f64) {
+    match model {
+        SpecularModel::Phong => (v.r_eye.dot(v.l), tol::dot_unit(v.eps_r_eye, v.eps_l)),
+        SpecularModel::PhongLight => {
+            let r_light = 2.0 * v.n_dot_l * v.n - v.l;
+            let eps_r = tol::cap(2.0 * v.d_ndl + 2.0 * v.eps_n + v.eps_l + 4.0 * U);
+            (r_light.dot(v.e), tol::dot_unit(eps_r, v.eps_e))
+        }
+        SpecularModel::Blinn => {
+            let hv = v.e + v.l;
+            let h = unit_or(hv, v.n);
+            let hl = hv.length();
+            let eps_h = if hl > 0.0 {
+                tol::normalized(2.0 * (v.eps_e + v.eps_l + U) / hl)
+            } else {
+                2.0
+            };
+            (v.n.dot(h), tol::dot_unit(v.eps_n, eps_h))
+        }
+    }
+}
+
+/// Pixel `i`'s ke, K_amb, kd, ks and shininess: its layers where the G-buffer has
+/// them, the scene's material elsewhere.
+fn material_at(scene: &Scene, g: &GBuffer, i: usize) -> ([DVec3; 4], f64) {
     let m = &scene.material;
     let layers = g.materials();
     let layer = |l: &Option<Vec<[f32; 3]>>, scene_value: Rgb| {
@@ -193,6 +260,12 @@ fn shade_pixel(scene: &Scene, lights: &[LightTerms], g: &GBuffer, i: usize) -> (
         .shininess
         .as_ref()
         .map_or(m.shininess, |v| v[i] as f64);
+    ([ke, k_amb, kd, ks], f)
+}
+
+/// One pixel: (radiance, bound on an f32 evaluator's error).
+fn shade_pixel(scene: &Scene, lights: &[LightTerms], g: &GBuffer, i: usize) -> (DVec3, DVec3) {
+    let ([ke, k_amb, kd, ks], f) = material_at(scene, g, i);
     let eye = DVec3::from_array(scene.eye);
     let n = v3(g.normals()[i]).normalize();
     // Without positions only directional lights and no specular term are possible, so
@@ -231,27 +304,7 @@ fn shade_pixel(scene: &Scene, lights: &[LightTerms], g: &GBuffer, i: usize) -> (
         };
         let l = unit_or(to_light, n);
         let eps_l = tol::normalized(rho);
-        // Falloff: w and a bound on its error, from the spread of w over the
-        // distance's and the cone cosine's error intervals.
-        let (w, w_err) = if lt.falloff.is_none() {
-            (1.0, 0.0)
-        } else {
-            let d = to_light.length();
-            let cd = lt.spot_direction.map_or(1.0, |s| s.dot(-l));
-            let dd = d * (rho + 4.0 * U);
-            let dcd = tol::dot_unit(tol::normalized(U), eps_l);
-            let w = falloff_weight(&lt.falloff, d, cd);
-            let mut spread = 0.0f64;
-            for (a, b) in [(d - dd, cd), (d + dd, cd), (d, cd - dcd), (d, cd + dcd)] {
-                spread = spread.max((falloff_weight(&lt.falloff, a, b) - w).abs());
-            }
-            // pow's own error for an OpenGL spot exponent, and 12 roundings.
-            let pow_err = match lt.falloff.spot {
-                Some(Spot::OpenGl { exponent, .. }) => tol::power(cd.max(0.0), dcd, exponent),
-                _ => 0.0,
-            };
-            (w, spread + w * (12.0 * U + pow_err))
-        };
+        let (w, w_err) = falloff_with_bound(lt, to_light, l, rho, eps_l);
         ambient_sum += w * lt.ambient;
         ambient_err += lt.ambient.abs() * (w * 2.0 * U + w_err);
         let n_dot_l = n.dot(l);
@@ -273,25 +326,19 @@ fn shade_pixel(scene: &Scene, lights: &[LightTerms], g: &GBuffer, i: usize) -> (
         }
 
         // Specular.
-        let (s, ds) = match scene.specular_model {
-            SpecularModel::Phong => (r_eye.dot(l), tol::dot_unit(eps_r_eye, eps_l)),
-            SpecularModel::PhongLight => {
-                let r_light = 2.0 * n_dot_l * n - l;
-                let eps_r = tol::cap(2.0 * d_ndl + 2.0 * eps_n + eps_l + 4.0 * U);
-                (r_light.dot(e), tol::dot_unit(eps_r, eps_e))
-            }
-            SpecularModel::Blinn => {
-                let hv = e + l;
-                let h = unit_or(hv, n);
-                let hl = hv.length();
-                let eps_h = if hl > 0.0 {
-                    tol::normalized(2.0 * (eps_e + eps_l + U) / hl)
-                } else {
-                    2.0
-                };
-                (n.dot(h), tol::dot_unit(eps_n, eps_h))
-            }
+        let v = Vectors {
+            n,
+            e,
+            l,
+            r_eye,
+            eps_n,
+            eps_e,
+            eps_l,
+            eps_r_eye,
+            n_dot_l,
+            d_ndl,
         };
+        let (s, ds) = specular_cosine(scene.specular_model, &v);
         let s = s.max(0.0);
         let power = if f == 0.0 {
             1.0
@@ -319,21 +366,49 @@ fn shade_pixel(scene: &Scene, lights: &[LightTerms], g: &GBuffer, i: usize) -> (
         }
     }
 
+    let sums = Sums {
+        ambient: ambient_sum,
+        ambient_err,
+        diffuse: diffuse_sum,
+        diffuse_err,
+        diffuse_mag,
+        specular: specular_sum,
+        specular_err,
+        specular_mag,
+    };
     let c_obj = g.albedo().map_or(DVec3::ONE, |a| v3(a[i]));
-    let ambient = k_amb * ambient_sum;
+    combine(&sums, [ke, k_amb, kd, ks, c_obj], lights.len())
+}
+
+/// A pixel's light sums, with bounds on their errors and the sums of magnitudes.
+struct Sums {
+    ambient: DVec3,
+    ambient_err: DVec3,
+    diffuse: DVec3,
+    diffuse_err: DVec3,
+    diffuse_mag: DVec3,
+    specular: DVec3,
+    specular_err: DVec3,
+    specular_mag: DVec3,
+}
+
+/// The radiance from the sums and the material (ke, K_amb, kd, ks, c_obj), and the
+/// bound on an f32 evaluator's error of it.
+fn combine(sums: &Sums, [ke, k_amb, kd, ks, c_obj]: [DVec3; 5], lights: usize) -> (DVec3, DVec3) {
+    let ambient = k_amb * sums.ambient;
 
     let constant = ke + ambient * c_obj;
-    let diffuse = kd * c_obj * diffuse_sum;
-    let specular = ks * specular_sum;
+    let diffuse = kd * c_obj * sums.diffuse;
+    let specular = ks * sums.specular;
     let radiance = constant + diffuse + specular;
 
-    let n_terms = lights.len() + 1;
+    let n_terms = lights + 1;
     let err = ke.abs() * U
         + (ambient * c_obj).abs() * (3.0 * U + tol::gamma(n_terms))
-        + (k_amb * c_obj).abs() * ambient_err
-        + (kd * c_obj).abs() * (diffuse_err + tol::gamma(n_terms) * diffuse_mag)
+        + (k_amb * c_obj).abs() * sums.ambient_err
+        + (kd * c_obj).abs() * (sums.diffuse_err + tol::gamma(n_terms) * sums.diffuse_mag)
         + diffuse.abs() * 3.0 * U
-        + ks.abs() * (specular_err + tol::gamma(n_terms) * specular_mag)
+        + ks.abs() * (sums.specular_err + tol::gamma(n_terms) * sums.specular_mag)
         + specular.abs() * 2.0 * U
         + (constant.abs() + diffuse.abs() + specular.abs()) * tol::gamma(4)
         + DVec3::splat(8.0 * tol::FLUSH_FLOOR);

@@ -131,14 +131,29 @@ pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumSch
         ambient_source: source,
         culled: false,
     };
+    left_out.extend(left_out_names(&variant, layers));
+    Analysis {
+        variant,
+        lights,
+        positions,
+        albedo: variant.reads_albedo(),
+        left_out,
+    }
+}
+
+/// The names of the terms, channels and layers `variant` leaves out of a G-buffer
+/// with the material `layers`.
+fn left_out_names(variant: &VariantKey, layers: u8) -> Vec<String> {
+    use crate::gbuffer::layer_bits::*;
+    let mut left_out = Vec::new();
     for (kept, name) in [
-        (any_specular, "specular"),
-        (any_diffuse, "diffuse"),
-        (ambient, "ambient"),
-        (emission, "emission"),
-        (positions, "positions"),
+        (variant.specular != SpecularVariant::None, "specular"),
+        (variant.diffuse, "diffuse"),
+        (variant.ambient, "ambient"),
+        (variant.emission, "emission"),
+        (variant.positions, "positions"),
         (variant.reads_albedo(), "albedo"),
-        (any_falloff, "falloff"),
+        (variant.falloff, "falloff"),
     ] {
         if !kept {
             left_out.push(name.to_string());
@@ -151,15 +166,9 @@ pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumSch
         (EMISSION, "material:emission"),
         (SHININESS, "material:shininess"),
     ] {
-        if has(bit) && material & bit == 0 {
+        if layers & bit != 0 && variant.material & bit == 0 {
             left_out.push(name.to_string());
         }
     }
-    Analysis {
-        variant,
-        lights,
-        positions,
-        albedo: variant.reads_albedo(),
-        left_out,
-    }
+    left_out
 }

@@ -12,9 +12,12 @@ const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
 
 /// Whether to run under the Khronos validation layer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[non_exhaustive]
 pub enum Validation {
-    /// On when the layer is installed. `ILLUM_VALIDATION=0` turns it off,
-    /// `ILLUM_VALIDATION=1` makes it required.
+    /// `ILLUM_VALIDATION=1` makes it required and `0` turns it off; otherwise on
+    /// when the layer is installed in debug builds, off in release builds (the
+    /// layer slows every call, and a shipped renderer or farm job has not asked
+    /// for it).
     #[default]
     Auto,
     /// On; an error when the layer is missing. Tests use this.
@@ -69,7 +72,7 @@ impl Instance {
         let enable = match validation {
             Validation::Required if !layer_present => return Err(Error::ValidationLayerMissing),
             Validation::Required => true,
-            Validation::Auto => layer_present,
+            Validation::Auto => layer_present && cfg!(debug_assertions),
             Validation::Off => false,
         };
 
