@@ -73,6 +73,30 @@ pub enum Error {
     #[error("{origin}: {message}")]
     GBuffer { origin: String, message: String },
 
+    /// An input claims more memory than its budget allows (see
+    /// [`crate::io::exr::ReadOptions`]): nothing was allocated for it.
+    #[error(
+        "{origin}: {what} claims {} of decoded samples, over the budget of {} \
+         (--max-gbuffer-mib, or ReadOptions::max_bytes)",
+        crate::error::bytes(*claimed),
+        crate::error::bytes(*budget)
+    )]
+    Budget {
+        origin: String,
+        what: String,
+        claimed: u64,
+        budget: u64,
+    },
+
+    /// An input file is larger than its cap; it was not read.
+    #[error("{}: {} bytes, over the cap of {} for {what}", path.display(), size, cap)]
+    TooLarge {
+        path: PathBuf,
+        what: &'static str,
+        size: u64,
+        cap: u64,
+    },
+
     /// An image file could not be decoded or encoded.
     #[error("{}: {message}", path.display())]
     Image { path: PathBuf, message: String },
@@ -111,6 +135,18 @@ impl From<ash::vk::Result> for Error {
             call: "vulkan",
             result,
         }
+    }
+}
+
+/// A byte count as people read it: "4294967296 bytes (4.0 GiB)".
+pub(crate) fn bytes(n: u64) -> String {
+    let mib = n as f64 / f64::from(1u32 << 20);
+    if mib >= 1024.0 {
+        format!("{n} bytes ({:.1} GiB)", mib / 1024.0)
+    } else if mib >= 1.0 {
+        format!("{n} bytes ({mib:.1} MiB)")
+    } else {
+        format!("{n} bytes")
     }
 }
 

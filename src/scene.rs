@@ -564,10 +564,12 @@ impl Scene {
     }
 
     /// Reads a scene file.
+    /// Files over [`crate::io::JSON_CAP`] are refused before reading.
     pub fn from_file(path: &std::path::Path) -> Result<Scene> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+        let bytes = crate::io::read_capped(path, crate::io::JSON_CAP, "a scene file")?;
+        let text = String::from_utf8(bytes).map_err(|e| Error::Io {
             path: path.into(),
-            source,
+            source: std::io::Error::new(std::io::ErrorKind::InvalidData, e),
         })?;
         Scene::from_json(&text, &path.display().to_string())
     }

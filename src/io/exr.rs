@@ -35,14 +35,51 @@ fn gbuffer_error(path: &Path, message: impl Into<String>) -> IllumError {
     }
 }
 
+/// How much a read may allocate.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ReadOptions {
+    /// The most bytes of decoded samples a G-buffer's header may claim: width × height
+    /// × the sample size of every channel in the file (2 for half, 4 for float).
+    /// Checked against the header before anything is allocated. The read holds these
+    /// samples and, for the passes illum uses, f32 copies of them, so its peak memory
+    /// is up to about three times this figure.
+    pub max_bytes: u64,
+}
+
+impl ReadOptions {
+    /// The default budget, 4 GiB: an 8K (7680×4320) G-buffer of 32 float channels
+    /// (3.96 GiB) fits.
+    pub const DEFAULT_MAX_BYTES: u64 = 4 << 30;
+}
+
+impl Default for ReadOptions {
+    fn default() -> Self {
+        ReadOptions {
+            max_bytes: Self::DEFAULT_MAX_BYTES,
+        }
+    }
+}
+
 /// Reads a G-buffer. `layer` picks a view layer when the file has several.
 pub fn read_gbuffer(path: &Path, layer: Option<&str>) -> Result<GBuffer> {
+    read_gbuffer_with(path, layer, &ReadOptions::default())
+}
+
+/// [`read_gbuffer`] within `options`' budget. The header is checked first (see
+/// `exr_check.rs`): an inconsistent header, one the file is too small to hold, or one
+/// over the budget is refused before the decoder allocates anything.
+pub fn read_gbuffer_with(
+    path: &Path,
+    layer: Option<&str>,
+    options: &ReadOptions,
+) -> Result<GBuffer> {
     if !path.exists() {
         return Err(IllumError::Io {
             path: path.into(),
             source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
         });
     }
+    super::exr_check::check(path, options.max_bytes)?;
     let image = read()
         .no_deep_data()
         .largest_resolution_level()
@@ -231,19 +268,33 @@ fn write_error(path: &Path) -> impl Fn(exr::error::Error) -> IllumError + '_ {
 
 /// Writes linear radiance as a float EXR with channels R, G, B, atomically.
 pub fn write_image(path: &Path, image: &RadianceImage) -> Result<()> {
+    super::write_atomically(path, |tmp| encode_image(tmp, path, image))
+}
+
+/// Encodes `image` as EXR at `tmp`; errors name `path`, the destination.
+pub(crate) fn encode_image(tmp: &Path, path: &Path, image: &RadianceImage) -> Result<()> {
     let w = image.width as usize;
-    super::write_atomically(path, |tmp| {
-        write_rgb_file(tmp, w, image.height as usize, |x, y| {
-            let p = image.pixels[y * w + x];
-            (p[0], p[1], p[2])
-        })
-        .map_err(write_error(path))
+    write_rgb_file(tmp, w, image.height as usize, |x, y| {
+        let p = image.pixels.get(y * w + x).copied().unwrap_or_default();
+        (p[0], p[1], p[2])
     })
+    .map_err(write_error(path))
 }
 
 /// Writes a G-buffer with Blender's channel names under `layer` (e.g. "ViewLayer";
 /// empty for none), as half floats when `half`. Useful for exchanging test data.
 pub fn write_gbuffer(path: &Path, g: &GBuffer, layer: &str, half: bool) -> Result<()> {
+    super::write_atomically(path, |tmp| encode_gbuffer(tmp, path, g, layer, half))
+}
+
+/// Encodes a G-buffer as EXR at `tmp` (see [`write_gbuffer`]); errors name `path`.
+pub(crate) fn encode_gbuffer(
+    tmp: &Path,
+    path: &Path,
+    g: &GBuffer,
+    layer: &str,
+    half: bool,
+) -> Result<()> {
     let prefix = if layer.is_empty() {
         String::new()
     } else {
@@ -297,7 +348,5 @@ pub fn write_gbuffer(path: &Path, g: &GBuffer, layer: &str, half: bool) -> Resul
         (g.width() as usize, g.height() as usize),
         AnyChannels::sort(list),
     );
-    super::write_atomically(path, |tmp| {
-        image.write().to_file(tmp).map_err(write_error(path))
-    })
+    image.write().to_file(tmp).map_err(write_error(path))
 }

@@ -131,6 +131,45 @@ fn json_text<'a>(path: &Path, bytes: &'a [u8]) -> Result<&'a [u8]> {
     Ok(bytes)
 }
 
+/// The bytes `json_text` needs: the whole file for `.gltf` (capped at
+/// [`super::JSON_CAP`]); for `.glb`, the container header and the JSON chunk only,
+/// its stated length checked against the cap and the file before reading (the
+/// binary chunk, meshes and textures, is never read).
+fn read_json_part(path: &Path) -> Result<Vec<u8>> {
+    use std::io::Read;
+    let io_error = |source| Error::Io {
+        path: path.into(),
+        source,
+    };
+    let mut file = std::fs::File::open(path).map_err(io_error)?;
+    let size = file.metadata().map_err(io_error)?.len();
+    let mut head = Vec::with_capacity(20);
+    (&mut file)
+        .take(20)
+        .read_to_end(&mut head)
+        .map_err(io_error)?;
+    if head.len() < 20 || &head[..4] != b"glTF" {
+        return super::read_capped(path, super::JSON_CAP, "a glTF file");
+    }
+    let json = u64::from(u32::from_le_bytes([head[12], head[13], head[14], head[15]]));
+    if json > super::JSON_CAP {
+        return Err(Error::TooLarge {
+            path: path.into(),
+            what: "a .glb JSON chunk",
+            size: json,
+            cap: super::JSON_CAP,
+        });
+    }
+    if 20 + json > size {
+        return Err(bad(
+            path,
+            format!("the .glb JSON chunk claims {json} bytes; the file has {size}"),
+        ));
+    }
+    file.take(json).read_to_end(&mut head).map_err(io_error)?;
+    Ok(head)
+}
+
 fn local_matrix(n: &Node) -> DMat4 {
     if let Some(m) = n.matrix {
         return DMat4::from_cols_array(&m);
@@ -145,10 +184,7 @@ fn local_matrix(n: &Node) -> DMat4 {
 
 /// Reads every KHR_lights_punctual light placed in the file's default scene.
 pub fn read_lights(path: &Path) -> Result<Vec<Light>> {
-    let bytes = std::fs::read(path).map_err(|source| Error::Io {
-        path: path.into(),
-        source,
-    })?;
+    let bytes = read_json_part(path)?;
     let text = json_text(path, &bytes)?;
     let de = &mut serde_json::Deserializer::from_slice(text);
     let root: Root = serde_path_to_error::deserialize(de)
@@ -180,15 +216,20 @@ pub fn read_lights(path: &Path) -> Result<Vec<Light>> {
             .clone()
     };
     let mut lights = Vec::new();
-    let mut stack: Vec<(usize, DMat4, usize)> =
-        roots.into_iter().map(|i| (i, DMat4::IDENTITY, 0)).collect();
-    while let Some((i, parent, depth)) = stack.pop() {
+    let mut stack: Vec<(usize, DMat4)> = roots.into_iter().map(|i| (i, DMat4::IDENTITY)).collect();
+    // glTF's nodes form disjoint trees: a node reached twice is a cycle or a shared
+    // child, and either would make this walk endless or exponential.
+    let mut seen = vec![false; root.nodes.len()];
+    while let Some((i, parent)) = stack.pop() {
         let node = root
             .nodes
             .get(i)
             .ok_or_else(|| bad(path, format!("node {i} does not exist")))?;
-        if depth > root.nodes.len() {
-            return Err(bad(path, format!("node {i} is its own ancestor (a cycle)")));
+        if std::mem::replace(&mut seen[i], true) {
+            return Err(bad(
+                path,
+                format!("node {i} is reached twice (a cycle, or a node with two parents)"),
+            ));
         }
         let world = parent * local_matrix(node);
         if let Some(l) = node.extensions.as_ref().and_then(|e| e.punctual.as_ref()) {
@@ -201,7 +242,7 @@ pub fn read_lights(path: &Path) -> Result<Vec<Light>> {
             lights.push(convert(path, def, l.light, &world)?);
         }
         for &c in &node.children {
-            stack.push((c, world, depth + 1));
+            stack.push((c, world));
         }
     }
     if lights.is_empty() {

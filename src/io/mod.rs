@@ -6,6 +6,7 @@
 //! of a run's files at once: none is replaced unless the whole run succeeded.
 
 pub mod exr;
+mod exr_check;
 pub mod gltf;
 pub mod png;
 mod temp;
@@ -13,6 +14,40 @@ mod temp;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
+
+/// The largest scene or glTF JSON illum reads: 64 MiB, some hundred thousand lights.
+/// Checked before reading, so a huge or endless file (`/dev/zero`) costs nothing.
+pub const JSON_CAP: u64 = 64 << 20;
+
+/// Reads at most `cap` bytes of `path`, or fails naming the size and the cap before
+/// reading anything when the file says it is larger. A file that grows past its
+/// stated size (a device, a pipe) is cut off at `cap + 1` bytes and refused.
+pub(crate) fn read_capped(path: &Path, cap: u64, what: &'static str) -> Result<Vec<u8>> {
+    use std::io::Read;
+    let io_error = |source| Error::Io {
+        path: path.into(),
+        source,
+    };
+    let file = std::fs::File::open(path).map_err(io_error)?;
+    let size = file.metadata().map_err(io_error)?.len();
+    let too_large = |size| Error::TooLarge {
+        path: path.into(),
+        what,
+        size,
+        cap,
+    };
+    if size > cap {
+        return Err(too_large(size));
+    }
+    let mut bytes = Vec::with_capacity(size as usize);
+    file.take(cap + 1)
+        .read_to_end(&mut bytes)
+        .map_err(io_error)?;
+    if bytes.len() as u64 > cap {
+        return Err(too_large(bytes.len() as u64));
+    }
+    Ok(bytes)
+}
 
 /// Removes every temporary file this process is writing, and makes later writes fail
 /// instead of creating new ones. For a SIGINT/SIGTERM handler before it exits: it only
@@ -70,6 +105,14 @@ impl Outputs {
                 "not a file name",
             )));
         };
+        if path.is_dir() {
+            // Caught here rather than at the commit's rename, where the outputs
+            // renamed before it would already be in place.
+            return Err(io_error(std::io::Error::new(
+                std::io::ErrorKind::IsADirectory,
+                "a folder has this name",
+            )));
+        }
         temp::remove_stale(path, name);
         let (temporary, registration) = create_temporary(path, name).map_err(io_error)?;
         if let Err(e) = write(&temporary) {
@@ -92,6 +135,33 @@ impl Outputs {
                 source,
             })
         })
+    }
+
+    /// Writes `image` to `path` as EXR or PNG, by the extension (see [`write_image`]).
+    pub fn image(&mut self, path: &Path, image: &crate::Image) -> Result<()> {
+        match image_format(path)? {
+            ImageFormat::Exr => self.write(path, |tmp| exr::encode_image(tmp, path, image)),
+            ImageFormat::Png => {
+                let bytes = png::srgb_bytes(image);
+                self.rgb8(path, image.width, image.height, &bytes)
+            }
+        }
+    }
+
+    /// Writes RGB8 bytes to `path` as a PNG.
+    pub fn rgb8(&mut self, path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<()> {
+        self.write(path, |tmp| png::encode_rgb8(tmp, path, width, height, rgb))
+    }
+
+    /// Writes a G-buffer to `path` (see [`exr::write_gbuffer`]).
+    pub fn gbuffer(
+        &mut self,
+        path: &Path,
+        g: &crate::GBuffer,
+        layer: &str,
+        half: bool,
+    ) -> Result<()> {
+        self.write(path, |tmp| exr::encode_gbuffer(tmp, path, g, layer, half))
     }
 
     /// Renames every output into place, in the order written. A rename in one folder
@@ -147,17 +217,34 @@ fn create_temporary(
     ))
 }
 
-/// Writes `image` to `path` as EXR (linear float) or PNG (8-bit sRGB, clamped),
-/// chosen by the extension.
-pub fn write_image(path: &Path, image: &crate::Image) -> Result<()> {
+/// An output image's format, by its name's extension.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ImageFormat {
+    /// Linear float RGB.
+    Exr,
+    /// 8-bit sRGB, clamped.
+    Png,
+}
+
+/// The format `path`'s extension names, or an error naming `path`: for checking an
+/// output name before any work.
+pub fn image_format(path: &Path) -> Result<ImageFormat> {
     match extension(path).as_deref() {
-        Some("exr") => exr::write_image(path, image),
-        Some("png") => png::write_image(path, image),
+        Some("exr") => Ok(ImageFormat::Exr),
+        Some("png") => Ok(ImageFormat::Png),
         _ => Err(Error::Image {
             path: path.into(),
             message: "unknown output format: use a .exr (linear float) or .png (sRGB) name".into(),
         }),
     }
+}
+
+/// Writes `image` to `path` as EXR (linear float) or PNG (8-bit sRGB, clamped),
+/// chosen by the extension.
+pub fn write_image(path: &Path, image: &crate::Image) -> Result<()> {
+    let mut outputs = Outputs::new();
+    outputs.image(path, image)?;
+    outputs.commit()
 }
 
 fn extension(path: &Path) -> Option<String> {

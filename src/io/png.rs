@@ -22,24 +22,37 @@ pub fn srgb8(linear: f32) -> u8 {
 
 /// Writes RGB8 bytes as a PNG, atomically.
 pub fn write_rgb8(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<()> {
-    super::write_atomically(path, |tmp| {
-        image::save_buffer_with_format(
-            tmp,
-            rgb,
-            width,
-            height,
-            image::ExtendedColorType::Rgb8,
-            image::ImageFormat::Png,
-        )
-        .map_err(|e| Error::Image {
-            path: path.into(),
-            message: e.to_string(),
-        })
+    super::write_atomically(path, |tmp| encode_rgb8(tmp, path, width, height, rgb))
+}
+
+/// Encodes RGB8 bytes as a PNG at `tmp`; errors name `path`, the destination.
+pub(crate) fn encode_rgb8(
+    tmp: &Path,
+    path: &Path,
+    width: u32,
+    height: u32,
+    rgb: &[u8],
+) -> Result<()> {
+    image::save_buffer_with_format(
+        tmp,
+        rgb,
+        width,
+        height,
+        image::ExtendedColorType::Rgb8,
+        image::ImageFormat::Png,
+    )
+    .map_err(|e| Error::Image {
+        path: path.into(),
+        message: e.to_string(),
     })
+}
+
+/// The 8-bit sRGB bytes of `image`.
+pub(crate) fn srgb_bytes(image: &Image) -> Vec<u8> {
+    image.pixels.iter().flatten().map(|&c| srgb8(c)).collect()
 }
 
 /// Writes `image` as an sRGB PNG.
 pub fn write_image(path: &Path, image: &Image) -> Result<()> {
-    let bytes: Vec<u8> = image.pixels.iter().flatten().map(|&c| srgb8(c)).collect();
-    write_rgb8(path, image.width, image.height, &bytes)
+    write_rgb8(path, image.width, image.height, &srgb_bytes(image))
 }

@@ -40,6 +40,10 @@ pub struct Inputs {
     /// scene's lights.
     #[arg(long, value_name = "FILE.gltf|FILE.glb")]
     pub lights: Option<PathBuf>,
+    /// The most memory the G-buffer's header may claim for its decoded samples, in
+    /// MiB (width x height x every channel's sample size); checked before reading.
+    #[arg(long, value_name = "MIB", default_value_t = illum::io::exr::ReadOptions::DEFAULT_MAX_BYTES >> 20)]
+    pub max_gbuffer_mib: u64,
 }
 
 #[derive(clap::Args)]
@@ -78,12 +82,16 @@ pub fn load_scene(path: &Path, lights: Option<&Path>) -> Result<Scene> {
 
 pub fn load(inputs: &Inputs) -> Result<(Scene, GBuffer)> {
     let scene = load_scene(&inputs.scene, inputs.lights.as_deref())?;
-    let gbuffer = io::exr::read_gbuffer(&inputs.gbuffer, inputs.layer.as_deref())?;
+    let options = io::exr::ReadOptions {
+        max_bytes: inputs.max_gbuffer_mib.saturating_mul(1 << 20),
+    };
+    let gbuffer = io::exr::read_gbuffer_with(&inputs.gbuffer, inputs.layer.as_deref(), &options)?;
     Ok((scene, gbuffer))
 }
 
-pub fn write_mask(path: &Path, g: &GBuffer) -> Result<()> {
-    io::png::write_rgb8(path, g.width(), g.height(), &g.class_mask())?;
+/// Stages the pixel-class mask of `g` as a PNG at `path`.
+pub fn stage_mask(outputs: &mut io::Outputs, path: &Path, g: &GBuffer) -> Result<()> {
+    outputs.rgb8(path, g.width(), g.height(), &g.class_mask())?;
     Ok(())
 }
 
@@ -104,15 +112,59 @@ pub struct Shaded {
     pub timings: Timings,
 }
 
-/// Opens the GPU backend on another thread.
-pub fn open_gpu(device: &str) -> std::thread::JoinHandle<illum::Result<Gpu>> {
+/// Prints `text` to standard output and flushes it, so that a full disk or a closed
+/// pipe is an error the command reports (exit 2) before it commits its files, not a
+/// panic.
+pub fn out(text: &str) -> Result<()> {
+    use std::io::Write;
+    let mut stdout = std::io::stdout().lock();
+    stdout
+        .write_all(text.as_bytes())
+        .and_then(|()| stdout.flush())
+        .context("writing standard output")
+}
+
+/// The GPU backend being opened on another thread, so that device creation overlaps
+/// reading the inputs.
+///
+/// Dropping it joins the thread. That is what keeps an ordinary error (a missing
+/// channel, found while the device is still being created) from crashing: returning
+/// from `main` runs `exit()`, whose atexit handlers tear down the Vulkan driver and
+/// its LLVM while the other thread is still inside `vkCreateDevice`, and the two
+/// corrupt each other's state (double frees, SIGSEGV, SIGABRT). Joined here, no
+/// thread is inside the driver when `main` returns, on every path, and the `Gpu` it
+/// made is dropped in order (device before instance) on this thread.
+pub struct PendingGpu(Option<std::thread::JoinHandle<illum::Result<Gpu>>>);
+
+impl PendingGpu {
+    /// Waits for the device.
+    pub fn wait(mut self) -> illum::Result<Gpu> {
+        match self.0.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(result)) => result,
+            Some(Err(panic)) => std::panic::resume_unwind(panic),
+            None => Err(illum::Error::NoDevice),
+        }
+    }
+}
+
+impl Drop for PendingGpu {
+    fn drop(&mut self) {
+        if let Some(handle) = self.0.take() {
+            // The device is not needed: only the join matters (see above).
+            let _ = handle.join();
+        }
+    }
+}
+
+/// Starts opening the GPU backend on another thread.
+pub fn open_gpu(device: &str) -> PendingGpu {
     let device = device.to_string();
-    std::thread::spawn(move || {
+    PendingGpu(Some(std::thread::spawn(move || {
         Gpu::new(GpuOptions {
             device,
             ..Default::default()
         })
-    })
+    })))
 }
 
 /// Shades with `backend`; `early`: the GPU backend, already being opened.
@@ -122,14 +174,11 @@ pub fn shade(
     plan: &Plan,
     backend: BackendArg,
     device: &str,
-    early: Option<std::thread::JoinHandle<illum::Result<Gpu>>>,
+    early: Option<PendingGpu>,
 ) -> Result<(Image, Shaded)> {
     match backend {
         BackendArg::Gpu => {
-            let gpu = early
-                .unwrap_or_else(|| open_gpu(device))
-                .join()
-                .unwrap_or_else(|p| std::panic::resume_unwind(p))?;
+            let gpu = early.unwrap_or_else(|| open_gpu(device)).wait()?;
             let run = gpu.shade(scene, gbuffer, plan)?;
             for m in gpu.take_validation_messages() {
                 eprintln!("illum: validation: {m}");

@@ -40,10 +40,15 @@ pub fn run(a: Args) -> Result<ExitCode> {
     )?;
     let c = compare::compare(&image, &reference::shade(&scene, &gbuffer));
     let summary = report::summary_text(&c, &shaded.device, &gbuffer, &plan);
-    print!("{summary}");
-    if let Some(dir) = &a.report {
-        report::write(dir, &c, &summary, &gbuffer)?;
-        println!("report written to {}", dir.display());
+    // All or nothing: the report's files are renamed into place only once all of
+    // them are written and the summary is out.
+    match &a.report {
+        Some(dir) => {
+            let outputs = report::stage(dir, &c, &summary, &gbuffer)?;
+            common::out(&format!("{summary}report written to {}\n", dir.display()))?;
+            outputs.commit()?;
+        }
+        None => common::out(&summary)?,
     }
     Ok(if c.within_tolerance() {
         ExitCode::SUCCESS

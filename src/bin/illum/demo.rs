@@ -31,19 +31,22 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<ExitCode> {
     let (w, h) = a.size;
+    io::image_format(&a.out)?;
     let (scene, gbuffer) = illum::demo::default_scene(w, h);
+    // All or nothing: every file is renamed into place only after the last line is out.
+    let mut outputs = io::Outputs::new();
     if let Some(p) = &a.write_gbuffer {
-        io::exr::write_gbuffer(p, &gbuffer, "ViewLayer", false)?;
+        outputs.gbuffer(p, &gbuffer, "ViewLayer", false)?;
     }
     if let Some(p) = &a.write_scene {
-        common::write_text(p, &serde_json::to_string_pretty(&scene)?)?;
+        outputs.text(p, &serde_json::to_string_pretty(&scene)?)?;
     }
     let plan = Plan::for_gbuffer(&scene, &gbuffer, false);
     let (image, shaded) =
         common::shade(&scene, &gbuffer, &plan, a.backend, &a.device.device, None)?;
-    io::write_image(&a.out, &image)?;
-    println!(
-        "demo: {w}x{h}, {} lights, on {}: {:.1} ms (compute {:.1} ms) -> {}",
+    outputs.image(&a.out, &image)?;
+    let mut text = format!(
+        "demo: {w}x{h}, {} lights, on {}: {:.1} ms (compute {:.1} ms) -> {}\n",
         plan.lights.len(),
         shaded.device,
         shaded.timings.total,
@@ -52,8 +55,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
     );
     if a.backend == BackendArg::Gpu {
         let c = compare::compare(&image, &reference::shade(&scene, &gbuffer));
-        println!(
-            "demo: GPU vs f64 reference: max abs {:.2e}, max rel {:.2e}, {}",
+        text += &format!(
+            "demo: GPU vs f64 reference: max abs {:.2e}, max rel {:.2e}, {}\n",
             c.max_abs_err,
             c.max_rel_err,
             if c.within_tolerance() {
@@ -63,5 +66,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             }
         );
     }
+    common::out(&text)?;
+    outputs.commit()?;
     Ok(ExitCode::SUCCESS)
 }

@@ -13,14 +13,13 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<ExitCode> {
     let list = illum::gpu::list_devices()?;
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&list)?);
+    let text = if a.json {
+        serde_json::to_string_pretty(&list)? + "\n"
     } else if list.is_empty() {
-        println!("no Vulkan devices found (install mesa-vulkan-drivers for lavapipe)");
+        "no Vulkan devices found (install mesa-vulkan-drivers for lavapipe)\n".into()
     } else {
-        for d in list {
-            println!("{d}");
-        }
-    }
+        list.iter().map(|d| format!("{d}\n")).collect()
+    };
+    crate::common::out(&text)?;
     Ok(ExitCode::SUCCESS)
 }

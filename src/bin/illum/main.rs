@@ -71,7 +71,9 @@ fn main() -> ExitCode {
     match result {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("illum: error: {e:#}");
+            // Not eprintln!: an unwritable stderr must not turn exit 2 into a panic.
+            use std::io::Write;
+            let _ = writeln!(std::io::stderr(), "illum: error: {e:#}");
             ExitCode::from(2)
         }
     }

@@ -60,21 +60,22 @@ pub fn summary_text(c: &Comparison, device: &str, g: &GBuffer, plan: &Plan) -> S
     s
 }
 
-/// Writes summary.txt, report.json, heatmap.png, heatmap.svg, histogram.svg and
-/// mask.png into `dir`.
-pub fn write(dir: &Path, c: &Comparison, summary: &str, g: &GBuffer) -> Result<()> {
+/// Stages summary.txt, report.json, heatmap.png, heatmap.svg, histogram.svg and
+/// mask.png in `dir` (created if missing), for the caller to commit.
+pub fn stage(dir: &Path, c: &Comparison, summary: &str, g: &GBuffer) -> Result<io::Outputs> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    common::write_text(&dir.join("summary.txt"), summary)?;
-    common::write_text(&dir.join("report.json"), &serde_json::to_string_pretty(c)?)?;
+    let mut outputs = io::Outputs::new();
+    outputs.text(&dir.join("summary.txt"), summary)?;
+    outputs.text(&dir.join("report.json"), &serde_json::to_string_pretty(c)?)?;
     let heat = compare::heatmap(c, g.width(), g.height());
-    io::png::write_rgb8(&dir.join("heatmap.png"), g.width(), g.height(), &heat)?;
-    common::write_text(
+    outputs.rgb8(&dir.join("heatmap.png"), g.width(), g.height(), &heat)?;
+    outputs.text(
         &dir.join("heatmap.svg"),
         &heatmap_svg(g.width(), g.height(), "heatmap.png"),
     )?;
-    common::write_text(&dir.join("histogram.svg"), &histogram_svg(c))?;
-    common::write_mask(&dir.join("mask.png"), g)?;
-    Ok(())
+    outputs.text(&dir.join("histogram.svg"), &histogram_svg(c))?;
+    common::stage_mask(&mut outputs, &dir.join("mask.png"), g)?;
+    Ok(outputs)
 }
 
 /// An SVG page showing `heatmap.png` with its colour legend.

@@ -1,6 +1,6 @@
 //! `illum shade`: one G-buffer in, one image out, with stats and a class mask.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -35,15 +35,20 @@ pub struct Args {
     mask: Option<PathBuf>,
 }
 
+/// All or nothing: the image, the stats and the mask are staged under temporary names
+/// and renamed into place only after the last step (the report on standard output)
+/// succeeded; on any error none of them is touched.
 pub fn run(a: Args) -> Result<ExitCode> {
     let start = Instant::now();
     let since = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
-    // Device creation overlaps reading the inputs.
+    io::image_format(&a.out)?;
+    // Joined on every path out of this function (see `PendingGpu`).
     let early = (a.backend == BackendArg::Gpu).then(|| common::open_gpu(&a.device.device));
     let (scene, gbuffer) = common::load(&a.inputs)?;
     let read_ms = since(start);
+    let mut outputs = io::Outputs::new();
     if let Some(path) = &a.mask {
-        common::write_mask(path, &gbuffer)?;
+        common::stage_mask(&mut outputs, path, &gbuffer)?;
     }
     let t = Instant::now();
     let plan = Plan::for_gbuffer(&scene, &gbuffer, a.full);
@@ -53,15 +58,19 @@ pub fn run(a: Args) -> Result<ExitCode> {
         common::shade(&scene, &gbuffer, &plan, a.backend, &a.device.device, early)?;
     let shade_ms = since(t);
     let t = Instant::now();
-    io::write_image(&a.out, &image)?;
+    outputs.image(&a.out, &image)?;
     let write_ms = since(t);
     shaded.timings.total = since(start);
     let diagnostics = gbuffer.diagnostics();
     if let Some(path) = &a.stats {
-        write_stats(path, &shaded, &scene, &gbuffer, &plan, &diagnostics)?;
+        let stats = stats_json(&shaded, &scene, &gbuffer, &plan, &diagnostics)?;
+        outputs.text(path, &stats)?;
     }
-    println!(
-        "{} {}x{} ({} background, {} invalid, {} non-unit normals), {} lights on {} in {:.1} ms -> {}",
+    let tm = &shaded.timings;
+    common::out(&format!(
+        "{} {}x{} ({} background, {} invalid, {} non-unit normals), {} lights on {} in {:.1} ms -> {}\n  \
+         read {read_ms:.0} ms, plan {plan_ms:.0} ms, shade {shade_ms:.0} ms (upload {:.0}, \
+         compile {:.0}, compute {:.0}, readback {:.0}), write {write_ms:.0} ms\n",
         a.inputs.gbuffer.display(),
         gbuffer.width(),
         gbuffer.height(),
@@ -71,14 +80,13 @@ pub fn run(a: Args) -> Result<ExitCode> {
         plan.lights.len(),
         shaded.device,
         shaded.timings.total,
-        a.out.display()
-    );
-    let tm = &shaded.timings;
-    println!(
-        "  read {read_ms:.0} ms, plan {plan_ms:.0} ms, shade {shade_ms:.0} ms (upload {:.0}, \
-         compile {:.0}, compute {:.0}, readback {:.0}), write {write_ms:.0} ms",
-        tm.upload, tm.compile, tm.compute, tm.readback
-    );
+        a.out.display(),
+        tm.upload,
+        tm.compile,
+        tm.compute,
+        tm.readback
+    ))?;
+    outputs.commit()?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -102,14 +110,13 @@ struct PlanStats<'a> {
     left_out: &'a [String],
 }
 
-fn write_stats(
-    path: &Path,
+fn stats_json(
     s: &Shaded,
     scene: &Scene,
     g: &GBuffer,
     plan: &Plan,
     diagnostics: &Diagnostics,
-) -> Result<()> {
+) -> Result<String> {
     let stats = Stats {
         backend: s.backend,
         device: &s.device,
@@ -125,5 +132,5 @@ fn write_stats(
             left_out: &plan.left_out,
         },
     };
-    common::write_text(path, &serde_json::to_string_pretty(&stats)?)
+    Ok(serde_json::to_string_pretty(&stats)?)
 }

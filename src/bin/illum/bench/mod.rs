@@ -94,7 +94,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         eprintln!("bench: {m}")
     })?;
     let table = present::markdown(&rows, &machine);
-    println!("{table}");
+    common::out(&format!("{table}\n"))?;
     if let Some(p) = &a.json {
         #[derive(Serialize)]
         struct Out<'a> {
