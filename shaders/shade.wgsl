@@ -65,9 +65,9 @@ struct Light {
 struct Params {
     // a + the a_i of lights without falloff, divided by scale.z.
     ambient: vec4<f32>,
-    // K_amb (kd or ka) times scale.z.
+    // K_amb (kd or ka); the shader multiplies it by scale.z.
     k_ambient: vec4<f32>,
-    // kd times scale.x, ks times scale.y.
+    // kd and ks; the shader multiplies them by scale.x and scale.y.
     kd: vec4<f32>,
     ks: vec4<f32>,
     emission: vec4<f32>,
@@ -204,6 +204,8 @@ fn safe_normalize(v: vec3<f32>, fallback: vec3<f32>) -> vec3<f32> {
 }
 
 // s^f with 0^0 = 1 and s <= 0 giving 0 (s is already clamped at 0 by the caller).
+// s is a cosine: exactly at most 1, so a rounded one above 1 is taken as 1 (a huge f
+// would otherwise turn it into +Inf where the exact power is at most 1).
 fn specular_power(s: f32, f: f32) -> f32 {
     if (f == 0.0) {
         return 1.0;
@@ -211,7 +213,7 @@ fn specular_power(s: f32, f: f32) -> f32 {
     if (s <= 0.0) {
         return 0.0;
     }
-    return pow(s, f);
+    return pow(min(s, 1.0), f);
 }
 
 // |v| without overflow or underflow (as in safe_normalize).
@@ -401,50 +403,119 @@ fn end_block(done: u32, sums: ptr<function, Sums>) {
     }
 }
 
+// --- The final combination, safe from overflow (the overflow semantics of
+// src/tolerance.rs; src/cpu/combine.rs is the same on the CPU) ---
+// A factor or term is m * 2^e: m an f32 below 4 in magnitude (or 0), e an integer.
+// Products multiply the m's and add the e's, sums scale every m to the largest e, and
+// only the result is scaled back, by exact powers of two: so no product or partial
+// sum overflows unless the result does (then it is +-Inf), and a zero factor makes
+// its term exactly 0 whatever the others are (no Inf * 0 = NaN). In f32's normal
+// range this is the same arithmetic, rounding for rounding, as the plain products
+// and sums, since scaling by powers of two is exact there.
+struct Term {
+    m: vec3<f32>,
+    e: vec3<i32>,
+}
+
+// 2^k, exactly, for k in [-126, 126].
+fn pow2(k: vec3<i32>) -> vec3<f32> {
+    return bitcast<vec3<f32>>(vec3<u32>(k + vec3<i32>(127)) << vec3<u32>(23u));
+}
+
+// x = m * 2^e with e in [-126, 126] (so 2^-e is a normal f32), |m| < 4.
+fn split(x: vec3<f32>) -> Term {
+    let field = (bitcast<vec3<u32>>(x) >> vec3<u32>(23u)) & vec3<u32>(0xffu);
+    let e = clamp(vec3<i32>(field), vec3<i32>(1), vec3<i32>(253)) - vec3<i32>(127);
+    return Term(x * pow2(-e), e);
+}
+
+// a * b, exactly 0 when either is 0.
+fn times(a: Term, b: Term) -> Term {
+    let zero = (a.m == vec3<f32>(0.0)) | (b.m == vec3<f32>(0.0));
+    return Term(select(a.m * b.m, vec3<f32>(0.0), zero), a.e + b.e);
+}
+
+// t's exponent, or far below any other when t is 0.
+fn top_exponent(t: Term) -> vec3<i32> {
+    return select(t.e, vec3<i32>(-100000), t.m == vec3<f32>(0.0));
+}
+
+// t in units of 2^top (top >= t.e for every term that is not 0); terms more than 126
+// binades below the top are dropped, as an f32 sum would absorb them.
+fn in_units(t: Term, top: vec3<i32>) -> vec3<f32> {
+    let d = t.e - top;
+    let scaled = t.m * pow2(clamp(d, vec3<i32>(-126), vec3<i32>(126)));
+    return select(scaled, vec3<f32>(0.0), d < vec3<i32>(-126));
+}
+
+// ((a + b) + c) + d, each a term, as an f32 (+-Inf when it overflows).
+fn sum4(a: Term, b: Term, c: Term, d: Term) -> vec3<f32> {
+    let top = max(max(top_exponent(a), top_exponent(b)), max(top_exponent(c), top_exponent(d)));
+    var r = ((in_units(a, top) + in_units(b, top)) + in_units(c, top)) + in_units(d, top);
+    // Back by 2^top in steps that stay exact powers of two (|top| <= 4 * 126 + 2).
+    var rest = top;
+    for (var k = 0u; k < 5u; k++) {
+        let step = clamp(rest, vec3<i32>(-126), vec3<i32>(126));
+        r = r * pow2(step);
+        rest = rest - step;
+    }
+    return r;
+}
+
 // Combines the sums with the material terms and writes pixel i.
 fn finish(i: u32, sums: Sums) {
     let first = params.first_chunk != 0u;
+    let none = Term(vec3<f32>(0.0), vec3<i32>(0));
+    let scale = split(params.scale.xyz);
 
-    var c = vec3<f32>(0.0);
     var c_obj = vec3<f32>(1.0);
     if (DIFFUSE || AMBIENT) {
         c_obj = albedo[i].xyz;
     }
     var kd = params.kd.xyz;
     if ((MATERIAL & 1u) != 0u) {
-        kd = load3_layer(1u, i) * params.scale.x;
+        kd = load3_layer(1u, i);
     }
     var ks = params.ks.xyz;
     if ((MATERIAL & 2u) != 0u) {
-        ks = load3_layer(2u, i) * params.scale.y;
+        ks = load3_layer(2u, i);
     }
     var k_ambient = params.k_ambient.xyz;
     if (AMBIENT_SOURCE != 0u) {
-        k_ambient = load3_layer(select(4u, 1u, AMBIENT_SOURCE == 1u), i) * params.scale.z;
+        k_ambient = load3_layer(select(4u, 1u, AMBIENT_SOURCE == 1u), i);
     }
     var emission = params.emission.xyz;
     if ((MATERIAL & 8u) != 0u) {
         emission = load3_layer(8u, i);
     }
+    // What is there already: the emission with the first chunk, earlier chunks' sum
+    // with later ones.
+    var before = none;
     if (first) {
         if (EMISSION) {
-            c += emission;
+            before = split(emission);
         }
     } else {
-        c = radiance[i].xyz;
+        before = split(radiance[i].xyz);
     }
     // A light's ambient part varies per pixel only with falloff; otherwise the whole
     // ambient term is added once, with the first chunk.
+    var ambient = none;
     if (AMBIENT && (first || LIGHT_AMBIENT)) {
-        c += k_ambient * c_obj * sums.ambient;
+        let k = times(split(k_ambient), Term(scale.m.zzz, scale.e.zzz));
+        ambient = times(times(k, split(c_obj)), split(sums.ambient));
     }
+    var diffuse = none;
     if (DIFFUSE) {
-        c += kd * c_obj * total(sums.diffuse);
+        let k = times(split(kd), Term(scale.m.xxx, scale.e.xxx));
+        diffuse = times(times(k, split(c_obj)), split(total(sums.diffuse)));
     }
+    var specular = none;
     if (SPECULAR != 0u) {
-        c += ks * total(sums.specular);
+        let k = times(split(ks), Term(scale.m.yyy, scale.e.yyy));
+        specular = times(k, split(total(sums.specular)));
     }
-    store3(i, c);
+    store3(i, sum4(before, ambient, diffuse, specular));
 }
 
 // One light at a time, each read by every invocation.

@@ -223,7 +223,8 @@ pub fn build(scene: &Scene, g: &GBuffer, lights: &[usize], ambient_in_play: bool
             .collect();
         parts = handles
             .into_iter()
-            .map(|h| h.join().expect("culling thread"))
+            // A panic in a culling thread is a bug: it goes on as that panic.
+            .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
             .collect();
     });
     let mut out = TileLists {

@@ -112,6 +112,10 @@ pub fn default_scene(width: u32, height: u32) -> (Scene, GBuffer) {
             }
         }
     }
+    #[allow(
+        clippy::expect_used,
+        reason = "the channels are made width × height long just above"
+    )]
     let gbuffer = GBuffer::new(width, height, normals, Some(positions), Some(albedo))
         .expect("sizes match by construction")
         .with_origin("demo G-buffer");

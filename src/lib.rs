@@ -15,6 +15,11 @@
 //! # Ok::<(), illum::Error>(())
 //! ```
 
+// No unwrap or expect outside tests: every input reaches the library through
+// untrusted files, so each fallible step returns an error. The few sites whose
+// failure is impossible by construction say why, in an `#[allow]` with a reason.
+#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
+
 pub mod compare;
 pub mod cpu;
 pub mod cull;

@@ -41,6 +41,27 @@
 //!   γ(n) = n·u/(1 − n·u) (Higham, Accuracy and Stability, §3.1).
 //! - Coefficients and light weights are combined in f64 on the host and rounded once:
 //!   u each; every final product and sum: u each.
+//!
+//! **Overflow semantics.** Every backend's result is in the class of the f64
+//! reference rounded to f32, never NaN from finite accepted inputs:
+//! - where the reference ± its bound is within f32's range, a finite value within the
+//!   bound; where all of it is beyond ±[`F32_OVERFLOW`], the infinity of its sign;
+//!   where it straddles that threshold, either ([`within`]);
+//! - a term whose mask or weight is zero contributes exactly zero, whatever the other
+//!   factors are (an infinite or overflowing one included);
+//! - no intermediate overflows unless the result does: the final products and sums
+//!   (emission, ambient, diffuse, specular; coefficients times the host's prescale)
+//!   are formed as mantissa and exponent and scaled back once
+//!   (`src/cpu/combine.rs`, the `Term` functions of `shaders/shade.wgsl`); in f32's
+//!   normal range that rounds exactly as the plain products and sums, so the bound
+//!   above holds unchanged;
+//! - a computed cosine above 1 is taken as 1 before the power (the exact one is at
+//!   most 1; with a huge exponent it would become +Inf).
+//!
+//! Outside the promise: light weights that themselves overflow f32 after the
+//! host's prescale, for example an OpenGL attenuation of 1/(kc + kl·d + kq·d²) with
+//! all three tiny (the reference then overflows too and the classes are compared as
+//! above).
 
 /// f32's unit roundoff, 2^-24.
 pub const U: f64 = 5.960_464_477_539_063e-8;
@@ -86,11 +107,13 @@ pub fn point_light_vector(l_len: f64, p_len: f64, lv_len: f64) -> f64 {
 }
 
 /// Bound on |computed − exact| of `specular_power(s, f)` for s ∈ [0, 1] known to ±`ds`.
+/// Every backend takes a computed cosine above 1 as 1, so the power's argument is at
+/// most 1 (and a huge f never makes the spread infinite).
 pub fn power(s: f64, ds: f64, f: f64) -> f64 {
     if f == 0.0 {
         return 0.0;
     }
-    let hi = (s + ds).min(1.0 + ds);
+    let hi = (s + ds).min(1.0);
     let lo = (s - ds).max(0.0);
     let exact = s.powf(f);
     let spread = (hi.powf(f) - exact).max(exact - lo.powf(f));
@@ -106,15 +129,28 @@ pub fn power(s: f64, ds: f64, f: f64) -> f64 {
     spread + (exact + spread) * rel + FLUSH_FLOOR
 }
 
-/// The per-channel check: is `computed` within `bound` of `reference`?
-/// NaN and infinities are compared by class: they match only their own class.
+/// The smallest magnitude that rounds to infinity in f32: f32::MAX plus half its ULP,
+/// 2^128 − 2^103.
+pub const F32_OVERFLOW: f64 = 340_282_356_779_733_661_637_539_395_458_142_568_448.0;
+
+/// The per-channel check: is `computed` within `bound` of `reference`, by the overflow
+/// semantics (see the module docs)? NaN matches only NaN (and no backend makes one
+/// from finite inputs). Where the whole interval `reference ± bound` lies beyond
+/// f32's range, only the infinity of the reference's sign matches; where all of it
+/// lies within, only a finite value within the bound; where the interval straddles
+/// the overflow threshold, either.
 pub fn within(computed: f32, reference: f64, bound: f64) -> bool {
     let c = computed as f64;
     if reference.is_nan() || c.is_nan() {
         return reference.is_nan() && c.is_nan();
     }
-    if reference.is_infinite() || c.is_infinite() {
+    if reference.is_infinite() {
         return reference == c;
     }
-    (c - reference).abs() <= bound
+    let may_overflow = reference.abs() + bound >= F32_OVERFLOW;
+    let must_overflow = reference.abs() - bound >= F32_OVERFLOW;
+    if c.is_infinite() {
+        return may_overflow && c.signum() == reference.signum();
+    }
+    !must_overflow && (c - reference).abs() <= bound
 }

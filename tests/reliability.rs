@@ -2,10 +2,13 @@
 //! headers, overflow at f32's limits, and the command line's behaviour on failure.
 //! `docs/reliability.md` lists which test holds which promise.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use illum::io;
+use illum::gbuffer::MaterialLayers;
+use illum::{compare, cpu, io, GBuffer, Plan, Scene};
 
 fn tempdir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("illum-rel-{name}-{}", std::process::id()));
@@ -312,13 +315,7 @@ fn a_failing_gpu_run_never_crashes_at_exit() {
     let _load = Load::start();
     for k in 0..runs {
         let o = Command::new("nice")
-            .args([
-                "-n",
-                "19",
-                env!("CARGO_BIN_EXE_illum"),
-                "shade",
-                "--gbuffer",
-            ])
+            .args(["-n", "5", env!("CARGO_BIN_EXE_illum"), "shade", "--gbuffer"])
             .arg(&f.no_normal_z)
             .arg("--scene")
             .arg(&f.scene)
@@ -462,4 +459,595 @@ fn a_failing_run_replaces_none_of_its_outputs() {
     assert_eq!(std::fs::read_to_string(&image).unwrap(), "old");
     assert!(temporaries(&f.dir).is_empty(), "{:?}", files(&f.dir));
     assert!(temporaries(&report).is_empty(), "{:?}", files(&report));
+}
+
+// ---- Hostile headers ----
+
+/// Tests that time or measure memory run one at a time, never beside the load test.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// A hand-made EXR header: `channels` (name, pixel type), a data window, a
+/// compression; then `tail` bytes standing in for the offset table and chunks.
+struct Header {
+    channels: Vec<(String, i32)>,
+    window: [i32; 4],
+    compression: u8,
+    version: u32,
+    tiles: Option<(u32, u32)>,
+    extra: Vec<(String, String, Vec<u8>)>,
+    tail: usize,
+}
+
+impl Header {
+    fn new(width: i64, height: i64) -> Header {
+        Header {
+            channels: ["X", "Y", "Z"]
+                .iter()
+                .map(|c| (format!("Normal.{c}"), 1))
+                .collect(),
+            window: [0, 0, (width - 1) as i32, (height - 1) as i32],
+            compression: 3,
+            version: 2,
+            tiles: None,
+            extra: Vec::new(),
+            tail: 512,
+        }
+    }
+
+    fn bytes(&self) -> Vec<u8> {
+        let mut b = Vec::new();
+        b.extend_from_slice(&20000630u32.to_le_bytes());
+        b.extend_from_slice(&self.version.to_le_bytes());
+        let mut attr = |name: &str, kind: &str, value: &[u8]| {
+            b.extend_from_slice(name.as_bytes());
+            b.push(0);
+            b.extend_from_slice(kind.as_bytes());
+            b.push(0);
+            b.extend_from_slice(&(value.len() as u32).to_le_bytes());
+            b.extend_from_slice(value);
+        };
+        let mut chlist = Vec::new();
+        for (name, kind) in &self.channels {
+            chlist.extend_from_slice(name.as_bytes());
+            chlist.push(0);
+            chlist.extend_from_slice(&kind.to_le_bytes());
+            chlist.extend_from_slice(&[0, 0, 0, 0]);
+            chlist.extend_from_slice(&1i32.to_le_bytes());
+            chlist.extend_from_slice(&1i32.to_le_bytes());
+        }
+        chlist.push(0);
+        attr("channels", "chlist", &chlist);
+        attr("compression", "compression", &[self.compression]);
+        let window: Vec<u8> = self.window.iter().flat_map(|v| v.to_le_bytes()).collect();
+        attr("dataWindow", "box2i", &window);
+        attr("displayWindow", "box2i", &window);
+        attr("lineOrder", "lineOrder", &[0]);
+        attr("pixelAspectRatio", "float", &1f32.to_le_bytes());
+        attr("screenWindowCenter", "v2f", &[0; 8]);
+        attr("screenWindowWidth", "float", &1f32.to_le_bytes());
+        if let Some((x, y)) = self.tiles {
+            let mut t = x.to_le_bytes().to_vec();
+            t.extend_from_slice(&y.to_le_bytes());
+            t.push(0);
+            attr("tiles", "tiledesc", &t);
+        }
+        for (name, kind, value) in &self.extra {
+            attr(name, kind, value);
+        }
+        b.push(0);
+        b.resize(b.len() + self.tail, 0);
+        b
+    }
+}
+
+/// Runs `illum shade` on `gbuffer` and measures it: (output, wall seconds, max RSS
+/// in bytes), the RSS from `wait4` for this child alone.
+#[allow(
+    clippy::zombie_processes,
+    reason = "reaped by wait4, which also reports its resource use"
+)]
+fn measured_shade(gbuffer: &Path, scene: &Path, out: &Path) -> (std::process::Output, f64, u64) {
+    use std::io::Read;
+    use std::os::unix::process::ExitStatusExt;
+    let start = std::time::Instant::now();
+    let mut child = illum()
+        .args(["shade", "--backend", "cpu", "--gbuffer"])
+        .arg(gbuffer)
+        .arg("--scene")
+        .arg(scene)
+        .arg("--out")
+        .arg(out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (mut stdout, mut stderr) = (Vec::new(), Vec::new());
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_end(&mut stdout)
+        .unwrap();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_end(&mut stderr)
+        .unwrap();
+    let mut status = 0;
+    // SAFETY: plain wait4 on our own child, with valid out-pointers.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    let pid = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut usage) };
+    assert_eq!(pid, child.id() as i32);
+    let seconds = start.elapsed().as_secs_f64();
+    let output = std::process::Output {
+        status: std::process::ExitStatus::from_raw(status),
+        stdout,
+        stderr,
+    };
+    (output, seconds, usage.ru_maxrss as u64 * 1024)
+}
+
+/// The bad-header catalogue: each a tiny file whose header claims what it cannot
+/// hold. Every one must fail with exit 2 and one line naming the file, in under a
+/// second, under 256 MiB resident.
+fn hostile_headers() -> Vec<(&'static str, Header, &'static str)> {
+    let side = |w: i64, h: i64| Header::new(w, h);
+    let one_channel = |w: i64, h: i64| {
+        let mut h = Header::new(w, h);
+        h.channels.truncate(1);
+        h
+    };
+    let with = |mut h: Header, f: &dyn Fn(&mut Header)| {
+        f(&mut h);
+        h
+    };
+    let max = (1i64 << 30) - 2; // the largest side OpenEXR's coordinates allow
+    vec![
+        ("46341 squared (the issue's)", side(46341, 46341), "budget"),
+        (
+            "100000 squared (the issue's)",
+            side(100_000, 100_000),
+            "budget",
+        ),
+        ("2^30-2 wide, 1 high", one_channel(max, 1), "at least"),
+        ("1 wide, 2^30-2 high", one_channel(1, max), "at least"),
+        ("2^30-2 squared", side(max, max), "budget"),
+        (
+            "2^31 wide",
+            with(side(1, 1), &|h| h.window = [0, 0, i32::MAX, 0]),
+            "limit",
+        ),
+        (
+            "2^31 high",
+            with(side(1, 1), &|h| h.window = [0, 0, 0, i32::MAX]),
+            "limit",
+        ),
+        (
+            "2^31 squared",
+            with(side(1, 1), &|h| {
+                h.window = [i32::MIN, i32::MIN, i32::MAX, i32::MAX]
+            }),
+            "limit",
+        ),
+        (
+            "inverted x, half channels",
+            with(side(1, 1), &|h| h.window = [1000, 0, -1000, 10]),
+            "inverted",
+        ),
+        (
+            "inverted y, half channels",
+            with(side(1, 1), &|h| h.window = [0, 70000, 10, 0]),
+            "inverted",
+        ),
+        (
+            "inverted, extreme",
+            with(side(1, 1), &|h| {
+                h.window = [i32::MAX, i32::MAX, i32::MIN, i32::MIN]
+            }),
+            "inverted",
+        ),
+        (
+            "8K uncompressed in 1 KiB",
+            with(side(7680, 4320), &|h| h.compression = 0),
+            "at least",
+        ),
+        (
+            "8K RLE in 1 KiB",
+            with(side(7680, 4320), &|h| h.compression = 1),
+            "at least",
+        ),
+        (
+            "8K PIZ in 1 KiB",
+            with(side(7680, 4320), &|h| h.compression = 4),
+            "at least",
+        ),
+        (
+            "8K DWAB in 1 KiB",
+            with(side(7680, 4320), &|h| h.compression = 9),
+            "at least",
+        ),
+        (
+            "8K of 1000 float channels",
+            with(side(7680, 4320), &|h| {
+                h.channels = (0..1000).map(|k| (format!("C{k}.X"), 2)).collect();
+            }),
+            "budget",
+        ),
+        (
+            "tiled 65536 squared in 1-pixel tiles",
+            with(side(65536, 65536), &|h| {
+                h.version = 2 | 0x200;
+                h.tiles = Some((1, 1));
+            }),
+            "budget",
+        ),
+        (
+            "tiled 4096 squared in 1-pixel tiles",
+            with(side(4096, 4096), &|h| {
+                h.version = 2 | 0x200;
+                h.tiles = Some((1, 1));
+            }),
+            "at least",
+        ),
+        (
+            "tiles of 0 pixels",
+            with(side(64, 64), &|h| {
+                h.version = 2 | 0x200;
+                h.tiles = Some((0, 0));
+            }),
+            "tiles",
+        ),
+        (
+            "chunkCount 2^31",
+            with(side(16, 16), &|h| {
+                h.extra.push((
+                    "chunkCount".into(),
+                    "int".into(),
+                    i32::MAX.to_le_bytes().to_vec(),
+                ));
+            }),
+            "at least",
+        ),
+        (
+            "an attribute claiming 2 GiB",
+            with(side(16, 16), &|h| {
+                h.extra
+                    .push(("comments".into(), "string".into(), Vec::new()));
+                h.tail = 0;
+            }),
+            "header",
+        ),
+        (
+            "unknown compression",
+            with(side(16, 16), &|h| h.compression = 200),
+            "compression",
+        ),
+        (
+            "unknown pixel type",
+            with(side(16, 16), &|h| h.channels[0].1 = 7),
+            "pixel type",
+        ),
+        (
+            "deep data",
+            with(side(16, 16), &|h| h.version = 2 | 0x800),
+            "deep",
+        ),
+        (
+            "no header end",
+            with(side(16, 16), &|h| h.tail = 0),
+            "header",
+        ),
+    ]
+}
+
+#[test]
+fn hostile_headers_fail_fast_in_little_memory() {
+    let _serial = serial();
+    let f = inputs("hostile");
+    for (k, (what, header, needle)) in hostile_headers().into_iter().enumerate() {
+        let path = f.dir.join(format!("hostile-{k}.exr"));
+        let mut bytes = header.bytes();
+        if what == "an attribute claiming 2 GiB" {
+            // The size field of the last attribute: claim 2^31 - 1 bytes.
+            let at = bytes.len() - 5;
+            bytes[at..at + 4].copy_from_slice(&i32::MAX.to_le_bytes());
+        }
+        if what == "no header end" {
+            bytes.pop();
+        }
+        std::fs::write(&path, &bytes).unwrap();
+        let out = f.dir.join("out.exr");
+        let (o, seconds, rss) = measured_shade(&path, &f.scene, &out);
+        let err = stderr(&o);
+        assert_clean_error(&o, what);
+        assert!(err.contains(&format!("hostile-{k}.exr")), "{what}: {err}");
+        assert!(err.contains(needle), "{what}: `{needle}` not in {err}");
+        assert!(seconds < 1.0, "{what}: {seconds:.2} s");
+        assert!(rss < 256 << 20, "{what}: {} MiB resident", rss >> 20);
+        assert!(!out.exists());
+        // The library refuses it the same way, in-process.
+        let t = std::time::Instant::now();
+        assert!(io::exr::read_gbuffer(&path, None).is_err(), "{what}");
+        assert!(t.elapsed().as_secs_f64() < 1.0, "{what}");
+    }
+}
+
+#[test]
+fn the_budget_names_the_claimed_size_and_can_be_changed() {
+    let f = inputs("budget");
+    let small = io::exr::ReadOptions { max_bytes: 1000 };
+    let e = io::exr::read_gbuffer_with(&f.gbuffer, None, &small)
+        .unwrap_err()
+        .to_string();
+    // 16×16 pixels, 9 float channels.
+    assert!(
+        e.contains("claims 9216 bytes") && e.contains("budget of 1000 bytes"),
+        "{e}"
+    );
+    assert!(io::exr::read_gbuffer_with(
+        &f.gbuffer,
+        None,
+        &io::exr::ReadOptions { max_bytes: 9216 }
+    )
+    .is_ok());
+    let o = illum()
+        .args([
+            "shade",
+            "--backend",
+            "cpu",
+            "--max-gbuffer-mib",
+            "0",
+            "--gbuffer",
+        ])
+        .arg(&f.gbuffer)
+        .arg("--scene")
+        .arg(&f.scene)
+        .arg("--out")
+        .arg(f.dir.join("o.exr"))
+        .output()
+        .unwrap();
+    assert_clean_error(&o, "--max-gbuffer-mib 0");
+    assert!(stderr(&o).contains("budget"), "{}", stderr(&o));
+}
+
+#[test]
+fn oversized_and_endless_json_is_refused_before_reading() {
+    let f = inputs("json-cap");
+    let big = f.dir.join("big.json");
+    let file = std::fs::File::create(&big).unwrap();
+    file.set_len(io::JSON_CAP + 1).unwrap(); // sparse: no disk used
+    for (args, needle) in [
+        (vec!["--scene".as_ref(), big.as_os_str()], "cap"),
+        (vec!["--scene".as_ref(), "/dev/zero".as_ref()], "cap"),
+        (
+            vec![
+                "--scene".as_ref(),
+                f.scene.as_os_str(),
+                "--lights".as_ref(),
+                big.as_os_str(),
+            ],
+            "cap",
+        ),
+        (
+            vec![
+                "--scene".as_ref(),
+                f.scene.as_os_str(),
+                "--lights".as_ref(),
+                "/dev/zero".as_ref(),
+            ],
+            "cap",
+        ),
+    ] {
+        let o = illum()
+            .args(["shade", "--backend", "cpu", "--gbuffer"])
+            .arg(&f.gbuffer)
+            .args(&args)
+            .arg("--out")
+            .arg(f.dir.join("o.exr"))
+            .output()
+            .unwrap();
+        assert_clean_error(&o, &format!("{args:?}"));
+        assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
+    }
+    // A .glb whose JSON chunk claims more than the file holds.
+    let glb = f.dir.join("lights.glb");
+    let mut b = b"glTF".to_vec();
+    b.extend_from_slice(&2u32.to_le_bytes());
+    b.extend_from_slice(&100u32.to_le_bytes());
+    b.extend_from_slice(&(u32::MAX - 7).to_le_bytes());
+    b.extend_from_slice(&0x4E4F_534Au32.to_le_bytes());
+    b.extend_from_slice(b"{}");
+    std::fs::write(&glb, &b).unwrap();
+    let e = io::gltf::read_lights(&glb).unwrap_err().to_string();
+    assert!(e.contains("cap"), "{e}");
+}
+
+// ---- Overflow at f32's limits ----
+
+const MAX: f32 = f32::MAX;
+
+/// Five pixels: lit head-on, lit at a grazing angle, lit from behind, at the light's
+/// reflection, and background. Every channel holds `albedo`.
+fn limit_gbuffer(albedo: f32) -> GBuffer {
+    let normals = vec![
+        [0.0, 0.0, 1.0],
+        [0.0, 1.0, 0.001],
+        [0.0, 0.0, -1.0],
+        [0.0, 0.6, 0.8],
+        [0.0, 0.0, 0.0],
+    ];
+    let positions = vec![[0.0, 0.0, 0.0]; 5];
+    GBuffer::new(5, 1, normals, Some(positions), Some(vec![[albedo; 3]; 5])).unwrap()
+}
+
+/// Each case: a scene (JSON) and a G-buffer at f32's limits, all finite and accepted.
+fn limit_cases() -> Vec<(&'static str, String, GBuffer)> {
+    let m = MAX as f64;
+    let scene = |material: &str, lights: &str, extra: &str| {
+        format!(r#"{{"eye": [0, 0, 5], "material": {material}, "lights": [{lights}]{extra}}}"#)
+    };
+    let behind = r#"{"type": "directional", "direction": [0, 0, -1]}"#;
+    let point = r#"{"type": "point", "position": [0, 3, 4]}"#;
+    let layers = |value: f32, shininess: f32| {
+        limit_gbuffer(1.0)
+            .with_materials(MaterialLayers {
+                kd: Some(vec![[value; 3]; 5]),
+                ks: Some(vec![[value; 3]; 5]),
+                shininess: Some(vec![shininess; 5]),
+                ..Default::default()
+            })
+            .unwrap()
+    };
+    vec![
+        (
+            "kd and albedo at f32's limit, a light from behind (the issue's)",
+            scene(&format!(r#"{{"kd": {m}, "ks": 0}}"#), behind, ""),
+            limit_gbuffer(MAX),
+        ),
+        (
+            "a light colour channel of 1e30 and a ks channel of 1e30 (the issue's)",
+            scene(
+                r#"{"kd": 1, "ks": [1, 1e30, 1], "shininess": 8}"#,
+                r#"{"type": "point", "position": [0, 3, 4], "color": [1e30, 1, 1]}"#,
+                r#", "specular_model": "phong""#,
+            ),
+            limit_gbuffer(1.0),
+        ),
+        (
+            "Kd/Ks layers near f32's limit, shininess 1e30 (the issue's)",
+            scene(r#"{"kd": 1, "ks": 1}"#, &format!("{point}, {behind}"), ""),
+            layers(3.0e38, 1e30),
+        ),
+        (
+            "Kd/Ks layers at f32's limit, shininess 0",
+            scene(
+                r#"{"kd": 1, "ks": 1}"#,
+                point,
+                r#", "specular_model": "blinn""#,
+            ),
+            layers(MAX, 0.0),
+        ),
+        (
+            "ambient and K_amb at f32's limit, albedo tiny: a finite product",
+            scene(
+                &format!(r#"{{"kd": {m}, "ks": 0}}"#),
+                behind,
+                &format!(r#", "ambient": {m}"#),
+            ),
+            limit_gbuffer(1e-38),
+        ),
+        (
+            "emission -MAX against a diffuse term of +MAX: a finite sum",
+            scene(
+                &format!(r#"{{"kd": {m}, "ks": 0, "emission": -{m}}}"#),
+                r#"{"type": "directional", "direction": [0, 0, -1]}, {"type": "directional", "direction": [0, -0.6, -0.8]}"#,
+                "",
+            ),
+            limit_gbuffer(1.0),
+        ),
+        (
+            "sixty-four lights at f32's limit: the sum overflows, +Inf",
+            scene(
+                r#"{"kd": 1, "ks": 1, "shininess": 1}"#,
+                &vec![
+                    format!(r#"{{"type": "point", "position": [0, 3, 4], "intensity": {m}}}"#);
+                    64
+                ]
+                .join(", "),
+                "",
+            ),
+            limit_gbuffer(1.0),
+        ),
+        (
+            "intensity at f32's limit, kd tiny: finite",
+            scene(
+                r#"{"kd": 1e-38, "ks": 1e-38, "shininess": 1e30}"#,
+                &format!(
+                    r#"{{"type": "point", "position": [0, 3, 4], "intensity": {m}}}, {behind}"#
+                ),
+                "",
+            ),
+            limit_gbuffer(1.0),
+        ),
+        (
+            "ks 0 against specular light at f32's limit",
+            scene(
+                r#"{"kd": 0, "ks": 0, "shininess": 1e30}"#,
+                &format!(r#"{{"type": "point", "position": [0, 3, 4], "intensity": {m}}}"#),
+                "",
+            ),
+            limit_gbuffer(MAX),
+        ),
+        (
+            "a spot and glTF attenuation near the light, everything at 1e30: +Inf",
+            scene(
+                r#"{"kd": 1e30, "ks": 1e30, "shininess": 8}"#,
+                r#"{"type": "point", "position": [0, 0, 1e-3], "intensity": 1e30, "spot": {"direction": [0, 0, -1], "cutoff_deg": 90, "exponent": 2}, "attenuation": {"model": "gltf"}}"#,
+                "",
+            ),
+            limit_gbuffer(1e30),
+        ),
+    ]
+}
+
+/// No NaN from finite accepted inputs on any backend, and every channel in the class
+/// of the reference rounded to f32 (finite within the bound, or +-Inf).
+#[test]
+fn f32_limits_give_no_nan_and_the_reference_s_class_on_every_backend() {
+    let gpu = common::gpu();
+    for (what, json, g) in limit_cases() {
+        let scene = Scene::from_json(&json, what).unwrap_or_else(|e| panic!("{what}: {e}"));
+        let reference = cpu::reference::shade(&scene, &g);
+        assert!(
+            reference.value.iter().flatten().all(|v| !v.is_nan()),
+            "{what}: the reference made NaN"
+        );
+        for full in [false, true] {
+            let plan = Plan::for_gbuffer(&scene, &g, full);
+            let images = [
+                ("gpu", gpu.shade(&scene, &g, &plan).unwrap().image),
+                ("cpu", cpu::fast::shade(&scene, &g, &plan).unwrap().image),
+            ];
+            for (backend, image) in images {
+                assert!(
+                    image.pixels.iter().flatten().all(|c| !c.is_nan()),
+                    "{what}, {backend}, full {full}: NaN in {:?}",
+                    image.pixels
+                );
+                let c = compare::compare(&image, &reference);
+                assert!(
+                    c.within_tolerance(),
+                    "{what}, {backend}, full {full}: {} class mismatches, {} over; got {:?}, \
+                     reference {:?} ± {:?}",
+                    c.class_mismatches,
+                    c.channels_over_bound,
+                    image.pixels,
+                    reference.value,
+                    reference.bound
+                );
+            }
+        }
+    }
+}
+
+/// The promise checks what it says: an infinity where the reference is finite, or a
+/// finite value where the reference overflows, is a mismatch.
+#[test]
+fn the_overflow_classes_are_told_apart() {
+    use illum::tolerance::{within, F32_OVERFLOW};
+    assert!(within(f32::INFINITY, 1e60, 1.0));
+    assert!(!within(MAX, 1e60, 1.0));
+    assert!(!within(f32::INFINITY, 1e30, 1e24));
+    assert!(!within(f32::NEG_INFINITY, 1e60, 1.0));
+    assert!(within(f32::INFINITY, F32_OVERFLOW, 1e30));
+    assert!(within(MAX, MAX as f64, 1e30));
+    assert!(!within(f32::NAN, 0.0, 1.0));
+    assert_eq!(MAX as f64 + 2f64.powi(103), F32_OVERFLOW);
+    assert_eq!((F32_OVERFLOW * (1.0 - 1e-16)) as f32, MAX);
+    assert_eq!(F32_OVERFLOW as f32, f32::INFINITY);
 }

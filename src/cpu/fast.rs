@@ -22,6 +22,7 @@ use std::time::Instant;
 use glam::DVec3;
 use multiversion::multiversion;
 
+use super::combine;
 use crate::cull::{TileLists, TILE};
 use crate::error::Result;
 use crate::gbuffer::{layer_bits, GBuffer, Image, PixelClass};
@@ -395,50 +396,52 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     } else {
         [[1.0; L]; 3]
     };
-    let layer = |bit: u8, idx: usize, fallback: [f32; 4], scale: f32| -> [V; 3] {
+    // Unscaled coefficients: `scale` enters the overflow-safe combination.
+    let layer = |bit: u8, idx: usize, fallback: [f32; 4]| -> [V; 3] {
         if key.material & bit != 0 {
-            let mut out = lanes(inp, inp.layers[idx], first, count);
-            for o in out.iter_mut() {
-                for x in o.iter_mut() {
-                    *x *= scale;
-                }
-            }
-            out
+            lanes(inp, inp.layers[idx], first, count)
         } else {
             [splat(fallback[0]), splat(fallback[1]), splat(fallback[2])]
         }
     };
-    let kd = layer(layer_bits::KD, 0, p.kd, p.scale[0]);
-    let ks = layer(layer_bits::KS, 1, p.ks, p.scale[1]);
+    let kd = layer(layer_bits::KD, 0, p.kd);
+    let ks = layer(layer_bits::KS, 1, p.ks);
     let k_amb = match key.ambient_source {
         AmbientSource::Constant => [
             splat(p.k_ambient[0]),
             splat(p.k_ambient[1]),
             splat(p.k_ambient[2]),
         ],
-        AmbientSource::KdLayer => layer(layer_bits::KD, 0, p.kd, p.scale[2]),
-        AmbientSource::KaLayer => layer(layer_bits::KA, 2, p.k_ambient, p.scale[2]),
+        AmbientSource::KdLayer => layer(layer_bits::KD, 0, p.kd),
+        AmbientSource::KaLayer => layer(layer_bits::KA, 2, p.k_ambient),
     };
-    let ke = layer(layer_bits::EMISSION, 3, p.emission, 1.0);
+    let ke = layer(layer_bits::EMISSION, 3, p.emission);
+    let scale = [0, 1, 2].map(|k| combine::split(p.scale[k]));
     for l in 0..L {
         if !surface[l] {
             continue;
         }
         for k in 0..3 {
-            let mut c = 0.0f32;
-            if key.emission {
-                c += ke[k][l];
-            }
-            if key.ambient {
-                c += k_amb[k][l] * c_obj[k][l] * amb[k][l];
-            }
-            if key.diffuse {
-                c += kd[k][l] * c_obj[k][l] * dsum[k][l];
-            }
-            if key.specular != SpecularVariant::None {
-                c += ks[k][l] * ssum[k][l];
-            }
-            out[l][k] = c;
+            use combine::{split, times, NONE};
+            let before = if key.emission { split(ke[k][l]) } else { NONE };
+            let ambient = if key.ambient {
+                let k_amb = times(split(k_amb[k][l]), scale[2]);
+                times(times(k_amb, split(c_obj[k][l])), split(amb[k][l]))
+            } else {
+                NONE
+            };
+            let diffuse = if key.diffuse {
+                let kd = times(split(kd[k][l]), scale[0]);
+                times(times(kd, split(c_obj[k][l])), split(dsum[k][l]))
+            } else {
+                NONE
+            };
+            let specular = if key.specular != SpecularVariant::None {
+                times(times(split(ks[k][l]), scale[1]), split(ssum[k][l]))
+            } else {
+                NONE
+            };
+            out[l][k] = combine::sum4(before, ambient, diffuse, specular);
         }
     }
     out
@@ -738,7 +741,8 @@ fn exp2_lane(y: f32) -> f32 {
 /// (s^f is then below the flush floor for f ≥ 1, as on a device that flushes).
 #[inline(always)]
 fn specular_power(s: f32, f: f32) -> f32 {
-    let p = exp2_lane(f * log2_lane(s.max(f32::MIN_POSITIVE)));
+    // A cosine is at most 1 (see the shader's `specular_power`).
+    let p = exp2_lane(f * log2_lane(s.clamp(f32::MIN_POSITIVE, 1.0)));
     let p = if s <= 0.0 { 0.0 } else { p };
     if f == 0.0 {
         1.0

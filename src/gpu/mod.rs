@@ -151,6 +151,10 @@ impl Gpu {
             Some(source) => crate::shader::compile_source(source, &key, light_loop)?,
             None => crate::shader::compile_loop(&key, light_loop)?,
         };
+        #[allow(
+            clippy::expect_used,
+            reason = "entry points are constant identifiers of the shader"
+        )]
         let entry = std::ffi::CString::new(light_loop.entry_point()).expect("no NUL in names");
         let pipeline = Arc::new(ComputePipeline::new(
             &self.device,

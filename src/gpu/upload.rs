@@ -223,9 +223,12 @@ pub fn params(scene: &Scene, plan: &Plan, scale: Prescale) -> GpuParams {
     };
     GpuParams {
         ambient: rgb4(constant_ambient_light(scene).scale(1.0 / scale.ambient)),
-        k_ambient: rgb4(k_ambient.scale(scale.ambient)),
-        kd: rgb4(m.kd.scale(scale.diffuse)),
-        ks: rgb4(m.ks.scale(scale.specular)),
+        // The coefficients go up unscaled: the shader multiplies by `scale` in its
+        // overflow-safe combination, where kd·scale may exceed f32 and the product
+        // with the (scaled-down) sums still fit.
+        k_ambient: rgb4(k_ambient),
+        kd: rgb4(m.kd),
+        ks: rgb4(m.ks),
         emission: rgb4(m.emission),
         scale: [
             scale.diffuse as f32,

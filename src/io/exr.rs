@@ -138,7 +138,7 @@ pub fn read_gbuffer_with(
                 ),
                 ))
             }
-            1 => prefixes.into_iter().next().expect("one element"),
+            1 => prefixes.into_iter().next().unwrap_or_default(),
             _ => {
                 return Err(gbuffer_error(
                     path,
@@ -179,7 +179,9 @@ pub fn read_gbuffer_with(
         let [x, y, z] = [column(&full[0])?, column(&full[1])?, column(&full[2])?];
         Ok(Some(interleave(x, y, z)))
     };
-    let normals = pass(NORMAL.0, NORMAL.1)?.expect("the prefix came from a Normal channel");
+    // The prefix came from a Normal channel, so the pass is there.
+    let normals = pass(NORMAL.0, NORMAL.1)?
+        .ok_or_else(|| gbuffer_error(path, format!("missing channel {prefix}{suffix}")))?;
     let positions = pass(POSITION.0, POSITION.1)?;
     let first_of = |names: &[&str]| -> Result<Option<Vec<[f32; 3]>>> {
         for name in names {

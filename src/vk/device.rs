@@ -214,7 +214,7 @@ fn found_list(cands: &[Candidate]) -> String {
 }
 
 /// Picks a device: `auto`, `lavapipe`, an index, or a name substring (case-insensitive).
-fn choose(cands: Vec<Candidate>, wanted: &str) -> Result<Candidate> {
+fn choose(mut cands: Vec<Candidate>, wanted: &str) -> Result<Candidate> {
     if cands.is_empty() {
         return Err(Error::NoDevice);
     }
@@ -242,8 +242,8 @@ fn choose(cands: Vec<Candidate>, wanted: &str) -> Result<Candidate> {
         },
     };
     match pick {
-        Some(i) => Ok(cands.into_iter().nth(i).expect("index from the same list")),
-        None => Err(not_found(&cands)),
+        Some(i) if i < cands.len() => Ok(cands.swap_remove(i)),
+        _ => Err(not_found(&cands)),
     }
 }
 
@@ -262,9 +262,8 @@ impl Device {
     /// Opens the device `wanted` names (see `--device`).
     pub fn new(instance: Arc<Instance>, wanted: &str) -> Result<Arc<Device>> {
         let chosen = choose(candidates(&instance)?, wanted)?;
-        let queue_family = chosen
-            .compute_family
-            .expect("choose() only returns devices with a compute queue");
+        // choose() only returns devices with a compute queue.
+        let queue_family = chosen.compute_family.ok_or(Error::NoDevice)?;
         let priorities = [1.0f32];
         let queue_info = vk::DeviceQueueCreateInfo::default()
             .queue_family_index(queue_family)
