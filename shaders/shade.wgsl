@@ -243,7 +243,10 @@ fn falloff(light: Light, to_light: vec3<f32>, ldir: vec3<f32>) -> f32 {
     }
     var att = 1.0;
     if (models.x == 1u) {
-        att = 1.0 / (a.x + a.y * d + a.z * (d * d));
+        // A denominator below the smallest normal f32 is taken as that (as in the
+        // reference): the weight stays finite, so a spot's 0 cannot meet an Inf, and
+        // the division stays within the divisor range Vulkan's precision covers.
+        att = 1.0 / max(a.x + a.y * d + a.z * (d * d), MIN_NORMAL_F32);
     } else if (models.x == 2u) {
         let q = d * a.x;
         let q2 = q * q;

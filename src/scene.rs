@@ -233,6 +233,11 @@ impl Falloff {
 /// large but finite weight).
 pub const MIN_LIGHT_DISTANCE: f64 = 1e-6;
 
+/// OpenGL attenuation's denominator kc + kl·d + kq·d² is taken as at least this, the
+/// smallest normal f32: the weight then stays a finite f32 on every backend (a
+/// spot's 0 never meets an infinity).
+pub const MIN_ATTENUATION_DENOMINATOR: f64 = f32::MIN_POSITIVE as f64;
+
 /// A light source.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(try_from = "LightFile", into = "LightFile")]

@@ -975,6 +975,15 @@ fn limit_cases() -> Vec<(&'static str, String, GBuffer)> {
             limit_gbuffer(1.0),
         ),
         (
+            "OpenGL attenuation with a subnormal constant, a spot, a colour channel of 0",
+            scene(
+                r#"{"kd": 1, "ks": 1, "shininess": 8}"#,
+                r#"{"type": "point", "position": [0, 3, 4], "color": [1, 0, 1], "attenuation": {"constant": 1e-320, "linear": 0, "quadratic": 0}, "spot": {"direction": [0, -0.6, -0.8], "cutoff_deg": 10, "exponent": 2}}"#,
+                "",
+            ),
+            limit_gbuffer(1.0),
+        ),
+        (
             "ks 0 against specular light at f32's limit",
             scene(
                 r#"{"kd": 0, "ks": 0, "shininess": 1e30}"#,

@@ -639,7 +639,8 @@ fn falloff(light: &GpuLight, to_light: [V; 3], ldir: [V; 3]) -> V {
             continue;
         }
         let att = match mx {
-            1 => 1.0 / (a[0] + a[1] * d + a[2] * (d * d)),
+            // As the shader's `falloff`: the weight stays a finite f32.
+            1 => 1.0 / (a[0] + a[1] * d + a[2] * (d * d)).max(f32::MIN_POSITIVE),
             2 => {
                 let q = d * a[0];
                 let q2 = q * q;

@@ -15,7 +15,8 @@ use glam::DVec3;
 use crate::gbuffer::{GBuffer, PixelClass};
 use crate::plan::{ambient_material, light_weights};
 use crate::scene::{
-    Attenuation, Falloff, Light, Rgb, Scene, SpecularModel, Spot, MIN_LIGHT_DISTANCE,
+    Attenuation, Falloff, Light, Rgb, Scene, SpecularModel, Spot, MIN_ATTENUATION_DENOMINATOR,
+    MIN_LIGHT_DISTANCE,
 };
 use crate::tolerance::{self as tol, U};
 
@@ -68,7 +69,7 @@ pub fn falloff_weight(f: &Falloff, d: f64, cd: f64) -> f64 {
             constant,
             linear,
             quadratic,
-        } => 1.0 / (constant + linear * d + quadratic * d * d),
+        } => 1.0 / (constant + linear * d + quadratic * d * d).max(MIN_ATTENUATION_DENOMINATOR),
         Attenuation::Gltf { range: None } => 1.0 / (d * d),
         Attenuation::Gltf { range: Some(r) } => (1.0 - (d / r).powi(4)).clamp(0.0, 1.0) / (d * d),
     };
