@@ -1,0 +1,271 @@
+//! One light's terms at a block of pixels: the shader's `add_light`, and the same
+//! arithmetic fused into one vectorisable pass for variants without falloff
+//! (`add_light_without_falloff`), and the shader's `falloff`.
+
+// Lane loops index several arrays by the same lane: that is the shape LLVM
+// vectorises, and iterators over one of them would hide it.
+#![allow(clippy::needless_range_loop)]
+
+use super::math::{
+    dot, neg, normalize_lane, safe_length, safe_normalize, specular_power, specular_power_v, splat,
+};
+use super::pixel::{Pixel, Sums};
+use super::{L, V};
+use crate::kernel::layout::PackedLight;
+use crate::mutants::{self, Mutant};
+use crate::plan::{SpecularVariant, SumScheme, VariantKey};
+
+/// The shader's `add_light` for a variant with falloff: one light's weight, δ mask,
+/// diffuse and specular terms at every lane, added to `sums`.
+#[inline(always)]
+pub(super) fn add_light(key: &VariantKey, px: &Pixel, light: &PackedLight, sums: &mut Sums) {
+    let lp = light.position;
+    // Point lights: position − P; directional lights: the stored direction.
+    let mut to_light = [[0.0; L]; 3];
+    for k in 0..3 {
+        for l in 0..L {
+            to_light[k][l] = lp[k] - px.p[k][l] * lp[3];
+        }
+    }
+    let ldir = safe_normalize(to_light, at_light_fallback(px.n));
+    let w = falloff(light, to_light, ldir);
+    if key.light_ambient {
+        for k in 0..3 {
+            for l in 0..L {
+                sums.ambient[k][l] += w[l] * light.ambient[k];
+            }
+        }
+    }
+    let n_dot_l = dot(px.n, ldir);
+    let mut lit = [false; L];
+    for l in 0..L {
+        lit[l] = n_dot_l[l] > 0.0 || mutants::on(Mutant::NoDeltaMask);
+    }
+    if !lit.iter().any(|&b| b) {
+        return;
+    }
+    if key.diffuse {
+        for k in 0..3 {
+            for l in 0..L {
+                let t = if lit[l] {
+                    (w[l] * n_dot_l[l]) * light.diffuse[k]
+                } else {
+                    0.0
+                };
+                sums.diffuse.accumulate(k, l, t, key.sums);
+            }
+        }
+    }
+    if key.specular != SpecularVariant::None {
+        let s = specular_cosine(key.specular, px, ldir, n_dot_l);
+        let power = specular_power_v(s, px.f);
+        for k in 0..3 {
+            for l in 0..L {
+                let t = if lit[l] {
+                    (w[l] * power[l]) * light.specular[k]
+                } else {
+                    0.0
+                };
+                sums.specular.accumulate(k, l, t, key.sums);
+            }
+        }
+    }
+}
+
+/// The specular cosine of the variant (before clamping at 0).
+#[inline(always)]
+fn specular_cosine(model: SpecularVariant, px: &Pixel, ldir: [V; 3], n_dot_l: V) -> V {
+    match model {
+        SpecularVariant::Phong => dot(px.r_eye, ldir),
+        SpecularVariant::PhongLight => {
+            let mut r_light = [[0.0; L]; 3];
+            for k in 0..3 {
+                for l in 0..L {
+                    r_light[k][l] = 2.0 * n_dot_l[l] * px.n[k][l] - ldir[k][l];
+                }
+            }
+            dot(r_light, px.e)
+        }
+        _ => {
+            let mut hv = [[0.0; L]; 3];
+            for k in 0..3 {
+                for l in 0..L {
+                    hv[k][l] = px.e[k][l] + ldir[k][l];
+                }
+            }
+            dot(px.n, safe_normalize(hv, blinn_fallback(px.n)))
+        }
+    }
+}
+
+/// The sum scheme of a const generic `SUMS` (0 plain, 1 compensated, 2 blocked).
+const fn scheme(sums: u8) -> SumScheme {
+    match sums {
+        1 => SumScheme::Compensated,
+        2 => SumScheme::Blocked,
+        _ => SumScheme::Plain,
+    }
+}
+
+/// [`add_light`] for variants without falloff (w = 1, so `w·x` is `x` exactly),
+/// fused into one pass over the lanes that LLVM vectorises. `SPEC` is the shader's
+/// SPECULAR code and `SUMS` the sum scheme ([`scheme`]), both fixed at compile time
+/// so that every inner loop is straight-line.
+#[inline(always)]
+fn add_light_without_falloff<const SPEC: u32, const SUMS: u8>(
+    diffuse: bool,
+    px: &Pixel,
+    light: &PackedLight,
+    sums: &mut Sums,
+) {
+    let lp = light.position;
+    for l in 0..L {
+        let (nx, ny, nz) = (px.n[0][l], px.n[1][l], px.n[2][l]);
+        let t = [
+            lp[0] - px.p[0][l] * lp[3],
+            lp[1] - px.p[1][l] * lp[3],
+            lp[2] - px.p[2][l] * lp[3],
+        ];
+        let [lx, ly, lz] = normalize_lane(t, at_light_fallback_lane([nx, ny, nz]));
+        let n_dot_l = nx * lx + ny * ly + nz * lz;
+        let lit = n_dot_l > 0.0 || mutants::on(Mutant::NoDeltaMask);
+        if diffuse {
+            for k in 0..3 {
+                let t = if lit { n_dot_l * light.diffuse[k] } else { 0.0 };
+                sums.diffuse.accumulate(k, l, t, scheme(SUMS));
+            }
+        }
+        if SPEC != 0 {
+            let (ex, ey, ez) = (px.e[0][l], px.e[1][l], px.e[2][l]);
+            let s = match SPEC {
+                1 => px.r_eye[0][l] * lx + px.r_eye[1][l] * ly + px.r_eye[2][l] * lz,
+                2 => {
+                    let (rx, ry, rz) = (
+                        2.0 * n_dot_l * nx - lx,
+                        2.0 * n_dot_l * ny - ly,
+                        2.0 * n_dot_l * nz - lz,
+                    );
+                    rx * ex + ry * ey + rz * ez
+                }
+                _ => {
+                    // H = safe_normalize(E + L, N) (E = −L gives N).
+                    let fallback = blinn_fallback_lane([nx, ny, nz]);
+                    let [hx, hy, hz] = normalize_lane([ex + lx, ey + ly, ez + lz], fallback);
+                    nx * hx + ny * hy + nz * hz
+                }
+            };
+            let power = specular_power(s, px.f[l]);
+            for k in 0..3 {
+                let t = if lit { power * light.specular[k] } else { 0.0 };
+                sums.specular.accumulate(k, l, t, scheme(SUMS));
+            }
+        }
+    }
+}
+
+/// [`add_light`] for a variant without falloff, through the fused pass that fits
+/// its specular model and sum scheme.
+#[inline(always)]
+pub(super) fn add_light_fused(key: &VariantKey, px: &Pixel, light: &PackedLight, sums: &mut Sums) {
+    use SpecularVariant as S;
+    use SumScheme as U;
+    let d = key.diffuse;
+    match (key.specular, key.sums) {
+        (S::None, U::Plain) => add_light_without_falloff::<0, 0>(d, px, light, sums),
+        (S::None, U::Compensated) => add_light_without_falloff::<0, 1>(d, px, light, sums),
+        (S::None, U::Blocked) => add_light_without_falloff::<0, 2>(d, px, light, sums),
+        (S::Phong, U::Plain) => add_light_without_falloff::<1, 0>(d, px, light, sums),
+        (S::Phong, U::Compensated) => add_light_without_falloff::<1, 1>(d, px, light, sums),
+        (S::Phong, U::Blocked) => add_light_without_falloff::<1, 2>(d, px, light, sums),
+        (S::PhongLight, U::Plain) => add_light_without_falloff::<2, 0>(d, px, light, sums),
+        (S::PhongLight, U::Compensated) => add_light_without_falloff::<2, 1>(d, px, light, sums),
+        (S::PhongLight, U::Blocked) => add_light_without_falloff::<2, 2>(d, px, light, sums),
+        (S::Blinn, U::Plain) => add_light_without_falloff::<3, 0>(d, px, light, sums),
+        (S::Blinn, U::Compensated) => add_light_without_falloff::<3, 1>(d, px, light, sums),
+        (S::Blinn, U::Blocked) => add_light_without_falloff::<3, 2>(d, px, light, sums),
+    }
+}
+
+/// att · spot · [d ≤ range], as the shader's `falloff`.
+#[inline(always)]
+pub(super) fn falloff(light: &PackedLight, to_light: [V; 3], ldir: [V; 3]) -> V {
+    let [mx, my, ..] = light.models;
+    let a = light.attenuation;
+    if mx == 0 && my == 0 && a[3] >= f32::MAX {
+        return splat(1.0);
+    }
+    let mut w = [0.0; L];
+    for l in 0..L {
+        let v = [to_light[0][l], to_light[1][l], to_light[2][l]];
+        let d = safe_length(v).max(1e-6);
+        if d > a[3] {
+            continue;
+        }
+        let att = match mx {
+            // As the shader's `falloff`: the weight stays a finite f32.
+            1 => 1.0 / (a[0] + a[1] * d + a[2] * (d * d)).max(f32::MIN_POSITIVE),
+            2 => {
+                let q = d * a[0];
+                let q2 = q * q;
+                (1.0 - q2 * q2).clamp(0.0, 1.0) / (d * d)
+            }
+            _ => 1.0,
+        };
+        let s = light.spot_direction;
+        let cd = -(s[0] * ldir[0][l] + s[1] * ldir[1][l] + s[2] * ldir[2][l]);
+        let spot = match my {
+            1 => {
+                if cd < light.spot[0] {
+                    0.0
+                } else {
+                    specular_power(cd.max(0.0), light.spot[1])
+                }
+            }
+            2 => {
+                let t = (cd * light.spot[0] + light.spot[1]).clamp(0.0, 1.0);
+                t * t
+            }
+            _ => 1.0,
+        };
+        w[l] = att * spot;
+    }
+    w
+}
+
+/// What L is for a pixel at a point light: N (the shader's convention).
+#[inline(always)]
+fn at_light_fallback(n: [V; 3]) -> [V; 3] {
+    if mutants::on(Mutant::AtLightNoFallback) {
+        [neg(n[0]), neg(n[1]), neg(n[2])]
+    } else {
+        n
+    }
+}
+
+#[inline(always)]
+fn at_light_fallback_lane(n: [f32; 3]) -> [f32; 3] {
+    if mutants::on(Mutant::AtLightNoFallback) {
+        n.map(|c| -c)
+    } else {
+        n
+    }
+}
+
+/// What H is when E = −L under Blinn: N (the shader's convention).
+#[inline(always)]
+fn blinn_fallback(n: [V; 3]) -> [V; 3] {
+    if mutants::on(Mutant::BlinnNoFallback) {
+        [[0.0; L]; 3]
+    } else {
+        n
+    }
+}
+
+#[inline(always)]
+fn blinn_fallback_lane(n: [f32; 3]) -> [f32; 3] {
+    if mutants::on(Mutant::BlinnNoFallback) {
+        [0.0; 3]
+    } else {
+        n
+    }
+}

@@ -1,0 +1,242 @@
+//! One block of pixels, as the shader holds one pixel: `Pixel` and `load_pixel`,
+//! the running `Sums` (`LightSum` with `accumulate`, `flush_block`, `total`),
+//! `start_sums`, `end_block` and `finish`, each named after its twin in
+//! `shaders/shade.wgsl` and doing the same arithmetic, lane by lane.
+
+// Lane loops index several arrays by the same lane: that is the shape LLVM
+// vectorises, and iterators over one of them would hide it.
+#![allow(clippy::needless_range_loop)]
+
+use super::math::{dot, neg, safe_normalize, splat};
+use super::{lanes, position_lanes, surface_lanes, Inputs, L, V};
+use crate::cpu::combine::{self, split, times, NONE};
+use crate::gbuffer::layer_bits;
+use crate::mutants::{self, Mutant};
+use crate::plan::{AmbientSource, SpecularVariant, SumScheme, VariantKey, SUM_BLOCK};
+
+/// What the light loop needs of a block's pixels.
+pub(super) struct Pixel {
+    pub n: [V; 3],
+    pub p: [V; 3],
+    pub e: [V; 3],
+    /// Phong's eye reflection is the same for every light: hoisted.
+    pub r_eye: [V; 3],
+    pub f: V,
+    /// Which lanes are surface pixels (the others shade to exactly 0).
+    pub surface: [bool; L],
+}
+
+/// The shader's `is_surface` and `load_pixel` for `count` (≤ L) pixels from
+/// `first`; `None` when none of them is a surface.
+#[inline(always)]
+pub(super) fn load_pixel(inp: &Inputs, first: usize, count: usize) -> Option<Pixel> {
+    let key = inp.plan.variant();
+    let raw_normal = lanes(inp, inp.normals, first, count);
+    // Background (and padding) lanes have zero normals and shade to exactly 0.
+    let mut surface = [false; L];
+    for l in 0..L {
+        let [x, y, z] = [raw_normal[0][l], raw_normal[1][l], raw_normal[2][l]];
+        let m = x.abs().max(y.abs()).max(z.abs());
+        surface[l] = l < count && m >= f32::MIN_POSITIVE && m.is_finite();
+    }
+    if !surface.iter().any(|&s| s) {
+        return None;
+    }
+    let n = if mutants::on(Mutant::UnnormalisedNormal) {
+        raw_normal
+    } else {
+        safe_normalize(raw_normal, [splat(0.0), splat(0.0), splat(1.0)])
+    };
+    let p = if key.positions {
+        position_lanes(inp, first, count)
+    } else {
+        [[0.0; L]; 3]
+    };
+    let e = safe_normalize([neg(p[0]), neg(p[1]), neg(p[2])], n);
+    let e_dot_n = dot(e, n);
+    let mut r_eye = [[0.0; L]; 3];
+    for k in 0..3 {
+        for l in 0..L {
+            r_eye[k][l] = if mutants::on(Mutant::WrongReflection) {
+                2.0 * e_dot_n[l] * n[k][l] + e[k][l]
+            } else {
+                2.0 * e_dot_n[l] * n[k][l] - e[k][l]
+            };
+        }
+    }
+    let f = if key.material & layer_bits::SHININESS != 0 && !inp.shininess.is_empty() {
+        let [v] = surface_lanes(inp, first, count, |i| [inp.shininess[i]]);
+        v
+    } else if key.material & layer_bits::SHININESS != 0 {
+        [0.0; L]
+    } else {
+        splat(inp.params.shininess)
+    };
+    Some(Pixel {
+        n,
+        p,
+        e,
+        r_eye,
+        f,
+        surface,
+    })
+}
+
+/// One term's running light sum over the lights, by the variant's scheme.
+pub(super) struct LightSum {
+    pub sum: [V; 3],
+    /// Neumaier's compensation: the rounding errors of the additions (compensated).
+    pub comp: [V; 3],
+    /// The current block's partial sum (blocked).
+    pub block: [V; 3],
+}
+
+impl LightSum {
+    #[inline(always)]
+    fn new() -> LightSum {
+        LightSum {
+            sum: [[0.0; L]; 3],
+            comp: [[0.0; L]; 3],
+            block: [[0.0; L]; 3],
+        }
+    }
+
+    /// Adds one light's term `x` to channel `k` of lane `l` (the shader's
+    /// `accumulate`).
+    #[inline(always)]
+    pub fn accumulate(&mut self, k: usize, l: usize, x: f32, sums: SumScheme) {
+        match sums {
+            SumScheme::Compensated => {
+                // Neumaier; Rust never reassociates or contracts f32 arithmetic.
+                let s = self.sum[k][l];
+                let t = s + x;
+                let (big, small) = if s.abs() >= x.abs() { (s, x) } else { (x, s) };
+                self.comp[k][l] += (big - t) + small;
+                self.sum[k][l] = t;
+            }
+            SumScheme::Blocked => self.block[k][l] += x,
+            SumScheme::Plain => self.sum[k][l] += x,
+        }
+    }
+
+    /// Adds the block's partial sum into the total.
+    #[inline(always)]
+    fn flush_block(&mut self) {
+        for k in 0..3 {
+            for l in 0..L {
+                self.sum[k][l] += self.block[k][l];
+                self.block[k][l] = 0.0;
+            }
+        }
+    }
+
+    /// The finished sum: (sum + block) + comp.
+    #[inline(always)]
+    fn total(&self) -> [V; 3] {
+        let mut t = [[0.0; L]; 3];
+        for k in 0..3 {
+            for l in 0..L {
+                t[k][l] = (self.sum[k][l] + self.block[k][l]) + self.comp[k][l];
+            }
+        }
+        t
+    }
+}
+
+/// The running light sums of a block's pixels.
+pub(super) struct Sums {
+    pub ambient: [V; 3],
+    pub diffuse: LightSum,
+    pub specular: LightSum,
+}
+
+/// The shader's `start_sums` (the CPU shades every light in one pass, so the
+/// constant ambient light is always in).
+#[inline(always)]
+pub(super) fn start_sums(inp: &Inputs) -> Sums {
+    let a = inp.params.ambient;
+    Sums {
+        ambient: [splat(a[0]), splat(a[1]), splat(a[2])],
+        diffuse: LightSum::new(),
+        specular: LightSum::new(),
+    }
+}
+
+/// Adds the blocks' partial sums into the totals after `done` lights (blocked).
+#[inline(always)]
+pub(super) fn end_block(key: &VariantKey, done: usize, sums: &mut Sums) {
+    if key.blocked() && done.is_multiple_of(SUM_BLOCK as usize) {
+        sums.diffuse.flush_block();
+        sums.specular.flush_block();
+    }
+}
+
+/// Combines the sums with the material terms, overflow-safe as the shader's
+/// `finish` (see [`crate::cpu::combine`]).
+#[inline(always)]
+pub(super) fn finish(
+    inp: &Inputs,
+    px: &Pixel,
+    sums: &Sums,
+    first: usize,
+    count: usize,
+) -> [[f32; 3]; L] {
+    let key = inp.plan.variant();
+    let p = &inp.params;
+    let diffuse_sum = sums.diffuse.total();
+    let specular_sum = sums.specular.total();
+    let c_obj = if key.diffuse || key.ambient {
+        lanes(inp, inp.albedo, first, count)
+    } else {
+        [[1.0; L]; 3]
+    };
+    // Unscaled coefficients: `scale` enters the overflow-safe combination.
+    let layer = |bit: u8, idx: usize, fallback: [f32; 4]| -> [V; 3] {
+        if key.material & bit != 0 {
+            lanes(inp, inp.layers[idx], first, count)
+        } else {
+            [splat(fallback[0]), splat(fallback[1]), splat(fallback[2])]
+        }
+    };
+    let kd = layer(layer_bits::KD, 0, p.kd);
+    let ks = layer(layer_bits::KS, 1, p.ks);
+    let k_amb = match key.ambient_source {
+        AmbientSource::Constant => [
+            splat(p.k_ambient[0]),
+            splat(p.k_ambient[1]),
+            splat(p.k_ambient[2]),
+        ],
+        AmbientSource::KdLayer => layer(layer_bits::KD, 0, p.kd),
+        AmbientSource::KaLayer => layer(layer_bits::KA, 2, p.k_ambient),
+    };
+    let ke = layer(layer_bits::EMISSION, 3, p.emission);
+    let scale = [0, 1, 2].map(|k| split(p.scale[k]));
+    let mut out = [[0.0f32; 3]; L];
+    for l in 0..L {
+        if !px.surface[l] {
+            continue;
+        }
+        for k in 0..3 {
+            let before = if key.emission { split(ke[k][l]) } else { NONE };
+            let ambient = if key.ambient {
+                let k_amb = times(split(k_amb[k][l]), scale[2]);
+                times(times(k_amb, split(c_obj[k][l])), split(sums.ambient[k][l]))
+            } else {
+                NONE
+            };
+            let diffuse = if key.diffuse {
+                let kd = times(split(kd[k][l]), scale[0]);
+                times(times(kd, split(c_obj[k][l])), split(diffuse_sum[k][l]))
+            } else {
+                NONE
+            };
+            let specular = if key.specular != SpecularVariant::None {
+                times(times(split(ks[k][l]), scale[1]), split(specular_sum[k][l]))
+            } else {
+                NONE
+            };
+            out[l][k] = combine::sum4(before, ambient, diffuse, specular);
+        }
+    }
+    out
+}
