@@ -422,29 +422,70 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
             continue;
         }
         for k in 0..3 {
-            use combine::{split, times, NONE};
-            let before = if key.emission { split(ke[k][l]) } else { NONE };
-            let ambient = if key.ambient {
-                let k_amb = times(split(k_amb[k][l]), scale[2]);
-                times(times(k_amb, split(c_obj[k][l])), split(amb[k][l]))
+            // The plain products and sums first: finite, they are exactly what the
+            // overflow-safe combination gives (no intermediate overflowed, and in
+            // f32's normal range the two round alike). Only a non-finite one, rare
+            // and a predictable branch in this scalar loop, is redone safely.
+            let mut c = 0.0f32;
+            if key.emission {
+                c += ke[k][l];
+            }
+            if key.ambient {
+                c += (k_amb[k][l] * p.scale[2]) * c_obj[k][l] * amb[k][l];
+            }
+            if key.diffuse {
+                c += (kd[k][l] * p.scale[0]) * c_obj[k][l] * dsum[k][l];
+            }
+            if key.specular != SpecularVariant::None {
+                c += (ks[k][l] * p.scale[1]) * ssum[k][l];
+            }
+            out[l][k] = if c.is_finite() {
+                c
             } else {
-                NONE
+                safe_channel(
+                    &key,
+                    scale,
+                    [ke[k][l], k_amb[k][l], c_obj[k][l], amb[k][l]],
+                    [kd[k][l], dsum[k][l], ks[k][l], ssum[k][l]],
+                )
             };
-            let diffuse = if key.diffuse {
-                let kd = times(split(kd[k][l]), scale[0]);
-                times(times(kd, split(c_obj[k][l])), split(dsum[k][l]))
-            } else {
-                NONE
-            };
-            let specular = if key.specular != SpecularVariant::None {
-                times(times(split(ks[k][l]), scale[1]), split(ssum[k][l]))
-            } else {
-                NONE
-            };
-            out[l][k] = combine::sum4(before, ambient, diffuse, specular);
         }
     }
     out
+}
+
+/// One channel by the overflow-safe combination (`combine`), the shader's `finish`:
+/// `a` = emission, K_amb, c_obj, ambient sum; `b` = kd, diffuse sum, ks, specular sum.
+#[cold]
+fn safe_channel(
+    key: &crate::plan::VariantKey,
+    scale: [combine::Term; 3],
+    a: [f32; 4],
+    b: [f32; 4],
+) -> f32 {
+    use combine::{split, times, NONE};
+    let [ke, k_amb, c_obj, amb] = a;
+    let [kd, dsum, ks, ssum] = b;
+    let before = if key.emission { split(ke) } else { NONE };
+    let ambient = if key.ambient {
+        times(
+            times(times(split(k_amb), scale[2]), split(c_obj)),
+            split(amb),
+        )
+    } else {
+        NONE
+    };
+    let diffuse = if key.diffuse {
+        times(times(times(split(kd), scale[0]), split(c_obj)), split(dsum))
+    } else {
+        NONE
+    };
+    let specular = if key.specular != SpecularVariant::None {
+        times(times(split(ks), scale[1]), split(ssum))
+    } else {
+        NONE
+    };
+    combine::sum4(before, ambient, diffuse, specular)
 }
 
 /// The per-pixel state the fused light pass reads and accumulates into.
