@@ -102,54 +102,8 @@ pub fn read_gbuffer_with(
     let channels = &part.channel_data.list;
     let names: Vec<String> = channels.iter().map(|c| c.name.to_string()).collect();
 
-    // Which layer prefix: from the names that end in Normal.X.
+    let prefix = layer_prefix(path, &names, layer)?;
     let suffix = format!("{}.{}", NORMAL.0, NORMAL.1[0]);
-    let prefixes: BTreeSet<String> = names
-        .iter()
-        .filter_map(|n| n.strip_suffix(&suffix))
-        .filter(|p| p.is_empty() || p.ends_with('.'))
-        .map(str::to_string)
-        .collect();
-    let prefix = match layer {
-        Some(l) => {
-            let want = if l.is_empty() {
-                String::new()
-            } else {
-                format!("{l}.")
-            };
-            if !prefixes.contains(&want) {
-                return Err(gbuffer_error(
-                    path,
-                    format!(
-                        "no layer `{l}` with a {suffix} channel; layers found: {}",
-                        list(prefixes.iter().map(|p| p.trim_end_matches('.')))
-                    ),
-                ));
-            }
-            want
-        }
-        None => match prefixes.len() {
-            0 => {
-                return Err(gbuffer_error(
-                    path,
-                    format!(
-                    "no normal channels (<layer>.Normal.X/Y/Z or Normal.X/Y/Z); channels found: {}",
-                    list(names.iter().map(String::as_str))
-                ),
-                ))
-            }
-            1 => prefixes.into_iter().next().unwrap_or_default(),
-            _ => {
-                return Err(gbuffer_error(
-                    path,
-                    format!(
-                        "several view layers ({}); choose one with --layer",
-                        list(prefixes.iter().map(|p| p.trim_end_matches('.')))
-                    ),
-                ))
-            }
-        },
-    };
 
     let find = |name: &str| channels.iter().find(|c| c.name.to_string() == name);
     let column = |full: &str| -> Result<&FlatSamples> {
@@ -216,6 +170,59 @@ pub fn read_gbuffer_with(
         .with_origin(path.display().to_string())
         .with_materials(materials)
         .map_err(located)
+}
+
+/// The layer prefix of the channels to read (`"ViewLayer."`, or `""` without one):
+/// the one `layer` names, or the only one whose `Normal.X` is there.
+fn layer_prefix(path: &Path, names: &[String], layer: Option<&str>) -> Result<String> {
+    // Which layer prefix: from the names that end in Normal.X.
+    let suffix = format!("{}.{}", NORMAL.0, NORMAL.1[0]);
+    let prefixes: BTreeSet<String> = names
+        .iter()
+        .filter_map(|n| n.strip_suffix(&suffix))
+        .filter(|p| p.is_empty() || p.ends_with('.'))
+        .map(str::to_string)
+        .collect();
+    Ok(match layer {
+        Some(l) => {
+            let want = if l.is_empty() {
+                String::new()
+            } else {
+                format!("{l}.")
+            };
+            if !prefixes.contains(&want) {
+                return Err(gbuffer_error(
+                    path,
+                    format!(
+                        "no layer `{l}` with a {suffix} channel; layers found: {}",
+                        list(prefixes.iter().map(|p| p.trim_end_matches('.')))
+                    ),
+                ));
+            }
+            want
+        }
+        None => match prefixes.len() {
+            0 => {
+                return Err(gbuffer_error(
+                    path,
+                    format!(
+                    "no normal channels (<layer>.Normal.X/Y/Z or Normal.X/Y/Z); channels found: {}",
+                    list(names.iter().map(String::as_str))
+                ),
+                ))
+            }
+            1 => prefixes.into_iter().next().unwrap_or_default(),
+            _ => {
+                return Err(gbuffer_error(
+                    path,
+                    format!(
+                        "several view layers ({}); choose one with --layer",
+                        list(prefixes.iter().map(|p| p.trim_end_matches('.')))
+                    ),
+                ))
+            }
+        },
+    })
 }
 
 /// Sample `i` of a float channel as f32.
