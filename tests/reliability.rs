@@ -479,6 +479,8 @@ struct Header {
     version: u32,
     tiles: Option<(u32, u32)>,
     extra: Vec<(String, String, Vec<u8>)>,
+    /// A second part's header follows (multi-part files).
+    second_part: bool,
     tail: usize,
 }
 
@@ -494,6 +496,7 @@ impl Header {
             version: 2,
             tiles: None,
             extra: Vec::new(),
+            second_part: false,
             tail: 512,
         }
     }
@@ -539,6 +542,9 @@ impl Header {
             attr(name, kind, value);
         }
         b.push(0);
+        if self.second_part {
+            b.extend_from_slice(b"channels\0");
+        }
         b.resize(b.len() + self.tail, 0);
         b
     }
@@ -736,6 +742,14 @@ fn hostile_headers() -> Vec<(&'static str, Header, &'static str)> {
             "deep data",
             with(side(16, 16), &|h| h.version = 2 | 0x800),
             "deep",
+        ),
+        (
+            "two parts",
+            with(side(16, 16), &|h| {
+                h.version = 2 | 0x1000;
+                h.second_part = true;
+            }),
+            "several parts",
         ),
         (
             "no header end",

@@ -19,6 +19,8 @@ use crate::error::{Error, Result};
 
 /// OpenEXR's coordinates stay within ±(2³⁰ − 1) (the reference library's limit).
 const COORDINATE_LIMIT: i64 = (i32::MAX / 2) as i64;
+const SEVERAL_PARTS: &str =
+    "several parts; illum reads single-part files (Blender's multilayer EXR is one part)";
 /// The attributes parsed here are small; anything larger is hostile.
 const ATTRIBUTE_LIMIT: u64 = 1 << 20;
 
@@ -75,14 +77,21 @@ impl<R: BufRead> Reader<R> {
     fn name(&mut self) -> std::result::Result<String, String> {
         let mut v = Vec::new();
         loop {
-            let b = self.bytes(1, "an attribute name")?[0];
-            if b == 0 {
+            if self.left == 0 {
+                return Err("an attribute name: the file ends early".into());
+            }
+            let mut b = [0u8; 1];
+            self.inner
+                .read_exact(&mut b)
+                .map_err(|e| format!("reading an attribute name: {e}"))?;
+            self.left -= 1;
+            if b[0] == 0 {
                 return Ok(String::from_utf8_lossy(&v).into_owned());
             }
             if v.len() == 255 {
                 return Err("an attribute name longer than 255 bytes".into());
             }
-            v.push(b);
+            v.push(b[0]);
         }
     }
 }
@@ -136,9 +145,12 @@ fn channels(v: &[u8]) -> std::result::Result<Vec<(u64, u32, u32)>, String> {
     Ok(out)
 }
 
+/// More attributes than any real header has (the reference library writes about ten).
+const ATTRIBUTE_COUNT_LIMIT: usize = 10_000;
+
 fn part<R: BufRead>(r: &mut Reader<R>) -> std::result::Result<Part, String> {
     let mut p = Part::default();
-    loop {
+    for _ in 0..ATTRIBUTE_COUNT_LIMIT {
         let name = r.name()?;
         if name.is_empty() {
             return Ok(p);
@@ -186,6 +198,7 @@ fn part<R: BufRead>(r: &mut Reader<R>) -> std::result::Result<Part, String> {
             _ => p.deep = v.starts_with(b"deep"),
         }
     }
+    Err(format!("more than {ATTRIBUTE_COUNT_LIMIT} attributes"))
 }
 
 /// Scanlines per chunk of each compression (OpenEXR's table); `None`: unknown.
@@ -242,14 +255,13 @@ pub(crate) fn check(path: &Path, budget: u64) -> Result<()> {
         let first = part(&mut r)?;
         // Multi-part: the headers end with an empty one.
         if version & 0x1000 != 0 && r.bytes(1, "the part headers")?[0] != 0 {
-            return Err("several parts; illum reads single-part files (Blender's \
-                        multilayer EXR is one part)"
-                .into());
+            return Err(SEVERAL_PARTS.into());
         }
         Ok((version, first))
     };
     let (version, p) = match head() {
         Ok(v) => v,
+        Err(m) if m == SEVERAL_PARTS => return Err(bad(path, m)),
         Err(m) => return Err(bad(path, format!("not a readable OpenEXR header: {m}"))),
     };
     let header_bytes = len - r.left;
