@@ -51,7 +51,12 @@ fn exr(input: &[u8], scratch: &Path) {
 fn scene(input: &[u8]) {
     let text = String::from_utf8_lossy(input);
     if let Ok(scene) = Scene::from_json(&text, "fuzz") {
-        let _ = Plan::new(&scene, false);
+        let desc = illum::GBufferDesc {
+            width: 1,
+            height: 1,
+            layers: 0,
+        };
+        let _ = Plan::for_description(&scene, desc, illum::PlanOptions::new());
         let _ = serde_json::to_string(&scene);
     }
 }
@@ -86,7 +91,9 @@ fn shade(input: &[u8], scratch: &Path) {
     if g.pixel_count() > 4096 || scene.lights.len() > 64 {
         return;
     }
-    let plan = Plan::for_gbuffer(&scene, &g, false);
+    let Ok(plan) = Plan::for_gbuffer(&scene, &g, illum::PlanOptions::new()) else {
+        return;
+    };
     let Ok(run) = cpu::fast::shade(&scene, &g, &plan) else {
         return;
     };

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use illum::gbuffer::MaterialLayers;
-use illum::{compare, cpu, io, GBuffer, Plan, Scene};
+use illum::{compare, cpu, io, GBuffer, Plan, PlanOptions, Scene};
 
 fn tempdir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("illum-rel-{name}-{}", std::process::id()));
@@ -1031,21 +1031,19 @@ fn f32_limits_give_no_nan_and_the_reference_s_class_on_every_backend() {
             "{what}: the reference made NaN"
         );
         for full in [false, true] {
-            let plan = Plan::for_gbuffer(&scene, &g, full);
-            let images = [
-                ("gpu", gpu.shade(&scene, &g, &plan).unwrap().image),
-                ("cpu", cpu::fast::shade(&scene, &g, &plan).unwrap().image),
-            ];
-            for (backend, image) in images {
+            let plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new().full(full)).unwrap();
+            for backend in common::backends(&gpu) {
+                let image = backend.shade(&scene, &g, &plan).unwrap().image;
+                let backend = backend.kind();
                 assert!(
                     image.pixels.iter().flatten().all(|c| !c.is_nan()),
-                    "{what}, {backend}, full {full}: NaN in {:?}",
+                    "{what}, {backend:?}, full {full}: NaN in {:?}",
                     image.pixels
                 );
                 let c = compare::compare(&image, &reference);
                 assert!(
                     c.within_tolerance(),
-                    "{what}, {backend}, full {full}: {} class mismatches, {} over; got {:?}, \
+                    "{what}, {backend:?}, full {full}: {} class mismatches, {} over; got {:?}, \
                      reference {:?} ± {:?}",
                     c.class_mismatches,
                     c.channels_over_bound,

@@ -9,7 +9,7 @@
 //!
 //! It follows the same [`Plan`] as the GPU (terms, channels, lights, tile lists) and
 //! the same conventions: it reads the G-buffer in place by the rules the GPU's buffers
-//! are filled by (`gpu::upload::surface_value`, eye-relative positions) and shades the
+//! are filled by (`gpu::pack::surface_value`, eye-relative positions) and shades the
 //! same prescaled lights, with the shader's formulas. `pow` is exp2(f·log2 s) with polynomial log2 and exp2 accurate
 //! to a few ULP, inside the bound of [`crate::tolerance`].
 
@@ -23,29 +23,19 @@ use glam::DVec3;
 use multiversion::multiversion;
 
 use super::combine;
+use crate::backend::{Backend, BackendKind, FastCpu, Run, Timings};
 use crate::cull::{TileLists, TILE};
 use crate::error::Result;
 use crate::gbuffer::{layer_bits, GBuffer, Image, PixelClass};
-use crate::gpu::layout::{GpuLight, GpuParams};
-use crate::gpu::upload;
+use crate::kernel::layout::{PackedLight, PackedParams};
+use crate::kernel::pack;
+use crate::mutants::{self, Mutant};
 use crate::plan::{AmbientSource, Plan, SpecularVariant};
 use crate::scene::Scene;
 
 /// Lanes per block: a tile row; 512-bit vectors on AVX-512, two 256-bit ones on AVX2.
 const L: usize = 16;
 type V = [f32; L];
-
-/// The result of one CPU evaluation.
-#[derive(Clone, Debug)]
-pub struct CpuRun {
-    pub image: Image,
-    /// Preparation (classification, eye-relative positions, lights), ms.
-    pub prepare_ms: f64,
-    /// Shading, ms.
-    pub compute_ms: f64,
-    /// Pixel-light pairs scheduled.
-    pub pixel_lights: u64,
-}
 
 /// Everything a block needs. The channels are the G-buffer's own (nothing is copied):
 /// a block reads its lanes the way `gpu::upload` fills the GPU's buffers (0 for a
@@ -62,8 +52,8 @@ struct Inputs<'a> {
     albedo: &'a [[f32; 3]],
     layers: [&'a [[f32; 3]]; 4],
     shininess: &'a [f32],
-    lights: &'a [GpuLight],
-    params: GpuParams,
+    lights: &'a [PackedLight],
+    params: PackedParams,
     plan: &'a Plan,
 }
 
@@ -76,17 +66,17 @@ fn channel(wanted: bool, data: Option<&[[f32; 3]]>) -> &[[f32; 3]] {
 }
 
 /// Shades `g` under `scene` as `plan` says.
-pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<CpuRun> {
-    crate::require_channels(g, plan)?;
+pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<Run> {
+    plan.check(scene, g)?;
     let t = Instant::now();
     let n = g.pixel_count();
-    let key = plan.variant;
+    let key = plan.variant();
     let classes = g.classes();
     let m = g.materials();
     let bits = key.material;
-    let prescale = upload::Prescale::of(scene, plan);
-    let lights = upload::lights(scene, plan, prescale);
-    let params = upload::params(scene, plan, prescale);
+    let prescale = pack::Prescale::of(scene, plan);
+    let lights = pack::lights(scene, plan, prescale);
+    let params = pack::params(scene, plan, prescale);
     let prepare_ms = t.elapsed().as_secs_f64() * 1e3;
 
     let inputs = Inputs {
@@ -94,9 +84,9 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<CpuRun> {
         height: g.height(),
         classes,
         normals: g.normals(),
-        positions: channel(plan.positions, g.positions()),
+        positions: channel(plan.reads_positions(), g.positions()),
         eye: DVec3::from_array(scene.eye),
-        albedo: channel(plan.albedo, g.albedo()),
+        albedo: channel(plan.reads_albedo(), g.albedo()),
         layers: [
             channel(bits & layer_bits::KD != 0, m.kd.as_deref()),
             channel(bits & layer_bits::KS != 0, m.ks.as_deref()),
@@ -111,7 +101,7 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<CpuRun> {
         params,
         plan,
     };
-    let tiles = plan.tiles.as_ref().filter(|_| key.culled);
+    let tiles = plan.tiles();
     let t = Instant::now();
     let mut out = vec![[0.0f32; 3]; n];
     let tiles_x = g.width().div_ceil(TILE);
@@ -141,15 +131,25 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<CpuRun> {
     drop(chunks);
     let compute_ms = t.elapsed().as_secs_f64() * 1e3;
     let pixel_lights = tiles.map_or(n as u64 * lights.len() as u64, |t| t.pixel_lights);
-    Ok(CpuRun {
+    Ok(Run {
         image: Image {
             width: g.width(),
             height: g.height(),
             pixels: out,
         },
-        prepare_ms,
-        compute_ms,
+        backend: BackendKind::Cpu,
+        device: FastCpu.device_name(),
+        variant: Some(key),
+        lights: lights.len(),
         pixel_lights,
+        dispatches: 1,
+        light_loop: None,
+        timings: Timings {
+            upload: prepare_ms,
+            compute: compute_ms,
+            total: prepare_ms + compute_ms,
+            ..Default::default()
+        },
     })
 }
 
@@ -186,7 +186,7 @@ fn splat(v: f32) -> V {
     [v; L]
 }
 
-/// `count` lanes of a per-pixel channel from `first`, by `upload::surface_value`'s
+/// `count` lanes of a per-pixel channel from `first`, by `pack::surface_value`'s
 /// rule (0 for a pixel that is not a surface), and 0 past `count`.
 fn surface_lanes<const C: usize>(
     inp: &Inputs,
@@ -196,7 +196,7 @@ fn surface_lanes<const C: usize>(
 ) -> [V; C] {
     let mut v = [[0.0; L]; C];
     for l in 0..count {
-        let x = upload::surface_value(inp.classes, first + l, || value(first + l));
+        let x = pack::surface_value(inp.classes, first + l, || value(first + l));
         for k in 0..C {
             v[k][l] = x[k];
         }
@@ -205,7 +205,7 @@ fn surface_lanes<const C: usize>(
 }
 
 /// The lanes of a normal or RGB channel; an absent channel is 0 (as
-/// `gpu::upload::fill_rgb` leaves it).
+/// `gpu::pack::fill_rgb` leaves it).
 fn lanes(inp: &Inputs, src: &[[f32; 3]], first: usize, count: usize) -> [V; 3] {
     if src.is_empty() {
         return [[0.0; L]; 3];
@@ -213,20 +213,20 @@ fn lanes(inp: &Inputs, src: &[[f32; 3]], first: usize, count: usize) -> [V; 3] {
     surface_lanes(inp, first, count, |i| src[i])
 }
 
-/// Eye-relative positions, as `gpu::upload::fill_positions` writes them.
+/// Eye-relative positions, as `gpu::pack::fill_positions` writes them.
 fn position_lanes(inp: &Inputs, first: usize, count: usize) -> [V; 3] {
     if inp.positions.is_empty() {
         return [[0.0; L]; 3];
     }
     surface_lanes(inp, first, count, |i| {
-        upload::eye_relative(inp.positions[i], inp.eye)
+        pack::eye_relative(inp.positions[i], inp.eye)
     })
 }
 
 /// Shades `count` (≤ L) consecutive pixels from `first`.
 #[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
 fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32; 3]; L] {
-    let key = inp.plan.variant;
+    let key = inp.plan.variant();
     let p = &inp.params;
     let mut n = lanes(inp, inp.normals, first, count);
     // Background (and padding) lanes have zero normals and shade to exactly 0.
@@ -239,7 +239,9 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
         return [[0.0; 3]; L];
     }
     let fallback_n = [[0.0; L], [0.0; L], [1.0; L]];
-    n = safe_normalize(n, fallback_n);
+    if !mutants::on(Mutant::UnnormalisedNormal) {
+        n = safe_normalize(n, fallback_n);
+    }
     let pos = if key.positions {
         position_lanes(inp, first, count)
     } else {
@@ -250,7 +252,11 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     let mut r_eye = [[0.0; L]; 3];
     for k in 0..3 {
         for l in 0..L {
-            r_eye[k][l] = 2.0 * e_dot_n[l] * n[k][l] - e[k][l];
+            r_eye[k][l] = if mutants::on(Mutant::WrongReflection) {
+                2.0 * e_dot_n[l] * n[k][l] + e[k][l]
+            } else {
+                2.0 * e_dot_n[l] * n[k][l] - e[k][l]
+            };
         }
     }
     let f: V = if key.material & layer_bits::SHININESS != 0 {
@@ -276,12 +282,17 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     // Blocked sums gather SUM_BLOCK lights in (dblock, sblock) before adding them in.
     let mut dblock = [[0.0f32; L]; 3];
     let mut sblock = [[0.0f32; L]; 3];
+    let list = if mutants::on(Mutant::DroppedLight) && !list.is_empty() {
+        &list[..list.len() - 1]
+    } else {
+        list
+    };
     for (k, &li) in list.iter().enumerate() {
-        if key.blocked && k > 0 && k % crate::plan::SUM_BLOCK as usize == 0 {
+        if key.blocked() && k > 0 && k % crate::plan::SUM_BLOCK as usize == 0 {
             flush(&mut dsum, &mut dblock);
             flush(&mut ssum, &mut sblock);
         }
-        let (dtarget, starget) = if key.blocked {
+        let (dtarget, starget) = if key.blocked() {
             (&mut dblock, &mut sblock)
         } else {
             (&mut dsum, &mut ssum)
@@ -302,7 +313,7 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
                 scomp: &mut scomp,
             };
             let spec = key.specular.shader_code();
-            match (spec, key.compensated, key.diffuse) {
+            match (spec, key.compensated(), key.diffuse) {
                 (0, false, _) => fast_light::<0, false>(&mut st, light, key.diffuse),
                 (0, true, _) => fast_light::<0, true>(&mut st, light, key.diffuse),
                 (1, false, _) => fast_light::<1, false>(&mut st, light, key.diffuse),
@@ -320,7 +331,7 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
                 to_light[k][l] = lp[k] - pos[k][l] * lp[3];
             }
         }
-        let ldir = safe_normalize(to_light, n);
+        let ldir = safe_normalize(to_light, at_light_fallback(n));
         let w = if key.falloff {
             let w = falloff(light, to_light, ldir);
             if key.light_ambient {
@@ -337,7 +348,7 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
         let ndl = dot(n, ldir);
         let mut lit = [false; L];
         for l in 0..L {
-            lit[l] = ndl[l] > 0.0;
+            lit[l] = ndl[l] > 0.0 || mutants::on(Mutant::NoDeltaMask);
         }
         if !lit.iter().any(|&b| b) {
             continue;
@@ -348,7 +359,7 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
                 factor[l] = w[l] * ndl[l];
             }
             let t = masked_terms(&lit, &factor, light.diffuse);
-            accumulate(dtarget, &mut dcomp, t, key.compensated);
+            accumulate(dtarget, &mut dcomp, t, key.compensated());
         }
         if key.specular != SpecularVariant::None {
             let s: V = match key.specular {
@@ -369,7 +380,7 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
                             hv[k][l] = e[k][l] + ldir[k][l];
                         }
                     }
-                    dot(n, safe_normalize(hv, n))
+                    dot(n, safe_normalize(hv, blinn_fallback(n)))
                 }
             };
             let pw = specular_power_v(s, f);
@@ -378,7 +389,7 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
                 factor[l] = w[l] * pw[l];
             }
             let t = masked_terms(&lit, &factor, light.specular);
-            accumulate(starget, &mut scomp, t, key.compensated);
+            accumulate(starget, &mut scomp, t, key.compensated());
         }
     }
     flush(&mut dsum, &mut dblock);
@@ -515,7 +526,11 @@ fn add_to(sum: &mut f32, comp: &mut f32, x: f32, compensated: bool) {
 /// One light on every lane, the shader's arithmetic, branch-free so that it
 /// vectorises. `SPEC` is the shader's SPECULAR code.
 #[inline(always)]
-fn fast_light<const SPEC: u32, const COMP: bool>(st: &mut Lanes, light: &GpuLight, diffuse: bool) {
+fn fast_light<const SPEC: u32, const COMP: bool>(
+    st: &mut Lanes,
+    light: &PackedLight,
+    diffuse: bool,
+) {
     let lp = light.position;
     for l in 0..L {
         let (nx, ny, nz) = (st.n[0][l], st.n[1][l], st.n[2][l]);
@@ -524,9 +539,10 @@ fn fast_light<const SPEC: u32, const COMP: bool>(st: &mut Lanes, light: &GpuLigh
             lp[1] - st.p[1][l] * lp[3],
             lp[2] - st.p[2][l] * lp[3],
         ];
-        let [lx, ly, lz] = normalize_lane(t, [nx, ny, nz]);
+        let [fx, fy, fz] = at_light_fallback_lane([nx, ny, nz]);
+        let [lx, ly, lz] = normalize_lane(t, [fx, fy, fz]);
         let ndl = nx * lx + ny * ly + nz * lz;
-        let lit = ndl > 0.0;
+        let lit = ndl > 0.0 || mutants::on(Mutant::NoDeltaMask);
         if diffuse {
             for k in 0..3 {
                 let t = if lit { ndl * light.diffuse[k] } else { 0.0 };
@@ -546,16 +562,10 @@ fn fast_light<const SPEC: u32, const COMP: bool>(st: &mut Lanes, light: &GpuLigh
                     rx * ex + ry * ey + rz * ez
                 }
                 _ => {
-                    let (hx, hy, hz) = (ex + lx, ey + ly, ez + lz);
-                    let hh = hx * hx + hy * hy + hz * hz;
-                    // E = −L: H falls back to N (then N·H = 1).
-                    let hinv = 1.0 / hh.sqrt();
-                    let nh = (nx * hx + ny * hy + nz * hz) * hinv;
-                    if hh >= 1e-30 {
-                        nh
-                    } else {
-                        1.0
-                    }
+                    // As the shader: H = safe_normalize(E + L, N) (E = −L gives N).
+                    let fallback = blinn_fallback_lane([nx, ny, nz]);
+                    let [hx, hy, hz] = normalize_lane([ex + lx, ey + ly, ez + lz], fallback);
+                    nx * hx + ny * hy + nz * hz
                 }
             };
             let pw = specular_power(s, st.f[l]);
@@ -564,6 +574,44 @@ fn fast_light<const SPEC: u32, const COMP: bool>(st: &mut Lanes, light: &GpuLigh
                 add_to(&mut st.ssum[k][l], &mut st.scomp[k][l], t, COMP);
             }
         }
+    }
+}
+
+/// What L is for a pixel at a point light: N (the shader's convention).
+#[inline(always)]
+fn at_light_fallback(n: [V; 3]) -> [V; 3] {
+    if mutants::on(Mutant::AtLightNoFallback) {
+        [neg(n[0]), neg(n[1]), neg(n[2])]
+    } else {
+        n
+    }
+}
+
+#[inline(always)]
+fn at_light_fallback_lane(n: [f32; 3]) -> [f32; 3] {
+    if mutants::on(Mutant::AtLightNoFallback) {
+        n.map(|c| -c)
+    } else {
+        n
+    }
+}
+
+/// What H is when E = −L under Blinn: N (the shader's convention).
+#[inline(always)]
+fn blinn_fallback(n: [V; 3]) -> [V; 3] {
+    if mutants::on(Mutant::BlinnNoFallback) {
+        [[0.0; L]; 3]
+    } else {
+        n
+    }
+}
+
+#[inline(always)]
+fn blinn_fallback_lane(n: [f32; 3]) -> [f32; 3] {
+    if mutants::on(Mutant::BlinnNoFallback) {
+        [0.0; 3]
+    } else {
+        n
     }
 }
 
@@ -666,7 +714,7 @@ fn accumulate(sum: &mut [V; 3], comp: &mut [V; 3], x: [V; 3], compensated: bool)
 
 /// att · spot · [d ≤ range], as the shader's `falloff`.
 #[inline(always)]
-fn falloff(light: &GpuLight, to_light: [V; 3], ldir: [V; 3]) -> V {
+fn falloff(light: &PackedLight, to_light: [V; 3], ldir: [V; 3]) -> V {
     let [mx, my, ..] = light.models;
     let a = light.attenuation;
     if mx == 0 && my == 0 && a[3] >= f32::MAX {

@@ -12,9 +12,12 @@ const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
 
 /// Whether to run under the Khronos validation layer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[non_exhaustive]
 pub enum Validation {
-    /// On when the layer is installed. `ILLUM_VALIDATION=0` turns it off,
-    /// `ILLUM_VALIDATION=1` makes it required.
+    /// `ILLUM_VALIDATION=1` makes it required and `0` turns it off; otherwise on
+    /// when the layer is installed in debug builds, off in release builds (the
+    /// layer slows every call, and a shipped renderer or farm job has not asked
+    /// for it).
     #[default]
     Auto,
     /// On; an error when the layer is missing. Tests use this.
@@ -45,10 +48,10 @@ impl Instance {
             .map_err(Error::vk("vkEnumerateInstanceVersion"))?
             .unwrap_or(vk::API_VERSION_1_0);
         if loader_version < vk::API_VERSION_1_1 {
-            return Err(Error::DeviceLimit(format!(
-                "the Vulkan loader supports only {}; illum needs Vulkan 1.1",
-                version_string(loader_version)
-            )));
+            return Err(Error::LoaderTooOld {
+                found: loader_version,
+                needed: vk::API_VERSION_1_1,
+            });
         }
         let api_version = loader_version.min(vk::API_VERSION_1_3);
 
@@ -69,7 +72,7 @@ impl Instance {
         let enable = match validation {
             Validation::Required if !layer_present => return Err(Error::ValidationLayerMissing),
             Validation::Required => true,
-            Validation::Auto => layer_present,
+            Validation::Auto => layer_present && cfg!(debug_assertions),
             Validation::Off => false,
         };
 
@@ -150,14 +153,15 @@ impl Instance {
 
 impl Drop for Instance {
     fn drop(&mut self) {
-        // SAFETY: every child object holds an Arc<Instance>, so none is alive now; the
-        // messenger goes just before the instance so destruction is still reported.
-        unsafe {
-            if let Some((loader, messenger)) = self.messenger.take() {
-                loader.destroy_debug_utils_messenger(messenger, None);
-            }
-            self.raw.destroy_instance(None);
+        // The messenger goes just before the instance, so that destroying the instance
+        // is still reported to the canary.
+        if let Some((loader, messenger)) = self.messenger.take() {
+            // SAFETY: the messenger is this instance's and no other thread uses it.
+            unsafe { loader.destroy_debug_utils_messenger(messenger, None) };
         }
+        // SAFETY: every child object holds an Arc<Instance> (devices; a device leaked
+        // after a failed wait keeps its Arc for good), so none is alive now.
+        unsafe { self.raw.destroy_instance(None) };
     }
 }
 

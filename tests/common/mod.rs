@@ -1,5 +1,5 @@
-//! Shared test helpers: a validated GPU, seeded random scenes, an independent f64
-//! implementation of the formula.
+//! Shared test helpers: a validated GPU, every backend a scenario runs on, seeded
+//! random scenes, an independent f64 implementation of the formula.
 #![allow(dead_code)]
 
 pub mod formula;
@@ -8,7 +8,8 @@ pub mod random;
 use illum::compare::{self, Comparison};
 use illum::cpu::reference;
 use illum::gpu::{Gpu, GpuOptions, Validation};
-use illum::{GBuffer, Image, Plan, Scene};
+use illum::scene::{Emitter, Falloff, Light, Material, Rgb, SpecularModel};
+use illum::{Backend, BackendKind, FastCpu, GBuffer, Image, Plan, PlanOptions, Run, Scene};
 
 /// A GPU evaluator under the validation layer. Dropping it fails the test if the
 /// layer reported anything (the canary is per instance, so per test).
@@ -34,6 +35,24 @@ impl Drop for CheckedGpu {
             );
         }
     }
+}
+
+impl Backend for CheckedGpu {
+    fn kind(&self) -> BackendKind {
+        self.gpu.kind()
+    }
+    fn device_name(&self) -> String {
+        self.gpu.device_name()
+    }
+    fn shade(&self, scene: &Scene, g: &GBuffer, plan: &Plan) -> illum::Result<Run> {
+        Backend::shade(&self.gpu, scene, g, plan)
+    }
+}
+
+/// Every f32 backend a scenario runs on: the GPU under validation and the fast CPU
+/// backend. Scenario tests loop over these, through the helpers below.
+pub fn backends(gpu: &CheckedGpu) -> [&dyn Backend; 2] {
+    [gpu, &FastCpu]
 }
 
 /// The device tests run on: `ILLUM_TEST_DEVICE`, else `auto`.
@@ -63,17 +82,33 @@ pub fn gpu() -> CheckedGpu {
     gpu_with(GpuOptions::default())
 }
 
-/// Shades on the GPU with the scene's own plan.
-pub fn gpu_shade(gpu: &Gpu, scene: &Scene, g: &GBuffer) -> Image {
-    gpu.shade(scene, g, &Plan::new(scene, false))
-        .expect("GPU shade")
+/// Production's plan for `scene` on `g` (range dropping and tiled culling).
+pub fn plan(scene: &Scene, g: &GBuffer) -> Plan {
+    Plan::for_gbuffer(scene, g, PlanOptions::new()).expect("a valid scene")
+}
+
+/// Shades on `backend` with production's plan.
+pub fn shade(backend: &dyn Backend, scene: &Scene, g: &GBuffer) -> Image {
+    backend
+        .shade(scene, g, &plan(scene, g))
+        .unwrap_or_else(|e| panic!("{:?} shade: {e}", backend.kind()))
         .image
 }
 
-/// GPU vs the f64 reference.
-pub fn gpu_vs_reference(gpu: &Gpu, scene: &Scene, g: &GBuffer) -> Comparison {
-    let image = gpu_shade(gpu, scene, g);
+/// `backend` vs the f64 reference, with production's plan.
+pub fn vs_reference(backend: &dyn Backend, scene: &Scene, g: &GBuffer) -> Comparison {
+    let image = shade(backend, scene, g);
     compare::compare(&image, &reference::shade(scene, g))
+}
+
+/// Asserts that every backend is within the derived bound of the reference.
+pub fn assert_every_backend_within(gpu: &CheckedGpu, scene: &Scene, g: &GBuffer, what: &str) {
+    for b in backends(gpu) {
+        assert_within(
+            &vs_reference(b, scene, g),
+            &format!("{:?}: {what}", b.kind()),
+        );
+    }
 }
 
 /// Panics with the worst pixels when `c` is outside the derived tolerance.
@@ -88,4 +123,86 @@ pub fn assert_within(c: &Comparison, what: &str) {
         c.max_abs_err,
         &c.worst[..c.worst.len().min(3)]
     );
+}
+
+/// Names the backend in a failing test's output: hold it while testing `backend`.
+pub struct On(BackendKind);
+
+pub fn on(backend: &dyn Backend) -> On {
+    On(backend.kind())
+}
+
+impl Drop for On {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            eprintln!("(while testing the {:?} backend)", self.0);
+        }
+    }
+}
+
+/// The degenerate vectors and their conventions: pixel 0 sits on a point light
+/// (L = N), pixel 1 at the eye (E = N), and pixel 3, seen from behind its surface
+/// and lit from the front, has E = −L for the second directional light (Blinn's
+/// H = N). Pixel 2 is an ordinary one.
+pub fn degenerate_scene(model: SpecularModel) -> (Scene, GBuffer) {
+    let light = [0.5, 0.0, 1.0];
+    let scene = Scene {
+        eye: [0.0, 0.0, 5.0],
+        ambient: Rgb::ZERO,
+        ambient_model: Default::default(),
+        specular_model: model,
+        diffuse_light_color: false,
+        material: Material {
+            kd: Rgb::grey(0.6),
+            ks: Rgb::grey(0.4),
+            shininess: 10.0,
+            ..Default::default()
+        },
+        lights: vec![
+            Light::Point {
+                position: light,
+                emitter: Emitter::default(),
+                falloff: Falloff::default(),
+            },
+            Light::Directional {
+                direction: [0.0, 0.0, 1.0],
+                emitter: Emitter::default(),
+            },
+            Light::Directional {
+                direction: [0.0, 0.0, -1.0],
+                emitter: Emitter::default(),
+            },
+        ],
+    };
+    let g = GBuffer::new(
+        4,
+        1,
+        vec![[0.0, 0.0, 1.0]; 4],
+        Some(vec![
+            light.map(|c| c as f32),
+            [0.0, 0.0, 5.0],
+            [0.0, 0.0, 0.0],
+            [0.0, 0.0, 10.0],
+        ]),
+        Some(vec![[1.0; 3]; 4]),
+    )
+    .unwrap();
+    (scene, g)
+}
+
+/// The degenerate pixels of [`degenerate_scene`] take the conventions' values. The
+/// bound cannot hold them (a direction from a zero vector has no error analysis), so
+/// they are checked as the definitions they are: equal up to rounding.
+pub fn check_conventions(image: &Image, r: &reference::Reference) -> Result<(), String> {
+    for i in [0, 1, 3] {
+        for k in 0..3 {
+            let (got, want) = (image.pixels[i][k] as f64, r.value[i][k]);
+            if (got - want).abs() > 1e-5 * want.abs().max(1e-3) {
+                return Err(format!(
+                    "pixel {i} channel {k}: {got} where the convention gives {want}"
+                ));
+            }
+        }
+    }
+    Ok(())
 }
