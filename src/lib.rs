@@ -20,6 +20,7 @@ pub mod cpu;
 pub mod cull;
 pub mod demo;
 pub mod error;
+pub mod frames;
 pub mod gbuffer;
 pub mod gpu;
 pub mod io;
