@@ -24,6 +24,11 @@ pub enum Error {
     #[error("no Vulkan device matches `{wanted}`; devices found: {found}")]
     DeviceNotFound { wanted: String, found: String },
 
+    /// `--device auto` under a scheduler's GPU assignment (`CUDA_VISIBLE_DEVICES`, …)
+    /// that names no device here. Never answered by falling back to another device.
+    #[error("{message}; devices found: {found}")]
+    AssignedDeviceMissing { message: String, found: String },
+
     /// The validation layer was required (tests) but is not installed.
     #[error(
         "the Vulkan validation layer VK_LAYER_KHRONOS_validation is required but not installed; \

@@ -22,6 +22,7 @@ pub use crate::shader::LightLoop;
 use crate::vk::{self, Buffer, BufferRange, ComputePipeline, MemoryUse, Pass};
 use layout::{GpuParams, BINDING_KINDS, LIGHT_STRIDE, PIXEL_FLOATS, PIXEL_STRIDE, SCALAR_STRIDE};
 
+pub use crate::vk::assign;
 pub use crate::vk::{list_devices, DeviceInfo, DeviceType, Validation};
 
 /// How to open the GPU backend.

@@ -65,6 +65,12 @@ pub struct DeviceInfo {
     pub api_version: String,
     /// Whether a queue family supports compute (illum can run on it).
     pub compute: bool,
+    /// `deviceUUID` (core in Vulkan 1.1), `8-4-4-4-12` hex; for NVIDIA GPUs it is the
+    /// UUID `nvidia-smi -L` and `CUDA_VISIBLE_DEVICES=GPU-…` use.
+    pub uuid: Option<String>,
+    /// The PCI address `dddd:bb:dd.f`, from `VK_EXT_pci_bus_info` where the device
+    /// has it.
+    pub pci: Option<String>,
 }
 
 impl DeviceInfo {
@@ -78,9 +84,16 @@ impl fmt::Display for DeviceInfo {
     fn fmt(&self, f: &mut fmt::Formatter) -> fmt::Result {
         write!(
             f,
-            "{}: {} ({}, driver {}, Vulkan {})",
+            "{}: {} ({}, driver {}, Vulkan {}",
             self.index, self.name, self.device_type, self.driver, self.api_version
-        )
+        )?;
+        if let Some(u) = &self.uuid {
+            write!(f, ", uuid {u}")?;
+        }
+        if let Some(p) = &self.pci {
+            write!(f, ", pci {p}")?;
+        }
+        f.write_str(")")
     }
 }
 
@@ -143,16 +156,36 @@ fn candidates(instance: &Instance) -> Result<Vec<Candidate>> {
             };
         }
         let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
+        let mut id = vk::PhysicalDeviceIDProperties::default();
+        let mut pci = vk::PhysicalDevicePCIBusInfoPropertiesEXT::default();
+        let has_pci = has_extension(instance, physical, c"VK_EXT_pci_bus_info");
         if props.api_version >= vk::API_VERSION_1_1 {
-            let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut subgroup);
-            // SAFETY: device and instance support Vulkan 1.1, where the subgroup
-            // properties struct is core; the chain lives for the call.
+            let mut props2 = vk::PhysicalDeviceProperties2::default()
+                .push_next(&mut subgroup)
+                .push_next(&mut id);
+            if has_pci {
+                props2 = props2.push_next(&mut pci);
+            }
+            // SAFETY: device and instance support Vulkan 1.1, where the subgroup and
+            // ID properties structs are core; the PCI struct is chained only when the
+            // device has its extension; the chain lives for the call.
             unsafe {
                 instance
                     .raw
                     .get_physical_device_properties2(physical, &mut props2)
             };
         }
+        let uuid = (props.api_version >= vk::API_VERSION_1_1)
+            .then(|| super::assign::format_uuid(&id.device_uuid));
+        let pci = has_pci.then(|| {
+            super::assign::PciAddress {
+                domain: pci.pci_domain,
+                bus: pci.pci_bus,
+                device: pci.pci_device,
+                function: pci.pci_function,
+            }
+            .to_string()
+        });
         // SAFETY: as above.
         let families = unsafe {
             instance
@@ -173,6 +206,8 @@ fn candidates(instance: &Instance) -> Result<Vec<Candidate>> {
                 driver,
                 api_version: version_string(props.api_version),
                 compute: compute_family.is_some(),
+                uuid,
+                pci,
             },
             limits: DeviceLimits {
                 max_workgroup_count_x: l.max_compute_work_group_count[0],
@@ -197,6 +232,15 @@ fn candidates(instance: &Instance) -> Result<Vec<Candidate>> {
     Ok(out)
 }
 
+fn has_extension(instance: &Instance, physical: vk::PhysicalDevice, name: &std::ffi::CStr) -> bool {
+    // SAFETY: plain query on a device enumerated from this instance.
+    let extensions = unsafe { instance.raw.enumerate_device_extension_properties(physical) };
+    extensions.is_ok_and(|list| {
+        list.iter()
+            .any(|e| e.extension_name_as_c_str().is_ok_and(|n| n == name))
+    })
+}
+
 /// Lists the devices the loader sees.
 pub fn list(instance: &Instance) -> Result<Vec<DeviceInfo>> {
     Ok(candidates(instance)?.into_iter().map(|c| c.info).collect())
@@ -213,7 +257,9 @@ fn found_list(cands: &[Candidate]) -> String {
         .join("; ")
 }
 
-/// Picks a device: `auto`, `lavapipe`, an index, or a name substring (case-insensitive).
+/// Picks a device: `auto`, `lavapipe`, an index, `uuid:…`, `pci:…`, or a name
+/// substring (case-insensitive). `auto` follows a scheduler's assignment
+/// ([`super::assign`]) when the environment holds one.
 fn choose(cands: Vec<Candidate>, wanted: &str) -> Result<Candidate> {
     if cands.is_empty() {
         return Err(Error::NoDevice);
@@ -223,8 +269,28 @@ fn choose(cands: Vec<Candidate>, wanted: &str) -> Result<Candidate> {
         found: found_list(cands),
     };
     let usable = |c: &Candidate| c.compute_family.is_some();
+    let infos: Vec<DeviceInfo> = cands.iter().map(|c| c.info.clone()).collect();
     let w = wanted.trim().to_lowercase();
+    let assigned = super::assign::assignment().filter(|_| w == "auto" || w.is_empty());
     let pick = match w.as_str() {
+        _ if assigned.is_some() => {
+            let a = assigned.expect("checked");
+            match super::assign::resolve(&a, &infos) {
+                Ok(i) => Some(i),
+                Err(message) => {
+                    return Err(Error::AssignedDeviceMissing {
+                        message,
+                        found: found_list(&cands),
+                    })
+                }
+            }
+        }
+        _ if super::assign::by_identity(&infos, &w).is_some() => {
+            match super::assign::by_identity(&infos, &w).expect("checked") {
+                Ok(i) if usable(&cands[i]) => Some(i),
+                _ => None,
+            }
+        }
         "auto" | "" => cands
             .iter()
             .enumerate()

@@ -17,6 +17,7 @@
 //! - **One submission per evaluation**, waited on with a fence: the evaluator is
 //!   synchronous, and the fence is the only CPU–GPU synchronisation.
 
+pub mod assign;
 mod buffer;
 mod canary;
 mod device;
