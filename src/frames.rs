@@ -213,6 +213,23 @@ impl Pattern {
         })
     }
 
+    /// `DIR/{stem}.EXTENSION`, with the folder taken as plain text (a `#` in its name
+    /// is not a token).
+    pub fn stem_in(dir: &Path, extension: &str) -> Pattern {
+        let mut prefix = dir.to_string_lossy().into_owned();
+        if !prefix.is_empty() && !prefix.ends_with(std::path::MAIN_SEPARATOR) {
+            prefix.push(std::path::MAIN_SEPARATOR);
+        }
+        Pattern {
+            source: format!("{prefix}{{stem}}.{extension}"),
+            pieces: vec![
+                Piece::Text(prefix),
+                Piece::Stem,
+                Piece::Text(format!(".{extension}")),
+            ],
+        }
+    }
+
     /// Whether the pattern has a frame token.
     pub fn has_frame(&self) -> bool {
         self.pieces.iter().any(|p| matches!(p, Piece::Frame { .. }))

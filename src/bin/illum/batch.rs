@@ -1,17 +1,26 @@
-//! `illum batch`: many frames, one scene, one device with cached pipelines.
+//! `illum batch`: many frames, one scene, one device with cached pipelines; a worker
+//! for render farms (frame sequences, shards, resume, exit codes a scheduler can act
+//! on, progress a driver can read, the GPU the scheduler assigned).
+
+mod jobs;
+mod outcome;
+mod pipeline;
+mod progress;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Result};
 use clap::ValueEnum;
 
-use illum::cpu::reference;
+use illum::frames::{self, Pattern};
 use illum::gpu::{Gpu, GpuOptions};
-use illum::{io, GBuffer, Image, Plan};
 
 use crate::common::{self, BackendArg, DeviceArg};
+use crate::interrupt;
+use jobs::{Inputs, Job, Task};
+use pipeline::Backend;
+use progress::{Mode, Progress, Start};
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Format {
@@ -21,26 +30,64 @@ enum Format {
     Png,
 }
 
-impl Format {
-    fn extension(self) -> &'static str {
-        match self {
-            Format::Exr => "exr",
-            Format::Png => "png",
-        }
-    }
-}
-
 #[derive(clap::Args)]
+#[command(after_help = outcome::HELP)]
 pub struct Args {
     /// The scene: eye, material and lights as JSON.
-    #[arg(long, value_name = "SCENE.json")]
-    scene: PathBuf,
-    /// Where the images go, named after each frame.
-    #[arg(long, value_name = "DIR")]
-    out_dir: PathBuf,
-    /// Output format.
-    #[arg(long, value_enum, default_value = "exr")]
-    format: Format,
+    #[arg(
+        long,
+        value_name = "SCENE.json",
+        required_unless_present = "task_count"
+    )]
+    scene: Option<PathBuf>,
+    /// Add the KHR_lights_punctual lights of a glTF file.
+    #[arg(long, value_name = "FILE.gltf|FILE.glb")]
+    lights: Option<PathBuf>,
+    /// The G-buffer sequence: `#` is one padded digit (f.####.exr), `@` the unpadded
+    /// number, or printf's %04d.
+    #[arg(
+        long,
+        value_name = "PATTERN",
+        requires = "frames",
+        conflicts_with = "files"
+    )]
+    input: Option<String>,
+    /// The frames of --input: 1001-1100, 1-10x2 or 1-10:2 (step), 1,5,10-20, -5-5.
+    #[arg(
+        long,
+        value_name = "SPEC",
+        requires = "input",
+        allow_hyphen_values = true
+    )]
+    frames: Option<String>,
+    /// Where each frame goes: the tokens of --input, and {stem} for the input's file
+    /// name without its extension. Folders are made as needed.
+    #[arg(long, value_name = "PATTERN", conflicts_with_all = ["out_dir", "format"])]
+    output: Option<String>,
+    /// Short for --output DIR/{stem}.FORMAT.
+    #[arg(long, value_name = "DIR", required_unless_present_any = ["output", "task_count"])]
+    out_dir: Option<PathBuf>,
+    /// The format with --out-dir (default exr).
+    #[arg(long, value_enum)]
+    format: Option<Format>,
+    /// Split the frames into chunks of K (a farm task each).
+    #[arg(long, value_name = "K")]
+    chunk_size: Option<usize>,
+    /// Shade chunk I (from 0); `auto` reads ILLUM_TASK_INDEX, else
+    /// SLURM_ARRAY_TASK_ID, else JOB_COMPLETION_INDEX (Kubernetes indexed jobs).
+    #[arg(long, value_name = "I|auto", requires = "chunk_size")]
+    task_index: Option<String>,
+    /// Print the number of chunks and exit (for `--array=0-$((n-1))`).
+    #[arg(long, requires = "chunk_size")]
+    task_count: bool,
+    /// Skip frames whose output exists. Outputs are only ever renamed into place once
+    /// complete, so an output that exists is complete.
+    #[arg(long)]
+    skip_existing: bool,
+    /// Progress: a bar on a terminal (auto), lines (human), JSON lines on stdout
+    /// (json), OpenJD/Deadline lines on stdout (openjd), or none.
+    #[arg(long, value_enum, default_value = "auto")]
+    progress: Mode,
     #[arg(long, value_enum, default_value = "gpu")]
     backend: BackendArg,
     #[command(flatten)]
@@ -48,141 +95,174 @@ pub struct Args {
     /// The view layer to read when the EXRs hold several.
     #[arg(long)]
     layer: Option<String>,
-    /// Add the KHR_lights_punctual lights of a glTF file.
-    #[arg(long, value_name = "FILE.gltf|FILE.glb")]
-    lights: Option<PathBuf>,
     /// Leave nothing out, for comparison.
     #[arg(long)]
     full: bool,
-    /// The G-buffer frames (OpenEXR).
-    #[arg(required = true, value_name = "FRAME.exr")]
-    frames: Vec<PathBuf>,
+    /// The G-buffer frames (OpenEXR), instead of --input and --frames.
+    #[arg(value_name = "FRAME.exr", required_unless_present = "input")]
+    files: Vec<PathBuf>,
 }
 
-/// Three stages on three threads, joined by bounded queues: decode the next EXR,
-/// shade the current frame, encode and write the previous one. Device, pipelines and
-/// the scene are made once.
+/// What this process shades, before anything is opened.
+struct Assigned {
+    todo: Vec<Job>,
+    existing: Vec<Job>,
+    task: Option<Task>,
+    frames: String,
+}
+
 pub fn run(a: Args) -> Result<ExitCode> {
-    use std::sync::mpsc::sync_channel;
-    let scene = common::load_scene(&a.scene, a.lights.as_deref())?;
-    std::fs::create_dir_all(&a.out_dir)
-        .with_context(|| format!("creating {}", a.out_dir.display()))?;
-    let outputs: Vec<PathBuf> = a
-        .frames
-        .iter()
-        .map(|f| {
-            let stem = f
-                .file_stem()
-                .map_or("frame".into(), |s| s.to_string_lossy().into_owned());
-            a.out_dir.join(format!("{stem}.{}", a.format.extension()))
-        })
-        .collect();
-    for (f, o) in a.frames.iter().zip(&outputs) {
-        anyhow::ensure!(
-            f.canonicalize().ok() != o.canonicalize().ok() || !o.exists(),
-            "{} would overwrite its own input",
-            o.display()
-        );
-    }
-    let gpu = match a.backend {
-        BackendArg::Gpu => Some(Gpu::new(GpuOptions {
-            device: a.device.device.clone(),
-            ..Default::default()
-        })?),
-        _ => None,
-    };
-    let total = a.frames.len();
-    let start = Instant::now();
-    let mut failed: Vec<String> = Vec::new();
-    std::thread::scope(|s| -> Result<()> {
-        let (read_tx, read_rx) = sync_channel::<(usize, illum::Result<GBuffer>)>(2);
-        let (write_tx, write_rx) = sync_channel::<(usize, Image, f64)>(2);
-        let frames = &a.frames;
-        let layer = a.layer.clone();
-        s.spawn(move || {
-            for (k, f) in frames.iter().enumerate() {
-                if read_tx
-                    .send((k, io::exr::read_gbuffer(f, layer.as_deref())))
-                    .is_err()
-                {
-                    break;
-                }
-            }
-        });
-        let outputs = &outputs;
-        let writer = s.spawn(move || {
-            let mut errors = Vec::new();
-            for (k, image, ms) in write_rx {
-                match io::write_image(&outputs[k], &image) {
-                    Ok(()) => {
-                        let done = k + 1;
-                        let elapsed = start.elapsed().as_secs_f64();
-                        let eta = elapsed / done as f64 * (total - done) as f64;
-                        eprintln!(
-                            "[{done}/{total}] {} ({ms:.1} ms shading; {elapsed:.1} s elapsed, ~{eta:.0} s left)",
-                            outputs[k].display()
-                        );
-                    }
-                    Err(e) => errors.push(format!("{}: {e}", outputs[k].display())),
-                }
-            }
-            errors
-        });
-        for (k, gbuffer) in read_rx {
-            let shaded = gbuffer.map_err(anyhow::Error::from).and_then(|g| {
-                let plan = Plan::for_gbuffer(&scene, &g, a.full);
-                let t = Instant::now();
-                let image = match &gpu {
-                    Some(gpu) => gpu.shade(&scene, &g, &plan)?.image,
-                    None => match a.backend {
-                        BackendArg::Cpu => illum::cpu::fast::shade(&scene, &g, &plan)?.image,
-                        _ => {
-                            illum::require_channels(&g, &plan)?;
-                            let r = reference::shade(&scene, &g);
-                            Image {
-                                width: r.width,
-                                height: r.height,
-                                pixels: r.value.iter().map(|v| v.map(|c| c as f32)).collect(),
-                            }
-                        }
-                    },
-                };
-                Ok((image, t.elapsed().as_secs_f64() * 1e3))
-            });
-            match shaded {
-                Ok((image, ms)) => {
-                    if write_tx.send((k, image, ms)).is_err() {
-                        break;
-                    }
-                }
-                Err(e) => {
-                    eprintln!("[{}/{total}] {}: {e:#}", k + 1, a.frames[k].display());
-                    failed.push(format!("{}: {e:#}", a.frames[k].display()));
-                }
-            }
+    interrupt::graceful();
+    let output = match (&a.output, &a.out_dir) {
+        (Some(o), _) => Pattern::parse(o, true)?,
+        (None, Some(dir)) => {
+            let ext = match a.format.unwrap_or(Format::Exr) {
+                Format::Exr => "exr",
+                Format::Png => "png",
+            };
+            Pattern::stem_in(dir, ext)
         }
-        drop(write_tx);
-        failed.extend(writer.join().expect("writer thread"));
-        Ok(())
-    })?;
-    if let Some(g) = &gpu {
+        (None, None) => Pattern::parse("{stem}.exr", true)?,
+    };
+    let inputs = match (&a.input, &a.frames) {
+        (Some(pattern), Some(frames)) => Inputs::Sequence { pattern, frames },
+        _ => Inputs::List(&a.files),
+    };
+    let all = jobs::expand(inputs, &output)?;
+    if a.task_count {
+        let k = a
+            .chunk_size
+            .expect("clap: --task-count requires --chunk-size");
+        anyhow::ensure!(k >= 1, "--chunk-size must be at least 1");
+        println!("{}", frames::chunk_count(all.len(), k));
+        return Ok(ExitCode::SUCCESS);
+    }
+    for j in &all {
+        check_extension(j)?;
+    }
+    let assigned = assign(&a, all)?;
+    let scene_path = a.scene.as_deref().expect("clap: --scene is required");
+    let scene = common::load_scene(scene_path, a.lights.as_deref())?;
+    let backend = match open(&a) {
+        Ok(b) => b,
+        Err(e) if outcome::is_device_error(&e) => {
+            eprintln!("illum: error: {e:#}");
+            return Ok(ExitCode::from(outcome::NO_DEVICE));
+        }
+        Err(e) => return Err(e),
+    };
+    let total = assigned.todo.len() + assigned.existing.len();
+    let progress = Progress::new(a.progress, total);
+    let (name, uuid, driver) = match &backend {
+        Backend::Gpu(g) => (
+            g.info().name.clone(),
+            g.info().uuid.clone(),
+            g.info().driver.clone(),
+        ),
+        Backend::Cpu => ("cpu (f32 SIMD)".into(), None, "illum".into()),
+        Backend::Reference => ("cpu (f64 reference)".into(), None, "illum".into()),
+    };
+    progress.start(&Start {
+        host: hostname(),
+        device_name: &name,
+        device_uuid: uuid.as_deref(),
+        device_driver: &driver,
+        assignment: illum::gpu::assign::assignment().map(|x| x.to_string()),
+        task: assigned.task.as_ref(),
+        frames: assigned.frames.clone(),
+        total,
+    });
+    for j in &assigned.existing {
+        progress.skip(j);
+    }
+    let worst = pipeline::run(&pipeline::Run {
+        scene: &scene,
+        backend: &backend,
+        jobs: &assigned.todo,
+        progress: &progress,
+        layer: a.layer.as_deref(),
+        full: a.full,
+    });
+    if let Backend::Gpu(g) = &backend {
         for m in g.take_validation_messages() {
             eprintln!("illum: validation: {m}");
         }
     }
-    let secs = start.elapsed().as_secs_f64();
-    if failed.is_empty() {
-        println!(
-            "batch: {total} frames in {secs:.2} s ({:.1} frames/s) -> {}",
-            total as f64 / secs,
-            a.out_dir.display()
-        );
-        Ok(ExitCode::SUCCESS)
+    let signal = interrupt::requested();
+    let code = match signal {
+        Some(s) => {
+            illum::io::remove_temporaries();
+            interrupt::exit_code(s)
+        }
+        None => worst.map_or(0, |w| w.code()),
+    };
+    let signal_name = signal.map(|s| if s == 2 { "SIGINT" } else { "SIGTERM" });
+    progress.end(code, signal_name);
+    Ok(ExitCode::from(code))
+}
+
+/// The shard, the skipped frames, and a check that every frame left to shade exists.
+fn assign(a: &Args, all: Vec<Job>) -> Result<Assigned> {
+    let (jobs, task) = match (a.chunk_size, &a.task_index) {
+        (Some(k), Some(i)) => {
+            let (index, source) = jobs::task_index(i)?;
+            let (jobs, task) = jobs::shard(all, k, index, source)?;
+            (jobs, Some(task))
+        }
+        (Some(_), None) => bail!("--chunk-size needs --task-index I|auto (or --task-count)"),
+        (None, _) => (all, None),
+    };
+    let frames = if jobs.iter().all(|j| j.frame.is_some()) && !jobs.is_empty() {
+        let numbers: Vec<i64> = jobs.iter().filter_map(|j| j.frame).collect();
+        frames::describe(&numbers)
     } else {
-        anyhow::bail!(
-            "{} of {total} frames failed (the others were written): {}",
-            failed.len(),
-            failed.join("; ")
-        )
+        format!("{} file(s)", jobs.len())
+    };
+    let (todo, existing) = if a.skip_existing {
+        jobs::split_existing(jobs)
+    } else {
+        (jobs, Vec::new())
+    };
+    jobs::check_inputs(&todo)?;
+    Ok(Assigned {
+        todo,
+        existing,
+        task,
+        frames,
+    })
+}
+
+fn open(a: &Args) -> Result<Backend> {
+    Ok(match a.backend {
+        BackendArg::Gpu => Backend::Gpu(Gpu::new(GpuOptions {
+            device: a.device.device.clone(),
+            ..Default::default()
+        })?),
+        BackendArg::Cpu => Backend::Cpu,
+        BackendArg::Reference => Backend::Reference,
+    })
+}
+
+fn check_extension(j: &Job) -> Result<()> {
+    let ext = j
+        .output
+        .extension()
+        .map(|e| e.to_string_lossy().to_lowercase());
+    match ext.as_deref() {
+        Some("exr" | "png") => Ok(()),
+        _ => bail!(
+            "{}: the output must end in .exr (linear float) or .png (sRGB)",
+            j.output.display()
+        ),
     }
+}
+
+/// The machine's name for the first log line, without a call into libc.
+fn hostname() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .or_else(|| std::env::var("HOSTNAME").ok())
+        .map(|h| h.trim().to_string())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "unknown-host".into())
 }

@@ -44,9 +44,11 @@ pub struct Inputs {
 
 #[derive(clap::Args)]
 pub struct DeviceArg {
-    /// Vulkan device: auto (a real GPU if any, else lavapipe), lavapipe, an index from
-    /// `illum devices`, or part of a device name.
-    #[arg(long, default_value = "auto", value_name = "D")]
+    /// Vulkan device: auto (the GPU a scheduler assigned through CUDA_VISIBLE_DEVICES,
+    /// ROCR_VISIBLE_DEVICES or SLURM_JOB_GPUS; else a real GPU if any, else lavapipe),
+    /// lavapipe, an index from `illum devices`, uuid:UUID, pci:DOMAIN:BUS:DEV.FN, or
+    /// part of a device name.
+    #[arg(long, default_value = "auto", value_name = "D", env = "ILLUM_DEVICE")]
     pub device: String,
 }
 

@@ -7,6 +7,7 @@ mod common;
 mod conform;
 mod demo;
 mod devices;
+mod interrupt;
 mod report;
 mod shade;
 
@@ -30,7 +31,9 @@ use clap::{Parser, Subcommand};
         illum shade --gbuffer frame.exr --scene scene.json --out frame.png --stats stats.json\n  \
         illum conform --gbuffer frame.exr --scene scene.json --report report/\n  \
         illum devices\n\n\
-        Exit status: 0 success, 1 conformance outside tolerance, 2 error."
+        Exit status: 0 success, 1 conformance outside tolerance, 2 error, 130/143 \
+        interrupted by SIGINT/SIGTERM (temporary files removed). `illum batch --help` \
+        lists the codes batch gives schedulers."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -60,6 +63,7 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    interrupt::install();
     let result = match cli.command {
         Command::Shade(args) => shade::run(args),
         Command::Batch(args) => batch::run(args),

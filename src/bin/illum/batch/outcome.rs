@@ -1,0 +1,76 @@
+//! Exit codes a scheduler can act on, and which failures mean which.
+//!
+//! | code | meaning | a scheduler should |
+//! |---|---|---|
+//! | 0 | every frame done or skipped | — |
+//! | 2 | usage or scene error, missing input frames | not retry |
+//! | 65 | bad input frames; the others were written | not retry |
+//! | 69 | no usable Vulkan device, or the assigned GPU is not here | retry elsewhere |
+//! | 74 | output I/O error | retry |
+//! | 75 | transient device failure (device lost, out of device memory) | retry, with `--skip-existing` |
+//! | 130 / 143 | SIGINT / SIGTERM; temporary files removed | — |
+
+use illum::Error;
+
+pub const BAD_INPUT: u8 = 65;
+pub const NO_DEVICE: u8 = 69;
+pub const OUTPUT_IO: u8 = 74;
+pub const TRANSIENT: u8 = 75;
+
+/// What one frame's failure means. Ordered: when several kinds happen in one run the
+/// greatest decides the exit code, so any transient failure makes the run worth a
+/// retry, which `--skip-existing` turns into finishing the rest.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Failure {
+    BadInput,
+    Output,
+    Transient,
+}
+
+impl Failure {
+    pub fn code(self) -> u8 {
+        match self {
+            Failure::BadInput => BAD_INPUT,
+            Failure::Output => OUTPUT_IO,
+            Failure::Transient => TRANSIENT,
+        }
+    }
+}
+
+/// A failure while shading a frame that was read: the device's fault (transient) or
+/// the frame's (it lacks a channel the scene needs, it exceeds a device limit).
+pub fn of_shading(e: &anyhow::Error) -> Failure {
+    match e.downcast_ref::<Error>() {
+        Some(Error::Vulkan { .. } | Error::NoMemoryType { .. }) => Failure::Transient,
+        _ => Failure::BadInput,
+    }
+}
+
+/// Whether an error opening the backend means "no usable device here" (69).
+pub fn is_device_error(e: &anyhow::Error) -> bool {
+    matches!(
+        e.downcast_ref::<Error>(),
+        Some(
+            Error::LoaderMissing { .. }
+                | Error::NoDevice
+                | Error::DeviceNotFound { .. }
+                | Error::AssignedDeviceMissing { .. }
+                | Error::ValidationLayerMissing
+                | Error::Vulkan { .. }
+                | Error::DeviceLimit(_)
+                | Error::NoMemoryType { .. }
+        )
+    )
+}
+
+/// The exit codes as `--help` shows them.
+pub const HELP: &str = "Exit status (stable, for schedulers):\n  \
+    0    every requested frame done or skipped\n  \
+    2    usage or scene error, missing input frames (do not retry)\n  \
+    65   one or more bad input frames; the others were written (do not retry)\n  \
+    69   no usable Vulkan device, or the assigned GPU not found (retry elsewhere)\n  \
+    74   output I/O error (retry)\n  \
+    75   transient device failure: device lost, out of device memory (retry; a retry\n       \
+         with --skip-existing finishes the rest)\n  \
+    130  interrupted by SIGINT, 143 by SIGTERM; temporary files removed\n\
+    When transient and permanent failures happen in one run: 75.";
