@@ -230,14 +230,24 @@ fn write_error(path: &Path) -> impl Fn(exr::error::Error) -> IllumError + '_ {
 }
 
 /// Writes linear radiance as a float EXR with channels R, G, B, atomically.
+///
+/// Blocks are compressed in parallel but stored in increasing order: with the exr
+/// crate's default (unspecified order) they land in the order they finish, so the same
+/// image gave different files from run to run, and a farm could not compare its
+/// outputs (or a cache its hashes) byte for byte.
 pub fn write_image(path: &Path, image: &RadianceImage) -> Result<()> {
     let w = image.width as usize;
+    let channels = SpecificChannels::rgb(|Vec2(x, y): Vec2<usize>| {
+        let p = image.pixels[y * w + x];
+        (p[0], p[1], p[2])
+    });
+    let encoding = Encoding {
+        line_order: LineOrder::Increasing,
+        ..Encoding::FAST_LOSSLESS
+    };
+    let exr_image = Image::from_encoded_channels((w, image.height as usize), encoding, channels);
     super::write_atomically(path, |tmp| {
-        write_rgb_file(tmp, w, image.height as usize, |x, y| {
-            let p = image.pixels[y * w + x];
-            (p[0], p[1], p[2])
-        })
-        .map_err(write_error(path))
+        exr_image.write().to_file(tmp).map_err(write_error(path))
     })
 }
 
