@@ -551,7 +551,7 @@ fn batch_shades_many_frames_and_reports_the_bad_one() {
     for k in 0..3 {
         assert!(out.join(format!("frame_{k:04}.png")).is_file());
     }
-    // One unreadable frame: reported by name, the others still written, exit 2.
+    // One unreadable frame: reported by name, the others still written, exit 65.
     let bad = f.dir.join("frame_bad.exr");
     std::fs::write(&bad, b"nope").unwrap();
     let out2 = f.dir.join("out2");
@@ -565,7 +565,7 @@ fn batch_shades_many_frames_and_reports_the_bad_one() {
         s(&bad),
         s(&frames[1]),
     ]);
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert_eq!(o.status.code(), Some(65), "{}", stderr(&o));
     assert!(stderr(&o).contains("frame_bad.exr"), "{}", stderr(&o));
     assert!(out2.join("frame_0000.exr").is_file() && out2.join("frame_0001.exr").is_file());
     assert!(!out2.join("frame_bad.exr").exists());
