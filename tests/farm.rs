@@ -128,6 +128,15 @@ impl Shot {
     }
 }
 
+impl Drop for Shot {
+    fn drop(&mut self) {
+        // Kept when the test failed, to look at.
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
 fn names(frames: impl IntoIterator<Item = i64>) -> Vec<String> {
     let mut v: Vec<String> = frames
         .into_iter()

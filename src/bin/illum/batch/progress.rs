@@ -82,10 +82,14 @@ impl Progress {
         let bar = (mode == Mode::Auto).then(|| {
             let bar = ProgressBar::new(total as u64);
             bar.set_style(
-                ProgressStyle::with_template(
-                    "{bar:40} {pos}/{len} frames, {per_sec}, eta {eta} {msg}",
-                )
-                .expect("a valid template"),
+                ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {rate}, eta {eta}")
+                    .expect("a valid template")
+                    .with_key(
+                        "rate",
+                        |s: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
+                            let _ = write!(w, "{:.1} frames/s", s.per_sec());
+                        },
+                    ),
             );
             bar
         });
@@ -221,6 +225,8 @@ impl Progress {
                 m.insert("error".into(), json!(error));
                 m.insert("exit_code".into(), json!(code));
                 line(&Value::Object(m).to_string());
+                // stdout belongs to the driver; the log gets the error too.
+                eprintln!("illum: {}: {error}", j.name());
             }
             Mode::Openjd => {
                 line(&format!("openjd_fail: {}: {error}", j.name()));
