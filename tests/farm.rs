@@ -663,3 +663,51 @@ fn sigint_stops_batch_with_130() {
         "{written:?}"
     );
 }
+
+#[test]
+fn sigterm_stops_shade_with_143_and_leaves_nothing() {
+    // 1200×800 with 240 lights shades for more than a second on lavapipe, so the
+    // signal lands while the device works.
+    let shot = Shot::new("shade-term", []);
+    let (mut scene, g) = illum::demo::default_scene(1200, 800);
+    let lights = scene.lights.clone();
+    scene.lights = lights.iter().cycle().take(240).cloned().collect();
+    std::fs::write(&shot.scene, serde_json::to_string(&scene).unwrap()).unwrap();
+    let input = shot.dir.join("in/big.exr");
+    illum::io::exr::write_gbuffer(&input, &g, "ViewLayer", false).unwrap();
+    let out = shot.dir.join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    let target = out.join("big.exr");
+    let mut child = command(&[
+        "shade",
+        "--gbuffer",
+        s(&input),
+        "--scene",
+        s(&shot.scene),
+        "--out",
+        s(&target),
+    ])
+    .stdout(Stdio::null())
+    .stderr(Stdio::null())
+    .spawn()
+    .unwrap();
+    std::thread::sleep(Duration::from_millis(400));
+    let t = Instant::now();
+    assert!(Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
+    let status = child.wait().unwrap();
+    assert_eq!(
+        status.code(),
+        Some(143),
+        "shade ignored SIGTERM or finished first"
+    );
+    assert!(t.elapsed() < Duration::from_secs(30));
+    assert_eq!(
+        shot.written("out"),
+        Vec::<String>::new(),
+        "no output, no temporary file"
+    );
+}
