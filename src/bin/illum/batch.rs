@@ -15,11 +15,11 @@ use clap::ValueEnum;
 
 use illum::frames::{self, Pattern};
 use illum::gpu::{Gpu, GpuOptions};
+use illum::Backend;
 
 use crate::common::{self, BackendArg, DeviceArg};
 use crate::interrupt;
 use jobs::{Inputs, Job, Task};
-use pipeline::Backend;
 use progress::{Mode, Progress, Start};
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -143,7 +143,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let assigned = assign(&a, all)?;
     let scene_path = a.scene.as_deref().expect("clap: --scene is required");
     let scene = common::load_scene(scene_path, a.lights.as_deref())?;
-    let backend = match open(&a) {
+    let (backend, (name, uuid, driver)) = match open(&a) {
         Ok(b) => b,
         Err(e) if outcome::is_device_error(&e) => {
             eprintln!("illum: error: {e:#}");
@@ -153,15 +153,6 @@ pub fn run(a: Args) -> Result<ExitCode> {
     };
     let total = assigned.todo.len() + assigned.existing.len();
     let progress = Progress::new(a.progress, total);
-    let (name, uuid, driver) = match &backend {
-        Backend::Gpu(g) => (
-            g.info().name.clone(),
-            g.info().uuid.clone(),
-            g.info().driver.clone(),
-        ),
-        Backend::Cpu => ("cpu (f32 SIMD)".into(), None, "illum".into()),
-        Backend::Reference => ("cpu (f64 reference)".into(), None, "illum".into()),
-    };
     progress.start(&Start {
         host: hostname(),
         device_name: &name,
@@ -177,16 +168,14 @@ pub fn run(a: Args) -> Result<ExitCode> {
     }
     let worst = pipeline::run(&pipeline::Run {
         scene: &scene,
-        backend: &backend,
+        backend: backend.as_ref(),
         jobs: &assigned.todo,
         progress: &progress,
         layer: a.layer.as_deref(),
         full: a.full,
     });
-    if let Backend::Gpu(g) = &backend {
-        for m in g.take_validation_messages() {
-            eprintln!("illum: validation: {m}");
-        }
+    for m in backend.take_validation_messages() {
+        eprintln!("illum: validation: {m}");
     }
     let signal = interrupt::requested();
     let code = match signal {
@@ -232,15 +221,22 @@ fn assign(a: &Args, all: Vec<Job>) -> Result<Assigned> {
     })
 }
 
-fn open(a: &Args) -> Result<Backend> {
-    Ok(match a.backend {
-        BackendArg::Gpu => Backend::Gpu(Gpu::new(GpuOptions {
-            device: a.device.device.clone(),
-            ..Default::default()
-        })?),
-        BackendArg::Cpu => Backend::Cpu,
-        BackendArg::Reference => Backend::Reference,
-    })
+/// The device's name, UUID and driver, for the first log line.
+type DeviceLine = (String, Option<String>, String);
+
+fn open(a: &Args) -> Result<(Box<dyn Backend>, DeviceLine)> {
+    if a.backend != BackendArg::Gpu {
+        let backend = common::open(a.backend, &a.device.device)?;
+        let name = backend.device_name();
+        return Ok((backend, (name, None, "illum".into())));
+    }
+    let gpu = Gpu::new(GpuOptions {
+        device: a.device.device.clone(),
+        ..Default::default()
+    })?;
+    let i = gpu.info();
+    let line = (i.name.clone(), i.uuid.clone(), i.driver.clone());
+    Ok((Box::new(gpu), line))
 }
 
 fn check_extension(j: &Job) -> Result<()> {

@@ -24,6 +24,9 @@ pub const TRANSIENT: u8 = 75;
 pub enum Failure {
     BadInput,
     Output,
+    /// The device failed in a way that is not known to pass (not lost, not out of
+    /// memory): retry on another machine.
+    Device,
     Transient,
 }
 
@@ -32,35 +35,32 @@ impl Failure {
         match self {
             Failure::BadInput => BAD_INPUT,
             Failure::Output => OUTPUT_IO,
+            Failure::Device => NO_DEVICE,
             Failure::Transient => TRANSIENT,
         }
     }
+
+    /// Whether the device is likely unusable from now on, so no new frame is taken.
+    pub fn stops_the_run(self) -> bool {
+        matches!(self, Failure::Device | Failure::Transient)
+    }
 }
 
-/// A failure while shading a frame that was read: the device's fault (transient) or
-/// the frame's (it lacks a channel the scene needs, it exceeds a device limit).
+/// A failure while shading a frame that was read: the device's (lost, out of memory:
+/// transient; any other Vulkan failure: the device) or the frame's (a channel the
+/// scene needs is missing, a device limit is exceeded).
 pub fn of_shading(e: &anyhow::Error) -> Failure {
     match e.downcast_ref::<Error>() {
-        Some(Error::Vulkan { .. } | Error::NoMemoryType { .. }) => Failure::Transient,
+        Some(ie) if ie.is_transient() => Failure::Transient,
+        Some(Error::Vulkan { .. } | Error::NoMemoryType { .. }) => Failure::Device,
         _ => Failure::BadInput,
     }
 }
 
-/// Whether an error opening the backend means "no usable device here" (69).
+/// Whether an error opening the backend means "no usable device here" (69). Opening
+/// reads no user input, so every library error there is the machine's.
 pub fn is_device_error(e: &anyhow::Error) -> bool {
-    matches!(
-        e.downcast_ref::<Error>(),
-        Some(
-            Error::LoaderMissing { .. }
-                | Error::NoDevice
-                | Error::DeviceNotFound { .. }
-                | Error::AssignedDeviceMissing { .. }
-                | Error::ValidationLayerMissing
-                | Error::Vulkan { .. }
-                | Error::DeviceLimit(_)
-                | Error::NoMemoryType { .. }
-        )
-    )
+    e.downcast_ref::<Error>().is_some()
 }
 
 /// The exit codes as `--help` shows them.

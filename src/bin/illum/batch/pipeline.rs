@@ -15,44 +15,21 @@ use std::time::Instant;
 
 use anyhow::Result;
 
-use illum::cpu::reference;
-use illum::gpu::Gpu;
-use illum::{io, GBuffer, Image, Plan, Scene};
+use illum::{io, Backend, GBuffer, Image, Plan, PlanOptions, Scene};
 
 use super::jobs::Job;
 use super::outcome::{self, Failure};
 use super::progress::Progress;
 use crate::interrupt;
 
-/// The backend every frame of a run is shaded with.
-pub enum Backend {
-    Gpu(Gpu),
-    Cpu,
-    Reference,
-}
-
-impl Backend {
-    fn shade(&self, scene: &Scene, g: &GBuffer, full: bool) -> Result<Image> {
-        let plan = Plan::for_gbuffer(scene, g, full);
-        Ok(match self {
-            Backend::Gpu(gpu) => gpu.shade(scene, g, &plan)?.image,
-            Backend::Cpu => illum::cpu::fast::shade(scene, g, &plan)?.image,
-            Backend::Reference => {
-                illum::require_channels(g, &plan)?;
-                let r = reference::shade(scene, g);
-                Image {
-                    width: r.width,
-                    height: r.height,
-                    pixels: r.value.iter().map(|v| v.map(|c| c as f32)).collect(),
-                }
-            }
-        })
-    }
+fn shade(backend: &dyn Backend, scene: &Scene, g: &GBuffer, full: bool) -> Result<Image> {
+    let plan = Plan::for_gbuffer(scene, g, PlanOptions::new().full(full))?;
+    Ok(backend.shade(scene, g, &plan)?.image)
 }
 
 pub struct Run<'a> {
     pub scene: &'a Scene,
-    pub backend: &'a Backend,
+    pub backend: &'a dyn Backend,
     pub jobs: &'a [Job],
     pub progress: &'a Progress,
     pub layer: Option<&'a str>,
@@ -62,6 +39,9 @@ pub struct Run<'a> {
 /// Shades every job, or until a signal or a transient failure; returns the worst
 /// failure, if any.
 pub fn run(r: &Run) -> Option<Failure> {
+    // The backend stays on this thread (it need not be Sync); the others get what
+    // they use.
+    let (jobs, progress, layer) = (r.jobs, r.progress, r.layer);
     let abort = AtomicBool::new(false);
     let stop = || abort.load(SeqCst) || interrupt::requested().is_some();
     let worst = Mutex::new(None::<Failure>);
@@ -71,10 +51,10 @@ pub fn run(r: &Run) -> Option<Failure> {
             Some(ie) => ie.to_string(),
             None => format!("{e:#}"),
         };
-        r.progress.fail(j, &message, f.code());
+        progress.fail(j, &message, f.code());
         let mut w = worst.lock().expect("worst failure");
         *w = (*w).max(Some(f));
-        if f == Failure::Transient {
+        if f.stops_the_run() {
             abort.store(true, SeqCst);
         }
     };
@@ -82,12 +62,12 @@ pub fn run(r: &Run) -> Option<Failure> {
         let (read_tx, read_rx) = sync_channel::<(usize, illum::Result<GBuffer>)>(2);
         let (write_tx, write_rx) = sync_channel::<(usize, Image, f64)>(2);
         s.spawn(move || {
-            for (k, j) in r.jobs.iter().enumerate() {
+            for (k, j) in jobs.iter().enumerate() {
                 if stop() {
                     break;
                 }
                 if read_tx
-                    .send((k, io::exr::read_gbuffer(&j.input, r.layer)))
+                    .send((k, io::exr::read_gbuffer(&j.input, layer)))
                     .is_err()
                 {
                     break;
@@ -97,9 +77,9 @@ pub fn run(r: &Run) -> Option<Failure> {
         s.spawn(move || {
             let mut made: HashSet<PathBuf> = HashSet::new();
             for (k, image, ms) in write_rx {
-                let j = &r.jobs[k];
+                let j = &jobs[k];
                 match write(j, &image, &mut made) {
-                    Ok(()) => r.progress.frame(j, ms),
+                    Ok(()) => progress.frame(j, ms),
                     Err(e) => fail(j, &e, Failure::Output),
                 }
             }
@@ -117,7 +97,7 @@ pub fn run(r: &Run) -> Option<Failure> {
                 }
             };
             let t = Instant::now();
-            match r.backend.shade(r.scene, &g, r.full) {
+            match shade(r.backend, r.scene, &g, r.full) {
                 Ok(image) => {
                     let ms = t.elapsed().as_secs_f64() * 1e3;
                     if write_tx.send((k, image, ms)).is_err() {
