@@ -5,7 +5,7 @@
 //! | 0 | every frame done or skipped | — |
 //! | 2 | usage or scene error, missing input frames | not retry |
 //! | 65 | bad input frames; the others were written | not retry |
-//! | 69 | no usable Vulkan device, or the assigned GPU is not here | retry elsewhere |
+//! | 69 | no usable Vulkan device, the assigned GPU is not here, or another Vulkan failure while shading | retry elsewhere |
 //! | 74 | output I/O error | retry |
 //! | 75 | transient device failure (device lost, out of device memory) | retry, with `--skip-existing` |
 //! | 130 / 143 | SIGINT / SIGTERM; temporary files removed | — |
@@ -68,9 +68,10 @@ pub const HELP: &str = "Exit status (stable, for schedulers):\n  \
     0    every requested frame done or skipped\n  \
     2    usage or scene error, missing input frames (do not retry)\n  \
     65   one or more bad input frames; the others were written (do not retry)\n  \
-    69   no usable Vulkan device, or the assigned GPU not found (retry elsewhere)\n  \
+    69   no usable Vulkan device, the assigned GPU not found, or another Vulkan\n       \
+         failure while shading (retry elsewhere)\n  \
     74   output I/O error (retry)\n  \
     75   transient device failure: device lost, out of device memory (retry; a retry\n       \
          with --skip-existing finishes the rest)\n  \
     130  interrupted by SIGINT, 143 by SIGTERM; temporary files removed\n\
-    When transient and permanent failures happen in one run: 75.";
+    When several happen in one run, the first of 75, 69, 74, 65.";
