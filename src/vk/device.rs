@@ -156,37 +156,7 @@ fn candidates(instance: &Instance) -> Result<Vec<Candidate>> {
                 format!("{d_name} {d_info}")
             };
         }
-        let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
-        let mut id = vk::PhysicalDeviceIDProperties::default();
-        let mut pci = vk::PhysicalDevicePCIBusInfoPropertiesEXT::default();
-        let has_pci = has_extension(instance, physical, c"VK_EXT_pci_bus_info");
-        if props.api_version >= vk::API_VERSION_1_1 {
-            let mut props2 = vk::PhysicalDeviceProperties2::default()
-                .push_next(&mut subgroup)
-                .push_next(&mut id);
-            if has_pci {
-                props2 = props2.push_next(&mut pci);
-            }
-            // SAFETY: device and instance support Vulkan 1.1, where the subgroup and
-            // ID properties structs are core; the PCI struct is chained only when the
-            // device has its extension; the chain lives for the call.
-            unsafe {
-                instance
-                    .raw
-                    .get_physical_device_properties2(physical, &mut props2)
-            };
-        }
-        let uuid = (props.api_version >= vk::API_VERSION_1_1)
-            .then(|| super::assign::format_uuid(&id.device_uuid));
-        let pci = has_pci.then(|| {
-            super::assign::PciAddress {
-                domain: pci.pci_domain,
-                bus: pci.pci_bus,
-                device: pci.pci_device,
-                function: pci.pci_function,
-            }
-            .to_string()
-        });
+        let extended = extended_properties(instance, physical, props.api_version);
         // SAFETY: as above.
         let families = unsafe {
             instance
@@ -207,8 +177,8 @@ fn candidates(instance: &Instance) -> Result<Vec<Candidate>> {
                 driver,
                 api_version: version_string(props.api_version),
                 compute: compute_family.is_some(),
-                uuid,
-                pci,
+                uuid: extended.uuid,
+                pci: extended.pci,
             },
             limits: DeviceLimits {
                 max_workgroup_count_x: l.max_compute_work_group_count[0],
@@ -217,20 +187,70 @@ fn candidates(instance: &Instance) -> Result<Vec<Candidate>> {
                 max_uniform_buffer_range: l.max_uniform_buffer_range as u64,
                 min_uniform_buffer_offset_alignment: l.min_uniform_buffer_offset_alignment.max(1),
                 max_push_constants_size: l.max_push_constants_size,
-                subgroup_size: subgroup.subgroup_size,
-                subgroup_shuffle: subgroup
-                    .supported_stages
-                    .contains(vk::ShaderStageFlags::COMPUTE)
-                    && subgroup.supported_operations.contains(
-                        vk::SubgroupFeatureFlags::BASIC
-                            | vk::SubgroupFeatureFlags::VOTE
-                            | vk::SubgroupFeatureFlags::SHUFFLE,
-                    ),
+                subgroup_size: extended.subgroup_size,
+                subgroup_shuffle: extended.subgroup_shuffle,
             },
             compute_family,
         });
     }
     Ok(out)
+}
+
+/// What `vkGetPhysicalDeviceProperties2` adds to the Vulkan 1.0 properties.
+struct Extended {
+    subgroup_size: u32,
+    subgroup_shuffle: bool,
+    uuid: Option<String>,
+    pci: Option<String>,
+}
+
+fn extended_properties(
+    instance: &Instance,
+    physical: vk::PhysicalDevice,
+    api_version: u32,
+) -> Extended {
+    let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
+    let mut id = vk::PhysicalDeviceIDProperties::default();
+    let mut pci = vk::PhysicalDevicePCIBusInfoPropertiesEXT::default();
+    let v1_1 = api_version >= vk::API_VERSION_1_1;
+    let has_pci = v1_1 && has_extension(instance, physical, c"VK_EXT_pci_bus_info");
+    if v1_1 {
+        let mut props2 = vk::PhysicalDeviceProperties2::default()
+            .push_next(&mut subgroup)
+            .push_next(&mut id);
+        if has_pci {
+            props2 = props2.push_next(&mut pci);
+        }
+        // SAFETY: device and instance support Vulkan 1.1, where the subgroup and ID
+        // properties are core; PCI is chained only with its extension; the chain
+        // lives for the call.
+        unsafe {
+            instance
+                .raw
+                .get_physical_device_properties2(physical, &mut props2)
+        };
+    }
+    Extended {
+        subgroup_size: subgroup.subgroup_size,
+        subgroup_shuffle: subgroup
+            .supported_stages
+            .contains(vk::ShaderStageFlags::COMPUTE)
+            && subgroup.supported_operations.contains(
+                vk::SubgroupFeatureFlags::BASIC
+                    | vk::SubgroupFeatureFlags::VOTE
+                    | vk::SubgroupFeatureFlags::SHUFFLE,
+            ),
+        uuid: v1_1.then(|| super::assign::format_uuid(&id.device_uuid)),
+        pci: has_pci.then(|| {
+            super::assign::PciAddress {
+                domain: pci.pci_domain,
+                bus: pci.pci_bus,
+                device: pci.pci_device,
+                function: pci.pci_function,
+            }
+            .to_string()
+        }),
+    }
 }
 
 fn has_extension(instance: &Instance, physical: vk::PhysicalDevice, name: &std::ffi::CStr) -> bool {
