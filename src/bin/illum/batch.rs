@@ -10,7 +10,7 @@ mod progress;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use clap::ValueEnum;
 
 use illum::frames::{self, Pattern};
@@ -130,9 +130,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     };
     let all = jobs::expand(inputs, &output)?;
     if a.task_count {
-        let k = a
-            .chunk_size
-            .expect("clap: --task-count requires --chunk-size");
+        let k = a.chunk_size.context("--task-count needs --chunk-size")?;
         anyhow::ensure!(k >= 1, "--chunk-size must be at least 1");
         println!("{}", frames::chunk_count(all.len(), k));
         return Ok(ExitCode::SUCCESS);
@@ -141,7 +139,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         check_extension(j)?;
     }
     let assigned = assign(&a, all)?;
-    let scene_path = a.scene.as_deref().expect("clap: --scene is required");
+    let scene_path = a.scene.as_deref().context("--scene is required")?;
     let scene = common::load_scene(scene_path, a.lights.as_deref())?;
     let (backend, (name, uuid, driver)) = match open(&a) {
         Ok(b) => b,
