@@ -281,7 +281,7 @@ fn found_list(cands: &[Candidate]) -> String {
 /// Picks a device: `auto`, `lavapipe`, an index, `uuid:…`, `pci:…`, or a name
 /// substring (case-insensitive). `auto` follows a scheduler's assignment
 /// ([`super::assign`]) when the environment holds one.
-fn choose(cands: Vec<Candidate>, wanted: &str) -> Result<Candidate> {
+fn choose(mut cands: Vec<Candidate>, wanted: &str) -> Result<Candidate> {
     if cands.is_empty() {
         return Err(Error::NoDevice);
     }
@@ -293,44 +293,41 @@ fn choose(cands: Vec<Candidate>, wanted: &str) -> Result<Candidate> {
     let infos: Vec<DeviceInfo> = cands.iter().map(|c| c.info.clone()).collect();
     let w = wanted.trim().to_lowercase();
     let assigned = super::assign::assignment().filter(|_| w == "auto" || w.is_empty());
-    let pick = match w.as_str() {
-        _ if assigned.is_some() => {
-            let a = assigned.expect("checked");
-            match super::assign::resolve(&a, &infos) {
-                Ok(i) => Some(i),
-                Err(message) => {
-                    return Err(Error::AssignedDeviceMissing {
-                        message,
-                        found: found_list(&cands),
-                    })
-                }
+    let identity = super::assign::by_identity(&infos, &w);
+    let pick = if let Some(a) = assigned {
+        match super::assign::resolve(&a, &infos) {
+            Ok(i) => Some(i),
+            Err(message) => {
+                return Err(Error::AssignedDeviceMissing {
+                    message,
+                    found: found_list(&cands),
+                })
             }
         }
-        _ if super::assign::by_identity(&infos, &w).is_some() => {
-            match super::assign::by_identity(&infos, &w).expect("checked") {
-                Ok(i) if usable(&cands[i]) => Some(i),
-                _ => None,
-            }
-        }
-        "auto" | "" => cands
-            .iter()
-            .enumerate()
-            .filter(|(_, c)| usable(c))
-            .min_by_key(|(_, c)| c.info.device_type.preference())
-            .map(|(i, _)| i),
-        "lavapipe" | "llvmpipe" | "cpu" => {
-            cands.iter().position(|c| usable(c) && c.info.is_lavapipe())
-        }
-        _ => match w.parse::<usize>() {
-            Ok(i) => (i < cands.len() && usable(&cands[i])).then_some(i),
-            Err(_) => cands
+    } else if let Some(found) = identity {
+        found.ok().filter(|&i| cands.get(i).is_some_and(usable))
+    } else {
+        match w.as_str() {
+            "auto" | "" => cands
                 .iter()
-                .position(|c| usable(c) && c.info.name.to_lowercase().contains(&w)),
-        },
+                .enumerate()
+                .filter(|(_, c)| usable(c))
+                .min_by_key(|(_, c)| c.info.device_type.preference())
+                .map(|(i, _)| i),
+            "lavapipe" | "llvmpipe" | "cpu" => {
+                cands.iter().position(|c| usable(c) && c.info.is_lavapipe())
+            }
+            _ => match w.parse::<usize>() {
+                Ok(i) => (i < cands.len() && usable(&cands[i])).then_some(i),
+                Err(_) => cands
+                    .iter()
+                    .position(|c| usable(c) && c.info.name.to_lowercase().contains(&w)),
+            },
+        }
     };
     match pick {
-        Some(i) => Ok(cands.into_iter().nth(i).expect("index from the same list")),
-        None => Err(not_found(&cands)),
+        Some(i) if i < cands.len() => Ok(cands.swap_remove(i)),
+        _ => Err(not_found(&cands)),
     }
 }
 
@@ -352,9 +349,8 @@ impl Device {
     /// Opens the device `wanted` names (see `--device`).
     pub fn new(instance: Arc<Instance>, wanted: &str) -> Result<Arc<Device>> {
         let chosen = choose(candidates(&instance)?, wanted)?;
-        let queue_family = chosen
-            .compute_family
-            .expect("choose() only returns devices with a compute queue");
+        // choose() only returns devices with a compute queue.
+        let queue_family = chosen.compute_family.ok_or(Error::NoDevice)?;
         let priorities = [1.0f32];
         let queue_info = vk::DeviceQueueCreateInfo::default()
             .queue_family_index(queue_family)

@@ -7,6 +7,7 @@ mod outcome;
 mod pipeline;
 mod progress;
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -132,7 +133,11 @@ pub fn run(a: Args) -> Result<ExitCode> {
     if a.task_count {
         let k = a.chunk_size.context("--task-count needs --chunk-size")?;
         anyhow::ensure!(k >= 1, "--chunk-size must be at least 1");
-        println!("{}", frames::chunk_count(all.len(), k));
+        // The count is the whole answer, so failing to write it is an error (exit 2).
+        let mut out = std::io::stdout().lock();
+        writeln!(out, "{}", frames::chunk_count(all.len(), k))
+            .and_then(|()| out.flush())
+            .context("writing the task count to stdout")?;
         return Ok(ExitCode::SUCCESS);
     }
     for j in &all {
@@ -144,7 +149,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let (backend, (name, uuid, driver)) = match open(&a) {
         Ok(b) => b,
         Err(e) if outcome::is_device_error(&e) => {
-            eprintln!("illum: error: {e:#}");
+            progress::log(&format!("illum: error: {e:#}"));
             return Ok(ExitCode::from(outcome::NO_DEVICE));
         }
         Err(e) => return Err(e),
@@ -173,7 +178,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         full: a.full,
     });
     for m in backend.take_validation_messages() {
-        eprintln!("illum: validation: {m}");
+        progress::log(&format!("illum: validation: {m}"));
     }
     let signal = interrupt::requested();
     let code = match signal {

@@ -35,6 +35,10 @@ pub struct Inputs {
     /// scene's lights.
     #[arg(long, value_name = "FILE.gltf|FILE.glb")]
     pub lights: Option<PathBuf>,
+    /// The most memory the G-buffer's header may claim for its decoded samples, in
+    /// MiB (width x height x every channel's sample size); checked before reading.
+    #[arg(long, value_name = "MIB", default_value_t = illum::io::exr::ReadOptions::DEFAULT_MAX_BYTES >> 20)]
+    pub max_gbuffer_mib: u64,
 }
 
 #[derive(clap::Args)]
@@ -75,12 +79,16 @@ pub fn load_scene(path: &Path, lights: Option<&Path>) -> Result<Scene> {
 
 pub fn load(inputs: &Inputs) -> Result<(Scene, GBuffer)> {
     let scene = load_scene(&inputs.scene, inputs.lights.as_deref())?;
-    let gbuffer = io::exr::read_gbuffer(&inputs.gbuffer, inputs.layer.as_deref())?;
+    let options = io::exr::ReadOptions {
+        max_bytes: inputs.max_gbuffer_mib.saturating_mul(1 << 20),
+    };
+    let gbuffer = io::exr::read_gbuffer_with(&inputs.gbuffer, inputs.layer.as_deref(), &options)?;
     Ok((scene, gbuffer))
 }
 
-pub fn write_mask(path: &Path, g: &GBuffer) -> Result<()> {
-    io::png::write_rgb8(path, g.width(), g.height(), &g.class_mask())?;
+/// Stages the pixel-class mask of `g` as a PNG at `path`.
+pub fn stage_mask(outputs: &mut io::Outputs, path: &Path, g: &GBuffer) -> Result<()> {
+    outputs.rgb8(path, g.width(), g.height(), &g.class_mask())?;
     Ok(())
 }
 
@@ -164,4 +172,16 @@ pub fn variant_name(run: &Run) -> String {
         || "reference (every term and light)".into(),
         |v| v.to_string(),
     )
+}
+
+/// Prints `text` to standard output and flushes it, so that a full disk or a closed
+/// pipe is an error the command reports (exit 2) before it commits its files, not a
+/// panic.
+pub fn out(text: &str) -> Result<()> {
+    use std::io::Write;
+    let mut stdout = std::io::stdout().lock();
+    stdout
+        .write_all(text.as_bytes())
+        .and_then(|()| stdout.flush())
+        .context("writing standard output")
 }

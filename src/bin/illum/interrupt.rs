@@ -37,7 +37,9 @@ pub fn install() {
                 }
                 std::thread::spawn(move || {
                     std::thread::sleep(GRACE);
-                    eprintln!(
+                    use std::io::Write;
+                    let _ = writeln!(
+                        std::io::stderr(),
                         "illum: the frame in flight did not finish within {} s of the signal; \
                          abandoning it",
                         GRACE.as_secs()

@@ -56,10 +56,17 @@ pub struct Progress {
     start: Instant,
 }
 
+/// One line on stdout. A closed stdout (a driver that went away) must not stop the
+/// frames, so write errors are dropped, here and in [`log`].
 fn line(text: &str) {
     let mut out = std::io::stdout().lock();
     let _ = writeln!(out, "{text}");
     let _ = out.flush();
+}
+
+/// One line on stderr.
+pub fn log(text: &str) {
+    let _ = writeln!(std::io::stderr().lock(), "{text}");
 }
 
 fn job_json(event: &str, j: &Job) -> serde_json::Map<String, Value> {
@@ -109,7 +116,7 @@ impl Progress {
     fn human(&self, text: &str) {
         match &self.bar {
             Some(bar) => bar.println(text),
-            None => eprintln!("{text}"),
+            None => log(text),
         }
     }
 
@@ -226,14 +233,14 @@ impl Progress {
                 m.insert("exit_code".into(), json!(code));
                 line(&Value::Object(m).to_string());
                 // stdout belongs to the driver; the log gets the error too.
-                eprintln!("illum: {}: {error}", j.name());
+                log(&format!("illum: {}: {error}", j.name()));
             }
             Mode::Openjd => {
                 line(&format!("openjd_fail: {}: {error}", j.name()));
                 line(&format!("openjd_progress: {}", self.percent(n)));
             }
             // Failures are errors: shown even with `none`.
-            Mode::None => eprintln!("illum: {}: {error}", j.name()),
+            Mode::None => log(&format!("illum: {}: {error}", j.name())),
             _ => {
                 self.human(&format!("[{n}/{}] {}: {error}", self.total, j.name()));
                 if let Some(bar) = &self.bar {
@@ -246,7 +253,7 @@ impl Progress {
     fn tick(&self, text: &str) {
         match &self.bar {
             Some(bar) => bar.inc(1),
-            None => eprintln!("{text}"),
+            None => log(text),
         }
     }
 
@@ -281,7 +288,7 @@ impl Progress {
             ),
             Mode::Openjd => line(&format!("openjd_status: {summary}")),
             Mode::None => {}
-            _ => println!("{summary}"),
+            _ => line(&summary),
         }
     }
 }
