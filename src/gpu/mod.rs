@@ -25,6 +25,7 @@ pub use crate::shader::LightLoop;
 use crate::vk::{self, Buffer, ComputePipeline, MemoryUse};
 use bindings::BINDING_KINDS;
 
+pub use crate::vk::assign;
 pub use crate::vk::{list_devices, DeviceInfo, DeviceType, Validation};
 
 /// How to open the GPU backend.

@@ -280,14 +280,44 @@ pub fn write_image(path: &Path, image: &RadianceImage) -> Result<()> {
     super::write_atomically(path, |tmp| encode_image(tmp, path, image))
 }
 
-/// Encodes `image` as EXR at `tmp`; errors name `path`, the destination.
+/// Encodes `image` as EXR at `tmp` (the empty temporary file of an atomic write);
+/// errors name `path`, the destination.
+///
+/// Blocks are compressed in parallel but stored in increasing order: with the exr
+/// crate's default (unspecified order) they land in the order they finish, so the same
+/// image gave different files from run to run, and a farm could not compare its
+/// outputs (or a cache its hashes) byte for byte.
+///
+/// The file is opened without truncating it. Truncating a file that exists makes ext4
+/// (`auto_da_alloc`) write its data back synchronously when it is closed; that was a
+/// disk round trip per frame, 10–15% of a batch of small frames.
 pub(crate) fn encode_image(tmp: &Path, path: &Path, image: &RadianceImage) -> Result<()> {
     let w = image.width as usize;
-    write_rgb_file(tmp, w, image.height as usize, |x, y| {
+    let channels = SpecificChannels::rgb(|Vec2(x, y): Vec2<usize>| {
         let p = image.pixels.get(y * w + x).copied().unwrap_or_default();
         (p[0], p[1], p[2])
-    })
-    .map_err(write_error(path))
+    });
+    let encoding = Encoding {
+        line_order: LineOrder::Increasing,
+        ..Encoding::FAST_LOSSLESS
+    };
+    let exr_image = Image::from_encoded_channels((w, image.height as usize), encoding, channels);
+    let io_error = |source| IllumError::Io {
+        path: path.into(),
+        source,
+    };
+    let file = std::fs::OpenOptions::new()
+        .write(true)
+        .open(tmp)
+        .map_err(io_error)?;
+    // The atomic write hands over an empty file; anything else is cut first.
+    if file.metadata().map_err(io_error)?.len() > 0 {
+        file.set_len(0).map_err(io_error)?;
+    }
+    exr_image
+        .write()
+        .to_unbuffered(file)
+        .map_err(write_error(path))
 }
 
 /// Writes a G-buffer with Blender's channel names under `layer` (e.g. "ViewLayer";
