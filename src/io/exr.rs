@@ -104,61 +104,30 @@ pub fn read_gbuffer_with(
 
     let prefix = layer_prefix(path, &names, layer)?;
     let suffix = format!("{}.{}", NORMAL.0, NORMAL.1[0]);
-
-    let find = |name: &str| channels.iter().find(|c| c.name.to_string() == name);
-    let column = |full: &str| -> Result<&FlatSamples> {
-        let c = find(full).ok_or_else(|| gbuffer_error(path, format!("missing channel {full}")))?;
-        match &c.sample_data {
-            FlatSamples::U32(_) => Err(gbuffer_error(
-                path,
-                format!("channel {full} holds integers; G-buffer channels must be float"),
-            )),
-            floats => Ok(floats),
-        }
-    };
-    let samples = |full: &str| -> Result<Vec<f32>> {
-        let c = column(full)?;
-        Ok((0..c.len()).map(|i| sample_at(c, i)).collect())
-    };
-    // A pass: None when none of its channels exist, an error when only some do.
-    let pass = |pass: &str, comps: [&str; 3]| -> Result<Option<Vec<[f32; 3]>>> {
-        let full: Vec<String> = comps
-            .iter()
-            .map(|c| format!("{prefix}{pass}.{c}"))
-            .collect();
-        let present = full.iter().filter(|n| find(n).is_some()).count();
-        if present == 0 {
-            return Ok(None);
-        }
-        let [x, y, z] = [column(&full[0])?, column(&full[1])?, column(&full[2])?];
-        Ok(Some(interleave(x, y, z)))
+    let part = Part {
+        path,
+        prefix: &prefix,
+        channels,
     };
     // The prefix came from a Normal channel, so the pass is there.
-    let normals = pass(NORMAL.0, NORMAL.1)?
+    let normals = part
+        .pass(NORMAL.0, NORMAL.1)?
         .ok_or_else(|| gbuffer_error(path, format!("missing channel {prefix}{suffix}")))?;
-    let positions = pass(POSITION.0, POSITION.1)?;
-    let first_of = |names: &[&str]| -> Result<Option<Vec<[f32; 3]>>> {
-        for name in names {
-            if let Some(a) = pass(name, RGB)? {
-                return Ok(Some(a));
-            }
-        }
-        Ok(None)
-    };
-    let albedo = first_of(&ALBEDO_NAMES)?;
+    let positions = part.pass(POSITION.0, POSITION.1)?;
+    let albedo = part.first_of(&ALBEDO_NAMES)?;
     let mut shininess = None;
     for name in SHININESS_NAMES {
         let full = format!("{prefix}{name}");
-        if find(&full).is_some() {
-            shininess = Some(samples(&full)?);
+        if part.find(&full).is_some() {
+            shininess = Some(part.samples(&full)?);
             break;
         }
     }
     let materials = MaterialLayers {
-        kd: first_of(&KD_NAMES)?,
-        ks: first_of(&KS_NAMES)?,
-        ka: first_of(&KA_NAMES)?,
-        emission: first_of(&EMISSION_NAMES)?,
+        kd: part.first_of(&KD_NAMES)?,
+        ks: part.first_of(&KS_NAMES)?,
+        ka: part.first_of(&KA_NAMES)?,
+        emission: part.first_of(&EMISSION_NAMES)?,
         shininess,
     };
     let located = |e: IllumError| match e {
@@ -170,6 +139,66 @@ pub fn read_gbuffer_with(
         .with_origin(path.display().to_string())
         .with_materials(materials)
         .map_err(located)
+}
+
+/// The channels of one layer of the file's one part.
+struct Part<'a> {
+    path: &'a Path,
+    prefix: &'a str,
+    channels: &'a [AnyChannel<FlatSamples>],
+}
+
+impl Part<'_> {
+    fn find(&self, name: &str) -> Option<&AnyChannel<FlatSamples>> {
+        self.channels.iter().find(|c| c.name.to_string() == name)
+    }
+
+    /// The float samples of channel `full`.
+    fn column(&self, full: &str) -> Result<&FlatSamples> {
+        let c = self
+            .find(full)
+            .ok_or_else(|| gbuffer_error(self.path, format!("missing channel {full}")))?;
+        match &c.sample_data {
+            FlatSamples::U32(_) => Err(gbuffer_error(
+                self.path,
+                format!("channel {full} holds integers; G-buffer channels must be float"),
+            )),
+            floats => Ok(floats),
+        }
+    }
+
+    fn samples(&self, full: &str) -> Result<Vec<f32>> {
+        let c = self.column(full)?;
+        Ok((0..c.len()).map(|i| sample_at(c, i)).collect())
+    }
+
+    /// A pass: None when none of its channels exist, an error when only some do.
+    fn pass(&self, pass: &str, comps: [&str; 3]) -> Result<Option<Vec<[f32; 3]>>> {
+        let full: Vec<String> = comps
+            .iter()
+            .map(|c| format!("{}{pass}.{c}", self.prefix))
+            .collect();
+        let present = full.iter().filter(|n| self.find(n).is_some()).count();
+        if present == 0 {
+            return Ok(None);
+        }
+        let [x, y, z] = [
+            self.column(&full[0])?,
+            self.column(&full[1])?,
+            self.column(&full[2])?,
+        ];
+        Ok(Some(interleave(x, y, z)))
+    }
+
+    /// The first of the RGB passes `names` that the file has.
+    fn first_of(&self, names: &[&str]) -> Result<Option<Vec<[f32; 3]>>> {
+        for name in names {
+            if let Some(a) = self.pass(name, RGB)? {
+                return Ok(Some(a));
+            }
+        }
+        Ok(None)
+    }
 }
 
 /// The layer prefix of the channels to read (`"ViewLayer."`, or `""` without one):
