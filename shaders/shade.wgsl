@@ -40,6 +40,9 @@ override MATERIAL: u32 = 0u;
 override AMBIENT_SOURCE: u32 = 0u;
 // Per-tile light lists (src/cull.rs) instead of every light at every pixel.
 override CULLED: bool = false;
+// The final combination overflow-safe (Term below); off when the host proved that
+// none of its products and sums can overflow, and the plain ones are the same numbers.
+override SAFE_COMBINE: bool = true;
 
 // Layout pinned by `gpu::layout` tests: 8 x vec4 = 128 bytes, no padding surprises.
 struct Light {
@@ -490,6 +493,28 @@ fn finish(i: u32, sums: Sums) {
     var emission = params.emission.xyz;
     if ((MATERIAL & 8u) != 0u) {
         emission = load3_layer(8u, i);
+    }
+    if (!SAFE_COMBINE) {
+        // The same products and sums, in the same order, without the exponents.
+        var c = vec3<f32>(0.0);
+        if (first) {
+            if (EMISSION) {
+                c += emission;
+            }
+        } else {
+            c = radiance[i].xyz;
+        }
+        if (AMBIENT && (first || LIGHT_AMBIENT)) {
+            c += ((k_ambient * params.scale.z) * c_obj) * sums.ambient;
+        }
+        if (DIFFUSE) {
+            c += ((kd * params.scale.x) * c_obj) * total(sums.diffuse);
+        }
+        if (SPECULAR != 0u) {
+            c += (ks * params.scale.y) * total(sums.specular);
+        }
+        store3(i, c);
+        return;
     }
     // What is there already: the emission with the first chunk, earlier chunks' sum
     // with later ones.

@@ -87,9 +87,22 @@ pub struct GBuffer {
     origin: String,
     /// Every pixel's class, computed on first use (every backend and the plan ask).
     classes: std::sync::OnceLock<Vec<PixelClass>>,
+    /// The largest magnitudes of the surface pixels' channels, computed on first use.
+    maxima: std::sync::OnceLock<SurfaceMaxima>,
     /// Names this data: fresh for every G-buffer built, shared by its clones (the
     /// data never changes after construction).
     content: u64,
+}
+
+/// The largest component magnitude of each channel over a G-buffer's surface pixels
+/// (0 for an absent channel; infinite when a surface pixel holds an infinity).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SurfaceMaxima {
+    pub albedo: f64,
+    pub kd: f64,
+    pub ks: f64,
+    pub ka: f64,
+    pub emission: f64,
 }
 
 /// What a G-buffer is without its data: its size and which material layers it holds.
@@ -151,6 +164,7 @@ impl GBuffer {
             materials: MaterialLayers::default(),
             origin,
             classes: std::sync::OnceLock::new(),
+            maxima: std::sync::OnceLock::new(),
             content: next_content_id(),
         })
     }
@@ -179,6 +193,7 @@ impl GBuffer {
         }
         self.materials = materials;
         self.classes = std::sync::OnceLock::new();
+        self.maxima = std::sync::OnceLock::new();
         self.content = next_content_id();
         Ok(self)
     }
@@ -231,6 +246,32 @@ impl GBuffer {
     /// The role of pixel `i` (row-major, row 0 at the top).
     pub fn classify(&self, i: usize) -> PixelClass {
         self.classes()[i]
+    }
+
+    /// The largest component magnitude of each channel over the surface pixels (what
+    /// a backend reads; every other pixel reads 0). A plan bounds the final
+    /// combination's products with these.
+    pub fn surface_maxima(&self) -> &SurfaceMaxima {
+        self.maxima.get_or_init(|| {
+            let classes = self.classes();
+            let max = |data: Option<&[[f32; 3]]>| -> f64 {
+                data.map_or(0.0, |d| {
+                    d.iter()
+                        .zip(classes)
+                        .filter(|(_, c)| **c == PixelClass::Surface)
+                        .flat_map(|(v, _)| v.iter())
+                        .fold(0.0f64, |m, x| m.max(f64::from(x.abs())))
+                })
+            };
+            let m = &self.materials;
+            SurfaceMaxima {
+                albedo: max(self.albedo()),
+                kd: max(m.kd.as_deref()),
+                ks: max(m.ks.as_deref()),
+                ka: max(m.ka.as_deref()),
+                emission: max(m.emission.as_deref()),
+            }
+        })
     }
 
     /// Every pixel's class, row-major.

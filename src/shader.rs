@@ -132,6 +132,7 @@ pub fn overrides(key: &VariantKey) -> naga::back::PipelineConstants {
         ("MATERIAL", key.material as f64),
         ("AMBIENT_SOURCE", key.ambient_source.shader_code() as f64),
         ("CULLED", flag(key.culled)),
+        ("SAFE_COMBINE", flag(key.safe_combine)),
     ] {
         constants.insert(name.to_string(), value);
     }

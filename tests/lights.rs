@@ -736,7 +736,12 @@ fn absent_layers_cost_nothing_and_unused_ones_are_not_uploaded() {
     let g = random::gbuffer(&mut rng, 4, 4);
     let plain = Plan::for_description(&scene, g.description(), PlanOptions::new()).unwrap();
     let planned = common::plan(&scene, &g);
-    assert_eq!(planned.variant(), plain.variant());
+    // Without the data, the description's plan keeps the overflow-safe combination.
+    let planned_variant = illum::VariantKey {
+        safe_combine: true,
+        ..planned.variant()
+    };
+    assert_eq!(planned_variant, plain.variant());
     assert_eq!(planned.lights(), plain.lights());
     assert_eq!(plain.variant().material, 0);
     // A ks layer in a scene whose lights have no specular part is left out.

@@ -594,3 +594,44 @@ fn the_degenerate_conventions_are_held_in_the_shader_too() {
         assert!(caught, "{name}: the mutant kept the conventions");
     }
 }
+
+#[test]
+fn the_plain_final_combination_is_the_overflow_safe_one_where_the_plan_proves_it_safe() {
+    // Leaving the safe form out is leaving out what the scene does not need: the
+    // images are the same, bit for bit, on every backend.
+    let gpu = gpu();
+    for seed in 0..6 {
+        let mut rng = Rng::new(880 + seed);
+        let s = random::scene(
+            &mut rng,
+            SceneChoice {
+                falloff: seed % 2 == 0,
+                ..Default::default()
+            },
+        );
+        let g = random::gbuffer(&mut rng, 23, 19);
+        let plan = common::plan(&s, &g);
+        assert!(
+            !plan.variant().safe_combine,
+            "seed {seed}: {}",
+            plan.variant()
+        );
+        let safe =
+            Plan::for_gbuffer(&s, &g, PlanOptions::new().always_overflow_safe(true)).unwrap();
+        assert!(safe.variant().safe_combine);
+        for b in common::backends(&gpu) {
+            let plain = b.shade(&s, &g, &plan).unwrap().image;
+            let guarded = b.shade(&s, &g, &safe).unwrap().image;
+            assert_eq!(plain.pixels, guarded.pixels, "seed {seed}, {:?}", b.kind());
+        }
+    }
+    // At f32's limits the plan keeps the safe form.
+    let mut s = scene(
+        vec![point([0.0, 0.0, 1.0], 3e38)],
+        8.0,
+        SpecularModel::Phong,
+    );
+    s.material.kd = Rgb::grey(3e38);
+    let g = flat(vec![[0.0, 0.0, 1.0]], vec![[0.0; 3]]);
+    assert!(common::plan(&s, &g).variant().safe_combine);
+}

@@ -65,6 +65,7 @@ pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumSch
                 },
             ambient_source: ambient_source(true),
             culled: false,
+            safe_combine: true,
         };
         return Analysis {
             variant,
@@ -130,6 +131,7 @@ pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumSch
         material,
         ambient_source: source,
         culled: false,
+        safe_combine: true,
     };
     left_out.extend(left_out_names(&variant, layers));
     Analysis {

@@ -10,6 +10,7 @@
 //! a [`PlanMismatch`] error, never a wrong image or an out-of-bounds read.
 
 mod analyse;
+mod overflow;
 mod variant;
 
 pub use variant::{
@@ -37,6 +38,9 @@ pub struct PlanOptions {
     /// Whether tiled culling may be used. (Lights out of range of the whole
     /// G-buffer are dropped unless `full`: that never changes a bit either.)
     pub culling: bool,
+    /// Form the final combination overflow-safe even where the plan proves the plain
+    /// form cannot overflow (to test that the two agree).
+    pub always_overflow_safe: bool,
 }
 
 impl Default for PlanOptions {
@@ -45,6 +49,7 @@ impl Default for PlanOptions {
             full: false,
             sums: None,
             culling: true,
+            always_overflow_safe: false,
         }
     }
 }
@@ -62,6 +67,13 @@ impl PlanOptions {
     pub fn sums(self, sums: SumScheme) -> PlanOptions {
         PlanOptions {
             sums: Some(sums),
+            ..self
+        }
+    }
+    /// Always form the final combination overflow-safe.
+    pub fn always_overflow_safe(self, always_overflow_safe: bool) -> PlanOptions {
+        PlanOptions {
+            always_overflow_safe,
             ..self
         }
     }
@@ -95,6 +107,9 @@ impl Plan {
     /// globally and per tile.
     pub fn for_gbuffer(scene: &Scene, gbuffer: &GBuffer, options: PlanOptions) -> Result<Plan> {
         let mut plan = Plan::for_description(scene, gbuffer.description(), options)?;
+        // From the scene and the G-buffer alone, so every plan of the two agrees.
+        plan.variant.safe_combine =
+            options.always_overflow_safe || overflow::possible(scene, gbuffer.surface_maxima());
         if options.full || plan.lights.is_empty() {
             return Ok(plan);
         }
@@ -127,7 +142,8 @@ impl Plan {
 
     /// Validates `scene` and analyses it for a G-buffer described by `gbuffer`,
     /// without its data: what the scene's terms and material layers need, with no
-    /// range dropping or tiles (they need positions the host can read).
+    /// range dropping or tiles (they need positions the host can read), and the
+    /// overflow-safe final combination (without the data, no bound on it).
     pub fn for_description(
         scene: &Scene,
         gbuffer: GBufferDesc,

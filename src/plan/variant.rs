@@ -83,6 +83,10 @@ pub struct VariantKey {
     pub ambient_source: AmbientSource,
     /// Per-tile light lists ([`crate::cull`]) instead of every light at every pixel.
     pub culled: bool,
+    /// The final combination is formed overflow-safe (mantissa and exponent, see
+    /// `crate::cpu::combine`). Off when the plan proves that no product or sum of it
+    /// can overflow f32; the plain products and sums are then the same numbers.
+    pub safe_combine: bool,
 }
 
 /// Lights per partial sum of a blocked variant.
@@ -121,7 +125,7 @@ impl VariantKey {
             SpecularVariant::PhongLight,
             SpecularVariant::Blinn,
         ] {
-            for (bits, sums) in (0..128u32).flat_map(|b| SumScheme::ALL.map(|s| (b, s))) {
+            for (bits, sums) in (0..256u32).flat_map(|b| SumScheme::ALL.map(|s| (b, s))) {
                 for material in 0..32u8 {
                     for ambient_source in [
                         AmbientSource::Constant,
@@ -140,6 +144,7 @@ impl VariantKey {
                             material,
                             ambient_source,
                             culled: bits & 16 != 0,
+                            safe_combine: bits & 128 != 0,
                         };
                         if key.is_valid() {
                             keys.push(key);
@@ -202,6 +207,9 @@ impl fmt::Display for VariantKey {
         }
         if self.culled {
             f.write_str("-tiled")?;
+        }
+        if self.safe_combine {
+            f.write_str("-safe")?;
         }
         Ok(())
     }

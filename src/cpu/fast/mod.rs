@@ -13,8 +13,8 @@
 //! same packed, prescaled lights ([`crate::kernel`]). It mirrors `shaders/shade.wgsl`
 //! function by function, with the same names: `load_pixel`, `start_sums`,
 //! `add_light` (and its fused form for variants without falloff), `accumulate`,
-//! `end_block`, `finish` ([`pixel`], [`light`]), and `safe_normalize`, `safe_length`,
-//! `specular_power`, `falloff` ([`math`], [`light`]). `pow` is exp2(f·log2 s) with
+//! `end_block`, `finish` (`pixel.rs`, `light.rs`), and `safe_normalize`, `safe_length`,
+//! `specular_power`, `falloff` (`math.rs`, `light.rs`). `pow` is exp2(f·log2 s) with
 //! polynomial log2 and exp2 accurate to a few ULP, inside the bound of
 //! [`crate::tolerance`].
 
