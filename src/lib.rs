@@ -39,6 +39,7 @@ pub mod plan;
 pub mod scene;
 pub mod shader;
 mod spirv;
+pub mod suite;
 pub mod tolerance;
 mod vk;
 

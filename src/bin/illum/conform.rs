@@ -1,4 +1,7 @@
-//! `illum conform`: the GPU against the f64 reference on one G-buffer and scene.
+//! `illum conform`: the GPU against the f64 reference, on one G-buffer and scene, or
+//! on the built-in suite (`--suite`, in `conform/suite.rs`).
+
+mod suite;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -9,28 +12,67 @@ use illum::compare;
 use illum::cpu::reference;
 use illum::{Plan, PlanOptions};
 
-use crate::common::{self, BackendArg, DeviceArg, Inputs};
+use crate::common::{self, BackendArg, Inputs};
 use crate::report;
 
 #[derive(clap::Args)]
 pub struct Args {
-    #[command(flatten)]
-    inputs: Inputs,
-    #[command(flatten)]
-    device: DeviceArg,
+    /// The G-buffer: an OpenEXR file with Normal, Position and DiffCol channels.
+    #[arg(long, value_name = "FRAME.exr", required_unless_present = "suite")]
+    gbuffer: Option<PathBuf>,
+    /// The scene: eye, material and lights as JSON (see the README).
+    #[arg(long, value_name = "SCENE.json", required_unless_present = "suite")]
+    scene: Option<PathBuf>,
+    /// The view layer to read when the EXR holds several (e.g. ViewLayer).
+    #[arg(long, conflicts_with = "suite")]
+    layer: Option<String>,
+    /// Add the KHR_lights_punctual lights of a glTF file (.gltf or .glb) to the
+    /// scene's lights.
+    #[arg(long, value_name = "FILE.gltf|FILE.glb", conflicts_with = "suite")]
+    lights: Option<PathBuf>,
+    /// Vulkan device: auto (a real GPU if any, else lavapipe), lavapipe, an index from
+    /// `illum devices`, or part of a device name; with --suite also `all`.
+    #[arg(long, default_value = "auto", value_name = "D")]
+    device: String,
     /// Write summary.txt, report.json, heatmap.png (+ heatmap.svg with its legend),
-    /// histogram.svg and mask.png (pixel classes) here.
+    /// histogram.svg and mask.png (pixel classes) here; with --suite, one folder per
+    /// case that did not pass.
     #[arg(long, value_name = "DIR")]
     report: Option<PathBuf>,
     /// Leave nothing out (every term, channel and light), for comparison.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "suite")]
     full: bool,
+    /// Run the built-in conformance suite and the precision probe instead of one
+    /// G-buffer and scene.
+    #[arg(long)]
+    suite: bool,
+    /// With --suite: write the JSON log here.
+    #[arg(long, value_name = "F", requires = "suite")]
+    json: Option<PathBuf>,
+    /// With --suite: run only the cases whose name contains PATTERN (several patterns
+    /// separated by commas).
+    #[arg(long, value_name = "PATTERN", requires = "suite")]
+    filter: Option<String>,
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
-    let (scene, gbuffer) = common::load(&a.inputs)?;
+    if a.suite {
+        return suite::run(&suite::Options {
+            device: &a.device,
+            report: a.report.as_deref(),
+            json: a.json.as_deref(),
+            filter: a.filter.as_deref(),
+        });
+    }
+    let inputs = Inputs {
+        gbuffer: a.gbuffer.expect("clap requires --gbuffer without --suite"),
+        scene: a.scene.expect("clap requires --scene without --suite"),
+        layer: a.layer,
+        lights: a.lights,
+    };
+    let (scene, gbuffer) = common::load(&inputs)?;
     let plan = Plan::for_gbuffer(&scene, &gbuffer, PlanOptions::new().full(a.full))?;
-    let gpu = common::open(BackendArg::Gpu, &a.device.device)?;
+    let gpu = common::open(BackendArg::Gpu, &a.device)?;
     let run = common::shade(gpu.as_ref(), &scene, &gbuffer, &plan)?;
     let c = compare::compare(&run.image, &reference::shade(&scene, &gbuffer));
     let summary = report::summary_text(&c, &run, &gbuffer);

@@ -11,9 +11,15 @@ use illum::{io, GBuffer, Run};
 use crate::common;
 
 pub fn summary_text(c: &Comparison, run: &Run, g: &GBuffer) -> String {
+    summary_text_for(c, &run.device, &common::variant_name(run), g)
+}
+
+/// As [`summary_text`], for a run known by its device and variant names (the suite's
+/// cases).
+pub fn summary_text_for(c: &Comparison, device: &str, variant: &str, g: &GBuffer) -> String {
     let d = g.diagnostics();
     let mut s = String::new();
-    let _ = writeln!(s, "device:          {}", run.device);
+    let _ = writeln!(s, "device:          {device}");
     let _ = writeln!(
         s,
         "image:           {}x{} ({} background, {} invalid, {} non-unit normals)",
@@ -23,7 +29,7 @@ pub fn summary_text(c: &Comparison, run: &Run, g: &GBuffer) -> String {
         d.invalid_pixels,
         d.non_unit_normals
     );
-    let _ = writeln!(s, "variant:         {}", common::variant_name(run));
+    let _ = writeln!(s, "variant:         {variant}");
     let _ = writeln!(s, "max abs error:   {:.3e}", c.max_abs_err);
     let _ = writeln!(s, "max rel error:   {:.3e}", c.max_rel_err);
     let _ = writeln!(s, "rel L2 error:    {:.3e}", c.rel_l2_err);

@@ -1,0 +1,136 @@
+//! Work the plan leaves out: lights out of range of the whole G-buffer, and tiled
+//! culling by range and by facing. Left-out lights contribute exactly zero, so the
+//! planned image must still match the reference, which evaluates every light.
+
+use super::random::{self, Rng, SceneChoice};
+use super::{rebuilt, Case, Covers, Input, Op, Term};
+use crate::scene::{Attenuation, Emitter, Falloff, Light, Rgb};
+use crate::GBuffer;
+
+const FAMILY: &str = "culling";
+
+/// `count` point lights of glTF falloff windowed at `range`, spread over the
+/// G-buffer's box.
+pub fn small_lights(rng: &mut Rng, count: usize, range: f64) -> Vec<Light> {
+    (0..count)
+        .map(|_| Light::Point {
+            position: [
+                rng.range(-2.5, 2.5),
+                rng.range(-2.5, 2.5),
+                rng.range(-1.0, 1.0),
+            ],
+            emitter: Emitter {
+                color: rng.rgb(0.3, 1.0),
+                intensity: rng.range(0.05, 0.3),
+                ..Default::default()
+            },
+            falloff: Falloff {
+                attenuation: Attenuation::Gltf { range: Some(range) },
+                spot: None,
+                range: Some(range),
+            },
+        })
+        .collect()
+}
+
+/// A random G-buffer whose positions spread over the image, so that each tile covers
+/// its own patch of space.
+pub fn spread_gbuffer(rng: &mut Rng, w: u32, h: u32) -> GBuffer {
+    let g = random::gbuffer(rng, w, h);
+    let positions = (0..(w * h) as usize)
+        .map(|i| {
+            let (x, y) = ((i % w as usize) as f32, (i / w as usize) as f32);
+            [
+                x / w as f32 * 5.0 - 2.5,
+                y / h as f32 * 5.0 - 2.5,
+                g.positions().expect("random G-buffers have positions")[i][2] * 0.2,
+            ]
+        })
+        .collect();
+    rebuilt(&g, Some(positions), g.albedo().map(|a| a.to_vec()))
+}
+
+pub(super) fn cases() -> Vec<Case> {
+    vec![
+        Case::new(FAMILY, "lights-out-of-range", Term::Diffuse, || {
+            let mut rng = Rng::new(7);
+            let mut scene = random::scene(&mut rng, SceneChoice::default());
+            let g = random::gbuffer(&mut rng, 24, 16);
+            for k in 0..4 {
+                scene.lights.push(Light::Point {
+                    position: [50.0 + k as f64, 0.0, 0.0],
+                    emitter: Emitter {
+                        intensity: 50.0,
+                        ambient: Rgb::grey(1.0),
+                        ..Default::default()
+                    },
+                    falloff: Falloff {
+                        range: Some(5.0),
+                        ..Default::default()
+                    },
+                });
+            }
+            Input::new(scene, g)
+        })
+        .covering(Covers::RangeDropped)
+        .relying_on(&Op::POWER),
+        Case::new(FAMILY, "tiles-by-range-300-lights", Term::Falloff, || {
+            let mut rng = Rng::new(8);
+            let mut scene = random::scene(&mut rng, SceneChoice::default());
+            scene.lights = small_lights(&mut rng, 300, 0.6);
+            Input::new(scene, spread_gbuffer(&mut rng, 96, 64))
+        })
+        .covering(Covers::Culled)
+        .relying_on(&Op::POWER),
+        Case::new(FAMILY, "tiles-by-facing", Term::Diffuse, || {
+            let mut rng = Rng::new(9);
+            let mut scene = random::scene(&mut rng, SceneChoice::default());
+            let (w, h) = (64u32, 32u32);
+            // Left half faces +x, right half −x; a light on each side.
+            let normals = (0..w * h)
+                .map(|i| {
+                    if i % w < w / 2 {
+                        [1.0, 0.0, 0.1]
+                    } else {
+                        [-1.0, 0.0, 0.1]
+                    }
+                })
+                .collect();
+            let positions = (0..w * h)
+                .map(|i| {
+                    [
+                        (i % w) as f32 / w as f32 - 0.5,
+                        (i / w) as f32 / h as f32 - 0.5,
+                        0.0,
+                    ]
+                })
+                .collect();
+            scene.lights = vec![
+                Light::Directional {
+                    direction: [-1.0, 0.0, 0.0],
+                    emitter: Emitter::default(),
+                },
+                Light::Directional {
+                    direction: [1.0, 0.0, 0.0],
+                    emitter: Emitter::default(),
+                },
+                Light::Point {
+                    position: [5.0, 0.0, 0.0],
+                    emitter: Emitter::default(),
+                    falloff: Falloff::default(),
+                },
+            ];
+            let g = GBuffer::new(
+                w,
+                h,
+                normals,
+                Some(positions),
+                Some(vec![[0.8; 3]; (w * h) as usize]),
+            )
+            .expect("64x32");
+            Input::new(scene, g)
+        })
+        .covering(Covers::Culled)
+        .relying_on(&Op::POWER),
+    ]
+}

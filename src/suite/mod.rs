@@ -1,0 +1,234 @@
+//! The conformance suite behind `illum conform --suite`: a fixed list of cases,
+//! generated in code, each shaded on a device through the path users run and held
+//! against the f64 reference within the derived bound, plus a precision probe of the
+//! rules that bound assumes ([`probe`]).
+//!
+//! A case is a scene and a G-buffer, built on demand (the 10,000-light case costs
+//! nothing until it runs). Each case names:
+//! - its family (one file here per family), for `--filter` and the summary table;
+//! - the term of the bound that dominates it ([`Term`]), so that the worst error/bound
+//!   ratio per term is a tightness figure: a term loosened by orders of magnitude shows
+//!   as a ratio that collapses, a term tightened below what devices do shows as Fail;
+//! - the precision rules it relies on ([`probe::Op`]), so that a device that breaks one
+//!   gets a QualityWarning naming it instead of a bare Fail;
+//! - what it claims to cover in the plan ([`Covers`]), checked when it runs, so that a
+//!   planner change cannot quietly turn a culling case into an unculled one.
+
+pub mod culling;
+pub mod lights;
+pub mod many;
+pub mod materials;
+pub mod opengl;
+mod options;
+pub mod probe;
+pub mod random;
+mod run;
+pub mod stiff;
+
+use serde::Serialize;
+
+use crate::{GBuffer, Scene};
+pub use probe::{Op, Probe, ProbeResult};
+pub use run::{run_case, run_cases, tightness, CaseResult, Status, Tightness, WorstPixel};
+
+/// The term of the bound that dominates a case's error, for the tightness figure.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Term {
+    /// Rounding of N·L and the diffuse products.
+    Diffuse,
+    /// The specular cosine's vector errors (reflection and half vectors).
+    Specular,
+    /// `pow` at high shininess: Vulkan's log2 allowance times f.
+    Power,
+    /// L = l − p for geometry far from the eye.
+    LightVector,
+    /// Attenuation and spot cones: the spread over the distance and cosine errors.
+    Falloff,
+    /// The γ(n) sum term over many lights.
+    Sum,
+    /// Magnitudes near f32's limits: the power-of-two prescaling and the flush floor.
+    Magnitude,
+    /// Pixels whose only correct value is exact (background, invalid, culled).
+    Exact,
+}
+
+impl Term {
+    pub const ALL: [Term; 8] = [
+        Term::Diffuse,
+        Term::Specular,
+        Term::Power,
+        Term::LightVector,
+        Term::Falloff,
+        Term::Sum,
+        Term::Magnitude,
+        Term::Exact,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Term::Diffuse => "diffuse",
+            Term::Specular => "specular",
+            Term::Power => "power",
+            Term::LightVector => "light-vector",
+            Term::Falloff => "falloff",
+            Term::Sum => "sum",
+            Term::Magnitude => "magnitude",
+            Term::Exact => "exact",
+        }
+    }
+}
+
+/// How the light sums of a case are evaluated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Sums {
+    /// As the plan chooses (compensated from 16 lights).
+    Planned,
+    /// Plain f32 sums whatever the light count (the bound holds for them too).
+    Plain,
+}
+
+/// What a case claims to exercise; checked against the plan and the run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Covers {
+    Nothing,
+    /// The plan must use tiled culling.
+    Culled,
+    /// The plan must leave lights out as out of range of the whole G-buffer.
+    RangeDropped,
+    /// The plan must compensate the light sums.
+    Compensated,
+    /// The shader must read lights in subgroup groups; NotSupported on devices that
+    /// cannot.
+    Grouped,
+    /// The plan must read per-pixel material layers.
+    Layers,
+}
+
+/// What a case shades.
+pub struct Input {
+    pub scene: Scene,
+    pub gbuffer: GBuffer,
+    pub sums: Sums,
+}
+
+impl Input {
+    pub fn new(scene: Scene, gbuffer: GBuffer) -> Input {
+        Input {
+            scene,
+            gbuffer,
+            sums: Sums::Planned,
+        }
+    }
+}
+
+type Build = Box<dyn Fn() -> Input + Send + Sync>;
+
+/// One case of the suite.
+pub struct Case {
+    /// `family/what`, unique.
+    pub name: String,
+    pub family: &'static str,
+    pub term: Term,
+    /// The probe operations this case's bound relies on.
+    pub relies_on: Vec<Op>,
+    pub covers: Covers,
+    build: Build,
+}
+
+impl Case {
+    pub fn new(
+        family: &'static str,
+        what: impl std::fmt::Display,
+        term: Term,
+        build: impl Fn() -> Input + Send + Sync + 'static,
+    ) -> Case {
+        Case {
+            name: format!("{family}/{what}"),
+            family,
+            term,
+            relies_on: Op::BASIC.to_vec(),
+            covers: Covers::Nothing,
+            build: Box::new(build),
+        }
+    }
+
+    /// Adds probe operations this case relies on beyond [`Op::BASIC`].
+    pub fn relying_on(mut self, ops: &[Op]) -> Case {
+        for op in ops {
+            if !self.relies_on.contains(op) {
+                self.relies_on.push(*op);
+            }
+        }
+        self
+    }
+
+    pub fn covering(mut self, covers: Covers) -> Case {
+        self.covers = covers;
+        self
+    }
+
+    /// Builds the case's scene and G-buffer.
+    pub fn input(&self) -> Input {
+        (self.build)()
+    }
+}
+
+/// Every case of the suite, in a fixed order.
+pub fn cases() -> Vec<Case> {
+    let mut all = Vec::new();
+    all.extend(options::cases());
+    all.extend(lights::cases());
+    all.extend(opengl::cases());
+    all.extend(materials::cases());
+    all.extend(culling::cases());
+    all.extend(stiff::cases());
+    all.extend(many::cases());
+    all
+}
+
+/// The cases whose name contains `pattern` (case-insensitive); every case for `None`.
+/// A pattern of several words separated by `,` keeps a case matching any of them.
+pub fn filtered(pattern: Option<&str>) -> Vec<Case> {
+    let Some(pattern) = pattern else {
+        return cases();
+    };
+    let words: Vec<String> = pattern
+        .split(',')
+        .map(|w| w.trim().to_lowercase())
+        .filter(|w| !w.is_empty())
+        .collect();
+    cases()
+        .into_iter()
+        .filter(|c| {
+            let name = c.name.to_lowercase();
+            words.iter().any(|w| name.contains(w.as_str()))
+        })
+        .collect()
+}
+
+/// A scene's G-buffer with every pixel's albedo set to one (OpenGL has no albedo).
+pub(crate) fn with_albedo_one(g: &GBuffer) -> GBuffer {
+    rebuilt(
+        g,
+        g.positions().map(|p| p.to_vec()),
+        Some(vec![[1.0; 3]; g.pixel_count()]),
+    )
+}
+
+/// `g` with other positions and albedo (same size, same normals, same layers).
+pub(crate) fn rebuilt(
+    g: &GBuffer,
+    positions: Option<Vec<[f32; 3]>>,
+    albedo: Option<Vec<[f32; 3]>>,
+) -> GBuffer {
+    GBuffer::new(
+        g.width(),
+        g.height(),
+        g.normals().to_vec(),
+        positions,
+        albedo,
+    )
+    .and_then(|n| n.with_materials(g.materials().clone()))
+    .expect("same size as the G-buffer it came from")
+}
