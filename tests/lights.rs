@@ -11,9 +11,7 @@ use common::{assert_every_backend_within, assert_within, gpu};
 use illum::compare;
 use illum::cpu::reference;
 use illum::gbuffer::MaterialLayers;
-use illum::scene::{
-    AmbientModel, Attenuation, Emitter, Falloff, Light, Material, Rgb, Scene, SpecularModel, Spot,
-};
+use illum::scene::{AmbientModel, Attenuation, Emitter, Falloff, Light, Rgb, SpecularModel, Spot};
 use illum::{GBuffer, Plan, PlanOptions};
 
 #[test]
@@ -41,30 +39,7 @@ fn random_falloff_scenes_agree_with_the_reference() {
     }
 }
 
-fn one_light_scene(falloff: Falloff, ambient: f64) -> Scene {
-    Scene {
-        eye: [0.0, 0.0, 5.0],
-        ambient: Rgb::ZERO,
-        ambient_model: AmbientModel::Diffuse,
-        specular_model: SpecularModel::Blinn,
-        diffuse_light_color: false,
-        material: Material {
-            kd: Rgb::grey(0.7),
-            ks: Rgb::grey(0.3),
-            shininess: 12.0,
-            ..Default::default()
-        },
-        lights: vec![Light::Point {
-            position: [0.3, -0.2, 2.0],
-            emitter: Emitter {
-                intensity: 2.0,
-                ambient: Rgb::grey(ambient),
-                ..Default::default()
-            },
-            falloff,
-        }],
-    }
-}
+use illum::suite::lights::one_light_scene;
 
 #[test]
 fn every_attenuation_and_spot_model_agrees_with_the_reference() {
@@ -205,28 +180,7 @@ fn a_light_out_of_range_contributes_nothing() {
 
 // --- The OpenGL 2.1 fixed-function profile ---
 
-/// One GL light as glLightfv sets it.
-struct GlLight {
-    position: [f64; 4],
-    ambient: [f64; 3],
-    diffuse: [f64; 3],
-    specular: [f64; 3],
-    spot_direction: [f64; 3],
-    spot_exponent: f64,
-    spot_cutoff: f64,
-    attenuation: [f64; 3],
-}
-
-struct GlState {
-    scene_ambient: [f64; 3],
-    ka: [f64; 3],
-    kd: [f64; 3],
-    ks: [f64; 3],
-    ke: [f64; 3],
-    shininess: f64,
-    eye: [f64; 3],
-    lights: Vec<GlLight>,
-}
+use illum::suite::opengl::{gl_input, GlState};
 
 /// OpenGL 2.1 §2.14.1, local viewer, one-sided, no clamping, written from the spec:
 /// c = e_cm + a_cm a_cs + Σ att_i spot_i [a_cm a_cli + (n ⊙ VP_pli) d_cm d_cli
@@ -289,140 +243,15 @@ fn gl_lighting(gl: &GlState, n: [f64; 3], v: [f64; 3]) -> [f64; 3] {
     c
 }
 
-/// The README's mapping of GL state onto an illum scene.
-fn gl_to_scene(gl: &GlState) -> Scene {
-    let lights = gl
-        .lights
-        .iter()
-        .map(|l| {
-            let emitter = Emitter {
-                color: Rgb::ONE,
-                intensity: 1.0,
-                diffuse: Some(Rgb(l.diffuse)),
-                specular: Some(Rgb(l.specular)),
-                ambient: Rgb(l.ambient),
-            };
-            let p = l.position;
-            if p[3] == 0.0 {
-                assert_eq!(l.spot_cutoff, 180.0, "no spot cone at infinity");
-                Light::Directional {
-                    direction: [-p[0], -p[1], -p[2]],
-                    emitter,
-                }
-            } else {
-                Light::Point {
-                    position: [p[0] / p[3], p[1] / p[3], p[2] / p[3]],
-                    emitter,
-                    falloff: Falloff {
-                        attenuation: Attenuation::OpenGl {
-                            constant: l.attenuation[0],
-                            linear: l.attenuation[1],
-                            quadratic: l.attenuation[2],
-                        },
-                        spot: Some(Spot::OpenGl {
-                            direction: l.spot_direction,
-                            cutoff_deg: l.spot_cutoff,
-                            exponent: l.spot_exponent,
-                        }),
-                        range: None,
-                    },
-                }
-            }
-        })
-        .collect();
-    Scene {
-        eye: gl.eye,
-        ambient: Rgb(gl.scene_ambient),
-        ambient_model: AmbientModel::Opengl,
-        specular_model: SpecularModel::Blinn,
-        diffuse_light_color: false,
-        material: Material {
-            kd: Rgb(gl.kd),
-            ks: Rgb(gl.ks),
-            ka: Rgb(gl.ka),
-            emission: Rgb(gl.ke),
-            shininess: gl.shininess,
-        },
-        lights,
-    }
-}
-
 #[test]
 fn the_opengl_profile_reproduces_the_gl_2_1_lighting_equation() {
     let gpu = gpu();
     for backend in common::backends(&gpu) {
         let _on = common::on(backend);
         for seed in 0..6 {
-            let mut rng = Rng::new(500 + seed);
-            let rgb = |rng: &mut Rng, hi: f64| {
-                [rng.range(0.0, hi), rng.range(0.0, hi), rng.range(0.0, hi)]
-            };
-            let lights = (0..4)
-                .map(|k| {
-                    let w: f64 = match k {
-                        0 => 0.0, // directional
-                        1 => 1.0,
-                        2 => 2.0, // homogeneous: the point is xyz / 2
-                        _ => 0.5,
-                    };
-                    let xyz = [
-                        rng.range(-2.0, 2.0),
-                        rng.range(-2.0, 2.0),
-                        rng.range(1.0, 3.0),
-                    ];
-                    GlLight {
-                        position: [
-                            xyz[0] * w.max(0.5),
-                            xyz[1] * w.max(0.5),
-                            xyz[2] * w.max(0.5),
-                            w,
-                        ],
-                        ambient: rgb(&mut rng, 0.1),
-                        diffuse: rgb(&mut rng, 0.5),
-                        specular: rgb(&mut rng, 0.5),
-                        spot_direction: [-xyz[0] * 0.5, -xyz[1] * 0.5, -xyz[2]],
-                        spot_exponent: if k == 1 { 0.0 } else { rng.range(0.0, 10.0) },
-                        // GL's default 180 on the directional light: illum has no spot
-                        // cone for lights at infinity (see the README).
-                        spot_cutoff: if k == 3 || w == 0.0 {
-                            180.0
-                        } else {
-                            rng.range(20.0, 90.0)
-                        },
-                        attenuation: [
-                            rng.range(0.5, 1.0),
-                            rng.range(0.0, 0.3),
-                            rng.range(0.0, 0.2),
-                        ],
-                    }
-                })
-                .collect();
-            let gl = GlState {
-                scene_ambient: rgb(&mut rng, 0.2),
-                ka: rgb(&mut rng, 0.5),
-                kd: rgb(&mut rng, 0.8),
-                ks: rgb(&mut rng, 0.5),
-                ke: rgb(&mut rng, 0.05),
-                shininess: [0.0, 5.0, 30.0, 128.0][seed as usize % 4],
-                eye: [
-                    rng.range(-1.0, 1.0),
-                    rng.range(-1.0, 1.0),
-                    rng.range(3.0, 5.0),
-                ],
-                lights,
-            };
-            let scene = gl_to_scene(&gl);
+            // The README's mapping of a random GL state; GL has no albedo: c_obj = 1.
+            let (gl, scene, g) = gl_input(seed, 24, 18);
             scene.validate().unwrap();
-            let g = random::gbuffer(&mut rng, 24, 18);
-            // GL has no albedo texture: c_obj = 1.
-            let g = GBuffer::new(
-                24,
-                18,
-                g.normals().to_vec(),
-                g.positions().map(|p| p.to_vec()),
-                Some(vec![[1.0; 3]; 24 * 18]),
-            )
-            .unwrap();
             let image = common::shade(backend, &scene, &g);
             let r = reference::shade(&scene, &g);
             assert_within(&compare::compare(&image, &r), &format!("GL seed {seed}"));

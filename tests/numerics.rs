@@ -3,47 +3,17 @@
 
 mod common;
 
+use common::mutants::Breaks;
 use common::random::{self, Rng, SceneChoice};
 use common::{assert_within, gpu, gpu_with, vs_reference};
 use illum::compare;
 use illum::cpu::reference;
 use illum::gpu::GpuOptions;
-use illum::scene::{Emitter, Light, Material, Rgb, Scene, SpecularModel};
+use illum::scene::{Emitter, Light, Rgb, Scene, SpecularModel};
 use illum::{Backend, GBuffer, Plan, PlanOptions, SumScheme};
 
-fn point(position: [f64; 3], intensity: f64) -> Light {
-    Light::Point {
-        position,
-        emitter: Emitter {
-            intensity,
-            ..Default::default()
-        },
-        falloff: Default::default(),
-    }
-}
-
-fn scene(lights: Vec<Light>, shininess: f64, model: SpecularModel) -> Scene {
-    Scene {
-        eye: [0.0, 0.0, 5.0],
-        ambient: Rgb::ZERO,
-        ambient_model: Default::default(),
-        specular_model: model,
-        diffuse_light_color: false,
-        material: Material {
-            kd: Rgb::grey(0.6),
-            ks: Rgb::grey(0.4),
-            shininess,
-            ..Default::default()
-        },
-        lights,
-    }
-}
-
-fn flat(normals: Vec<[f32; 3]>, positions: Vec<[f32; 3]>) -> GBuffer {
-    let n = normals.len() as u32;
-    let albedo = vec![[1.0f32; 3]; n as usize];
-    GBuffer::new(n, 1, normals, Some(positions), Some(albedo)).unwrap()
-}
+use illum::suite::many::eight_decades as many_lights;
+use illum::suite::stiff::{plain_scene as scene, point, row as flat};
 
 fn all_finite(image: &illum::Image) -> bool {
     image.pixels.iter().flatten().all(|c| c.is_finite())
@@ -297,36 +267,6 @@ fn intensities_near_the_f32_limits() {
     }
 }
 
-fn many_lights(n: usize, rng: &mut Rng) -> Vec<Light> {
-    (0..n)
-        .map(|_| {
-            // Intensities over 8 decades.
-            let intensity = 10f64.powf(rng.range(-8.0, 0.0));
-            let emitter = Emitter {
-                color: rng.rgb(0.2, 1.0),
-                intensity,
-                ..Default::default()
-            };
-            if rng.chance(0.5) {
-                Light::Point {
-                    position: [
-                        rng.range(-4.0, 4.0),
-                        rng.range(-4.0, 4.0),
-                        rng.range(1.0, 4.0),
-                    ],
-                    emitter,
-                    falloff: Default::default(),
-                }
-            } else {
-                Light::Directional {
-                    direction: [rng.range(-0.5, 0.5), rng.range(-0.5, 0.5), -1.0],
-                    emitter,
-                }
-            }
-        })
-        .collect()
-}
-
 #[test]
 fn ten_thousand_lights_over_eight_decades_stay_within_2e_6() {
     let gpu = gpu();
@@ -403,49 +343,9 @@ fn a_nan_pixel_does_not_leak_into_its_neighbours() {
 /// shader source (the edit is asserted to apply) and runs it through the same path.
 #[test]
 fn conformance_fails_a_wrong_shader() {
-    let source = illum::shader::SOURCE;
     // A scene of 4 lights runs the one-at-a-time light loop; one of 20 runs the grouped
-    // loop (16 lights in two groups, 4 one at a time). Each mutant names the light
-    // counts whose loop it breaks.
+    // loop (16 lights in two groups, 4 one at a time). Each mutant breaks one or both.
     let grouped = illum::shader::GROUPED_FROM_LIGHTS + 4;
-    let mutations: [(&str, &str, &str, &[usize]); 6] = [
-        (
-            "missing δ mask",
-            "if (n_dot_l > 0.0) {",
-            "if (true) {",
-            &[4, grouped],
-        ),
-        (
-            "wrong reflection vector",
-            "px.r_eye = 2.0 * dot(px.e, px.n) * px.n - px.e;",
-            "px.r_eye = 2.0 * dot(px.e, px.n) * px.n + px.e;",
-            &[4, grouped],
-        ),
-        (
-            "dropped light",
-            "for (var k = 0u; k < light_count; k++) {",
-            "for (var k = 1u; k < light_count; k++) {",
-            &[4],
-        ),
-        (
-            "dropped light of a group",
-            "for (var j = 0u; j < LIGHT_GROUP; j++) {",
-            "for (var j = 1u; j < LIGHT_GROUP; j++) {",
-            &[grouped],
-        ),
-        (
-            "one light for a whole group",
-            "let l = g + lane % LIGHT_GROUP;",
-            "let l = g;",
-            &[grouped],
-        ),
-        (
-            "unnormalised normal",
-            "px.n = safe_normalize(raw_normal, vec3<f32>(0.0, 0.0, 1.0));",
-            "px.n = raw_normal;",
-            &[4, grouped],
-        ),
-    ];
     let mut rng = Rng::new(4242);
     let scenes: Vec<(usize, Scene)> = [4, grouped]
         .into_iter()
@@ -478,14 +378,15 @@ fn conformance_fails_a_wrong_shader() {
         );
         assert_within(&vs_reference(&real, s, &g), "the real shader");
     }
-    for (name, from, to, counts) in mutations {
-        assert_eq!(
-            source.matches(from).count(),
-            1,
-            "{name}: edit does not apply"
-        );
+    for m in &common::mutants::MUTANTS {
+        let name = m.name;
+        let counts: &[usize] = match m.breaks {
+            Breaks::Both => &[4, grouped],
+            Breaks::Each => &[4],
+            Breaks::Grouped => &[grouped],
+        };
         let mutant = gpu_with(GpuOptions {
-            shader_source: Some(source.replace(from, to)),
+            shader_source: Some(m.source()),
             ..Default::default()
         });
         for (lights, s) in scenes.iter().filter(|(l, _)| counts.contains(l)) {

@@ -8,7 +8,7 @@ use common::{assert_within, backends, gpu};
 use illum::compare;
 use illum::cpu::reference;
 use illum::plan::SpecularVariant;
-use illum::scene::{Attenuation, Emitter, Falloff, Light, Rgb, Scene};
+use illum::scene::{Emitter, Falloff, Light, Rgb, Scene};
 use illum::{Backend, Error, GBuffer, Plan, PlanMismatch, PlanOptions};
 
 fn base(rng: &mut Rng) -> (Scene, GBuffer) {
@@ -163,27 +163,7 @@ fn zero_intensity_lights_are_not_evaluated() {
     assert_eq!(run.lights, n, "only the lights that matter are uploaded");
 }
 
-fn small_lights(rng: &mut Rng, count: usize, range: f64) -> Vec<Light> {
-    (0..count)
-        .map(|_| Light::Point {
-            position: [
-                rng.range(-2.5, 2.5),
-                rng.range(-2.5, 2.5),
-                rng.range(-1.0, 1.0),
-            ],
-            emitter: Emitter {
-                color: rng.rgb(0.3, 1.0),
-                intensity: rng.range(0.05, 0.3),
-                ..Default::default()
-            },
-            falloff: Falloff {
-                attenuation: Attenuation::Gltf { range: Some(range) },
-                spot: None,
-                range: Some(range),
-            },
-        })
-        .collect()
-}
+use illum::suite::culling::small_lights;
 
 #[test]
 fn lights_out_of_range_of_the_whole_gbuffer_are_left_out() {

@@ -24,6 +24,7 @@ pub mod probe;
 pub mod random;
 mod run;
 pub mod stiff;
+pub mod tight;
 
 use serde::Serialize;
 
@@ -184,6 +185,7 @@ pub fn cases() -> Vec<Case> {
     all.extend(culling::cases());
     all.extend(stiff::cases());
     all.extend(many::cases());
+    all.extend(tight::cases());
     all
 }
 

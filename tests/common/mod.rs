@@ -3,6 +3,7 @@
 #![allow(dead_code)]
 
 pub mod formula;
+pub mod mutants;
 pub mod random;
 
 use illum::compare::{self, Comparison};

@@ -1,0 +1,72 @@
+//! Shader mutants that conformance must fail: each edits the real shader source once.
+
+/// Which light loop a mutant breaks.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub enum Breaks {
+    /// Both loops.
+    Both,
+    /// Only the one-at-a-time loop.
+    Each,
+    /// Only the grouped loop.
+    Grouped,
+}
+
+pub struct Mutant {
+    pub name: &'static str,
+    pub from: &'static str,
+    pub to: &'static str,
+    pub breaks: Breaks,
+}
+
+pub const MUTANTS: [Mutant; 6] = [
+    Mutant {
+        name: "missing δ mask",
+        from: "if (n_dot_l > 0.0) {",
+        to: "if (true) {",
+        breaks: Breaks::Both,
+    },
+    Mutant {
+        name: "wrong reflection vector",
+        from: "px.r_eye = 2.0 * dot(px.e, px.n) * px.n - px.e;",
+        to: "px.r_eye = 2.0 * dot(px.e, px.n) * px.n + px.e;",
+        breaks: Breaks::Both,
+    },
+    Mutant {
+        name: "dropped light",
+        from: "for (var k = 0u; k < light_count; k++) {",
+        to: "for (var k = 1u; k < light_count; k++) {",
+        breaks: Breaks::Each,
+    },
+    Mutant {
+        name: "dropped light of a group",
+        from: "for (var j = 0u; j < LIGHT_GROUP; j++) {",
+        to: "for (var j = 1u; j < LIGHT_GROUP; j++) {",
+        breaks: Breaks::Grouped,
+    },
+    Mutant {
+        name: "one light for a whole group",
+        from: "let l = g + lane % LIGHT_GROUP;",
+        to: "let l = g;",
+        breaks: Breaks::Grouped,
+    },
+    Mutant {
+        name: "unnormalised normal",
+        from: "px.n = safe_normalize(raw_normal, vec3<f32>(0.0, 0.0, 1.0));",
+        to: "px.n = raw_normal;",
+        breaks: Breaks::Both,
+    },
+];
+
+impl Mutant {
+    /// The mutated shader source; panics when the edit does not apply exactly once.
+    pub fn source(&self) -> String {
+        let source = illum::shader::SOURCE;
+        assert_eq!(
+            source.matches(self.from).count(),
+            1,
+            "{}: edit does not apply",
+            self.name
+        );
+        source.replace(self.from, self.to)
+    }
+}

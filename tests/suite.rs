@@ -1,0 +1,285 @@
+//! The conformance suite (`illum conform --suite`) on the test device: it passes the
+//! real shader, fails every shader mutant, reports broken precision rules as
+//! QualityWarnings, and its bounds are tight where the cases are built to be.
+
+mod common;
+
+use std::time::Instant;
+
+use common::mutants::{Breaks, MUTANTS};
+use common::{gpu, gpu_with, test_device};
+use illum::compare;
+use illum::cpu::reference;
+use illum::gpu::{Gpu, GpuOptions, Validation};
+use illum::suite::tight::{self, LightKind};
+use illum::suite::{self, Case, CaseResult, Op, Probe, ProbeResult, Status, Term};
+use illum::{FastCpu, Plan, PlanOptions, SumScheme};
+
+fn probe() -> ProbeResult {
+    probe_with(None)
+}
+
+fn probe_with(source: Option<&str>) -> ProbeResult {
+    let p = Probe::open(&test_device(), Validation::Required).expect("probe device");
+    let result = p.run(source).expect("probe run");
+    let messages = p.take_validation_messages();
+    assert!(messages.is_empty(), "probe: {messages:?}");
+    result
+}
+
+/// The suite on the GPU itself (not through the test wrapper), so that a validation
+/// message fails the case it came from.
+fn run_on(gpu: &Gpu, cases: &[Case], probe: Option<&ProbeResult>) -> Vec<CaseResult> {
+    suite::run_cases(gpu, &gpu.info().driver, cases, probe)
+}
+
+fn failures(results: &[CaseResult]) -> Vec<String> {
+    results
+        .iter()
+        .filter(|r| r.status != Status::Pass)
+        .map(|r| format!("{} {:?} {}: {}", r.name, r.status, r.worst_ratio, r.note))
+        .collect()
+}
+
+#[test]
+fn the_whole_suite_passes_on_the_test_device_within_a_minute() {
+    let start = Instant::now();
+    let gpu = gpu();
+    let probe = probe();
+    for op in &probe.ops {
+        assert!(op.samples > 0, "{:?} has no samples", op.op);
+        assert_eq!(op.status, Status::Pass, "{op:?}");
+    }
+    let cases = suite::cases();
+    let mut names = std::collections::HashSet::new();
+    for c in &cases {
+        assert!(names.insert(c.name.clone()), "duplicate case {}", c.name);
+    }
+    let results = run_on(&gpu, &cases, Some(&probe));
+    let bad = failures(&results);
+    assert!(
+        bad.is_empty(),
+        "{} cases did not pass:\n{}",
+        bad.len(),
+        bad.join("\n")
+    );
+    let seconds = start.elapsed().as_secs_f64();
+    eprintln!("{} cases and the probe in {seconds:.1} s", cases.len());
+    assert!(seconds < 60.0, "the suite took {seconds:.1} s");
+    // Every family the suite promises, and a figure for every term class.
+    for family in [
+        "options",
+        "lights",
+        "opengl",
+        "materials",
+        "culling",
+        "stiff",
+        "many",
+        "tight",
+    ] {
+        assert!(
+            results.iter().any(|r| r.family == family),
+            "no {family} case"
+        );
+    }
+    let t = suite::tightness(&results);
+    for term in Term::ALL {
+        assert!(
+            t.iter().any(|x| x.term == term),
+            "no tightness figure for {term:?}"
+        );
+    }
+    // The log serialises (non-finite ratios become null).
+    serde_json::to_string(&results).unwrap();
+}
+
+#[test]
+fn the_suite_fails_every_shader_mutant() {
+    let cases = suite::cases();
+    for m in &MUTANTS {
+        let mutant = gpu_with(GpuOptions {
+            shader_source: Some(m.source()),
+            ..Default::default()
+        });
+        let results = run_on(&mutant, &cases, None);
+        let failed: Vec<&CaseResult> = results
+            .iter()
+            .filter(|r| r.status == Status::Fail)
+            .collect();
+        for r in &failed {
+            // A real miss of the bound, not an error or a validation message.
+            assert!(
+                r.channels_over_bound + r.class_mismatches > 0,
+                "{}: {} failed for another reason: {}",
+                m.name,
+                r.name,
+                r.note
+            );
+        }
+        assert!(
+            results.iter().all(|r| r.status != Status::QualityWarning),
+            "{}: no probe, so no QualityWarning",
+            m.name
+        );
+        eprintln!(
+            "{}: {} of {} cases fail",
+            m.name,
+            failed.len(),
+            results.len()
+        );
+        assert!(
+            !failed.is_empty(),
+            "{}: the suite passed the mutant",
+            m.name
+        );
+        if m.breaks == Breaks::Grouped {
+            assert!(
+                failed
+                    .iter()
+                    .any(|r| r.name == "options/grouped-light-loop"),
+                "{}: the grouped-loop case passed",
+                m.name
+            );
+        }
+    }
+}
+
+#[test]
+fn a_device_that_breaks_a_rule_gets_quality_warnings_naming_it() {
+    // A probe whose additions are 4 ULP off: the probe warns on `add`, and the cases
+    // that then miss their bound (a mutant shader stands in for the broken adder)
+    // name the rule instead of failing.
+    let sloppy = suite::probe::SOURCE.replace(
+        "case 0u: { r = x + y; }",
+        "case 0u: { r = (x + y) * 1.0000005; }",
+    );
+    assert_ne!(
+        sloppy,
+        suite::probe::SOURCE,
+        "the probe edit does not apply"
+    );
+    let broken = probe_with(Some(&sloppy));
+    for op in &broken.ops {
+        let want = if op.op == Op::Add {
+            Status::QualityWarning
+        } else {
+            Status::Pass
+        };
+        assert_eq!(op.status, want, "{op:?}");
+    }
+    let add = broken.ops.iter().find(|o| o.op == Op::Add).unwrap();
+    assert!(add.worst_ulp.unwrap() > 2.0, "{add:?}");
+    let mutant = gpu_with(GpuOptions {
+        shader_source: Some(MUTANTS[0].source()),
+        ..Default::default()
+    });
+    let cases = suite::filtered(Some("options/"));
+    let results = run_on(&mutant, &cases, Some(&broken));
+    let warned: Vec<&CaseResult> = results
+        .iter()
+        .filter(|r| r.status == Status::QualityWarning)
+        .collect();
+    assert!(!warned.is_empty(), "{:?}", failures(&results));
+    assert!(results.iter().all(|r| r.status != Status::Fail));
+    for r in warned {
+        assert!(r.note.contains("relies on add"), "{}: {}", r.name, r.note);
+    }
+}
+
+/// The ratio a tight case must reach on a device with correctly rounded `+ − ×` (the
+/// constructions rely on ties rounding to even), and why. A term of the bound loosened
+/// past the floor fails here; one tightened below the realised error fails the case.
+const FLOORS: [(&str, f64); 5] = [
+    // 499 ties, each rounding away u: (n − 1)/(n + 1 + the other terms' 35): 0.93.
+    ("tight/sum-ties-plain", 0.85),
+    // One ULP of the two the light-vector term allows: 0.5 at most, since the host's
+    // conversions to f32 are correctly rounded (the term counts a ULP as 2u).
+    ("tight/light-vector-ties", 0.45),
+    // The same rounding through the reflection vector and s^4: 0.34 here.
+    ("tight/specular-ties", 0.25),
+    // The same rounding through cones whose spread dominates the bound: 0.18, 0.31.
+    ("tight/spot-cone-ties/opengl", 0.12),
+    ("tight/spot-cone-ties/gltf", 0.2),
+];
+
+#[test]
+fn tight_cases_come_close_to_their_term_of_the_bound() {
+    let gpu = gpu();
+    let names: Vec<&str> = FLOORS.iter().map(|f| f.0).collect();
+    let cases: Vec<_> = suite::cases()
+        .into_iter()
+        .filter(|c| names.contains(&c.name.as_str()))
+        .collect();
+    assert_eq!(cases.len(), FLOORS.len());
+    let results = run_on(&gpu, &cases, None);
+    for r in &results {
+        let floor = FLOORS.iter().find(|f| f.0 == r.name).unwrap().1;
+        eprintln!(
+            "{}: worst error/bound {:.3} (floor {floor})",
+            r.name, r.worst_ratio
+        );
+        assert_eq!(r.status, Status::Pass, "{}: {}", r.name, r.note);
+        assert!(
+            r.worst_ratio >= floor,
+            "{}: {:.3} < {floor}: the bound's term is looser than it was",
+            r.name,
+            r.worst_ratio
+        );
+    }
+}
+
+#[test]
+fn the_suite_passes_on_the_fast_cpu_backend_too() {
+    // Same cases, same bound, no probe (the CPU's arithmetic is IEEE by construction).
+    let results = suite::run_cases(&FastCpu, "", &suite::cases(), None);
+    let bad = failures(&results);
+    assert!(
+        bad.is_empty(),
+        "{} cases did not pass:\n{}",
+        bad.len(),
+        bad.join("\n")
+    );
+}
+
+#[test]
+fn compensated_sums_beat_plain_ones_on_every_backend_and_light_kind() {
+    let gpu = gpu();
+    for kind in LightKind::ALL {
+        let (scene, g) = tight::sum_ties(kind, 500);
+        let plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new()).unwrap();
+        assert_eq!(
+            plan.variant().sums,
+            SumScheme::Compensated,
+            "{}",
+            kind.name()
+        );
+        assert_eq!(plan.variant().falloff, kind == LightKind::PointWithFalloff);
+        let plain =
+            Plan::for_gbuffer(&scene, &g, PlanOptions::new().sums(SumScheme::Plain)).unwrap();
+        let r = reference::shade(&scene, &g);
+        for backend in common::backends(&gpu) {
+            let what = format!("{}, {}", backend.device_name(), kind.name());
+            let image = |plan: &Plan| backend.shade(&scene, &g, plan).unwrap().image;
+            let c = compare::compare(&image(&plan), &r);
+            let p = compare::compare(&image(&plain), &r);
+            common::assert_within(&c, &what);
+            common::assert_within(&p, &what);
+            eprintln!(
+                "{what}: max abs error compensated {:.3e}, plain {:.3e}",
+                c.max_abs_err, p.max_abs_err
+            );
+            // The ties lose 499 u in plain sums; Neumaier keeps every one of them.
+            assert!(
+                p.max_bound_ratio > 0.85,
+                "{what}: plain only {}",
+                p.max_bound_ratio
+            );
+            assert!(
+                c.max_abs_err * 100.0 < p.max_abs_err,
+                "{what}: compensated {:e} vs plain {:e}",
+                c.max_abs_err,
+                p.max_abs_err
+            );
+        }
+    }
+}
