@@ -283,3 +283,120 @@ fn compensated_sums_beat_plain_ones_on_every_backend_and_light_kind() {
         }
     }
 }
+
+fn illum(args: &[&str]) -> (i32, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_illum"))
+        .args(args)
+        .env("ILLUM_VALIDATION", "1")
+        .output()
+        .expect("run illum");
+    let text =
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+    (out.status.code().unwrap_or(-1), text)
+}
+
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("illum-suite-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn the_cli_prints_a_line_per_case_and_writes_the_json_log() {
+    let dir = temp_dir("log");
+    let json = dir.join("suite.json");
+    let device = test_device();
+    let (code, out) = illum(&[
+        "conform",
+        "--suite",
+        "--device",
+        &device,
+        "--filter",
+        "tight/,stiff/grazing",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{out}");
+    assert!(
+        out.contains("Pass") && out.contains("tight/sum-ties-plain"),
+        "{out}"
+    );
+    assert!(out.contains("term: worst error/bound"), "{out}");
+    let log: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let cases = log["cases"].as_array().unwrap();
+    assert_eq!(cases.len(), 6, "{log:#}");
+    for c in cases {
+        for key in [
+            "name",
+            "device",
+            "driver",
+            "status",
+            "worst_ratio",
+            "max_abs",
+            "max_rel",
+        ] {
+            assert!(!c[key].is_null(), "{key} missing in {c:#}");
+        }
+        assert!(c["worst_pixel"]["normal"].is_array(), "{c:#}");
+        assert_eq!(c["status"], "Pass");
+    }
+    let probe = log["probe"].as_array().unwrap();
+    assert_eq!(probe.len(), Op::ALL.len());
+    for p in probe {
+        for key in ["device", "op", "rule", "worst_ratio", "status"] {
+            assert!(!p[key].is_null(), "{key} missing in {p:#}");
+        }
+    }
+    assert!(log["tightness"].as_array().unwrap().len() >= 4);
+}
+
+#[test]
+fn the_cli_exits_1_on_a_wrong_shader_with_reports_and_2_on_errors() {
+    let dir = temp_dir("mutant");
+    let shader = dir.join("mutant.wgsl");
+    std::fs::write(&shader, MUTANTS[0].source()).unwrap();
+    let report = dir.join("report");
+    let device = test_device();
+    let (code, out) = illum(&[
+        "conform",
+        "--suite",
+        "--device",
+        &device,
+        "--filter",
+        "options/phong/",
+        "--shader",
+        shader.to_str().unwrap(),
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 1, "{out}");
+    assert!(out.contains("Fail"), "{out}");
+    let written: Vec<_> = std::fs::read_dir(report.join("device0")).unwrap().collect();
+    assert!(!written.is_empty());
+    for d in written {
+        let d = d.unwrap().path();
+        for f in [
+            "summary.txt",
+            "report.json",
+            "heatmap.png",
+            "histogram.svg",
+            "mask.png",
+        ] {
+            assert!(d.join(f).is_file(), "{} has no {f}", d.display());
+        }
+    }
+    let (code, out) = illum(&[
+        "conform",
+        "--suite",
+        "--device",
+        &device,
+        "--filter",
+        "no-such-case",
+    ]);
+    assert_eq!(code, 2, "{out}");
+    assert!(out.contains("no case of the suite matches"), "{out}");
+    let (code, out) = illum(&["conform", "--suite", "--device", "no-such-device"]);
+    assert_eq!(code, 2, "{out}");
+}

@@ -6,7 +6,7 @@ mod suite;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 
 use illum::compare;
 use illum::cpu::reference;
@@ -53,11 +53,23 @@ pub struct Args {
     /// separated by commas).
     #[arg(long, value_name = "PATTERN", requires = "suite")]
     filter: Option<String>,
+    /// With --suite: shade with this WGSL instead of illum's shader (same interface),
+    /// to see that the suite catches a wrong one.
+    #[arg(long, value_name = "SHADER.wgsl", requires = "suite")]
+    shader: Option<PathBuf>,
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
     if a.suite {
+        let shader = match &a.shader {
+            Some(path) => Some(
+                std::fs::read_to_string(path)
+                    .with_context(|| format!("reading {}", path.display()))?,
+            ),
+            None => None,
+        };
         return suite::run(&suite::Options {
+            shader,
             device: &a.device,
             report: a.report.as_deref(),
             json: a.json.as_deref(),

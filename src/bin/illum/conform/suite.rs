@@ -15,6 +15,8 @@ use illum::suite::{self, probe::ProbeResult, CaseResult, Probe, Status, Term, Ti
 use crate::{common, report};
 
 pub struct Options<'a> {
+    /// WGSL to shade with instead of illum's shader.
+    pub shader: Option<String>,
     pub device: &'a str,
     pub report: Option<&'a Path>,
     pub json: Option<&'a Path>,
@@ -105,11 +107,13 @@ fn print_probe(p: &ProbeResult) {
 /// Runs everything on one device; the cases' lines are printed as they finish.
 fn run_device(
     wanted: &str,
+    shader: Option<&str>,
     cases: &[suite::Case],
 ) -> Result<(DeviceEntry, ProbeResult, Vec<CaseResult>)> {
     let start = Instant::now();
     let gpu = Gpu::new(GpuOptions {
         device: wanted.to_string(),
+        shader_source: shader.map(str::to_string),
         ..Default::default()
     })
     .with_context(|| format!("opening device {wanted}"))?;
@@ -325,7 +329,7 @@ pub fn run(o: &Options) -> Result<ExitCode> {
     let mut probes = Vec::new();
     let mut results = Vec::new();
     for wanted in devices(o.device)? {
-        let (entry, probe, rs) = run_device(&wanted, &cases)?;
+        let (entry, probe, rs) = run_device(&wanted, o.shader.as_deref(), &cases)?;
         entries.push(entry);
         probes.push(probe);
         results.extend(rs);
