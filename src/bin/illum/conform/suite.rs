@@ -169,16 +169,21 @@ fn table(title: &str, header: &[String], rows: &[(String, Vec<String>)]) -> Stri
         }
     }
     let mut s = format!("{title:<label_w$}");
+    let end_line = |s: &mut String| {
+        let kept = s.trim_end().len();
+        s.truncate(kept);
+        s.push('\n');
+    };
     for (h, w) in header.iter().zip(&widths) {
         let _ = write!(s, " | {h:<w$}");
     }
-    s.push('\n');
+    end_line(&mut s);
     for (label, cells) in rows {
         let _ = write!(s, "{label:<label_w$}");
         for (c, w) in cells.iter().zip(&widths) {
             let _ = write!(s, " | {c:<w$}");
         }
-        s.push('\n');
+        end_line(&mut s);
     }
     s
 }
@@ -328,8 +333,17 @@ pub fn run(o: &Options) -> Result<ExitCode> {
     let mut entries = Vec::new();
     let mut probes = Vec::new();
     let mut results = Vec::new();
+    let all = o.device.trim().eq_ignore_ascii_case("all");
     for wanted in devices(o.device)? {
-        let (entry, probe, rs) = run_device(&wanted, o.shader.as_deref(), &cases)?;
+        let (mut entry, mut probe, mut rs) = run_device(&wanted, o.shader.as_deref(), &cases)?;
+        if all {
+            // Two boards of one model share a name: the index tells them apart.
+            entry.name = format!("{wanted}: {}", entry.name);
+            probe.device = entry.name.clone();
+            for r in &mut rs {
+                r.device = entry.name.clone();
+            }
+        }
         entries.push(entry);
         probes.push(probe);
         results.extend(rs);
