@@ -342,7 +342,7 @@ fn specials(rng: &mut Rng, out: &mut Vec<Sample>) {
 
 /// The sweep: a fixed seed, so every device sees the same inputs.
 fn samples() -> Vec<Sample> {
-    let mut rng = Rng::new(0x5eed_0f_0b);
+    let mut rng = Rng::new(0x5eed_0f0b);
     let mut out = Vec::new();
     arithmetic(&mut rng, &mut out, 2048);
     transcendental(&mut rng, &mut out, 2048);

@@ -249,39 +249,23 @@ pub(super) fn cases() -> Vec<Case> {
             .relying_on(&Op::POWER),
         );
     }
-    let limits: [(&str, f64, f64, usize, Term, &[Op]); 3] = [
-        (
-            "intensity-3e38-x10",
-            3e38,
-            1e-3,
-            10,
-            Term::Magnitude,
-            &Op::POWER,
-        ),
-        (
-            "intensity-subnormal",
-            1e-40,
-            1e30,
-            3,
-            Term::Magnitude,
-            &[Op::Denormals],
-        ),
-        (
-            "result-overflows-f32",
-            3e38,
-            1.0,
-            10,
-            Term::Magnitude,
-            &[Op::NanInf],
-        ),
+    // (name, intensity of each light, kd = ks, lights, what it relies on beyond pow)
+    type Limit = (&'static str, f64, f64, usize, Op);
+    let limits: [Limit; 3] = [
+        // Their sum overflows f32; the result (kd = 1e-3) does not.
+        ("intensity-3e38-x10", 3e38, 1e-3, 10, Op::Mul),
+        // Subnormal intensities, brought back by kd = ks = 1e30.
+        ("intensity-subnormal", 1e-40, 1e30, 3, Op::Denormals),
+        // The exact result is beyond f32's range: only an infinity is right.
+        ("result-overflows-f32", 3e38, 1.0, 10, Op::NanInf),
     ];
-    for (what, intensity, k, lights, term, ops) in limits {
+    for (what, intensity, k, lights, op) in limits {
         out.push(
-            Case::new(FAMILY, what, term, move || {
+            Case::new(FAMILY, what, Term::Magnitude, move || {
                 let (s, g) = intensities(intensity, k, lights);
                 Input::new(s, g)
             })
-            .relying_on(ops)
+            .relying_on(&[op])
             .relying_on(&Op::POWER),
         );
     }
