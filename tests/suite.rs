@@ -400,3 +400,19 @@ fn the_cli_exits_1_on_a_wrong_shader_with_reports_and_2_on_errors() {
     let (code, out) = illum(&["conform", "--suite", "--device", "no-such-device"]);
     assert_eq!(code, 2, "{out}");
 }
+
+#[test]
+fn a_case_the_device_cannot_run_is_not_supported_rather_than_failed() {
+    // Without grouped reads (as on a device without subgroup shuffles) the grouped-loop
+    // case cannot test what it is for; its image is still checked.
+    let gpu = gpu_with(GpuOptions {
+        light_groups: false,
+        ..Default::default()
+    });
+    let cases = suite::filtered(Some("options/grouped-light-loop"));
+    assert_eq!(cases.len(), 1);
+    let r = &run_on(&gpu, &cases, None)[0];
+    assert_eq!(r.status, Status::NotSupported, "{}", r.note);
+    assert!(r.note.contains("subgroup"), "{}", r.note);
+    assert!(r.worst_ratio <= 1.0, "{}", r.worst_ratio);
+}
