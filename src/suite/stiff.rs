@@ -6,7 +6,7 @@
 use super::options::{model_name, SPECULAR_MODELS};
 use super::random::{self, Rng, SceneChoice};
 use super::{rebuilt, Case, Input, Op, Term};
-use crate::scene::{Emitter, Falloff, Light, Material, Rgb, Scene, SpecularModel};
+use crate::scene::{Attenuation, Emitter, Falloff, Light, Material, Rgb, Scene, SpecularModel};
 use crate::GBuffer;
 
 const FAMILY: &str = "stiff";
@@ -136,6 +136,37 @@ pub fn intensities(intensity: f64, k: f64, lights: usize) -> (Scene, GBuffer) {
     s.material.kd = Rgb::grey(k);
     s.material.ks = Rgb::grey(k);
     (s, g)
+}
+
+/// Falloff lights 1e16 away, where d² = 1e32 is beyond the range a plain f32 length
+/// keeps accurate, with intensities of 1e32 that bring the weight back to about one.
+pub fn far_falloff_lights() -> (Scene, GBuffer) {
+    let mut rng = Rng::new(1616);
+    let mut scene = random::scene(&mut rng, SceneChoice::default());
+    let far = |x: f64, attenuation: Attenuation| Light::Point {
+        position: [x, 0.3e16, 1e16],
+        emitter: Emitter {
+            intensity: 1e32,
+            ..Default::default()
+        },
+        falloff: Falloff {
+            attenuation,
+            spot: None,
+            range: Some(3e16),
+        },
+    };
+    scene.lights = vec![
+        far(0.5e16, Attenuation::Gltf { range: Some(4e16) }),
+        far(
+            -0.5e16,
+            Attenuation::OpenGl {
+                constant: 0.0,
+                linear: 0.0,
+                quadratic: 1.0,
+            },
+        ),
+    ];
+    (scene, random::gbuffer(&mut rng, 16, 8))
 }
 
 /// Background, invalid (NaN, Inf, subnormal normal; NaN and Inf positions) and two
@@ -269,6 +300,13 @@ pub(super) fn cases() -> Vec<Case> {
             .relying_on(&Op::POWER),
         );
     }
+    out.push(
+        Case::new(FAMILY, "falloff-lights-at-1e16", Term::Magnitude, || {
+            let (s, g) = far_falloff_lights();
+            Input::new(s, g)
+        })
+        .relying_on(&Op::POWER),
+    );
     out.push(
         Case::new(FAMILY, "background-and-invalid-pixels", Term::Exact, || {
             let (s, g) = degenerate_pixels();
