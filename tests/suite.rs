@@ -416,3 +416,35 @@ fn a_case_the_device_cannot_run_is_not_supported_rather_than_failed() {
     assert!(r.note.contains("subgroup"), "{}", r.note);
     assert!(r.worst_ratio <= 1.0, "{}", r.worst_ratio);
 }
+
+#[test]
+fn the_cli_runs_every_device_and_the_cpu_backend() {
+    let (code, out) = illum(&[
+        "conform",
+        "--suite",
+        "--device",
+        "all",
+        "--filter",
+        "tight/sum",
+    ]);
+    assert_eq!(code, 0, "{out}");
+    // Every device is labelled by its index in the tables.
+    assert!(
+        out.lines()
+            .any(|l| l.starts_with("family |") && l.contains(": ")),
+        "{out}"
+    );
+    let (code, out) = illum(&[
+        "conform",
+        "--suite",
+        "--backend",
+        "cpu",
+        "--filter",
+        "stiff/",
+    ]);
+    assert_eq!(code, 0, "{out}");
+    assert!(
+        out.contains("cpu (f32 SIMD)") && !out.contains("probe add"),
+        "{out}"
+    );
+}

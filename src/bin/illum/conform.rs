@@ -15,6 +15,15 @@ use illum::{Plan, PlanOptions};
 use crate::common::{self, BackendArg, Inputs};
 use crate::report;
 
+/// The f32 backends the suite can hold to the reference.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum SuiteBackend {
+    /// Vulkan compute shader (f32), with the precision probe.
+    Gpu,
+    /// The fast CPU backend (f32, SIMD, every core).
+    Cpu,
+}
+
 #[derive(clap::Args)]
 pub struct Args {
     /// The G-buffer: an OpenEXR file with Normal, Position and DiffCol channels.
@@ -53,6 +62,10 @@ pub struct Args {
     /// separated by commas).
     #[arg(long, value_name = "PATTERN", requires = "suite")]
     filter: Option<String>,
+    /// With --suite: the backend to hold to the reference (the GPU, or the fast CPU
+    /// backend).
+    #[arg(long, value_enum, default_value = "gpu", requires = "suite")]
+    backend: SuiteBackend,
     /// With --suite: shade with this WGSL instead of illum's shader (same interface),
     /// to see that the suite catches a wrong one.
     #[arg(long, value_name = "SHADER.wgsl", requires = "suite")]
@@ -69,6 +82,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             None => None,
         };
         return suite::run(&suite::Options {
+            cpu: a.backend == SuiteBackend::Cpu,
             shader,
             device: &a.device,
             report: a.report.as_deref(),

@@ -15,6 +15,8 @@ use illum::suite::{self, probe::ProbeResult, CaseResult, Probe, Status, Term, Ti
 use crate::{common, report};
 
 pub struct Options<'a> {
+    /// The fast CPU backend instead of the GPU (no probe, no device).
+    pub cpu: bool,
     /// WGSL to shade with instead of illum's shader.
     pub shader: Option<String>,
     pub device: &'a str,
@@ -104,12 +106,41 @@ fn print_probe(p: &ProbeResult) {
     }
 }
 
-/// Runs everything on one device; the cases' lines are printed as they finish.
-fn run_device(
-    wanted: &str,
-    shader: Option<&str>,
+/// Runs the cases on `backend`, printing each case's line as it finishes.
+fn run_cases(
+    backend: &dyn illum::Backend,
+    driver: &str,
+    probe: Option<&ProbeResult>,
     cases: &[suite::Case],
-) -> Result<(DeviceEntry, ProbeResult, Vec<CaseResult>)> {
+) -> Vec<CaseResult> {
+    let mut results = Vec::with_capacity(cases.len());
+    for case in cases {
+        let r = suite::run_case(backend, driver, case, probe);
+        println!(
+            "  {:<14} {:>8}  {}{}",
+            status_text(r.status),
+            ratio_text(r.worst_ratio),
+            r.name,
+            if r.note.is_empty() {
+                String::new()
+            } else {
+                format!("  ({})", r.note)
+            }
+        );
+        results.push(r);
+    }
+    results
+}
+
+/// What one device (or the CPU backend) gave.
+struct DeviceRun {
+    entry: DeviceEntry,
+    probe: Option<ProbeResult>,
+    results: Vec<CaseResult>,
+}
+
+/// The probe and the cases on one GPU.
+fn run_device(wanted: &str, shader: Option<&str>, cases: &[suite::Case]) -> Result<DeviceRun> {
     let start = Instant::now();
     let gpu = Gpu::new(GpuOptions {
         device: wanted.to_string(),
@@ -128,22 +159,7 @@ fn run_device(
         eprintln!("illum: validation (probe): {m}");
     }
     print_probe(&probe);
-    let mut results = Vec::with_capacity(cases.len());
-    for case in cases {
-        let r = suite::run_case(&gpu, &info.driver, case, Some(&probe));
-        println!(
-            "  {:<14} {:>8}  {}{}",
-            status_text(r.status),
-            ratio_text(r.worst_ratio),
-            r.name,
-            if r.note.is_empty() {
-                String::new()
-            } else {
-                format!("  ({})", r.note)
-            }
-        );
-        results.push(r);
-    }
+    let results = run_cases(&gpu, &info.driver, Some(&probe), cases);
     let entry = DeviceEntry {
         name: info.name.clone(),
         driver: info.driver.clone(),
@@ -151,7 +167,32 @@ fn run_device(
         device_type: info.device_type.to_string(),
         seconds: start.elapsed().as_secs_f64(),
     };
-    Ok((entry, probe, results))
+    Ok(DeviceRun {
+        entry,
+        probe: Some(probe),
+        results,
+    })
+}
+
+/// The cases on the fast CPU backend: its arithmetic is Rust's IEEE f32, so there is
+/// no probe.
+fn run_cpu(cases: &[suite::Case]) -> DeviceRun {
+    let start = Instant::now();
+    let cpu = illum::FastCpu;
+    let name = illum::Backend::device_name(&cpu);
+    println!("== {name}");
+    let results = run_cases(&cpu, "", None, cases);
+    DeviceRun {
+        entry: DeviceEntry {
+            name,
+            driver: String::new(),
+            api_version: String::new(),
+            device_type: "CPU backend".into(),
+            seconds: start.elapsed().as_secs_f64(),
+        },
+        probe: None,
+        results,
+    }
 }
 
 /// Rows of `label | one cell per device`, columns padded to the widest cell.
@@ -211,7 +252,7 @@ fn counts(results: &[&CaseResult]) -> String {
 
 fn summary(
     devices: &[DeviceEntry],
-    probes: &[ProbeResult],
+    probes: &[Option<ProbeResult>],
     results: &[CaseResult],
     tight: &[Tightness],
 ) -> String {
@@ -259,6 +300,9 @@ fn summary(
         })
         .collect();
     s += &table("term: worst error/bound", &header, &rows);
+    if probes.iter().all(Option::is_none) {
+        return s;
+    }
     s.push('\n');
     let rows: Vec<(String, Vec<String>)> = suite::Op::ALL
         .iter()
@@ -266,7 +310,8 @@ fn summary(
             let cells = probes
                 .iter()
                 .map(|p| {
-                    p.ops.iter().find(|r| r.op == *op).map_or("-".into(), |r| {
+                    let found = p.as_ref().and_then(|p| p.ops.iter().find(|r| r.op == *op));
+                    found.map_or("-".into(), |r| {
                         let ulp = r
                             .worst_ulp
                             .map_or(String::new(), |u| format!("{u:.2} ULP, "));
@@ -330,23 +375,34 @@ pub fn run(o: &Options) -> Result<ExitCode> {
         o.filter.unwrap_or("")
     );
     let start = Instant::now();
-    let mut entries = Vec::new();
+    let all = o.device.trim().eq_ignore_ascii_case("all");
+    let runs = if o.cpu {
+        vec![run_cpu(&cases)]
+    } else {
+        let mut runs = Vec::new();
+        for wanted in devices(o.device)? {
+            let mut run = run_device(&wanted, o.shader.as_deref(), &cases)?;
+            if all {
+                // Two boards of one model share a name: the index tells them apart.
+                run.entry.name = format!("{wanted}: {}", run.entry.name);
+                if let Some(p) = &mut run.probe {
+                    p.device = run.entry.name.clone();
+                }
+                for r in &mut run.results {
+                    r.device = run.entry.name.clone();
+                }
+            }
+            runs.push(run);
+        }
+        runs
+    };
+    let mut entries: Vec<DeviceEntry> = Vec::new();
     let mut probes = Vec::new();
     let mut results = Vec::new();
-    let all = o.device.trim().eq_ignore_ascii_case("all");
-    for wanted in devices(o.device)? {
-        let (mut entry, mut probe, mut rs) = run_device(&wanted, o.shader.as_deref(), &cases)?;
-        if all {
-            // Two boards of one model share a name: the index tells them apart.
-            entry.name = format!("{wanted}: {}", entry.name);
-            probe.device = entry.name.clone();
-            for r in &mut rs {
-                r.device = entry.name.clone();
-            }
-        }
-        entries.push(entry);
-        probes.push(probe);
-        results.extend(rs);
+    for run in runs {
+        entries.push(run.entry);
+        probes.push(run.probe);
+        results.extend(run.results);
     }
     let tight = suite::tightness(&results);
     println!();
@@ -366,6 +422,7 @@ pub fn run(o: &Options) -> Result<ExitCode> {
     if let Some(path) = o.json {
         let probe = probes
             .iter()
+            .flatten()
             .flat_map(|p| {
                 p.ops.iter().map(move |op| ProbeEntry {
                     device: &p.device,
