@@ -15,6 +15,7 @@
 //!   planner change cannot quietly turn a culling case into an unculled one.
 
 pub mod culling;
+pub mod formula;
 pub mod lights;
 pub mod many;
 pub mod materials;
@@ -106,12 +107,25 @@ pub enum Covers {
     Layers,
 }
 
-/// What a case shades.
+/// What a case shades, and what it is held to beyond the bound.
 pub struct Input {
     pub scene: Scene,
     pub gbuffer: GBuffer,
     pub sums: Sums,
+    /// Also hold the image to the independent formula ([`formula::CONTRACT`]): it
+    /// catches a mistake the reference shares with the backends (for scenes whose
+    /// values stay ≲ 1 and that read no material layers).
+    pub oracle: bool,
+    /// Pixels whose values are conventions for degenerate vectors (a pixel at a
+    /// light, at the eye, E = −L under Blinn). The bound cannot hold them, since a
+    /// direction from a zero vector has no error analysis, so they must equal the
+    /// reference up to rounding ([`CONVENTION_REL`]).
+    pub conventions: Vec<usize>,
 }
+
+/// How close a convention pixel must come to the reference, relative to
+/// max(|value|, 1e-3): a few hundred f32 roundings.
+pub const CONVENTION_REL: f64 = 1e-5;
 
 impl Input {
     pub fn new(scene: Scene, gbuffer: GBuffer) -> Input {
@@ -119,6 +133,16 @@ impl Input {
             scene,
             gbuffer,
             sums: Sums::Planned,
+            oracle: false,
+            conventions: Vec::new(),
+        }
+    }
+
+    /// Holds the case to the independent formula too.
+    pub fn with_oracle(self) -> Input {
+        Input {
+            oracle: true,
+            ..self
         }
     }
 }
@@ -134,6 +158,8 @@ pub struct Case {
     /// The probe operations this case's bound relies on.
     pub relies_on: Vec<Op>,
     pub covers: Covers,
+    /// Hold the case to the independent formula too ([`Input::oracle`]).
+    pub oracle: bool,
     build: Build,
 }
 
@@ -150,6 +176,7 @@ impl Case {
             term,
             relies_on: Op::BASIC.to_vec(),
             covers: Covers::Nothing,
+            oracle: false,
             build: Box::new(build),
         }
     }
@@ -171,18 +198,32 @@ impl Case {
 
     /// Builds the case's scene and G-buffer.
     pub fn input(&self) -> Input {
-        (self.build)()
+        let input = (self.build)();
+        Input {
+            oracle: input.oracle || self.oracle,
+            ..input
+        }
     }
 }
 
 /// Every case of the suite, in a fixed order.
 pub fn cases() -> Vec<Case> {
     let mut all = Vec::new();
-    all.extend(options::cases());
-    all.extend(lights::cases());
-    all.extend(opengl::cases());
+    // The families of ordinary scenes (values ≲ 1, no material layers) are held to the
+    // independent formula as well as to the bound.
+    for mut c in [
+        options::cases(),
+        lights::cases(),
+        opengl::cases(),
+        culling::cases(),
+    ]
+    .into_iter()
+    .flatten()
+    {
+        c.oracle = true;
+        all.push(c);
+    }
     all.extend(materials::cases());
-    all.extend(culling::cases());
     all.extend(stiff::cases());
     all.extend(many::cases());
     all.extend(tight::cases());

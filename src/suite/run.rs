@@ -157,6 +157,33 @@ fn check_covers(covers: Covers, s: &Shaded) -> Result<(), (Status, String)> {
     }
 }
 
+/// The checks a case asks for besides the bound: the conventions of degenerate
+/// pixels, and the independent formula.
+fn check_beyond_bound(input: &Input, image: &Image, r: &Reference) -> Result<(), String> {
+    for &i in &input.conventions {
+        for k in 0..3 {
+            let (got, want) = (image.pixels[i][k] as f64, r.value[i][k]);
+            if (got - want).abs() > super::CONVENTION_REL * want.abs().max(1e-3) {
+                return Err(format!(
+                    "pixel {i} channel {k}: {got} where the convention for degenerate \
+                     vectors gives {want}"
+                ));
+            }
+        }
+    }
+    if input.oracle {
+        let formula = super::formula::shade(&input.scene, &input.gbuffer);
+        let d = super::formula::max_rel_diff(&image.pixels, &formula);
+        if d > super::formula::CONTRACT {
+            return Err(format!(
+                "{d:.2e} from the independent formula (the contract is {:e})",
+                super::formula::CONTRACT
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// The reference as an f32 evaluator must round it: a value whose whole bound
 /// interval lies beyond f32's range can only be an infinity.
 fn in_f32(mut r: Reference) -> Reference {
@@ -253,6 +280,9 @@ pub fn run_case(
                         broken.join(", ")
                     );
                 }
+            } else if let Err(why) = check_beyond_bound(&input, &shaded.image, &r) {
+                result.status = Status::Fail;
+                result.note = why;
             } else if let Err((status, why)) = check_covers(case.covers, &shaded) {
                 result.status = status;
                 result.note = why;

@@ -70,24 +70,28 @@ pub fn grazing() -> (Scene, GBuffer) {
     (s, row(normals, vec![[0.0; 3]; n]))
 }
 
-/// Pixel 0 on the point light (L = N), pixel 1 at the eye (E = N), pixel 2 with
-/// E = −L (Blinn's H = N).
+/// Pixel 0 on the point light (L = N), pixel 1 at the eye (E = N), pixel 2 lit from
+/// behind the eye's side (unlit), pixel 3 beyond the eye with E = −L under a light it
+/// faces (Blinn's H = N). Pixels 0, 1 and 3 are conventions ([`Input::conventions`]).
 pub fn degenerate(model: SpecularModel) -> (Scene, GBuffer) {
     let light = [0.5, 0.0, 1.0];
+    let directional = |z: f64| Light::Directional {
+        direction: [0.0, 0.0, z],
+        emitter: Emitter::default(),
+    };
     let s = plain_scene(
-        vec![
-            point(light, 1.0),
-            Light::Directional {
-                direction: [0.0, 0.0, 1.0],
-                emitter: Emitter::default(),
-            },
-        ],
+        vec![point(light, 1.0), directional(1.0), directional(-1.0)],
         10.0,
         model,
     );
     let g = row(
-        vec![[0.0, 0.0, 1.0]; 3],
-        vec![light.map(|c| c as f32), [0.0, 0.0, 5.0], [0.0, 0.0, 0.0]],
+        vec![[0.0, 0.0, 1.0]; 4],
+        vec![
+            light.map(|c| c as f32),
+            [0.0, 0.0, 5.0],
+            [0.0, 0.0, 0.0],
+            [0.0, 0.0, 10.0],
+        ],
     );
     (s, g)
 }
@@ -232,7 +236,10 @@ pub(super) fn cases() -> Vec<Case> {
                 Term::Specular,
                 move || {
                     let (s, g) = degenerate(model);
-                    Input::new(s, g)
+                    Input {
+                        conventions: vec![0, 1, 3],
+                        ..Input::new(s, g)
+                    }
                 },
             )
             .relying_on(&Op::POWER),
