@@ -228,6 +228,46 @@ fn tight_cases_come_close_to_their_term_of_the_bound() {
     }
 }
 
+/// The shader with a normalize that uses Vulkan's allowance: 6u more length error
+/// than it rounds to, which the bound's 14u per normalize (7.5u for the rules, room for
+/// a division) still admits. A legal device that the suite must pass.
+fn worst_legal_shader() -> String {
+    let exact = "let r = s * inverseSqrt(dot(s, s));";
+    let source = illum::shader::SOURCE;
+    assert_eq!(source.matches(exact).count(), 1, "the edit does not apply");
+    // 1.00000036 is the f32 1 + 3·2^-23 = 1 + 6u.
+    source.replace(exact, "let r = s * (inverseSqrt(dot(s, s)) * 1.00000036);")
+}
+
+#[test]
+fn a_device_that_uses_its_normalize_allowance_passes_and_meets_the_vector_terms() {
+    // Soundness for every legal device, not only an accurate one: the whole suite
+    // passes. Tightness where honest rounding cannot show it: the reflection case
+    // (0.04 with the real shader) reaches 0.27 of its bound.
+    let sloppy = gpu_with(GpuOptions {
+        shader_source: Some(worst_legal_shader()),
+        ..Default::default()
+    });
+    let results = run_on(&sloppy, &suite::cases(), None);
+    let bad = failures(&results);
+    assert!(
+        bad.is_empty(),
+        "{} cases did not pass:\n{}",
+        bad.len(),
+        bad.join("\n")
+    );
+    let reflection = results
+        .iter()
+        .find(|r| r.name == "tight/reflection")
+        .unwrap();
+    eprintln!("tight/reflection: {:.3}", reflection.worst_ratio);
+    assert!(
+        reflection.worst_ratio >= 0.2,
+        "tight/reflection: {:.3} < 0.2: the reflection term is looser than it was",
+        reflection.worst_ratio
+    );
+}
+
 #[test]
 fn the_suite_passes_on_the_fast_cpu_backend_too() {
     // Same cases, same bound, no probe (the CPU's arithmetic is IEEE by construction).
@@ -326,7 +366,9 @@ fn the_cli_prints_a_line_per_case_and_writes_the_json_log() {
     let log: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let cases = log["cases"].as_array().unwrap();
-    assert_eq!(cases.len(), 6, "{log:#}");
+    let expected = suite::filtered(Some("tight/,stiff/grazing")).len();
+    assert!(expected > 1);
+    assert_eq!(cases.len(), expected, "{log:#}");
     for c in cases {
         for key in [
             "name",

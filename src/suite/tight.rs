@@ -165,6 +165,38 @@ pub fn specular_ties() -> (Scene, GBuffer) {
     (scene, g)
 }
 
+/// The reflection vector's term: N = E = L = +z up to the pixels' offsets, so that
+/// R_E·L is close to 1 and every vector's error reaches the specular cosine in full;
+/// specular only, f = 1. Honest rounding is far from this term (each normalize is
+/// allowed 14u and makes about 2u); a device that uses its allowance comes close
+/// (`tests/suite.rs` runs such a shader).
+pub fn reflection() -> (Scene, GBuffer) {
+    let w = 8u32;
+    let lights = vec![Light::Directional {
+        direction: [0.0, 0.0, -1.0],
+        emitter: Emitter::default(),
+    }];
+    let scene = Scene {
+        material: Material {
+            kd: Rgb::ZERO,
+            ks: Rgb::ONE,
+            ..Default::default()
+        },
+        ..plain_scene(lights, 1.0, SpecularModel::Phong)
+    };
+    let positions = (0..w).map(|i| [i as f32 * 0.01, 0.0, 0.0]).collect();
+    let normals = (0..w).map(|i| [i as f32 * -0.001, 0.0, 1.0]).collect();
+    let g = GBuffer::new(
+        w,
+        1,
+        normals,
+        Some(positions),
+        Some(vec![[1.0; 3]; w as usize]),
+    )
+    .expect("8x1");
+    (scene, g)
+}
+
 /// A spot cone whose exponent makes the cone term dominate the bound, over geometry
 /// whose light vectors round as in [`light_vector_ties`].
 pub fn spot_ties(gltf: bool) -> (Scene, GBuffer) {
@@ -208,6 +240,10 @@ pub(super) fn cases() -> Vec<Case> {
             Input::new(s, g)
         })
         .relying_on(&Op::POWER),
+        Case::new(FAMILY, "reflection", Term::Specular, || {
+            let (s, g) = reflection();
+            Input::new(s, g)
+        }),
         Case::new(FAMILY, "spot-cone-ties/opengl", Term::Falloff, || {
             let (s, g) = spot_ties(false);
             Input::new(s, g)
