@@ -39,6 +39,10 @@ pub struct Args {
     /// scene's lights.
     #[arg(long, value_name = "FILE.gltf|FILE.glb", conflicts_with = "suite")]
     lights: Option<PathBuf>,
+    /// The most memory the G-buffer's header may claim for its decoded samples, in
+    /// MiB (width x height x every channel's sample size); checked before reading.
+    #[arg(long, value_name = "MIB", default_value_t = illum::io::exr::ReadOptions::DEFAULT_MAX_BYTES >> 20)]
+    max_gbuffer_mib: u64,
     /// Vulkan device: auto (a real GPU if any, else lavapipe), lavapipe, an index from
     /// `illum devices`, or part of a device name; with --suite also `all`.
     #[arg(long, default_value = "auto", value_name = "D")]
@@ -95,6 +99,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         scene: a.scene.expect("clap requires --scene without --suite"),
         layer: a.layer,
         lights: a.lights,
+        max_gbuffer_mib: a.max_gbuffer_mib,
     };
     let (scene, gbuffer) = common::load(&inputs)?;
     let plan = Plan::for_gbuffer(&scene, &gbuffer, PlanOptions::new().full(a.full))?;

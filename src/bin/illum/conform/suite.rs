@@ -68,6 +68,11 @@ fn devices(wanted: &str) -> Result<Vec<String>> {
     Ok(found)
 }
 
+/// One line of standard output (an error, not a panic, when it is closed).
+fn line(text: &str) -> Result<()> {
+    common::out(&format!("{text}\n"))
+}
+
 fn ratio_text(r: f64) -> String {
     if r.is_finite() {
         format!("{r:.3}")
@@ -85,12 +90,12 @@ fn status_text(s: Status) -> &'static str {
     }
 }
 
-fn print_probe(p: &ProbeResult) {
+fn print_probe(p: &ProbeResult) -> Result<()> {
     for r in &p.ops {
         let ulp = r
             .worst_ulp
             .map_or("-".to_string(), |u| format!("{u:.2} ULP"));
-        println!(
+        line(&format!(
             "  probe {:<12} {:<14} worst {:>12}  error/allowed {:>7}  rule: {}{}",
             r.op.name(),
             status_text(r.status),
@@ -102,8 +107,9 @@ fn print_probe(p: &ProbeResult) {
             } else {
                 format!(" ({})", r.note)
             }
-        );
+        ))?;
     }
+    Ok(())
 }
 
 /// Runs the cases on `backend`, printing each case's line as it finishes.
@@ -112,11 +118,11 @@ fn run_cases(
     driver: &str,
     probe: Option<&ProbeResult>,
     cases: &[suite::Case],
-) -> Vec<CaseResult> {
+) -> Result<Vec<CaseResult>> {
     let mut results = Vec::with_capacity(cases.len());
     for case in cases {
         let r = suite::run_case(backend, driver, case, probe);
-        println!(
+        line(&format!(
             "  {:<14} {:>8}  {}{}",
             status_text(r.status),
             ratio_text(r.worst_ratio),
@@ -126,10 +132,10 @@ fn run_cases(
             } else {
                 format!("  ({})", r.note)
             }
-        );
+        ))?;
         results.push(r);
     }
-    results
+    Ok(results)
 }
 
 /// What one device (or the CPU backend) gave.
@@ -149,17 +155,17 @@ fn run_device(wanted: &str, shader: Option<&str>, cases: &[suite::Case]) -> Resu
     })
     .with_context(|| format!("opening device {wanted}"))?;
     let info = gpu.info().clone();
-    println!(
+    line(&format!(
         "== {} ({}, driver {})",
         info.name, info.device_type, info.driver
-    );
+    ))?;
     let probe_device = Probe::open(wanted, Validation::Auto)?;
     let probe = probe_device.run(None)?;
     for m in probe_device.take_validation_messages() {
         eprintln!("illum: validation (probe): {m}");
     }
-    print_probe(&probe);
-    let results = run_cases(&gpu, &info.driver, Some(&probe), cases);
+    print_probe(&probe)?;
+    let results = run_cases(&gpu, &info.driver, Some(&probe), cases)?;
     let entry = DeviceEntry {
         name: info.name.clone(),
         driver: info.driver.clone(),
@@ -176,13 +182,13 @@ fn run_device(wanted: &str, shader: Option<&str>, cases: &[suite::Case]) -> Resu
 
 /// The cases on the fast CPU backend: its arithmetic is Rust's IEEE f32, so there is
 /// no probe.
-fn run_cpu(cases: &[suite::Case]) -> DeviceRun {
+fn run_cpu(cases: &[suite::Case]) -> Result<DeviceRun> {
     let start = Instant::now();
     let cpu = illum::FastCpu;
     let name = illum::Backend::device_name(&cpu);
-    println!("== {name}");
-    let results = run_cases(&cpu, "", None, cases);
-    DeviceRun {
+    line(&format!("== {name}"))?;
+    let results = run_cases(&cpu, "", None, cases)?;
+    Ok(DeviceRun {
         entry: DeviceEntry {
             name,
             driver: String::new(),
@@ -192,7 +198,7 @@ fn run_cpu(cases: &[suite::Case]) -> DeviceRun {
         },
         probe: None,
         results,
-    }
+    })
 }
 
 /// Rows of `label | one cell per device`, columns padded to the widest cell.
@@ -361,7 +367,7 @@ fn write_reports(root: &Path, devices: &[DeviceEntry], results: &[CaseResult]) -
             r.note
         );
         text += &report::summary_text_for(c, &r.device, &r.variant, g);
-        report::write(&dir, c, &text, g)?;
+        report::stage(&dir, c, &text, g)?.commit()?;
         written += 1;
     }
     Ok(written)
@@ -377,7 +383,7 @@ pub fn run(o: &Options) -> Result<ExitCode> {
     let start = Instant::now();
     let all = o.device.trim().eq_ignore_ascii_case("all");
     let runs = if o.cpu {
-        vec![run_cpu(&cases)]
+        vec![run_cpu(&cases)?]
     } else {
         let mut runs = Vec::new();
         for wanted in devices(o.device)? {
@@ -405,19 +411,19 @@ pub fn run(o: &Options) -> Result<ExitCode> {
         results.extend(run.results);
     }
     let tight = suite::tightness(&results);
-    println!();
-    print!("{}", summary(&entries, &probes, &results, &tight));
+    line("")?;
+    common::out(&summary(&entries, &probes, &results, &tight))?;
     let passed = !results.iter().any(|r| r.status == Status::Fail);
-    println!(
+    line(&format!(
         "\n{} cases on {} device(s) in {:.1} s: {}",
         cases.len(),
         entries.len(),
         start.elapsed().as_secs_f64(),
         if passed { "PASS" } else { "FAIL" }
-    );
+    ))?;
     if let Some(dir) = o.report {
         let n = write_reports(dir, &entries, &results)?;
-        println!("{n} report(s) written under {}", dir.display());
+        line(&format!("{n} report(s) written under {}", dir.display()))?;
     }
     if let Some(path) = o.json {
         let probe = probes
