@@ -243,7 +243,7 @@ fn worst_legal_shader() -> String {
 fn a_device_that_uses_its_normalize_allowance_passes_and_meets_the_vector_terms() {
     // Soundness for every legal device, not only an accurate one: the whole suite
     // passes. Tightness where honest rounding cannot show it: the reflection case
-    // (0.04 with the real shader) reaches 0.27 of its bound.
+    // (0.05 with the real shader) reaches 0.26 of its bound.
     let sloppy = gpu_with(GpuOptions {
         shader_source: Some(worst_legal_shader()),
         ..Default::default()

@@ -165,15 +165,16 @@ pub fn specular_ties() -> (Scene, GBuffer) {
     (scene, g)
 }
 
-/// The reflection vector's term: N = E = L = +z up to the pixels' offsets, so that
-/// R_E·L is close to 1 and every vector's error reaches the specular cosine in full;
-/// specular only, f = 1. Honest rounding is far from this term (each normalize is
+/// The reflection vector's term: N = E = +z up to the pixels' offsets and L at
+/// R_E·L = 0.9 (close to 1, so every vector's length error reaches the cosine almost
+/// in full, but not so close that the cosine's clamp at 1 hides it); specular only,
+/// f = 1. Honest rounding is far from this term (each normalize is
 /// allowed 14u and makes about 2u); a device that uses its allowance comes close
 /// (`tests/suite.rs` runs such a shader).
 pub fn reflection() -> (Scene, GBuffer) {
     let w = 8u32;
     let lights = vec![Light::Directional {
-        direction: [0.0, 0.0, -1.0],
+        direction: [-(1.0f64 - 0.81).sqrt(), 0.0, -0.9],
         emitter: Emitter::default(),
     }];
     let scene = Scene {
