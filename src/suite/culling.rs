@@ -3,6 +3,7 @@
 //! planned image must still match the reference, which evaluates every light.
 
 use super::random::{self, Rng, SceneChoice};
+use super::Built;
 use super::{rebuilt, Case, Covers, Input, Op, Term};
 use crate::scene::{Attenuation, Emitter, Falloff, Light, Rgb};
 use crate::GBuffer;
@@ -43,7 +44,7 @@ pub fn spread_gbuffer(rng: &mut Rng, w: u32, h: u32) -> GBuffer {
             [
                 x / w as f32 * 5.0 - 2.5,
                 y / h as f32 * 5.0 - 2.5,
-                g.positions().expect("random G-buffers have positions")[i][2] * 0.2,
+                g.positions().map_or(0.0, |p| p[i][2]) * 0.2,
             ]
         })
         .collect();
@@ -127,7 +128,7 @@ pub(super) fn cases() -> Vec<Case> {
                 Some(positions),
                 Some(vec![[0.8; 3]; (w * h) as usize]),
             )
-            .expect("64x32");
+            .built();
             Input::new(scene, g)
         })
         .covering(Covers::Culled)

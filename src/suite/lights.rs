@@ -2,6 +2,7 @@
 //! a range, falloff on a light's ambient part, and random falloff scenes.
 
 use super::random::{self, Rng, SceneChoice};
+use super::Built;
 use super::{Case, Input, Op, Term};
 use crate::scene::{
     AmbientModel, Attenuation, Emitter, Falloff, Light, Material, Rgb, Scene, SpecularModel, Spot,
@@ -148,7 +149,7 @@ pub(super) fn cases() -> Vec<Case> {
                 Some(vec![[0.3, -0.2, 1.0], [0.3, -0.2, 0.0]]),
                 Some(vec![[1.0; 3]; 2]),
             )
-            .expect("2x1");
+            .built();
             Input::new(scene, g)
         },
     ));

@@ -2,6 +2,7 @@
 //! models, and layers that vary from pixel to pixel.
 
 use super::random::{self, Rng, SceneChoice};
+use super::Built;
 use super::{Case, Covers, Input, Op, Term};
 use crate::gbuffer::MaterialLayers;
 use crate::scene::AmbientModel;
@@ -10,9 +11,7 @@ use crate::GBuffer;
 const FAMILY: &str = "materials";
 
 fn layered(g: &GBuffer, layers: MaterialLayers) -> GBuffer {
-    g.clone()
-        .with_materials(layers)
-        .expect("layers of the G-buffer's size")
+    g.clone().with_materials(layers).built()
 }
 
 /// Random layers: `which` holds [`crate::gbuffer::layer_bits`].

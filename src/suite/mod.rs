@@ -273,5 +273,21 @@ pub(crate) fn rebuilt(
         albedo,
     )
     .and_then(|n| n.with_materials(g.materials().clone()))
-    .expect("same size as the G-buffer it came from")
+    .built()
+}
+
+/// The G-buffers of the suite are built in code, their channels sized by
+/// construction: a size error there is a bug in the case, not bad input.
+pub(crate) trait Built {
+    fn built(self) -> GBuffer;
+}
+
+impl Built for crate::Result<GBuffer> {
+    #[allow(
+        clippy::expect_used,
+        reason = "the suite sizes every channel of its G-buffers by construction"
+    )]
+    fn built(self) -> GBuffer {
+        self.expect("a suite case sizes its G-buffer's channels by construction")
+    }
 }

@@ -1,6 +1,7 @@
 //! Seeded random scenes and G-buffers that exercise every option: the suite's cases
 //! and the tests draw from the same generators, so a seed means one scene everywhere.
 
+use super::Built;
 use crate::scene::{
     AmbientModel, Attenuation, Emitter, Falloff, Light, Material, Rgb, Scene, SpecularModel, Spot,
 };
@@ -225,6 +226,5 @@ pub fn gbuffer(rng: &mut Rng, width: u32, height: u32) -> GBuffer {
             rng.range(0.0, 1.0) as f32,
         ]);
     }
-    GBuffer::new(width, height, normals, Some(positions), Some(albedo))
-        .expect("channels of width × height pixels")
+    GBuffer::new(width, height, normals, Some(positions), Some(albedo)).built()
 }

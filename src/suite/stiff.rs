@@ -5,6 +5,7 @@
 
 use super::options::{model_name, SPECULAR_MODELS};
 use super::random::{self, Rng, SceneChoice};
+use super::Built;
 use super::{rebuilt, Case, Input, Op, Term};
 use crate::scene::{Attenuation, Emitter, Falloff, Light, Material, Rgb, Scene, SpecularModel};
 use crate::GBuffer;
@@ -51,7 +52,7 @@ pub fn row(normals: Vec<[f32; 3]>, positions: Vec<[f32; 3]>) -> GBuffer {
         Some(positions),
         Some(vec![[1.0; 3]; n]),
     )
-    .expect("as many positions as normals")
+    .built()
 }
 
 /// N·L from −1e-3 to +1e-3 through 0 under one directional light.
@@ -104,7 +105,7 @@ pub fn translated(offset: f64, grid: f32) -> (Scene, GBuffer) {
     let g = random::gbuffer(&mut rng, 32, 16);
     let far = g
         .positions()
-        .expect("random G-buffers have positions")
+        .unwrap_or_default()
         .iter()
         .map(|p| {
             p.map(|c| ((c * grid).round() / grid) as f64 + offset)
@@ -186,7 +187,7 @@ pub fn degenerate_pixels() -> (Scene, GBuffer) {
     normals[3] = [1e-40, 0.0, 0.0];
     positions[4] = [f32::NAN, 0.0, 0.0];
     positions[5] = [0.0, f32::NEG_INFINITY, 0.0];
-    let g = GBuffer::new(4, 2, normals, Some(positions), Some(vec![[0.5; 3]; 8])).expect("4x2");
+    let g = GBuffer::new(4, 2, normals, Some(positions), Some(vec![[0.5; 3]; 8])).built();
     (scene, g)
 }
 
@@ -280,7 +281,7 @@ pub(super) fn cases() -> Vec<Case> {
                         g.positions().map(|p| p.to_vec()),
                         g.albedo().map(|a| a.to_vec()),
                     )
-                    .expect("20x10");
+                    .built();
                     Input::new(s, scaled)
                 },
             )

@@ -4,6 +4,7 @@
 //! tightened below it as a Fail. Each construction says how close it can get.
 
 use super::stiff::plain_scene;
+use super::Built;
 use super::{Case, Input, Op, Sums, Term};
 use crate::scene::{
     Attenuation, Emitter, Falloff, Light, Material, Rgb, Scene, SpecularModel, Spot,
@@ -98,7 +99,7 @@ pub fn sum_ties(kind: LightKind, n: usize) -> (Scene, GBuffer) {
         Some(vec![[0.0; 3]; 8]),
         Some(vec![[1.0; 3]; 8]),
     )
-    .expect("4x2");
+    .built();
     (scene, g)
 }
 
@@ -153,7 +154,7 @@ fn far_ties(height: u32, across: f64, ks: f64, f: f64) -> (Scene, GBuffer) {
         Some(positions),
         Some(vec![[1.0; 3]; w as usize]),
     )
-    .expect("8x1");
+    .built();
     (scene, g)
 }
 
@@ -194,7 +195,7 @@ pub fn reflection() -> (Scene, GBuffer) {
         Some(positions),
         Some(vec![[1.0; 3]; w as usize]),
     )
-    .expect("8x1");
+    .built();
     (scene, g)
 }
 
