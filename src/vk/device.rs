@@ -66,6 +66,12 @@ pub struct DeviceInfo {
     pub api_version: String,
     /// Whether a queue family supports compute (illum can run on it).
     pub compute: bool,
+    /// `deviceUUID` (core in Vulkan 1.1), `8-4-4-4-12` hex; for NVIDIA GPUs it is the
+    /// UUID `nvidia-smi -L` and `CUDA_VISIBLE_DEVICES=GPU-…` use.
+    pub uuid: Option<String>,
+    /// The PCI address `dddd:bb:dd.f`, from `VK_EXT_pci_bus_info` where the device
+    /// has it.
+    pub pci: Option<String>,
 }
 
 impl DeviceInfo {
@@ -79,9 +85,16 @@ impl fmt::Display for DeviceInfo {
     fn fmt(&self, f: &mut fmt::Formatter) -> fmt::Result {
         write!(
             f,
-            "{}: {} ({}, driver {}, Vulkan {})",
+            "{}: {} ({}, driver {}, Vulkan {}",
             self.index, self.name, self.device_type, self.driver, self.api_version
-        )
+        )?;
+        if let Some(u) = &self.uuid {
+            write!(f, ", uuid {u}")?;
+        }
+        if let Some(p) = &self.pci {
+            write!(f, ", pci {p}")?;
+        }
+        f.write_str(")")
     }
 }
 
@@ -143,17 +156,7 @@ fn candidates(instance: &Instance) -> Result<Vec<Candidate>> {
                 format!("{d_name} {d_info}")
             };
         }
-        let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
-        if props.api_version >= vk::API_VERSION_1_1 {
-            let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut subgroup);
-            // SAFETY: device and instance support Vulkan 1.1, where the subgroup
-            // properties struct is core; the chain lives for the call.
-            unsafe {
-                instance
-                    .raw
-                    .get_physical_device_properties2(physical, &mut props2)
-            };
-        }
+        let extended = extended_properties(instance, physical, props.api_version);
         // SAFETY: as above.
         let families = unsafe {
             instance
@@ -174,6 +177,8 @@ fn candidates(instance: &Instance) -> Result<Vec<Candidate>> {
                 driver,
                 api_version: version_string(props.api_version),
                 compute: compute_family.is_some(),
+                uuid: extended.uuid,
+                pci: extended.pci,
             },
             limits: DeviceLimits {
                 max_workgroup_count_x: l.max_compute_work_group_count[0],
@@ -182,20 +187,79 @@ fn candidates(instance: &Instance) -> Result<Vec<Candidate>> {
                 max_uniform_buffer_range: l.max_uniform_buffer_range as u64,
                 min_uniform_buffer_offset_alignment: l.min_uniform_buffer_offset_alignment.max(1),
                 max_push_constants_size: l.max_push_constants_size,
-                subgroup_size: subgroup.subgroup_size,
-                subgroup_shuffle: subgroup
-                    .supported_stages
-                    .contains(vk::ShaderStageFlags::COMPUTE)
-                    && subgroup.supported_operations.contains(
-                        vk::SubgroupFeatureFlags::BASIC
-                            | vk::SubgroupFeatureFlags::VOTE
-                            | vk::SubgroupFeatureFlags::SHUFFLE,
-                    ),
+                subgroup_size: extended.subgroup_size,
+                subgroup_shuffle: extended.subgroup_shuffle,
             },
             compute_family,
         });
     }
     Ok(out)
+}
+
+/// What `vkGetPhysicalDeviceProperties2` adds to the Vulkan 1.0 properties.
+struct Extended {
+    subgroup_size: u32,
+    subgroup_shuffle: bool,
+    uuid: Option<String>,
+    pci: Option<String>,
+}
+
+fn extended_properties(
+    instance: &Instance,
+    physical: vk::PhysicalDevice,
+    api_version: u32,
+) -> Extended {
+    let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
+    let mut id = vk::PhysicalDeviceIDProperties::default();
+    let mut pci = vk::PhysicalDevicePCIBusInfoPropertiesEXT::default();
+    let v1_1 = api_version >= vk::API_VERSION_1_1;
+    let has_pci = v1_1 && has_extension(instance, physical, c"VK_EXT_pci_bus_info");
+    if v1_1 {
+        let mut props2 = vk::PhysicalDeviceProperties2::default()
+            .push_next(&mut subgroup)
+            .push_next(&mut id);
+        if has_pci {
+            props2 = props2.push_next(&mut pci);
+        }
+        // SAFETY: device and instance support Vulkan 1.1, where the subgroup and ID
+        // properties are core; PCI is chained only with its extension; the chain
+        // lives for the call.
+        unsafe {
+            instance
+                .raw
+                .get_physical_device_properties2(physical, &mut props2)
+        };
+    }
+    Extended {
+        subgroup_size: subgroup.subgroup_size,
+        subgroup_shuffle: subgroup
+            .supported_stages
+            .contains(vk::ShaderStageFlags::COMPUTE)
+            && subgroup.supported_operations.contains(
+                vk::SubgroupFeatureFlags::BASIC
+                    | vk::SubgroupFeatureFlags::VOTE
+                    | vk::SubgroupFeatureFlags::SHUFFLE,
+            ),
+        uuid: v1_1.then(|| super::assign::format_uuid(&id.device_uuid)),
+        pci: has_pci.then(|| {
+            super::assign::PciAddress {
+                domain: pci.pci_domain,
+                bus: pci.pci_bus,
+                device: pci.pci_device,
+                function: pci.pci_function,
+            }
+            .to_string()
+        }),
+    }
+}
+
+fn has_extension(instance: &Instance, physical: vk::PhysicalDevice, name: &std::ffi::CStr) -> bool {
+    // SAFETY: plain query on a device enumerated from this instance.
+    let extensions = unsafe { instance.raw.enumerate_device_extension_properties(physical) };
+    extensions.is_ok_and(|list| {
+        list.iter()
+            .any(|e| e.extension_name_as_c_str().is_ok_and(|n| n == name))
+    })
 }
 
 /// Lists the devices the loader sees.
@@ -214,7 +278,9 @@ fn found_list(cands: &[Candidate]) -> String {
         .join("; ")
 }
 
-/// Picks a device: `auto`, `lavapipe`, an index, or a name substring (case-insensitive).
+/// Picks a device: `auto`, `lavapipe`, an index, `uuid:…`, `pci:…`, or a name
+/// substring (case-insensitive). `auto` follows a scheduler's assignment
+/// ([`super::assign`]) when the environment holds one.
 fn choose(mut cands: Vec<Candidate>, wanted: &str) -> Result<Candidate> {
     if cands.is_empty() {
         return Err(Error::NoDevice);
@@ -224,23 +290,40 @@ fn choose(mut cands: Vec<Candidate>, wanted: &str) -> Result<Candidate> {
         found: found_list(cands),
     };
     let usable = |c: &Candidate| c.compute_family.is_some();
+    let infos: Vec<DeviceInfo> = cands.iter().map(|c| c.info.clone()).collect();
     let w = wanted.trim().to_lowercase();
-    let pick = match w.as_str() {
-        "auto" | "" => cands
-            .iter()
-            .enumerate()
-            .filter(|(_, c)| usable(c))
-            .min_by_key(|(_, c)| c.info.device_type.preference())
-            .map(|(i, _)| i),
-        "lavapipe" | "llvmpipe" | "cpu" => {
-            cands.iter().position(|c| usable(c) && c.info.is_lavapipe())
+    let assigned = super::assign::assignment().filter(|_| w == "auto" || w.is_empty());
+    let identity = super::assign::by_identity(&infos, &w);
+    let pick = if let Some(a) = assigned {
+        match super::assign::resolve(&a, &infos) {
+            Ok(i) => Some(i),
+            Err(message) => {
+                return Err(Error::AssignedDeviceMissing {
+                    message,
+                    found: found_list(&cands),
+                })
+            }
         }
-        _ => match w.parse::<usize>() {
-            Ok(i) => (i < cands.len() && usable(&cands[i])).then_some(i),
-            Err(_) => cands
+    } else if let Some(found) = identity {
+        found.ok().filter(|&i| cands.get(i).is_some_and(usable))
+    } else {
+        match w.as_str() {
+            "auto" | "" => cands
                 .iter()
-                .position(|c| usable(c) && c.info.name.to_lowercase().contains(&w)),
-        },
+                .enumerate()
+                .filter(|(_, c)| usable(c))
+                .min_by_key(|(_, c)| c.info.device_type.preference())
+                .map(|(i, _)| i),
+            "lavapipe" | "llvmpipe" | "cpu" => {
+                cands.iter().position(|c| usable(c) && c.info.is_lavapipe())
+            }
+            _ => match w.parse::<usize>() {
+                Ok(i) => (i < cands.len() && usable(&cands[i])).then_some(i),
+                Err(_) => cands
+                    .iter()
+                    .position(|c| usable(c) && c.info.name.to_lowercase().contains(&w)),
+            },
+        }
     };
     match pick {
         Some(i) if i < cands.len() => Ok(cands.swap_remove(i)),

@@ -43,6 +43,7 @@
 
 #![deny(clippy::undocumented_unsafe_blocks)]
 
+pub mod assign;
 mod buffer;
 mod canary;
 mod device;
