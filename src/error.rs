@@ -137,6 +137,21 @@ pub enum Error {
     /// An image file could not be decoded or encoded.
     #[error("{}: {message}", path.display())]
     Image { path: PathBuf, message: String },
+
+    /// A caller's device lacks what illum needs (see `gpu::engine::requirements`).
+    #[error("the device does not meet illum's requirements: {requirement}")]
+    DeviceUnsupported { requirement: String },
+
+    /// A frame slot outside the engine's `frames_in_flight`.
+    #[error("frame slot {slot} does not exist; the engine has {slots} frame slots")]
+    FrameSlot { slot: usize, slots: usize },
+
+    /// A caller's GPU buffer is missing or too small for what the plan reads.
+    #[error("GPU input {input}: {message}")]
+    GpuInput {
+        input: &'static str,
+        message: String,
+    },
 }
 
 impl Error {

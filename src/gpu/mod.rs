@@ -1,29 +1,30 @@
 //! The GPU backend: a safe evaluator over the private Vulkan layer.
 //!
-//! One [`Gpu`] owns an instance, a device and a cache of pipelines keyed by
-//! [`VariantKey`]; [`Gpu::shade`] uploads what the [`Plan`] needs, runs the passes and
-//! reads the radiance back.
+//! One [`Gpu`] owns an instance, a device and an [`Engine`] on it (its pipelines keyed
+//! by [`VariantKey`] and one frame slot); [`Gpu::shade`] uploads what the [`Plan`]
+//! needs, records the passes through the engine's record path into its own command
+//! buffer, submits, waits and reads the radiance back. A renderer uses the
+//! [`Engine`] directly on its own device ([`engine`]).
 
 pub(crate) mod bindings;
+pub mod engine;
 mod passes;
+mod pipelines;
+mod record;
 
-use std::collections::HashMap;
-use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use crate::backend::{Backend, BackendKind, Run};
 use crate::cull::TileLists;
 use crate::error::Result;
 use crate::gbuffer::{GBuffer, Image};
-use crate::kernel::layout::{
-    PackedParams, LIGHT_STRIDE, PIXEL_FLOATS, PIXEL_STRIDE, SCALAR_STRIDE,
-};
+use crate::kernel::layout::{PIXEL_FLOATS, PIXEL_STRIDE, SCALAR_STRIDE};
 use crate::kernel::pack;
 use crate::plan::{Plan, VariantKey};
 use crate::scene::Scene;
 pub use crate::shader::LightLoop;
-use crate::vk::{self, Buffer, ComputePipeline, MemoryUse};
-use bindings::BINDING_KINDS;
+use crate::vk::{self, Buffer, BufferHandle, MemoryUse};
+pub use engine::{Engine, EngineOptions, GpuBuffer, GpuInputs, RecordedFrame};
 
 pub use crate::vk::{list_devices, DeviceInfo, DeviceType, Validation};
 
@@ -64,8 +65,7 @@ pub use crate::backend::Timings;
 
 /// The GPU evaluator.
 pub struct Gpu {
-    device: Arc<vk::Device>,
-    pipelines: Mutex<HashMap<(VariantKey, LightLoop), Arc<ComputePipeline>>>,
+    engine: Engine,
     options: GpuOptions,
 }
 
@@ -78,70 +78,55 @@ impl Gpu {
     pub fn new(options: GpuOptions) -> Result<Gpu> {
         let instance = vk::Instance::new(options.validation)?;
         let device = vk::Device::new(instance, &options.device)?;
-        Ok(Gpu {
+        let forced = record::Forced {
+            max_pixels_per_pass: options.max_pixels_per_pass,
+            max_lights_per_chunk: options.max_lights_per_chunk,
+        };
+        let engine = Engine::on_device(
             device,
-            pipelines: Mutex::new(HashMap::new()),
-            options,
-        })
+            1,
+            options.light_groups,
+            forced,
+            options.shader_source.clone(),
+        )?;
+        Ok(Gpu { engine, options })
+    }
+
+    fn device(&self) -> &std::sync::Arc<vk::Device> {
+        &self.engine.device
     }
 
     /// The device in use.
     pub fn info(&self) -> &DeviceInfo {
-        self.device.info()
+        self.device().info()
     }
 
     /// Whether the validation layer is on for this evaluator.
     pub fn validation_enabled(&self) -> bool {
-        self.device.instance().validation_enabled()
+        self.device().instance().validation_enabled()
     }
 
     /// Takes every validation message reported since the last call.
     pub fn take_validation_messages(&self) -> Vec<String> {
-        self.device.instance().canary().drain()
+        self.device().instance().canary().drain()
+    }
+
+    /// Device-memory allocations this evaluator has made so far.
+    pub fn device_allocations(&self) -> u64 {
+        self.engine.device_allocations()
     }
 
     /// The light loop this evaluator uses for `key` with `lights` lights.
     pub fn light_loop(&self, key: &VariantKey, lights: usize) -> LightLoop {
-        let limits = self.device.limits();
-        LightLoop::for_variant(
-            key,
-            lights,
-            limits.subgroup_size,
-            limits.subgroup_shuffle && self.options.light_groups,
-        )
-    }
-
-    /// The pipeline of `key` with `light_loop`, compiled on first use (and whether it
-    /// was compiled now).
-    fn pipeline(
-        &self,
-        key: VariantKey,
-        light_loop: LightLoop,
-    ) -> Result<(Arc<ComputePipeline>, bool)> {
-        let mut cache = self.pipelines.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some(p) = cache.get(&(key, light_loop)) {
-            return Ok((p.clone(), false));
-        }
-        let spirv = match &self.options.shader_source {
-            Some(source) => crate::shader::compile_source(source, &key, light_loop)?,
-            None => crate::shader::compile_loop(&key, light_loop)?,
-        };
-        let entry = std::ffi::CString::new(light_loop.entry_point()).expect("no NUL in names");
-        let pipeline = Arc::new(ComputePipeline::new(
-            &self.device,
-            &spirv,
-            &entry,
-            &BINDING_KINDS,
-            std::mem::size_of::<PackedParams>() as u32,
-        )?);
-        cache.insert((key, light_loop), pipeline.clone());
-        Ok((pipeline, true))
+        self.engine.light_loop(key, lights)
     }
 
     /// Compiles the pipeline for `key` with `lights` lights now rather than on first
     /// use.
     pub fn prepare(&self, key: VariantKey, lights: usize) -> Result<()> {
-        self.pipeline(key, self.light_loop(&key, lights))
+        self.engine
+            .pipelines
+            .get(key, self.light_loop(&key, lights))
             .map(|_| ())
     }
 
@@ -162,65 +147,60 @@ impl Gpu {
 
         let t = Instant::now();
         let channels = self.upload_channels(scene, gbuffer, plan)?;
-        let prescale = pack::Prescale::of(scene, plan);
-        let light_data = pack::lights(scene, plan, prescale);
-        let lights = (!light_data.is_empty())
-            .then(|| self.upload(&light_data))
-            .transpose()?;
-        // Stands in for every binding the variant does not read.
-        let unused = Buffer::new(&self.device, LIGHT_STRIDE, MemoryUse::Upload)?;
-        let radiance = Buffer::new(&self.device, pixels * PIXEL_STRIDE, MemoryUse::Readback)?;
-        timings.upload = ms(t);
-
-        let tiles = self.tiles_that_fit(plan, light_data.len());
-        let variant = VariantKey {
-            culled: tiles.is_some(),
-            ..plan.variant()
-        };
+        let radiance = Buffer::new(self.device(), pixels * PIXEL_STRIDE, MemoryUse::Readback)?;
+        let tiles = self.tiles_that_fit(plan, plan.lights().len());
         let tile_buffers = match tiles {
             Some(t) => Some((self.upload(&t.ranges)?, self.upload(&t.indices)?)),
             None => None,
         };
+        timings.upload = ms(t);
 
         let t = Instant::now();
-        let light_loop = if light_groups {
-            self.light_loop(&variant, light_data.len())
-        } else {
-            LightLoop::Each
+        let light_loop = |key: &VariantKey, lights| {
+            if light_groups {
+                self.light_loop(key, lights)
+            } else {
+                LightLoop::Each
+            }
         };
-        let (pipeline, compiled) = self.pipeline(variant, light_loop)?;
-        timings.compile = if compiled { ms(t) } else { 0.0 };
+        let work = record::plan_work(
+            &self.engine.pipelines,
+            self.device().limits(),
+            scene,
+            plan,
+            tiles,
+            light_loop,
+            self.engine.forced,
+        )?;
+        timings.compile = if work.compiled { ms(t) } else { 0.0 };
 
-        let limits = self.device.limits();
-        let pixel_spans = passes::pixel_passes(limits, pixels, self.options.max_pixels_per_pass);
-        let light_spans = if tiles.is_some() {
-            vec![passes::Span {
-                start: 0,
-                count: light_data.len() as u64,
-            }]
-        } else {
-            passes::light_chunks(
-                limits,
-                light_data.len() as u64,
-                self.options.max_lights_per_chunk,
-            )
-        };
-        let inputs = passes::Inputs {
-            channels: &channels,
-            lights: lights.as_ref(),
-            tiles: tile_buffers.as_ref(),
-            unused: &unused,
-            radiance: &radiance,
-        };
-        let base = PackedParams {
-            width: gbuffer.width(),
-            tiles_x: tiles.map_or(0, |t| t.tiles_x),
-            tile_size: crate::cull::TILE,
-            ..pack::params(scene, plan, prescale)
-        };
-        let work = passes::dispatches(&inputs, &pixel_spans, &light_spans, base);
         let t = Instant::now();
-        vk::run(&pipeline, &work)?;
+        let mut slot = self.engine.frames[0]
+            .lock()
+            .unwrap_or_else(|p| p.into_inner());
+        let mut dispatches = 0;
+        vk::submit_and_wait(self.device(), |cb| {
+            let tiles = tile_buffers
+                .as_ref()
+                .map(|(r, i)| (r as &dyn BufferHandle, i as &dyn BufferHandle));
+            // SAFETY: `cb` is recording, fresh, of this device's compute family; the
+            // slot is locked for the whole submission, which ends (or is settled)
+            // before `submit_and_wait` returns, and so before any buffer here drops.
+            let recorded = unsafe {
+                record::record_work(
+                    &mut slot,
+                    cb,
+                    &work,
+                    channels.handles(),
+                    &radiance,
+                    tiles,
+                    &self.engine.unused,
+                )
+            }?;
+            dispatches = recorded.dispatches;
+            Ok(())
+        })?;
+        drop(slot);
         timings.compute = ms(t);
 
         let t = Instant::now();
@@ -231,11 +211,11 @@ impl Gpu {
             image,
             backend: BackendKind::Gpu,
             device: self.info().name.clone(),
-            variant: Some(variant),
-            lights: light_data.len(),
-            pixel_lights: tiles.map_or(pixels * light_data.len() as u64, |t| t.pixel_lights),
-            dispatches: work.len(),
-            light_loop: Some(light_loop),
+            variant: Some(work.variant),
+            lights: work.lights.len(),
+            pixel_lights: tiles.map_or(pixels * work.lights.len() as u64, |t| t.pixel_lights),
+            dispatches,
+            light_loop: Some(work.light_loop),
             timings,
         })
     }
@@ -247,11 +227,11 @@ impl Gpu {
         let bits = plan.variant().material;
         let buffer = |wanted: bool, stride: u64| -> Result<Option<Buffer>> {
             wanted
-                .then(|| Buffer::new(&self.device, pixels * stride, MemoryUse::Upload))
+                .then(|| Buffer::new(self.device(), pixels * stride, MemoryUse::Upload))
                 .transpose()
         };
         let mut c = Channels {
-            normals: Buffer::new(&self.device, pixels * PIXEL_STRIDE, MemoryUse::Upload)?,
+            normals: Buffer::new(self.device(), pixels * PIXEL_STRIDE, MemoryUse::Upload)?,
             positions: buffer(plan.reads_positions(), PIXEL_STRIDE)?,
             albedo: buffer(plan.reads_albedo(), PIXEL_STRIDE)?,
             kd: buffer(bits & KD != 0, PIXEL_STRIDE)?,
@@ -291,7 +271,7 @@ impl Gpu {
     /// A buffer holding `data`.
     fn upload<T: bytemuck::Pod>(&self, data: &[T]) -> Result<Buffer> {
         let bytes: &[u8] = bytemuck::cast_slice(data);
-        let mut b = Buffer::new(&self.device, bytes.len() as u64, MemoryUse::Upload)?;
+        let mut b = Buffer::new(self.device(), bytes.len() as u64, MemoryUse::Upload)?;
         b.bytes_mut()[..bytes.len()].copy_from_slice(bytes);
         Ok(b)
     }
@@ -300,11 +280,11 @@ impl Gpu {
     /// binds every light at once; when the lists or the lights do not fit one binding
     /// (or light chunks are forced), shade without it: culling only ever saves time.
     fn tiles_that_fit<'p>(&self, plan: &'p Plan, lights: usize) -> Option<&'p TileLists> {
-        let fits = |bytes: u64| bytes <= self.device.limits().max_storage_buffer_range;
+        let fits = |bytes: u64| bytes <= self.device().limits().max_storage_buffer_range;
         plan.tiles().filter(|t| {
             plan.variant().culled
                 && self.options.max_lights_per_chunk.is_none()
-                && fits(lights as u64 * LIGHT_STRIDE)
+                && fits(lights as u64 * crate::kernel::layout::LIGHT_STRIDE)
                 && fits(t.indices.len() as u64 * 4)
                 && fits(t.ranges.len() as u64 * 8)
         })
@@ -321,6 +301,23 @@ struct Channels {
     ka: Option<Buffer>,
     emission: Option<Buffer>,
     shininess: Option<Buffer>,
+}
+
+impl Channels {
+    /// The buffers as the record path binds them.
+    fn handles(&self) -> passes::Channels<'_> {
+        let h = passes::handle;
+        passes::Channels {
+            normals: &self.normals,
+            positions: h(&self.positions),
+            albedo: h(&self.albedo),
+            kd: h(&self.kd),
+            ks: h(&self.ks),
+            ka: h(&self.ka),
+            emission: h(&self.emission),
+            shininess: h(&self.shininess),
+        }
+    }
 }
 
 /// The image in `radiance`, which a finished submission wrote.

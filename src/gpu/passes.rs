@@ -5,12 +5,11 @@
 //! (pixels) and `minUniformBufferOffsetAlignment` (lights), so pass and chunk sizes are
 //! multiples of the matching unit.
 
-use super::Channels;
 use crate::kernel::layout::{
     PackedParams, LIGHT_STRIDE, PIXEL_STRIDE, SCALAR_STRIDE, UNIFORM_LIGHTS,
 };
 use crate::shader::WORKGROUP_SIZE;
-use crate::vk::{Buffer, BufferRange, DeviceLimits, Pass};
+use crate::vk::{BufferHandle, BufferRange, DeviceLimits, Pass};
 
 /// A half-open range `[start, start + count)` of pixels or lights.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -71,15 +70,34 @@ pub fn light_chunks(limits: &DeviceLimits, lights: u64, forced: Option<u64>) -> 
     )
 }
 
+/// The per-pixel channels one evaluation reads, each in the shader's layout (one
+/// `vec4` per pixel; shininess one `f32`): illum's upload buffers on the host path, the
+/// caller's buffers on the record path.
+pub(super) struct Channels<'a> {
+    pub normals: &'a dyn BufferHandle,
+    pub positions: Option<&'a dyn BufferHandle>,
+    pub albedo: Option<&'a dyn BufferHandle>,
+    pub kd: Option<&'a dyn BufferHandle>,
+    pub ks: Option<&'a dyn BufferHandle>,
+    pub ka: Option<&'a dyn BufferHandle>,
+    pub emission: Option<&'a dyn BufferHandle>,
+    pub shininess: Option<&'a dyn BufferHandle>,
+}
+
+/// `b` as the record path binds it.
+pub(super) fn handle<B: BufferHandle>(b: &Option<B>) -> Option<&dyn BufferHandle> {
+    b.as_ref().map(|b| b as &dyn BufferHandle)
+}
+
 /// Everything one evaluation binds.
 pub(super) struct Inputs<'a> {
-    pub channels: &'a Channels,
-    pub lights: Option<&'a Buffer>,
+    pub channels: Channels<'a>,
+    pub lights: Option<&'a dyn BufferHandle>,
     /// The tile ranges and the tile light lists, when the variant is culled.
-    pub tiles: Option<&'a (Buffer, Buffer)>,
+    pub tiles: Option<(&'a dyn BufferHandle, &'a dyn BufferHandle)>,
     /// Stands in for every binding the variant does not read.
-    pub unused: &'a Buffer,
-    pub radiance: &'a Buffer,
+    pub unused: &'a dyn BufferHandle,
+    pub radiance: &'a dyn BufferHandle,
 }
 
 /// One dispatch per pixel pass and light chunk, light chunks innermost, with the
@@ -116,23 +134,24 @@ pub(super) fn dispatches<'a>(
                 ),
                 _ => (unused, unused),
             };
-            let c = inputs.channels;
-            let pixel = |b: Option<&'a Buffer>, stride| channel(b, inputs.unused, ps, stride);
-            let whole = |b: Option<&'a Buffer>| BufferRange::whole(b.unwrap_or(inputs.unused));
+            let c = &inputs.channels;
+            let pixel = |b, stride| channel(b, inputs.unused, ps, stride);
+            let whole =
+                |b: Option<&'a dyn BufferHandle>| BufferRange::whole(b.unwrap_or(inputs.unused));
             work.push(Pass {
                 bindings: vec![
                     chunk_range,
-                    pixel(Some(&c.normals), PIXEL_STRIDE),
-                    pixel(c.positions.as_ref(), PIXEL_STRIDE),
-                    pixel(c.albedo.as_ref(), PIXEL_STRIDE),
+                    pixel(Some(c.normals), PIXEL_STRIDE),
+                    pixel(c.positions, PIXEL_STRIDE),
+                    pixel(c.albedo, PIXEL_STRIDE),
                     pixel(Some(inputs.radiance), PIXEL_STRIDE),
-                    pixel(c.kd.as_ref(), PIXEL_STRIDE),
-                    pixel(c.ks.as_ref(), PIXEL_STRIDE),
-                    pixel(c.ka.as_ref(), PIXEL_STRIDE),
-                    pixel(c.emission.as_ref(), PIXEL_STRIDE),
-                    pixel(c.shininess.as_ref(), SCALAR_STRIDE),
-                    whole(inputs.tiles.map(|t| &t.0)),
-                    whole(inputs.tiles.map(|t| &t.1)),
+                    pixel(c.kd, PIXEL_STRIDE),
+                    pixel(c.ks, PIXEL_STRIDE),
+                    pixel(c.ka, PIXEL_STRIDE),
+                    pixel(c.emission, PIXEL_STRIDE),
+                    pixel(c.shininess, SCALAR_STRIDE),
+                    whole(inputs.tiles.map(|t| t.0)),
+                    whole(inputs.tiles.map(|t| t.1)),
                     all_range,
                 ],
                 push: bytemuck::bytes_of(&params).to_vec(),
@@ -145,8 +164,8 @@ pub(super) fn dispatches<'a>(
 
 /// The pass's slice of a per-pixel channel, or the stand-in when it is not uploaded.
 fn channel<'a>(
-    b: Option<&'a Buffer>,
-    unused: &'a Buffer,
+    b: Option<&'a dyn BufferHandle>,
+    unused: &'a dyn BufferHandle,
     span: Span,
     stride: u64,
 ) -> BufferRange<'a> {

@@ -237,6 +237,12 @@ impl Plan {
     pub fn gbuffer(&self) -> GBufferDesc {
         self.gbuffer
     }
+    /// Whether range dropping or tiles were computed from a G-buffer's data, so that
+    /// only that data may be shaded with this plan (GPU-resident inputs cannot be
+    /// checked against it: the engine's record path refuses such plans).
+    pub fn depends_on_content(&self) -> bool {
+        self.content.is_some()
+    }
     /// Per-tile light lists, when culling pays ([`VariantKey::culled`]).
     pub fn tiles(&self) -> Option<&TileLists> {
         self.tiles.as_ref().filter(|_| self.variant.culled)

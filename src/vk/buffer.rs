@@ -32,6 +32,18 @@ unsafe impl Send for Buffer {}
 // SAFETY: as above; shared references only read.
 unsafe impl Sync for Buffer {}
 
+impl super::pass::BufferHandle for Buffer {
+    fn raw(&self) -> vk::Buffer {
+        self.raw
+    }
+    fn size(&self) -> u64 {
+        Buffer::size(self)
+    }
+    fn device(&self) -> &Arc<Device> {
+        &self.device
+    }
+}
+
 impl Buffer {
     /// Creates a buffer of at least `size` bytes (never zero).
     pub fn new(device: &Arc<Device>, size: u64, usage: MemoryUse) -> Result<Buffer> {
@@ -62,6 +74,9 @@ impl Buffer {
         let memory = unsafe { device.raw.allocate_memory(&alloc, None) }
             .map_err(Error::vk("vkAllocateMemory"))
             .map_err(cleanup_buffer)?;
+        device
+            .allocations
+            .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
         let cleanup = |e| {
             // SAFETY: neither object was ever used.
             unsafe {
@@ -93,14 +108,6 @@ impl Buffer {
 
     pub fn size(&self) -> u64 {
         self.size
-    }
-
-    pub(super) fn raw(&self) -> vk::Buffer {
-        self.raw
-    }
-
-    pub(super) fn device(&self) -> &Arc<Device> {
-        &self.device
     }
 
     /// The mapped bytes, for the host to fill. No GPU work may use the buffer now:

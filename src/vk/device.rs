@@ -1,7 +1,7 @@
 //! Device choice and the logical device with its compute queue.
 
 use std::fmt;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 use ash::vk;
@@ -101,14 +101,14 @@ pub struct DeviceLimits {
     pub subgroup_shuffle: bool,
 }
 
-struct Candidate {
-    physical: vk::PhysicalDevice,
-    info: DeviceInfo,
-    limits: DeviceLimits,
-    compute_family: Option<u32>,
+pub(super) struct Candidate {
+    pub(super) physical: vk::PhysicalDevice,
+    pub(super) info: DeviceInfo,
+    pub(super) limits: DeviceLimits,
+    pub(super) compute_family: Option<u32>,
 }
 
-fn candidates(instance: &Instance) -> Result<Vec<Candidate>> {
+pub(super) fn candidates(instance: &Instance) -> Result<Vec<Candidate>> {
     // SAFETY: plain queries on a live instance; the returned handles are owned by it.
     let physicals = unsafe { instance.raw.enumerate_physical_devices() }
         .map_err(Error::vk("vkEnumeratePhysicalDevices"))?;
@@ -259,6 +259,14 @@ pub struct Device {
     /// Set for good when submitted work may still run and no wait could end it (see
     /// [`Device::settle`]).
     unsettled: AtomicBool,
+    /// Who destroys `raw`, and what runs once illum is done with it (`raw.rs`).
+    pub(super) ownership: super::raw::Ownership,
+    /// Device-memory allocations illum made on this device, ever (a frame loop can
+    /// check that it allocates nothing once warm).
+    pub(super) allocations: AtomicU64,
+    /// The pipeline cache every pipeline of this device is created with (null: none).
+    /// illum's own object, destroyed with the device wrapper (`cache.rs`).
+    pub(super) pipeline_cache: vk::PipelineCache,
     instance: Arc<Instance>,
 }
 
@@ -285,13 +293,34 @@ impl Device {
         .map_err(Error::vk("vkCreateDevice"))?;
         // SAFETY: queue 0 of the family was requested above.
         let queue = unsafe { raw.get_device_queue(queue_family, 0) };
-        // SAFETY: plain query.
+        Ok(Device::assemble(
+            raw,
+            queue,
+            queue_family,
+            chosen,
+            super::raw::Ownership::default_owned(),
+            vk::PipelineCache::null(),
+            instance,
+        ))
+    }
+
+    /// The wrapper over a live device and its queue, for `new` and `raw.rs`.
+    pub(super) fn assemble(
+        raw: ash::Device,
+        queue: vk::Queue,
+        queue_family: u32,
+        chosen: Candidate,
+        ownership: super::raw::Ownership,
+        pipeline_cache: vk::PipelineCache,
+        instance: Arc<Instance>,
+    ) -> Arc<Device> {
+        // SAFETY: plain query on a physical device of this instance.
         let memory = unsafe {
             instance
                 .raw
                 .get_physical_device_memory_properties(chosen.physical)
         };
-        Ok(Arc::new(Device {
+        Arc::new(Device {
             raw,
             queue: Mutex::new(queue),
             queue_family,
@@ -299,8 +328,11 @@ impl Device {
             info: chosen.info,
             limits: chosen.limits,
             unsettled: AtomicBool::new(false),
+            ownership,
+            allocations: AtomicU64::new(0),
+            pipeline_cache,
             instance,
-        }))
+        })
     }
 
     /// The one wait for a submission whose fence cannot be trusted (its wait failed, or
@@ -346,6 +378,10 @@ impl Device {
     pub fn instance(&self) -> &Arc<Instance> {
         &self.instance
     }
+    /// Device-memory allocations illum has made on this device so far.
+    pub fn allocations(&self) -> u64 {
+        self.allocations.load(Ordering::SeqCst)
+    }
 }
 
 impl Drop for Device {
@@ -356,6 +392,11 @@ impl Drop for Device {
             std::mem::forget(self.instance.clone());
             return;
         }
+        super::cache::destroy(self);
+        if !self.ownership.destroys_device() {
+            self.ownership.run_drop_callback();
+            return;
+        }
         // Every submission ended before its `vk::run` returned, so this returns at once;
         // it is the gate the specification recommends before vkDestroyDevice. Its
         // result is not needed: a failure here leaves no work of ours pending.
@@ -364,6 +405,7 @@ impl Drop for Device {
         // SAFETY: every object made from this device holds an Arc<Device>, so none is
         // alive, and no submitted work runs any more (above).
         unsafe { self.raw.destroy_device(None) };
+        self.ownership.run_drop_callback();
     }
 }
 

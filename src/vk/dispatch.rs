@@ -3,8 +3,9 @@
 use ash::vk;
 
 use super::device::Device;
-use super::pass::{Checked, Pass};
-use super::pipeline::{BindingKind, ComputePipeline};
+use super::pass::Pass;
+use super::pipeline::ComputePipeline;
+use super::record::{Barrier, DescriptorSets};
 use crate::error::{Error, Result};
 
 /// Runs `passes` in order with `pipeline` and waits for them to finish.
@@ -12,14 +13,35 @@ use crate::error::{Error, Result};
 /// Returns only once the submission has ended or can no longer run, on every path,
 /// errors and panics included (see [`Submission`]): the caller may drop the buffers and
 /// the pipeline as soon as this returns, and may read results once it returned `Ok`.
+/// The one-shot form, with descriptor sets of its own, for work that has no frame
+/// slot (the vk tests; the evaluator records through `gpu::record`).
+#[cfg_attr(not(test), allow(dead_code))]
 pub fn run(pipeline: &ComputePipeline, passes: &[Pass]) -> Result<()> {
     if passes.is_empty() {
         return Ok(());
     }
-    let checked = Checked::new(pipeline, passes)?;
-    let mut submission = Submission::new(&pipeline.device);
-    let sets = submission.descriptor_sets(&checked)?;
-    let cb = submission.record(&checked, &sets)?;
+    // Declared before the submission so that it is dropped after it: after the wait,
+    // or never once a failed settle leaked the device's objects.
+    let mut sets = DescriptorSets::new(&pipeline.device);
+    submit_and_wait(&pipeline.device, |cb| {
+        // SAFETY: `cb` is a fresh primary command buffer of the pipeline's device in
+        // the recording state, from its compute family; the sets are new; the buffers
+        // are borrowed for the whole of `run`, which ends only after the work did.
+        unsafe { super::record::record(cb, pipeline, passes, &mut sets) }.map(|_| ())
+    })
+}
+
+/// Begins a command buffer of `device`'s queue family, lets `record_into` record into
+/// it, makes shader writes visible to the host, submits and waits. The same promise as
+/// [`run`]: returns only once the work ended or can no longer run.
+pub fn submit_and_wait(
+    device: &Device,
+    record_into: impl FnOnce(vk::CommandBuffer) -> Result<()>,
+) -> Result<()> {
+    let mut submission = Submission::new(device);
+    let cb = submission.begin()?;
+    record_into(cb)?;
+    submission.end(cb)?;
     submission.submit_and_wait(cb)
 }
 
@@ -33,10 +55,10 @@ thread_local! {
 
 /// The objects that live for one submission, destroyed when it is dropped: after the
 /// fence signalled, or, when the work may still run (a failed fence wait or submit, or
-/// a panic in between), after [`Device::settle`].
+/// a panic in between), after [`Device::settle`] (which, when it fails, also stops the
+/// descriptor sets of the submission from being destroyed).
 struct Submission<'d> {
     device: &'d Device,
-    descriptor_pool: vk::DescriptorPool,
     command_pool: vk::CommandPool,
     fence: vk::Fence,
     /// From just before vkQueueSubmit until the fence wait succeeded.
@@ -50,54 +72,12 @@ impl Drop for Submission<'_> {
         }
         let d = &self.device.raw;
         // SAFETY: no work that uses these objects can run any more (never submitted,
-        // its fence signalled, or the queue settled above); the descriptor sets and the
-        // command buffer go with their pools; destroying a null handle is a no-op.
+        // its fence signalled, or the queue settled above); the command buffer goes
+        // with its pool; destroying a null handle is a no-op.
         unsafe {
             d.destroy_fence(self.fence, None);
             d.destroy_command_pool(self.command_pool, None);
-            d.destroy_descriptor_pool(self.descriptor_pool, None);
         }
-    }
-}
-
-/// The two memory dependencies a submission records. Host writes need none: the
-/// buffers are coherent and written before vkQueueSubmit, whose implicit host-write
-/// ordering makes them visible to the submitted work.
-#[derive(Clone, Copy)]
-enum Barrier {
-    /// Light chunks after the first read and add to the radiance range an earlier pass
-    /// wrote, so each pass waits for the shader writes of the ones before.
-    BetweenPasses,
-    /// The host reads the radiance through the mapping after the fence; the fence
-    /// makes only writes that were made available to the host visible to it.
-    BeforeHostReads,
-}
-
-impl Barrier {
-    fn record(self, d: &ash::Device, cb: vk::CommandBuffer) {
-        let (dst_stage, dst_access) = match self {
-            Barrier::BetweenPasses => (
-                vk::PipelineStageFlags::COMPUTE_SHADER,
-                vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
-            ),
-            Barrier::BeforeHostReads => (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
-        };
-        let barrier = vk::MemoryBarrier::default()
-            .src_access_mask(vk::AccessFlags::SHADER_WRITE)
-            .dst_access_mask(dst_access);
-        // SAFETY: `cb` is recording (between begin and end in `Submission::record`),
-        // and a global memory barrier names no object.
-        unsafe {
-            d.cmd_pipeline_barrier(
-                cb,
-                vk::PipelineStageFlags::COMPUTE_SHADER,
-                dst_stage,
-                vk::DependencyFlags::empty(),
-                &[barrier],
-                &[],
-                &[],
-            )
-        };
     }
 }
 
@@ -105,79 +85,14 @@ impl<'d> Submission<'d> {
     fn new(device: &'d Device) -> Self {
         Submission {
             device,
-            descriptor_pool: vk::DescriptorPool::null(),
             command_pool: vk::CommandPool::null(),
             fence: vk::Fence::null(),
             in_flight: false,
         }
     }
 
-    /// One descriptor set per pass, written with the pass's ranges.
-    fn descriptor_sets(&mut self, c: &Checked) -> Result<Vec<vk::DescriptorSet>> {
-        let d = &self.device.raw;
-        let sets_needed = c.passes.len() as u32;
-        let count = |kind| c.pipeline.bindings.iter().filter(|&&k| k == kind).count() as u32;
-        let pool_sizes: Vec<vk::DescriptorPoolSize> = [BindingKind::Storage, BindingKind::Uniform]
-            .into_iter()
-            .filter(|&kind| count(kind) > 0)
-            .map(|kind| vk::DescriptorPoolSize {
-                ty: kind.descriptor_type(),
-                descriptor_count: sets_needed * count(kind),
-            })
-            .collect();
-        let pool_info = vk::DescriptorPoolCreateInfo::default()
-            .max_sets(sets_needed)
-            .pool_sizes(&pool_sizes);
-        // SAFETY: the create info and its array outlive the call; the pool is owned by
-        // `self`, which destroys it.
-        self.descriptor_pool = unsafe { d.create_descriptor_pool(&pool_info, None) }
-            .map_err(Error::vk("vkCreateDescriptorPool"))?;
-        let layouts = vec![c.pipeline.set_layout; c.passes.len()];
-        let alloc = vk::DescriptorSetAllocateInfo::default()
-            .descriptor_pool(self.descriptor_pool)
-            .set_layouts(&layouts);
-        // SAFETY: the pool was sized above for one set of this layout per pass; the
-        // layout is the pipeline's, of the same device.
-        let sets = unsafe { d.allocate_descriptor_sets(&alloc) }
-            .map_err(Error::vk("vkAllocateDescriptorSets"))?;
-        let infos: Vec<Vec<vk::DescriptorBufferInfo>> = c
-            .passes
-            .iter()
-            .map(|p| {
-                p.bindings
-                    .iter()
-                    .map(|r| vk::DescriptorBufferInfo {
-                        buffer: r.buffer.raw(),
-                        offset: r.offset,
-                        range: r.range,
-                    })
-                    .collect()
-            })
-            .collect();
-        let writes: Vec<vk::WriteDescriptorSet> = sets
-            .iter()
-            .zip(&infos)
-            .flat_map(|(&set, pass_infos)| {
-                pass_infos.iter().zip(&c.pipeline.bindings).enumerate().map(
-                    move |(b, (info, kind))| {
-                        vk::WriteDescriptorSet::default()
-                            .dst_set(set)
-                            .dst_binding(b as u32)
-                            .descriptor_type(kind.descriptor_type())
-                            .buffer_info(std::slice::from_ref(info))
-                    },
-                )
-            })
-            .collect();
-        // SAFETY: every range is an in-bounds, aligned range of a live buffer of this
-        // device, within its range limit, with the binding's descriptor type (`Checked`);
-        // the sets were just allocated and no command buffer uses them yet.
-        unsafe { d.update_descriptor_sets(&writes, &[]) };
-        Ok(sets)
-    }
-
-    /// Records every pass, in order, into one command buffer.
-    fn record(&mut self, c: &Checked, sets: &[vk::DescriptorSet]) -> Result<vk::CommandBuffer> {
+    /// A command buffer of the device's queue family, begun for one submission.
+    fn begin(&mut self) -> Result<vk::CommandBuffer> {
         let d = &self.device.raw;
         let pool_info = vk::CommandPoolCreateInfo::default()
             .flags(vk::CommandPoolCreateFlags::TRANSIENT)
@@ -197,46 +112,15 @@ impl<'d> Submission<'d> {
             .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT);
         // SAFETY: `cb` is freshly allocated (initial state).
         unsafe { d.begin_command_buffer(cb, &begin) }.map_err(Error::vk("vkBeginCommandBuffer"))?;
-        // SAFETY: `cb` is recording; the pipeline is a live compute pipeline of this
-        // device.
-        unsafe { d.cmd_bind_pipeline(cb, vk::PipelineBindPoint::COMPUTE, c.pipeline.pipeline) };
-        for (k, (pass, &set)) in c.passes.iter().zip(sets).enumerate() {
-            if k > 0 {
-                Barrier::BetweenPasses.record(d, cb);
-            }
-            // SAFETY: `cb` is recording; `set` was allocated with the pipeline's set
-            // layout and fully written, and set 0 is that layout in the pipeline layout.
-            unsafe {
-                d.cmd_bind_descriptor_sets(
-                    cb,
-                    vk::PipelineBindPoint::COMPUTE,
-                    c.pipeline.layout,
-                    0,
-                    &[set],
-                    &[],
-                )
-            };
-            if !pass.push.is_empty() {
-                // SAFETY: `cb` is recording; the bytes fill exactly the layout's one
-                // push-constant range, at offset 0 (`Checked`).
-                unsafe {
-                    d.cmd_push_constants(
-                        cb,
-                        c.pipeline.layout,
-                        vk::ShaderStageFlags::COMPUTE,
-                        0,
-                        &pass.push,
-                    )
-                };
-            }
-            // SAFETY: `cb` is recording with the pipeline and its set bound; the group
-            // count is within 1..=maxComputeWorkGroupCount[0] (`Checked`).
-            unsafe { d.cmd_dispatch(cb, pass.groups, 1, 1) };
-        }
+        Ok(cb)
+    }
+
+    /// Ends `cb` (from [`Submission::begin`]) after the barrier the host's reads need.
+    fn end(&mut self, cb: vk::CommandBuffer) -> Result<()> {
+        let d = &self.device.raw;
         Barrier::BeforeHostReads.record(d, cb);
         // SAFETY: `cb` is recording, with no unfinished render pass or query.
-        unsafe { d.end_command_buffer(cb) }.map_err(Error::vk("vkEndCommandBuffer"))?;
-        Ok(cb)
+        unsafe { d.end_command_buffer(cb) }.map_err(Error::vk("vkEndCommandBuffer"))
     }
 
     /// Submits `cb` and waits for its fence.
@@ -253,9 +137,10 @@ impl<'d> Submission<'d> {
             // Set before the call: a failed submit may still have started work.
             self.in_flight = true;
             // SAFETY: `cb` is fully recorded; the queue lock is its external
-            // synchronisation; what `cb` uses outlives the work: the sets and the pools
-            // are `self`'s, and the pipeline and the buffers are borrowed for the whole
-            // of `run`, which ends only after the work did (`Submission`'s Drop).
+            // synchronisation; what `cb` uses outlives the work: the pools are `self`'s,
+            // and the sets, the pipeline and the buffers are borrowed for the whole of
+            // `run` / `submit_and_wait`, which end only after the work did
+            // (`Submission`'s Drop).
             unsafe { d.queue_submit(*queue, &[submit], self.fence) }
                 .map_err(Error::vk("vkQueueSubmit"))?;
         }

@@ -28,6 +28,9 @@ pub struct Instance {
     canary: Arc<Canary>,
     pub(super) raw: ash::Instance,
     pub(super) api_version: u32,
+    /// Whether dropping this destroys `raw`: true when illum created it, or when a
+    /// caller handed it over (`raw.rs`).
+    destroy: bool,
     // Dropped last: the loader library must outlive every Vulkan object.
     _entry: ash::Entry,
 }
@@ -133,8 +136,27 @@ impl Instance {
             canary,
             raw,
             api_version,
+            destroy: true,
             _entry: entry,
         }))
+    }
+
+    /// A caller's instance (see `raw.rs`): no messenger of illum's; destroyed on drop
+    /// only when `destroy`.
+    pub(super) fn borrowed(
+        entry: ash::Entry,
+        raw: ash::Instance,
+        api_version: u32,
+        destroy: bool,
+    ) -> Arc<Instance> {
+        Arc::new(Instance {
+            messenger: None,
+            canary: Arc::new(Canary::default()),
+            raw,
+            api_version,
+            destroy,
+            _entry: entry,
+        })
     }
 
     /// Whether the validation layer is on.
@@ -156,8 +178,12 @@ impl Drop for Instance {
             // SAFETY: the messenger is this instance's and no other thread uses it.
             unsafe { loader.destroy_debug_utils_messenger(messenger, None) };
         }
+        if !self.destroy {
+            return;
+        }
         // SAFETY: every child object holds an Arc<Instance> (devices; a device leaked
-        // after a failed wait keeps its Arc for good), so none is alive now.
+        // after a failed wait keeps its Arc for good), so none is alive now; a caller
+        // who handed its instance over promised the same of its own objects.
         unsafe { self.raw.destroy_instance(None) };
     }
 }

@@ -5,7 +5,9 @@
 //! - **One file per concept**: the instance (`instance.rs`) with its validation canary
 //!   (`canary.rs`), device choice and the logical device (`device.rs`), buffers
 //!   (`buffer.rs`), pipelines (`pipeline.rs`), a dispatch and its checks (`pass.rs`),
-//!   and recording, submission and the wait (`dispatch.rs`).
+//!   recording into a command buffer, illum's or a caller's (`record.rs`), submission
+//!   and the wait (`dispatch.rs`), a caller's device and buffers (`raw.rs`), and the
+//!   pipeline cache (`cache.rs`).
 //! - **Checked entry points**: every public function here validates sizes, counts,
 //!   offsets and device limits in safe code first (a [`Pass`] becomes a `pass::Checked`
 //!   only that way), then makes the FFI calls. Each `unsafe` block is small and has one
@@ -14,7 +16,10 @@
 //! - **Who destroys what**: each wrapper destroys what it created, in `Drop`. A
 //!   [`Buffer`] or [`ComputePipeline`] holds an `Arc` of the [`Device`] it came from,
 //!   the device an `Arc` of the [`Instance`], and the instance the `Entry`; the instance
-//!   destroys its debug messenger just before itself. Drop order cannot go wrong. The
+//!   destroys its debug messenger just before itself. Drop order cannot go wrong. A
+//!   caller's device and instance (`raw.rs`) are destroyed only when the caller said
+//!   so ([`Destroy`]); by default illum destroys only what it created on them, then
+//!   runs the caller's drop callback. The
 //!   descriptor pool, command pool and fence of one submission belong to a guard in
 //!   `dispatch.rs` that lives inside [`run`].
 //! - **Nothing is destroyed under pending work**: [`run`] returns only once its
@@ -44,19 +49,26 @@
 #![deny(clippy::undocumented_unsafe_blocks)]
 
 mod buffer;
+mod cache;
 mod canary;
 mod device;
 mod dispatch;
 mod instance;
 mod pass;
 mod pipeline;
+mod raw;
+mod record;
 
 pub use buffer::{Buffer, MemoryUse};
 pub use device::{list_devices, Device, DeviceInfo, DeviceLimits, DeviceType};
+#[cfg_attr(not(test), allow(unused_imports))]
 pub use dispatch::run;
+pub use dispatch::submit_and_wait;
 pub use instance::{version_string, Instance, Validation};
-pub use pass::{BufferRange, Pass};
+pub use pass::{BufferHandle, BufferRange, Pass};
 pub use pipeline::{BindingKind, ComputePipeline};
+pub use raw::{device_from_raw, requirements, Destroy, ExternalBuffer, RawHandles, Requirements};
+pub use record::{record, DescriptorSets, Recorded};
 
 #[cfg(test)]
 mod tests;

@@ -3,21 +3,34 @@
 
 use std::sync::Arc;
 
-use super::buffer::Buffer;
+use ash::vk;
+
+use super::device::Device;
 use super::pipeline::{BindingKind, ComputePipeline};
 use crate::error::{Error, Limit, Mismatch, Result};
+
+/// A buffer a dispatch can bind: illum's own [`super::Buffer`], or a caller's
+/// [`super::ExternalBuffer`].
+pub trait BufferHandle: Sync {
+    /// The handle.
+    fn raw(&self) -> vk::Buffer;
+    /// Bytes that may be bound, from offset 0.
+    fn size(&self) -> u64;
+    /// The device the buffer belongs to.
+    fn device(&self) -> &Arc<Device>;
+}
 
 /// A byte range of a buffer bound to one binding.
 #[derive(Clone, Copy)]
 pub struct BufferRange<'a> {
-    pub buffer: &'a Buffer,
+    pub buffer: &'a dyn BufferHandle,
     pub offset: u64,
     pub range: u64,
 }
 
 impl<'a> BufferRange<'a> {
     /// The whole buffer.
-    pub fn whole(buffer: &'a Buffer) -> BufferRange<'a> {
+    pub fn whole(buffer: &'a dyn BufferHandle) -> BufferRange<'a> {
         BufferRange {
             buffer,
             offset: 0,

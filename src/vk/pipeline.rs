@@ -116,9 +116,9 @@ impl ComputePipeline {
             .stage(stage)
             .layout(this.layout);
         // SAFETY: module and layout are live, `entry` names an entry point of the module
-        // (or creation fails), and the infos outlive the call.
-        let created =
-            unsafe { raw.create_compute_pipelines(vk::PipelineCache::null(), &[info], None) };
+        // (or creation fails), and the infos outlive the call; the cache is null or the
+        // device's live cache, which Vulkan synchronises internally.
+        let created = unsafe { raw.create_compute_pipelines(device.pipeline_cache, &[info], None) };
         // SAFETY: a pipeline, once created, no longer needs its module.
         unsafe { raw.destroy_shader_module(module, None) };
         this.pipeline = created

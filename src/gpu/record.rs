@@ -1,0 +1,157 @@
+//! The one record path: what a plan's evaluation records into a command buffer, from a
+//! frame slot's reused resources. The host path ([`super::Gpu`]) records through it
+//! into its own command buffer and submits; the engine ([`super::engine::Engine`])
+//! records into the caller's and submits nothing.
+
+use std::sync::Arc;
+
+use super::passes::{self, Channels, Inputs, Span};
+use super::pipelines::Pipelines;
+use crate::cull::TileLists;
+use crate::error::Result;
+use crate::kernel::layout::{PackedLight, PackedParams, LIGHT_STRIDE};
+use crate::kernel::pack;
+use crate::plan::{Plan, VariantKey};
+use crate::scene::Scene;
+use crate::shader::LightLoop;
+use crate::vk::{self, Buffer, BufferHandle, ComputePipeline, DescriptorSets, MemoryUse};
+
+/// Limits lowered below the device's (tests use them to exercise splitting).
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct Forced {
+    pub max_pixels_per_pass: Option<u64>,
+    pub max_lights_per_chunk: Option<u64>,
+}
+
+/// What one frame slot keeps between frames: its light buffer and descriptor sets.
+/// Both grow only when a frame needs more than any before, so a warm slot makes no
+/// device-memory allocation and no descriptor pool.
+pub(super) struct FrameSlot {
+    lights: Option<Buffer>,
+    sets: DescriptorSets,
+}
+
+impl FrameSlot {
+    pub(super) fn new(device: &Arc<vk::Device>) -> FrameSlot {
+        FrameSlot {
+            lights: None,
+            sets: DescriptorSets::new(device),
+        }
+    }
+}
+
+/// A slot's light buffer, holding `data` (none when there are no lights).
+fn upload_lights<'s>(
+    slot: &'s mut Option<Buffer>,
+    device: &Arc<vk::Device>,
+    data: &[PackedLight],
+) -> Result<Option<&'s Buffer>> {
+    if data.is_empty() {
+        return Ok(None);
+    }
+    let bytes: &[u8] = bytemuck::cast_slice(data);
+    let needed = bytes.len() as u64;
+    if slot.as_ref().is_none_or(|b| b.size() < needed) {
+        // Room for twice as many: a scene that gains a light now and then does not
+        // reallocate every time.
+        let capacity = (needed * 2).max(LIGHT_STRIDE * 16);
+        *slot = Some(Buffer::new(device, capacity, MemoryUse::Upload)?);
+    }
+    let buffer = slot.as_mut().expect("allocated above");
+    buffer.bytes_mut()[..bytes.len()].copy_from_slice(bytes);
+    Ok(Some(buffer))
+}
+
+/// One evaluation, decided: the variant that runs, its pipeline, the packed lights
+/// and push constants, and how pixels and lights split into dispatches.
+pub(super) struct Work {
+    pub variant: VariantKey,
+    pub light_loop: LightLoop,
+    pub pipeline: Arc<ComputePipeline>,
+    /// Whether the pipeline was compiled for this evaluation.
+    pub compiled: bool,
+    pub lights: Vec<PackedLight>,
+    pub base: PackedParams,
+    pub pixel_spans: Vec<Span>,
+    pub light_spans: Vec<Span>,
+}
+
+/// Decides the work of `plan` on a `width`×`height` G-buffer; `tiles` are the plan's
+/// tile lists when the variant is culled and they fit; `light_loop` picks the loop for
+/// a variant and light count.
+pub(super) fn plan_work(
+    pipelines: &Pipelines,
+    limits: &vk::DeviceLimits,
+    scene: &Scene,
+    plan: &Plan,
+    tiles: Option<&TileLists>,
+    light_loop: impl Fn(&VariantKey, usize) -> LightLoop,
+    forced: Forced,
+) -> Result<Work> {
+    let desc = plan.gbuffer();
+    let pixels = desc.width as u64 * desc.height as u64;
+    let prescale = pack::Prescale::of(scene, plan);
+    let lights = pack::lights(scene, plan, prescale);
+    let variant = VariantKey {
+        culled: tiles.is_some(),
+        ..plan.variant()
+    };
+    let light_loop = light_loop(&variant, lights.len());
+    let (pipeline, compiled) = pipelines.get(variant, light_loop)?;
+    let pixel_spans = passes::pixel_passes(limits, pixels, forced.max_pixels_per_pass);
+    let light_spans = if tiles.is_some() {
+        vec![Span {
+            start: 0,
+            count: lights.len() as u64,
+        }]
+    } else {
+        passes::light_chunks(limits, lights.len() as u64, forced.max_lights_per_chunk)
+    };
+    let base = PackedParams {
+        width: desc.width,
+        tiles_x: tiles.map_or(0, |t| t.tiles_x),
+        tile_size: crate::cull::TILE,
+        ..pack::params(scene, plan, prescale)
+    };
+    Ok(Work {
+        variant,
+        light_loop,
+        pipeline,
+        compiled,
+        lights,
+        base,
+        pixel_spans,
+        light_spans,
+    })
+}
+
+/// Records `work` into `cb` with `slot`'s resources.
+///
+/// # Safety
+/// As [`vk::record`]: `cb` is recording, on the device, outside a render pass, from a
+/// compute family; `slot`'s last submission completed; every buffer in `channels`,
+/// `radiance` and `tiles` stays alive and unwritten by other work until the recorded
+/// commands completed.
+pub(super) unsafe fn record_work(
+    slot: &mut FrameSlot,
+    cb: ash::vk::CommandBuffer,
+    work: &Work,
+    channels: Channels,
+    radiance: &dyn BufferHandle,
+    tiles: Option<(&dyn BufferHandle, &dyn BufferHandle)>,
+    unused: &Buffer,
+) -> Result<vk::Recorded> {
+    let device = BufferHandle::device(unused).clone();
+    let FrameSlot { lights, sets } = slot;
+    let lights = upload_lights(lights, &device, &work.lights)?;
+    let inputs = Inputs {
+        channels,
+        lights: lights.map(|b| b as &dyn BufferHandle),
+        tiles,
+        unused,
+        radiance,
+    };
+    let dispatches = passes::dispatches(&inputs, &work.pixel_spans, &work.light_spans, work.base);
+    // SAFETY: this function's own contract, passed on.
+    unsafe { vk::record(cb, &work.pipeline, &dispatches, sets) }
+}
