@@ -84,6 +84,9 @@ fn frames_in_flight_match_the_host_path_bit_for_bit() {
         .collect();
     let sync: Vec<_> = (0..SLOTS).map(|_| app.frame_sync()).collect();
     let frames = 3 * SLOTS;
+    let first = Plan::for_description(&scene, g.description(), PlanOptions::new()).unwrap();
+    // Warms every slot, so that no frame allocates, the first included.
+    engine.prepare(&scene, &first).unwrap();
     let mut warm = 0;
     let mut last = None;
     for f in 0..frames {
@@ -111,7 +114,7 @@ fn frames_in_flight_match_the_host_path_bit_for_bit() {
             (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
         );
         app.submit(&sync[slot]);
-        if f + 1 == SLOTS {
+        if f == 0 {
             warm = engine.device_allocations();
         }
         last = Some((s, plan, slot));

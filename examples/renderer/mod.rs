@@ -5,6 +5,9 @@
 //! `examples/deferred.rs` and `tests/engine.rs`.
 #![allow(dead_code)]
 
+pub mod deferred;
+pub mod raster;
+
 use std::ffi::{c_void, CStr};
 use std::sync::{Arc, Mutex};
 

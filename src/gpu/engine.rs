@@ -267,15 +267,25 @@ impl Engine {
     }
 
     /// Compiles the pipeline `scene` under `plan` records with, so that no frame pays
-    /// a compile. Returns whether it was compiled now.
+    /// a compile, and allocates its light buffer and descriptor sets in every frame
+    /// slot not yet recorded with, so that no frame allocates either. Returns whether
+    /// the pipeline was compiled now.
     pub fn prepare(&self, scene: &Scene, plan: &Plan) -> Result<bool> {
         plan.check_scene(scene)?;
-        let variant = crate::VariantKey {
-            culled: false,
-            ..plan.variant()
-        };
-        let light_loop = self.light_loop(&variant, plan.lights().len());
-        Ok(self.pipelines.get(variant, light_loop)?.1)
+        let work = record::plan_work(
+            &self.pipelines,
+            self.device.limits(),
+            scene,
+            plan,
+            None,
+            |key, lights| self.light_loop(key, lights),
+            self.forced,
+        )?;
+        for slot in &self.frames {
+            let mut slot = slot.lock().unwrap_or_else(|p| p.into_inner());
+            slot.warm_if_fresh(&self.device, &work)?;
+        }
+        Ok(work.compiled)
     }
 
     /// Records the shading of `scene` under `plan` into `cb`, reading and writing the

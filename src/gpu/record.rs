@@ -29,6 +29,8 @@ pub(super) struct Forced {
 pub(super) struct FrameSlot {
     lights: Option<Buffer>,
     sets: DescriptorSets,
+    /// Whether anything was recorded with the slot.
+    used: bool,
 }
 
 impl FrameSlot {
@@ -36,7 +38,22 @@ impl FrameSlot {
         FrameSlot {
             lights: None,
             sets: DescriptorSets::new(device),
+            used: false,
         }
+    }
+
+    /// Allocates what `work` needs, when the slot was never recorded (so no work can
+    /// use it): a frame loop then allocates nothing from its first frame on.
+    pub(super) fn warm_if_fresh(&mut self, device: &Arc<vk::Device>, work: &Work) -> Result<()> {
+        if self.used {
+            return Ok(());
+        }
+        let needed = work.lights.len() as u64 * LIGHT_STRIDE;
+        if needed > 0 && self.lights.as_ref().is_none_or(|b| b.size() < needed) {
+            self.lights = Some(Buffer::new(device, needed * 2, MemoryUse::Upload)?);
+        }
+        let passes = work.pixel_spans.len() * work.light_spans.len();
+        self.sets.reserve(&work.pipeline, passes)
     }
 }
 
@@ -142,7 +159,8 @@ pub(super) unsafe fn record_work(
     unused: &Buffer,
 ) -> Result<vk::Recorded> {
     let device = BufferHandle::device(unused).clone();
-    let FrameSlot { lights, sets } = slot;
+    slot.used = true;
+    let FrameSlot { lights, sets, .. } = slot;
     let lights = upload_lights(lights, &device, &work.lights)?;
     let inputs = Inputs {
         channels,

@@ -84,8 +84,9 @@ impl DescriptorSets {
 
     /// Makes room for `n` sets of the pipeline's layout. Sets allocated for another
     /// pipeline of the same binding kinds are reused: their layouts are identically
-    /// defined, which is what binding them requires.
-    fn reserve(&mut self, pipeline: &ComputePipeline, n: usize) -> Result<()> {
+    /// defined, which is what binding them requires. Growing replaces the pool, so it
+    /// must not be in use (a fresh slot, or one whose last submission completed).
+    pub fn reserve(&mut self, pipeline: &ComputePipeline, n: usize) -> Result<()> {
         if n <= self.sets.len() && self.kinds == pipeline.bindings {
             return Ok(());
         }

@@ -1,0 +1,41 @@
+//! A deferred renderer with illum as its lighting pass, on the renderer's own ash
+//! instance and device: the G-buffer rasterised by a graphics pipeline, illum's
+//! shading recorded into the same command buffer, frames in flight, a moving light,
+//! under the validation layer with synchronisation validation. The last frame is
+//! checked against the f64 reference from the G-buffer it read.
+//!
+//! `cargo run --release --example deferred [-- --size 1920x1080 --lights 16 --frames 8]`
+//! prints one JSON object as its last line, and exits 0 only when the frame is within
+//! tolerance and the layer reported nothing.
+
+mod renderer;
+
+use renderer::deferred::{run, Options};
+
+fn main() {
+    let mut o = Options::default();
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    for pair in args.chunks(2) {
+        let value = pair.get(1).map(String::as_str).unwrap_or("");
+        match pair[0].as_str() {
+            "--size" => {
+                let (w, h) = value.split_once('x').expect("--size WxH");
+                o.width = w.parse().expect("width");
+                o.height = h.parse().expect("height");
+            }
+            "--lights" => o.lights = value.parse().expect("--lights N"),
+            "--frames" => o.frames = value.parse().expect("--frames N"),
+            "--repeats" => o.repeats = value.parse().expect("--repeats N"),
+            other => {
+                eprintln!("unknown argument {other}");
+                std::process::exit(2);
+            }
+        }
+    }
+    let report = run(&o);
+    for m in &report.messages {
+        eprintln!("{m}");
+    }
+    println!("{}", serde_json::to_string(&report).expect("JSON"));
+    std::process::exit(if report.passed() { 0 } else { 1 });
+}

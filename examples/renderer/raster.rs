@@ -1,0 +1,527 @@
+//! The renderer's G-buffer pass: a real graphics pipeline (WGSL vertex and fragment
+//! shaders through naga) that rasterises the demo's spheres and plane into a D32 depth
+//! attachment and RGBA32F normal, position and albedo attachments, then copies them
+//! into the storage buffers illum reads (RGBA32F texels are illum's `vec4<f32>`
+//! pixels).
+
+use glam::{DMat4, DVec3};
+use illum::ash::vk;
+
+use super::{App, HostBuffer};
+
+const SHADER: &str = r#"
+struct Push { view_proj: mat4x4<f32>, eye: vec4<f32> }
+var<immediate> push: Push;
+
+struct VsOut {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) rel: vec3<f32>,
+    @location(1) normal: vec3<f32>,
+    @location(2) albedo: vec4<f32>,
+}
+
+@vertex
+fn vs(@location(0) pos: vec3<f32>, @location(1) normal: vec3<f32>, @location(2) albedo: vec4<f32>) -> VsOut {
+    var out: VsOut;
+    out.clip = push.view_proj * vec4<f32>(pos, 1.0);
+    out.rel = pos;
+    out.normal = normal;
+    out.albedo = albedo;
+    return out;
+}
+
+struct FsOut {
+    @location(0) normal: vec4<f32>,
+    @location(1) position: vec4<f32>,
+    @location(2) albedo: vec4<f32>,
+}
+
+@fragment
+fn fs(v: VsOut) -> FsOut {
+    var a = v.albedo.xyz;
+    if (v.albedo.w > 0.5) {
+        // The demo's checkered floor, in world units.
+        let w = v.rel + push.eye.xyz;
+        let even = ((i32(floor(w.x)) + i32(floor(w.z))) & 1) == 0;
+        a = select(vec3<f32>(0.35, 0.33, 0.3), vec3<f32>(0.75, 0.72, 0.65), even);
+    }
+    var out: FsOut;
+    out.normal = vec4<f32>(normalize(v.normal), 0.0);
+    out.position = vec4<f32>(v.rel, 1.0);
+    out.albedo = vec4<f32>(a, 1.0);
+    return out;
+}
+"#;
+
+/// Vertex: camera-relative position, normal, albedo (w = 1: the checkered floor).
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Vertex {
+    pos: [f32; 3],
+    normal: [f32; 3],
+    albedo: [f32; 4],
+}
+
+/// The demo's spheres and floor as triangles, relative to `eye`.
+fn mesh(eye: DVec3) -> Vec<Vertex> {
+    let spheres = [
+        (DVec3::new(-1.4, 0.7, 0.0), 0.7, [0.85, 0.2, 0.2]),
+        (DVec3::new(0.3, 1.0, -0.8), 1.0, [0.9, 0.9, 0.9]),
+        (DVec3::new(1.6, 0.5, 0.6), 0.5, [0.2, 0.6, 0.25]),
+    ];
+    let mut out = Vec::new();
+    let (slices, stacks) = (64, 32);
+    for (c, r, a) in spheres {
+        let at = |i: u32, j: u32| {
+            let (phi, theta) = (
+                i as f64 / slices as f64 * std::f64::consts::TAU,
+                j as f64 / stacks as f64 * std::f64::consts::PI,
+            );
+            let n = DVec3::new(
+                theta.sin() * phi.cos(),
+                theta.cos(),
+                theta.sin() * phi.sin(),
+            );
+            Vertex {
+                pos: (c + r * n - eye).as_vec3().to_array(),
+                normal: n.as_vec3().to_array(),
+                albedo: [a[0], a[1], a[2], 0.0],
+            }
+        };
+        for i in 0..slices {
+            for j in 0..stacks {
+                let q = [at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)];
+                out.extend([q[0], q[1], q[2], q[0], q[2], q[3]]);
+            }
+        }
+    }
+    let floor = |x: f64, z: f64| Vertex {
+        pos: (DVec3::new(x, 0.0, z) - eye).as_vec3().to_array(),
+        normal: [0.0, 1.0, 0.0],
+        albedo: [0.0, 0.0, 0.0, 1.0],
+    };
+    let s = 40.0;
+    let q = [floor(-s, -s), floor(s, -s), floor(s, s), floor(-s, s)];
+    out.extend([q[0], q[1], q[2], q[0], q[2], q[3]]);
+    out
+}
+
+/// The camera: the demo's eye looking at (0, 0.7, 0), 50° vertical field of view,
+/// Vulkan's clip space (y down, depth 0..1), in coordinates relative to the eye.
+pub fn view_proj(eye: DVec3, width: u32, height: u32) -> [[f32; 4]; 4] {
+    let view = DMat4::look_at_rh(DVec3::ZERO, DVec3::new(0.0, 0.7, 0.0) - eye, DVec3::Y);
+    let proj = DMat4::perspective_rh(50f64.to_radians(), width as f64 / height as f64, 0.1, 100.0);
+    let flip = DMat4::from_scale(DVec3::new(1.0, -1.0, 1.0));
+    (flip * proj * view).as_mat4().to_cols_array_2d()
+}
+
+fn spirv(stage: naga::ShaderStage, entry: &str) -> Vec<u32> {
+    use naga::valid::{Capabilities, ValidationFlags, Validator};
+    let module = naga::front::wgsl::parse_str(SHADER).expect("the G-buffer shader parses");
+    let info = Validator::new(ValidationFlags::all(), Capabilities::IMMEDIATES)
+        .validate(&module)
+        .expect("the G-buffer shader validates");
+    let options = naga::back::spv::Options {
+        lang_version: (1, 3),
+        ..Default::default()
+    };
+    let pipeline = naga::back::spv::PipelineOptions {
+        shader_stage: stage,
+        entry_point: entry.into(),
+    };
+    naga::back::spv::write_vec(&module, &info, &options, Some(&pipeline)).expect("SPIR-V")
+}
+
+const COLOR: vk::Format = vk::Format::R32G32B32A32_SFLOAT;
+const DEPTH: vk::Format = vk::Format::D32_SFLOAT;
+const PUSH_BYTES: u32 = 80;
+
+/// An image with its memory and view.
+struct Target {
+    image: vk::Image,
+    memory: vk::DeviceMemory,
+    view: vk::ImageView,
+}
+
+/// One frame slot's attachments, framebuffer and the buffers they are copied to.
+pub struct Frame {
+    targets: Vec<Target>,
+    framebuffer: vk::Framebuffer,
+    /// normals, positions, albedo: illum's inputs.
+    pub gbuffer: [HostBuffer; 3],
+}
+
+/// The G-buffer pass.
+pub struct Raster {
+    render_pass: vk::RenderPass,
+    layout: vk::PipelineLayout,
+    pipeline: vk::Pipeline,
+    vertices: HostBuffer,
+    vertex_count: u32,
+    pub width: u32,
+    pub height: u32,
+}
+
+impl Raster {
+    pub fn new(app: &App, width: u32, height: u32, eye: DVec3) -> Raster {
+        let d = &app.device;
+        let render_pass = render_pass(d);
+        let ranges = [vk::PushConstantRange::default()
+            .stage_flags(vk::ShaderStageFlags::VERTEX | vk::ShaderStageFlags::FRAGMENT)
+            .size(PUSH_BYTES)];
+        // SAFETY: valid create info; destroyed in `destroy`.
+        let layout = unsafe {
+            d.create_pipeline_layout(
+                &vk::PipelineLayoutCreateInfo::default().push_constant_ranges(&ranges),
+                None,
+            )
+        }
+        .unwrap();
+        let pipeline = pipeline(d, render_pass, layout, width, height);
+        let mesh = mesh(eye);
+        let bytes: &[u8] = bytemuck::cast_slice(&mesh);
+        let mut vertices = app.host_buffer(bytes.len() as u64, vk::BufferUsageFlags::VERTEX_BUFFER);
+        bytemuck::cast_slice_mut::<f32, u8>(vertices.floats_mut()).copy_from_slice(bytes);
+        Raster {
+            render_pass,
+            layout,
+            pipeline,
+            vertices,
+            vertex_count: mesh.len() as u32,
+            width,
+            height,
+        }
+    }
+
+    /// A frame slot's attachments and G-buffer buffers.
+    pub fn frame(&self, app: &App) -> Frame {
+        let usage = vk::ImageUsageFlags::COLOR_ATTACHMENT | vk::ImageUsageFlags::TRANSFER_SRC;
+        let mut targets: Vec<Target> = (0..3)
+            .map(|_| target(app, COLOR, usage, self.width, self.height))
+            .collect();
+        targets.push(target(
+            app,
+            DEPTH,
+            vk::ImageUsageFlags::DEPTH_STENCIL_ATTACHMENT,
+            self.width,
+            self.height,
+        ));
+        let views: Vec<_> = targets.iter().map(|t| t.view).collect();
+        let info = vk::FramebufferCreateInfo::default()
+            .render_pass(self.render_pass)
+            .attachments(&views)
+            .width(self.width)
+            .height(self.height)
+            .layers(1);
+        // SAFETY: the views are live and match the render pass.
+        let framebuffer = unsafe { app.device.create_framebuffer(&info, None) }.unwrap();
+        let bytes = self.width as u64 * self.height as u64 * 16;
+        let usage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
+        Frame {
+            targets,
+            framebuffer,
+            gbuffer: [0, 1, 2].map(|_| app.host_buffer(bytes, usage)),
+        }
+    }
+
+    /// Records the G-buffer pass and the copies into `frame.gbuffer`.
+    pub fn record(&self, app: &App, cb: vk::CommandBuffer, frame: &Frame, push: &[u8]) {
+        let d = &app.device;
+        let mut clears = [vk::ClearValue {
+            color: vk::ClearColorValue { float32: [0.0; 4] },
+        }; 4];
+        clears[3] = vk::ClearValue {
+            depth_stencil: vk::ClearDepthStencilValue {
+                depth: 1.0,
+                stencil: 0,
+            },
+        };
+        let begin = vk::RenderPassBeginInfo::default()
+            .render_pass(self.render_pass)
+            .framebuffer(frame.framebuffer)
+            .render_area(vk::Rect2D {
+                offset: vk::Offset2D::default(),
+                extent: vk::Extent2D {
+                    width: self.width,
+                    height: self.height,
+                },
+            })
+            .clear_values(&clears);
+        let region = vk::BufferImageCopy::default()
+            .image_subresource(vk::ImageSubresourceLayers {
+                aspect_mask: vk::ImageAspectFlags::COLOR,
+                mip_level: 0,
+                base_array_layer: 0,
+                layer_count: 1,
+            })
+            .image_extent(vk::Extent3D {
+                width: self.width,
+                height: self.height,
+                depth: 1,
+            });
+        // SAFETY: `cb` is recording; every object is live and of this device; the
+        // render pass leaves the colour attachments in TRANSFER_SRC_OPTIMAL, and its
+        // dependency into EXTERNAL orders the copies after the attachment writes.
+        unsafe {
+            d.cmd_begin_render_pass(cb, &begin, vk::SubpassContents::INLINE);
+            d.cmd_bind_pipeline(cb, vk::PipelineBindPoint::GRAPHICS, self.pipeline);
+            d.cmd_push_constants(
+                cb,
+                self.layout,
+                vk::ShaderStageFlags::VERTEX | vk::ShaderStageFlags::FRAGMENT,
+                0,
+                push,
+            );
+            d.cmd_bind_vertex_buffers(cb, 0, &[self.vertices.buffer], &[0]);
+            d.cmd_draw(cb, self.vertex_count, 1, 0, 0);
+            d.cmd_end_render_pass(cb);
+            for (t, b) in frame.targets.iter().zip(&frame.gbuffer) {
+                d.cmd_copy_image_to_buffer(
+                    cb,
+                    t.image,
+                    vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+                    b.buffer,
+                    &[region],
+                );
+            }
+        }
+    }
+
+    pub fn destroy_frame(&self, app: &App, frame: Frame) {
+        // SAFETY: the caller waited for every use of the frame.
+        unsafe {
+            app.device.destroy_framebuffer(frame.framebuffer, None);
+            for t in frame.targets {
+                app.device.destroy_image_view(t.view, None);
+                app.device.destroy_image(t.image, None);
+                app.device.free_memory(t.memory, None);
+            }
+        }
+        for b in frame.gbuffer {
+            app.destroy_buffer(b);
+        }
+    }
+
+    pub fn destroy(self, app: &App) {
+        // SAFETY: the caller waited for every use.
+        unsafe {
+            app.device.destroy_pipeline(self.pipeline, None);
+            app.device.destroy_pipeline_layout(self.layout, None);
+            app.device.destroy_render_pass(self.render_pass, None);
+        }
+        app.destroy_buffer(self.vertices);
+    }
+}
+
+fn target(app: &App, format: vk::Format, usage: vk::ImageUsageFlags, w: u32, h: u32) -> Target {
+    let d = &app.device;
+    let info = vk::ImageCreateInfo::default()
+        .image_type(vk::ImageType::TYPE_2D)
+        .format(format)
+        .extent(vk::Extent3D {
+            width: w,
+            height: h,
+            depth: 1,
+        })
+        .mip_levels(1)
+        .array_layers(1)
+        .samples(vk::SampleCountFlags::TYPE_1)
+        .tiling(vk::ImageTiling::OPTIMAL)
+        .usage(usage);
+    // SAFETY: valid create info; destroyed in `destroy_frame`.
+    let image = unsafe { d.create_image(&info, None) }.unwrap();
+    // SAFETY: live image.
+    let req = unsafe { d.get_image_memory_requirements(image) };
+    let alloc = vk::MemoryAllocateInfo::default()
+        .allocation_size(req.size)
+        .memory_type_index(app.memory_type(req.memory_type_bits, vk::MemoryPropertyFlags::empty()));
+    // SAFETY: a memory type the image accepts; bound once.
+    let memory = unsafe { d.allocate_memory(&alloc, None) }.unwrap();
+    // SAFETY: fresh memory, large enough.
+    unsafe { d.bind_image_memory(image, memory, 0) }.unwrap();
+    let aspect = if format == DEPTH {
+        vk::ImageAspectFlags::DEPTH
+    } else {
+        vk::ImageAspectFlags::COLOR
+    };
+    let view_info = vk::ImageViewCreateInfo::default()
+        .image(image)
+        .view_type(vk::ImageViewType::TYPE_2D)
+        .format(format)
+        .subresource_range(vk::ImageSubresourceRange {
+            aspect_mask: aspect,
+            base_mip_level: 0,
+            level_count: 1,
+            base_array_layer: 0,
+            layer_count: 1,
+        });
+    // SAFETY: live image with memory.
+    let view = unsafe { d.create_image_view(&view_info, None) }.unwrap();
+    Target {
+        image,
+        memory,
+        view,
+    }
+}
+
+/// Three colour attachments and a depth attachment. The dependencies: from the last
+/// frame of the slot (its copies read the colour attachments, its depth test wrote the
+/// depth) into the subpass, and from the subpass to the copies after it.
+fn render_pass(d: &illum::ash::Device) -> vk::RenderPass {
+    let color = vk::AttachmentDescription::default()
+        .format(COLOR)
+        .samples(vk::SampleCountFlags::TYPE_1)
+        .load_op(vk::AttachmentLoadOp::CLEAR)
+        .store_op(vk::AttachmentStoreOp::STORE)
+        .initial_layout(vk::ImageLayout::UNDEFINED)
+        .final_layout(vk::ImageLayout::TRANSFER_SRC_OPTIMAL);
+    let depth = vk::AttachmentDescription::default()
+        .format(DEPTH)
+        .samples(vk::SampleCountFlags::TYPE_1)
+        .load_op(vk::AttachmentLoadOp::CLEAR)
+        .store_op(vk::AttachmentStoreOp::DONT_CARE)
+        .stencil_load_op(vk::AttachmentLoadOp::DONT_CARE)
+        .stencil_store_op(vk::AttachmentStoreOp::DONT_CARE)
+        .initial_layout(vk::ImageLayout::UNDEFINED)
+        .final_layout(vk::ImageLayout::DEPTH_STENCIL_ATTACHMENT_OPTIMAL);
+    let attachments = [color, color, color, depth];
+    let color_refs = [0, 1, 2].map(|i| vk::AttachmentReference {
+        attachment: i,
+        layout: vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL,
+    });
+    let depth_ref = vk::AttachmentReference {
+        attachment: 3,
+        layout: vk::ImageLayout::DEPTH_STENCIL_ATTACHMENT_OPTIMAL,
+    };
+    let subpass = [vk::SubpassDescription::default()
+        .pipeline_bind_point(vk::PipelineBindPoint::GRAPHICS)
+        .color_attachments(&color_refs)
+        .depth_stencil_attachment(&depth_ref)];
+    let fragment_tests =
+        vk::PipelineStageFlags::EARLY_FRAGMENT_TESTS | vk::PipelineStageFlags::LATE_FRAGMENT_TESTS;
+    let dependencies = [
+        vk::SubpassDependency::default()
+            .src_subpass(vk::SUBPASS_EXTERNAL)
+            .dst_subpass(0)
+            .src_stage_mask(vk::PipelineStageFlags::TRANSFER | fragment_tests)
+            .src_access_mask(vk::AccessFlags::DEPTH_STENCIL_ATTACHMENT_WRITE)
+            .dst_stage_mask(vk::PipelineStageFlags::COLOR_ATTACHMENT_OUTPUT | fragment_tests)
+            .dst_access_mask(
+                vk::AccessFlags::COLOR_ATTACHMENT_WRITE
+                    | vk::AccessFlags::DEPTH_STENCIL_ATTACHMENT_READ
+                    | vk::AccessFlags::DEPTH_STENCIL_ATTACHMENT_WRITE,
+            ),
+        vk::SubpassDependency::default()
+            .src_subpass(0)
+            .dst_subpass(vk::SUBPASS_EXTERNAL)
+            .src_stage_mask(vk::PipelineStageFlags::COLOR_ATTACHMENT_OUTPUT)
+            .src_access_mask(vk::AccessFlags::COLOR_ATTACHMENT_WRITE)
+            .dst_stage_mask(vk::PipelineStageFlags::TRANSFER)
+            .dst_access_mask(vk::AccessFlags::TRANSFER_READ),
+    ];
+    let info = vk::RenderPassCreateInfo::default()
+        .attachments(&attachments)
+        .subpasses(&subpass)
+        .dependencies(&dependencies);
+    // SAFETY: valid create info; destroyed in `Raster::destroy`.
+    unsafe { d.create_render_pass(&info, None) }.unwrap()
+}
+
+fn pipeline(
+    d: &illum::ash::Device,
+    render_pass: vk::RenderPass,
+    layout: vk::PipelineLayout,
+    width: u32,
+    height: u32,
+) -> vk::Pipeline {
+    let module = |code: &[u32]| {
+        // SAFETY: naga's SPIR-V for a module it validated.
+        unsafe { d.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(code), None) }
+            .unwrap()
+    };
+    let (vs, fs) = (
+        module(&spirv(naga::ShaderStage::Vertex, "vs")),
+        module(&spirv(naga::ShaderStage::Fragment, "fs")),
+    );
+    let stages = [
+        vk::PipelineShaderStageCreateInfo::default()
+            .stage(vk::ShaderStageFlags::VERTEX)
+            .module(vs)
+            .name(c"vs"),
+        vk::PipelineShaderStageCreateInfo::default()
+            .stage(vk::ShaderStageFlags::FRAGMENT)
+            .module(fs)
+            .name(c"fs"),
+    ];
+    let bindings = [vk::VertexInputBindingDescription {
+        binding: 0,
+        stride: std::mem::size_of::<Vertex>() as u32,
+        input_rate: vk::VertexInputRate::VERTEX,
+    }];
+    let attr = |location, format, offset| vk::VertexInputAttributeDescription {
+        location,
+        binding: 0,
+        format,
+        offset,
+    };
+    let attributes = [
+        attr(0, vk::Format::R32G32B32_SFLOAT, 0),
+        attr(1, vk::Format::R32G32B32_SFLOAT, 12),
+        attr(2, vk::Format::R32G32B32A32_SFLOAT, 24),
+    ];
+    let vertex_input = vk::PipelineVertexInputStateCreateInfo::default()
+        .vertex_binding_descriptions(&bindings)
+        .vertex_attribute_descriptions(&attributes);
+    let assembly = vk::PipelineInputAssemblyStateCreateInfo::default()
+        .topology(vk::PrimitiveTopology::TRIANGLE_LIST);
+    let viewports = [vk::Viewport {
+        x: 0.0,
+        y: 0.0,
+        width: width as f32,
+        height: height as f32,
+        min_depth: 0.0,
+        max_depth: 1.0,
+    }];
+    let scissors = [vk::Rect2D {
+        offset: vk::Offset2D::default(),
+        extent: vk::Extent2D { width, height },
+    }];
+    let viewport = vk::PipelineViewportStateCreateInfo::default()
+        .viewports(&viewports)
+        .scissors(&scissors);
+    let raster = vk::PipelineRasterizationStateCreateInfo::default()
+        .polygon_mode(vk::PolygonMode::FILL)
+        .cull_mode(vk::CullModeFlags::NONE)
+        .line_width(1.0);
+    let multisample = vk::PipelineMultisampleStateCreateInfo::default()
+        .rasterization_samples(vk::SampleCountFlags::TYPE_1);
+    let depth = vk::PipelineDepthStencilStateCreateInfo::default()
+        .depth_test_enable(true)
+        .depth_write_enable(true)
+        .depth_compare_op(vk::CompareOp::LESS);
+    let blend = [vk::PipelineColorBlendAttachmentState::default()
+        .color_write_mask(vk::ColorComponentFlags::RGBA); 3];
+    let blend = vk::PipelineColorBlendStateCreateInfo::default().attachments(&blend);
+    let info = vk::GraphicsPipelineCreateInfo::default()
+        .stages(&stages)
+        .vertex_input_state(&vertex_input)
+        .input_assembly_state(&assembly)
+        .viewport_state(&viewport)
+        .rasterization_state(&raster)
+        .multisample_state(&multisample)
+        .depth_stencil_state(&depth)
+        .color_blend_state(&blend)
+        .layout(layout)
+        .render_pass(render_pass)
+        .subpass(0);
+    // SAFETY: every state the pipeline needs is given; the modules and layout are live.
+    let pipeline = unsafe { d.create_graphics_pipelines(vk::PipelineCache::null(), &[info], None) }
+        .map_err(|(_, e)| e)
+        .unwrap()[0];
+    // SAFETY: the pipeline no longer needs its modules.
+    unsafe {
+        d.destroy_shader_module(vs, None);
+        d.destroy_shader_module(fs, None);
+    }
+    pipeline
+}
