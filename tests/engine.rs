@@ -310,3 +310,29 @@ fn synchronisation_validation_reports_a_missing_barrier() {
         "no hazard reported: {messages:?}"
     );
 }
+
+/// The host path is the record path plus reused upload buffers: once warm, shading
+/// another frame of the same size allocates no device memory, and gives the same bits.
+#[test]
+fn the_host_path_reuses_its_buffers() {
+    let gpu = Gpu::new(GpuOptions {
+        validation: Validation::Required,
+        ..Default::default()
+    })
+    .unwrap();
+    let (scene, g) = illum::demo::default_scene(64, 48);
+    let plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new()).unwrap();
+    let first = gpu.shade(&scene, &g, &plan).unwrap();
+    let warm = gpu.device_allocations();
+    assert!(warm > 0);
+    for f in 1..4 {
+        let s = moved(&scene, f);
+        let p = Plan::for_gbuffer(&s, &g, PlanOptions::new()).unwrap();
+        gpu.shade(&s, &g, &p).unwrap();
+    }
+    let again = gpu.shade(&scene, &g, &plan).unwrap();
+    assert_eq!(gpu.device_allocations(), warm, "a warm host path allocated");
+    assert!(first.image.pixels == again.image.pixels);
+    let messages = gpu.take_validation_messages();
+    assert!(messages.is_empty(), "{}", messages.join("\n"));
+}

@@ -15,7 +15,7 @@ use illum::{compare, Backend, GBuffer, GBufferDesc, Plan, PlanOptions, Scene};
 use serde::Serialize;
 
 use super::raster::{self, Raster};
-use super::App;
+use super::{App, FrameSync, HostBuffer};
 
 pub struct Options {
     pub width: u32,
@@ -111,65 +111,67 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// Runs the loop and the checks.
-pub fn run(o: &Options) -> Report {
-    let app = App::new();
-    let eye = DVec3::from_array(illum::demo::default_scene(1, 1).0.eye);
-    let base = scene(o.lights, eye);
-    let desc = GBufferDesc {
-        width: o.width,
-        height: o.height,
-        layers: 0,
-    };
-    // SAFETY: the app's handles, its device created with `requirements()`; every
-    // frame's fence is waited for before the engine drops, and the engine drops before
-    // the app destroys its device.
-    let engine = unsafe {
-        Engine::from_raw(
-            app.handles(),
-            EngineOptions::new().frames_in_flight(o.frames_in_flight),
-            None,
-        )
-    }
-    .expect("illum on the renderer's device");
-    let raster = Raster::new(&app, o.width, o.height, eye);
-    let frames: Vec<_> = (0..o.frames_in_flight)
-        .map(|_| raster.frame(&app))
-        .collect();
-    let outputs: Vec<_> = (0..o.frames_in_flight)
-        .map(|_| {
-            app.host_buffer(
-                o.width as u64 * o.height as u64 * 16,
-                vk::BufferUsageFlags::STORAGE_BUFFER,
-            )
-        })
-        .collect();
-    let sync: Vec<_> = (0..o.frames_in_flight).map(|_| app.frame_sync()).collect();
-    let first_plan = Plan::for_description(&base, desc, PlanOptions::new()).expect("valid scene");
-    engine.prepare(&base, &first_plan).expect("pipelines ready");
+/// The renderer's per-slot objects around one engine.
+struct Frames<'a> {
+    app: &'a App,
+    engine: Engine,
+    raster: Raster,
+    slots: Vec<raster::Frame>,
+    outputs: Vec<HostBuffer>,
+    sync: Vec<FrameSync>,
+    push: Vec<u8>,
+}
 
-    let mut push = Vec::with_capacity(80);
-    push.extend_from_slice(bytemuck::cast_slice(&raster::view_proj(
-        eye, o.width, o.height,
-    )));
-    push.extend_from_slice(bytemuck::cast_slice(&[
-        eye.x as f32,
-        eye.y as f32,
-        eye.z as f32,
-        0.0,
-    ]));
-    let mut warm = None;
-    let mut last = None;
-    let mut dispatches = 0;
-    for f in 0..o.frames {
-        let slot = f % o.frames_in_flight;
-        let s = at_frame(&base, f);
-        let plan = Plan::for_description(&s, desc, PlanOptions::new()).expect("valid scene");
-        let cb = sync[slot].cb;
-        app.begin(&sync[slot]);
-        raster.record(&app, cb, &frames[slot], &push);
+impl<'a> Frames<'a> {
+    fn new(app: &'a App, o: &Options, eye: DVec3) -> Frames<'a> {
+        // SAFETY: the app's handles, its device created with `requirements()`; every
+        // frame's fence is waited for before the engine drops (`destroy`), and the
+        // engine drops before the app destroys its device.
+        let engine = unsafe {
+            Engine::from_raw(
+                app.handles(),
+                EngineOptions::new().frames_in_flight(o.frames_in_flight),
+                None,
+            )
+        }
+        .expect("illum on the renderer's device");
+        let raster = Raster::new(app, o.width, o.height, eye);
+        let n = o.frames_in_flight;
+        let bytes = o.width as u64 * o.height as u64 * 16;
+        let mut push = Vec::with_capacity(80);
+        push.extend_from_slice(bytemuck::cast_slice(&raster::view_proj(
+            eye, o.width, o.height,
+        )));
+        let eye4 = [eye.x as f32, eye.y as f32, eye.z as f32, 0.0];
+        push.extend_from_slice(bytemuck::cast_slice(&eye4));
+        Frames {
+            slots: (0..n).map(|_| raster.frame(app)).collect(),
+            outputs: (0..n)
+                .map(|_| app.host_buffer(bytes, vk::BufferUsageFlags::STORAGE_BUFFER))
+                .collect(),
+            sync: (0..n).map(|_| app.frame_sync()).collect(),
+            app,
+            engine,
+            raster,
+            push,
+        }
+    }
+
+    fn inputs(&self, slot: usize) -> GpuInputs {
+        let g = &self.slots[slot].gbuffer;
+        GpuInputs::new(g[0].gpu(), self.outputs[slot].gpu())
+            .positions(g[1].gpu())
+            .albedo(g[2].gpu())
+    }
+
+    /// One frame: the G-buffer pass, then illum, in one command buffer; returns the
+    /// dispatches illum recorded.
+    fn frame(&self, slot: usize, s: &Scene, plan: &Plan) -> usize {
+        let (app, cb) = (self.app, self.sync[slot].cb);
+        app.begin(&self.sync[slot]);
+        self.raster.record(app, cb, &self.slots[slot], &self.push);
         // The contract's "before": the copies' writes visible to the shading, and the
-        // last frame's shading of this output finished before it is written again.
+        // slot's last shading of this output finished before it is written again.
         app.barrier(
             cb,
             (
@@ -181,14 +183,10 @@ pub fn run(o: &Options) -> Report {
                 vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
             ),
         );
-        let g = &frames[slot].gbuffer;
-        let inputs = GpuInputs::new(g[0].gpu(), outputs[slot].gpu())
-            .positions(g[1].gpu())
-            .albedo(g[2].gpu());
         // SAFETY: `cb` is recording outside the render pass; the slot's fence was
         // waited for in `begin`; every buffer lives until after the last wait.
-        let recorded = unsafe { engine.record(slot, cb, &s, &plan, &inputs) }.expect("recorded");
-        dispatches = recorded.recorded.dispatches;
+        let recorded =
+            unsafe { self.engine.record(slot, cb, s, plan, &self.inputs(slot)) }.expect("recorded");
         // The contract's "after": the host reads the output and the G-buffer copies.
         app.barrier(
             cb,
@@ -198,75 +196,108 @@ pub fn run(o: &Options) -> Report {
             ),
             (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
         );
-        app.submit(&sync[slot]);
+        app.submit(&self.sync[slot]);
+        recorded.recorded.dispatches
+    }
+
+    /// Ms of illum's recorded dispatches alone, in their own submission, waited for.
+    fn time_shading(&self, slot: usize, s: &Scene, plan: &Plan) -> f64 {
+        let t = Instant::now();
+        let cb = self.sync[slot].cb;
+        self.app.begin(&self.sync[slot]);
+        // The slot's last write of the output finished before this one.
+        let write = (
+            vk::PipelineStageFlags::COMPUTE_SHADER,
+            vk::AccessFlags::SHADER_WRITE,
+        );
+        self.app.barrier(cb, write, write);
+        // SAFETY: as in `frame`.
+        unsafe { self.engine.record(slot, cb, s, plan, &self.inputs(slot)) }.expect("recorded");
+        self.app.submit(&self.sync[slot]);
+        self.wait(slot);
+        t.elapsed().as_secs_f64() * 1e3
+    }
+
+    fn wait(&self, slot: usize) {
+        // SAFETY: the slot's fence, of this device.
+        unsafe {
+            self.app
+                .device
+                .wait_for_fences(&[self.sync[slot].fence], true, u64::MAX)
+        }
+        .unwrap()
+    }
+
+    fn output(&self, slot: usize, width: u32, height: u32) -> illum::Image {
+        illum::Image {
+            width,
+            height,
+            pixels: self.outputs[slot]
+                .floats()
+                .chunks_exact(4)
+                .map(|c| [c[0], c[1], c[2]])
+                .collect(),
+        }
+    }
+
+    fn destroy(self) {
+        for s in self.sync {
+            self.app.destroy_sync(s);
+        }
+        drop(self.engine);
+        for f in self.slots {
+            self.raster.destroy_frame(self.app, f);
+        }
+        for b in self.outputs {
+            self.app.destroy_buffer(b);
+        }
+        self.raster.destroy(self.app);
+    }
+}
+
+/// Runs the loop and the checks.
+pub fn run(o: &Options) -> Report {
+    let app = App::new();
+    let eye = DVec3::from_array(illum::demo::default_scene(1, 1).0.eye);
+    let base = scene(o.lights, eye);
+    let desc = GBufferDesc {
+        width: o.width,
+        height: o.height,
+        layers: 0,
+    };
+    let frames = Frames::new(&app, o, eye);
+    let first = Plan::for_description(&base, desc, PlanOptions::new()).expect("valid scene");
+    frames
+        .engine
+        .prepare(&base, &first)
+        .expect("pipelines ready");
+    let (mut warm, mut last, mut dispatches) = (0, None, 0);
+    for f in 0..o.frames {
+        let slot = f % o.frames_in_flight;
+        let s = at_frame(&base, f);
+        let plan = Plan::for_description(&s, desc, PlanOptions::new()).expect("valid scene");
+        dispatches = frames.frame(slot, &s, &plan);
         if f == 0 {
-            warm = Some(engine.device_allocations());
+            warm = frames.engine.device_allocations();
         }
         last = Some((s, plan, slot));
     }
     let (s, plan, slot) = last.expect("at least one frame");
-    let wait = |k: usize| {
-        // SAFETY: the slot's fence, of this device.
-        unsafe { app.device.wait_for_fences(&[sync[k].fence], true, u64::MAX) }.unwrap()
-    };
-    (0..o.frames_in_flight).for_each(wait);
-    let allocations_after_warmup = engine.device_allocations() - warm.unwrap_or(0);
-
-    let g = read_gbuffer(&frames[slot].gbuffer, o.width, o.height);
-    let got = illum::Image {
-        width: o.width,
-        height: o.height,
-        pixels: outputs[slot]
-            .floats()
-            .chunks_exact(4)
-            .map(|c| [c[0], c[1], c[2]])
-            .collect(),
-    };
+    (0..o.frames_in_flight).for_each(|k| frames.wait(k));
+    let allocations_after_warmup = frames.engine.device_allocations() - warm;
+    let g = read_gbuffer(&frames.slots[slot].gbuffer, o.width, o.height);
+    let got = frames.output(slot, o.width, o.height);
     let check = compare::compare(&got, &reference::shade(&s, &g));
 
-    // Timing, side by side on the same G-buffer and scene: the recorded dispatches
-    // alone (their own submission, waited for), then the host path.
-    let mut recorded_ms = Vec::new();
+    // Timing, side by side on the same G-buffer and scene, interleaved so that both
+    // paths see the same machine load.
+    let host = HostPath::new(&s, &g, &plan);
+    let (mut recorded_ms, mut host_ms) = (Vec::new(), Vec::new());
     for _ in 0..o.repeats {
-        let t = Instant::now();
-        app.begin(&sync[slot]);
-        let gb = &frames[slot].gbuffer;
-        let inputs = GpuInputs::new(gb[0].gpu(), outputs[slot].gpu())
-            .positions(gb[1].gpu())
-            .albedo(gb[2].gpu());
-        // SAFETY: as in the loop; the barrier before orders it after the last frame.
-        unsafe {
-            app.barrier(
-                sync[slot].cb,
-                (
-                    vk::PipelineStageFlags::COMPUTE_SHADER,
-                    vk::AccessFlags::SHADER_WRITE,
-                ),
-                (
-                    vk::PipelineStageFlags::COMPUTE_SHADER,
-                    vk::AccessFlags::SHADER_WRITE,
-                ),
-            );
-            engine.record(slot, sync[slot].cb, &s, &plan, &inputs)
-        }
-        .expect("recorded");
-        app.submit(&sync[slot]);
-        wait(slot);
-        recorded_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        recorded_ms.push(frames.time_shading(slot, &s, &plan));
+        host_ms.push(host.time());
     }
-    let (host_ms, host_image) = host_path(&s, &g, &plan, o.repeats);
-
-    for sy in sync {
-        app.destroy_sync(sy);
-    }
-    drop(engine);
-    for f in frames {
-        raster.destroy_frame(&app, f);
-    }
-    for b in outputs {
-        app.destroy_buffer(b);
-    }
-    raster.destroy(&app);
+    frames.destroy();
     let messages = app.take_messages();
     Report {
         frames: o.frames,
@@ -282,10 +313,10 @@ pub fn run(o: &Options) -> Report {
         sync_validation: app.sync_validation,
         allocations_after_warmup,
         ms_per_frame_recorded: median(recorded_ms),
-        ms_per_frame_host_path: host_ms,
+        ms_per_frame_host_path: median(host_ms),
         dispatches_per_frame: dispatches,
         background_pixels: g.diagnostics().background_pixels,
-        matches_host_path: host_image == got.pixels,
+        matches_host_path: host.image == got.pixels,
         messages,
     }
 }
@@ -308,25 +339,50 @@ fn read_gbuffer(b: &[super::HostBuffer; 3], width: u32, height: u32) -> GBuffer 
     .expect("sizes match")
 }
 
-/// Median ms of `Gpu::shade` on the same G-buffer and scene (its own device, under
-/// validation like the recorded path), and its image.
-fn host_path(s: &Scene, g: &GBuffer, plan: &Plan, repeats: usize) -> (f64, Vec<[f32; 3]>) {
-    let gpu = Gpu::new(GpuOptions {
-        validation: Validation::Required,
-        ..Default::default()
-    })
-    .expect("the host path's device");
-    let plan = Plan::for_description(s, g.description(), plan.options()).expect("valid");
-    let image = gpu.shade(s, g, &plan).expect("warm-up").image.pixels;
-    let times = (0..repeats)
-        .map(|_| {
-            let t = Instant::now();
-            gpu.shade(s, g, &plan).expect("host path");
-            t.elapsed().as_secs_f64() * 1e3
+/// `Gpu::shade` on the same G-buffer and scene, on its own device under validation
+/// like the recorded path.
+struct HostPath<'a> {
+    gpu: Gpu,
+    scene: &'a Scene,
+    g: &'a GBuffer,
+    plan: Plan,
+    /// The image of its first run.
+    image: Vec<[f32; 3]>,
+}
+
+impl<'a> HostPath<'a> {
+    fn new(scene: &'a Scene, g: &'a GBuffer, plan: &Plan) -> HostPath<'a> {
+        let gpu = Gpu::new(GpuOptions {
+            validation: Validation::Required,
+            ..Default::default()
         })
-        .collect();
-    assert!(gpu.take_validation_messages().is_empty());
-    (median(times), image)
+        .expect("the host path's device");
+        let plan = Plan::for_description(scene, g.description(), plan.options()).expect("valid");
+        let image = gpu.shade(scene, g, &plan).expect("host path").image.pixels;
+        HostPath {
+            gpu,
+            scene,
+            g,
+            plan,
+            image,
+        }
+    }
+
+    /// Ms of one `Gpu::shade`.
+    fn time(&self) -> f64 {
+        let t = Instant::now();
+        self.gpu
+            .shade(self.scene, self.g, &self.plan)
+            .expect("host path");
+        t.elapsed().as_secs_f64() * 1e3
+    }
+}
+
+impl Drop for HostPath<'_> {
+    fn drop(&mut self) {
+        let messages = self.gpu.take_validation_messages();
+        assert!(messages.is_empty(), "{}", messages.join("\n"));
+    }
 }
 
 fn device_name(app: &App) -> String {

@@ -11,6 +11,7 @@ pub mod engine;
 mod passes;
 mod pipelines;
 mod record;
+mod uploads;
 
 use std::time::Instant;
 
@@ -18,12 +19,11 @@ use crate::backend::{Backend, BackendKind, Run};
 use crate::cull::TileLists;
 use crate::error::Result;
 use crate::gbuffer::{GBuffer, Image};
-use crate::kernel::layout::{PIXEL_FLOATS, PIXEL_STRIDE, SCALAR_STRIDE};
-use crate::kernel::pack;
+use crate::kernel::layout::{PIXEL_FLOATS, PIXEL_STRIDE};
 use crate::plan::{Plan, VariantKey};
 use crate::scene::Scene;
 pub use crate::shader::LightLoop;
-use crate::vk::{self, Buffer, BufferHandle, MemoryUse};
+use crate::vk::{self, Buffer};
 pub use engine::{Engine, EngineOptions, GpuBuffer, GpuInputs, RecordedFrame};
 
 pub use crate::vk::{list_devices, DeviceInfo, DeviceType, Validation};
@@ -66,6 +66,9 @@ pub use crate::backend::Timings;
 /// The GPU evaluator.
 pub struct Gpu {
     engine: Engine,
+    /// Held for the whole of one evaluation: its buffers are in use until the
+    /// submission ended.
+    uploads: std::sync::Mutex<uploads::Uploads>,
     options: GpuOptions,
 }
 
@@ -89,7 +92,11 @@ impl Gpu {
             forced,
             options.shader_source.clone(),
         )?;
-        Ok(Gpu { engine, options })
+        Ok(Gpu {
+            engine,
+            uploads: Default::default(),
+            options,
+        })
     }
 
     fn device(&self) -> &std::sync::Arc<vk::Device> {
@@ -146,13 +153,9 @@ impl Gpu {
         let pixels = gbuffer.pixel_count() as u64;
 
         let t = Instant::now();
-        let channels = self.upload_channels(scene, gbuffer, plan)?;
-        let radiance = Buffer::new(self.device(), pixels * PIXEL_STRIDE, MemoryUse::Readback)?;
+        let mut uploads = self.uploads.lock().unwrap_or_else(|p| p.into_inner());
         let tiles = self.tiles_that_fit(plan, plan.lights().len());
-        let tile_buffers = match tiles {
-            Some(t) => Some((self.upload(&t.ranges)?, self.upload(&t.indices)?)),
-            None => None,
-        };
+        uploads.fill(self.device(), scene, gbuffer, plan, tiles)?;
         timings.upload = ms(t);
 
         let t = Instant::now();
@@ -179,21 +182,20 @@ impl Gpu {
             .lock()
             .unwrap_or_else(|p| p.into_inner());
         let mut dispatches = 0;
+        let radiance = uploads.radiance.as_ref().expect("sized by fill");
         vk::submit_and_wait(self.device(), |cb| {
-            let tiles = tile_buffers
-                .as_ref()
-                .map(|(r, i)| (r as &dyn BufferHandle, i as &dyn BufferHandle));
             // SAFETY: `cb` is recording, fresh, of this device's compute family; the
-            // slot is locked for the whole submission, which ends (or is settled)
-            // before `submit_and_wait` returns, and so before any buffer here drops.
+            // slot and the uploads are locked for the whole submission, which ends (or
+            // is settled) before `submit_and_wait` returns, and so before any buffer
+            // here can be replaced or dropped.
             let recorded = unsafe {
                 record::record_work(
                     &mut slot,
                     cb,
                     &work,
-                    channels.handles(),
-                    &radiance,
-                    tiles,
+                    uploads.channels(plan),
+                    radiance,
+                    tiles.and_then(|_| uploads.tiles()),
                     &self.engine.unused,
                 )
             }?;
@@ -204,7 +206,8 @@ impl Gpu {
         timings.compute = ms(t);
 
         let t = Instant::now();
-        let image = read_radiance(&radiance, gbuffer);
+        let image = read_radiance(radiance, gbuffer);
+        drop(uploads);
         timings.readback = ms(t);
         timings.total = ms(start);
         Ok(Run {
@@ -218,62 +221,6 @@ impl Gpu {
             light_loop: Some(work.light_loop),
             timings,
         })
-    }
-
-    /// One buffer per per-pixel channel the plan reads, filled.
-    fn upload_channels(&self, scene: &Scene, gbuffer: &GBuffer, plan: &Plan) -> Result<Channels> {
-        use crate::gbuffer::layer_bits::*;
-        let pixels = gbuffer.pixel_count() as u64;
-        let bits = plan.variant().material;
-        let buffer = |wanted: bool, stride: u64| -> Result<Option<Buffer>> {
-            wanted
-                .then(|| Buffer::new(self.device(), pixels * stride, MemoryUse::Upload))
-                .transpose()
-        };
-        let mut c = Channels {
-            normals: Buffer::new(self.device(), pixels * PIXEL_STRIDE, MemoryUse::Upload)?,
-            positions: buffer(plan.reads_positions(), PIXEL_STRIDE)?,
-            albedo: buffer(plan.reads_albedo(), PIXEL_STRIDE)?,
-            kd: buffer(bits & KD != 0, PIXEL_STRIDE)?,
-            ks: buffer(bits & KS != 0, PIXEL_STRIDE)?,
-            ka: buffer(bits & KA != 0, PIXEL_STRIDE)?,
-            emission: buffer(bits & EMISSION != 0, PIXEL_STRIDE)?,
-            shininess: buffer(bits & SHININESS != 0, SCALAR_STRIDE)?,
-        };
-        let layers = gbuffer.materials();
-        // Each channel is filled on its own thread (they are independent), after the
-        // pixel classes they all read are computed (on every core).
-        gbuffer.classes();
-        std::thread::scope(|s| {
-            s.spawn(|| pack::fill_normals(as_f32(c.normals.bytes_mut()), gbuffer));
-            if let Some(b) = c.positions.as_mut() {
-                s.spawn(|| pack::fill_positions(as_f32(b.bytes_mut()), gbuffer, scene.eye));
-            }
-            for (b, data) in [
-                (c.albedo.as_mut(), gbuffer.albedo()),
-                (c.kd.as_mut(), layers.kd.as_deref()),
-                (c.ks.as_mut(), layers.ks.as_deref()),
-                (c.ka.as_mut(), layers.ka.as_deref()),
-                (c.emission.as_mut(), layers.emission.as_deref()),
-            ] {
-                if let Some(b) = b {
-                    s.spawn(move || pack::fill_rgb(as_f32(b.bytes_mut()), gbuffer, data));
-                }
-            }
-            if let Some(b) = c.shininess.as_mut() {
-                let data = layers.shininess.as_deref();
-                s.spawn(move || pack::fill_scalar(as_f32(b.bytes_mut()), gbuffer, data));
-            }
-        });
-        Ok(c)
-    }
-
-    /// A buffer holding `data`.
-    fn upload<T: bytemuck::Pod>(&self, data: &[T]) -> Result<Buffer> {
-        let bytes: &[u8] = bytemuck::cast_slice(data);
-        let mut b = Buffer::new(self.device(), bytes.len() as u64, MemoryUse::Upload)?;
-        b.bytes_mut()[..bytes.len()].copy_from_slice(bytes);
-        Ok(b)
     }
 
     /// The plan's tile lists, when the variant is culled and they fit. Tiled culling
@@ -291,35 +238,6 @@ impl Gpu {
     }
 }
 
-/// The per-pixel inputs of one evaluation: a buffer for each channel the plan reads.
-struct Channels {
-    normals: Buffer,
-    positions: Option<Buffer>,
-    albedo: Option<Buffer>,
-    kd: Option<Buffer>,
-    ks: Option<Buffer>,
-    ka: Option<Buffer>,
-    emission: Option<Buffer>,
-    shininess: Option<Buffer>,
-}
-
-impl Channels {
-    /// The buffers as the record path binds them.
-    fn handles(&self) -> passes::Channels<'_> {
-        let h = passes::handle;
-        passes::Channels {
-            normals: &self.normals,
-            positions: h(&self.positions),
-            albedo: h(&self.albedo),
-            kd: h(&self.kd),
-            ks: h(&self.ks),
-            ka: h(&self.ka),
-            emission: h(&self.emission),
-            shininess: h(&self.shininess),
-        }
-    }
-}
-
 /// The image in `radiance`, which a finished submission wrote.
 fn read_radiance(radiance: &Buffer, gbuffer: &GBuffer) -> Image {
     let bytes = gbuffer.pixel_count() * PIXEL_STRIDE as usize;
@@ -332,13 +250,6 @@ fn read_radiance(radiance: &Buffer, gbuffer: &GBuffer) -> Image {
             .map(|c| [c[0], c[1], c[2]])
             .collect(),
     }
-}
-
-/// Views mapped bytes as floats. Vulkan maps memory at least 4-byte aligned
-/// (minMemoryMapAlignment ≥ 64), so the cast cannot fail.
-fn as_f32(bytes: &mut [u8]) -> &mut [f32] {
-    let usable = bytes.len() / 4 * 4;
-    bytemuck::cast_slice_mut(&mut bytes[..usable])
 }
 
 impl Backend for Gpu {
