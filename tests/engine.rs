@@ -62,9 +62,35 @@ fn assert_quiet(app: &App) {
 
 #[test]
 fn frames_in_flight_match_the_host_path_bit_for_bit() {
+    let (scene, g) = illum::demo::default_scene(97, 61);
+    assert_eq!(frames_in_flight(&scene, &g), 1);
+}
+
+/// 700 lights are two light chunks: two dispatches with illum's barrier between them,
+/// in the caller's command buffer, under synchronisation validation.
+#[test]
+fn light_chunks_in_the_callers_command_buffer_match_the_host_path() {
+    let (mut scene, g) = illum::demo::default_scene(64, 40);
+    let template = scene.lights[1].clone();
+    for k in 0..697 {
+        let mut l = template.clone();
+        if let Light::Point { position, .. } = &mut l {
+            let a = k as f64 * 2.399_963;
+            *position = [3.0 * a.cos(), 0.5 + (k % 7) as f64 * 0.3, 3.0 * a.sin()];
+        }
+        l.emitter_mut().intensity = 0.01;
+        scene.lights.push(l);
+    }
+    assert_eq!(frames_in_flight(&scene, &g), 2);
+}
+
+/// Shades moving-light frames of `scene` over three frame slots on the test's own
+/// device, checks the last against `Gpu::shade` (bit for bit) and the reference, and
+/// returns the dispatches of a frame.
+fn frames_in_flight(scene: &Scene, g: &GBuffer) -> usize {
+    let (scene, g) = (scene.clone(), g);
     let app = App::new();
     assert!(app.sync_validation, "VK_EXT_validation_features is missing");
-    let (scene, g) = illum::demo::default_scene(97, 61);
     let dropped = Arc::new(AtomicBool::new(false));
     let flag = dropped.clone();
     // SAFETY: the handles are the app's, created with `requirements()`; the engine is
@@ -77,7 +103,7 @@ fn frames_in_flight_match_the_host_path_bit_for_bit() {
         )
     }
     .unwrap();
-    let inputs = upload(&app, &scene, &g);
+    let inputs = upload(&app, &scene, g);
     let bytes = g.pixel_count() as u64 * PIXEL_STRIDE;
     let outputs: Vec<HostBuffer> = (0..SLOTS)
         .map(|_| app.host_buffer(bytes, vk::BufferUsageFlags::STORAGE_BUFFER))
@@ -89,6 +115,7 @@ fn frames_in_flight_match_the_host_path_bit_for_bit() {
     engine.prepare(&scene, &first).unwrap();
     let mut warm = 0;
     let mut last = None;
+    let mut dispatches = 0;
     for f in 0..frames {
         let slot = f % SLOTS;
         let s = moved(&scene, f);
@@ -102,7 +129,8 @@ fn frames_in_flight_match_the_host_path_bit_for_bit() {
         // `begin`; the buffers live until the end of the test, after the last wait.
         let recorded =
             unsafe { engine.record(slot, sync[slot].cb, &s, &plan, &gpu_inputs) }.unwrap();
-        assert!(recorded.recorded.dispatches >= 1);
+        dispatches = recorded.recorded.dispatches;
+        assert_eq!(recorded.recorded.barriers, dispatches - 1);
         // The contract's "after": the output was written by the compute shader; the
         // host reads it after the fence.
         app.barrier(
@@ -140,13 +168,14 @@ fn frames_in_flight_match_the_host_path_bit_for_bit() {
         ..Default::default()
     })
     .unwrap();
-    let host = gpu.shade(&s, &g, &plan).unwrap();
+    let host = gpu.shade(&s, g, &plan).unwrap();
     assert!(gpu.take_validation_messages().is_empty());
+    assert_eq!(host.dispatches, dispatches);
     assert!(
         host.image.pixels == got,
         "the recorded frame differs from Gpu::shade"
     );
-    let check = compare::compare(&host.image, &reference::shade(&s, &g));
+    let check = compare::compare(&host.image, &reference::shade(&s, g));
     assert!(check.within_tolerance(), "{check:?}");
 
     drop(engine);
@@ -161,6 +190,7 @@ fn frames_in_flight_match_the_host_path_bit_for_bit() {
         app.destroy_buffer(b);
     }
     assert_quiet(&app);
+    dispatches
 }
 
 #[test]
