@@ -366,3 +366,41 @@ fn the_host_path_reuses_its_buffers() {
     let messages = gpu.take_validation_messages();
     assert!(messages.is_empty(), "{}", messages.join("\n"));
 }
+
+/// `Destroy::Device` hands a device to illum: it destroys it after its own objects.
+/// A device left alive would be reported when the app destroys its instance, so the
+/// messages are read after the app is gone.
+#[test]
+fn a_handed_over_device_is_destroyed_by_illum() {
+    let app = App::new();
+    let messages = app.messages.clone();
+    let priorities = [1.0];
+    let queues = [vk::DeviceQueueCreateInfo::default()
+        .queue_family_index(app.family)
+        .queue_priorities(&priorities)];
+    let info = vk::DeviceCreateInfo::default().queue_create_infos(&queues);
+    // SAFETY: the app's physical device; the info outlives the call.
+    let device = unsafe { app.instance.create_device(app.physical, &info, None) }.unwrap();
+    let mut handles = app.handles();
+    handles.device = device;
+    let (scene, g) = illum::demo::default_scene(16, 8);
+    let plan = Plan::for_description(&scene, g.description(), PlanOptions::new()).unwrap();
+    let dropped = Arc::new(AtomicBool::new(false));
+    let flag = dropped.clone();
+    // SAFETY: a device of the app's instance, with queue 0 of `app.family`, handed over:
+    // the test never uses or destroys it itself.
+    let engine = unsafe {
+        Engine::from_raw(
+            handles,
+            EngineOptions::new().destroy(Destroy::Device),
+            Some(Box::new(move || flag.store(true, Ordering::SeqCst))),
+        )
+    }
+    .unwrap();
+    engine.prepare(&scene, &plan).unwrap();
+    drop(engine);
+    assert!(dropped.load(Ordering::SeqCst));
+    drop(app);
+    let messages = std::mem::take(&mut *messages.lock().unwrap());
+    assert!(messages.is_empty(), "{}", messages.join("\n"));
+}
