@@ -19,28 +19,35 @@
 //!   destroys its debug messenger just before itself. Drop order cannot go wrong. A
 //!   caller's device and instance (`raw.rs`) are destroyed only when the caller said
 //!   so ([`Destroy`]); by default illum destroys only what it created on them, then
-//!   runs the caller's drop callback. The
-//!   descriptor pool, command pool and fence of one submission belong to a guard in
-//!   `dispatch.rs` that lives inside [`run`].
-//! - **Nothing is destroyed under pending work**: [`run`] returns only once its
-//!   submission ended, on every path. When the fence wait (or the submit) fails, or a
+//!   runs the caller's drop callback. The command pool and fence of one submission
+//!   belong to a guard in `dispatch.rs` that lives inside [`submit_and_wait`] (and so
+//!   [`run`]); descriptor sets to a [`DescriptorSets`], one per [`run`] or per frame
+//!   slot.
+//! - **Nothing is destroyed under pending work**: [`submit_and_wait`] and [`run`]
+//!   return only once their submission ended, on every path. When the fence wait (or the submit) fails, or a
 //!   panic unwinds in between, the guard's `Drop` waits for the queue first
 //!   (`Device::settle`: `vkQueueWaitIdle`, then `vkDeviceWaitIdle`; a lost device
 //!   counts as idle). Should both waits fail, the device is marked unsettled and every
 //!   object of it, the device and its instance included, is leaked rather than
 //!   destroyed. So a caller's buffers are free to drop, and its results free to read,
 //!   once `run` returned; the device waits for idle once more before it is destroyed.
-//! - **Barriers**, each recorded in one place (`dispatch::Barrier`): between passes,
-//!   since light chunks add to the radiance an earlier pass wrote; and after the last,
-//!   making shader writes available to the host, which reads them through the mapping
-//!   after the fence. Host writes need none: coherent memory written before
-//!   `vkQueueSubmit` is visible to the submitted work.
+//!   Work recorded into a caller's command buffer ([`record`]) is the caller's to wait
+//!   for: its `# Safety` list asks that of the caller.
+//! - **Barriers**, each recorded in one place (`record::Barrier`): between passes,
+//!   since light chunks add to the radiance an earlier pass wrote; and, on illum's own
+//!   submissions only, after the last, making shader writes available to the host,
+//!   which reads them through the mapping after the fence. Host writes need none:
+//!   coherent memory written before `vkQueueSubmit` is visible to the submitted work.
+//!   In a caller's command buffer ([`record`]) the barriers before the first pass and
+//!   after the last are the caller's (`gpu::engine` states the contract).
 //! - **Host-visible memory only**: buffers live in host-visible, coherent memory,
 //!   device-local when the device offers it (lavapipe, integrated GPUs, resizable BAR).
 //!   That keeps uploads to one copy with no staging buffer; a discrete GPU without
 //!   resizable BAR reads the G-buffer over the bus instead.
-//! - **One submission per evaluation**, waited on with a fence: the evaluator is
-//!   synchronous, and the fence is the only CPU–GPU synchronisation.
+//! - **One submission per evaluation** on the host path, waited on with a fence: the
+//!   evaluator is synchronous, and the fence is the only CPU–GPU synchronisation. The
+//!   record path submits nothing; a frame slot's descriptor sets ([`DescriptorSets`])
+//!   are reused once the caller has waited for the slot's last submission.
 //! - **Errors by cause**: a limit the work exceeds is [`crate::Error::DeviceLimit`]
 //!   (which limit, needed, available), a bad offset [`crate::Error::Misaligned`], a
 //!   dispatch that does not fit its pipeline [`crate::Error::PassMismatch`], a failed
