@@ -22,12 +22,14 @@ use std::time::Instant;
 use glam::DVec3;
 use multiversion::multiversion;
 
+use super::combine;
 use crate::backend::{Backend, BackendKind, FastCpu, Run, Timings};
 use crate::cull::{TileLists, TILE};
 use crate::error::Result;
 use crate::gbuffer::{layer_bits, GBuffer, Image, PixelClass};
 use crate::kernel::layout::{PackedLight, PackedParams};
 use crate::kernel::pack;
+use crate::mutants::{self, Mutant};
 use crate::plan::{AmbientSource, Plan, SpecularVariant};
 use crate::scene::Scene;
 
@@ -237,7 +239,9 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
         return [[0.0; 3]; L];
     }
     let fallback_n = [[0.0; L], [0.0; L], [1.0; L]];
-    n = safe_normalize(n, fallback_n);
+    if !mutants::on(Mutant::UnnormalisedNormal) {
+        n = safe_normalize(n, fallback_n);
+    }
     let pos = if key.positions {
         position_lanes(inp, first, count)
     } else {
@@ -248,7 +252,11 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     let mut r_eye = [[0.0; L]; 3];
     for k in 0..3 {
         for l in 0..L {
-            r_eye[k][l] = 2.0 * e_dot_n[l] * n[k][l] - e[k][l];
+            r_eye[k][l] = if mutants::on(Mutant::WrongReflection) {
+                2.0 * e_dot_n[l] * n[k][l] + e[k][l]
+            } else {
+                2.0 * e_dot_n[l] * n[k][l] - e[k][l]
+            };
         }
     }
     let f: V = if key.material & layer_bits::SHININESS != 0 {
@@ -274,6 +282,11 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     // Blocked sums gather SUM_BLOCK lights in (dblock, sblock) before adding them in.
     let mut dblock = [[0.0f32; L]; 3];
     let mut sblock = [[0.0f32; L]; 3];
+    let list = if mutants::on(Mutant::DroppedLight) && !list.is_empty() {
+        &list[..list.len() - 1]
+    } else {
+        list
+    };
     for (k, &li) in list.iter().enumerate() {
         if key.blocked() && k > 0 && k % crate::plan::SUM_BLOCK as usize == 0 {
             flush(&mut dsum, &mut dblock);
@@ -318,7 +331,7 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
                 to_light[k][l] = lp[k] - pos[k][l] * lp[3];
             }
         }
-        let ldir = safe_normalize(to_light, n);
+        let ldir = safe_normalize(to_light, at_light_fallback(n));
         let w = if key.falloff {
             let w = falloff(light, to_light, ldir);
             if key.light_ambient {
@@ -335,7 +348,7 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
         let ndl = dot(n, ldir);
         let mut lit = [false; L];
         for l in 0..L {
-            lit[l] = ndl[l] > 0.0;
+            lit[l] = ndl[l] > 0.0 || mutants::on(Mutant::NoDeltaMask);
         }
         if !lit.iter().any(|&b| b) {
             continue;
@@ -367,7 +380,7 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
                             hv[k][l] = e[k][l] + ldir[k][l];
                         }
                     }
-                    dot(n, safe_normalize(hv, n))
+                    dot(n, safe_normalize(hv, blinn_fallback(n)))
                 }
             };
             let pw = specular_power_v(s, f);
@@ -394,50 +407,52 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
     } else {
         [[1.0; L]; 3]
     };
-    let layer = |bit: u8, idx: usize, fallback: [f32; 4], scale: f32| -> [V; 3] {
+    // Unscaled coefficients: `scale` enters the overflow-safe combination.
+    let layer = |bit: u8, idx: usize, fallback: [f32; 4]| -> [V; 3] {
         if key.material & bit != 0 {
-            let mut out = lanes(inp, inp.layers[idx], first, count);
-            for o in out.iter_mut() {
-                for x in o.iter_mut() {
-                    *x *= scale;
-                }
-            }
-            out
+            lanes(inp, inp.layers[idx], first, count)
         } else {
             [splat(fallback[0]), splat(fallback[1]), splat(fallback[2])]
         }
     };
-    let kd = layer(layer_bits::KD, 0, p.kd, p.scale[0]);
-    let ks = layer(layer_bits::KS, 1, p.ks, p.scale[1]);
+    let kd = layer(layer_bits::KD, 0, p.kd);
+    let ks = layer(layer_bits::KS, 1, p.ks);
     let k_amb = match key.ambient_source {
         AmbientSource::Constant => [
             splat(p.k_ambient[0]),
             splat(p.k_ambient[1]),
             splat(p.k_ambient[2]),
         ],
-        AmbientSource::KdLayer => layer(layer_bits::KD, 0, p.kd, p.scale[2]),
-        AmbientSource::KaLayer => layer(layer_bits::KA, 2, p.k_ambient, p.scale[2]),
+        AmbientSource::KdLayer => layer(layer_bits::KD, 0, p.kd),
+        AmbientSource::KaLayer => layer(layer_bits::KA, 2, p.k_ambient),
     };
-    let ke = layer(layer_bits::EMISSION, 3, p.emission, 1.0);
+    let ke = layer(layer_bits::EMISSION, 3, p.emission);
+    let scale = [0, 1, 2].map(|k| combine::split(p.scale[k]));
     for l in 0..L {
         if !surface[l] {
             continue;
         }
         for k in 0..3 {
-            let mut c = 0.0f32;
-            if key.emission {
-                c += ke[k][l];
-            }
-            if key.ambient {
-                c += k_amb[k][l] * c_obj[k][l] * amb[k][l];
-            }
-            if key.diffuse {
-                c += kd[k][l] * c_obj[k][l] * dsum[k][l];
-            }
-            if key.specular != SpecularVariant::None {
-                c += ks[k][l] * ssum[k][l];
-            }
-            out[l][k] = c;
+            use combine::{split, times, NONE};
+            let before = if key.emission { split(ke[k][l]) } else { NONE };
+            let ambient = if key.ambient {
+                let k_amb = times(split(k_amb[k][l]), scale[2]);
+                times(times(k_amb, split(c_obj[k][l])), split(amb[k][l]))
+            } else {
+                NONE
+            };
+            let diffuse = if key.diffuse {
+                let kd = times(split(kd[k][l]), scale[0]);
+                times(times(kd, split(c_obj[k][l])), split(dsum[k][l]))
+            } else {
+                NONE
+            };
+            let specular = if key.specular != SpecularVariant::None {
+                times(times(split(ks[k][l]), scale[1]), split(ssum[k][l]))
+            } else {
+                NONE
+            };
+            out[l][k] = combine::sum4(before, ambient, diffuse, specular);
         }
     }
     out
@@ -483,9 +498,10 @@ fn fast_light<const SPEC: u32, const COMP: bool>(
             lp[1] - st.p[1][l] * lp[3],
             lp[2] - st.p[2][l] * lp[3],
         ];
-        let [lx, ly, lz] = normalize_lane(t, [nx, ny, nz]);
+        let [fx, fy, fz] = at_light_fallback_lane([nx, ny, nz]);
+        let [lx, ly, lz] = normalize_lane(t, [fx, fy, fz]);
         let ndl = nx * lx + ny * ly + nz * lz;
-        let lit = ndl > 0.0;
+        let lit = ndl > 0.0 || mutants::on(Mutant::NoDeltaMask);
         if diffuse {
             for k in 0..3 {
                 let t = if lit { ndl * light.diffuse[k] } else { 0.0 };
@@ -506,7 +522,8 @@ fn fast_light<const SPEC: u32, const COMP: bool>(
                 }
                 _ => {
                     // As the shader: H = safe_normalize(E + L, N) (E = −L gives N).
-                    let [hx, hy, hz] = normalize_lane([ex + lx, ey + ly, ez + lz], [nx, ny, nz]);
+                    let fallback = blinn_fallback_lane([nx, ny, nz]);
+                    let [hx, hy, hz] = normalize_lane([ex + lx, ey + ly, ez + lz], fallback);
                     nx * hx + ny * hy + nz * hz
                 }
             };
@@ -516,6 +533,44 @@ fn fast_light<const SPEC: u32, const COMP: bool>(
                 add_to(&mut st.ssum[k][l], &mut st.scomp[k][l], t, COMP);
             }
         }
+    }
+}
+
+/// What L is for a pixel at a point light: N (the shader's convention).
+#[inline(always)]
+fn at_light_fallback(n: [V; 3]) -> [V; 3] {
+    if mutants::on(Mutant::AtLightNoFallback) {
+        [neg(n[0]), neg(n[1]), neg(n[2])]
+    } else {
+        n
+    }
+}
+
+#[inline(always)]
+fn at_light_fallback_lane(n: [f32; 3]) -> [f32; 3] {
+    if mutants::on(Mutant::AtLightNoFallback) {
+        n.map(|c| -c)
+    } else {
+        n
+    }
+}
+
+/// What H is when E = −L under Blinn: N (the shader's convention).
+#[inline(always)]
+fn blinn_fallback(n: [V; 3]) -> [V; 3] {
+    if mutants::on(Mutant::BlinnNoFallback) {
+        [[0.0; L]; 3]
+    } else {
+        n
+    }
+}
+
+#[inline(always)]
+fn blinn_fallback_lane(n: [f32; 3]) -> [f32; 3] {
+    if mutants::on(Mutant::BlinnNoFallback) {
+        [0.0; 3]
+    } else {
+        n
     }
 }
 
@@ -632,7 +687,8 @@ fn falloff(light: &PackedLight, to_light: [V; 3], ldir: [V; 3]) -> V {
             continue;
         }
         let att = match mx {
-            1 => 1.0 / (a[0] + a[1] * d + a[2] * (d * d)),
+            // As the shader's `falloff`: the weight stays a finite f32.
+            1 => 1.0 / (a[0] + a[1] * d + a[2] * (d * d)).max(f32::MIN_POSITIVE),
             2 => {
                 let q = d * a[0];
                 let q2 = q * q;
@@ -734,7 +790,8 @@ fn exp2_lane(y: f32) -> f32 {
 /// (s^f is then below the flush floor for f ≥ 1, as on a device that flushes).
 #[inline(always)]
 fn specular_power(s: f32, f: f32) -> f32 {
-    let p = exp2_lane(f * log2_lane(s.max(f32::MIN_POSITIVE)));
+    // A cosine is at most 1 (see the shader's `specular_power`).
+    let p = exp2_lane(f * log2_lane(s.clamp(f32::MIN_POSITIVE, 1.0)));
     let p = if s <= 0.0 { 0.0 } else { p };
     if f == 0.0 {
         1.0

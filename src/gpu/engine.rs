@@ -324,8 +324,13 @@ impl Engine {
         };
         let bits = plan.variant().material;
         use crate::gbuffer::layer_bits::*;
-        let normals = external("normals", Some(inputs.normals), true, PIXEL_STRIDE)?;
-        let output = external("output", Some(inputs.output), true, PIXEL_STRIDE)?;
+        let normals = required(
+            &self.device,
+            "normals",
+            inputs.normals,
+            pixels * PIXEL_STRIDE,
+        )?;
+        let output = required(&self.device, "output", inputs.output, pixels * PIXEL_STRIDE)?;
         let positions = external(
             "positions",
             inputs.positions,
@@ -359,7 +364,7 @@ impl Engine {
         )?;
         let as_handle = super::passes::handle;
         let channels = Channels {
-            normals: normals.as_ref().expect("required above"),
+            normals: &normals,
             positions: as_handle(&positions),
             albedo: as_handle(&albedo),
             kd: as_handle(&kd),
@@ -371,15 +376,7 @@ impl Engine {
         let mut slot = slot.lock().unwrap_or_else(|p| p.into_inner());
         // SAFETY: the caller's promises above are `record_work`'s.
         let recorded = unsafe {
-            record::record_work(
-                &mut slot,
-                cb,
-                &work,
-                channels,
-                output.as_ref().expect("required above"),
-                None,
-                &self.unused,
-            )
+            record::record_work(&mut slot, cb, &work, channels, &output, None, &self.unused)
         }?;
         Ok(RecordedFrame {
             recorded,
@@ -408,6 +405,16 @@ fn wrap(
             message: "the plan reads it, but no buffer was given".into(),
         });
     };
+    required(device, name, b, bytes).map(Some)
+}
+
+/// The caller's buffer for input `name`, checked: at least `bytes` long.
+fn required(
+    device: &Arc<vk::Device>,
+    name: &'static str,
+    b: GpuBuffer,
+    bytes: u64,
+) -> Result<ExternalBuffer> {
     if b.size < bytes {
         return Err(Error::GpuInput {
             input: name,
@@ -416,7 +423,5 @@ fn wrap(
     }
     // SAFETY: the caller of `Engine::record` promised the buffer is a live storage
     // buffer of this device of at least `size` bytes, alive until the work completed.
-    Ok(Some(unsafe {
-        ExternalBuffer::new(device, b.buffer, b.size)
-    }))
+    Ok(unsafe { ExternalBuffer::new(device, b.buffer, b.size) })
 }

@@ -92,9 +92,10 @@ impl Gpu {
             forced,
             options.shader_source.clone(),
         )?;
+        let uploads = std::sync::Mutex::new(uploads::Uploads::new(&engine.device)?);
         Ok(Gpu {
             engine,
-            uploads: Default::default(),
+            uploads,
             options,
         })
     }
@@ -182,7 +183,7 @@ impl Gpu {
             .lock()
             .unwrap_or_else(|p| p.into_inner());
         let mut dispatches = 0;
-        let radiance = uploads.radiance.as_ref().expect("sized by fill");
+        let radiance = &uploads.radiance;
         vk::submit_and_wait(self.device(), |cb| {
             // SAFETY: `cb` is recording, fresh, of this device's compute family; the
             // slot and the uploads are locked for the whole submission, which ends (or
@@ -195,7 +196,7 @@ impl Gpu {
                     &work,
                     uploads.channels(plan),
                     radiance,
-                    tiles.and_then(|_| uploads.tiles()),
+                    tiles.map(|_| uploads.tiles()),
                     &self.engine.unused,
                 )
             }?;

@@ -68,13 +68,15 @@ fn upload_lights<'s>(
     }
     let bytes: &[u8] = bytemuck::cast_slice(data);
     let needed = bytes.len() as u64;
-    if slot.as_ref().is_none_or(|b| b.size() < needed) {
+    let buffer = match slot.take().filter(|b| b.size() >= needed) {
+        Some(b) => slot.insert(b),
         // Room for twice as many: a scene that gains a light now and then does not
         // reallocate every time.
-        let capacity = (needed * 2).max(LIGHT_STRIDE * 16);
-        *slot = Some(Buffer::new(device, capacity, MemoryUse::Upload)?);
-    }
-    let buffer = slot.as_mut().expect("allocated above");
+        None => {
+            let capacity = (needed * 2).max(LIGHT_STRIDE * 16);
+            slot.insert(Buffer::new(device, capacity, MemoryUse::Upload)?)
+        }
+    };
     buffer.bytes_mut()[..bytes.len()].copy_from_slice(bytes);
     Ok(Some(buffer))
 }

@@ -14,10 +14,9 @@ use crate::plan::Plan;
 use crate::scene::Scene;
 use crate::vk::{self, Buffer, BufferHandle, MemoryUse};
 
-/// The buffers; `None` until a plan first needs one.
-#[derive(Default)]
+/// The buffers; the optional channels are `None` until a plan first reads them.
 pub(super) struct Uploads {
-    normals: Option<Buffer>,
+    normals: Buffer,
     positions: Option<Buffer>,
     albedo: Option<Buffer>,
     kd: Option<Buffer>,
@@ -25,9 +24,17 @@ pub(super) struct Uploads {
     ka: Option<Buffer>,
     emission: Option<Buffer>,
     shininess: Option<Buffer>,
-    tile_ranges: Option<Buffer>,
-    tile_indices: Option<Buffer>,
-    pub radiance: Option<Buffer>,
+    tile_ranges: Buffer,
+    tile_indices: Buffer,
+    pub radiance: Buffer,
+}
+
+/// `b`, replaced by a buffer of `bytes` when it holds less.
+fn grown(b: &mut Buffer, device: &Arc<vk::Device>, bytes: u64, usage: MemoryUse) -> Result<()> {
+    if b.size() < bytes {
+        *b = Buffer::new(device, bytes, usage)?;
+    }
+    Ok(())
 }
 
 /// `slot`'s buffer with at least `bytes`, when `wanted`; allocated only when there is
@@ -42,10 +49,10 @@ fn sized<'s>(
     if !wanted {
         return Ok(None);
     }
-    if slot.as_ref().is_none_or(|b| b.size() < bytes) {
-        *slot = Some(Buffer::new(device, bytes, usage)?);
-    }
-    Ok(slot.as_mut())
+    Ok(Some(match slot.take().filter(|b| b.size() >= bytes) {
+        Some(b) => slot.insert(b),
+        None => slot.insert(Buffer::new(device, bytes, usage)?),
+    }))
 }
 
 /// Views mapped bytes as floats. Vulkan maps memory at least 4-byte aligned
@@ -61,6 +68,24 @@ fn fill_with<T: bytemuck::Pod>(b: &mut Buffer, data: &[T]) {
 }
 
 impl Uploads {
+    /// The buffers every evaluation binds, at their smallest; they grow on first use.
+    pub(super) fn new(device: &Arc<vk::Device>) -> Result<Uploads> {
+        let small = |usage| Buffer::new(device, 16, usage);
+        Ok(Uploads {
+            normals: small(MemoryUse::Upload)?,
+            positions: None,
+            albedo: None,
+            kd: None,
+            ks: None,
+            ka: None,
+            emission: None,
+            shininess: None,
+            tile_ranges: small(MemoryUse::Upload)?,
+            tile_indices: small(MemoryUse::Upload)?,
+            radiance: small(MemoryUse::Readback)?,
+        })
+    }
+
     /// Fills the channels `plan` reads, the tile lists when given, and sizes the
     /// radiance. No GPU work may use the buffers now: the host path holds them for the
     /// whole of one evaluation, whose submission ended before it returns.
@@ -77,26 +102,20 @@ impl Uploads {
         let bits = plan.variant().material;
         let up = MemoryUse::Upload;
         let px = pixels * PIXEL_STRIDE;
-        sized(&mut self.radiance, device, true, px, MemoryUse::Readback)?;
+        grown(&mut self.radiance, device, px, MemoryUse::Readback)?;
         if let Some(t) = tiles {
-            let r = sized(
-                &mut self.tile_ranges,
-                device,
-                true,
-                t.ranges.len() as u64 * 8,
-                up,
-            )?;
-            fill_with(r.expect("wanted"), &t.ranges);
-            let i = sized(
+            grown(&mut self.tile_ranges, device, t.ranges.len() as u64 * 8, up)?;
+            fill_with(&mut self.tile_ranges, &t.ranges);
+            grown(
                 &mut self.tile_indices,
                 device,
-                true,
                 t.indices.len() as u64 * 4,
                 up,
             )?;
-            fill_with(i.expect("wanted"), &t.indices);
+            fill_with(&mut self.tile_indices, &t.indices);
         }
-        let normals = sized(&mut self.normals, device, true, px, up)?.expect("wanted");
+        grown(&mut self.normals, device, px, up)?;
+        let normals = &mut self.normals;
         let positions = sized(&mut self.positions, device, plan.reads_positions(), px, up)?;
         let albedo = sized(&mut self.albedo, device, plan.reads_albedo(), px, up)?;
         let kd = sized(&mut self.kd, device, bits & KD != 0, px, up)?;
@@ -147,7 +166,7 @@ impl Uploads {
             handle(b).filter(|_| wanted)
         }
         passes::Channels {
-            normals: self.normals.as_ref().expect("filled"),
+            normals: &self.normals,
             positions: when(&self.positions, plan.reads_positions()),
             albedo: when(&self.albedo, plan.reads_albedo()),
             kd: when(&self.kd, bits & KD != 0),
@@ -159,7 +178,7 @@ impl Uploads {
     }
 
     /// The tile lists filled by the last [`Uploads::fill`] that had them.
-    pub(super) fn tiles(&self) -> Option<(&dyn BufferHandle, &dyn BufferHandle)> {
-        Some((handle(&self.tile_ranges)?, handle(&self.tile_indices)?))
+    pub(super) fn tiles(&self) -> (&dyn BufferHandle, &dyn BufferHandle) {
+        (&self.tile_ranges, &self.tile_indices)
     }
 }

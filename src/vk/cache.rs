@@ -15,10 +15,14 @@ const HEADER_BYTES: usize = 32;
 /// header's own fields must be sound for the call to be valid; anything else (a
 /// truncated or foreign file) starts an empty cache instead.
 fn well_formed(data: &[u8]) -> bool {
-    let word = |i: usize| u32::from_ne_bytes(data[i..i + 4].try_into().expect("4 bytes"));
+    let word = |i: usize| {
+        data.get(i..i + 4)
+            .and_then(|b| b.try_into().ok())
+            .map(u32::from_ne_bytes)
+    };
     data.len() >= HEADER_BYTES
-        && word(0) as usize == HEADER_BYTES
-        && word(4) == vk::PipelineCacheHeaderVersion::ONE.as_raw() as u32
+        && word(0) == Some(HEADER_BYTES as u32)
+        && word(4) == Some(vk::PipelineCacheHeaderVersion::ONE.as_raw() as u32)
 }
 
 /// A new pipeline cache on `raw`, seeded with `initial` when it is well formed.

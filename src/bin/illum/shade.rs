@@ -1,6 +1,6 @@
 //! `illum shade`: one G-buffer in, one image out, with stats and a class mask.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -34,15 +34,23 @@ pub struct Args {
     mask: Option<PathBuf>,
 }
 
+/// All or nothing: the image, the stats and the mask are staged under temporary names
+/// and renamed into place only after the last step (the report on standard output)
+/// succeeded; on any error none of them is touched.
+/// All or nothing: the image, the stats and the mask are staged under temporary names
+/// and renamed into place only after the last step (the report on standard output)
+/// succeeded; on any error none of them is touched.
 pub fn run(a: Args) -> Result<ExitCode> {
     let start = Instant::now();
     let since = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
-    // Device creation overlaps reading the inputs.
+    io::image_format(&a.out)?;
+    // Device creation overlaps reading the inputs; joined on every path (`Opening`).
     let opening = Opening::start(a.backend, &a.device.device);
     let (scene, gbuffer) = common::load(&a.inputs)?;
     let read_ms = since(start);
+    let mut outputs = io::Outputs::new();
     if let Some(path) = &a.mask {
-        common::write_mask(path, &gbuffer)?;
+        common::stage_mask(&mut outputs, path, &gbuffer)?;
     }
     let t = Instant::now();
     let plan = Plan::for_gbuffer(&scene, &gbuffer, PlanOptions::new().full(a.full))?;
@@ -52,15 +60,18 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let mut run = common::shade(backend.as_ref(), &scene, &gbuffer, &plan)?;
     let shade_ms = since(t);
     let t = Instant::now();
-    io::write_image(&a.out, &run.image)?;
+    outputs.image(&a.out, &run.image)?;
     let write_ms = since(t);
     run.timings.total = since(start);
     let diagnostics = gbuffer.diagnostics();
     if let Some(path) = &a.stats {
-        write_stats(path, &run, &scene, &plan, &diagnostics)?;
+        outputs.text(path, &stats_json(&run, &scene, &plan, &diagnostics)?)?;
     }
-    println!(
-        "{} {}x{} ({} background, {} invalid, {} non-unit normals), {} lights on {} in {:.1} ms -> {}",
+    let tm = &run.timings;
+    common::out(&format!(
+        "{} {}x{} ({} background, {} invalid, {} non-unit normals), {} lights on {} in {:.1} ms -> {}\n  \
+         read {read_ms:.0} ms, plan {plan_ms:.0} ms, shade {shade_ms:.0} ms (upload {:.0}, \
+         compile {:.0}, compute {:.0}, readback {:.0}), write {write_ms:.0} ms\n",
         a.inputs.gbuffer.display(),
         gbuffer.width(),
         gbuffer.height(),
@@ -69,15 +80,14 @@ pub fn run(a: Args) -> Result<ExitCode> {
         diagnostics.non_unit_normals,
         run.lights,
         run.device,
-        run.timings.total,
-        a.out.display()
-    );
-    let tm = &run.timings;
-    println!(
-        "  read {read_ms:.0} ms, plan {plan_ms:.0} ms, shade {shade_ms:.0} ms (upload {:.0}, \
-         compile {:.0}, compute {:.0}, readback {:.0}), write {write_ms:.0} ms",
-        tm.upload, tm.compile, tm.compute, tm.readback
-    );
+        tm.total,
+        a.out.display(),
+        tm.upload,
+        tm.compile,
+        tm.compute,
+        tm.readback
+    ))?;
+    outputs.commit()?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -103,13 +113,7 @@ struct PlanStats<'a> {
 
 /// What ran, as the run records it (a backend may run another variant than the
 /// plan's, e.g. the GPU without tiled culling that does not fit its limits).
-fn write_stats(
-    path: &Path,
-    run: &Run,
-    scene: &Scene,
-    plan: &Plan,
-    diagnostics: &Diagnostics,
-) -> Result<()> {
+fn stats_json(run: &Run, scene: &Scene, plan: &Plan, diagnostics: &Diagnostics) -> Result<String> {
     let stats = Stats {
         backend: run.backend,
         device: &run.device,
@@ -125,5 +129,5 @@ fn write_stats(
             left_out: plan.left_out(),
         },
     };
-    common::write_text(path, &serde_json::to_string_pretty(&stats)?)
+    Ok(serde_json::to_string_pretty(&stats)?)
 }
