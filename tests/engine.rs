@@ -404,3 +404,105 @@ fn a_handed_over_device_is_destroyed_by_illum() {
     let messages = std::mem::take(&mut *messages.lock().unwrap());
     assert!(messages.is_empty(), "{}", messages.join("\n"));
 }
+
+/// Per-pixel material layers from the caller's buffers: the same bits as `Gpu::shade`
+/// on the same layers.
+#[test]
+fn material_layers_from_the_callers_buffers_match_the_host_path() {
+    use illum::gbuffer::{layer_bits, MaterialLayers};
+    let (scene, g) = illum::demo::default_scene(48, 32);
+    let n = g.pixel_count();
+    let layers = MaterialLayers {
+        kd: Some(
+            (0..n)
+                .map(|i| [0.2 + (i % 7) as f32 * 0.1, 0.5, 0.7])
+                .collect(),
+        ),
+        shininess: Some((0..n).map(|i| 1.0 + (i % 13) as f32 * 9.0).collect()),
+        ..Default::default()
+    };
+    let g = g.with_materials(layers).unwrap();
+    let plan = Plan::for_description(&scene, g.description(), PlanOptions::new()).unwrap();
+    assert_eq!(
+        plan.variant().material,
+        layer_bits::KD | layer_bits::SHININESS
+    );
+    let app = App::new();
+    // SAFETY: as in the first test.
+    let engine = unsafe { Engine::from_raw(app.handles(), EngineOptions::new(), None) }.unwrap();
+    let inputs = upload(&app, &scene, &g);
+    let usage = vk::BufferUsageFlags::STORAGE_BUFFER;
+    let mut kd = app.host_buffer(n as u64 * PIXEL_STRIDE, usage);
+    pack::fill_rgb(kd.floats_mut(), &g, g.materials().kd.as_deref());
+    let mut shininess = app.host_buffer(n as u64 * 4, usage);
+    pack::fill_scalar(
+        shininess.floats_mut(),
+        &g,
+        g.materials().shininess.as_deref(),
+    );
+    let out = app.host_buffer(n as u64 * PIXEL_STRIDE, usage);
+    let gpu_inputs = GpuInputs::new(inputs.normals.gpu(), out.gpu())
+        .positions(inputs.positions.gpu())
+        .albedo(inputs.albedo.gpu())
+        .layer(layer_bits::KD, kd.gpu())
+        .layer(layer_bits::SHININESS, shininess.gpu());
+    let sync = app.frame_sync();
+    app.begin(&sync);
+    // Without the shininess layer the plan's input is missing: a typed error.
+    let short = GpuInputs::new(inputs.normals.gpu(), out.gpu())
+        .positions(inputs.positions.gpu())
+        .albedo(inputs.albedo.gpu())
+        .layer(layer_bits::KD, kd.gpu());
+    // SAFETY: recording; nothing is recorded on error.
+    let err = unsafe { engine.record(0, sync.cb, &scene, &plan, &short) }.unwrap_err();
+    assert!(
+        matches!(
+            err,
+            illum::Error::GpuInput {
+                input: "shininess",
+                ..
+            }
+        ),
+        "{err}"
+    );
+    // SAFETY: recording; the slot is fresh; the buffers outlive the wait below.
+    unsafe { engine.record(0, sync.cb, &scene, &plan, &gpu_inputs) }.unwrap();
+    app.barrier(
+        sync.cb,
+        (
+            vk::PipelineStageFlags::COMPUTE_SHADER,
+            vk::AccessFlags::SHADER_WRITE,
+        ),
+        (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
+    );
+    app.submit(&sync);
+    app.destroy_sync(sync);
+    let got: Vec<[f32; 3]> = out
+        .floats()
+        .chunks_exact(4)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect();
+    let gpu = Gpu::new(GpuOptions {
+        validation: Validation::Required,
+        ..Default::default()
+    })
+    .unwrap();
+    let host = gpu.shade(&scene, &g, &plan).unwrap();
+    assert!(gpu.take_validation_messages().is_empty());
+    assert!(
+        host.image.pixels == got,
+        "the recorded frame differs from Gpu::shade"
+    );
+    drop(engine);
+    for b in [
+        out,
+        kd,
+        shininess,
+        inputs.normals,
+        inputs.positions,
+        inputs.albedo,
+    ] {
+        app.destroy_buffer(b);
+    }
+    assert_quiet(&app);
+}

@@ -159,6 +159,21 @@ impl GpuInputs {
             ..self
         }
     }
+    /// The per-pixel material layer `bit` (one of [`crate::gbuffer::layer_bits`]);
+    /// shininess is one `f32` per pixel, the others a `vec4<f32>`.
+    pub fn layer(mut self, bit: u8, buffer: GpuBuffer) -> GpuInputs {
+        use crate::gbuffer::layer_bits::*;
+        let slot = match bit {
+            KD => &mut self.kd,
+            KS => &mut self.ks,
+            KA => &mut self.ka,
+            EMISSION => &mut self.emission,
+            SHININESS => &mut self.shininess,
+            _ => return self,
+        };
+        *slot = Some(buffer);
+        self
+    }
 }
 
 /// What one [`Engine::record`] recorded.

@@ -6,6 +6,10 @@
 //! buffer, submits, waits and reads the radiance back. A renderer uses the
 //! [`Engine`] directly on its own device ([`engine`]).
 
+// The engine's entry points are `unsafe`: they pass a renderer's promises about its
+// own handles on to `crate::vk`. Each block says which promise it relies on.
+#![deny(clippy::undocumented_unsafe_blocks)]
+
 pub(crate) mod bindings;
 pub mod engine;
 mod passes;
