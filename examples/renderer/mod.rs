@@ -81,7 +81,8 @@ pub struct App {
 }
 
 impl App {
-    /// An instance under the validation layer with synchronisation validation, and a
+    /// An instance under the validation layer with synchronisation validation (unless
+    /// `ILLUM_SYNC_VALIDATION=0`), and a
     /// device on the first physical device with a graphics + compute queue (lavapipe
     /// when `ILLUM_TEST_DEVICE=lavapipe` or when it is the only one).
     pub fn new() -> App {
@@ -98,7 +99,10 @@ impl App {
                 .iter()
                 .any(|e| e.extension_name_as_c_str() == Ok(name))
         };
-        let sync_validation = has(ash::ext::validation_features::NAME);
+        // `ILLUM_SYNC_VALIDATION=0` leaves it off, for timings comparable with a
+        // `Gpu` under the plain layer; the report then says so and does not pass.
+        let wanted = std::env::var("ILLUM_SYNC_VALIDATION").as_deref() != Ok("0");
+        let sync_validation = wanted && has(ash::ext::validation_features::NAME);
         let mut extensions = vec![ash::ext::debug_utils::NAME.as_ptr()];
         if sync_validation {
             extensions.push(ash::ext::validation_features::NAME.as_ptr());
