@@ -30,6 +30,7 @@ pub use crate::shader::LightLoop;
 use crate::vk::{self, Buffer};
 pub use engine::{Engine, EngineOptions, GpuBuffer, GpuInputs, RecordedFrame};
 
+pub use crate::vk::assign;
 pub use crate::vk::{list_devices, DeviceInfo, DeviceType, Validation};
 
 /// How to open the GPU backend.

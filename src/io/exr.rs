@@ -102,54 +102,8 @@ pub fn read_gbuffer_with(
     let channels = &part.channel_data.list;
     let names: Vec<String> = channels.iter().map(|c| c.name.to_string()).collect();
 
-    // Which layer prefix: from the names that end in Normal.X.
+    let prefix = layer_prefix(path, &names, layer)?;
     let suffix = format!("{}.{}", NORMAL.0, NORMAL.1[0]);
-    let prefixes: BTreeSet<String> = names
-        .iter()
-        .filter_map(|n| n.strip_suffix(&suffix))
-        .filter(|p| p.is_empty() || p.ends_with('.'))
-        .map(str::to_string)
-        .collect();
-    let prefix = match layer {
-        Some(l) => {
-            let want = if l.is_empty() {
-                String::new()
-            } else {
-                format!("{l}.")
-            };
-            if !prefixes.contains(&want) {
-                return Err(gbuffer_error(
-                    path,
-                    format!(
-                        "no layer `{l}` with a {suffix} channel; layers found: {}",
-                        list(prefixes.iter().map(|p| p.trim_end_matches('.')))
-                    ),
-                ));
-            }
-            want
-        }
-        None => match prefixes.len() {
-            0 => {
-                return Err(gbuffer_error(
-                    path,
-                    format!(
-                    "no normal channels (<layer>.Normal.X/Y/Z or Normal.X/Y/Z); channels found: {}",
-                    list(names.iter().map(String::as_str))
-                ),
-                ))
-            }
-            1 => prefixes.into_iter().next().unwrap_or_default(),
-            _ => {
-                return Err(gbuffer_error(
-                    path,
-                    format!(
-                        "several view layers ({}); choose one with --layer",
-                        list(prefixes.iter().map(|p| p.trim_end_matches('.')))
-                    ),
-                ))
-            }
-        },
-    };
 
     let find = |name: &str| channels.iter().find(|c| c.name.to_string() == name);
     let column = |full: &str| -> Result<&FlatSamples> {
@@ -218,6 +172,59 @@ pub fn read_gbuffer_with(
         .map_err(located)
 }
 
+/// The layer prefix of the channels to read (`"ViewLayer."`, or `""` without one):
+/// the one `layer` names, or the only one whose `Normal.X` is there.
+fn layer_prefix(path: &Path, names: &[String], layer: Option<&str>) -> Result<String> {
+    // Which layer prefix: from the names that end in Normal.X.
+    let suffix = format!("{}.{}", NORMAL.0, NORMAL.1[0]);
+    let prefixes: BTreeSet<String> = names
+        .iter()
+        .filter_map(|n| n.strip_suffix(&suffix))
+        .filter(|p| p.is_empty() || p.ends_with('.'))
+        .map(str::to_string)
+        .collect();
+    Ok(match layer {
+        Some(l) => {
+            let want = if l.is_empty() {
+                String::new()
+            } else {
+                format!("{l}.")
+            };
+            if !prefixes.contains(&want) {
+                return Err(gbuffer_error(
+                    path,
+                    format!(
+                        "no layer `{l}` with a {suffix} channel; layers found: {}",
+                        list(prefixes.iter().map(|p| p.trim_end_matches('.')))
+                    ),
+                ));
+            }
+            want
+        }
+        None => match prefixes.len() {
+            0 => {
+                return Err(gbuffer_error(
+                    path,
+                    format!(
+                    "no normal channels (<layer>.Normal.X/Y/Z or Normal.X/Y/Z); channels found: {}",
+                    list(names.iter().map(String::as_str))
+                ),
+                ))
+            }
+            1 => prefixes.into_iter().next().unwrap_or_default(),
+            _ => {
+                return Err(gbuffer_error(
+                    path,
+                    format!(
+                        "several view layers ({}); choose one with --layer",
+                        list(prefixes.iter().map(|p| p.trim_end_matches('.')))
+                    ),
+                ))
+            }
+        },
+    })
+}
+
 /// Sample `i` of a float channel as f32.
 fn sample_at(c: &FlatSamples, i: usize) -> f32 {
     match c {
@@ -273,14 +280,44 @@ pub fn write_image(path: &Path, image: &RadianceImage) -> Result<()> {
     super::write_atomically(path, |tmp| encode_image(tmp, path, image))
 }
 
-/// Encodes `image` as EXR at `tmp`; errors name `path`, the destination.
+/// Encodes `image` as EXR at `tmp` (the empty temporary file of an atomic write);
+/// errors name `path`, the destination.
+///
+/// Blocks are compressed in parallel but stored in increasing order: with the exr
+/// crate's default (unspecified order) they land in the order they finish, so the same
+/// image gave different files from run to run, and a farm could not compare its
+/// outputs (or a cache its hashes) byte for byte.
+///
+/// The file is opened without truncating it. Truncating a file that exists makes ext4
+/// (`auto_da_alloc`) write its data back synchronously when it is closed; that was a
+/// disk round trip per frame, 10–15% of a batch of small frames.
 pub(crate) fn encode_image(tmp: &Path, path: &Path, image: &RadianceImage) -> Result<()> {
     let w = image.width as usize;
-    write_rgb_file(tmp, w, image.height as usize, |x, y| {
+    let channels = SpecificChannels::rgb(|Vec2(x, y): Vec2<usize>| {
         let p = image.pixels.get(y * w + x).copied().unwrap_or_default();
         (p[0], p[1], p[2])
-    })
-    .map_err(write_error(path))
+    });
+    let encoding = Encoding {
+        line_order: LineOrder::Increasing,
+        ..Encoding::FAST_LOSSLESS
+    };
+    let exr_image = Image::from_encoded_channels((w, image.height as usize), encoding, channels);
+    let io_error = |source| IllumError::Io {
+        path: path.into(),
+        source,
+    };
+    let file = std::fs::OpenOptions::new()
+        .write(true)
+        .open(tmp)
+        .map_err(io_error)?;
+    // The atomic write hands over an empty file; anything else is cut first.
+    if file.metadata().map_err(io_error)?.len() > 0 {
+        file.set_len(0).map_err(io_error)?;
+    }
+    exr_image
+        .write()
+        .to_unbuffered(file)
+        .map_err(write_error(path))
 }
 
 /// Writes a G-buffer with Blender's channel names under `layer` (e.g. "ViewLayer";

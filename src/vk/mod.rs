@@ -55,6 +55,7 @@
 
 #![deny(clippy::undocumented_unsafe_blocks)]
 
+pub mod assign;
 mod buffer;
 mod cache;
 mod canary;
