@@ -1,29 +1,34 @@
 //! The GPU backend: a safe evaluator over the private Vulkan layer.
 //!
-//! One [`Gpu`] owns an instance, a device and a cache of pipelines keyed by
-//! [`VariantKey`]; [`Gpu::shade`] uploads what the [`Plan`] needs, runs the passes and
-//! reads the radiance back.
+//! One [`Gpu`] owns an instance, a device and an [`Engine`] on it (its pipelines keyed
+//! by [`VariantKey`] and one frame slot); [`Gpu::shade`] uploads what the [`Plan`]
+//! needs, records the passes through the engine's record path into its own command
+//! buffer, submits, waits and reads the radiance back. A renderer uses the
+//! [`Engine`] directly on its own device ([`engine`]).
+
+// The engine's entry points are `unsafe`: they pass a renderer's promises about its
+// own handles on to `crate::vk`. Each block says which promise it relies on.
+#![deny(clippy::undocumented_unsafe_blocks)]
 
 pub(crate) mod bindings;
+pub mod engine;
 mod passes;
+mod pipelines;
+mod record;
+mod uploads;
 
-use std::collections::HashMap;
-use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use crate::backend::{Backend, BackendKind, Run};
 use crate::cull::TileLists;
 use crate::error::Result;
 use crate::gbuffer::{GBuffer, Image};
-use crate::kernel::layout::{
-    PackedParams, LIGHT_STRIDE, PIXEL_FLOATS, PIXEL_STRIDE, SCALAR_STRIDE,
-};
-use crate::kernel::pack;
+use crate::kernel::layout::{PIXEL_FLOATS, PIXEL_STRIDE};
 use crate::plan::{Plan, VariantKey};
 use crate::scene::Scene;
 pub use crate::shader::LightLoop;
-use crate::vk::{self, Buffer, ComputePipeline, MemoryUse};
-use bindings::BINDING_KINDS;
+use crate::vk::{self, Buffer};
+pub use engine::{Engine, EngineOptions, GpuBuffer, GpuInputs, RecordedFrame};
 
 pub use crate::vk::assign;
 pub use crate::vk::{list_devices, DeviceInfo, DeviceType, Validation};
@@ -65,8 +70,10 @@ pub use crate::backend::Timings;
 
 /// The GPU evaluator.
 pub struct Gpu {
-    device: Arc<vk::Device>,
-    pipelines: Mutex<HashMap<(VariantKey, LightLoop), Arc<ComputePipeline>>>,
+    engine: Engine,
+    /// Held for the whole of one evaluation: its buffers are in use until the
+    /// submission ended.
+    uploads: std::sync::Mutex<uploads::Uploads>,
     options: GpuOptions,
 }
 
@@ -79,74 +86,60 @@ impl Gpu {
     pub fn new(options: GpuOptions) -> Result<Gpu> {
         let instance = vk::Instance::new(options.validation)?;
         let device = vk::Device::new(instance, &options.device)?;
-        Ok(Gpu {
+        let forced = record::Forced {
+            max_pixels_per_pass: options.max_pixels_per_pass,
+            max_lights_per_chunk: options.max_lights_per_chunk,
+        };
+        let engine = Engine::on_device(
             device,
-            pipelines: Mutex::new(HashMap::new()),
+            1,
+            options.light_groups,
+            forced,
+            options.shader_source.clone(),
+        )?;
+        let uploads = std::sync::Mutex::new(uploads::Uploads::new(&engine.device)?);
+        Ok(Gpu {
+            engine,
+            uploads,
             options,
         })
     }
 
+    fn device(&self) -> &std::sync::Arc<vk::Device> {
+        &self.engine.device
+    }
+
     /// The device in use.
     pub fn info(&self) -> &DeviceInfo {
-        self.device.info()
+        self.device().info()
     }
 
     /// Whether the validation layer is on for this evaluator.
     pub fn validation_enabled(&self) -> bool {
-        self.device.instance().validation_enabled()
+        self.device().instance().validation_enabled()
     }
 
     /// Takes every validation message reported since the last call.
     pub fn take_validation_messages(&self) -> Vec<String> {
-        self.device.instance().canary().drain()
+        self.device().instance().canary().drain()
+    }
+
+    /// Device-memory allocations this evaluator has made so far.
+    pub fn device_allocations(&self) -> u64 {
+        self.engine.device_allocations()
     }
 
     /// The light loop this evaluator uses for `key` with `lights` lights.
     pub fn light_loop(&self, key: &VariantKey, lights: usize) -> LightLoop {
-        let limits = self.device.limits();
-        LightLoop::for_variant(
-            key,
-            lights,
-            limits.subgroup_size,
-            limits.subgroup_shuffle && self.options.light_groups,
-        )
-    }
-
-    /// The pipeline of `key` with `light_loop`, compiled on first use (and whether it
-    /// was compiled now).
-    fn pipeline(
-        &self,
-        key: VariantKey,
-        light_loop: LightLoop,
-    ) -> Result<(Arc<ComputePipeline>, bool)> {
-        let mut cache = self.pipelines.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some(p) = cache.get(&(key, light_loop)) {
-            return Ok((p.clone(), false));
-        }
-        let spirv = match &self.options.shader_source {
-            Some(source) => crate::shader::compile_source(source, &key, light_loop)?,
-            None => crate::shader::compile_loop(&key, light_loop)?,
-        };
-        #[allow(
-            clippy::expect_used,
-            reason = "entry points are constant identifiers of the shader"
-        )]
-        let entry = std::ffi::CString::new(light_loop.entry_point()).expect("no NUL in names");
-        let pipeline = Arc::new(ComputePipeline::new(
-            &self.device,
-            &spirv,
-            &entry,
-            &BINDING_KINDS,
-            std::mem::size_of::<PackedParams>() as u32,
-        )?);
-        cache.insert((key, light_loop), pipeline.clone());
-        Ok((pipeline, true))
+        self.engine.light_loop(key, lights)
     }
 
     /// Compiles the pipeline for `key` with `lights` lights now rather than on first
     /// use.
     pub fn prepare(&self, key: VariantKey, lights: usize) -> Result<()> {
-        self.pipeline(key, self.light_loop(&key, lights))
+        self.engine
+            .pipelines
+            .get(key, self.light_loop(&key, lights))
             .map(|_| ())
     }
 
@@ -166,166 +159,89 @@ impl Gpu {
         let pixels = gbuffer.pixel_count() as u64;
 
         let t = Instant::now();
-        let channels = self.upload_channels(scene, gbuffer, plan)?;
-        let prescale = pack::Prescale::of(scene, plan);
-        let light_data = pack::lights(scene, plan, prescale);
-        let lights = (!light_data.is_empty())
-            .then(|| self.upload(&light_data))
-            .transpose()?;
-        // Stands in for every binding the variant does not read.
-        let unused = Buffer::new(&self.device, LIGHT_STRIDE, MemoryUse::Upload)?;
-        let radiance = Buffer::new(&self.device, pixels * PIXEL_STRIDE, MemoryUse::Readback)?;
+        let mut uploads = self.uploads.lock().unwrap_or_else(|p| p.into_inner());
+        let tiles = self.tiles_that_fit(plan, plan.lights().len());
+        uploads.fill(self.device(), scene, gbuffer, plan, tiles)?;
         timings.upload = ms(t);
 
-        let tiles = self.tiles_that_fit(plan, light_data.len());
-        let variant = VariantKey {
-            culled: tiles.is_some(),
-            ..plan.variant()
+        let t = Instant::now();
+        let light_loop = |key: &VariantKey, lights| {
+            if light_groups {
+                self.light_loop(key, lights)
+            } else {
+                LightLoop::Each
+            }
         };
-        let tile_buffers = match tiles {
-            Some(t) => Some((self.upload(&t.ranges)?, self.upload(&t.indices)?)),
-            None => None,
-        };
+        let work = record::plan_work(
+            &self.engine.pipelines,
+            self.device().limits(),
+            scene,
+            plan,
+            tiles,
+            light_loop,
+            self.engine.forced,
+        )?;
+        timings.compile = if work.compiled { ms(t) } else { 0.0 };
 
         let t = Instant::now();
-        let light_loop = if light_groups {
-            self.light_loop(&variant, light_data.len())
-        } else {
-            LightLoop::Each
-        };
-        let (pipeline, compiled) = self.pipeline(variant, light_loop)?;
-        timings.compile = if compiled { ms(t) } else { 0.0 };
-
-        let limits = self.device.limits();
-        let pixel_spans = passes::pixel_passes(limits, pixels, self.options.max_pixels_per_pass);
-        let light_spans = if tiles.is_some() {
-            vec![passes::Span {
-                start: 0,
-                count: light_data.len() as u64,
-            }]
-        } else {
-            passes::light_chunks(
-                limits,
-                light_data.len() as u64,
-                self.options.max_lights_per_chunk,
-            )
-        };
-        let inputs = passes::Inputs {
-            channels: &channels,
-            lights: lights.as_ref(),
-            tiles: tile_buffers.as_ref(),
-            unused: &unused,
-            radiance: &radiance,
-        };
-        let base = PackedParams {
-            width: gbuffer.width(),
-            tiles_x: tiles.map_or(0, |t| t.tiles_x),
-            tile_size: crate::cull::TILE,
-            ..pack::params(scene, plan, prescale)
-        };
-        let work = passes::dispatches(&inputs, &pixel_spans, &light_spans, base);
-        let t = Instant::now();
-        vk::run(&pipeline, &work)?;
+        let mut slot = self.engine.frames[0]
+            .lock()
+            .unwrap_or_else(|p| p.into_inner());
+        let mut dispatches = 0;
+        let radiance = &uploads.radiance;
+        vk::submit_and_wait(self.device(), |cb| {
+            // SAFETY: `cb` is recording, fresh, of this device's compute family; the
+            // slot and the uploads are locked for the whole submission, which ends (or
+            // is settled) before `submit_and_wait` returns, and so before any buffer
+            // here can be replaced or dropped.
+            let recorded = unsafe {
+                record::record_work(
+                    &mut slot,
+                    cb,
+                    &work,
+                    uploads.channels(plan),
+                    radiance,
+                    tiles.map(|_| uploads.tiles()),
+                    &self.engine.unused,
+                )
+            }?;
+            dispatches = recorded.dispatches;
+            Ok(())
+        })?;
+        drop(slot);
         timings.compute = ms(t);
 
         let t = Instant::now();
-        let image = read_radiance(&radiance, gbuffer);
+        let image = read_radiance(radiance, gbuffer);
+        drop(uploads);
         timings.readback = ms(t);
         timings.total = ms(start);
         Ok(Run {
             image,
             backend: BackendKind::Gpu,
             device: self.info().name.clone(),
-            variant: Some(variant),
-            lights: light_data.len(),
-            pixel_lights: tiles.map_or(pixels * light_data.len() as u64, |t| t.pixel_lights),
-            dispatches: work.len(),
-            light_loop: Some(light_loop),
+            variant: Some(work.variant),
+            lights: work.lights.len(),
+            pixel_lights: tiles.map_or(pixels * work.lights.len() as u64, |t| t.pixel_lights),
+            dispatches,
+            light_loop: Some(work.light_loop),
             timings,
         })
-    }
-
-    /// One buffer per per-pixel channel the plan reads, filled.
-    fn upload_channels(&self, scene: &Scene, gbuffer: &GBuffer, plan: &Plan) -> Result<Channels> {
-        use crate::gbuffer::layer_bits::*;
-        let pixels = gbuffer.pixel_count() as u64;
-        let bits = plan.variant().material;
-        let buffer = |wanted: bool, stride: u64| -> Result<Option<Buffer>> {
-            wanted
-                .then(|| Buffer::new(&self.device, pixels * stride, MemoryUse::Upload))
-                .transpose()
-        };
-        let mut c = Channels {
-            normals: Buffer::new(&self.device, pixels * PIXEL_STRIDE, MemoryUse::Upload)?,
-            positions: buffer(plan.reads_positions(), PIXEL_STRIDE)?,
-            albedo: buffer(plan.reads_albedo(), PIXEL_STRIDE)?,
-            kd: buffer(bits & KD != 0, PIXEL_STRIDE)?,
-            ks: buffer(bits & KS != 0, PIXEL_STRIDE)?,
-            ka: buffer(bits & KA != 0, PIXEL_STRIDE)?,
-            emission: buffer(bits & EMISSION != 0, PIXEL_STRIDE)?,
-            shininess: buffer(bits & SHININESS != 0, SCALAR_STRIDE)?,
-        };
-        let layers = gbuffer.materials();
-        // Each channel is filled on its own thread (they are independent), after the
-        // pixel classes they all read are computed (on every core).
-        gbuffer.classes();
-        std::thread::scope(|s| {
-            s.spawn(|| pack::fill_normals(as_f32(c.normals.bytes_mut()), gbuffer));
-            if let Some(b) = c.positions.as_mut() {
-                s.spawn(|| pack::fill_positions(as_f32(b.bytes_mut()), gbuffer, scene.eye));
-            }
-            for (b, data) in [
-                (c.albedo.as_mut(), gbuffer.albedo()),
-                (c.kd.as_mut(), layers.kd.as_deref()),
-                (c.ks.as_mut(), layers.ks.as_deref()),
-                (c.ka.as_mut(), layers.ka.as_deref()),
-                (c.emission.as_mut(), layers.emission.as_deref()),
-            ] {
-                if let Some(b) = b {
-                    s.spawn(move || pack::fill_rgb(as_f32(b.bytes_mut()), gbuffer, data));
-                }
-            }
-            if let Some(b) = c.shininess.as_mut() {
-                let data = layers.shininess.as_deref();
-                s.spawn(move || pack::fill_scalar(as_f32(b.bytes_mut()), gbuffer, data));
-            }
-        });
-        Ok(c)
-    }
-
-    /// A buffer holding `data`.
-    fn upload<T: bytemuck::Pod>(&self, data: &[T]) -> Result<Buffer> {
-        let bytes: &[u8] = bytemuck::cast_slice(data);
-        let mut b = Buffer::new(&self.device, bytes.len() as u64, MemoryUse::Upload)?;
-        b.bytes_mut()[..bytes.len()].copy_from_slice(bytes);
-        Ok(b)
     }
 
     /// The plan's tile lists, when the variant is culled and they fit. Tiled culling
     /// binds every light at once; when the lists or the lights do not fit one binding
     /// (or light chunks are forced), shade without it: culling only ever saves time.
     fn tiles_that_fit<'p>(&self, plan: &'p Plan, lights: usize) -> Option<&'p TileLists> {
-        let fits = |bytes: u64| bytes <= self.device.limits().max_storage_buffer_range;
+        let fits = |bytes: u64| bytes <= self.device().limits().max_storage_buffer_range;
         plan.tiles().filter(|t| {
             plan.variant().culled
                 && self.options.max_lights_per_chunk.is_none()
-                && fits(lights as u64 * LIGHT_STRIDE)
+                && fits(lights as u64 * crate::kernel::layout::LIGHT_STRIDE)
                 && fits(t.indices.len() as u64 * 4)
                 && fits(t.ranges.len() as u64 * 8)
         })
     }
-}
-
-/// The per-pixel inputs of one evaluation: a buffer for each channel the plan reads.
-struct Channels {
-    normals: Buffer,
-    positions: Option<Buffer>,
-    albedo: Option<Buffer>,
-    kd: Option<Buffer>,
-    ks: Option<Buffer>,
-    ka: Option<Buffer>,
-    emission: Option<Buffer>,
-    shininess: Option<Buffer>,
 }
 
 /// The image in `radiance`, which a finished submission wrote.
@@ -340,13 +256,6 @@ fn read_radiance(radiance: &Buffer, gbuffer: &GBuffer) -> Image {
             .map(|c| [c[0], c[1], c[2]])
             .collect(),
     }
-}
-
-/// Views mapped bytes as floats. Vulkan maps memory at least 4-byte aligned
-/// (minMemoryMapAlignment ≥ 64), so the cast cannot fail.
-fn as_f32(bytes: &mut [u8]) -> &mut [f32] {
-    let usable = bytes.len() / 4 * 4;
-    bytemuck::cast_slice_mut(&mut bytes[..usable])
 }
 
 impl Backend for Gpu {

@@ -1,0 +1,395 @@
+//! The deferred renderer's frame loop with illum as its lighting pass: per frame, the
+//! G-buffer pass and illum's shading recorded into one command buffer, several frames
+//! in flight, a moving light; then the last frame checked against the f64 reference
+//! computed from the G-buffer it read, and both paths timed side by side.
+
+use std::time::Instant;
+
+use glam::DVec3;
+use illum::ash::vk;
+use illum::cpu::reference;
+use illum::gpu::engine::{Engine, EngineOptions, GpuInputs};
+use illum::gpu::{Gpu, GpuOptions, Validation};
+use illum::scene::Light;
+use illum::{compare, Backend, GBuffer, GBufferDesc, Plan, PlanOptions, Scene};
+use serde::Serialize;
+
+use super::raster::{self, Raster};
+use super::{App, FrameSync, HostBuffer};
+
+pub struct Options {
+    pub width: u32,
+    pub height: u32,
+    /// Lights: the demo's three, then point lights on a ring.
+    pub lights: usize,
+    pub frames: usize,
+    pub frames_in_flight: usize,
+    /// Repeats of each timed path.
+    pub repeats: usize,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            width: 640,
+            height: 360,
+            lights: 3,
+            frames: 8,
+            frames_in_flight: 2,
+            repeats: 7,
+        }
+    }
+}
+
+#[derive(Debug, Serialize)]
+pub struct Report {
+    pub frames: usize,
+    pub frames_in_flight: usize,
+    pub width: u32,
+    pub height: u32,
+    pub lights: usize,
+    pub device: String,
+    pub within_tolerance: bool,
+    pub max_rel_err: f64,
+    pub max_bound_ratio: f64,
+    pub validation_messages: usize,
+    pub sync_validation: bool,
+    pub allocations_after_warmup: u64,
+    pub ms_per_frame_recorded: f64,
+    pub ms_per_frame_host_path: f64,
+    pub dispatches_per_frame: usize,
+    /// Background pixels of the G-buffer (the rest are surface).
+    pub background_pixels: u64,
+    /// Whether `Gpu::shade` on the same G-buffer gave the same bits.
+    pub matches_host_path: bool,
+    #[serde(skip)]
+    pub messages: Vec<String>,
+}
+
+impl Report {
+    pub fn passed(&self) -> bool {
+        self.within_tolerance
+            && self.validation_messages == 0
+            && self.sync_validation
+            && self.matches_host_path
+    }
+}
+
+/// The demo's scene seen from the origin: the renderer renders camera-relative, so
+/// the positions it writes are already the eye-relative ones illum reads, and the
+/// G-buffer read back for the reference holds exactly what illum shaded.
+fn scene(lights: usize, eye: DVec3) -> Scene {
+    let mut s = illum::demo::default_scene(1, 1).0;
+    for k in s.lights.len()..lights {
+        let a = k as f64 * 2.399_963; // the golden angle: a ring without repeats
+        let mut l = s.lights[1].clone();
+        if let Light::Point { position, .. } = &mut l {
+            *position = [3.0 * a.cos(), 0.4 + (k % 5) as f64 * 0.4, 3.0 * a.sin()];
+        }
+        l.emitter_mut().intensity = 0.15;
+        s.lights.push(l);
+    }
+    for l in &mut s.lights {
+        if let Light::Point { position, .. } = l {
+            *position = (DVec3::from_array(*position) - eye).to_array();
+        }
+    }
+    s.eye = [0.0; 3];
+    s
+}
+
+fn at_frame(base: &Scene, f: usize) -> Scene {
+    let mut s = base.clone();
+    if let Some(Light::Point { position, .. }) = s.lights.get_mut(1) {
+        position[0] += 1.5 * (f as f64 * 0.7).sin();
+    }
+    s
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// The renderer's per-slot objects around one engine.
+struct Frames<'a> {
+    app: &'a App,
+    engine: Engine,
+    raster: Raster,
+    slots: Vec<raster::Frame>,
+    outputs: Vec<HostBuffer>,
+    sync: Vec<FrameSync>,
+    push: Vec<u8>,
+}
+
+impl<'a> Frames<'a> {
+    fn new(app: &'a App, o: &Options, eye: DVec3) -> Frames<'a> {
+        // SAFETY: the app's handles, its device created with `requirements()`; every
+        // frame's fence is waited for before the engine drops (`destroy`), and the
+        // engine drops before the app destroys its device.
+        let engine = unsafe {
+            Engine::from_raw(
+                app.handles(),
+                EngineOptions::new().frames_in_flight(o.frames_in_flight),
+                None,
+            )
+        }
+        .expect("illum on the renderer's device");
+        let raster = Raster::new(app, o.width, o.height, eye);
+        let n = o.frames_in_flight;
+        let bytes = o.width as u64 * o.height as u64 * 16;
+        let mut push = Vec::with_capacity(80);
+        push.extend_from_slice(bytemuck::cast_slice(&raster::view_proj(
+            eye, o.width, o.height,
+        )));
+        let eye4 = [eye.x as f32, eye.y as f32, eye.z as f32, 0.0];
+        push.extend_from_slice(bytemuck::cast_slice(&eye4));
+        Frames {
+            slots: (0..n).map(|_| raster.frame(app)).collect(),
+            outputs: (0..n)
+                .map(|_| app.host_buffer(bytes, vk::BufferUsageFlags::STORAGE_BUFFER))
+                .collect(),
+            sync: (0..n).map(|_| app.frame_sync()).collect(),
+            app,
+            engine,
+            raster,
+            push,
+        }
+    }
+
+    fn inputs(&self, slot: usize) -> GpuInputs {
+        let g = &self.slots[slot].gbuffer;
+        GpuInputs::new(g[0].gpu(), self.outputs[slot].gpu())
+            .positions(g[1].gpu())
+            .albedo(g[2].gpu())
+    }
+
+    /// One frame: the G-buffer pass, then illum, in one command buffer; returns the
+    /// dispatches illum recorded.
+    fn frame(&self, slot: usize, s: &Scene, plan: &Plan) -> usize {
+        let (app, cb) = (self.app, self.sync[slot].cb);
+        app.begin(&self.sync[slot]);
+        self.raster.record(app, cb, &self.slots[slot], &self.push);
+        // The contract's "before": the copies' writes visible to the shading, and the
+        // slot's last shading of this output finished before it is written again.
+        app.barrier(
+            cb,
+            (
+                vk::PipelineStageFlags::TRANSFER | vk::PipelineStageFlags::COMPUTE_SHADER,
+                vk::AccessFlags::TRANSFER_WRITE | vk::AccessFlags::SHADER_WRITE,
+            ),
+            (
+                vk::PipelineStageFlags::COMPUTE_SHADER,
+                vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
+            ),
+        );
+        // SAFETY: `cb` is recording outside the render pass; the slot's fence was
+        // waited for in `begin`; every buffer lives until after the last wait.
+        let recorded =
+            unsafe { self.engine.record(slot, cb, s, plan, &self.inputs(slot)) }.expect("recorded");
+        // The contract's "after": the host reads the output and the G-buffer copies.
+        app.barrier(
+            cb,
+            (
+                vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
+                vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE,
+            ),
+            (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
+        );
+        app.submit(&self.sync[slot]);
+        recorded.recorded.dispatches
+    }
+
+    /// Ms of illum's recorded dispatches alone, in their own submission, waited for.
+    fn time_shading(&self, slot: usize, s: &Scene, plan: &Plan) -> f64 {
+        let t = Instant::now();
+        let cb = self.sync[slot].cb;
+        self.app.begin(&self.sync[slot]);
+        // The slot's last write of the output finished before this one.
+        let write = (
+            vk::PipelineStageFlags::COMPUTE_SHADER,
+            vk::AccessFlags::SHADER_WRITE,
+        );
+        self.app.barrier(cb, write, write);
+        // SAFETY: as in `frame`.
+        unsafe { self.engine.record(slot, cb, s, plan, &self.inputs(slot)) }.expect("recorded");
+        self.app.submit(&self.sync[slot]);
+        self.wait(slot);
+        t.elapsed().as_secs_f64() * 1e3
+    }
+
+    fn wait(&self, slot: usize) {
+        // SAFETY: the slot's fence, of this device.
+        unsafe {
+            self.app
+                .device
+                .wait_for_fences(&[self.sync[slot].fence], true, u64::MAX)
+        }
+        .unwrap()
+    }
+
+    fn output(&self, slot: usize, width: u32, height: u32) -> illum::Image {
+        illum::Image {
+            width,
+            height,
+            pixels: self.outputs[slot]
+                .floats()
+                .chunks_exact(4)
+                .map(|c| [c[0], c[1], c[2]])
+                .collect(),
+        }
+    }
+
+    fn destroy(self) {
+        for s in self.sync {
+            self.app.destroy_sync(s);
+        }
+        drop(self.engine);
+        for f in self.slots {
+            self.raster.destroy_frame(self.app, f);
+        }
+        for b in self.outputs {
+            self.app.destroy_buffer(b);
+        }
+        self.raster.destroy(self.app);
+    }
+}
+
+/// Runs the loop and the checks.
+pub fn run(o: &Options) -> Report {
+    let app = App::new();
+    let eye = DVec3::from_array(illum::demo::default_scene(1, 1).0.eye);
+    let base = scene(o.lights, eye);
+    let desc = GBufferDesc {
+        width: o.width,
+        height: o.height,
+        layers: 0,
+    };
+    let frames = Frames::new(&app, o, eye);
+    let first = Plan::for_description(&base, desc, PlanOptions::new()).expect("valid scene");
+    frames
+        .engine
+        .prepare(&base, &first)
+        .expect("pipelines ready");
+    let (mut warm, mut last, mut dispatches) = (0, None, 0);
+    for f in 0..o.frames {
+        let slot = f % o.frames_in_flight;
+        let s = at_frame(&base, f);
+        let plan = Plan::for_description(&s, desc, PlanOptions::new()).expect("valid scene");
+        dispatches = frames.frame(slot, &s, &plan);
+        if f == 0 {
+            warm = frames.engine.device_allocations();
+        }
+        last = Some((s, plan, slot));
+    }
+    let (s, plan, slot) = last.expect("at least one frame");
+    (0..o.frames_in_flight).for_each(|k| frames.wait(k));
+    let allocations_after_warmup = frames.engine.device_allocations() - warm;
+    let g = read_gbuffer(&frames.slots[slot].gbuffer, o.width, o.height);
+    let got = frames.output(slot, o.width, o.height);
+    let check = compare::compare(&got, &reference::shade(&s, &g));
+
+    // Timing, side by side on the same G-buffer and scene, interleaved so that both
+    // paths see the same machine load.
+    let host = HostPath::new(&s, &g, &plan);
+    let (mut recorded_ms, mut host_ms) = (Vec::new(), Vec::new());
+    for _ in 0..o.repeats {
+        recorded_ms.push(frames.time_shading(slot, &s, &plan));
+        host_ms.push(host.time());
+    }
+    frames.destroy();
+    let messages = app.take_messages();
+    Report {
+        frames: o.frames,
+        frames_in_flight: o.frames_in_flight,
+        width: o.width,
+        height: o.height,
+        lights: s.lights.len(),
+        device: device_name(&app),
+        within_tolerance: check.within_tolerance(),
+        max_rel_err: check.max_rel_err,
+        max_bound_ratio: check.max_bound_ratio,
+        validation_messages: messages.len(),
+        sync_validation: app.sync_validation,
+        allocations_after_warmup,
+        ms_per_frame_recorded: median(recorded_ms),
+        ms_per_frame_host_path: median(host_ms),
+        dispatches_per_frame: dispatches,
+        background_pixels: g.diagnostics().background_pixels,
+        matches_host_path: host.image == got.pixels,
+        messages,
+    }
+}
+
+/// The G-buffer the renderer wrote, read back from illum's input buffers.
+fn read_gbuffer(b: &[super::HostBuffer; 3], width: u32, height: u32) -> GBuffer {
+    let xyz = |h: &super::HostBuffer| -> Vec<[f32; 3]> {
+        h.floats()
+            .chunks_exact(4)
+            .map(|c| [c[0], c[1], c[2]])
+            .collect()
+    };
+    GBuffer::new(
+        width,
+        height,
+        xyz(&b[0]),
+        Some(xyz(&b[1])),
+        Some(xyz(&b[2])),
+    )
+    .expect("sizes match")
+}
+
+/// `Gpu::shade` on the same G-buffer and scene, on its own device under validation
+/// like the recorded path.
+struct HostPath<'a> {
+    gpu: Gpu,
+    scene: &'a Scene,
+    g: &'a GBuffer,
+    plan: Plan,
+    /// The image of its first run.
+    image: Vec<[f32; 3]>,
+}
+
+impl<'a> HostPath<'a> {
+    fn new(scene: &'a Scene, g: &'a GBuffer, plan: &Plan) -> HostPath<'a> {
+        let gpu = Gpu::new(GpuOptions {
+            validation: Validation::Required,
+            ..Default::default()
+        })
+        .expect("the host path's device");
+        let plan = Plan::for_description(scene, g.description(), plan.options()).expect("valid");
+        let image = gpu.shade(scene, g, &plan).expect("host path").image.pixels;
+        HostPath {
+            gpu,
+            scene,
+            g,
+            plan,
+            image,
+        }
+    }
+
+    /// Ms of one `Gpu::shade`.
+    fn time(&self) -> f64 {
+        let t = Instant::now();
+        self.gpu
+            .shade(self.scene, self.g, &self.plan)
+            .expect("host path");
+        t.elapsed().as_secs_f64() * 1e3
+    }
+}
+
+impl Drop for HostPath<'_> {
+    fn drop(&mut self) {
+        let messages = self.gpu.take_validation_messages();
+        assert!(messages.is_empty(), "{}", messages.join("\n"));
+    }
+}
+
+fn device_name(app: &App) -> String {
+    // SAFETY: plain query on the app's live instance.
+    let props = unsafe { app.instance.get_physical_device_properties(app.physical) };
+    props
+        .device_name_as_c_str()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}

@@ -1,0 +1,184 @@
+//! The host path's buffers, kept between evaluations: each per-pixel channel, the tile
+//! lists and the radiance. A buffer is replaced only when a G-buffer needs more than
+//! it holds, so shading frames of one size allocates no device memory once warm.
+
+use std::sync::Arc;
+
+use super::passes::{self, handle};
+use crate::cull::TileLists;
+use crate::error::Result;
+use crate::gbuffer::GBuffer;
+use crate::kernel::layout::{PIXEL_STRIDE, SCALAR_STRIDE};
+use crate::kernel::pack;
+use crate::plan::Plan;
+use crate::scene::Scene;
+use crate::vk::{self, Buffer, BufferHandle, MemoryUse};
+
+/// The buffers; the optional channels are `None` until a plan first reads them.
+pub(super) struct Uploads {
+    normals: Buffer,
+    positions: Option<Buffer>,
+    albedo: Option<Buffer>,
+    kd: Option<Buffer>,
+    ks: Option<Buffer>,
+    ka: Option<Buffer>,
+    emission: Option<Buffer>,
+    shininess: Option<Buffer>,
+    tile_ranges: Buffer,
+    tile_indices: Buffer,
+    pub radiance: Buffer,
+}
+
+/// `b`, replaced by a buffer of `bytes` when it holds less.
+fn grown(b: &mut Buffer, device: &Arc<vk::Device>, bytes: u64, usage: MemoryUse) -> Result<()> {
+    if b.size() < bytes {
+        *b = Buffer::new(device, bytes, usage)?;
+    }
+    Ok(())
+}
+
+/// `slot`'s buffer with at least `bytes`, when `wanted`; allocated only when there is
+/// none that large.
+fn sized<'s>(
+    slot: &'s mut Option<Buffer>,
+    device: &Arc<vk::Device>,
+    wanted: bool,
+    bytes: u64,
+    usage: MemoryUse,
+) -> Result<Option<&'s mut Buffer>> {
+    if !wanted {
+        return Ok(None);
+    }
+    Ok(Some(match slot.take().filter(|b| b.size() >= bytes) {
+        Some(b) => slot.insert(b),
+        None => slot.insert(Buffer::new(device, bytes, usage)?),
+    }))
+}
+
+/// Views mapped bytes as floats. Vulkan maps memory at least 4-byte aligned
+/// (minMemoryMapAlignment ≥ 64), so the cast cannot fail.
+fn as_f32(bytes: &mut [u8]) -> &mut [f32] {
+    let usable = bytes.len() / 4 * 4;
+    bytemuck::cast_slice_mut(&mut bytes[..usable])
+}
+
+fn fill_with<T: bytemuck::Pod>(b: &mut Buffer, data: &[T]) {
+    let bytes: &[u8] = bytemuck::cast_slice(data);
+    b.bytes_mut()[..bytes.len()].copy_from_slice(bytes);
+}
+
+impl Uploads {
+    /// The buffers every evaluation binds, at their smallest; they grow on first use.
+    pub(super) fn new(device: &Arc<vk::Device>) -> Result<Uploads> {
+        let small = |usage| Buffer::new(device, 16, usage);
+        Ok(Uploads {
+            normals: small(MemoryUse::Upload)?,
+            positions: None,
+            albedo: None,
+            kd: None,
+            ks: None,
+            ka: None,
+            emission: None,
+            shininess: None,
+            tile_ranges: small(MemoryUse::Upload)?,
+            tile_indices: small(MemoryUse::Upload)?,
+            radiance: small(MemoryUse::Readback)?,
+        })
+    }
+
+    /// Fills the channels `plan` reads, the tile lists when given, and sizes the
+    /// radiance. No GPU work may use the buffers now: the host path holds them for the
+    /// whole of one evaluation, whose submission ended before it returns.
+    pub(super) fn fill(
+        &mut self,
+        device: &Arc<vk::Device>,
+        scene: &Scene,
+        gbuffer: &GBuffer,
+        plan: &Plan,
+        tiles: Option<&TileLists>,
+    ) -> Result<()> {
+        use crate::gbuffer::layer_bits::*;
+        let pixels = gbuffer.pixel_count() as u64;
+        let bits = plan.variant().material;
+        let up = MemoryUse::Upload;
+        let px = pixels * PIXEL_STRIDE;
+        grown(&mut self.radiance, device, px, MemoryUse::Readback)?;
+        if let Some(t) = tiles {
+            grown(&mut self.tile_ranges, device, t.ranges.len() as u64 * 8, up)?;
+            fill_with(&mut self.tile_ranges, &t.ranges);
+            grown(
+                &mut self.tile_indices,
+                device,
+                t.indices.len() as u64 * 4,
+                up,
+            )?;
+            fill_with(&mut self.tile_indices, &t.indices);
+        }
+        grown(&mut self.normals, device, px, up)?;
+        let normals = &mut self.normals;
+        let positions = sized(&mut self.positions, device, plan.reads_positions(), px, up)?;
+        let albedo = sized(&mut self.albedo, device, plan.reads_albedo(), px, up)?;
+        let kd = sized(&mut self.kd, device, bits & KD != 0, px, up)?;
+        let ks = sized(&mut self.ks, device, bits & KS != 0, px, up)?;
+        let ka = sized(&mut self.ka, device, bits & KA != 0, px, up)?;
+        let emission = sized(&mut self.emission, device, bits & EMISSION != 0, px, up)?;
+        let shininess = sized(
+            &mut self.shininess,
+            device,
+            bits & SHININESS != 0,
+            pixels * SCALAR_STRIDE,
+            up,
+        )?;
+        let layers = gbuffer.materials();
+        // Each channel is filled on its own thread (they are independent), after the
+        // pixel classes they all read are computed (on every core).
+        gbuffer.classes();
+        std::thread::scope(|s| {
+            s.spawn(|| pack::fill_normals(as_f32(normals.bytes_mut()), gbuffer));
+            if let Some(b) = positions {
+                s.spawn(|| pack::fill_positions(as_f32(b.bytes_mut()), gbuffer, scene.eye));
+            }
+            for (b, data) in [
+                (albedo, gbuffer.albedo()),
+                (kd, layers.kd.as_deref()),
+                (ks, layers.ks.as_deref()),
+                (ka, layers.ka.as_deref()),
+                (emission, layers.emission.as_deref()),
+            ] {
+                if let Some(b) = b {
+                    s.spawn(move || pack::fill_rgb(as_f32(b.bytes_mut()), gbuffer, data));
+                }
+            }
+            if let Some(b) = shininess {
+                let data = layers.shininess.as_deref();
+                s.spawn(move || pack::fill_scalar(as_f32(b.bytes_mut()), gbuffer, data));
+            }
+        });
+        Ok(())
+    }
+
+    /// The channels `plan` reads, as the record path binds them (after [`Uploads::fill`]
+    /// with the same plan).
+    pub(super) fn channels(&self, plan: &Plan) -> passes::Channels<'_> {
+        use crate::gbuffer::layer_bits::*;
+        let bits = plan.variant().material;
+        fn when(b: &Option<Buffer>, wanted: bool) -> Option<&dyn BufferHandle> {
+            handle(b).filter(|_| wanted)
+        }
+        passes::Channels {
+            normals: &self.normals,
+            positions: when(&self.positions, plan.reads_positions()),
+            albedo: when(&self.albedo, plan.reads_albedo()),
+            kd: when(&self.kd, bits & KD != 0),
+            ks: when(&self.ks, bits & KS != 0),
+            ka: when(&self.ka, bits & KA != 0),
+            emission: when(&self.emission, bits & EMISSION != 0),
+            shininess: when(&self.shininess, bits & SHININESS != 0),
+        }
+    }
+
+    /// The tile lists filled by the last [`Uploads::fill`] that had them.
+    pub(super) fn tiles(&self) -> (&dyn BufferHandle, &dyn BufferHandle) {
+        (&self.tile_ranges, &self.tile_indices)
+    }
+}
