@@ -711,3 +711,22 @@ fn sigterm_stops_shade_with_143_and_leaves_nothing() {
         "no output, no temporary file"
     );
 }
+
+#[test]
+fn a_frame_over_the_read_budget_is_a_bad_frame_and_the_others_are_written() {
+    let shot = Shot::new("budget", 1..=3);
+    let (_, big) = illum::demo::default_scene(400, 400);
+    illum::io::exr::write_gbuffer(&shot.input(2), &big, "ViewLayer", false).unwrap();
+    let o = shot.batch(
+        "1-3",
+        "out",
+        &["--progress", "human", "--max-gbuffer-mib", "1"],
+    );
+    assert_eq!(o.status.code(), Some(65), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("f.0002.exr") && stderr(&o).contains("budget"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(shot.written("out"), names([1, 3]));
+}

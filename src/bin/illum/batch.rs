@@ -96,6 +96,10 @@ pub struct Args {
     /// The view layer to read when the EXRs hold several.
     #[arg(long)]
     layer: Option<String>,
+    /// The most memory a frame's header may claim for its decoded samples, in MiB
+    /// (width x height x every channel's sample size); a frame over it is a bad frame.
+    #[arg(long, value_name = "MIB", default_value_t = illum::io::exr::ReadOptions::DEFAULT_MAX_BYTES >> 20)]
+    max_gbuffer_mib: u64,
     /// Leave nothing out, for comparison.
     #[arg(long)]
     full: bool,
@@ -175,6 +179,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
         jobs: &assigned.todo,
         progress: &progress,
         layer: a.layer.as_deref(),
+        read: illum::io::exr::ReadOptions {
+            max_bytes: a.max_gbuffer_mib.saturating_mul(1 << 20),
+        },
         full: a.full,
     });
     for m in backend.take_validation_messages() {

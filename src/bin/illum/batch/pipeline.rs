@@ -33,6 +33,8 @@ pub struct Run<'a> {
     pub jobs: &'a [Job],
     pub progress: &'a Progress,
     pub layer: Option<&'a str>,
+    /// The budget each frame's header is checked against.
+    pub read: io::exr::ReadOptions,
     pub full: bool,
 }
 
@@ -41,7 +43,7 @@ pub struct Run<'a> {
 pub fn run(r: &Run) -> Option<Failure> {
     // The backend stays on this thread (it need not be Sync); the others get what
     // they use.
-    let (jobs, progress, layer) = (r.jobs, r.progress, r.layer);
+    let (jobs, progress, layer, read) = (r.jobs, r.progress, r.layer, &r.read);
     let abort = AtomicBool::new(false);
     let stop = || abort.load(SeqCst) || interrupt::requested().is_some();
     let worst = Mutex::new(None::<Failure>);
@@ -67,7 +69,7 @@ pub fn run(r: &Run) -> Option<Failure> {
                     break;
                 }
                 if read_tx
-                    .send((k, io::exr::read_gbuffer(&j.input, layer)))
+                    .send((k, io::exr::read_gbuffer_with(&j.input, layer, read)))
                     .is_err()
                 {
                     break;
