@@ -9,7 +9,7 @@ pub mod random;
 use illum::compare::{self, Comparison};
 use illum::cpu::reference;
 use illum::gpu::{Gpu, GpuOptions, Validation};
-use illum::scene::{Emitter, Falloff, Light, Material, Rgb, SpecularModel};
+use illum::scene::SpecularModel;
 use illum::{Backend, BackendKind, FastCpu, GBuffer, Image, Plan, PlanOptions, Run, Scene};
 
 /// A GPU evaluator under the validation layer. Dropping it fails the test if the
@@ -146,49 +146,7 @@ impl Drop for On {
 /// and lit from the front, has E = −L for the second directional light (Blinn's
 /// H = N). Pixel 2 is an ordinary one.
 pub fn degenerate_scene(model: SpecularModel) -> (Scene, GBuffer) {
-    let light = [0.5, 0.0, 1.0];
-    let scene = Scene {
-        eye: [0.0, 0.0, 5.0],
-        ambient: Rgb::ZERO,
-        ambient_model: Default::default(),
-        specular_model: model,
-        diffuse_light_color: false,
-        material: Material {
-            kd: Rgb::grey(0.6),
-            ks: Rgb::grey(0.4),
-            shininess: 10.0,
-            ..Default::default()
-        },
-        lights: vec![
-            Light::Point {
-                position: light,
-                emitter: Emitter::default(),
-                falloff: Falloff::default(),
-            },
-            Light::Directional {
-                direction: [0.0, 0.0, 1.0],
-                emitter: Emitter::default(),
-            },
-            Light::Directional {
-                direction: [0.0, 0.0, -1.0],
-                emitter: Emitter::default(),
-            },
-        ],
-    };
-    let g = GBuffer::new(
-        4,
-        1,
-        vec![[0.0, 0.0, 1.0]; 4],
-        Some(vec![
-            light.map(|c| c as f32),
-            [0.0, 0.0, 5.0],
-            [0.0, 0.0, 0.0],
-            [0.0, 0.0, 10.0],
-        ]),
-        Some(vec![[1.0; 3]; 4]),
-    )
-    .unwrap();
-    (scene, g)
+    illum::suite::stiff::degenerate(model)
 }
 
 /// The degenerate pixels of [`degenerate_scene`] take the conventions' values. The
