@@ -27,6 +27,19 @@ pub enum Mutant {
     GltfSpotFromInner,
 }
 
+impl Mutant {
+    /// Every mutant, for the tests that turn each on in turn.
+    pub const ALL: [Mutant; 7] = [
+        Mutant::NoDeltaMask,
+        Mutant::WrongReflection,
+        Mutant::DroppedLight,
+        Mutant::UnnormalisedNormal,
+        Mutant::BlinnNoFallback,
+        Mutant::AtLightNoFallback,
+        Mutant::GltfSpotFromInner,
+    ];
+}
+
 #[cfg(feature = "mutation-hooks")]
 static ACTIVE: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
 

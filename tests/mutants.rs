@@ -63,17 +63,8 @@ fn suite(backend: &dyn Backend) -> Result<(), String> {
 fn every_cpu_and_packing_mutant_fails_the_suite() {
     mutants::set(None);
     suite(&FastCpu).expect("the unmutated backend passes");
-    let all = [
-        Mutant::NoDeltaMask,
-        Mutant::WrongReflection,
-        Mutant::DroppedLight,
-        Mutant::UnnormalisedNormal,
-        Mutant::BlinnNoFallback,
-        Mutant::AtLightNoFallback,
-        Mutant::GltfSpotFromInner,
-    ];
     let mut survivors = Vec::new();
-    for mutant in all {
+    for mutant in Mutant::ALL {
         mutants::set(Some(mutant));
         let result = suite(&FastCpu);
         mutants::set(None);

@@ -13,17 +13,8 @@ fn every_cpu_and_packing_mutant_fails_the_conformance_suite() {
     mutants::set(None);
     let clean = suite::run_cases(&FastCpu, "", &cases, None);
     assert!(clean.iter().all(|r| r.status == Status::Pass));
-    let all = [
-        Mutant::NoDeltaMask,
-        Mutant::WrongReflection,
-        Mutant::DroppedLight,
-        Mutant::UnnormalisedNormal,
-        Mutant::BlinnNoFallback,
-        Mutant::AtLightNoFallback,
-        Mutant::GltfSpotFromInner,
-    ];
     let mut survivors = Vec::new();
-    for mutant in all {
+    for mutant in Mutant::ALL {
         mutants::set(Some(mutant));
         let results = suite::run_cases(&FastCpu, "", &cases, None);
         mutants::set(None);
