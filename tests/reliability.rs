@@ -756,6 +756,30 @@ fn hostile_headers() -> Vec<(&'static str, Header, &'static str)> {
             with(side(16, 16), &|h| h.tail = 0),
             "header",
         ),
+        (
+            // Found by the fuzzer: the check read the second window, the decoder the
+            // first, and allocated 8 GiB.
+            "a huge data window, then a small second one",
+            with(side(65536, 65536), &|h| {
+                let small: Vec<u8> = [0i32, 0, 1, 1]
+                    .iter()
+                    .flat_map(|v| v.to_le_bytes())
+                    .collect();
+                h.extra.push(("dataWindow".into(), "box2i".into(), small));
+            }),
+            "twice",
+        ),
+        (
+            "a chunkCount of another type",
+            with(side(16, 16), &|h| {
+                h.extra.push((
+                    "chunkCount".into(),
+                    "float".into(),
+                    1f32.to_le_bytes().to_vec(),
+                ));
+            }),
+            "type",
+        ),
     ]
 }
 

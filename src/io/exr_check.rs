@@ -150,14 +150,35 @@ const ATTRIBUTE_COUNT_LIMIT: usize = 10_000;
 
 fn part<R: BufRead>(r: &mut Reader<R>) -> std::result::Result<Part, String> {
     let mut p = Part::default();
+    // A name given twice, or one of these with another type, would let this check and
+    // the decoder read different headers (this one the second data window, the
+    // decoder the first): both are refused, as OpenEXR defines one of each.
+    let mut seen = std::collections::HashSet::new();
     for _ in 0..ATTRIBUTE_COUNT_LIMIT {
         let name = r.name()?;
         if name.is_empty() {
             return Ok(p);
         }
-        let _kind = r.name()?;
+        let kind = r.name()?;
+        if !seen.insert(name.clone()) {
+            return Err(format!("attribute {name} appears twice"));
+        }
         let size = r.u32(&format!("attribute {name}"))?;
         let what = format!("attribute {name}");
+        let expected = match name.as_str() {
+            "channels" => Some("chlist"),
+            "dataWindow" | "displayWindow" => Some("box2i"),
+            "compression" => Some("compression"),
+            "tiles" => Some("tiledesc"),
+            "chunkCount" => Some("int"),
+            "type" => Some("string"),
+            _ => None,
+        };
+        if let Some(t) = expected {
+            if kind != t {
+                return Err(format!("{what} has type {kind}, not {t}"));
+            }
+        }
         let parsed = matches!(
             name.as_str(),
             "channels" | "dataWindow" | "compression" | "tiles" | "chunkCount" | "type"
