@@ -770,6 +770,15 @@ fn hostile_headers() -> Vec<(&'static str, Header, &'static str)> {
             "twice",
         ),
         (
+            // Found by the fuzzer: the decoder allocates whole tiles.
+            "a 4x3 image in 2^24 x 64 tiles",
+            with(side(4, 3), &|h| {
+                h.version = 2 | 0x200;
+                h.tiles = Some((1 << 24, 64));
+            }),
+            "budget",
+        ),
+        (
             "a chunkCount of another type",
             with(side(16, 16), &|h| {
                 h.extra.push((

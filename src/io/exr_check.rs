@@ -294,10 +294,12 @@ pub(crate) fn check(path: &Path, budget: u64) -> Result<()> {
             return Err(Error::Budget {
                 origin: path.display().to_string(),
                 what: format!(
-                    "a {}x{} image of {} channels",
+                    "a {}x{} image of {} channels{}",
                     claim.width,
                     claim.height,
-                    p.channels.len()
+                    p.channels.len(),
+                    p.tiles
+                        .map_or(String::new(), |(tx, ty)| format!(" in {tx}x{ty} tiles"))
                 ),
                 claimed: u64::try_from(samples).unwrap_or(u64::MAX),
                 budget,
@@ -368,6 +370,23 @@ fn claim(p: &Part, version: u32) -> std::result::Result<Claim, String> {
         _ => (h.div_ceil(u128::from(lines)), 8),
     };
     let chunks = chunks.max(u128::from(p.chunk_count.unwrap_or(0)));
+    // The decoder decompresses a whole tile at once, however much of it lies outside
+    // the data window: a tile larger than the image claims its own area (found by the
+    // fuzzer: 8323136x64 tiles on a 4x3 image made it allocate 862 MB).
+    let samples = match p.tiles {
+        Some((tx, ty)) => {
+            let (tx, ty) = (u128::from(tx), u128::from(ty));
+            let tile: u128 = p
+                .channels
+                .iter()
+                .map(|&(b, xs, ys)| {
+                    tx.div_ceil(u128::from(xs)) * ty.div_ceil(u128::from(ys)) * u128::from(b)
+                })
+                .sum();
+            samples.max(tile)
+        }
+        None => samples,
+    };
     // Offset-table entry and chunk header per chunk, and the data at best compressed.
     let least_bytes = chunks * (8 + chunk_header) + samples / u128::from(max_ratio(compression));
     Ok(Claim {
