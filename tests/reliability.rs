@@ -831,15 +831,16 @@ fn the_budget_names_the_claimed_size_and_can_be_changed() {
     let e = io::exr::read_gbuffer_with(&f.gbuffer, None, &small)
         .unwrap_err()
         .to_string();
-    // 16×16 pixels, 9 float channels.
+    // 16×16 pixels, 9 float channels, written as one 64×64 tile, which the decoder
+    // holds whole: 64·64·9·4 bytes.
     assert!(
-        e.contains("claims 9216 bytes") && e.contains("budget of 1000 bytes"),
+        e.contains("in 64x64 tiles claims 147456 bytes") && e.contains("budget of 1000 bytes"),
         "{e}"
     );
     assert!(io::exr::read_gbuffer_with(
         &f.gbuffer,
         None,
-        &io::exr::ReadOptions { max_bytes: 9216 }
+        &io::exr::ReadOptions { max_bytes: 147456 }
     )
     .is_ok());
     let o = illum()

@@ -288,7 +288,7 @@ pub(crate) fn check(path: &Path, budget: u64) -> Result<()> {
     let header_bytes = len - r.left;
     {
         let claim = claim(&p, version).map_err(|m| bad(path, m))?;
-        let samples = claim.samples;
+        let samples = claim.decoded;
         let least_file = u128::from(header_bytes) + claim.least_bytes;
         if samples > u128::from(budget) {
             return Err(Error::Budget {
@@ -325,7 +325,10 @@ pub(crate) fn check(path: &Path, budget: u64) -> Result<()> {
 struct Claim {
     width: i64,
     height: i64,
+    /// Bytes of decoded samples in the data window.
     samples: u128,
+    /// Bytes the decoder holds at once: the window's, or one whole tile's if larger.
+    decoded: u128,
     least_bytes: u128,
 }
 
@@ -373,7 +376,7 @@ fn claim(p: &Part, version: u32) -> std::result::Result<Claim, String> {
     // The decoder decompresses a whole tile at once, however much of it lies outside
     // the data window: a tile larger than the image claims its own area (found by the
     // fuzzer: 8323136x64 tiles on a 4x3 image made it allocate 862 MB).
-    let samples = match p.tiles {
+    let decoded = match p.tiles {
         Some((tx, ty)) => {
             let (tx, ty) = (u128::from(tx), u128::from(ty));
             let tile: u128 = p
@@ -393,6 +396,7 @@ fn claim(p: &Part, version: u32) -> std::result::Result<Claim, String> {
         width,
         height,
         samples,
+        decoded,
         least_bytes,
     })
 }
