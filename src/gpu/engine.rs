@@ -281,13 +281,10 @@ impl Engine {
         )
     }
 
-    /// Compiles the pipeline `scene` under `plan` records with, so that no frame pays
-    /// a compile, and allocates its light buffer and descriptor sets in every frame
-    /// slot not yet recorded with, so that no frame allocates either. Returns whether
-    /// the pipeline was compiled now.
-    pub fn prepare(&self, scene: &Scene, plan: &Plan) -> Result<bool> {
-        plan.check_scene(scene)?;
-        let work = record::plan_work(
+    /// The passes `plan` records for `scene` on this device (the engine path never
+    /// has host tile lists).
+    fn plan_work(&self, scene: &Scene, plan: &Plan) -> Result<record::Work> {
+        record::plan_work(
             &self.pipelines,
             self.device.limits(),
             scene,
@@ -295,7 +292,16 @@ impl Engine {
             None,
             |key, lights| self.light_loop(key, lights),
             self.forced,
-        )?;
+        )
+    }
+
+    /// Compiles the pipeline `scene` under `plan` records with, so that no frame pays
+    /// a compile, and allocates its light buffer and descriptor sets in every frame
+    /// slot not yet recorded with, so that no frame allocates either. Returns whether
+    /// the pipeline was compiled now.
+    pub fn prepare(&self, scene: &Scene, plan: &Plan) -> Result<bool> {
+        plan.check_scene(scene)?;
+        let work = self.plan_work(scene, plan)?;
         for slot in &self.frames {
             let mut slot = slot.lock().unwrap_or_else(|p| p.into_inner());
             slot.warm_if_fresh(&self.device, &work)?;
@@ -368,15 +374,7 @@ impl Engine {
             bits & SHININESS != 0,
             SCALAR_STRIDE,
         )?;
-        let work = record::plan_work(
-            &self.pipelines,
-            self.device.limits(),
-            scene,
-            plan,
-            None,
-            |key, lights| self.light_loop(key, lights),
-            self.forced,
-        )?;
+        let work = self.plan_work(scene, plan)?;
         let as_handle = super::passes::handle;
         let channels = Channels {
             normals: &normals,
