@@ -100,7 +100,10 @@ struct Params {
 // range (src/gpu/passes.rs).
 const UNIFORM_LIGHTS: u32 = 512u;
 @group(0) @binding(0) var<uniform> chunk_lights: array<Light, UNIFORM_LIGHTS>;
-// Per-pixel channels, one vec4 per pixel (w unused): one load per channel and pixel.
+// --- Inputs: the per-pixel channels and the functions that read and write a pixel ---
+// src/shader.rs writes this section anew for a caller's images: this text is the
+// buffer layout, and every layout keeps these functions' names and meanings.
+// One vec4 per pixel (w unused): one load per channel and pixel.
 @group(0) @binding(1) var<storage, read> normals: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> positions: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> albedo: array<vec4<f32>>;
@@ -110,6 +113,50 @@ const UNIFORM_LIGHTS: u32 = 512u;
 @group(0) @binding(7) var<storage, read> ka_layer: array<vec4<f32>>;
 @group(0) @binding(8) var<storage, read> emission_layer: array<vec4<f32>>;
 @group(0) @binding(9) var<storage, read> shininess_layer: array<f32>;
+
+fn load_normal(i: u32) -> vec3<f32> {
+    return normals[i].xyz;
+}
+
+// P - eye.
+fn load_position(i: u32) -> vec3<f32> {
+    return positions[i].xyz;
+}
+
+fn load_albedo(i: u32) -> vec3<f32> {
+    return albedo[i].xyz;
+}
+
+fn load_kd(i: u32) -> vec3<f32> {
+    return kd_layer[i].xyz;
+}
+
+fn load_ks(i: u32) -> vec3<f32> {
+    return ks_layer[i].xyz;
+}
+
+fn load_ka(i: u32) -> vec3<f32> {
+    return ka_layer[i].xyz;
+}
+
+fn load_emission(i: u32) -> vec3<f32> {
+    return emission_layer[i].xyz;
+}
+
+fn load_shininess(i: u32) -> f32 {
+    return shininess_layer[i];
+}
+
+// What earlier light chunks wrote.
+fn load_radiance(i: u32) -> vec3<f32> {
+    return radiance[i].xyz;
+}
+
+fn store3(i: u32, c: vec3<f32>) {
+    radiance[i] = vec4<f32>(c, 0.0);
+}
+// --- End of inputs ---
+
 // Per tile: (first index into tile_lights, count).
 @group(0) @binding(10) var<storage, read> tile_ranges: array<vec2<u32>>;
 // Indices into `all_lights`.
@@ -127,22 +174,18 @@ const MIN_LIGHT_DISTANCE: f32 = 1e-6;
 fn load3_layer(layer: u32, i: u32) -> vec3<f32> {
     switch layer {
         case 1u: {
-            return kd_layer[i].xyz;
+            return load_kd(i);
         }
         case 2u: {
-            return ks_layer[i].xyz;
+            return load_ks(i);
         }
         case 4u: {
-            return ka_layer[i].xyz;
+            return load_ka(i);
         }
         default: {
-            return emission_layer[i].xyz;
+            return load_emission(i);
         }
     }
-}
-
-fn store3(i: u32, c: vec3<f32>) {
-    radiance[i] = vec4<f32>(c, 0.0);
 }
 
 // Light l's fields, from the chunk or (tiled culling) from all lights. Fields are
@@ -338,13 +381,13 @@ fn load_pixel(i: u32, raw_normal: vec3<f32>) -> Pixel {
     px.n = safe_normalize(raw_normal, vec3<f32>(0.0, 0.0, 1.0));
     px.p = vec3<f32>(0.0);
     if (POSITIONS) {
-        px.p = positions[i].xyz;
+        px.p = load_position(i);
     }
     px.e = safe_normalize(-px.p, px.n);
     px.r_eye = 2.0 * dot(px.e, px.n) * px.n - px.e;
     px.f = params.shininess;
     if ((MATERIAL & 16u) != 0u) {
-        px.f = shininess_layer[i];
+        px.f = load_shininess(i);
     }
     return px;
 }
@@ -476,7 +519,7 @@ fn finish(i: u32, sums: Sums) {
 
     var c_obj = vec3<f32>(1.0);
     if (DIFFUSE || AMBIENT) {
-        c_obj = albedo[i].xyz;
+        c_obj = load_albedo(i);
     }
     var kd = params.kd.xyz;
     if ((MATERIAL & 1u) != 0u) {
@@ -502,7 +545,7 @@ fn finish(i: u32, sums: Sums) {
                 c += emission;
             }
         } else {
-            c = radiance[i].xyz;
+            c = load_radiance(i);
         }
         if (AMBIENT && (first || LIGHT_AMBIENT)) {
             c += ((k_ambient * params.scale.z) * c_obj) * sums.ambient;
@@ -524,7 +567,7 @@ fn finish(i: u32, sums: Sums) {
             before = split(emission);
         }
     } else {
-        before = split(radiance[i].xyz);
+        before = split(load_radiance(i));
     }
     // A light's ambient part varies per pixel only with falloff; otherwise the whole
     // ambient term is added once, with the first chunk.
@@ -553,7 +596,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (i >= params.pixel_count) {
         return;
     }
-    let raw_normal = normals[i].xyz;
+    let raw_normal = load_normal(i);
     if (!is_surface(raw_normal)) {
         if (params.first_chunk != 0u) {
             store3(i, vec3<f32>(0.0));
@@ -602,7 +645,7 @@ fn main_grouped(
     let i = gid.x;
     let in_range = i < params.pixel_count;
     let at = select(0u, i, in_range);
-    let raw_normal = normals[at].xyz;
+    let raw_normal = load_normal(at);
     let surface = in_range && is_surface(raw_normal);
     // A subgroup without a surface pixel leaves at once, all together.
     if (subgroupAll(!surface)) {

@@ -282,6 +282,8 @@ pub enum Mismatch {
     NoWorkgroups,
     #[error("the buffer belongs to another device")]
     ForeignBuffer,
+    #[error("a buffer given for an image binding, or an image for a buffer binding")]
+    BindingType,
     #[error("range {offset}+{range} is empty or outside a {size}-byte buffer")]
     OutsideBuffer { offset: u64, range: u64, size: u64 },
 }

@@ -195,3 +195,313 @@ fn specialise(parsed: &Parsed, key: &VariantKey, light_loop: LightLoop) -> Resul
         words
     })
 }
+
+/// The texel formats illum reads a caller's images in (and writes its output in).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum ImageFormat {
+    /// `R32G32B32A32_SFLOAT`: exact f32 channels.
+    Rgba32Float,
+    /// `R16G16B16A16_SFLOAT`: every f16 is an f32, so reading is exact.
+    Rgba16Float,
+    /// `R32_SFLOAT` (shininess).
+    R32Float,
+    /// `A2B10G10R10_UNORM_PACK32` (R in the low bits), a normal stored as 0.5·n + 0.5,
+    /// alpha 0 marking background.
+    Rgb10A2Unorm,
+    /// `R8G8B8A8_UNORM`.
+    Rgba8Unorm,
+    /// `R8G8B8A8_SRGB`.
+    Rgba8Srgb,
+    /// `D32_SFLOAT` depth, for positions reconstructed with the inverse view-projection.
+    D32Float,
+}
+
+impl ImageFormat {
+    pub const ALL: [ImageFormat; 7] = [
+        ImageFormat::Rgba32Float,
+        ImageFormat::Rgba16Float,
+        ImageFormat::R32Float,
+        ImageFormat::Rgb10A2Unorm,
+        ImageFormat::Rgba8Unorm,
+        ImageFormat::Rgba8Srgb,
+        ImageFormat::D32Float,
+    ];
+
+    /// The Vulkan format of the view.
+    pub fn vk(self) -> ash::vk::Format {
+        use ash::vk::Format as F;
+        match self {
+            ImageFormat::Rgba32Float => F::R32G32B32A32_SFLOAT,
+            ImageFormat::Rgba16Float => F::R16G16B16A16_SFLOAT,
+            ImageFormat::R32Float => F::R32_SFLOAT,
+            ImageFormat::Rgb10A2Unorm => F::A2B10G10R10_UNORM_PACK32,
+            ImageFormat::Rgba8Unorm => F::R8G8B8A8_UNORM,
+            ImageFormat::Rgba8Srgb => F::R8G8B8A8_SRGB,
+            ImageFormat::D32Float => F::D32_SFLOAT,
+        }
+    }
+
+    /// Bytes per texel.
+    pub fn texel_bytes(self) -> usize {
+        match self {
+            ImageFormat::Rgba32Float => 16,
+            ImageFormat::Rgba16Float => 8,
+            _ => 4,
+        }
+    }
+
+    /// The WGSL storage-texture format, for the formats illum writes.
+    fn storage_name(self) -> Option<&'static str> {
+        match self {
+            ImageFormat::Rgba32Float => Some("rgba32float"),
+            ImageFormat::Rgba16Float => Some("rgba16float"),
+            _ => None,
+        }
+    }
+}
+
+/// Where one per-pixel channel comes from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Source {
+    /// A storage buffer, one `vec4<f32>` per pixel (shininess: one `f32`).
+    #[default]
+    Buffer,
+    /// An image of this format (a sampled image read with `textureLoad`; the output: a
+    /// storage image).
+    Image(ImageFormat),
+}
+
+/// Where each per-pixel channel of one evaluation comes from and goes to. The
+/// default is every channel in buffers, the shader's own text.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub struct InputLayout {
+    pub normals: Source,
+    /// A [`ImageFormat::D32Float`] image here means reconstruction from depth.
+    pub positions: Source,
+    pub albedo: Source,
+    /// kd, ks, ka, emission, shininess.
+    pub layers: [Source; 5],
+    pub output: Source,
+}
+
+/// The channels of the inputs section: name, binding, WGSL loader, whether scalar.
+const CHANNELS: [(&str, u32, &str, bool); 8] = [
+    ("normals", 1, "load_normal", false),
+    ("positions", 2, "load_position", false),
+    ("albedo", 3, "load_albedo", false),
+    ("kd_layer", 5, "load_kd", false),
+    ("ks_layer", 6, "load_ks", false),
+    ("ka_layer", 7, "load_ka", false),
+    ("emission_layer", 8, "load_emission", false),
+    ("shininess_layer", 9, "load_shininess", true),
+];
+
+/// The binding of the decode uniform (the reconstruction matrix and the 8-bit tables).
+pub const DECODE_BINDING: u32 = 13;
+
+impl InputLayout {
+    /// Every channel's source, in [`CHANNELS`] order.
+    fn sources(&self) -> [Source; 8] {
+        let l = self.layers;
+        [
+            self.normals,
+            self.positions,
+            self.albedo,
+            l[0],
+            l[1],
+            l[2],
+            l[3],
+            l[4],
+        ]
+    }
+
+    /// Whether positions are reconstructed from depth.
+    pub fn reconstructs_positions(&self) -> bool {
+        self.positions == Source::Image(ImageFormat::D32Float)
+    }
+
+    /// Whether the shader reads the decode uniform: for depth, and for 8-bit channels.
+    pub fn reads_decode(&self) -> bool {
+        self.sources().iter().any(|s| {
+            matches!(
+                s,
+                Source::Image(ImageFormat::Rgba8Unorm | ImageFormat::Rgba8Srgb | ImageFormat::D32Float)
+            )
+        })
+    }
+
+    /// The binding kinds of the layout's descriptor set, binding 0 first.
+    pub fn binding_kinds(&self) -> Vec<crate::vk::BindingKind> {
+        use crate::vk::BindingKind as K;
+        let mut kinds = crate::gpu::bindings::BINDING_KINDS.to_vec();
+        for ((_, binding, _, _), source) in CHANNELS.iter().zip(self.sources()) {
+            if let Source::Image(_) = source {
+                kinds[*binding as usize] = K::SampledImage;
+            }
+        }
+        if let Source::Image(_) = self.output {
+            kinds[4] = K::StorageImage;
+        }
+        if self.reads_decode() {
+            kinds.push(K::Uniform);
+        }
+        kinds
+    }
+
+    /// The WGSL of the inputs section for this layout.
+    fn section(&self) -> Result<String> {
+        use std::fmt::Write;
+        let bad = |m: String| err("(inputs)", "input layout", m);
+        let mut s = String::from(
+            "// --- Inputs (written by src/shader.rs for this input layout) ---\n\
+             fn pixel_xy(i: u32) -> vec2<i32> {\n    let pixel = params.pixel_base + i;\n    \
+             return vec2<i32>(i32(pixel % params.width), i32(pixel / params.width));\n}\n",
+        );
+        if self.reads_decode() {
+            let _ = write!(
+                s,
+                "struct Decode {{\n    view: mat4x4<f32>,\n    unorm8: array<vec4<f32>, 64>,\n    \
+                 srgb8: array<vec4<f32>, 64>,\n}}\n\
+                 @group(0) @binding({DECODE_BINDING}) var<uniform> decode: Decode;\n\
+                 fn unorm8(c: vec3<f32>) -> vec3<f32> {{\n    \
+                 let k = vec3<u32>(clamp(round(c * 255.0), vec3<f32>(0.0), vec3<f32>(255.0)));\n    \
+                 return vec3<f32>(decode.unorm8[k.x / 4u][k.x % 4u], decode.unorm8[k.y / 4u][k.y % 4u], decode.unorm8[k.z / 4u][k.z % 4u]);\n}}\n\
+                 fn srgb8(c: vec3<f32>) -> vec3<f32> {{\n    \
+                 let e = select(1.055 * pow(max(c, vec3<f32>(0.0031308)), vec3<f32>(1.0 / 2.4)) - 0.055, 12.92 * c, c <= vec3<f32>(0.0031308));\n    \
+                 let k = vec3<u32>(clamp(round(e * 255.0), vec3<f32>(0.0), vec3<f32>(255.0)));\n    \
+                 return vec3<f32>(decode.srgb8[k.x / 4u][k.x % 4u], decode.srgb8[k.y / 4u][k.y % 4u], decode.srgb8[k.z / 4u][k.z % 4u]);\n}}\n"
+            );
+        }
+        for ((name, binding, loader, scalar), source) in CHANNELS.iter().zip(self.sources()) {
+            let (ty, swizzle) = if *scalar { ("f32", "x") } else { ("vec3<f32>", "xyz") };
+            let format = match source {
+                Source::Buffer => {
+                    let element = if *scalar { "f32" } else { "vec4<f32>" };
+                    let read = if *scalar { "" } else { ".xyz" };
+                    let _ = write!(
+                        s,
+                        "@group(0) @binding({binding}) var<storage, read> {name}: array<{element}>;\n\
+                         fn {loader}(i: u32) -> {ty} {{\n    return {name}[i]{read};\n}}\n"
+                    );
+                    continue;
+                }
+                Source::Image(f) => f,
+            };
+            let body = match (format, *name) {
+                (ImageFormat::Rgba32Float | ImageFormat::Rgba16Float, _)
+                | (ImageFormat::R32Float, "shininess_layer") => {
+                    format!("return textureLoad({name}, pixel_xy(i), 0).{swizzle};")
+                }
+                // The integer vector 2k - 1023 points where 0.5·n + 0.5 = k/1023 does;
+                // every step is exact, so the normal is what the host decodes.
+                (ImageFormat::Rgb10A2Unorm, "normals") => format!(
+                    "let t = textureLoad({name}, pixel_xy(i), 0);\n    \
+                     let n = 2.0 * round(t.xyz * 1023.0) - 1023.0;\n    \
+                     return select(n, vec3<f32>(0.0), round(t.w * 3.0) == 0.0);"
+                ),
+                (ImageFormat::Rgba8Unorm, _) if !*scalar => {
+                    format!("return unorm8(textureLoad({name}, pixel_xy(i), 0).xyz);")
+                }
+                (ImageFormat::Rgba8Srgb, _) if !*scalar => {
+                    format!("return srgb8(textureLoad({name}, pixel_xy(i), 0).xyz);")
+                }
+                // P - eye = (q.xyz / q.w), q = M (x + 0.5, y + 0.5, depth, 1), with the
+                // eye and the pixel-to-NDC mapping folded into M on the host in f64.
+                (ImageFormat::D32Float, "positions") => format!(
+                    "let xy = pixel_xy(i);\n    \
+                     let d = textureLoad({name}, xy, 0);\n    \
+                     let m = decode.view;\n    \
+                     let q = ((m[0] * (f32(xy.x) + 0.5) + m[1] * (f32(xy.y) + 0.5)) + m[2] * d) + m[3];\n    \
+                     return q.xyz / q.w;"
+                ),
+                (f, name) => return Err(bad(format!("{name} cannot be read from {f:?}"))),
+            };
+            let texture = if format == ImageFormat::D32Float {
+                "texture_depth_2d"
+            } else {
+                "texture_2d<f32>"
+            };
+            let _ = write!(
+                s,
+                "@group(0) @binding({binding}) var {name}: {texture};\n\
+                 fn {loader}(i: u32) -> {ty} {{\n    {body}\n}}\n"
+            );
+        }
+        match self.output {
+            Source::Buffer => s.push_str(
+                "@group(0) @binding(4) var<storage, read_write> radiance: array<vec4<f32>>;\n\
+                 fn load_radiance(i: u32) -> vec3<f32> {\n    return radiance[i].xyz;\n}\n\
+                 fn store3(i: u32, c: vec3<f32>) {\n    radiance[i] = vec4<f32>(c, 0.0);\n}\n",
+            ),
+            Source::Image(f) => {
+                let Some(format) = f.storage_name() else {
+                    return Err(bad(format!("the output cannot be written as {f:?}")));
+                };
+                let _ = write!(
+                    s,
+                    "@group(0) @binding(4) var radiance: texture_storage_2d<{format}, read_write>;\n\
+                     fn load_radiance(i: u32) -> vec3<f32> {{\n    return textureLoad(radiance, pixel_xy(i)).xyz;\n}}\n\
+                     fn store3(i: u32, c: vec3<f32>) {{\n    textureStore(radiance, pixel_xy(i), vec4<f32>(c, 0.0));\n}}\n"
+                );
+            }
+        }
+        Ok(s)
+    }
+
+    /// `source` with its inputs section written for this layout.
+    pub fn apply(&self, source: &str) -> Result<String> {
+        const BEGIN: &str = "// --- Inputs:";
+        const END: &str = "// --- End of inputs ---";
+        let (Some(begin), Some(end)) = (source.find(BEGIN), source.find(END)) else {
+            return Err(err("(inputs)", "input layout", "the shader has no inputs section"));
+        };
+        Ok(format!("{}{}{}", &source[..begin], self.section()?, &source[end..]))
+    }
+}
+
+/// Compiles `key` with `light_loop` for the inputs `layout`, from `source` (illum's
+/// own shader when `None`). Parsed modules are kept per layout.
+pub fn compile_for(
+    key: &VariantKey,
+    light_loop: LightLoop,
+    layout: &InputLayout,
+    source: Option<&str>,
+) -> Result<Vec<u32>> {
+    if *layout == InputLayout::default() {
+        return match source {
+            Some(s) => compile_source(s, key, light_loop),
+            None => compile_loop(key, light_loop),
+        };
+    }
+    let text = layout.apply(source.unwrap_or(SOURCE))?;
+    if source.is_some() {
+        return compile_source(&text, key, light_loop);
+    }
+    type Cache = std::sync::Mutex<std::collections::HashMap<InputLayout, std::sync::Arc<Parsed>>>;
+    static PARSED_LAYOUTS: OnceLock<Cache> = OnceLock::new();
+    let cache = PARSED_LAYOUTS.get_or_init(Default::default);
+    let cached = cache
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .get(layout)
+        .cloned();
+    let parsed = match cached {
+        Some(p) => p,
+        None => {
+            let name = key.to_string();
+            let module = naga::front::wgsl::parse_str(&text)
+                .map_err(|e| err(&name, "parse", e.emit_to_string(&text)))?;
+            let info = validator()
+                .validate(&module)
+                .map_err(|e| err(&name, "validate", e.emit_to_string(&text)))?;
+            let p = std::sync::Arc::new(Parsed { module, info });
+            cache
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .insert(*layout, p.clone());
+            p
+        }
+    };
+    specialise(&parsed, key, light_loop)
+}

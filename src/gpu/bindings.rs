@@ -52,4 +52,61 @@ mod tests {
         }
         assert_eq!(seen, BINDING_KINDS.len());
     }
+
+    /// Every input layout's text parses and validates, and declares the bindings the
+    /// host's layout for it lists.
+    #[test]
+    fn image_layouts_match_their_bindings() {
+        use crate::shader::{ImageFormat as F, InputLayout, Source};
+        let image = Source::Image;
+        let layouts = [
+            InputLayout {
+                normals: image(F::Rgb10A2Unorm),
+                positions: image(F::D32Float),
+                albedo: image(F::Rgba8Srgb),
+                layers: [
+                    image(F::Rgba8Unorm),
+                    image(F::Rgba16Float),
+                    Source::Buffer,
+                    image(F::Rgba32Float),
+                    image(F::R32Float),
+                ],
+                output: image(F::Rgba16Float),
+            },
+            InputLayout {
+                normals: image(F::Rgba16Float),
+                positions: image(F::Rgba32Float),
+                albedo: image(F::Rgba8Unorm),
+                output: image(F::Rgba32Float),
+                ..Default::default()
+            },
+        ];
+        for layout in layouts {
+            let text = layout.apply(crate::shader::SOURCE).unwrap();
+            let module = naga::front::wgsl::parse_str(&text)
+                .unwrap_or_else(|e| panic!("{}", e.emit_to_string(&text)));
+            let kinds = layout.binding_kinds();
+            let mut seen = 0;
+            for (_, var) in module.global_variables.iter() {
+                let Some(binding) = &var.binding else {
+                    continue;
+                };
+                let kind = match (var.space, &module.types[var.ty].inner) {
+                    (naga::AddressSpace::Uniform, _) => BindingKind::Uniform,
+                    (naga::AddressSpace::Storage { .. }, _) => BindingKind::Storage,
+                    (_, naga::TypeInner::Image { class, .. }) => match class {
+                        naga::ImageClass::Storage { .. } => BindingKind::StorageImage,
+                        _ => BindingKind::SampledImage,
+                    },
+                    (other, _) => panic!("binding {} in {other:?}", binding.binding),
+                };
+                assert_eq!(kinds[binding.binding as usize], kind, "{layout:?}: binding {}", binding.binding);
+                seen += 1;
+            }
+            assert_eq!(seen, kinds.len(), "{layout:?}");
+            let key = crate::plan::VariantKey::all()[0];
+            crate::shader::compile_for(&key, crate::shader::LightLoop::Each, &layout, None)
+                .unwrap_or_else(|e| panic!("{layout:?}: {e}"));
+        }
+    }
 }

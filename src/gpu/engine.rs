@@ -46,15 +46,17 @@
 
 use std::sync::{Arc, Mutex};
 
-use super::passes::Channels;
+use super::passes::{ChannelImages, Channels, Target};
 use super::pipelines::Pipelines;
-use super::record::{self, Forced, FrameSlot};
+use super::record::{self, Forced, FrameSlot, Sources};
 use crate::error::{Error, PlanMismatch, Result};
 use crate::kernel::layout::{LIGHT_STRIDE, PIXEL_STRIDE, SCALAR_STRIDE};
 use crate::plan::Plan;
 use crate::scene::Scene;
-use crate::shader::LightLoop;
-use crate::vk::{self, Buffer, ExternalBuffer, MemoryUse};
+use crate::shader::{LightLoop, Source};
+use crate::vk::{self, Buffer, BufferHandle, ExternalBuffer, ExternalImage, MemoryUse};
+
+pub use crate::shader::{ImageFormat, InputLayout};
 
 pub use crate::vk::{requirements, Destroy, RawHandles, Recorded, Requirements};
 
@@ -117,51 +119,197 @@ pub struct GpuBuffer {
     pub size: u64,
 }
 
-/// The caller's buffers one frame reads and writes (see the module's contract).
+/// A caller's image view: a 2D view of one mip level and one layer, its format, the
+/// image's size in pixels, and the layout the image is in while the recorded work
+/// runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GpuImage {
+    pub view: ash::vk::ImageView,
+    pub format: ImageFormat,
+    pub width: u32,
+    pub height: u32,
+    pub layout: ash::vk::ImageLayout,
+}
+
+impl GpuImage {
+    /// An input, read as a sampled image: `SAMPLED` usage, in
+    /// `SHADER_READ_ONLY_OPTIMAL` (change `layout` for another read-only layout
+    /// Vulkan allows for sampled images, such as `GENERAL` or, for depth,
+    /// `DEPTH_STENCIL_READ_ONLY_OPTIMAL`).
+    pub fn sampled(
+        view: ash::vk::ImageView,
+        format: ImageFormat,
+        width: u32,
+        height: u32,
+    ) -> GpuImage {
+        GpuImage {
+            view,
+            format,
+            width,
+            height,
+            layout: ash::vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+        }
+    }
+
+    /// The output, written as a storage image: `STORAGE` usage, in `GENERAL`.
+    pub fn storage(
+        view: ash::vk::ImageView,
+        format: ImageFormat,
+        width: u32,
+        height: u32,
+    ) -> GpuImage {
+        GpuImage {
+            layout: ash::vk::ImageLayout::GENERAL,
+            ..GpuImage::sampled(view, format, width, height)
+        }
+    }
+}
+
+/// One per-pixel channel: a storage buffer in the shader's layout or an image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GpuInput {
+    Buffer(GpuBuffer),
+    Image(GpuImage),
+}
+
+impl From<GpuBuffer> for GpuInput {
+    fn from(b: GpuBuffer) -> GpuInput {
+        GpuInput::Buffer(b)
+    }
+}
+
+impl From<GpuImage> for GpuInput {
+    fn from(i: GpuImage) -> GpuInput {
+        GpuInput::Image(i)
+    }
+}
+
+/// Positions reconstructed from a `D32_SFLOAT` depth image: the depth the renderer's
+/// rasteriser stored, its inverse view-projection and its eye, both in f64 (the
+/// matrix column-major, as `glam::DMat4::to_cols_array_2d` gives it). The host folds
+/// the eye and the pixel-to-NDC mapping into one matrix in f64 before rounding it to
+/// f32 ([`reconstruction_matrix`]), so the shader computes P − eye directly.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DepthInput {
+    pub depth: GpuImage,
+    /// World from clip space (Vulkan's: x, y in [−1, 1] left to right and top to
+    /// bottom, depth in [0, 1]).
+    pub inverse_view_projection: [[f64; 4]; 4],
+    pub eye: [f64; 3],
+}
+
+/// The matrix M (column-major) with P − eye = q.xyz / q.w for q = M·(x + 0.5,
+/// y + 0.5, depth, 1) at pixel (x, y) of a `width`×`height` image: the inverse
+/// view-projection after the pixel-to-NDC mapping, the eye subtracted, in f64.
+pub fn reconstruction_matrix(
+    inverse_view_projection: &[[f64; 4]; 4],
+    eye: [f64; 3],
+    width: u32,
+    height: u32,
+) -> [[f64; 4]; 4] {
+    let m = glam::DMat4::from_cols_array_2d(inverse_view_projection);
+    let to_ndc = glam::DMat4::from_cols_array_2d(&[
+        [2.0 / width as f64, 0.0, 0.0, 0.0],
+        [0.0, 2.0 / height as f64, 0.0, 0.0],
+        [0.0, 0.0, 1.0, 0.0],
+        [-1.0, -1.0, 0.0, 1.0],
+    ]);
+    // (P - eye) w = P w - eye w: row i less eye_i times the w row.
+    let e = glam::DVec3::from_array(eye);
+    let minus_eye = glam::DMat4::from_cols_array_2d(&[
+        [1.0, 0.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0, 0.0],
+        [0.0, 0.0, 1.0, 0.0],
+        [-e.x, -e.y, -e.z, 1.0],
+    ]);
+    (minus_eye * m * to_ndc).to_cols_array_2d()
+}
+
+/// The caller's buffers and images one frame reads and writes (see the module's
+/// contract).
 #[derive(Clone, Copy, Debug)]
 #[non_exhaustive]
 pub struct GpuInputs {
-    pub normals: GpuBuffer,
-    pub positions: Option<GpuBuffer>,
-    pub albedo: Option<GpuBuffer>,
-    pub kd: Option<GpuBuffer>,
-    pub ks: Option<GpuBuffer>,
-    pub ka: Option<GpuBuffer>,
-    pub emission: Option<GpuBuffer>,
-    pub shininess: Option<GpuBuffer>,
-    pub output: GpuBuffer,
+    pub normals: GpuInput,
+    pub positions: Option<GpuInput>,
+    pub depth: Option<DepthInput>,
+    pub albedo: Option<GpuInput>,
+    pub kd: Option<GpuInput>,
+    pub ks: Option<GpuInput>,
+    pub ka: Option<GpuInput>,
+    pub emission: Option<GpuInput>,
+    pub shininess: Option<GpuInput>,
+    pub output: GpuInput,
 }
 
 impl GpuInputs {
     /// Normals and the output; add the rest with the builders.
-    pub fn new(normals: GpuBuffer, output: GpuBuffer) -> GpuInputs {
+    pub fn new(normals: impl Into<GpuInput>, output: impl Into<GpuInput>) -> GpuInputs {
         GpuInputs {
-            normals,
+            normals: normals.into(),
             positions: None,
+            depth: None,
             albedo: None,
             kd: None,
             ks: None,
             ka: None,
             emission: None,
             shininess: None,
-            output,
+            output: output.into(),
         }
     }
-    pub fn positions(self, positions: GpuBuffer) -> GpuInputs {
+    /// Positions as P − eye (a buffer, or an RGBA16F/RGBA32F image).
+    pub fn positions(self, positions: impl Into<GpuInput>) -> GpuInputs {
         GpuInputs {
-            positions: Some(positions),
+            positions: Some(positions.into()),
+            depth: None,
             ..self
         }
     }
-    pub fn albedo(self, albedo: GpuBuffer) -> GpuInputs {
+    /// Positions reconstructed from depth (instead of [`GpuInputs::positions`]).
+    pub fn depth(self, depth: DepthInput) -> GpuInputs {
         GpuInputs {
-            albedo: Some(albedo),
+            depth: Some(depth),
+            positions: None,
             ..self
         }
     }
+    pub fn albedo(self, albedo: impl Into<GpuInput>) -> GpuInputs {
+        GpuInputs {
+            albedo: Some(albedo.into()),
+            ..self
+        }
+    }
+    /// Where the channels `plan` reads come from: the shader variant's input layout.
+    pub fn layout(&self, plan: &Plan) -> InputLayout {
+        use crate::gbuffer::layer_bits::*;
+        let bits = plan.variant().material;
+        let source = |given: Option<GpuInput>, needed: bool| match given {
+            Some(GpuInput::Image(i)) if needed => Source::Image(i.format),
+            _ => Source::Buffer,
+        };
+        let positions = match self.depth {
+            Some(d) => Some(GpuInput::Image(d.depth)),
+            None => self.positions,
+        };
+        InputLayout {
+            normals: source(Some(self.normals), true),
+            positions: source(positions, plan.reads_positions()),
+            albedo: source(self.albedo, plan.reads_albedo()),
+            layers: [
+                source(self.kd, bits & KD != 0),
+                source(self.ks, bits & KS != 0),
+                source(self.ka, bits & KA != 0),
+                source(self.emission, bits & EMISSION != 0),
+                source(self.shininess, bits & SHININESS != 0),
+            ],
+            output: source(Some(self.output), true),
+        }
+    }
+
     /// The per-pixel material layer `bit` (one of [`crate::gbuffer::layer_bits`]);
-    /// shininess is one `f32` per pixel, the others a `vec4<f32>`.
-    pub fn layer(mut self, bit: u8, buffer: GpuBuffer) -> GpuInputs {
+    /// in a buffer, shininess is one `f32` per pixel, the others a `vec4<f32>`.
+    pub fn layer(mut self, bit: u8, input: impl Into<GpuInput>) -> GpuInputs {
         use crate::gbuffer::layer_bits::*;
         let slot = match bit {
             KD => &mut self.kd,
@@ -171,7 +319,7 @@ impl GpuInputs {
             SHININESS => &mut self.shininess,
             _ => return self,
         };
-        *slot = Some(buffer);
+        *slot = Some(input.into());
         self
     }
 }
@@ -283,8 +431,13 @@ impl Engine {
 
     /// The passes `plan` records for `scene` on this device (the engine path never
     /// has host tile lists).
-    fn plan_work(&self, scene: &Scene, plan: &Plan) -> Result<record::Work> {
-        record::plan_work(
+    fn plan_work_for(
+        &self,
+        scene: &Scene,
+        plan: &Plan,
+        layout: InputLayout,
+    ) -> Result<record::Work> {
+        record::plan_work_for(
             &self.pipelines,
             self.device.limits(),
             scene,
@@ -292,6 +445,7 @@ impl Engine {
             None,
             |key, lights| self.light_loop(key, lights),
             self.forced,
+            layout,
         )
     }
 
@@ -300,8 +454,18 @@ impl Engine {
     /// slot not yet recorded with, so that no frame allocates either. Returns whether
     /// the pipeline was compiled now.
     pub fn prepare(&self, scene: &Scene, plan: &Plan) -> Result<bool> {
+        self.prepare_for(scene, plan, InputLayout::default())
+    }
+
+    /// As [`Engine::prepare`], for frames that give inputs of the kinds and formats
+    /// of `inputs` (images in place of buffers, depth in place of positions).
+    pub fn prepare_inputs(&self, scene: &Scene, plan: &Plan, inputs: &GpuInputs) -> Result<bool> {
+        self.prepare_for(scene, plan, inputs.layout(plan))
+    }
+
+    fn prepare_for(&self, scene: &Scene, plan: &Plan, layout: InputLayout) -> Result<bool> {
         plan.check_scene(scene)?;
-        let work = self.plan_work(scene, plan)?;
+        let work = self.plan_work_for(scene, plan, layout)?;
         for slot in &self.frames {
             let mut slot = slot.lock().unwrap_or_else(|p| p.into_inner());
             slot.warm_if_fresh(&self.device, &work)?;
@@ -310,8 +474,9 @@ impl Engine {
     }
 
     /// Records the shading of `scene` under `plan` into `cb`, reading and writing the
-    /// caller's buffers in `inputs`, with the resources of frame slot `frame`. Submits
-    /// nothing. See the module's contract for the barriers before and after.
+    /// caller's buffers and images in `inputs`, with the resources of frame slot
+    /// `frame`. Submits nothing. See the module's contract for the layouts and the
+    /// barriers before and after.
     ///
     /// # Safety
     /// - `cb` is a primary command buffer of this device in the recording state,
@@ -319,9 +484,13 @@ impl Engine {
     /// - Slot `frame`'s last submission has completed, and no command buffer recorded
     ///   with it earlier is submitted again.
     /// - Each buffer in `inputs` is a live buffer of this device with `STORAGE_BUFFER`
-    ///   usage, bound to memory, of at least its `size`; each stays alive, and no other
-    ///   work writes the inputs or accesses the output, until the recorded work
-    ///   completed.
+    ///   usage, bound to memory, of at least its `size`.
+    /// - Each image in `inputs` is a live 2D view of this device, of one mip level and
+    ///   one layer, of an image of the stated size and format, bound to memory, with
+    ///   `SAMPLED` usage (an input) or `STORAGE` usage (the output), in its stated
+    ///   `layout` when the recorded work runs.
+    /// - Each stays alive, and no other work writes the inputs or accesses the
+    ///   output, until the recorded work completed.
     pub unsafe fn record(
         &self,
         frame: usize,
@@ -339,57 +508,55 @@ impl Engine {
             slots: self.frames.len(),
         })?;
         let desc = plan.gbuffer();
-        let pixels = desc.width as u64 * desc.height as u64;
-        let external = |name, b: Option<GpuBuffer>, needed: bool, stride: u64| {
-            wrap(&self.device, name, b, needed, pixels * stride)
-        };
-        let bits = plan.variant().material;
-        use crate::gbuffer::layer_bits::*;
-        let normals = required(
-            &self.device,
-            "normals",
-            inputs.normals,
-            pixels * PIXEL_STRIDE,
-        )?;
-        let output = required(&self.device, "output", inputs.output, pixels * PIXEL_STRIDE)?;
-        let positions = external(
-            "positions",
-            inputs.positions,
-            plan.reads_positions(),
-            PIXEL_STRIDE,
-        )?;
-        let albedo = external("albedo", inputs.albedo, plan.reads_albedo(), PIXEL_STRIDE)?;
-        let kd = external("kd", inputs.kd, bits & KD != 0, PIXEL_STRIDE)?;
-        let ks = external("ks", inputs.ks, bits & KS != 0, PIXEL_STRIDE)?;
-        let ka = external("ka", inputs.ka, bits & KA != 0, PIXEL_STRIDE)?;
-        let emission = external(
-            "emission",
-            inputs.emission,
-            bits & EMISSION != 0,
-            PIXEL_STRIDE,
-        )?;
-        let shininess = external(
-            "shininess",
-            inputs.shininess,
-            bits & SHININESS != 0,
-            SCALAR_STRIDE,
-        )?;
-        let work = self.plan_work(scene, plan)?;
-        let as_handle = super::passes::handle;
+        let bound = Bound::check(&self.device, desc.width, desc.height, plan, inputs)?;
+        let work = self.plan_work_for(scene, plan, bound.layout)?;
+        fn buffer(c: &Channel) -> Option<&dyn BufferHandle> {
+            super::passes::handle(&c.buffer)
+        }
+        fn image(c: &Channel) -> Option<&ExternalImage> {
+            c.image.as_ref()
+        }
+        let [normals, positions, albedo, kd, ks, ka, emission, shininess] = &bound.channels;
         let channels = Channels {
-            normals: &normals,
-            positions: as_handle(&positions),
-            albedo: as_handle(&albedo),
-            kd: as_handle(&kd),
-            ks: as_handle(&ks),
-            ka: as_handle(&ka),
-            emission: as_handle(&emission),
-            shininess: as_handle(&shininess),
+            normals: buffer(normals).unwrap_or(&self.unused),
+            positions: buffer(positions),
+            albedo: buffer(albedo),
+            kd: buffer(kd),
+            ks: buffer(ks),
+            ka: buffer(ka),
+            emission: buffer(emission),
+            shininess: buffer(shininess),
+        };
+        let images = ChannelImages {
+            normals: image(normals),
+            positions: image(positions),
+            albedo: image(albedo),
+            kd: image(kd),
+            ks: image(ks),
+            ka: image(ka),
+            emission: image(emission),
+            shininess: image(shininess),
+            decode: None,
+        };
+        let radiance = match &bound.output {
+            Channel {
+                image: Some(i), ..
+            } => Target::Image(i),
+            Channel {
+                buffer: Some(b), ..
+            } => Target::Buffer(b),
+            _ => unreachable_output()?,
+        };
+        let sources = Sources {
+            channels,
+            images,
+            decode: bound.view,
+            radiance,
         };
         let mut slot = slot.lock().unwrap_or_else(|p| p.into_inner());
-        // SAFETY: the caller's promises above are `record_work`'s.
+        // SAFETY: the caller's promises above are `record_sources`'s.
         let recorded = unsafe {
-            record::record_work(&mut slot, cb, &work, channels, &output, None, &self.unused)
+            record::record_sources(&mut slot, cb, &work, sources, None, &self.unused)
         }?;
         Ok(RecordedFrame {
             recorded,
@@ -400,25 +567,150 @@ impl Engine {
     }
 }
 
-/// The caller's buffer for input `name`, checked: present when `needed`, at least
-/// `bytes` long. Unneeded buffers are not bound.
-fn wrap(
-    device: &Arc<vk::Device>,
-    name: &'static str,
-    buffer: Option<GpuBuffer>,
-    needed: bool,
-    bytes: u64,
-) -> Result<Option<ExternalBuffer>> {
-    if !needed {
-        return Ok(None);
+/// `Bound::check` always fills the output; kept as an error rather than a panic.
+fn unreachable_output<T>() -> Result<T> {
+    Err(Error::GpuInput {
+        input: "output",
+        message: "no buffer or image".into(),
+    })
+}
+
+/// One channel as it is bound: a caller's buffer or image, or neither (not read).
+#[derive(Default)]
+struct Channel {
+    buffer: Option<ExternalBuffer>,
+    image: Option<ExternalImage>,
+}
+
+/// The inputs of one `record`, checked against the plan: what is read is given, in a
+/// format it may be read in, of the plan's size; what is not read is not bound.
+struct Bound {
+    /// normals, positions, albedo, kd, ks, ka, emission, shininess.
+    channels: [Channel; 8],
+    output: Channel,
+    layout: InputLayout,
+    /// The reconstruction matrix in f32 (columns), with depth.
+    view: Option<[[f32; 4]; 4]>,
+}
+
+/// What a channel may be read from.
+fn formats(name: &str) -> &'static [ImageFormat] {
+    use ImageFormat::*;
+    match name {
+        "normals" => &[Rgba32Float, Rgba16Float, Rgb10A2Unorm],
+        "positions" | "output" => &[Rgba32Float, Rgba16Float],
+        "depth" => &[D32Float],
+        "shininess" => &[R32Float, Rgba32Float, Rgba16Float],
+        _ => &[Rgba32Float, Rgba16Float, Rgba8Unorm, Rgba8Srgb],
     }
-    let Some(b) = buffer else {
-        return Err(Error::GpuInput {
-            input: name,
-            message: "the plan reads it, but no buffer was given".into(),
-        });
-    };
-    required(device, name, b, bytes).map(Some)
+}
+
+impl Bound {
+    fn check(
+        device: &Arc<vk::Device>,
+        width: u32,
+        height: u32,
+        plan: &Plan,
+        inputs: &GpuInputs,
+    ) -> Result<Bound> {
+        use crate::gbuffer::layer_bits::*;
+        let pixels = width as u64 * height as u64;
+        let bits = plan.variant().material;
+        let one = |name: &'static str, given: Option<GpuInput>, needed: bool, stride: u64| {
+            if !needed {
+                return Ok((Channel::default(), Source::Buffer));
+            }
+            let Some(given) = given else {
+                return Err(Error::GpuInput {
+                    input: name,
+                    message: "the plan reads it, but no buffer or image was given".into(),
+                });
+            };
+            match given {
+                GpuInput::Buffer(b) => Ok((
+                    Channel {
+                        buffer: Some(required(device, name, b, pixels * stride)?),
+                        image: None,
+                    },
+                    Source::Buffer,
+                )),
+                GpuInput::Image(i) => {
+                    if !formats(name).contains(&i.format) {
+                        return Err(Error::GpuInput {
+                            input: name,
+                            message: format!(
+                                "{:?} is not a format it is read in (those are {:?})",
+                                i.format,
+                                formats(name)
+                            ),
+                        });
+                    }
+                    if (i.width, i.height) != (width, height) {
+                        return Err(Error::GpuInput {
+                            input: name,
+                            message: format!(
+                                "the image is {}x{}, the plan's G-buffer {width}x{height}",
+                                i.width, i.height
+                            ),
+                        });
+                    }
+                    // SAFETY: the caller of `Engine::record` promised the view is live,
+                    // of this device, of the stated size, format and usage, in `layout`
+                    // while the work runs, and alive until it completed.
+                    let image = unsafe { ExternalImage::new(device, i.view, i.layout) };
+                    Ok((
+                        Channel {
+                            buffer: None,
+                            image: Some(image),
+                        },
+                        Source::Image(i.format),
+                    ))
+                }
+            }
+        };
+        let (normals, normals_source) =
+            one("normals", Some(inputs.normals), true, PIXEL_STRIDE)?;
+        let reads_positions = plan.reads_positions();
+        let (positions, positions_source, view) = match inputs.depth {
+            Some(d) if reads_positions => {
+                let (c, source) = one("depth", Some(GpuInput::Image(d.depth)), true, 0)?;
+                let m = reconstruction_matrix(&d.inverse_view_projection, d.eye, width, height);
+                let view = m.map(|col| col.map(|x| x as f32));
+                (c, source, Some(view))
+            }
+            _ => {
+                let (c, source) = one("positions", inputs.positions, reads_positions, PIXEL_STRIDE)?;
+                (c, source, None)
+            }
+        };
+        let (albedo, albedo_source) = one("albedo", inputs.albedo, plan.reads_albedo(), PIXEL_STRIDE)?;
+        let (kd, kd_source) = one("kd", inputs.kd, bits & KD != 0, PIXEL_STRIDE)?;
+        let (ks, ks_source) = one("ks", inputs.ks, bits & KS != 0, PIXEL_STRIDE)?;
+        let (ka, ka_source) = one("ka", inputs.ka, bits & KA != 0, PIXEL_STRIDE)?;
+        let (emission, emission_source) =
+            one("emission", inputs.emission, bits & EMISSION != 0, PIXEL_STRIDE)?;
+        let (shininess, shininess_source) =
+            one("shininess", inputs.shininess, bits & SHININESS != 0, SCALAR_STRIDE)?;
+        let (output, output_source) = one("output", Some(inputs.output), true, PIXEL_STRIDE)?;
+        Ok(Bound {
+            channels: [normals, positions, albedo, kd, ks, ka, emission, shininess],
+            output,
+            layout: InputLayout {
+                normals: normals_source,
+                positions: positions_source,
+                albedo: albedo_source,
+                layers: [
+                    kd_source,
+                    ks_source,
+                    ka_source,
+                    emission_source,
+                    shininess_source,
+                ],
+                output: output_source,
+            },
+            view,
+        })
+    }
 }
 
 /// The caller's buffer for input `name`, checked: at least `bytes` long.

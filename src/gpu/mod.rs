@@ -12,6 +12,7 @@
 
 pub(crate) mod bindings;
 pub mod engine;
+pub mod formats;
 mod passes;
 mod pipelines;
 mod record;

@@ -9,7 +9,7 @@ use crate::kernel::layout::{
     PackedParams, LIGHT_STRIDE, PIXEL_STRIDE, SCALAR_STRIDE, UNIFORM_LIGHTS,
 };
 use crate::shader::WORKGROUP_SIZE;
-use crate::vk::{BufferHandle, BufferRange, DeviceLimits, Pass};
+use crate::vk::{Binding, BufferHandle, BufferRange, DeviceLimits, ExternalImage, Pass};
 
 /// A half-open range `[start, start + count)` of pixels or lights.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -84,6 +84,29 @@ pub(super) struct Channels<'a> {
     pub shininess: Option<&'a dyn BufferHandle>,
 }
 
+/// The per-pixel channels read from the caller's images instead (record path only),
+/// and the decode uniform those need (the reconstruction matrix, the 8-bit tables).
+#[derive(Default)]
+pub(super) struct ChannelImages<'a> {
+    pub normals: Option<&'a ExternalImage>,
+    pub positions: Option<&'a ExternalImage>,
+    pub albedo: Option<&'a ExternalImage>,
+    pub kd: Option<&'a ExternalImage>,
+    pub ks: Option<&'a ExternalImage>,
+    pub ka: Option<&'a ExternalImage>,
+    pub emission: Option<&'a ExternalImage>,
+    pub shininess: Option<&'a ExternalImage>,
+    pub decode: Option<&'a dyn BufferHandle>,
+}
+
+/// Where the radiance goes: a buffer (one `vec4<f32>` per pixel) or the caller's
+/// storage image.
+#[derive(Clone, Copy)]
+pub(super) enum Target<'a> {
+    Buffer(&'a dyn BufferHandle),
+    Image(&'a ExternalImage),
+}
+
 /// `b` as the record path binds it.
 pub(super) fn handle<B: BufferHandle>(b: &Option<B>) -> Option<&dyn BufferHandle> {
     b.as_ref().map(|b| b as &dyn BufferHandle)
@@ -92,12 +115,13 @@ pub(super) fn handle<B: BufferHandle>(b: &Option<B>) -> Option<&dyn BufferHandle
 /// Everything one evaluation binds.
 pub(super) struct Inputs<'a> {
     pub channels: Channels<'a>,
+    pub images: ChannelImages<'a>,
     pub lights: Option<&'a dyn BufferHandle>,
     /// The tile ranges and the tile light lists, when the variant is culled.
     pub tiles: Option<(&'a dyn BufferHandle, &'a dyn BufferHandle)>,
     /// Stands in for every binding the variant does not read.
     pub unused: &'a dyn BufferHandle,
-    pub radiance: &'a dyn BufferHandle,
+    pub radiance: Target<'a>,
 }
 
 /// One dispatch per pixel pass and light chunk, light chunks innermost, with the
@@ -135,25 +159,38 @@ pub(super) fn dispatches<'a>(
                 _ => (unused, unused),
             };
             let c = &inputs.channels;
-            let pixel = |b, stride| channel(b, inputs.unused, ps, stride);
-            let whole =
-                |b: Option<&'a dyn BufferHandle>| BufferRange::whole(b.unwrap_or(inputs.unused));
+            let im = &inputs.images;
+            let pixel = |b, image: Option<&'a ExternalImage>, stride| match image {
+                Some(image) => Binding::Image(image),
+                None => Binding::Buffer(channel(b, inputs.unused, ps, stride)),
+            };
+            let whole = |b: Option<&'a dyn BufferHandle>| {
+                Binding::Buffer(BufferRange::whole(b.unwrap_or(inputs.unused)))
+            };
+            let radiance = match inputs.radiance {
+                Target::Buffer(b) => pixel(Some(b), None, PIXEL_STRIDE),
+                Target::Image(image) => Binding::Image(image),
+            };
+            let mut bindings = vec![
+                chunk_range.into(),
+                pixel(Some(c.normals), im.normals, PIXEL_STRIDE),
+                pixel(c.positions, im.positions, PIXEL_STRIDE),
+                pixel(c.albedo, im.albedo, PIXEL_STRIDE),
+                radiance,
+                pixel(c.kd, im.kd, PIXEL_STRIDE),
+                pixel(c.ks, im.ks, PIXEL_STRIDE),
+                pixel(c.ka, im.ka, PIXEL_STRIDE),
+                pixel(c.emission, im.emission, PIXEL_STRIDE),
+                pixel(c.shininess, im.shininess, SCALAR_STRIDE),
+                whole(inputs.tiles.map(|t| t.0)),
+                whole(inputs.tiles.map(|t| t.1)),
+                all_range.into(),
+            ];
+            if let Some(decode) = im.decode {
+                bindings.push(whole(Some(decode)));
+            }
             work.push(Pass {
-                bindings: vec![
-                    chunk_range,
-                    pixel(Some(c.normals), PIXEL_STRIDE),
-                    pixel(c.positions, PIXEL_STRIDE),
-                    pixel(c.albedo, PIXEL_STRIDE),
-                    pixel(Some(inputs.radiance), PIXEL_STRIDE),
-                    pixel(c.kd, PIXEL_STRIDE),
-                    pixel(c.ks, PIXEL_STRIDE),
-                    pixel(c.ka, PIXEL_STRIDE),
-                    pixel(c.emission, PIXEL_STRIDE),
-                    pixel(c.shininess, SCALAR_STRIDE),
-                    whole(inputs.tiles.map(|t| t.0)),
-                    whole(inputs.tiles.map(|t| t.1)),
-                    all_range,
-                ],
+                bindings,
                 push: bytemuck::bytes_of(&params).to_vec(),
                 groups: ps.count.div_ceil(WORKGROUP_SIZE as u64) as u32,
             });

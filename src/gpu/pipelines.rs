@@ -1,19 +1,18 @@
-//! Compiled pipelines, one per variant and light loop, shared by the host path and the
+//! Compiled pipelines, one per variant, light loop and input layout, shared by the host path and the
 //! record path of one device.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-use super::bindings::BINDING_KINDS;
 use crate::error::Result;
 use crate::kernel::layout::PackedParams;
 use crate::plan::VariantKey;
-use crate::shader::LightLoop;
+use crate::shader::{InputLayout, LightLoop};
 use crate::vk::{self, ComputePipeline};
 
 pub(super) struct Pipelines {
     device: Arc<vk::Device>,
-    compiled: Mutex<HashMap<(VariantKey, LightLoop), Arc<ComputePipeline>>>,
+    compiled: Mutex<HashMap<(VariantKey, LightLoop, InputLayout), Arc<ComputePipeline>>>,
     /// WGSL instead of `shaders/shade.wgsl` (mutation tests only).
     shader_source: Option<String>,
 }
@@ -27,21 +26,30 @@ impl Pipelines {
         }
     }
 
-    /// The pipeline of `key` with `light_loop`, compiled on first use (and whether it
-    /// was compiled now).
+    /// The pipeline of `key` with `light_loop` over buffers, compiled on first use (and
+    /// whether it was compiled now).
     pub(super) fn get(
         &self,
         key: VariantKey,
         light_loop: LightLoop,
     ) -> Result<(Arc<ComputePipeline>, bool)> {
+        self.get_for(key, light_loop, InputLayout::default())
+    }
+
+    /// The pipeline of `key` with `light_loop` reading `layout`, compiled on first use
+    /// (and whether it was compiled now).
+    pub(super) fn get_for(
+        &self,
+        key: VariantKey,
+        light_loop: LightLoop,
+        layout: InputLayout,
+    ) -> Result<(Arc<ComputePipeline>, bool)> {
         let mut cache = self.compiled.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some(p) = cache.get(&(key, light_loop)) {
+        if let Some(p) = cache.get(&(key, light_loop, layout)) {
             return Ok((p.clone(), false));
         }
-        let spirv = match &self.shader_source {
-            Some(source) => crate::shader::compile_source(source, &key, light_loop)?,
-            None => crate::shader::compile_loop(&key, light_loop)?,
-        };
+        let spirv =
+            crate::shader::compile_for(&key, light_loop, &layout, self.shader_source.as_deref())?;
         #[allow(
             clippy::expect_used,
             reason = "entry points are constant identifiers of the shader"
@@ -51,10 +59,10 @@ impl Pipelines {
             &self.device,
             &spirv,
             &entry,
-            &BINDING_KINDS,
+            &layout.binding_kinds(),
             std::mem::size_of::<PackedParams>() as u32,
         )?);
-        cache.insert((key, light_loop), pipeline.clone());
+        cache.insert((key, light_loop, layout), pipeline.clone());
         Ok((pipeline, true))
     }
 }

@@ -5,7 +5,7 @@
 
 use std::sync::Arc;
 
-use super::passes::{self, Channels, Inputs, Span};
+use super::passes::{self, ChannelImages, Channels, Inputs, Span, Target};
 use super::pipelines::Pipelines;
 use crate::cull::TileLists;
 use crate::error::Result;
@@ -13,7 +13,7 @@ use crate::kernel::layout::{PackedLight, PackedParams, LIGHT_STRIDE};
 use crate::kernel::pack;
 use crate::plan::{Plan, VariantKey};
 use crate::scene::Scene;
-use crate::shader::LightLoop;
+use crate::shader::{InputLayout, LightLoop};
 use crate::vk::{self, Buffer, BufferHandle, ComputePipeline, DescriptorSets, MemoryUse};
 
 /// Limits lowered below the device's (tests use them to exercise splitting).
@@ -23,11 +23,33 @@ pub(super) struct Forced {
     pub max_lights_per_chunk: Option<u64>,
 }
 
-/// What one frame slot keeps between frames: its light buffer and descriptor sets.
-/// Both grow only when a frame needs more than any before, so a warm slot makes no
-/// device-memory allocation and no descriptor pool.
+/// The decode uniform (`Decode` in the shader's inputs section): the reconstruction
+/// matrix, then the 8-bit unorm and sRGB tables, 256 `f32` each.
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub(super) struct PackedDecode {
+    pub view: [[f32; 4]; 4],
+    pub unorm8: [f32; 256],
+    pub srgb8: [f32; 256],
+}
+
+impl PackedDecode {
+    /// The tables, and `view` (columns) for reconstruction from depth.
+    pub(super) fn new(view: [[f32; 4]; 4]) -> PackedDecode {
+        PackedDecode {
+            view,
+            unorm8: std::array::from_fn(|k| super::formats::unorm8(k as u8)),
+            srgb8: std::array::from_fn(|k| super::formats::srgb8(k as u8)),
+        }
+    }
+}
+
+/// What one frame slot keeps between frames: its light buffer, decode uniform and
+/// descriptor sets. They grow only when a frame needs more than any before, so a warm
+/// slot makes no device-memory allocation and no descriptor pool.
 pub(super) struct FrameSlot {
     lights: Option<Buffer>,
+    decode: Option<Buffer>,
     sets: DescriptorSets,
     /// Whether anything was recorded with the slot.
     used: bool,
@@ -37,6 +59,7 @@ impl FrameSlot {
     pub(super) fn new(device: &Arc<vk::Device>) -> FrameSlot {
         FrameSlot {
             lights: None,
+            decode: None,
             sets: DescriptorSets::new(device),
             used: false,
         }
@@ -52,9 +75,20 @@ impl FrameSlot {
         if needed > 0 && self.lights.as_ref().is_none_or(|b| b.size() < needed) {
             self.lights = Some(Buffer::new(device, needed * 2, MemoryUse::Upload)?);
         }
+        if work.layout.reads_decode() && self.decode.is_none() {
+            self.decode = Some(decode_buffer(device)?);
+        }
         let passes = work.pixel_spans.len() * work.light_spans.len();
         self.sets.reserve(&work.pipeline, passes)
     }
+}
+
+fn decode_buffer(device: &Arc<vk::Device>) -> Result<Buffer> {
+    Buffer::new(
+        device,
+        std::mem::size_of::<PackedDecode>() as u64,
+        MemoryUse::Upload,
+    )
 }
 
 /// A slot's light buffer, holding `data` (none when there are no lights).
@@ -85,6 +119,7 @@ fn upload_lights<'s>(
 /// and push constants, and how pixels and lights split into dispatches.
 pub(super) struct Work {
     pub variant: VariantKey,
+    pub layout: InputLayout,
     pub light_loop: LightLoop,
     pub pipeline: Arc<ComputePipeline>,
     /// Whether the pipeline was compiled for this evaluation.
@@ -107,6 +142,30 @@ pub(super) fn plan_work(
     light_loop: impl Fn(&VariantKey, usize) -> LightLoop,
     forced: Forced,
 ) -> Result<Work> {
+    plan_work_for(
+        pipelines,
+        limits,
+        scene,
+        plan,
+        tiles,
+        light_loop,
+        forced,
+        InputLayout::default(),
+    )
+}
+
+/// As [`plan_work`], reading the channels from where `layout` says.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn plan_work_for(
+    pipelines: &Pipelines,
+    limits: &vk::DeviceLimits,
+    scene: &Scene,
+    plan: &Plan,
+    tiles: Option<&TileLists>,
+    light_loop: impl Fn(&VariantKey, usize) -> LightLoop,
+    forced: Forced,
+    layout: InputLayout,
+) -> Result<Work> {
     let desc = plan.gbuffer();
     let pixels = desc.width as u64 * desc.height as u64;
     let prescale = pack::Prescale::of(scene, plan);
@@ -116,7 +175,7 @@ pub(super) fn plan_work(
         ..plan.variant()
     };
     let light_loop = light_loop(&variant, lights.len());
-    let (pipeline, compiled) = pipelines.get(variant, light_loop)?;
+    let (pipeline, compiled) = pipelines.get_for(variant, light_loop, layout)?;
     let pixel_spans = passes::pixel_passes(limits, pixels, forced.max_pixels_per_pass);
     let light_spans = if tiles.is_some() {
         vec![Span {
@@ -134,6 +193,7 @@ pub(super) fn plan_work(
     };
     Ok(Work {
         variant,
+        layout,
         light_loop,
         pipeline,
         compiled,
@@ -160,12 +220,71 @@ pub(super) unsafe fn record_work(
     tiles: Option<(&dyn BufferHandle, &dyn BufferHandle)>,
     unused: &Buffer,
 ) -> Result<vk::Recorded> {
+    let sources = Sources {
+        channels,
+        images: ChannelImages::default(),
+        decode: None,
+        radiance: Target::Buffer(radiance),
+    };
+    // SAFETY: this function's own contract, passed on.
+    unsafe { record_sources(slot, cb, work, sources, tiles, unused) }
+}
+
+/// Where one evaluation reads and writes its pixels.
+pub(super) struct Sources<'a> {
+    pub channels: Channels<'a>,
+    pub images: ChannelImages<'a>,
+    /// The reconstruction matrix (columns) when `work.layout` reads the decode uniform.
+    pub decode: Option<[[f32; 4]; 4]>,
+    pub radiance: Target<'a>,
+}
+
+/// Records `work` into `cb` with `slot`'s resources, reading and writing `sources`.
+///
+/// # Safety
+/// As [`record_work`], and every image in `sources` stays alive, in the layout it
+/// names, and unwritten by other work (the output: unaccessed) until the recorded
+/// commands completed.
+pub(super) unsafe fn record_sources(
+    slot: &mut FrameSlot,
+    cb: ash::vk::CommandBuffer,
+    work: &Work,
+    sources: Sources,
+    tiles: Option<(&dyn BufferHandle, &dyn BufferHandle)>,
+    unused: &Buffer,
+) -> Result<vk::Recorded> {
     let device = BufferHandle::device(unused).clone();
     slot.used = true;
-    let FrameSlot { lights, sets, .. } = slot;
+    let FrameSlot {
+        lights,
+        decode,
+        sets,
+        ..
+    } = slot;
     let lights = upload_lights(lights, &device, &work.lights)?;
+    let Sources {
+        channels,
+        images,
+        decode: view,
+        radiance,
+    } = sources;
+    let mut decode_handle: Option<&dyn BufferHandle> = None;
+    if work.layout.reads_decode() {
+        let buffer = match decode {
+            Some(b) => b,
+            None => decode.insert(decode_buffer(&device)?),
+        };
+        let packed = PackedDecode::new(view.unwrap_or_default());
+        let bytes = bytemuck::bytes_of(&packed);
+        buffer.bytes_mut()[..bytes.len()].copy_from_slice(bytes);
+        decode_handle = Some(&*buffer);
+    }
     let inputs = Inputs {
         channels,
+        images: ChannelImages {
+            decode: decode_handle,
+            ..images
+        },
         lights: lights.map(|b| b as &dyn BufferHandle),
         tiles,
         unused,

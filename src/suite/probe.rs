@@ -490,7 +490,7 @@ impl Probe {
         let pass = Pass {
             bindings: [&xs, &ys, &ops, &out]
                 .into_iter()
-                .map(|b| BufferRange::whole(b))
+                .map(|b| BufferRange::whole(b).into())
                 .collect(),
             push,
             groups: n.div_ceil(crate::shader::WORKGROUP_SIZE as usize) as u32,

@@ -4,7 +4,7 @@
 //! Choices, and why:
 //! - **One file per concept**: the instance (`instance.rs`) with its validation canary
 //!   (`canary.rs`), device choice and the logical device (`device.rs`), buffers
-//!   (`buffer.rs`), pipelines (`pipeline.rs`), a dispatch and its checks (`pass.rs`),
+//!   (`buffer.rs`), a caller's images as a dispatch binds them (`image.rs`), pipelines (`pipeline.rs`), a dispatch and its checks (`pass.rs`),
 //!   recording into a command buffer, illum's or a caller's (`record.rs`), submission
 //!   and the wait (`dispatch.rs`), a caller's device and buffers (`raw.rs`), and the
 //!   pipeline cache (`cache.rs`).
@@ -61,6 +61,7 @@ mod cache;
 mod canary;
 mod device;
 mod dispatch;
+mod image;
 mod instance;
 mod pass;
 mod pipeline;
@@ -73,7 +74,8 @@ pub use device::{list_devices, Device, DeviceInfo, DeviceLimits, DeviceType};
 pub use dispatch::run;
 pub use dispatch::submit_and_wait;
 pub use instance::{version_string, Instance, Validation};
-pub use pass::{BufferHandle, BufferRange, Pass};
+pub use image::ExternalImage;
+pub use pass::{Binding, BufferHandle, BufferRange, Pass};
 pub use pipeline::{BindingKind, ComputePipeline};
 pub use raw::{device_from_raw, requirements, Destroy, ExternalBuffer, RawHandles, Requirements};
 pub use record::{record, DescriptorSets, Recorded};

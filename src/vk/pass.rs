@@ -6,6 +6,7 @@ use std::sync::Arc;
 use ash::vk;
 
 use super::device::Device;
+use super::image::ExternalImage;
 use super::pipeline::{BindingKind, ComputePipeline};
 use crate::error::{Error, Limit, Mismatch, Result};
 
@@ -39,17 +40,30 @@ impl<'a> BufferRange<'a> {
     }
 }
 
+/// What one binding of a dispatch holds.
+#[derive(Clone, Copy)]
+pub enum Binding<'a> {
+    Buffer(BufferRange<'a>),
+    Image(&'a ExternalImage),
+}
+
+impl<'a> From<BufferRange<'a>> for Binding<'a> {
+    fn from(r: BufferRange<'a>) -> Binding<'a> {
+        Binding::Buffer(r)
+    }
+}
+
 /// One dispatch: its bindings (binding i = `bindings[i]`), push constants and
 /// workgroup count along x.
 pub struct Pass<'a> {
-    pub bindings: Vec<BufferRange<'a>>,
+    pub bindings: Vec<Binding<'a>>,
     pub push: Vec<u8>,
     pub groups: u32,
 }
 
 /// Passes that [`Checked::new`] accepted for one pipeline. Holding one is what the
-/// recording's `unsafe` blocks rely on: every binding is an in-bounds, aligned range of
-/// a live buffer of the pipeline's device, within the device's range limits; the push
+/// recording's `unsafe` blocks rely on: every buffer binding is an in-bounds, aligned
+/// range of a live buffer of the pipeline's device, every image binding an image of it, within the device's range limits; the push
 /// constants fill the pipeline's range exactly; the workgroup count is within the
 /// device's limit.
 pub(super) struct Checked<'p, 'a> {
@@ -106,7 +120,17 @@ fn check(pass: &Pass, pipeline: &ComputePipeline, k: usize) -> Result<()> {
             binding: None,
         });
     }
-    for (b, (r, kind)) in pass.bindings.iter().zip(&pipeline.bindings).enumerate() {
+    for (b, (binding, kind)) in pass.bindings.iter().zip(&pipeline.bindings).enumerate() {
+        let r = match (binding, kind.is_image()) {
+            (Binding::Image(image), true) => {
+                if !Arc::ptr_eq(image.device(), device) {
+                    return mismatch(Some(b), Mismatch::ForeignBuffer);
+                }
+                continue;
+            }
+            (Binding::Buffer(r), false) => r,
+            _ => return mismatch(Some(b), Mismatch::BindingType),
+        };
         if !Arc::ptr_eq(r.buffer.device(), device) {
             return mismatch(Some(b), Mismatch::ForeignBuffer);
         }
@@ -123,6 +147,7 @@ fn check(pass: &Pass, pipeline: &ComputePipeline, k: usize) -> Result<()> {
                 limits.max_uniform_buffer_range,
                 Limit::MaxUniformBufferRange,
             ),
+            BindingKind::SampledImage | BindingKind::StorageImage => continue,
         };
         if r.offset % alignment != 0 {
             return Err(Error::Misaligned {

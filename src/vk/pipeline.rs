@@ -1,5 +1,5 @@
-//! A compute pipeline over one descriptor set of storage and uniform buffers plus push
-//! constants.
+//! A compute pipeline over one descriptor set of storage and uniform buffers and
+//! sampled and storage images, plus push constants.
 
 use std::sync::Arc;
 
@@ -15,14 +15,32 @@ pub enum BindingKind {
     /// Read-only data every invocation reads at the same index: drivers serve it from
     /// a constant cache (lavapipe: without its per-lane storage-buffer loop).
     Uniform,
+    /// A caller's image the shader reads with `textureLoad`.
+    SampledImage,
+    /// A caller's image the shader reads and writes with a declared format.
+    StorageImage,
 }
 
 impl BindingKind {
+    pub const ALL: [BindingKind; 4] = [
+        BindingKind::Storage,
+        BindingKind::Uniform,
+        BindingKind::SampledImage,
+        BindingKind::StorageImage,
+    ];
+
     pub(super) fn descriptor_type(self) -> vk::DescriptorType {
         match self {
             BindingKind::Storage => vk::DescriptorType::STORAGE_BUFFER,
             BindingKind::Uniform => vk::DescriptorType::UNIFORM_BUFFER,
+            BindingKind::SampledImage => vk::DescriptorType::SAMPLED_IMAGE,
+            BindingKind::StorageImage => vk::DescriptorType::STORAGE_IMAGE,
         }
+    }
+
+    /// Whether the binding holds an image (else a buffer range).
+    pub fn is_image(self) -> bool {
+        matches!(self, BindingKind::SampledImage | BindingKind::StorageImage)
     }
 }
 

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use ash::vk;
 
 use super::device::Device;
-use super::pass::{Checked, Pass};
+use super::pass::{Binding, Checked, Pass};
 use super::pipeline::{BindingKind, ComputePipeline};
 use crate::error::{Error, Result};
 
@@ -94,7 +94,7 @@ impl DescriptorSets {
         let d = &device.raw;
         let capacity = n.next_power_of_two().max(4) as u32;
         let count = |kind| pipeline.bindings.iter().filter(|&&k| k == kind).count() as u32;
-        let pool_sizes: Vec<vk::DescriptorPoolSize> = [BindingKind::Storage, BindingKind::Uniform]
+        let pool_sizes: Vec<vk::DescriptorPoolSize> = BindingKind::ALL
             .into_iter()
             .filter(|&kind| count(kind) > 0)
             .map(|kind| vk::DescriptorPoolSize {
@@ -127,37 +127,50 @@ impl DescriptorSets {
     fn write(&mut self, c: &Checked) -> Result<&[vk::DescriptorSet]> {
         self.reserve(c.pipeline, c.passes.len())?;
         let sets = &self.sets[..c.passes.len()];
-        let infos: Vec<Vec<vk::DescriptorBufferInfo>> = c
-            .passes
-            .iter()
-            .map(|p| {
-                p.bindings
-                    .iter()
-                    .map(|r| vk::DescriptorBufferInfo {
+        // Every binding's info, in one array each for buffers and images, so the
+        // writes below can point into them.
+        let mut buffers = Vec::new();
+        let mut images = Vec::new();
+        for p in c.passes {
+            for b in &p.bindings {
+                match b {
+                    Binding::Buffer(r) => buffers.push(vk::DescriptorBufferInfo {
                         buffer: r.buffer.raw(),
                         offset: r.offset,
                         range: r.range,
-                    })
-                    .collect()
-            })
-            .collect();
-        let writes: Vec<vk::WriteDescriptorSet> = sets
-            .iter()
-            .zip(&infos)
-            .flat_map(|(&set, pass_infos)| {
-                pass_infos.iter().zip(&c.pipeline.bindings).enumerate().map(
-                    move |(b, (info, kind))| {
-                        vk::WriteDescriptorSet::default()
-                            .dst_set(set)
-                            .dst_binding(b as u32)
-                            .descriptor_type(kind.descriptor_type())
-                            .buffer_info(std::slice::from_ref(info))
-                    },
-                )
-            })
-            .collect();
+                    }),
+                    Binding::Image(image) => images.push(vk::DescriptorImageInfo {
+                        sampler: vk::Sampler::null(),
+                        image_view: image.view(),
+                        image_layout: image.layout(),
+                    }),
+                }
+            }
+        }
+        let (mut next_buffer, mut next_image) = (0, 0);
+        let mut writes = Vec::with_capacity(buffers.len() + images.len());
+        for (&set, p) in sets.iter().zip(c.passes) {
+            for (b, (binding, kind)) in p.bindings.iter().zip(&c.pipeline.bindings).enumerate() {
+                let write = vk::WriteDescriptorSet::default()
+                    .dst_set(set)
+                    .dst_binding(b as u32)
+                    .descriptor_type(kind.descriptor_type());
+                writes.push(match binding {
+                    Binding::Buffer(_) => {
+                        next_buffer += 1;
+                        write.buffer_info(std::slice::from_ref(&buffers[next_buffer - 1]))
+                    }
+                    Binding::Image(_) => {
+                        next_image += 1;
+                        write.image_info(std::slice::from_ref(&images[next_image - 1]))
+                    }
+                });
+            }
+        }
         // SAFETY: every range is an in-bounds, aligned range of a live buffer of this
-        // device, within its range limit, with the binding's descriptor type (`Checked`);
+        // device, within its range limit, and every image a live view of this device in
+        // the layout it names, each with the binding's descriptor type (`Checked`, and
+        // `ExternalImage::new`'s contract);
         // no pending or recorded command buffer uses the sets: a new submission's are
         // fresh, and a frame slot is only written once its last use completed (the
         // caller's promise to `record`).

@@ -23,7 +23,7 @@ fn pipeline(device: &Arc<Device>) -> ComputePipeline {
 
 fn pass(bindings: Vec<BufferRange<'_>>, push: usize, groups: u32) -> Pass<'_> {
     Pass {
-        bindings,
+        bindings: bindings.into_iter().map(Binding::Buffer).collect(),
         push: vec![0; push],
         groups,
     }
