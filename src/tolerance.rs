@@ -30,6 +30,14 @@
 //! - L of a point light: L_v = l − p with l and p rounded on upload and one rounded
 //!   subtraction: ρ = u·(2(|l| + |p|)/|L_v| + 1); this is where large coordinates
 //!   cost accuracy, and why positions are made eye-relative in f64 on the host.
+//! - Positions reconstructed from depth (the record path's `D32_SFLOAT` input) are
+//!   known to |δp| ≤ [`depth_reconstruction`] + u·|p| instead of u·|p|: E and L_v then
+//!   take ρ_E = |δp|/|p| and ρ = (2u·|l| + u·|p| + |δp|)/|L_v| + u
+//!   ([`point_light_vector_with`]); the reference is
+//!   `cpu::reference::shade_with_position_error`. The term grows with depth as the
+//!   projection's w row cancels: for a standard perspective (depth 0 at the near plane
+//!   n, 1 at the far plane f) |q_w| falls as 1/z while its terms stay of order 1/n,
+//!   so |δp|/|p| ≈ γ(5)·z/n; reversed-Z keeps it near γ(5) at every depth.
 //! - A dot of unit vectors a·b with errors ε_a, ε_b: ε_a + ε_b + 4u.
 //! - The mask δ = [N·L > 0] is *ambiguous* when |N·L| is within its error: the light's
 //!   whole contribution may then be counted or not, so it enters the bound whole.
@@ -104,6 +112,46 @@ pub fn point_light_vector(l_len: f64, p_len: f64, lv_len: f64) -> f64 {
         return 2.0;
     }
     U * (2.0 * (l_len + p_len) / lv_len + 1.0)
+}
+
+/// As [`point_light_vector`] for a position p known to `p_err` (absolute) instead of
+/// one rounding: ρ = (2u·|l| + u·|p| + p_err) / |L_v| + u. With p_err = u·|p| it is
+/// [`point_light_vector`].
+pub fn point_light_vector_with(l_len: f64, p_len: f64, lv_len: f64, p_err: f64) -> f64 {
+    if lv_len <= 0.0 {
+        return 2.0;
+    }
+    (2.0 * U * l_len + U * p_len + p_err) / lv_len + U
+}
+
+/// Bound on |p̃ − p| (Euclidean) of an eye-relative position reconstructed in f32 from
+/// a depth value, exact as stored: p = q.xyz / q.w with q = M·v, v = (x + 0.5,
+/// y + 0.5, depth, 1), M the host's f64 matrix ([`crate::gpu::engine::reconstruction_matrix`],
+/// column-major) rounded to f32 once. Each component of q is a four-term dot product
+/// with one exact term (v.w = 1) over rounded coefficients: γ(5)·s_i, s_i = Σ_j |M_ij·v_j|
+/// (γ(4) for the sum, u for the coefficients' rounding; a fused multiply-add only
+/// rounds less). The division is Vulkan's 2.5 ULP (5u). With a_i = γ(5)·s_i:
+/// e_i = t_i + 5u·(|p_i| + t_i), t_i = (a_i + |p_i|·a_w) / (|q_w| − a_w); the bound is
+/// |e|. Infinite where |q_w| ≤ a_w (a pixel at the eye plane).
+pub fn depth_reconstruction(m: &[[f64; 4]; 4], v: [f64; 4]) -> f64 {
+    let row = |i: usize| -> (f64, f64) {
+        let q: f64 = (0..4).map(|j| m[j][i] * v[j]).sum();
+        let s: f64 = (0..4).map(|j| (m[j][i] * v[j]).abs()).sum();
+        (q, gamma(5) * s)
+    };
+    let (qw, aw) = row(3);
+    if qw.abs() <= aw {
+        return f64::INFINITY;
+    }
+    let mut e2 = 0.0;
+    for i in 0..3 {
+        let (qi, ai) = row(i);
+        let p = (qi / qw).abs();
+        let t = (ai + p * aw) / (qw.abs() - aw);
+        let e = t + 5.0 * U * (p + t);
+        e2 += e * e;
+    }
+    e2.sqrt()
 }
 
 /// Bound on |computed − exact| of `specular_power(s, f)` for s ∈ [0, 1] known to ±`ds`.

@@ -506,3 +506,269 @@ fn material_layers_from_the_callers_buffers_match_the_host_path() {
     }
     assert_quiet(&app);
 }
+
+// --- Image inputs and outputs ---
+
+use illum::gpu::engine::{reconstruction_matrix, DepthInput, GpuImage, ImageFormat};
+use illum::gpu::formats;
+use renderer::images::DeviceImage;
+
+/// The demo's scene and G-buffer moved so that the eye is the origin: the positions
+/// are then the eye-relative ones an image holds, and the host path uploads exactly
+/// the values the images decode to.
+fn eye_relative(width: u32, height: u32) -> (Scene, GBuffer) {
+    let (mut scene, g) = illum::demo::default_scene(width, height);
+    let eye = glam::DVec3::from_array(scene.eye);
+    for l in &mut scene.lights {
+        if let Light::Point { position, .. } = l {
+            *position = (glam::DVec3::from_array(*position) - eye).to_array();
+        }
+    }
+    scene.eye = [0.0; 3];
+    let rel = g
+        .positions()
+        .unwrap()
+        .iter()
+        .map(|p| (glam::DVec3::from_array(p.map(f64::from)) - eye).as_vec3().to_array())
+        .collect();
+    let g = GBuffer::new(
+        width,
+        height,
+        g.normals().to_vec(),
+        Some(rel),
+        g.albedo().map(<[_]>::to_vec),
+    )
+    .unwrap();
+    (scene, g)
+}
+
+/// One channel as an image of `format` holds it, and the values the shader reads
+/// from it (the host's decoding, `illum::gpu::formats`).
+fn encode(format: ImageFormat, values: &[[f32; 3]], normal: bool) -> (Vec<u8>, Vec<[f32; 3]>) {
+    let mut bytes = Vec::new();
+    let mut decoded = Vec::new();
+    for v in values {
+        match format {
+            ImageFormat::Rgba32Float => {
+                bytes.extend(bytemuck::bytes_of(&[v[0], v[1], v[2], 0.0]));
+                decoded.push(*v);
+            }
+            ImageFormat::Rgba16Float => {
+                let h = [v[0], v[1], v[2], 0.0].map(formats::f32_to_f16);
+                bytes.extend(bytemuck::bytes_of(&h));
+                decoded.push([0, 1, 2].map(|c| formats::f16_to_f32(h[c])));
+            }
+            ImageFormat::Rgb10A2Unorm => {
+                assert!(normal);
+                let t = formats::pack_rgb10a2_normal(*v);
+                bytes.extend(t.to_le_bytes());
+                decoded.push(formats::rgb10a2_normal(t));
+            }
+            ImageFormat::Rgba8Unorm => {
+                let k = v.map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8);
+                bytes.extend([k[0], k[1], k[2], 255]);
+                decoded.push(k.map(formats::unorm8));
+            }
+            ImageFormat::Rgba8Srgb => {
+                let k = v.map(|c| {
+                    let c = c.clamp(0.0, 1.0) as f64;
+                    let e = if c <= 0.003_130_8 {
+                        12.92 * c
+                    } else {
+                        1.055 * c.powf(1.0 / 2.4) - 0.055
+                    };
+                    (e * 255.0).round() as u8
+                });
+                bytes.extend([k[0], k[1], k[2], 255]);
+                decoded.push(k.map(formats::srgb8));
+            }
+            ImageFormat::R32Float => {
+                bytes.extend(v[0].to_le_bytes());
+                decoded.push([v[0], 0.0, 0.0]);
+            }
+            other => panic!("no encoding for {other:?}"),
+        }
+    }
+    (bytes, decoded)
+}
+
+/// A sampled image holding `bytes`, its copy recorded into `cb`.
+fn image_with(
+    app: &App,
+    cb: vk::CommandBuffer,
+    format: ImageFormat,
+    bytes: &[u8],
+    (w, h): (u32, u32),
+    staging: &mut Vec<HostBuffer>,
+) -> DeviceImage {
+    let image = app.device_image(format, vk::ImageUsageFlags::SAMPLED, w, h);
+    let mut buffer = app.host_buffer(bytes.len() as u64, vk::BufferUsageFlags::TRANSFER_SRC);
+    bytemuck::cast_slice_mut::<f32, u8>(buffer.floats_mut())[..bytes.len()].copy_from_slice(bytes);
+    app.fill_image(cb, &image, &buffer, vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL);
+    staging.push(buffer);
+    image
+}
+
+/// Formats of one image case: normals, positions (None: a buffer), albedo, the kd
+/// layer (None: no layer), the output (None: a buffer).
+struct Case {
+    normals: ImageFormat,
+    positions: Option<ImageFormat>,
+    albedo: ImageFormat,
+    kd: Option<ImageFormat>,
+    output: Option<ImageFormat>,
+}
+
+/// The f16 a storage-image write may give for `v`: rounded either way (Vulkan leaves
+/// the rounding of a conversion to a narrower float to the implementation).
+fn f16_within_one_step(got: f32, v: f32) -> bool {
+    let h = formats::f32_to_f16(v);
+    let neighbours = [h.wrapping_sub(1), h, h.wrapping_add(1)].map(formats::f16_to_f32);
+    neighbours.iter().any(|&n| n.to_bits() == got.to_bits())
+        || (got.is_nan() && v.is_nan())
+}
+
+/// Each input format, read from the caller's images by the record path, gives the
+/// bits `Gpu::shade` gives on the values the host decodes them to (so the derived
+/// bound holds for them as for f32 inputs), and an RGBA32F output image the same bits
+/// as a buffer; an RGBA16F output is those values rounded to f16.
+#[test]
+fn every_image_format_shades_the_values_the_host_decodes() {
+    use illum::gbuffer::{layer_bits, MaterialLayers};
+    use ImageFormat::*;
+    let (w, h) = (61, 37);
+    let (scene, base) = eye_relative(w, h);
+    let n = base.pixel_count();
+    let kd_values: Vec<[f32; 3]> = (0..n)
+        .map(|i| [0.2 + (i % 7) as f32 * 0.1, 0.5, 0.05 + (i % 11) as f32 * 0.08])
+        .collect();
+    let cases = [
+        Case { normals: Rgba32Float, positions: Some(Rgba32Float), albedo: Rgba32Float, kd: None, output: Some(Rgba32Float) },
+        Case { normals: Rgba16Float, positions: Some(Rgba16Float), albedo: Rgba16Float, kd: Some(Rgba16Float), output: Some(Rgba16Float) },
+        Case { normals: Rgb10A2Unorm, positions: None, albedo: Rgba8Unorm, kd: Some(Rgba8Srgb), output: None },
+        Case { normals: Rgb10A2Unorm, positions: Some(Rgba32Float), albedo: Rgba8Srgb, kd: Some(Rgba8Unorm), output: Some(Rgba32Float) },
+    ];
+    let app = App::new();
+    // SAFETY: as in the first test.
+    let engine = unsafe { Engine::from_raw(app.handles(), EngineOptions::new(), None) }.unwrap();
+    let gpu = Gpu::new(GpuOptions {
+        validation: Validation::Required,
+        ..Default::default()
+    })
+    .unwrap();
+    for case in cases {
+        let label = format!(
+            "normals {:?}, positions {:?}, albedo {:?}, kd {:?}, output {:?}",
+            case.normals, case.positions, case.albedo, case.kd, case.output
+        );
+        let sync = app.frame_sync();
+        app.begin(&sync);
+        let mut staging = Vec::new();
+        let mut images = Vec::new();
+        let (nb, normals) = encode(case.normals, base.normals(), true);
+        images.push(image_with(&app, sync.cb, case.normals, &nb, (w, h), &mut staging));
+        let (ab, albedo) = encode(case.albedo, base.albedo().unwrap(), false);
+        images.push(image_with(&app, sync.cb, case.albedo, &ab, (w, h), &mut staging));
+        let positions = match case.positions {
+            Some(f) => {
+                let (pb, p) = encode(f, base.positions().unwrap(), false);
+                images.push(image_with(&app, sync.cb, f, &pb, (w, h), &mut staging));
+                p
+            }
+            None => base.positions().unwrap().to_vec(),
+        };
+        let mut g = GBuffer::new(w, h, normals, Some(positions), Some(albedo)).unwrap();
+        if let Some(f) = case.kd {
+            let (kb, kd) = encode(f, &kd_values, false);
+            images.push(image_with(&app, sync.cb, f, &kb, (w, h), &mut staging));
+            g = g
+                .with_materials(MaterialLayers {
+                    kd: Some(kd),
+                    ..Default::default()
+                })
+                .unwrap();
+        }
+        let plan = Plan::for_description(&scene, g.description(), PlanOptions::new()).unwrap();
+        let buffers = upload(&app, &scene, &g);
+        let output_image = case.output.map(|f| {
+            let image = app.device_image(f, vk::ImageUsageFlags::STORAGE, w, h);
+            app.transition(
+                sync.cb,
+                &image,
+                (vk::ImageLayout::UNDEFINED, vk::PipelineStageFlags::TOP_OF_PIPE, vk::AccessFlags::empty()),
+                (vk::ImageLayout::GENERAL, vk::PipelineStageFlags::COMPUTE_SHADER, vk::AccessFlags::SHADER_WRITE),
+            );
+            image
+        });
+        let out_buffer = app.host_buffer(
+            n as u64 * PIXEL_STRIDE,
+            vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST,
+        );
+        let output: illum::gpu::engine::GpuInput = match &output_image {
+            Some(i) => i.storage().into(),
+            None => out_buffer.gpu().into(),
+        };
+        let mut inputs = GpuInputs::new(images[0].sampled(), output).albedo(images[1].sampled());
+        let mut next = 2;
+        inputs = match case.positions {
+            Some(_) => {
+                next += 1;
+                inputs.positions(images[2].sampled())
+            }
+            None => inputs.positions(buffers.positions.gpu()),
+        };
+        if case.kd.is_some() {
+            inputs = inputs.layer(layer_bits::KD, images[next].sampled());
+        }
+        assert!(engine.prepare_inputs(&scene, &plan, &inputs).unwrap());
+        // SAFETY: recording; the slot's last submission was waited for; every buffer
+        // and image lives until after the fence below, in the layouts it names.
+        unsafe { engine.record(0, sync.cb, &scene, &plan, &inputs) }.unwrap();
+        match &output_image {
+            Some(i) => app.read_image(sync.cb, i, &out_buffer),
+            None => app.barrier(
+                sync.cb,
+                (vk::PipelineStageFlags::COMPUTE_SHADER, vk::AccessFlags::SHADER_WRITE),
+                (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
+            ),
+        }
+        app.submit(&sync);
+        app.destroy_sync(sync);
+        let got: Vec<[f32; 3]> = match case.output {
+            Some(Rgba16Float) => bytemuck::cast_slice::<f32, u16>(out_buffer.floats())
+                .chunks_exact(4)
+                .take(n)
+                .map(|c| [0, 1, 2].map(|k| formats::f16_to_f32(c[k])))
+                .collect(),
+            _ => out_buffer
+                .floats()
+                .chunks_exact(4)
+                .take(n)
+                .map(|c| [c[0], c[1], c[2]])
+                .collect(),
+        };
+        let host = gpu.shade(&scene, &g, &plan).unwrap();
+        if case.output == Some(Rgba16Float) {
+            for (i, (a, b)) in got.iter().zip(&host.image.pixels).enumerate() {
+                for c in 0..3 {
+                    assert!(f16_within_one_step(a[c], b[c]), "{label}: pixel {i}: {a:?} vs {b:?}");
+                }
+            }
+        } else {
+            assert!(host.image.pixels == got, "{label}: differs from Gpu::shade on the decoded values");
+            let check = compare::compare(&host.image, &reference::shade(&scene, &g));
+            assert!(check.within_tolerance(), "{label}: {check:?}");
+        }
+        for i in images.into_iter().chain(output_image) {
+            app.destroy_image(i);
+        }
+        for b in staging.into_iter().chain([out_buffer, buffers.normals, buffers.albedo]) {
+            app.destroy_buffer(b);
+        }
+        app.destroy_buffer(buffers.positions);
+        assert!(gpu.take_validation_messages().is_empty());
+        assert_quiet(&app);
+    }
+    drop(engine);
+    assert_quiet(&app);
+}

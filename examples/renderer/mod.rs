@@ -6,6 +6,7 @@
 #![allow(dead_code)]
 
 pub mod deferred;
+pub mod images;
 pub mod raster;
 
 use std::ffi::{c_void, CStr};

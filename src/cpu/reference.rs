@@ -125,6 +125,22 @@ struct LightTerms {
 /// has point lights or a specular term, albedo when it has a diffuse or ambient term
 /// (see [`crate::Plan::check`]).
 pub fn shade(scene: &Scene, gbuffer: &GBuffer) -> Reference {
+    shade_inner(scene, gbuffer, None)
+}
+
+/// As [`shade`], for an evaluator whose eye-relative position at pixel i differs from
+/// the G-buffer's by at most `position_error[i]` times its length (instead of the one
+/// rounding, u, of an upload): positions reconstructed from depth
+/// ([`tol::depth_reconstruction`]).
+pub fn shade_with_position_error(
+    scene: &Scene,
+    gbuffer: &GBuffer,
+    position_error: &[f64],
+) -> Reference {
+    shade_inner(scene, gbuffer, Some(position_error))
+}
+
+fn shade_inner(scene: &Scene, gbuffer: &GBuffer, position_error: Option<&[f64]>) -> Reference {
     let lights: Vec<LightTerms> = scene
         .lights
         .iter()
@@ -160,7 +176,8 @@ pub fn shade(scene: &Scene, gbuffer: &GBuffer) -> Reference {
                 for (j, (v, b)) in vs.iter_mut().zip(bs.iter_mut()).enumerate() {
                     let i = k * chunk + j;
                     if gbuffer.classify(i) == PixelClass::Surface {
-                        let (c, e) = shade_pixel(scene, lights, gbuffer, i);
+                        let rho_p = position_error.and_then(|e| e.get(i).copied());
+                        let (c, e) = shade_pixel(scene, lights, gbuffer, i, rho_p);
                         *v = c.to_array();
                         *b = e.to_array();
                     }
@@ -265,7 +282,13 @@ fn material_at(scene: &Scene, g: &GBuffer, i: usize) -> ([DVec3; 4], f64) {
 }
 
 /// One pixel: (radiance, bound on an f32 evaluator's error).
-fn shade_pixel(scene: &Scene, lights: &[LightTerms], g: &GBuffer, i: usize) -> (DVec3, DVec3) {
+fn shade_pixel(
+    scene: &Scene,
+    lights: &[LightTerms],
+    g: &GBuffer,
+    i: usize,
+    rho_p: Option<f64>,
+) -> (DVec3, DVec3) {
     let ([ke, k_amb, kd, ks], f) = material_at(scene, g, i);
     let eye = DVec3::from_array(scene.eye);
     let n = v3(g.normals()[i]).normalize();
@@ -277,7 +300,7 @@ fn shade_pixel(scene: &Scene, lights: &[LightTerms], g: &GBuffer, i: usize) -> (
     let p_rel_len = p.map_or(0.0, |p| (p - eye).length());
 
     let eps_n = tol::normalized(0.0);
-    let eps_e = tol::normalized(U);
+    let eps_e = tol::normalized(rho_p.unwrap_or(U));
     let r_eye = 2.0 * e.dot(n) * n - e;
     let eps_r_eye = tol::cap(2.0 * tol::dot_unit(eps_e, eps_n) + 2.0 * eps_n + eps_e + 4.0 * U);
 
@@ -298,7 +321,15 @@ fn shade_pixel(scene: &Scene, lights: &[LightTerms], g: &GBuffer, i: usize) -> (
                 let lv = lp - pp;
                 (
                     lv,
-                    tol::point_light_vector((lp - eye).length(), p_rel_len, lv.length()),
+                    match rho_p {
+                        None => tol::point_light_vector((lp - eye).length(), p_rel_len, lv.length()),
+                        Some(r) => tol::point_light_vector_with(
+                            (lp - eye).length(),
+                            p_rel_len,
+                            lv.length(),
+                            r * p_rel_len,
+                        ),
+                    },
                 )
             }
             Light::Directional { direction, .. } => (-DVec3::from_array(*direction), U),
