@@ -772,3 +772,128 @@ fn every_image_format_shades_the_values_the_host_decodes() {
     drop(engine);
     assert_quiet(&app);
 }
+
+/// Positions reconstructed from a D32 depth image and the inverse view-projection, the
+/// eye folded into the matrix on the host in f64: within the reference's bound with
+/// the derived reconstruction term, the reference reconstructing from the same depth
+/// values in f64. The scene sits 1000 units from the origin, where world-space f32
+/// positions would have lost the precision eye-relative ones keep.
+#[test]
+fn positions_from_depth_are_within_the_derived_bound() {
+    use glam::{DMat4, DVec3, DVec4};
+    use illum::tolerance;
+    let (w, h) = (64, 40);
+    let (scene, base) = eye_relative(w, h);
+    let eye = DVec3::new(1000.0, 1.7, -1000.0);
+    let view = DMat4::look_at_rh(eye, eye + DVec3::new(0.3, -0.25, -1.0), DVec3::Y);
+    let (near, far) = (0.1, 100.0);
+    let proj = DMat4::perspective_rh(50f64.to_radians(), w as f64 / h as f64, near, far);
+    let flip = DMat4::from_scale(DVec3::new(1.0, -1.0, 1.0));
+    let view_proj = flip * proj * view;
+    let inverse = view_proj.inverse().to_cols_array_2d();
+    let m = reconstruction_matrix(&inverse, eye.to_array(), w, h);
+    let mm = DMat4::from_cols_array_2d(&m);
+    // Depth along each pixel's centre ray at a distance from 0.5 to 80 units, stored
+    // as f32; the positions and the bound from exactly those values.
+    let mut depth = Vec::new();
+    let mut positions = Vec::new();
+    let mut rho = Vec::new();
+    let mut worst_relative: f64 = 0.0;
+    for y in 0..h {
+        for x in 0..w {
+            let centre = (x as f64 + 0.5, y as f64 + 0.5);
+            let far_point = mm * DVec4::new(centre.0, centre.1, 1.0, 1.0);
+            let dir = (far_point.truncate() / far_point.w).normalize();
+            let t = 0.5 + 79.5 * ((x * 7 + y * 13) % 97) as f64 / 96.0;
+            let clip = view_proj * (eye + t * dir).extend(1.0);
+            let d = (clip.z / clip.w) as f32;
+            depth.push(d);
+            let v = [centre.0, centre.1, d as f64, 1.0];
+            let q = mm * DVec4::from_array(v);
+            let p = q.truncate() / q.w;
+            positions.push(p.as_vec3().to_array());
+            let e = tolerance::depth_reconstruction(&m, v);
+            assert!(e.is_finite(), "pixel ({x}, {y})");
+            worst_relative = worst_relative.max(e / p.length());
+            // The G-buffer holds p rounded to f32: u·|p| more.
+            rho.push(e / p.length() + tolerance::U);
+        }
+    }
+    let g = GBuffer::new(
+        w,
+        h,
+        base.normals().to_vec(),
+        Some(positions),
+        base.albedo().map(<[_]>::to_vec),
+    )
+    .unwrap();
+    let plan = Plan::for_description(&scene, g.description(), PlanOptions::new()).unwrap();
+    assert!(plan.reads_positions());
+    let app = App::new();
+    // SAFETY: as in the first test.
+    let engine = unsafe { Engine::from_raw(app.handles(), EngineOptions::new(), None) }.unwrap();
+    let buffers = upload(&app, &scene, &g);
+    let out = app.host_buffer(g.pixel_count() as u64 * PIXEL_STRIDE, vk::BufferUsageFlags::STORAGE_BUFFER);
+    let sync = app.frame_sync();
+    app.begin(&sync);
+    let mut staging = Vec::new();
+    let depth_image = image_with(
+        &app,
+        sync.cb,
+        ImageFormat::D32Float,
+        bytemuck::cast_slice(&depth),
+        (w, h),
+        &mut staging,
+    );
+    let inputs = GpuInputs::new(buffers.normals.gpu(), out.gpu())
+        .albedo(buffers.albedo.gpu())
+        .depth(DepthInput {
+            depth: depth_image.sampled(),
+            inverse_view_projection: inverse,
+            eye: eye.to_array(),
+        });
+    // A depth image of another size is a typed error naming it.
+    let wrong = GpuInputs::new(buffers.normals.gpu(), out.gpu())
+        .albedo(buffers.albedo.gpu())
+        .depth(DepthInput {
+            depth: GpuImage::sampled(depth_image.view, ImageFormat::D32Float, w + 1, h),
+            inverse_view_projection: inverse,
+            eye: eye.to_array(),
+        });
+    // SAFETY: recording; nothing is recorded on error.
+    let err = unsafe { engine.record(0, sync.cb, &scene, &plan, &wrong) }.unwrap_err();
+    assert!(matches!(err, illum::Error::GpuInput { input: "depth", .. }), "{err}");
+    // SAFETY: recording; the slot is fresh; everything lives until after the fence.
+    unsafe { engine.record(0, sync.cb, &scene, &plan, &inputs) }.unwrap();
+    app.barrier(
+        sync.cb,
+        (vk::PipelineStageFlags::COMPUTE_SHADER, vk::AccessFlags::SHADER_WRITE),
+        (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
+    );
+    app.submit(&sync);
+    app.destroy_sync(sync);
+    let image = illum::Image {
+        width: w,
+        height: h,
+        pixels: out.floats().chunks_exact(4).map(|c| [c[0], c[1], c[2]]).collect(),
+    };
+    let reference = reference::shade_with_position_error(&scene, &g, &rho);
+    let check = compare::compare(&image, &reference);
+    assert!(check.within_tolerance(), "{check:?}");
+    // The term is of the order the docs give, γ(5)·z/n (z/n up to 800 here).
+    assert!(worst_relative > 10.0 * tolerance::U && worst_relative < 1e-3, "{worst_relative}");
+    // How much the term matters: on lavapipe this image is outside the bound without
+    // it (ratio above 1), so the check above holds the term to account.
+    let plain = compare::compare(&image, &reference::shade(&scene, &g));
+    eprintln!(
+        "depth: worst relative reconstruction bound {worst_relative:.3e}; bound ratio {:.3} \
+         with the term, {:.3} without",
+        check.max_bound_ratio, plain.max_bound_ratio
+    );
+    drop(engine);
+    app.destroy_image(depth_image);
+    for b in staging.into_iter().chain([out, buffers.normals, buffers.positions, buffers.albedo]) {
+        app.destroy_buffer(b);
+    }
+    assert_quiet(&app);
+}
