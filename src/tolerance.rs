@@ -37,8 +37,9 @@
 //!   `cpu::reference::shade_with_position_error`. The term grows with depth as the
 //!   projection's w row cancels: for a standard perspective (depth 0 at the near plane
 //!   n, 1 at the far plane f) |q_w| falls as 1/z while its terms stay of order 1/n,
-//!   so |δp|/|p| is of order γ(5)·z/n (2^-24·2400 at z/n = 800 in `tests/engine.rs`);
-//!   reversed-Z keeps it near γ(5) at every depth.
+//!   so |δp|/|p| grows as z/n: 4.8e-4 (about 2·γ(5)·z/n) at z/n = 800 in `tests/engine.rs`.
+//!   With reversed-Z (depth 1 at the near plane) the w row adds terms of one sign, so
+//!   it stays of order γ(5) at every depth (derived, not measured here).
 //! - A dot of unit vectors a·b with errors ε_a, ε_b: ε_a + ε_b + 4u.
 //! - The mask δ = [N·L > 0] is *ambiguous* when |N·L| is within its error: the light's
 //!   whole contribution may then be counted or not, so it enters the bound whole.
