@@ -1,14 +1,17 @@
 //! The deferred renderer's frame loop with illum as its lighting pass: per frame, the
-//! G-buffer pass and illum's shading recorded into one command buffer, several frames
-//! in flight, a moving light; then the last frame checked against the f64 reference
-//! computed from the G-buffer it read, and both paths timed side by side.
+//! G-buffer pass and illum's shading recorded into one command buffer, illum reading
+//! the attachments directly (D32 depth, RGBA16F normals, RGBA8 sRGB albedo; positions
+//! reconstructed from depth), several frames in flight, a moving light; then the last
+//! frame checked against the f64 reference computed from the attachments read back,
+//! and both paths timed side by side.
 
 use std::time::Instant;
 
 use glam::DVec3;
 use illum::ash::vk;
 use illum::cpu::reference;
-use illum::gpu::engine::{Engine, EngineOptions, GpuInputs};
+use illum::gpu::engine::{reconstruction_matrix, DepthInput, Engine, EngineOptions, GpuInputs};
+use illum::gpu::formats;
 use illum::gpu::{Gpu, GpuOptions, Validation};
 use illum::scene::Light;
 use illum::{compare, Backend, GBuffer, GBufferDesc, Plan, PlanOptions, Scene};
@@ -60,8 +63,12 @@ pub struct Report {
     pub dispatches_per_frame: usize,
     /// Background pixels of the G-buffer (the rest are surface).
     pub background_pixels: u64,
-    /// Whether `Gpu::shade` on the same G-buffer gave the same bits.
+    /// Whether `Gpu::shade` on the G-buffer read back (positions reconstructed from
+    /// the same depth in f64) is within the reference's bound as well. Not the same
+    /// bits: the record path reconstructs the positions in f32, within the depth term.
     pub matches_host_path: bool,
+    /// What illum read, and how.
+    pub inputs: &'static str,
     #[serde(skip)]
     pub messages: Vec<String>,
 }
@@ -76,8 +83,8 @@ impl Report {
 }
 
 /// The demo's scene seen from the origin: the renderer renders camera-relative, so
-/// the positions it writes are already the eye-relative ones illum reads, and the
-/// G-buffer read back for the reference holds exactly what illum shaded.
+/// its depth reconstructs eye-relative positions (the eye handed to illum is the
+/// origin).
 fn scene(lights: usize, eye: DVec3) -> Scene {
     let mut s = illum::demo::default_scene(1, 1).0;
     for k in s.lights.len()..lights {
@@ -120,6 +127,8 @@ struct Frames<'a> {
     outputs: Vec<HostBuffer>,
     sync: Vec<FrameSync>,
     push: Vec<u8>,
+    /// Clip space to eye-relative positions, in f64.
+    inverse_view_proj: [[f64; 4]; 4],
 }
 
 impl<'a> Frames<'a> {
@@ -152,16 +161,21 @@ impl<'a> Frames<'a> {
             sync: (0..n).map(|_| app.frame_sync()).collect(),
             app,
             engine,
+            inverse_view_proj: raster::inverse_view_proj(eye, o.width, o.height),
             raster,
             push,
         }
     }
 
     fn inputs(&self, slot: usize) -> GpuInputs {
-        let g = &self.slots[slot].gbuffer;
-        GpuInputs::new(g[0].gpu(), self.outputs[slot].gpu())
-            .positions(g[1].gpu())
-            .albedo(g[2].gpu())
+        let f = &self.slots[slot];
+        GpuInputs::new(f.normal.sampled(), self.outputs[slot].gpu())
+            .albedo(f.albedo.sampled())
+            .depth(DepthInput {
+                depth: f.depth.sampled(),
+                inverse_view_projection: self.inverse_view_proj,
+                eye: [0.0; 3],
+            })
     }
 
     /// One frame: the G-buffer pass, then illum, in one command buffer; returns the
@@ -170,29 +184,24 @@ impl<'a> Frames<'a> {
         let (app, cb) = (self.app, self.sync[slot].cb);
         app.begin(&self.sync[slot]);
         self.raster.record(app, cb, &self.slots[slot], &self.push);
-        // The contract's "before": the copies' writes visible to the shading, and the
-        // slot's last shading of this output finished before it is written again.
-        app.barrier(
-            cb,
-            (
-                vk::PipelineStageFlags::TRANSFER | vk::PipelineStageFlags::COMPUTE_SHADER,
-                vk::AccessFlags::TRANSFER_WRITE | vk::AccessFlags::SHADER_WRITE,
-            ),
-            (
-                vk::PipelineStageFlags::COMPUTE_SHADER,
-                vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
-            ),
+        // The contract's "before": the render pass's dependency into EXTERNAL made the
+        // attachments visible to compute reads, in SHADER_READ_ONLY_OPTIMAL; the slot's
+        // last shading of this output finished before it is written again.
+        let write = (
+            vk::PipelineStageFlags::COMPUTE_SHADER,
+            vk::AccessFlags::SHADER_WRITE,
         );
+        app.barrier(cb, write, write);
         // SAFETY: `cb` is recording outside the render pass; the slot's fence was
         // waited for in `begin`; every buffer lives until after the last wait.
         let recorded =
             unsafe { self.engine.record(slot, cb, s, plan, &self.inputs(slot)) }.expect("recorded");
-        // The contract's "after": the host reads the output and the G-buffer copies.
+        // The contract's "after": the host reads the output.
         app.barrier(
             cb,
             (
-                vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
-                vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE,
+                vk::PipelineStageFlags::COMPUTE_SHADER,
+                vk::AccessFlags::SHADER_WRITE,
             ),
             (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
         );
@@ -240,6 +249,56 @@ impl<'a> Frames<'a> {
         }
     }
 
+    /// The G-buffer slot `slot`'s attachments hold, decoded as illum reads them, with
+    /// the positions reconstructed from the depth in f64, and each pixel's position
+    /// error of the f32 reconstruction relative to |P − eye|
+    /// (`tolerance::depth_reconstruction`, plus u for the G-buffer's f32 rounding).
+    fn read_gbuffer(&self, slot: usize, width: u32, height: u32) -> (GBuffer, Vec<f64>) {
+        let app = self.app;
+        let f = &self.slots[slot];
+        let pixels = width as u64 * height as u64;
+        let usage = vk::BufferUsageFlags::TRANSFER_DST;
+        let texels = [
+            app.host_buffer(pixels * 8, usage),
+            app.host_buffer(pixels * 4, usage),
+            app.host_buffer(pixels * 4, usage),
+        ];
+        let sync = app.frame_sync();
+        app.begin(&sync);
+        for (image, buffer) in [&f.normal, &f.albedo, &f.depth].into_iter().zip(&texels) {
+            app.read_attachment(sync.cb, image, buffer);
+        }
+        app.submit(&sync);
+        app.destroy_sync(sync);
+        let normals = bytemuck::cast_slice::<f32, u16>(texels[0].floats())
+            .chunks_exact(4)
+            .map(|c| [0, 1, 2].map(|k| formats::f16_to_f32(c[k])))
+            .collect();
+        let albedo = bytemuck::cast_slice::<f32, u8>(texels[1].floats())
+            .chunks_exact(4)
+            .map(|c| [0, 1, 2].map(|k| formats::srgb8(c[k])))
+            .collect();
+        let m = reconstruction_matrix(&self.inverse_view_proj, [0.0; 3], width, height);
+        let mm = glam::DMat4::from_cols_array_2d(&m);
+        let mut positions = Vec::new();
+        let mut error = Vec::new();
+        for (i, &d) in texels[2].floats().iter().enumerate() {
+            let (x, y) = (i as u32 % width, i as u32 / width);
+            let v = [x as f64 + 0.5, y as f64 + 0.5, d as f64, 1.0];
+            let q = mm * glam::DVec4::from_array(v);
+            let p = q.truncate() / q.w;
+            positions.push(p.as_vec3().to_array());
+            let rel = illum::tolerance::depth_reconstruction(&m, v) / p.length();
+            error.push(rel + illum::tolerance::U);
+        }
+        for b in texels {
+            app.destroy_buffer(b);
+        }
+        let g = GBuffer::new(width, height, normals, Some(positions), Some(albedo))
+            .expect("sizes match");
+        (g, error)
+    }
+
     fn destroy(self) {
         for s in self.sync {
             self.app.destroy_sync(s);
@@ -269,7 +328,7 @@ pub fn run(o: &Options) -> Report {
     let first = Plan::for_description(&base, desc, PlanOptions::new()).expect("valid scene");
     frames
         .engine
-        .prepare(&base, &first)
+        .prepare_inputs(&base, &first, &frames.inputs(0))
         .expect("pipelines ready");
     let (mut warm, mut last, mut dispatches) = (0, None, 0);
     for f in 0..o.frames {
@@ -285,9 +344,12 @@ pub fn run(o: &Options) -> Report {
     let (s, plan, slot) = last.expect("at least one frame");
     (0..o.frames_in_flight).for_each(|k| frames.wait(k));
     let allocations_after_warmup = frames.engine.device_allocations() - warm;
-    let g = read_gbuffer(&frames.slots[slot].gbuffer, o.width, o.height);
+    let (g, position_error) = frames.read_gbuffer(slot, o.width, o.height);
     let got = frames.output(slot, o.width, o.height);
-    let check = compare::compare(&got, &reference::shade(&s, &g));
+    let check = compare::compare(
+        &got,
+        &reference::shade_with_position_error(&s, &g, &position_error),
+    );
 
     // Timing, side by side on the same G-buffer and scene, interleaved so that both
     // paths see the same machine load.
@@ -316,27 +378,10 @@ pub fn run(o: &Options) -> Report {
         ms_per_frame_host_path: median(host_ms),
         dispatches_per_frame: dispatches,
         background_pixels: g.diagnostics().background_pixels,
-        matches_host_path: host.image == got.pixels,
+        matches_host_path: host.within_tolerance,
+        inputs: "sampled images: D32 depth (positions reconstructed), RGBA16F normals, RGBA8 sRGB albedo",
         messages,
     }
-}
-
-/// The G-buffer the renderer wrote, read back from illum's input buffers.
-fn read_gbuffer(b: &[super::HostBuffer; 3], width: u32, height: u32) -> GBuffer {
-    let xyz = |h: &super::HostBuffer| -> Vec<[f32; 3]> {
-        h.floats()
-            .chunks_exact(4)
-            .map(|c| [c[0], c[1], c[2]])
-            .collect()
-    };
-    GBuffer::new(
-        width,
-        height,
-        xyz(&b[0]),
-        Some(xyz(&b[1])),
-        Some(xyz(&b[2])),
-    )
-    .expect("sizes match")
 }
 
 /// `Gpu::shade` on the same G-buffer and scene, on its own device under validation
@@ -346,8 +391,8 @@ struct HostPath<'a> {
     scene: &'a Scene,
     g: &'a GBuffer,
     plan: Plan,
-    /// The image of its first run.
-    image: Vec<[f32; 3]>,
+    /// Whether its first run was within the reference's bound.
+    within_tolerance: bool,
 }
 
 impl<'a> HostPath<'a> {
@@ -358,13 +403,15 @@ impl<'a> HostPath<'a> {
         })
         .expect("the host path's device");
         let plan = Plan::for_description(scene, g.description(), plan.options()).expect("valid");
-        let image = gpu.shade(scene, g, &plan).expect("host path").image.pixels;
+        let image = gpu.shade(scene, g, &plan).expect("host path").image;
+        let within_tolerance =
+            compare::compare(&image, &reference::shade(scene, g)).within_tolerance();
         HostPath {
             gpu,
             scene,
             g,
             plan,
-            image,
+            within_tolerance,
         }
     }
 

@@ -184,6 +184,38 @@ impl App {
         );
     }
 
+    /// Records the copy of an attachment illum read (in `SHADER_READ_ONLY_OPTIMAL`)
+    /// into `texels`, for the host after the fence, and back.
+    pub fn read_attachment(&self, cb: vk::CommandBuffer, image: &DeviceImage, texels: &HostBuffer) {
+        let read_only = (
+            vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+            vk::PipelineStageFlags::COMPUTE_SHADER,
+            vk::AccessFlags::empty(),
+        );
+        let transfer = (
+            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+            vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::TRANSFER_READ,
+        );
+        self.transition(cb, image, read_only, transfer);
+        // SAFETY: `cb` is recording; the buffer has room for the whole image.
+        unsafe {
+            self.device.cmd_copy_image_to_buffer(
+                cb,
+                image.image,
+                vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+                texels.buffer,
+                &[image.copy()],
+            )
+        };
+        self.transition(cb, image, transfer, read_only);
+        self.barrier(
+            cb,
+            (vk::PipelineStageFlags::TRANSFER, vk::AccessFlags::TRANSFER_WRITE),
+            (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
+        );
+    }
+
     /// An image layout transition from `src` (layout, stage, access) to `dst`.
     pub fn transition(
         &self,

@@ -1,12 +1,16 @@
 //! The renderer's G-buffer pass: a real graphics pipeline (WGSL vertex and fragment
 //! shaders through naga) that rasterises the demo's spheres and plane into a D32 depth
-//! attachment and RGBA32F normal, position and albedo attachments, then copies them
-//! into the storage buffers illum reads (RGBA32F texels are illum's `vec4<f32>`
-//! pixels).
+//! attachment, an RGBA16F normal attachment and an RGBA8 sRGB albedo attachment,
+//! which illum reads directly as sampled images (positions reconstructed from the
+//! depth): the render pass leaves them in `SHADER_READ_ONLY_OPTIMAL`, and its
+//! dependency into `EXTERNAL` makes the attachment writes visible to compute reads.
 
 use glam::{DMat4, DVec3};
 use illum::ash::vk;
 
+use illum::gpu::engine::ImageFormat;
+
+use super::images::DeviceImage;
 use super::{App, HostBuffer};
 
 const SHADER: &str = r#"
@@ -32,8 +36,7 @@ fn vs(@location(0) pos: vec3<f32>, @location(1) normal: vec3<f32>, @location(2) 
 
 struct FsOut {
     @location(0) normal: vec4<f32>,
-    @location(1) position: vec4<f32>,
-    @location(2) albedo: vec4<f32>,
+    @location(1) albedo: vec4<f32>,
 }
 
 @fragment
@@ -47,7 +50,6 @@ fn fs(v: VsOut) -> FsOut {
     }
     var out: FsOut;
     out.normal = vec4<f32>(normalize(v.normal), 0.0);
-    out.position = vec4<f32>(v.rel, 1.0);
     out.albedo = vec4<f32>(a, 1.0);
     return out;
 }
@@ -107,12 +109,20 @@ fn mesh(eye: DVec3) -> Vec<Vertex> {
 }
 
 /// The camera: the demo's eye looking at (0, 0.7, 0), 50° vertical field of view,
-/// Vulkan's clip space (y down, depth 0..1), in coordinates relative to the eye.
+/// Vulkan's clip space (y down, depth 0..1), in coordinates relative to the eye, as
+/// the rasteriser uses it (f32).
 pub fn view_proj(eye: DVec3, width: u32, height: u32) -> [[f32; 4]; 4] {
     let view = DMat4::look_at_rh(DVec3::ZERO, DVec3::new(0.0, 0.7, 0.0) - eye, DVec3::Y);
     let proj = DMat4::perspective_rh(50f64.to_radians(), width as f64 / height as f64, 0.1, 100.0);
     let flip = DMat4::from_scale(DVec3::new(1.0, -1.0, 1.0));
     (flip * proj * view).as_mat4().to_cols_array_2d()
+}
+
+/// The inverse of the matrix the rasteriser used, in f64: clip space to
+/// eye-relative positions.
+pub fn inverse_view_proj(eye: DVec3, width: u32, height: u32) -> [[f64; 4]; 4] {
+    let m = glam::Mat4::from_cols_array_2d(&view_proj(eye, width, height));
+    m.as_dmat4().inverse().to_cols_array_2d()
 }
 
 fn spirv(stage: naga::ShaderStage, entry: &str) -> Vec<u32> {
@@ -132,23 +142,17 @@ fn spirv(stage: naga::ShaderStage, entry: &str) -> Vec<u32> {
     naga::back::spv::write_vec(&module, &info, &options, Some(&pipeline)).expect("SPIR-V")
 }
 
-const COLOR: vk::Format = vk::Format::R32G32B32A32_SFLOAT;
-const DEPTH: vk::Format = vk::Format::D32_SFLOAT;
+pub const NORMAL: ImageFormat = ImageFormat::Rgba16Float;
+pub const ALBEDO: ImageFormat = ImageFormat::Rgba8Srgb;
+pub const DEPTH: ImageFormat = ImageFormat::D32Float;
 const PUSH_BYTES: u32 = 80;
 
-/// An image with its memory and view.
-struct Target {
-    image: vk::Image,
-    memory: vk::DeviceMemory,
-    view: vk::ImageView,
-}
-
-/// One frame slot's attachments, framebuffer and the buffers they are copied to.
+/// One frame slot's attachments and framebuffer: illum's inputs.
 pub struct Frame {
-    targets: Vec<Target>,
+    pub normal: DeviceImage,
+    pub albedo: DeviceImage,
+    pub depth: DeviceImage,
     framebuffer: vk::Framebuffer,
-    /// normals, positions, albedo: illum's inputs.
-    pub gbuffer: [HostBuffer; 3],
 }
 
 /// The G-buffer pass.
@@ -193,44 +197,38 @@ impl Raster {
         }
     }
 
-    /// A frame slot's attachments and G-buffer buffers.
+    /// A frame slot's attachments, sampled by illum.
     pub fn frame(&self, app: &App) -> Frame {
-        let usage = vk::ImageUsageFlags::COLOR_ATTACHMENT | vk::ImageUsageFlags::TRANSFER_SRC;
-        let mut targets: Vec<Target> = (0..3)
-            .map(|_| target(app, COLOR, usage, self.width, self.height))
-            .collect();
-        targets.push(target(
-            app,
-            DEPTH,
-            vk::ImageUsageFlags::DEPTH_STENCIL_ATTACHMENT,
-            self.width,
-            self.height,
-        ));
-        let views: Vec<_> = targets.iter().map(|t| t.view).collect();
+        let color = vk::ImageUsageFlags::COLOR_ATTACHMENT | vk::ImageUsageFlags::SAMPLED;
+        let depth = vk::ImageUsageFlags::DEPTH_STENCIL_ATTACHMENT | vk::ImageUsageFlags::SAMPLED;
+        let (w, h) = (self.width, self.height);
+        let normal = app.device_image(NORMAL, color, w, h);
+        let albedo = app.device_image(ALBEDO, color, w, h);
+        let depth = app.device_image(DEPTH, depth, w, h);
+        let views = [normal.view, albedo.view, depth.view];
         let info = vk::FramebufferCreateInfo::default()
             .render_pass(self.render_pass)
             .attachments(&views)
-            .width(self.width)
-            .height(self.height)
+            .width(w)
+            .height(h)
             .layers(1);
         // SAFETY: the views are live and match the render pass.
         let framebuffer = unsafe { app.device.create_framebuffer(&info, None) }.unwrap();
-        let bytes = self.width as u64 * self.height as u64 * 16;
-        let usage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
         Frame {
-            targets,
+            normal,
+            albedo,
+            depth,
             framebuffer,
-            gbuffer: [0, 1, 2].map(|_| app.host_buffer(bytes, usage)),
         }
     }
 
-    /// Records the G-buffer pass and the copies into `frame.gbuffer`.
+    /// Records the G-buffer pass.
     pub fn record(&self, app: &App, cb: vk::CommandBuffer, frame: &Frame, push: &[u8]) {
         let d = &app.device;
         let mut clears = [vk::ClearValue {
             color: vk::ClearColorValue { float32: [0.0; 4] },
-        }; 4];
-        clears[3] = vk::ClearValue {
+        }; 3];
+        clears[2] = vk::ClearValue {
             depth_stencil: vk::ClearDepthStencilValue {
                 depth: 1.0,
                 stencil: 0,
@@ -247,21 +245,7 @@ impl Raster {
                 },
             })
             .clear_values(&clears);
-        let region = vk::BufferImageCopy::default()
-            .image_subresource(vk::ImageSubresourceLayers {
-                aspect_mask: vk::ImageAspectFlags::COLOR,
-                mip_level: 0,
-                base_array_layer: 0,
-                layer_count: 1,
-            })
-            .image_extent(vk::Extent3D {
-                width: self.width,
-                height: self.height,
-                depth: 1,
-            });
-        // SAFETY: `cb` is recording; every object is live and of this device; the
-        // render pass leaves the colour attachments in TRANSFER_SRC_OPTIMAL, and its
-        // dependency into EXTERNAL orders the copies after the attachment writes.
+        // SAFETY: `cb` is recording; every object is live and of this device.
         unsafe {
             d.cmd_begin_render_pass(cb, &begin, vk::SubpassContents::INLINE);
             d.cmd_bind_pipeline(cb, vk::PipelineBindPoint::GRAPHICS, self.pipeline);
@@ -275,30 +259,14 @@ impl Raster {
             d.cmd_bind_vertex_buffers(cb, 0, &[self.vertices.buffer], &[0]);
             d.cmd_draw(cb, self.vertex_count, 1, 0, 0);
             d.cmd_end_render_pass(cb);
-            for (t, b) in frame.targets.iter().zip(&frame.gbuffer) {
-                d.cmd_copy_image_to_buffer(
-                    cb,
-                    t.image,
-                    vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-                    b.buffer,
-                    &[region],
-                );
-            }
         }
     }
 
     pub fn destroy_frame(&self, app: &App, frame: Frame) {
         // SAFETY: the caller waited for every use of the frame.
-        unsafe {
-            app.device.destroy_framebuffer(frame.framebuffer, None);
-            for t in frame.targets {
-                app.device.destroy_image_view(t.view, None);
-                app.device.destroy_image(t.image, None);
-                app.device.free_memory(t.memory, None);
-            }
-        }
-        for b in frame.gbuffer {
-            app.destroy_buffer(b);
+        unsafe { app.device.destroy_framebuffer(frame.framebuffer, None) };
+        for image in [frame.normal, frame.albedo, frame.depth] {
+            app.destroy_image(image);
         }
     }
 
@@ -313,84 +281,29 @@ impl Raster {
     }
 }
 
-fn target(app: &App, format: vk::Format, usage: vk::ImageUsageFlags, w: u32, h: u32) -> Target {
-    let d = &app.device;
-    let info = vk::ImageCreateInfo::default()
-        .image_type(vk::ImageType::TYPE_2D)
-        .format(format)
-        .extent(vk::Extent3D {
-            width: w,
-            height: h,
-            depth: 1,
-        })
-        .mip_levels(1)
-        .array_layers(1)
-        .samples(vk::SampleCountFlags::TYPE_1)
-        .tiling(vk::ImageTiling::OPTIMAL)
-        .usage(usage);
-    // SAFETY: valid create info; destroyed in `destroy_frame`.
-    let image = unsafe { d.create_image(&info, None) }.unwrap();
-    // SAFETY: live image.
-    let req = unsafe { d.get_image_memory_requirements(image) };
-    let alloc = vk::MemoryAllocateInfo::default()
-        .allocation_size(req.size)
-        .memory_type_index(app.memory_type(req.memory_type_bits, vk::MemoryPropertyFlags::empty()));
-    // SAFETY: a memory type the image accepts; bound once.
-    let memory = unsafe { d.allocate_memory(&alloc, None) }.unwrap();
-    // SAFETY: fresh memory, large enough.
-    unsafe { d.bind_image_memory(image, memory, 0) }.unwrap();
-    let aspect = if format == DEPTH {
-        vk::ImageAspectFlags::DEPTH
-    } else {
-        vk::ImageAspectFlags::COLOR
-    };
-    let view_info = vk::ImageViewCreateInfo::default()
-        .image(image)
-        .view_type(vk::ImageViewType::TYPE_2D)
-        .format(format)
-        .subresource_range(vk::ImageSubresourceRange {
-            aspect_mask: aspect,
-            base_mip_level: 0,
-            level_count: 1,
-            base_array_layer: 0,
-            layer_count: 1,
-        });
-    // SAFETY: live image with memory.
-    let view = unsafe { d.create_image_view(&view_info, None) }.unwrap();
-    Target {
-        image,
-        memory,
-        view,
-    }
-}
-
-/// Three colour attachments and a depth attachment. The dependencies: from the last
-/// frame of the slot (its copies read the colour attachments, its depth test wrote the
-/// depth) into the subpass, and from the subpass to the copies after it.
+/// Two colour attachments and a depth attachment, all left in
+/// `SHADER_READ_ONLY_OPTIMAL` for illum. The dependencies: from the slot's last frame
+/// (illum's compute reads of the attachments) into the subpass, and from the subpass
+/// to illum's compute reads after it.
 fn render_pass(d: &illum::ash::Device) -> vk::RenderPass {
-    let color = vk::AttachmentDescription::default()
-        .format(COLOR)
-        .samples(vk::SampleCountFlags::TYPE_1)
-        .load_op(vk::AttachmentLoadOp::CLEAR)
-        .store_op(vk::AttachmentStoreOp::STORE)
-        .initial_layout(vk::ImageLayout::UNDEFINED)
-        .final_layout(vk::ImageLayout::TRANSFER_SRC_OPTIMAL);
-    let depth = vk::AttachmentDescription::default()
-        .format(DEPTH)
-        .samples(vk::SampleCountFlags::TYPE_1)
-        .load_op(vk::AttachmentLoadOp::CLEAR)
-        .store_op(vk::AttachmentStoreOp::DONT_CARE)
-        .stencil_load_op(vk::AttachmentLoadOp::DONT_CARE)
-        .stencil_store_op(vk::AttachmentStoreOp::DONT_CARE)
-        .initial_layout(vk::ImageLayout::UNDEFINED)
-        .final_layout(vk::ImageLayout::DEPTH_STENCIL_ATTACHMENT_OPTIMAL);
-    let attachments = [color, color, color, depth];
-    let color_refs = [0, 1, 2].map(|i| vk::AttachmentReference {
+    let attachment = |format: ImageFormat| {
+        vk::AttachmentDescription::default()
+            .format(format.vk())
+            .samples(vk::SampleCountFlags::TYPE_1)
+            .load_op(vk::AttachmentLoadOp::CLEAR)
+            .store_op(vk::AttachmentStoreOp::STORE)
+            .stencil_load_op(vk::AttachmentLoadOp::DONT_CARE)
+            .stencil_store_op(vk::AttachmentStoreOp::DONT_CARE)
+            .initial_layout(vk::ImageLayout::UNDEFINED)
+            .final_layout(vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL)
+    };
+    let attachments = [attachment(NORMAL), attachment(ALBEDO), attachment(DEPTH)];
+    let color_refs = [0, 1].map(|i| vk::AttachmentReference {
         attachment: i,
         layout: vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL,
     });
     let depth_ref = vk::AttachmentReference {
-        attachment: 3,
+        attachment: 2,
         layout: vk::ImageLayout::DEPTH_STENCIL_ATTACHMENT_OPTIMAL,
     };
     let subpass = [vk::SubpassDescription::default()
@@ -399,25 +312,27 @@ fn render_pass(d: &illum::ash::Device) -> vk::RenderPass {
         .depth_stencil_attachment(&depth_ref)];
     let fragment_tests =
         vk::PipelineStageFlags::EARLY_FRAGMENT_TESTS | vk::PipelineStageFlags::LATE_FRAGMENT_TESTS;
+    let writes = vk::AccessFlags::COLOR_ATTACHMENT_WRITE
+        | vk::AccessFlags::DEPTH_STENCIL_ATTACHMENT_READ
+        | vk::AccessFlags::DEPTH_STENCIL_ATTACHMENT_WRITE;
     let dependencies = [
         vk::SubpassDependency::default()
             .src_subpass(vk::SUBPASS_EXTERNAL)
             .dst_subpass(0)
-            .src_stage_mask(vk::PipelineStageFlags::TRANSFER | fragment_tests)
-            .src_access_mask(vk::AccessFlags::DEPTH_STENCIL_ATTACHMENT_WRITE)
+            .src_stage_mask(vk::PipelineStageFlags::COMPUTE_SHADER)
+            .src_access_mask(vk::AccessFlags::empty())
             .dst_stage_mask(vk::PipelineStageFlags::COLOR_ATTACHMENT_OUTPUT | fragment_tests)
-            .dst_access_mask(
-                vk::AccessFlags::COLOR_ATTACHMENT_WRITE
-                    | vk::AccessFlags::DEPTH_STENCIL_ATTACHMENT_READ
-                    | vk::AccessFlags::DEPTH_STENCIL_ATTACHMENT_WRITE,
-            ),
+            .dst_access_mask(writes),
         vk::SubpassDependency::default()
             .src_subpass(0)
             .dst_subpass(vk::SUBPASS_EXTERNAL)
-            .src_stage_mask(vk::PipelineStageFlags::COLOR_ATTACHMENT_OUTPUT)
-            .src_access_mask(vk::AccessFlags::COLOR_ATTACHMENT_WRITE)
-            .dst_stage_mask(vk::PipelineStageFlags::TRANSFER)
-            .dst_access_mask(vk::AccessFlags::TRANSFER_READ),
+            .src_stage_mask(vk::PipelineStageFlags::COLOR_ATTACHMENT_OUTPUT | fragment_tests)
+            .src_access_mask(
+                vk::AccessFlags::COLOR_ATTACHMENT_WRITE
+                    | vk::AccessFlags::DEPTH_STENCIL_ATTACHMENT_WRITE,
+            )
+            .dst_stage_mask(vk::PipelineStageFlags::COMPUTE_SHADER)
+            .dst_access_mask(vk::AccessFlags::SHADER_READ),
     ];
     let info = vk::RenderPassCreateInfo::default()
         .attachments(&attachments)
@@ -500,7 +415,7 @@ fn pipeline(
         .depth_write_enable(true)
         .depth_compare_op(vk::CompareOp::LESS);
     let blend = [vk::PipelineColorBlendAttachmentState::default()
-        .color_write_mask(vk::ColorComponentFlags::RGBA); 3];
+        .color_write_mask(vk::ColorComponentFlags::RGBA); 2];
     let blend = vk::PipelineColorBlendStateCreateInfo::default().attachments(&blend);
     let info = vk::GraphicsPipelineCreateInfo::default()
         .stages(&stages)
