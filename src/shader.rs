@@ -326,7 +326,9 @@ impl InputLayout {
         self.sources().iter().any(|s| {
             matches!(
                 s,
-                Source::Image(ImageFormat::Rgba8Unorm | ImageFormat::Rgba8Srgb | ImageFormat::D32Float)
+                Source::Image(
+                    ImageFormat::Rgba8Unorm | ImageFormat::Rgba8Srgb | ImageFormat::D32Float
+                )
             )
         })
     }
@@ -374,7 +376,11 @@ impl InputLayout {
             );
         }
         for ((name, binding, loader, scalar), source) in CHANNELS.iter().zip(self.sources()) {
-            let (ty, swizzle) = if *scalar { ("f32", "x") } else { ("vec3<f32>", "xyz") };
+            let (ty, swizzle) = if *scalar {
+                ("f32", "x")
+            } else {
+                ("vec3<f32>", "xyz")
+            };
             let format = match source {
                 Source::Buffer => {
                     let element = if *scalar { "f32" } else { "vec4<f32>" };
@@ -454,9 +460,18 @@ impl InputLayout {
         const BEGIN: &str = "// --- Inputs:";
         const END: &str = "// --- End of inputs ---";
         let (Some(begin), Some(end)) = (source.find(BEGIN), source.find(END)) else {
-            return Err(err("(inputs)", "input layout", "the shader has no inputs section"));
+            return Err(err(
+                "(inputs)",
+                "input layout",
+                "the shader has no inputs section",
+            ));
         };
-        Ok(format!("{}{}{}", &source[..begin], self.section()?, &source[end..]))
+        Ok(format!(
+            "{}{}{}",
+            &source[..begin],
+            self.section()?,
+            &source[end..]
+        ))
     }
 }
 

@@ -529,7 +529,11 @@ fn eye_relative(width: u32, height: u32) -> (Scene, GBuffer) {
         .positions()
         .unwrap()
         .iter()
-        .map(|p| (glam::DVec3::from_array(p.map(f64::from)) - eye).as_vec3().to_array())
+        .map(|p| {
+            (glam::DVec3::from_array(p.map(f64::from)) - eye)
+                .as_vec3()
+                .to_array()
+        })
         .collect();
     let g = GBuffer::new(
         width,
@@ -604,7 +608,12 @@ fn image_with(
     let image = app.device_image(format, vk::ImageUsageFlags::SAMPLED, w, h);
     let mut buffer = app.host_buffer(bytes.len() as u64, vk::BufferUsageFlags::TRANSFER_SRC);
     bytemuck::cast_slice_mut::<f32, u8>(buffer.floats_mut())[..bytes.len()].copy_from_slice(bytes);
-    app.fill_image(cb, &image, &buffer, vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL);
+    app.fill_image(
+        cb,
+        &image,
+        &buffer,
+        vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+    );
     staging.push(buffer);
     image
 }
@@ -624,8 +633,7 @@ struct Case {
 fn f16_within_one_step(got: f32, v: f32) -> bool {
     let h = formats::f32_to_f16(v);
     let neighbours = [h.wrapping_sub(1), h, h.wrapping_add(1)].map(formats::f16_to_f32);
-    neighbours.iter().any(|&n| n.to_bits() == got.to_bits())
-        || (got.is_nan() && v.is_nan())
+    neighbours.iter().any(|&n| n.to_bits() == got.to_bits()) || (got.is_nan() && v.is_nan())
 }
 
 /// Each input format, read from the caller's images by the record path, gives the
@@ -640,13 +648,43 @@ fn every_image_format_shades_the_values_the_host_decodes() {
     let (scene, base) = eye_relative(w, h);
     let n = base.pixel_count();
     let kd_values: Vec<[f32; 3]> = (0..n)
-        .map(|i| [0.2 + (i % 7) as f32 * 0.1, 0.5, 0.05 + (i % 11) as f32 * 0.08])
+        .map(|i| {
+            [
+                0.2 + (i % 7) as f32 * 0.1,
+                0.5,
+                0.05 + (i % 11) as f32 * 0.08,
+            ]
+        })
         .collect();
     let cases = [
-        Case { normals: Rgba32Float, positions: Some(Rgba32Float), albedo: Rgba32Float, kd: None, output: Some(Rgba32Float) },
-        Case { normals: Rgba16Float, positions: Some(Rgba16Float), albedo: Rgba16Float, kd: Some(Rgba16Float), output: Some(Rgba16Float) },
-        Case { normals: Rgb10A2Unorm, positions: None, albedo: Rgba8Unorm, kd: Some(Rgba8Srgb), output: None },
-        Case { normals: Rgb10A2Unorm, positions: Some(Rgba32Float), albedo: Rgba8Srgb, kd: Some(Rgba8Unorm), output: Some(Rgba32Float) },
+        Case {
+            normals: Rgba32Float,
+            positions: Some(Rgba32Float),
+            albedo: Rgba32Float,
+            kd: None,
+            output: Some(Rgba32Float),
+        },
+        Case {
+            normals: Rgba16Float,
+            positions: Some(Rgba16Float),
+            albedo: Rgba16Float,
+            kd: Some(Rgba16Float),
+            output: Some(Rgba16Float),
+        },
+        Case {
+            normals: Rgb10A2Unorm,
+            positions: None,
+            albedo: Rgba8Unorm,
+            kd: Some(Rgba8Srgb),
+            output: None,
+        },
+        Case {
+            normals: Rgb10A2Unorm,
+            positions: Some(Rgba32Float),
+            albedo: Rgba8Srgb,
+            kd: Some(Rgba8Unorm),
+            output: Some(Rgba32Float),
+        },
     ];
     let app = App::new();
     // SAFETY: as in the first test.
@@ -666,9 +704,23 @@ fn every_image_format_shades_the_values_the_host_decodes() {
         let mut staging = Vec::new();
         let mut images = Vec::new();
         let (nb, normals) = encode(case.normals, base.normals(), true);
-        images.push(image_with(&app, sync.cb, case.normals, &nb, (w, h), &mut staging));
+        images.push(image_with(
+            &app,
+            sync.cb,
+            case.normals,
+            &nb,
+            (w, h),
+            &mut staging,
+        ));
         let (ab, albedo) = encode(case.albedo, base.albedo().unwrap(), false);
-        images.push(image_with(&app, sync.cb, case.albedo, &ab, (w, h), &mut staging));
+        images.push(image_with(
+            &app,
+            sync.cb,
+            case.albedo,
+            &ab,
+            (w, h),
+            &mut staging,
+        ));
         let positions = match case.positions {
             Some(f) => {
                 let (pb, p) = encode(f, base.positions().unwrap(), false);
@@ -695,8 +747,16 @@ fn every_image_format_shades_the_values_the_host_decodes() {
             app.transition(
                 sync.cb,
                 &image,
-                (vk::ImageLayout::UNDEFINED, vk::PipelineStageFlags::TOP_OF_PIPE, vk::AccessFlags::empty()),
-                (vk::ImageLayout::GENERAL, vk::PipelineStageFlags::COMPUTE_SHADER, vk::AccessFlags::SHADER_WRITE),
+                (
+                    vk::ImageLayout::UNDEFINED,
+                    vk::PipelineStageFlags::TOP_OF_PIPE,
+                    vk::AccessFlags::empty(),
+                ),
+                (
+                    vk::ImageLayout::GENERAL,
+                    vk::PipelineStageFlags::COMPUTE_SHADER,
+                    vk::AccessFlags::SHADER_WRITE,
+                ),
             );
             image
         });
@@ -728,7 +788,10 @@ fn every_image_format_shades_the_values_the_host_decodes() {
             Some(i) => app.read_image(sync.cb, i, &out_buffer),
             None => app.barrier(
                 sync.cb,
-                (vk::PipelineStageFlags::COMPUTE_SHADER, vk::AccessFlags::SHADER_WRITE),
+                (
+                    vk::PipelineStageFlags::COMPUTE_SHADER,
+                    vk::AccessFlags::SHADER_WRITE,
+                ),
                 (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
             ),
         }
@@ -751,18 +814,27 @@ fn every_image_format_shades_the_values_the_host_decodes() {
         if case.output == Some(Rgba16Float) {
             for (i, (a, b)) in got.iter().zip(&host.image.pixels).enumerate() {
                 for c in 0..3 {
-                    assert!(f16_within_one_step(a[c], b[c]), "{label}: pixel {i}: {a:?} vs {b:?}");
+                    assert!(
+                        f16_within_one_step(a[c], b[c]),
+                        "{label}: pixel {i}: {a:?} vs {b:?}"
+                    );
                 }
             }
         } else {
-            assert!(host.image.pixels == got, "{label}: differs from Gpu::shade on the decoded values");
+            assert!(
+                host.image.pixels == got,
+                "{label}: differs from Gpu::shade on the decoded values"
+            );
             let check = compare::compare(&host.image, &reference::shade(&scene, &g));
             assert!(check.within_tolerance(), "{label}: {check:?}");
         }
         for i in images.into_iter().chain(output_image) {
             app.destroy_image(i);
         }
-        for b in staging.into_iter().chain([out_buffer, buffers.normals, buffers.albedo]) {
+        for b in staging
+            .into_iter()
+            .chain([out_buffer, buffers.normals, buffers.albedo])
+        {
             app.destroy_buffer(b);
         }
         app.destroy_buffer(buffers.positions);
@@ -833,7 +905,10 @@ fn positions_from_depth_are_within_the_derived_bound() {
     // SAFETY: as in the first test.
     let engine = unsafe { Engine::from_raw(app.handles(), EngineOptions::new(), None) }.unwrap();
     let buffers = upload(&app, &scene, &g);
-    let out = app.host_buffer(g.pixel_count() as u64 * PIXEL_STRIDE, vk::BufferUsageFlags::STORAGE_BUFFER);
+    let out = app.host_buffer(
+        g.pixel_count() as u64 * PIXEL_STRIDE,
+        vk::BufferUsageFlags::STORAGE_BUFFER,
+    );
     let sync = app.frame_sync();
     app.begin(&sync);
     let mut staging = Vec::new();
@@ -862,12 +937,18 @@ fn positions_from_depth_are_within_the_derived_bound() {
         });
     // SAFETY: recording; nothing is recorded on error.
     let err = unsafe { engine.record(0, sync.cb, &scene, &plan, &wrong) }.unwrap_err();
-    assert!(matches!(err, illum::Error::GpuInput { input: "depth", .. }), "{err}");
+    assert!(
+        matches!(err, illum::Error::GpuInput { input: "depth", .. }),
+        "{err}"
+    );
     // SAFETY: recording; the slot is fresh; everything lives until after the fence.
     unsafe { engine.record(0, sync.cb, &scene, &plan, &inputs) }.unwrap();
     app.barrier(
         sync.cb,
-        (vk::PipelineStageFlags::COMPUTE_SHADER, vk::AccessFlags::SHADER_WRITE),
+        (
+            vk::PipelineStageFlags::COMPUTE_SHADER,
+            vk::AccessFlags::SHADER_WRITE,
+        ),
         (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
     );
     app.submit(&sync);
@@ -875,13 +956,20 @@ fn positions_from_depth_are_within_the_derived_bound() {
     let image = illum::Image {
         width: w,
         height: h,
-        pixels: out.floats().chunks_exact(4).map(|c| [c[0], c[1], c[2]]).collect(),
+        pixels: out
+            .floats()
+            .chunks_exact(4)
+            .map(|c| [c[0], c[1], c[2]])
+            .collect(),
     };
     let reference = reference::shade_with_position_error(&scene, &g, &rho);
     let check = compare::compare(&image, &reference);
     assert!(check.within_tolerance(), "{check:?}");
     // The term is of the order the docs give, γ(5)·z/n (z/n up to 800 here).
-    assert!(worst_relative > 10.0 * tolerance::U && worst_relative < 1e-3, "{worst_relative}");
+    assert!(
+        worst_relative > 10.0 * tolerance::U && worst_relative < 1e-3,
+        "{worst_relative}"
+    );
     // How much the term matters: on lavapipe this image is outside the bound without
     // it (ratio above 1), so the check above holds the term to account.
     let plain = compare::compare(&image, &reference::shade(&scene, &g));
@@ -892,7 +980,10 @@ fn positions_from_depth_are_within_the_derived_bound() {
     );
     drop(engine);
     app.destroy_image(depth_image);
-    for b in staging.into_iter().chain([out, buffers.normals, buffers.positions, buffers.albedo]) {
+    for b in staging
+        .into_iter()
+        .chain([out, buffers.normals, buffers.positions, buffers.albedo])
+    {
         app.destroy_buffer(b);
     }
     assert_quiet(&app);

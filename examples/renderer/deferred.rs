@@ -60,6 +60,10 @@ pub struct Report {
     pub allocations_after_warmup: u64,
     pub ms_per_frame_recorded: f64,
     pub ms_per_frame_host_path: f64,
+    /// The record path on the same G-buffer from RGBA32F storage buffers (the decoded
+    /// attachments, positions as reconstructed in f64), same run: what the image reads
+    /// and the reconstruction cost.
+    pub ms_per_frame_recorded_buffers: f64,
     pub dispatches_per_frame: usize,
     /// Background pixels of the G-buffer (the rest are surface).
     pub background_pixels: u64,
@@ -211,6 +215,11 @@ impl<'a> Frames<'a> {
 
     /// Ms of illum's recorded dispatches alone, in their own submission, waited for.
     fn time_shading(&self, slot: usize, s: &Scene, plan: &Plan) -> f64 {
+        self.time_shading_from(slot, s, plan, &self.inputs(slot))
+    }
+
+    /// As [`Frames::time_shading`], reading `inputs`.
+    fn time_shading_from(&self, slot: usize, s: &Scene, plan: &Plan, inputs: &GpuInputs) -> f64 {
         let t = Instant::now();
         let cb = self.sync[slot].cb;
         self.app.begin(&self.sync[slot]);
@@ -221,7 +230,7 @@ impl<'a> Frames<'a> {
         );
         self.app.barrier(cb, write, write);
         // SAFETY: as in `frame`.
-        unsafe { self.engine.record(slot, cb, s, plan, &self.inputs(slot)) }.expect("recorded");
+        unsafe { self.engine.record(slot, cb, s, plan, inputs) }.expect("recorded");
         self.app.submit(&self.sync[slot]);
         self.wait(slot);
         t.elapsed().as_secs_f64() * 1e3
@@ -354,11 +363,21 @@ pub fn run(o: &Options) -> Report {
     // Timing, side by side on the same G-buffer and scene, interleaved so that both
     // paths see the same machine load.
     let host = HostPath::new(&s, &g, &plan);
-    let (mut recorded_ms, mut host_ms) = (Vec::new(), Vec::new());
+    let buffers = Buffers::new(&app, &s, &g);
+    let from_buffers = GpuInputs::new(buffers.0[0].gpu(), frames.outputs[slot].gpu())
+        .positions(buffers.0[1].gpu())
+        .albedo(buffers.0[2].gpu());
+    frames
+        .engine
+        .prepare_inputs(&s, &plan, &from_buffers)
+        .expect("pipelines ready");
+    let (mut recorded_ms, mut host_ms, mut buffers_ms) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..o.repeats {
         recorded_ms.push(frames.time_shading(slot, &s, &plan));
         host_ms.push(host.time());
+        buffers_ms.push(frames.time_shading_from(slot, &s, &plan, &from_buffers));
     }
+    buffers.destroy(&app);
     frames.destroy();
     let messages = app.take_messages();
     Report {
@@ -376,11 +395,34 @@ pub fn run(o: &Options) -> Report {
         allocations_after_warmup,
         ms_per_frame_recorded: median(recorded_ms),
         ms_per_frame_host_path: median(host_ms),
+        ms_per_frame_recorded_buffers: median(buffers_ms),
         dispatches_per_frame: dispatches,
         background_pixels: g.diagnostics().background_pixels,
         matches_host_path: host.within_tolerance,
         inputs: "sampled images: D32 depth (positions reconstructed), RGBA16F normals, RGBA8 sRGB albedo",
         messages,
+    }
+}
+
+/// The read-back G-buffer in the renderer's storage buffers, in illum's buffer layout.
+struct Buffers([HostBuffer; 3]);
+
+impl Buffers {
+    fn new(app: &App, s: &Scene, g: &GBuffer) -> Buffers {
+        use illum::kernel::pack;
+        let bytes = g.pixel_count() as u64 * 16;
+        let usage = vk::BufferUsageFlags::STORAGE_BUFFER;
+        let mut b = [0, 1, 2].map(|_| app.host_buffer(bytes, usage));
+        pack::fill_normals(b[0].floats_mut(), g);
+        pack::fill_positions(b[1].floats_mut(), g, s.eye);
+        pack::fill_rgb(b[2].floats_mut(), g, g.albedo());
+        Buffers(b)
+    }
+
+    fn destroy(self, app: &App) {
+        for b in self.0 {
+            app.destroy_buffer(b);
+        }
     }
 }
 

@@ -82,7 +82,9 @@ impl App {
         let req = unsafe { d.get_image_memory_requirements(image) };
         let alloc = vk::MemoryAllocateInfo::default()
             .allocation_size(req.size)
-            .memory_type_index(self.memory_type(req.memory_type_bits, vk::MemoryPropertyFlags::empty()));
+            .memory_type_index(
+                self.memory_type(req.memory_type_bits, vk::MemoryPropertyFlags::empty()),
+            );
         // SAFETY: a memory type the image accepts; bound once.
         let memory = unsafe { d.allocate_memory(&alloc, None) }.unwrap();
         // SAFETY: fresh memory, large enough.
@@ -117,7 +119,11 @@ impl App {
         self.transition(
             cb,
             image,
-            (vk::ImageLayout::UNDEFINED, vk::PipelineStageFlags::TOP_OF_PIPE, vk::AccessFlags::empty()),
+            (
+                vk::ImageLayout::UNDEFINED,
+                vk::PipelineStageFlags::TOP_OF_PIPE,
+                vk::AccessFlags::empty(),
+            ),
             (
                 vk::ImageLayout::TRANSFER_DST_OPTIMAL,
                 vk::PipelineStageFlags::TRANSFER,
@@ -179,7 +185,10 @@ impl App {
         };
         self.barrier(
             cb,
-            (vk::PipelineStageFlags::TRANSFER, vk::AccessFlags::TRANSFER_WRITE),
+            (
+                vk::PipelineStageFlags::TRANSFER,
+                vk::AccessFlags::TRANSFER_WRITE,
+            ),
             (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
         );
     }
@@ -211,7 +220,10 @@ impl App {
         self.transition(cb, image, transfer, read_only);
         self.barrier(
             cb,
-            (vk::PipelineStageFlags::TRANSFER, vk::AccessFlags::TRANSFER_WRITE),
+            (
+                vk::PipelineStageFlags::TRANSFER,
+                vk::AccessFlags::TRANSFER_WRITE,
+            ),
             (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
         );
     }

@@ -322,7 +322,9 @@ fn shade_pixel(
                 (
                     lv,
                     match rho_p {
-                        None => tol::point_light_vector((lp - eye).length(), p_rel_len, lv.length()),
+                        None => {
+                            tol::point_light_vector((lp - eye).length(), p_rel_len, lv.length())
+                        }
                         Some(r) => tol::point_light_vector_with(
                             (lp - eye).length(),
                             p_rel_len,

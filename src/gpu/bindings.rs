@@ -100,7 +100,11 @@ mod tests {
                     },
                     (other, _) => panic!("binding {} in {other:?}", binding.binding),
                 };
-                assert_eq!(kinds[binding.binding as usize], kind, "{layout:?}: binding {}", binding.binding);
+                assert_eq!(
+                    kinds[binding.binding as usize], kind,
+                    "{layout:?}: binding {}",
+                    binding.binding
+                );
                 seen += 1;
             }
             assert_eq!(seen, kinds.len(), "{layout:?}");

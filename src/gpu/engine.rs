@@ -539,9 +539,7 @@ impl Engine {
             decode: None,
         };
         let radiance = match &bound.output {
-            Channel {
-                image: Some(i), ..
-            } => Target::Image(i),
+            Channel { image: Some(i), .. } => Target::Image(i),
             Channel {
                 buffer: Some(b), ..
             } => Target::Buffer(b),
@@ -555,9 +553,8 @@ impl Engine {
         };
         let mut slot = slot.lock().unwrap_or_else(|p| p.into_inner());
         // SAFETY: the caller's promises above are `record_sources`'s.
-        let recorded = unsafe {
-            record::record_sources(&mut slot, cb, &work, sources, None, &self.unused)
-        }?;
+        let recorded =
+            unsafe { record::record_sources(&mut slot, cb, &work, sources, None, &self.unused) }?;
         Ok(RecordedFrame {
             recorded,
             variant: work.variant,
@@ -668,8 +665,7 @@ impl Bound {
                 }
             }
         };
-        let (normals, normals_source) =
-            one("normals", Some(inputs.normals), true, PIXEL_STRIDE)?;
+        let (normals, normals_source) = one("normals", Some(inputs.normals), true, PIXEL_STRIDE)?;
         let reads_positions = plan.reads_positions();
         let (positions, positions_source, view) = match inputs.depth {
             Some(d) if reads_positions => {
@@ -679,18 +675,28 @@ impl Bound {
                 (c, source, Some(view))
             }
             _ => {
-                let (c, source) = one("positions", inputs.positions, reads_positions, PIXEL_STRIDE)?;
+                let (c, source) =
+                    one("positions", inputs.positions, reads_positions, PIXEL_STRIDE)?;
                 (c, source, None)
             }
         };
-        let (albedo, albedo_source) = one("albedo", inputs.albedo, plan.reads_albedo(), PIXEL_STRIDE)?;
+        let (albedo, albedo_source) =
+            one("albedo", inputs.albedo, plan.reads_albedo(), PIXEL_STRIDE)?;
         let (kd, kd_source) = one("kd", inputs.kd, bits & KD != 0, PIXEL_STRIDE)?;
         let (ks, ks_source) = one("ks", inputs.ks, bits & KS != 0, PIXEL_STRIDE)?;
         let (ka, ka_source) = one("ka", inputs.ka, bits & KA != 0, PIXEL_STRIDE)?;
-        let (emission, emission_source) =
-            one("emission", inputs.emission, bits & EMISSION != 0, PIXEL_STRIDE)?;
-        let (shininess, shininess_source) =
-            one("shininess", inputs.shininess, bits & SHININESS != 0, SCALAR_STRIDE)?;
+        let (emission, emission_source) = one(
+            "emission",
+            inputs.emission,
+            bits & EMISSION != 0,
+            PIXEL_STRIDE,
+        )?;
+        let (shininess, shininess_source) = one(
+            "shininess",
+            inputs.shininess,
+            bits & SHININESS != 0,
+            SCALAR_STRIDE,
+        )?;
         let (output, output_source) = one("output", Some(inputs.output), true, PIXEL_STRIDE)?;
         Ok(Bound {
             channels: [normals, positions, albedo, kd, ks, ka, emission, shininess],

@@ -103,7 +103,10 @@ mod tests {
             } else {
                 (f32::from_bits(f.to_bits() + 1) - f) as f64
             };
-            assert!((f as f64 * 255.0 - k as f64).abs() <= 255.0 * ulp / 2.0, "{k}");
+            assert!(
+                (f as f64 * 255.0 - k as f64).abs() <= 255.0 * ulp / 2.0,
+                "{k}"
+            );
         }
     }
 

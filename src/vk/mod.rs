@@ -73,8 +73,8 @@ pub use device::{list_devices, Device, DeviceInfo, DeviceLimits, DeviceType};
 #[cfg_attr(not(test), allow(unused_imports))]
 pub use dispatch::run;
 pub use dispatch::submit_and_wait;
-pub use instance::{version_string, Instance, Validation};
 pub use image::ExternalImage;
+pub use instance::{version_string, Instance, Validation};
 pub use pass::{Binding, BufferHandle, BufferRange, Pass};
 pub use pipeline::{BindingKind, ComputePipeline};
 pub use raw::{device_from_raw, requirements, Destroy, ExternalBuffer, RawHandles, Requirements};
