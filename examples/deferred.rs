@@ -5,12 +5,30 @@
 //! checked against the f64 reference from the G-buffer it read.
 //!
 //! `cargo run --release --example deferred [-- --size 1920x1080 --lights 16 --frames 8]`
+//! (`--normals rgba16f|rgba32f|rgb10a2`, `--albedo srgb|unorm|rgba16f|rgba32f` choose the
+//! attachments' formats)
 //! prints one JSON object as its last line, and exits 0 only when the frame is within
 //! tolerance and the layer reported nothing.
 
 mod renderer;
 
+use illum::gpu::engine::ImageFormat;
 use renderer::deferred::{run, Options};
+
+/// An attachment format by its name, one of `allowed`.
+fn format(name: &str, allowed: &[&str]) -> ImageFormat {
+    if !allowed.contains(&name) {
+        eprintln!("format {name}: one of {allowed:?}");
+        std::process::exit(2);
+    }
+    match name {
+        "rgba16f" => ImageFormat::Rgba16Float,
+        "rgba32f" => ImageFormat::Rgba32Float,
+        "rgb10a2" => ImageFormat::Rgb10A2Unorm,
+        "srgb" => ImageFormat::Rgba8Srgb,
+        _ => ImageFormat::Rgba8Unorm,
+    }
+}
 
 fn main() {
     let mut o = Options::default();
@@ -26,6 +44,8 @@ fn main() {
             "--lights" => o.lights = value.parse().expect("--lights N"),
             "--frames" => o.frames = value.parse().expect("--frames N"),
             "--repeats" => o.repeats = value.parse().expect("--repeats N"),
+            "--normals" => o.normals = format(value, &["rgba16f", "rgba32f", "rgb10a2"]),
+            "--albedo" => o.albedo = format(value, &["srgb", "unorm", "rgba16f", "rgba32f"]),
             other => {
                 eprintln!("unknown argument {other}");
                 std::process::exit(2);

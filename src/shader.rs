@@ -316,6 +316,18 @@ impl InputLayout {
         ]
     }
 
+    /// The layout that binds the most images: every channel, and the output.
+    pub fn most_images() -> InputLayout {
+        let image = Source::Image(ImageFormat::Rgba32Float);
+        InputLayout {
+            normals: image,
+            positions: Source::Image(ImageFormat::D32Float),
+            albedo: Source::Image(ImageFormat::Rgba8Unorm),
+            layers: [image; 5],
+            output: image,
+        }
+    }
+
     /// Whether positions are reconstructed from depth.
     pub fn reconstructs_positions(&self) -> bool {
         self.positions == Source::Image(ImageFormat::D32Float)

@@ -17,6 +17,7 @@ fn the_deferred_example_passes_on_its_own_device() {
         frames: 6,
         frames_in_flight: 3,
         repeats: 1,
+        ..Options::default()
     });
     assert!(report.messages.is_empty(), "{}", report.messages.join("\n"));
     assert!(report.sync_validation);

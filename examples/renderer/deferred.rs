@@ -10,7 +10,9 @@ use std::time::Instant;
 use glam::DVec3;
 use illum::ash::vk;
 use illum::cpu::reference;
-use illum::gpu::engine::{reconstruction_matrix, DepthInput, Engine, EngineOptions, GpuInputs};
+use illum::gpu::engine::{
+    reconstruction_matrix, DepthInput, Engine, EngineOptions, GpuInputs, ImageFormat,
+};
 use illum::gpu::formats;
 use illum::gpu::{Gpu, GpuOptions, Validation};
 use illum::scene::Light;
@@ -29,6 +31,9 @@ pub struct Options {
     pub frames_in_flight: usize,
     /// Repeats of each timed path.
     pub repeats: usize,
+    /// The normal and albedo attachments' formats.
+    pub normals: ImageFormat,
+    pub albedo: ImageFormat,
 }
 
 impl Default for Options {
@@ -40,6 +45,8 @@ impl Default for Options {
             frames: 8,
             frames_in_flight: 2,
             repeats: 7,
+            normals: raster::NORMAL,
+            albedo: raster::ALBEDO,
         }
     }
 }
@@ -72,7 +79,7 @@ pub struct Report {
     /// bits: the record path reconstructs the positions in f32, within the depth term.
     pub matches_host_path: bool,
     /// What illum read, and how.
-    pub inputs: &'static str,
+    pub inputs: String,
     #[serde(skip)]
     pub messages: Vec<String>,
 }
@@ -148,7 +155,7 @@ impl<'a> Frames<'a> {
             )
         }
         .expect("illum on the renderer's device");
-        let raster = Raster::new(app, o.width, o.height, eye);
+        let raster = Raster::new(app, (o.width, o.height), eye, (o.normals, o.albedo));
         let n = o.frames_in_flight;
         let bytes = o.width as u64 * o.height as u64 * 16;
         let mut push = Vec::with_capacity(80);
@@ -267,11 +274,9 @@ impl<'a> Frames<'a> {
         let f = &self.slots[slot];
         let pixels = width as u64 * height as u64;
         let usage = vk::BufferUsageFlags::TRANSFER_DST;
-        let texels = [
-            app.host_buffer(pixels * 8, usage),
-            app.host_buffer(pixels * 4, usage),
-            app.host_buffer(pixels * 4, usage),
-        ];
+        let (nf, af) = (self.raster.normal_format, self.raster.albedo_format);
+        let texels = [nf, af, raster::DEPTH]
+            .map(|f| app.host_buffer(pixels * f.texel_bytes() as u64, usage));
         let sync = app.frame_sync();
         app.begin(&sync);
         for (image, buffer) in [&f.normal, &f.albedo, &f.depth].into_iter().zip(&texels) {
@@ -279,14 +284,8 @@ impl<'a> Frames<'a> {
         }
         app.submit(&sync);
         app.destroy_sync(sync);
-        let normals = bytemuck::cast_slice::<f32, u16>(texels[0].floats())
-            .chunks_exact(4)
-            .map(|c| [0, 1, 2].map(|k| formats::f16_to_f32(c[k])))
-            .collect();
-        let albedo = bytemuck::cast_slice::<f32, u8>(texels[1].floats())
-            .chunks_exact(4)
-            .map(|c| [0, 1, 2].map(|k| formats::srgb8(c[k])))
-            .collect();
+        let normals = decode(nf, &texels[0]);
+        let albedo = decode(af, &texels[1]);
         let m = reconstruction_matrix(&self.inverse_view_proj, [0.0; 3], width, height);
         let mm = glam::DMat4::from_cols_array_2d(&m);
         let mut positions = Vec::new();
@@ -399,8 +398,38 @@ pub fn run(o: &Options) -> Report {
         dispatches_per_frame: dispatches,
         background_pixels: g.diagnostics().background_pixels,
         matches_host_path: host.within_tolerance,
-        inputs: "sampled images: D32 depth (positions reconstructed), RGBA16F normals, RGBA8 sRGB albedo",
+        inputs: format!(
+            "sampled images: D32 depth (positions reconstructed), {:?} normals, {:?} albedo",
+            o.normals, o.albedo
+        ),
         messages,
+    }
+}
+
+/// Texels of `format` as the rgb values illum reads from them.
+fn decode(format: ImageFormat, texels: &HostBuffer) -> Vec<[f32; 3]> {
+    let floats = texels.floats();
+    let bytes: &[u8] = bytemuck::cast_slice(floats);
+    let halves: &[u16] = bytemuck::cast_slice(floats);
+    match format {
+        ImageFormat::Rgba32Float => floats.chunks_exact(4).map(|c| [c[0], c[1], c[2]]).collect(),
+        ImageFormat::Rgba16Float => halves
+            .chunks_exact(4)
+            .map(|c| [0, 1, 2].map(|k| formats::f16_to_f32(c[k])))
+            .collect(),
+        ImageFormat::Rgb10A2Unorm => floats
+            .iter()
+            .map(|t| formats::rgb10a2_normal(t.to_bits()))
+            .collect(),
+        ImageFormat::Rgba8Unorm => bytes
+            .chunks_exact(4)
+            .map(|c| [0, 1, 2].map(|k| formats::unorm8(c[k])))
+            .collect(),
+        ImageFormat::Rgba8Srgb => bytes
+            .chunks_exact(4)
+            .map(|c| [0, 1, 2].map(|k| formats::srgb8(c[k])))
+            .collect(),
+        other => panic!("no attachment of {other:?}"),
     }
 }
 

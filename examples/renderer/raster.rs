@@ -49,7 +49,7 @@ fn fs(v: VsOut) -> FsOut {
         a = select(vec3<f32>(0.35, 0.33, 0.3), vec3<f32>(0.75, 0.72, 0.65), even);
     }
     var out: FsOut;
-    out.normal = vec4<f32>(normalize(v.normal), 0.0);
+    out.normal = NORMAL_ENCODING;
     out.albedo = vec4<f32>(a, 1.0);
     return out;
 }
@@ -125,9 +125,17 @@ pub fn inverse_view_proj(eye: DVec3, width: u32, height: u32) -> [[f64; 4]; 4] {
     m.as_dmat4().inverse().to_cols_array_2d()
 }
 
-fn spirv(stage: naga::ShaderStage, entry: &str) -> Vec<u32> {
+/// The G-buffer shader, writing normals as `normal` holds them.
+fn spirv(stage: naga::ShaderStage, entry: &str, normal: ImageFormat) -> Vec<u32> {
     use naga::valid::{Capabilities, ValidationFlags, Validator};
-    let module = naga::front::wgsl::parse_str(SHADER).expect("the G-buffer shader parses");
+    let encoding = if normal == ImageFormat::Rgb10A2Unorm {
+        // 0.5·n + 0.5, alpha 1 (the clear's alpha 0 marks background).
+        "vec4<f32>(0.5 * normalize(v.normal) + 0.5, 1.0)"
+    } else {
+        "vec4<f32>(normalize(v.normal), 0.0)"
+    };
+    let text = SHADER.replace("NORMAL_ENCODING", encoding);
+    let module = naga::front::wgsl::parse_str(&text).expect("the G-buffer shader parses");
     let info = Validator::new(ValidationFlags::all(), Capabilities::IMMEDIATES)
         .validate(&module)
         .expect("the G-buffer shader validates");
@@ -142,6 +150,7 @@ fn spirv(stage: naga::ShaderStage, entry: &str) -> Vec<u32> {
     naga::back::spv::write_vec(&module, &info, &options, Some(&pipeline)).expect("SPIR-V")
 }
 
+/// The attachments' formats by default (`--normals`, `--albedo` choose others).
 pub const NORMAL: ImageFormat = ImageFormat::Rgba16Float;
 pub const ALBEDO: ImageFormat = ImageFormat::Rgba8Srgb;
 pub const DEPTH: ImageFormat = ImageFormat::D32Float;
@@ -164,12 +173,19 @@ pub struct Raster {
     vertex_count: u32,
     pub width: u32,
     pub height: u32,
+    pub normal_format: ImageFormat,
+    pub albedo_format: ImageFormat,
 }
 
 impl Raster {
-    pub fn new(app: &App, width: u32, height: u32, eye: DVec3) -> Raster {
+    pub fn new(
+        app: &App,
+        (width, height): (u32, u32),
+        eye: DVec3,
+        (normal_format, albedo_format): (ImageFormat, ImageFormat),
+    ) -> Raster {
         let d = &app.device;
-        let render_pass = render_pass(d);
+        let render_pass = render_pass(d, normal_format, albedo_format);
         let ranges = [vk::PushConstantRange::default()
             .stage_flags(vk::ShaderStageFlags::VERTEX | vk::ShaderStageFlags::FRAGMENT)
             .size(PUSH_BYTES)];
@@ -181,7 +197,7 @@ impl Raster {
             )
         }
         .unwrap();
-        let pipeline = pipeline(d, render_pass, layout, width, height);
+        let pipeline = pipeline(d, render_pass, layout, (width, height), normal_format);
         let mesh = mesh(eye);
         let bytes: &[u8] = bytemuck::cast_slice(&mesh);
         let mut vertices = app.host_buffer(bytes.len() as u64, vk::BufferUsageFlags::VERTEX_BUFFER);
@@ -194,6 +210,8 @@ impl Raster {
             vertex_count: mesh.len() as u32,
             width,
             height,
+            normal_format,
+            albedo_format,
         }
     }
 
@@ -202,8 +220,8 @@ impl Raster {
         let color = vk::ImageUsageFlags::COLOR_ATTACHMENT | vk::ImageUsageFlags::SAMPLED;
         let depth = vk::ImageUsageFlags::DEPTH_STENCIL_ATTACHMENT | vk::ImageUsageFlags::SAMPLED;
         let (w, h) = (self.width, self.height);
-        let normal = app.device_image(NORMAL, color, w, h);
-        let albedo = app.device_image(ALBEDO, color, w, h);
+        let normal = app.device_image(self.normal_format, color, w, h);
+        let albedo = app.device_image(self.albedo_format, color, w, h);
         let depth = app.device_image(DEPTH, depth, w, h);
         let views = [normal.view, albedo.view, depth.view];
         let info = vk::FramebufferCreateInfo::default()
@@ -285,7 +303,7 @@ impl Raster {
 /// `SHADER_READ_ONLY_OPTIMAL` for illum. The dependencies: from the slot's last frame
 /// (illum's compute reads of the attachments) into the subpass, and from the subpass
 /// to illum's compute reads after it.
-fn render_pass(d: &illum::ash::Device) -> vk::RenderPass {
+fn render_pass(d: &illum::ash::Device, normal: ImageFormat, albedo: ImageFormat) -> vk::RenderPass {
     let attachment = |format: ImageFormat| {
         vk::AttachmentDescription::default()
             .format(format.vk())
@@ -297,7 +315,7 @@ fn render_pass(d: &illum::ash::Device) -> vk::RenderPass {
             .initial_layout(vk::ImageLayout::UNDEFINED)
             .final_layout(vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL)
     };
-    let attachments = [attachment(NORMAL), attachment(ALBEDO), attachment(DEPTH)];
+    let attachments = [attachment(normal), attachment(albedo), attachment(DEPTH)];
     let color_refs = [0, 1].map(|i| vk::AttachmentReference {
         attachment: i,
         layout: vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL,
@@ -346,8 +364,8 @@ fn pipeline(
     d: &illum::ash::Device,
     render_pass: vk::RenderPass,
     layout: vk::PipelineLayout,
-    width: u32,
-    height: u32,
+    (width, height): (u32, u32),
+    normal: ImageFormat,
 ) -> vk::Pipeline {
     let module = |code: &[u32]| {
         // SAFETY: naga's SPIR-V for a module it validated.
@@ -355,8 +373,8 @@ fn pipeline(
             .unwrap()
     };
     let (vs, fs) = (
-        module(&spirv(naga::ShaderStage::Vertex, "vs")),
-        module(&spirv(naga::ShaderStage::Fragment, "fs")),
+        module(&spirv(naga::ShaderStage::Vertex, "vs", normal)),
+        module(&spirv(naga::ShaderStage::Fragment, "fs", normal)),
     );
     let stages = [
         vk::PipelineShaderStageCreateInfo::default()

@@ -1,5 +1,6 @@
 //! illum as the lighting pass of a renderer: on the renderer's own Vulkan device,
-//! recording into the renderer's command buffer, reading the renderer's buffers.
+//! recording into the renderer's command buffer, reading the renderer's buffers or
+//! images and writing its buffer or storage image.
 //!
 //! # The handshake
 //! 1. Create the device with what [`requirements`] lists (Vulkan 1.1, a queue family
@@ -8,26 +9,37 @@
 //!    (the default) unless illum should destroy the device (and the instance). illum
 //!    destroys only what it created; the drop callback runs when it is done, which is
 //!    when the renderer may destroy its device.
-//! 3. Before the first frame: [`Engine::prepare`] compiles the variants a scene needs;
+//! 3. Before the first frame: [`Engine::prepare`] (with images,
+//!    [`Engine::prepare_inputs`]) compiles the variants a scene needs;
 //!    [`EngineOptions::pipeline_cache`] seeds, and [`Engine::pipeline_cache_data`]
 //!    saves, the pipeline cache between runs.
 //! 4. Per frame: [`Engine::record`] into the frame's command buffer, with a frame slot
 //!    whose last submission the renderer has waited for.
 //!
 //! # The contract of [`Engine::record`]
-//! - Inputs are storage buffers in the shader's layout, one `vec4<f32>` (16 bytes) per
-//!   pixel, row-major from row 0, width × height pixels from offset 0: normals in
-//!   world space (xyz; (0, 0, 0) marks background), positions relative to the eye
-//!   (xyz = P − eye, subtracted where the renderer has the precision: camera-relative
-//!   rendering keeps it near the viewer), albedo and material layers (rgb), shininess
-//!   one `f32` per pixel. Only what the plan reads must be given.
+//! - Each input is a storage buffer in the shader's layout, one `vec4<f32>` (16 bytes)
+//!   per pixel, row-major from row 0, width × height pixels from offset 0, or an image
+//!   ([`GpuImage`]) of the plan's size in one of the formats [`ImageFormat`] lists for
+//!   it, read as a sampled image with `textureLoad` (no sampler): normals in world
+//!   space (xyz; (0, 0, 0) marks background; RGB10A2 holds 0.5·n + 0.5, alpha 0 for
+//!   background), positions relative to the eye (xyz = P − eye, subtracted where the
+//!   renderer has the precision: camera-relative rendering keeps it near the viewer) or
+//!   a `D32_SFLOAT` depth image with the inverse view-projection ([`DepthInput`]),
+//!   albedo and material layers (rgb), shininess (one `f32` per pixel in a buffer; x
+//!   of an image). Only what the plan reads must be given, and only that is bound.
+//! - Every format is read so that the shader's values are bit for bit the host's
+//!   decoding ([`super::formats`]), so a reference computed from the decoded values
+//!   holds the GPU to the same bound as f32 inputs; depth adds the reconstruction's
+//!   term ([`crate::tolerance::depth_reconstruction`]).
 //! - The output is a storage buffer of one `vec4<f32>` per pixel (rgb radiance; w is
-//!   written 0).
+//!   written 0) or an RGBA32F / RGBA16F storage image.
 //! - **Before**: the renderer's writes of the inputs must be made visible to
-//!   `COMPUTE_SHADER` / `SHADER_READ`, and earlier accesses of the output must be
-//!   complete before `COMPUTE_SHADER` / `SHADER_WRITE` (a barrier with those as its
+//!   `COMPUTE_SHADER` / `SHADER_READ`, images in the layout their [`GpuImage`] names
+//!   (`SHADER_READ_ONLY_OPTIMAL` for [`GpuImage::sampled`], `GENERAL` for
+//!   [`GpuImage::storage`]), and earlier accesses of the output must be complete
+//!   before `COMPUTE_SHADER` / `SHADER_WRITE` (a barrier with those as its
 //!   destination; for a buffer written by a transfer, `TRANSFER` / `TRANSFER_WRITE` as
-//!   its source).
+//!   its source; for attachments, a render pass dependency into `EXTERNAL`).
 //! - **Recorded**: the pipeline bind, and per dispatch a descriptor-set bind, push
 //!   constants and the dispatch; between dispatches, a barrier `COMPUTE_SHADER` /
 //!   `SHADER_WRITE` → `COMPUTE_SHADER` / `SHADER_READ | SHADER_WRITE` (light chunks add
@@ -36,7 +48,8 @@
 //!   overwritten; rebind yours after.
 //! - **After**: the output was written at `COMPUTE_SHADER` / `SHADER_WRITE`; wait on
 //!   that (source of the renderer's next barrier) before reading it.
-//! - The light buffer and descriptor sets of the frame slot are rewritten by `record`:
+//! - The light buffer, decode uniform and descriptor sets of the frame slot are
+//!   rewritten by `record`:
 //!   the renderer must have waited for the slot's last submission (its fence), and
 //!   must not resubmit a command buffer recorded with the slot once it recorded the
 //!   slot again.

@@ -92,6 +92,9 @@ pub struct Requirements {
     /// Limits the shader's one descriptor set needs.
     pub max_per_stage_descriptor_storage_buffers: u32,
     pub max_per_stage_descriptor_uniform_buffers: u32,
+    /// Image inputs and the output image (the record path's image layouts).
+    pub max_per_stage_descriptor_sampled_images: u32,
+    pub max_per_stage_descriptor_storage_images: u32,
     pub max_bound_descriptor_sets: u32,
     /// Bytes of push constants (the shader's `Params`).
     pub max_push_constants_size: u32,
@@ -101,15 +104,21 @@ pub struct Requirements {
 /// basic, vote and shuffle operations in compute shaders make many-light variants read
 /// lights in groups (`shader::LightLoop`), with bit-identical images.
 pub fn requirements() -> Requirements {
-    let bindings = crate::gpu::bindings::BINDING_KINDS;
+    // The most of each kind any input layout binds: every channel an image (sampled),
+    // the output an image, and the decode uniform.
+    let bindings = crate::shader::InputLayout::most_images().binding_kinds();
+    let buffers = crate::gpu::bindings::BINDING_KINDS;
     let count = |k| bindings.iter().filter(|&&b| b == k).count() as u32;
+    let buffer_count = |k| buffers.iter().filter(|&&b| b == k).count() as u32;
     Requirements {
         api_version: vk::API_VERSION_1_1,
         queue_flags: vk::QueueFlags::COMPUTE,
         device_extensions: Vec::new(),
         features: vk::PhysicalDeviceFeatures::default(),
-        max_per_stage_descriptor_storage_buffers: count(super::BindingKind::Storage),
+        max_per_stage_descriptor_storage_buffers: buffer_count(super::BindingKind::Storage),
         max_per_stage_descriptor_uniform_buffers: count(super::BindingKind::Uniform),
+        max_per_stage_descriptor_sampled_images: count(super::BindingKind::SampledImage),
+        max_per_stage_descriptor_storage_images: count(super::BindingKind::StorageImage),
         max_bound_descriptor_sets: 1,
         max_push_constants_size: std::mem::size_of::<crate::kernel::layout::PackedParams>() as u32,
     }
@@ -142,6 +151,16 @@ fn check(instance: &ash::Instance, physical: vk::PhysicalDevice, family: u32) ->
             "maxPerStageDescriptorUniformBuffers",
             r.max_per_stage_descriptor_uniform_buffers,
             l.max_per_stage_descriptor_uniform_buffers,
+        ),
+        (
+            "maxPerStageDescriptorSampledImages",
+            r.max_per_stage_descriptor_sampled_images,
+            l.max_per_stage_descriptor_sampled_images,
+        ),
+        (
+            "maxPerStageDescriptorStorageImages",
+            r.max_per_stage_descriptor_storage_images,
+            l.max_per_stage_descriptor_storage_images,
         ),
         (
             "maxBoundDescriptorSets",
