@@ -619,12 +619,13 @@ fn image_with(
 }
 
 /// Formats of one image case: normals, positions (None: a buffer), albedo, the kd
-/// layer (None: no layer), the output (None: a buffer).
+/// layer and the shininess layer (None: no layer), the output (None: a buffer).
 struct Case {
     normals: ImageFormat,
     positions: Option<ImageFormat>,
     albedo: ImageFormat,
     kd: Option<ImageFormat>,
+    shininess: Option<ImageFormat>,
     output: Option<ImageFormat>,
 }
 
@@ -656,12 +657,16 @@ fn every_image_format_shades_the_values_the_host_decodes() {
             ]
         })
         .collect();
+    let shininess_values: Vec<[f32; 3]> = (0..n)
+        .map(|i| [1.0 + (i % 13) as f32 * 9.0, 0.0, 0.0])
+        .collect();
     let cases = [
         Case {
             normals: Rgba32Float,
             positions: Some(Rgba32Float),
             albedo: Rgba32Float,
             kd: None,
+            shininess: Some(R32Float),
             output: Some(Rgba32Float),
         },
         Case {
@@ -669,6 +674,7 @@ fn every_image_format_shades_the_values_the_host_decodes() {
             positions: Some(Rgba16Float),
             albedo: Rgba16Float,
             kd: Some(Rgba16Float),
+            shininess: Some(Rgba16Float),
             output: Some(Rgba16Float),
         },
         Case {
@@ -676,6 +682,7 @@ fn every_image_format_shades_the_values_the_host_decodes() {
             positions: None,
             albedo: Rgba8Unorm,
             kd: Some(Rgba8Srgb),
+            shininess: None,
             output: None,
         },
         Case {
@@ -683,6 +690,7 @@ fn every_image_format_shades_the_values_the_host_decodes() {
             positions: Some(Rgba32Float),
             albedo: Rgba8Srgb,
             kd: Some(Rgba8Unorm),
+            shininess: None,
             output: Some(Rgba32Float),
         },
     ];
@@ -696,8 +704,8 @@ fn every_image_format_shades_the_values_the_host_decodes() {
     .unwrap();
     for case in cases {
         let label = format!(
-            "normals {:?}, positions {:?}, albedo {:?}, kd {:?}, output {:?}",
-            case.normals, case.positions, case.albedo, case.kd, case.output
+            "normals {:?}, positions {:?}, albedo {:?}, kd {:?}, shininess {:?}, output {:?}",
+            case.normals, case.positions, case.albedo, case.kd, case.shininess, case.output
         );
         let sync = app.frame_sync();
         app.begin(&sync);
@@ -730,15 +738,19 @@ fn every_image_format_shades_the_values_the_host_decodes() {
             None => base.positions().unwrap().to_vec(),
         };
         let mut g = GBuffer::new(w, h, normals, Some(positions), Some(albedo)).unwrap();
+        let mut layers = MaterialLayers::default();
         if let Some(f) = case.kd {
             let (kb, kd) = encode(f, &kd_values, false);
             images.push(image_with(&app, sync.cb, f, &kb, (w, h), &mut staging));
-            g = g
-                .with_materials(MaterialLayers {
-                    kd: Some(kd),
-                    ..Default::default()
-                })
-                .unwrap();
+            layers.kd = Some(kd);
+        }
+        if let Some(f) = case.shininess {
+            let (sb, f_values) = encode(f, &shininess_values, false);
+            images.push(image_with(&app, sync.cb, f, &sb, (w, h), &mut staging));
+            layers.shininess = Some(f_values.iter().map(|v| v[0]).collect());
+        }
+        if case.kd.is_some() || case.shininess.is_some() {
+            g = g.with_materials(layers).unwrap();
         }
         let plan = Plan::for_description(&scene, g.description(), PlanOptions::new()).unwrap();
         let buffers = upload(&app, &scene, &g);
@@ -779,6 +791,10 @@ fn every_image_format_shades_the_values_the_host_decodes() {
         };
         if case.kd.is_some() {
             inputs = inputs.layer(layer_bits::KD, images[next].sampled());
+            next += 1;
+        }
+        if case.shininess.is_some() {
+            inputs = inputs.layer(layer_bits::SHININESS, images[next].sampled());
         }
         assert!(engine.prepare_inputs(&scene, &plan, &inputs).unwrap());
         // SAFETY: recording; the slot's last submission was waited for; every buffer
@@ -939,6 +955,25 @@ fn positions_from_depth_are_within_the_derived_bound() {
     let err = unsafe { engine.record(0, sync.cb, &scene, &plan, &wrong) }.unwrap_err();
     assert!(
         matches!(err, illum::Error::GpuInput { input: "depth", .. }),
+        "{err}"
+    );
+    // So is a format a channel is not read in (8-bit normals).
+    let wrong = GpuInputs::new(
+        GpuImage::sampled(depth_image.view, ImageFormat::Rgba8Unorm, w, h),
+        out.gpu(),
+    )
+    .albedo(buffers.albedo.gpu())
+    .depth(inputs.depth.unwrap());
+    // SAFETY: recording; nothing is recorded on error.
+    let err = unsafe { engine.record(0, sync.cb, &scene, &plan, &wrong) }.unwrap_err();
+    assert!(
+        matches!(
+            err,
+            illum::Error::GpuInput {
+                input: "normals",
+                ..
+            }
+        ),
         "{err}"
     );
     // SAFETY: recording; the slot is fresh; everything lives until after the fence.
