@@ -6,7 +6,8 @@
 //!
 //! `cargo run --release --example deferred [-- --size 1920x1080 --lights 16 --frames 8]`
 //! (`--normals rgba16f|rgba32f|rgb10a2`, `--albedo srgb|unorm|rgba16f|rgba32f` choose the
-//! attachments' formats)
+//! attachments' formats; `--storage-inputs` reads the RGBA16F/32F ones as storage
+//! images instead of sampled ones)
 //! prints one JSON object as its last line, and exits 0 only when the frame is within
 //! tolerance and the layer reported nothing.
 
@@ -32,7 +33,11 @@ fn format(name: &str, allowed: &[&str]) -> ImageFormat {
 
 fn main() {
     let mut o = Options::default();
-    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
+    if let Some(k) = args.iter().position(|a| a == "--storage-inputs") {
+        args.remove(k);
+        o.storage_inputs = true;
+    }
     for pair in args.chunks(2) {
         let value = pair.get(1).map(String::as_str).unwrap_or("");
         match pair[0].as_str() {

@@ -256,6 +256,7 @@ impl ImageFormat {
         match self {
             ImageFormat::Rgba32Float => Some("rgba32float"),
             ImageFormat::Rgba16Float => Some("rgba16float"),
+            ImageFormat::R32Float => Some("r32float"),
             _ => None,
         }
     }
@@ -270,6 +271,8 @@ pub enum Source {
     /// An image of this format (a sampled image read with `textureLoad`; the output: a
     /// storage image).
     Image(ImageFormat),
+    /// An input image of this format read as a storage image (RGBA32F, RGBA16F, R32F).
+    StorageImage(ImageFormat),
 }
 
 /// Where each per-pixel channel of one evaluation comes from and goes to. The
@@ -350,11 +353,13 @@ impl InputLayout {
         use crate::vk::BindingKind as K;
         let mut kinds = crate::gpu::bindings::BINDING_KINDS.to_vec();
         for ((_, binding, _, _), source) in CHANNELS.iter().zip(self.sources()) {
-            if let Source::Image(_) = source {
-                kinds[*binding as usize] = K::SampledImage;
+            match source {
+                Source::Image(_) => kinds[*binding as usize] = K::SampledImage,
+                Source::StorageImage(_) => kinds[*binding as usize] = K::StorageImage,
+                Source::Buffer => {}
             }
         }
-        if let Source::Image(_) = self.output {
+        if self.output != Source::Buffer {
             kinds[4] = K::StorageImage;
         }
         if self.reads_decode() {
@@ -404,6 +409,17 @@ impl InputLayout {
                     );
                     continue;
                 }
+                Source::StorageImage(f) => {
+                    let Some(storage) = f.storage_name() else {
+                        return Err(bad(format!("{name} cannot be a storage image of {f:?}")));
+                    };
+                    let _ = write!(
+                        s,
+                        "@group(0) @binding({binding}) var {name}: texture_storage_2d<{storage}, read>;\n\
+                         fn {loader}(i: u32) -> {ty} {{\n    return textureLoad({name}, pixel_xy(i)).{swizzle};\n}}\n"
+                    );
+                    continue;
+                }
                 Source::Image(f) => f,
             };
             let body = match (format, *name) {
@@ -447,6 +463,11 @@ impl InputLayout {
             );
         }
         match self.output {
+            Source::StorageImage(f) => {
+                return Err(bad(format!(
+                    "the output is a storage image of {f:?}: give it as Source::Image"
+                )))
+            }
             Source::Buffer => s.push_str(
                 "@group(0) @binding(4) var<storage, read_write> radiance: array<vec4<f32>>;\n\
                  fn load_radiance(i: u32) -> vec3<f32> {\n    return radiance[i].xyz;\n}\n\

@@ -34,6 +34,8 @@ pub struct Options {
     /// The normal and albedo attachments' formats.
     pub normals: ImageFormat,
     pub albedo: ImageFormat,
+    /// Read the normal and albedo attachments as storage images (RGBA16F/32F only).
+    pub storage_inputs: bool,
 }
 
 impl Default for Options {
@@ -47,6 +49,7 @@ impl Default for Options {
             repeats: 7,
             normals: raster::NORMAL,
             albedo: raster::ALBEDO,
+            storage_inputs: false,
         }
     }
 }
@@ -155,7 +158,13 @@ impl<'a> Frames<'a> {
             )
         }
         .expect("illum on the renderer's device");
-        let raster = Raster::new(app, (o.width, o.height), eye, (o.normals, o.albedo));
+        let raster = Raster::new(
+            app,
+            (o.width, o.height),
+            eye,
+            (o.normals, o.albedo),
+            o.storage_inputs,
+        );
         let n = o.frames_in_flight;
         let bytes = o.width as u64 * o.height as u64 * 16;
         let mut push = Vec::with_capacity(80);
@@ -180,8 +189,15 @@ impl<'a> Frames<'a> {
 
     fn inputs(&self, slot: usize) -> GpuInputs {
         let f = &self.slots[slot];
-        GpuInputs::new(f.normal.sampled(), self.outputs[slot].gpu())
-            .albedo(f.albedo.sampled())
+        let read = |i: &super::images::DeviceImage| {
+            if self.raster.storage_inputs {
+                i.storage()
+            } else {
+                i.sampled()
+            }
+        };
+        GpuInputs::new(read(&f.normal), self.outputs[slot].gpu())
+            .albedo(read(&f.albedo))
             .depth(DepthInput {
                 depth: f.depth.sampled(),
                 inverse_view_projection: self.inverse_view_proj,
@@ -279,8 +295,14 @@ impl<'a> Frames<'a> {
             .map(|f| app.host_buffer(pixels * f.texel_bytes() as u64, usage));
         let sync = app.frame_sync();
         app.begin(&sync);
-        for (image, buffer) in [&f.normal, &f.albedo, &f.depth].into_iter().zip(&texels) {
-            app.read_attachment(sync.cb, image, buffer);
+        let color = raster::color_layout(self.raster.storage_inputs);
+        let layouts = [color, color, vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL];
+        for ((image, buffer), layout) in [&f.normal, &f.albedo, &f.depth]
+            .into_iter()
+            .zip(&texels)
+            .zip(layouts)
+        {
+            app.read_attachment(sync.cb, image, layout, buffer);
         }
         app.submit(&sync);
         app.destroy_sync(sync);
@@ -399,8 +421,14 @@ pub fn run(o: &Options) -> Report {
         background_pixels: g.diagnostics().background_pixels,
         matches_host_path: host.within_tolerance,
         inputs: format!(
-            "sampled images: D32 depth (positions reconstructed), {:?} normals, {:?} albedo",
-            o.normals, o.albedo
+            "{} images: D32 depth (positions reconstructed), {:?} normals, {:?} albedo",
+            if o.storage_inputs {
+                "storage (depth: sampled)"
+            } else {
+                "sampled"
+            },
+            o.normals,
+            o.albedo
         ),
         messages,
     }

@@ -193,11 +193,17 @@ impl App {
         );
     }
 
-    /// Records the copy of an attachment illum read (in `SHADER_READ_ONLY_OPTIMAL`)
-    /// into `texels`, for the host after the fence, and back.
-    pub fn read_attachment(&self, cb: vk::CommandBuffer, image: &DeviceImage, texels: &HostBuffer) {
+    /// Records the copy of an attachment illum read (in `layout`) into `texels`, for
+    /// the host after the fence, and back.
+    pub fn read_attachment(
+        &self,
+        cb: vk::CommandBuffer,
+        image: &DeviceImage,
+        layout: vk::ImageLayout,
+        texels: &HostBuffer,
+    ) {
         let read_only = (
-            vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+            layout,
             vk::PipelineStageFlags::COMPUTE_SHADER,
             vk::AccessFlags::empty(),
         );

@@ -175,6 +175,9 @@ pub struct Raster {
     pub height: u32,
     pub normal_format: ImageFormat,
     pub albedo_format: ImageFormat,
+    /// Whether illum reads the colour attachments as storage images (in `GENERAL`)
+    /// rather than sampled ones (in `SHADER_READ_ONLY_OPTIMAL`).
+    pub storage_inputs: bool,
 }
 
 impl Raster {
@@ -183,9 +186,15 @@ impl Raster {
         (width, height): (u32, u32),
         eye: DVec3,
         (normal_format, albedo_format): (ImageFormat, ImageFormat),
+        storage_inputs: bool,
     ) -> Raster {
         let d = &app.device;
-        let render_pass = render_pass(d, normal_format, albedo_format);
+        let render_pass = render_pass(
+            d,
+            normal_format,
+            albedo_format,
+            color_layout(storage_inputs),
+        );
         let ranges = [vk::PushConstantRange::default()
             .stage_flags(vk::ShaderStageFlags::VERTEX | vk::ShaderStageFlags::FRAGMENT)
             .size(PUSH_BYTES)];
@@ -212,12 +221,18 @@ impl Raster {
             height,
             normal_format,
             albedo_format,
+            storage_inputs,
         }
     }
 
     /// A frame slot's attachments, sampled by illum.
     pub fn frame(&self, app: &App) -> Frame {
-        let color = vk::ImageUsageFlags::COLOR_ATTACHMENT | vk::ImageUsageFlags::SAMPLED;
+        let read = if self.storage_inputs {
+            vk::ImageUsageFlags::STORAGE
+        } else {
+            vk::ImageUsageFlags::SAMPLED
+        };
+        let color = vk::ImageUsageFlags::COLOR_ATTACHMENT | read;
         let depth = vk::ImageUsageFlags::DEPTH_STENCIL_ATTACHMENT | vk::ImageUsageFlags::SAMPLED;
         let (w, h) = (self.width, self.height);
         let normal = app.device_image(self.normal_format, color, w, h);
@@ -299,12 +314,26 @@ impl Raster {
     }
 }
 
-/// Two colour attachments and a depth attachment, all left in
-/// `SHADER_READ_ONLY_OPTIMAL` for illum. The dependencies: from the slot's last frame
+/// Two colour attachments and a depth attachment, left in the layouts illum reads
+/// them in (`color_final` for the colour ones). The dependencies: from the slot's last frame
 /// (illum's compute reads of the attachments) into the subpass, and from the subpass
 /// to illum's compute reads after it.
-fn render_pass(d: &illum::ash::Device, normal: ImageFormat, albedo: ImageFormat) -> vk::RenderPass {
-    let attachment = |format: ImageFormat| {
+/// The layout illum reads the colour attachments in.
+pub fn color_layout(storage_inputs: bool) -> vk::ImageLayout {
+    if storage_inputs {
+        vk::ImageLayout::GENERAL
+    } else {
+        vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL
+    }
+}
+
+fn render_pass(
+    d: &illum::ash::Device,
+    normal: ImageFormat,
+    albedo: ImageFormat,
+    color_final: vk::ImageLayout,
+) -> vk::RenderPass {
+    let attachment = |format: ImageFormat, final_layout: vk::ImageLayout| {
         vk::AttachmentDescription::default()
             .format(format.vk())
             .samples(vk::SampleCountFlags::TYPE_1)
@@ -313,9 +342,13 @@ fn render_pass(d: &illum::ash::Device, normal: ImageFormat, albedo: ImageFormat)
             .stencil_load_op(vk::AttachmentLoadOp::DONT_CARE)
             .stencil_store_op(vk::AttachmentStoreOp::DONT_CARE)
             .initial_layout(vk::ImageLayout::UNDEFINED)
-            .final_layout(vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL)
+            .final_layout(final_layout)
     };
-    let attachments = [attachment(normal), attachment(albedo), attachment(DEPTH)];
+    let attachments = [
+        attachment(normal, color_final),
+        attachment(albedo, color_final),
+        attachment(DEPTH, vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL),
+    ];
     let color_refs = [0, 1].map(|i| vk::AttachmentReference {
         attachment: i,
         layout: vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL,

@@ -142,6 +142,19 @@ pub struct GpuImage {
     pub width: u32,
     pub height: u32,
     pub layout: ash::vk::ImageLayout,
+    /// How the shader binds it. The output is always a storage image.
+    pub access: ImageAccess,
+}
+
+/// How an input image is bound.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ImageAccess {
+    /// A sampled image read with `textureLoad`: every format, `SAMPLED` usage.
+    #[default]
+    Sampled,
+    /// A storage image: RGBA32F, RGBA16F and R32F only, `STORAGE` usage, `GENERAL`.
+    /// Each counts against `maxPerStageDescriptorStorageImages` (4 on some devices).
+    Storage,
 }
 
 impl GpuImage {
@@ -161,10 +174,11 @@ impl GpuImage {
             width,
             height,
             layout: ash::vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+            access: ImageAccess::Sampled,
         }
     }
 
-    /// The output, written as a storage image: `STORAGE` usage, in `GENERAL`.
+    /// The output, or an input read as a storage image: `STORAGE` usage, in `GENERAL`.
     pub fn storage(
         view: ash::vk::ImageView,
         format: ImageFormat,
@@ -173,6 +187,7 @@ impl GpuImage {
     ) -> GpuImage {
         GpuImage {
             layout: ash::vk::ImageLayout::GENERAL,
+            access: ImageAccess::Storage,
             ..GpuImage::sampled(view, format, width, height)
         }
     }
@@ -194,6 +209,14 @@ impl From<GpuBuffer> for GpuInput {
 impl From<GpuImage> for GpuInput {
     fn from(i: GpuImage) -> GpuInput {
         GpuInput::Image(i)
+    }
+}
+
+/// How the shader reads an input image.
+fn source_of(i: &GpuImage) -> Source {
+    match i.access {
+        ImageAccess::Sampled => Source::Image(i.format),
+        ImageAccess::Storage => Source::StorageImage(i.format),
     }
 }
 
@@ -298,7 +321,7 @@ impl GpuInputs {
         use crate::gbuffer::layer_bits::*;
         let bits = plan.variant().material;
         let source = |given: Option<GpuInput>, needed: bool| match given {
-            Some(GpuInput::Image(i)) if needed => Source::Image(i.format),
+            Some(GpuInput::Image(i)) if needed => source_of(&i),
             _ => Source::Buffer,
         };
         let positions = match self.depth {
@@ -316,7 +339,10 @@ impl GpuInputs {
                 source(self.emission, bits & EMISSION != 0),
                 source(self.shininess, bits & SHININESS != 0),
             ],
-            output: source(Some(self.output), true),
+            output: match self.output {
+                GpuInput::Image(i) => Source::Image(i.format),
+                GpuInput::Buffer(_) => Source::Buffer,
+            },
         }
     }
 
@@ -645,6 +671,16 @@ impl Bound {
                     Source::Buffer,
                 )),
                 GpuInput::Image(i) => {
+                    let storage_ok = matches!(
+                        i.format,
+                        ImageFormat::Rgba32Float | ImageFormat::Rgba16Float | ImageFormat::R32Float
+                    );
+                    if i.access == ImageAccess::Storage && !storage_ok && name != "output" {
+                        return Err(Error::GpuInput {
+                            input: name,
+                            message: format!("{:?} cannot be read as a storage image", i.format),
+                        });
+                    }
                     if !formats(name).contains(&i.format) {
                         return Err(Error::GpuInput {
                             input: name,
@@ -673,7 +709,11 @@ impl Bound {
                             buffer: None,
                             image: Some(image),
                         },
-                        Source::Image(i.format),
+                        if name == "output" {
+                            Source::Image(i.format)
+                        } else {
+                            source_of(&i)
+                        },
                     ))
                 }
             }
