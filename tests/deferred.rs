@@ -1,7 +1,8 @@
 //! `examples/deferred.rs`'s loop, held by CI: a rasterised G-buffer, illum recorded
-//! into the same command buffers with frames in flight, under validation with
-//! synchronisation validation; the last frame within the reference's bound, the same
-//! bits as `Gpu::shade`, and no device allocation after the first frame.
+//! into the same command buffers with frames in flight reading the attachments as
+//! images, under validation with synchronisation validation; the last frame within the
+//! reference's bound (with the depth term), `Gpu::shade` on the read-back G-buffer
+//! within it too, and no device allocation after the first frame.
 
 #[path = "../examples/renderer/mod.rs"]
 mod renderer;
@@ -29,5 +30,46 @@ fn the_deferred_example_passes_on_its_own_device() {
         report.background_pixels > 0 && report.background_pixels < pixels / 2,
         "the G-buffer pass drew nothing sensible: {report:?}"
     );
+    assert!(report.passed());
+}
+
+/// The same loop with other attachment formats, read as storage images: RGB10A2 is
+/// not a storage format, so RGBA16F normals; RGBA32F albedo.
+#[test]
+fn the_deferred_example_passes_with_storage_image_inputs() {
+    use illum::gpu::engine::ImageFormat;
+    let report = run(&Options {
+        width: 96,
+        height: 54,
+        lights: 16,
+        frames: 3,
+        frames_in_flight: 2,
+        repeats: 1,
+        normals: ImageFormat::Rgba16Float,
+        albedo: ImageFormat::Rgba32Float,
+        storage_inputs: true,
+    });
+    assert!(report.messages.is_empty(), "{}", report.messages.join("\n"));
+    assert!(report.within_tolerance, "{report:?}");
+    assert!(report.passed());
+}
+
+/// RGB10A2 normals and 8-bit unorm albedo, sampled.
+#[test]
+fn the_deferred_example_passes_with_packed_attachments() {
+    use illum::gpu::engine::ImageFormat;
+    let report = run(&Options {
+        width: 96,
+        height: 54,
+        lights: 16,
+        frames: 3,
+        frames_in_flight: 2,
+        repeats: 1,
+        normals: ImageFormat::Rgb10A2Unorm,
+        albedo: ImageFormat::Rgba8Unorm,
+        storage_inputs: false,
+    });
+    assert!(report.messages.is_empty(), "{}", report.messages.join("\n"));
+    assert!(report.within_tolerance, "{report:?}");
     assert!(report.passed());
 }
