@@ -619,8 +619,10 @@ fn image_with(
 }
 
 /// Formats of one image case: normals, positions (None: a buffer), albedo, the kd
-/// layer and the shininess layer (None: no layer), the output (None: a buffer).
+/// layer and the shininess layer (None: no layer), the output (None: a buffer), and
+/// whether the frame is split into pixel passes and light chunks.
 struct Case {
+    split: bool,
     normals: ImageFormat,
     positions: Option<ImageFormat>,
     albedo: ImageFormat,
@@ -662,6 +664,7 @@ fn every_image_format_shades_the_values_the_host_decodes() {
         .collect();
     let cases = [
         Case {
+            split: false,
             normals: Rgba32Float,
             positions: Some(Rgba32Float),
             albedo: Rgba32Float,
@@ -670,6 +673,7 @@ fn every_image_format_shades_the_values_the_host_decodes() {
             output: Some(Rgba32Float),
         },
         Case {
+            split: false,
             normals: Rgba16Float,
             positions: Some(Rgba16Float),
             albedo: Rgba16Float,
@@ -678,6 +682,7 @@ fn every_image_format_shades_the_values_the_host_decodes() {
             output: Some(Rgba16Float),
         },
         Case {
+            split: false,
             normals: Rgb10A2Unorm,
             positions: None,
             albedo: Rgba8Unorm,
@@ -686,6 +691,7 @@ fn every_image_format_shades_the_values_the_host_decodes() {
             output: None,
         },
         Case {
+            split: false,
             normals: Rgb10A2Unorm,
             positions: Some(Rgba32Float),
             albedo: Rgba8Srgb,
@@ -694,18 +700,62 @@ fn every_image_format_shades_the_values_the_host_decodes() {
             output: Some(Rgba32Float),
         },
     ];
+    // Both again in passes of 640 pixels (so later passes start mid-row) and chunks of
+    // 2 lights (so later chunks read back what earlier ones wrote to the image).
+    let cases = cases.into_iter().chain([
+        Case {
+            split: true,
+            normals: Rgba16Float,
+            positions: Some(Rgba32Float),
+            albedo: Rgba8Srgb,
+            kd: Some(Rgba8Unorm),
+            shininess: Some(R32Float),
+            output: Some(Rgba32Float),
+        },
+        Case {
+            split: true,
+            normals: Rgb10A2Unorm,
+            positions: Some(Rgba16Float),
+            albedo: Rgba16Float,
+            kd: None,
+            shininess: None,
+            output: None,
+        },
+    ]);
+    let split = (Some(640), Some(2));
     let app = App::new();
     // SAFETY: as in the first test.
-    let engine = unsafe { Engine::from_raw(app.handles(), EngineOptions::new(), None) }.unwrap();
-    let gpu = Gpu::new(GpuOptions {
+    let whole = unsafe { Engine::from_raw(app.handles(), EngineOptions::new(), None) }.unwrap();
+    // SAFETY: as above.
+    let in_parts = unsafe {
+        Engine::from_raw(
+            app.handles(),
+            EngineOptions::new().split(split.0, split.1),
+            None,
+        )
+    }
+    .unwrap();
+    let gpu_whole = Gpu::new(GpuOptions {
         validation: Validation::Required,
         ..Default::default()
     })
     .unwrap();
+    let gpu_in_parts = Gpu::new(GpuOptions {
+        validation: Validation::Required,
+        max_pixels_per_pass: split.0,
+        max_lights_per_chunk: split.1,
+        ..Default::default()
+    })
+    .unwrap();
     for case in cases {
+        let (engine, gpu) = if case.split {
+            (&in_parts, &gpu_in_parts)
+        } else {
+            (&whole, &gpu_whole)
+        };
         let label = format!(
-            "normals {:?}, positions {:?}, albedo {:?}, kd {:?}, shininess {:?}, output {:?}",
-            case.normals, case.positions, case.albedo, case.kd, case.shininess, case.output
+            "normals {:?}, positions {:?}, albedo {:?}, kd {:?}, shininess {:?}, output {:?}, split {}",
+            case.normals, case.positions, case.albedo, case.kd, case.shininess, case.output, case.split
         );
         let sync = app.frame_sync();
         app.begin(&sync);
@@ -799,7 +849,8 @@ fn every_image_format_shades_the_values_the_host_decodes() {
         assert!(engine.prepare_inputs(&scene, &plan, &inputs).unwrap());
         // SAFETY: recording; the slot's last submission was waited for; every buffer
         // and image lives until after the fence below, in the layouts it names.
-        unsafe { engine.record(0, sync.cb, &scene, &plan, &inputs) }.unwrap();
+        let recorded = unsafe { engine.record(0, sync.cb, &scene, &plan, &inputs) }.unwrap();
+        assert_eq!(recorded.recorded.dispatches > 1, case.split, "{label}");
         match &output_image {
             Some(i) => app.read_image(sync.cb, i, &out_buffer),
             None => app.barrier(
@@ -857,7 +908,8 @@ fn every_image_format_shades_the_values_the_host_decodes() {
         assert!(gpu.take_validation_messages().is_empty());
         assert_quiet(&app);
     }
-    drop(engine);
+    drop(whole);
+    drop(in_parts);
     assert_quiet(&app);
 }
 

@@ -85,6 +85,11 @@ pub struct EngineOptions {
     pub pipeline_cache: Vec<u8>,
     /// Which of the handles illum destroys.
     pub destroy: Destroy,
+    /// Lower the pixels of one pass below the device's limit (tests use this to
+    /// exercise the splitting on any device).
+    pub max_pixels_per_pass: Option<u64>,
+    /// Lower the lights of one chunk below the device's limit.
+    pub max_lights_per_chunk: Option<u64>,
 }
 
 impl Default for EngineOptions {
@@ -94,6 +99,8 @@ impl Default for EngineOptions {
             light_groups: true,
             pipeline_cache: Vec::new(),
             destroy: Destroy::Nothing,
+            max_pixels_per_pass: None,
+            max_lights_per_chunk: None,
         }
     }
 }
@@ -116,6 +123,15 @@ impl EngineOptions {
     }
     pub fn destroy(self, destroy: Destroy) -> EngineOptions {
         EngineOptions { destroy, ..self }
+    }
+    /// Splits every frame into passes of at most `pixels` pixels and chunks of at most
+    /// `lights` lights (where the device allows more).
+    pub fn split(self, pixels: Option<u64>, lights: Option<u64>) -> EngineOptions {
+        EngineOptions {
+            max_pixels_per_pass: pixels,
+            max_lights_per_chunk: lights,
+            ..self
+        }
     }
     pub fn light_groups(self, light_groups: bool) -> EngineOptions {
         EngineOptions {
@@ -413,7 +429,10 @@ impl Engine {
             device,
             options.frames_in_flight,
             options.light_groups,
-            Forced::default(),
+            Forced {
+                max_pixels_per_pass: options.max_pixels_per_pass,
+                max_lights_per_chunk: options.max_lights_per_chunk,
+            },
             None,
         )
     }
