@@ -1028,6 +1028,25 @@ fn positions_from_depth_are_within_the_derived_bound() {
         ),
         "{err}"
     );
+    // And an output image not in GENERAL, where storage images must be.
+    let wrong = GpuInputs::new(
+        buffers.normals.gpu(),
+        GpuImage::sampled(depth_image.view, ImageFormat::Rgba32Float, w, h),
+    )
+    .albedo(buffers.albedo.gpu())
+    .depth(inputs.depth.unwrap());
+    // SAFETY: recording; nothing is recorded on error.
+    let err = unsafe { engine.record(0, sync.cb, &scene, &plan, &wrong) }.unwrap_err();
+    assert!(
+        matches!(
+            err,
+            illum::Error::GpuInput {
+                input: "output",
+                ..
+            }
+        ),
+        "{err}"
+    );
     // SAFETY: recording; the slot is fresh; everything lives until after the fence.
     unsafe { engine.record(0, sync.cb, &scene, &plan, &inputs) }.unwrap();
     app.barrier(

@@ -694,6 +694,16 @@ impl Bound {
                         i.format,
                         ImageFormat::Rgba32Float | ImageFormat::Rgba16Float | ImageFormat::R32Float
                     );
+                    let as_storage = name == "output" || i.access == ImageAccess::Storage;
+                    if as_storage && i.layout != ash::vk::ImageLayout::GENERAL {
+                        return Err(Error::GpuInput {
+                            input: name,
+                            message: format!(
+                                "a storage image must be in GENERAL, not {:?} (GpuImage::storage)",
+                                i.layout
+                            ),
+                        });
+                    }
                     if i.access == ImageAccess::Storage && !storage_ok && name != "output" {
                         return Err(Error::GpuInput {
                             input: name,
