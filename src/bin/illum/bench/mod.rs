@@ -1,6 +1,7 @@
 //! `illum bench`: error against run time, over a matrix of cases.
 
 mod measure;
+mod peers;
 mod present;
 
 use std::path::PathBuf;
@@ -45,6 +46,8 @@ pub struct Args {
     /// Write the error-against-time plot (SVG).
     #[arg(long, value_name = "FILE.svg")]
     plot: Option<PathBuf>,
+    #[command(flatten)]
+    peers: peers::Args,
 }
 
 fn variants(names: &[String]) -> Result<Vec<Variant>> {
@@ -69,6 +72,20 @@ pub fn run(a: Args) -> Result<ExitCode> {
     } else {
         None
     };
+    if a.peers.requested() {
+        if let Some(g) = &gpu {
+            eprintln!("bench: GPU device {}", g.info());
+        }
+        let (rows, table) = peers::run(&a.peers, repeats, gpu.as_ref())?;
+        common::out(&format!("{table}\n"))?;
+        if let Some(p) = &a.json {
+            common::write_text(p, &serde_json::to_string_pretty(&rows)?)?;
+        }
+        if let Some(p) = &a.markdown {
+            common::write_text(p, &table)?;
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
     eprintln!("bench: measuring the machine's FMA and memory limits");
     let machine = measure::measure_machine();
     let mut cases = Vec::new();
