@@ -85,10 +85,9 @@ pub struct GBuffer {
     materials: MaterialLayers,
     /// Where the data came from, for error messages.
     origin: String,
-    /// Every pixel's class, computed on first use (every backend and the plan ask).
-    classes: std::sync::OnceLock<Vec<PixelClass>>,
-    /// The largest magnitudes of the surface pixels' channels, computed on first use.
-    maxima: std::sync::OnceLock<SurfaceMaxima>,
+    /// Every pixel's class, the counts and the surface maxima, computed together on
+    /// first use (every backend and the plan ask for some of them).
+    summary: std::sync::OnceLock<Summary>,
     /// Names this data: fresh for every G-buffer built, shared by its clones (the
     /// data never changes after construction).
     content: u64,
@@ -103,6 +102,27 @@ pub struct SurfaceMaxima {
     pub ks: f64,
     pub ka: f64,
     pub emission: f64,
+}
+
+/// What one pass over the pixels finds: each pixel's class, the counts reported with
+/// every image, and the surface maxima.
+#[derive(Clone, Debug)]
+struct Summary {
+    classes: Vec<PixelClass>,
+    diagnostics: Diagnostics,
+    maxima: SurfaceMaxima,
+}
+
+impl SurfaceMaxima {
+    fn max(&self, o: &SurfaceMaxima) -> SurfaceMaxima {
+        SurfaceMaxima {
+            albedo: self.albedo.max(o.albedo),
+            kd: self.kd.max(o.kd),
+            ks: self.ks.max(o.ks),
+            ka: self.ka.max(o.ka),
+            emission: self.emission.max(o.emission),
+        }
+    }
 }
 
 /// What a G-buffer is without its data: its size and which material layers it holds.
@@ -163,8 +183,7 @@ impl GBuffer {
             albedo,
             materials: MaterialLayers::default(),
             origin,
-            classes: std::sync::OnceLock::new(),
-            maxima: std::sync::OnceLock::new(),
+            summary: std::sync::OnceLock::new(),
             content: next_content_id(),
         })
     }
@@ -192,8 +211,7 @@ impl GBuffer {
             }
         }
         self.materials = materials;
-        self.classes = std::sync::OnceLock::new();
-        self.maxima = std::sync::OnceLock::new();
+        self.summary = std::sync::OnceLock::new();
         self.content = next_content_id();
         Ok(self)
     }
@@ -252,47 +270,83 @@ impl GBuffer {
     /// a backend reads; every other pixel reads 0). A plan bounds the final
     /// combination's products with these.
     pub fn surface_maxima(&self) -> &SurfaceMaxima {
-        self.maxima.get_or_init(|| {
-            let classes = self.classes();
-            let max = |data: Option<&[[f32; 3]]>| -> f64 {
-                data.map_or(0.0, |d| {
-                    d.iter()
-                        .zip(classes)
-                        .filter(|(_, c)| **c == PixelClass::Surface)
-                        .flat_map(|(v, _)| v.iter())
-                        .fold(0.0f64, |m, x| m.max(f64::from(x.abs())))
-                })
-            };
-            let m = &self.materials;
-            SurfaceMaxima {
-                albedo: max(self.albedo()),
-                kd: max(m.kd.as_deref()),
-                ks: max(m.ks.as_deref()),
-                ka: max(m.ka.as_deref()),
-                emission: max(m.emission.as_deref()),
-            }
-        })
+        &self.summary().maxima
     }
 
     /// Every pixel's class, row-major.
     pub fn classes(&self) -> &[PixelClass] {
-        self.classes.get_or_init(|| {
-            // Every core takes a contiguous share of the pixels.
+        &self.summary().classes
+    }
+
+    /// Classes, counts and maxima in one pass over the pixels, every core taking a
+    /// contiguous share.
+    fn summary(&self) -> &Summary {
+        self.summary.get_or_init(|| {
             let n = self.pixel_count();
             let threads = std::thread::available_parallelism().map_or(1, |t| t.get());
-            let mut out = vec![PixelClass::Background; n];
+            let mut classes = vec![PixelClass::Background; n];
             let per = n.div_ceil(threads).max(1);
-            std::thread::scope(|s| {
-                for (k, part) in out.chunks_mut(per).enumerate() {
-                    s.spawn(move || {
-                        for (j, c) in part.iter_mut().enumerate() {
-                            *c = self.classify_uncached(k * per + j);
-                        }
-                    });
-                }
+            let parts: Vec<(Diagnostics, SurfaceMaxima)> = std::thread::scope(|s| {
+                let handles: Vec<_> = classes
+                    .chunks_mut(per)
+                    .enumerate()
+                    .map(|(k, part)| s.spawn(move || self.summarise(k * per, part)))
+                    .collect();
+                handles
+                    .into_iter()
+                    .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+                    .collect()
             });
-            out
+            let mut diagnostics = Diagnostics::default();
+            let mut maxima = SurfaceMaxima::default();
+            for (d, m) in parts {
+                diagnostics.background_pixels += d.background_pixels;
+                diagnostics.invalid_pixels += d.invalid_pixels;
+                diagnostics.non_unit_normals += d.non_unit_normals;
+                maxima = maxima.max(&m);
+            }
+            Summary {
+                classes,
+                diagnostics,
+                maxima,
+            }
         })
+    }
+
+    /// Classifies the pixels from `first` on into `out`, counting them and taking the
+    /// surface maxima on the way (while each pixel's data is in cache).
+    fn summarise(&self, first: usize, out: &mut [PixelClass]) -> (Diagnostics, SurfaceMaxima) {
+        let mut d = Diagnostics::default();
+        let mut m = SurfaceMaxima::default();
+        let largest = |data: Option<&Vec<[f32; 3]>>, i: usize, into: &mut f64| {
+            if let Some(v) = data {
+                for x in v[i] {
+                    *into = into.max(f64::from(x.abs()));
+                }
+            }
+        };
+        let layers = &self.materials;
+        for (j, c) in out.iter_mut().enumerate() {
+            let i = first + j;
+            *c = self.classify_uncached(i);
+            match c {
+                PixelClass::Background => d.background_pixels += 1,
+                PixelClass::Invalid => d.invalid_pixels += 1,
+                PixelClass::Surface => {
+                    let n = self.normals[i].map(|c| c as f64);
+                    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+                    if (len - 1.0).abs() > 1e-3 {
+                        d.non_unit_normals += 1;
+                    }
+                    largest(self.albedo.as_ref(), i, &mut m.albedo);
+                    largest(layers.kd.as_ref(), i, &mut m.kd);
+                    largest(layers.ks.as_ref(), i, &mut m.ks);
+                    largest(layers.ka.as_ref(), i, &mut m.ka);
+                    largest(layers.emission.as_ref(), i, &mut m.emission);
+                }
+            }
+        }
+        (d, m)
     }
 
     fn classify_uncached(&self, i: usize) -> PixelClass {
@@ -332,21 +386,7 @@ impl GBuffer {
 
     /// Counts of background, invalid and non-unit-normal pixels.
     pub fn diagnostics(&self) -> Diagnostics {
-        let mut d = Diagnostics::default();
-        for i in 0..self.pixel_count() {
-            match self.classify(i) {
-                PixelClass::Background => d.background_pixels += 1,
-                PixelClass::Invalid => d.invalid_pixels += 1,
-                PixelClass::Surface => {
-                    let n = self.normals[i].map(|c| c as f64);
-                    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-                    if (len - 1.0).abs() > 1e-3 {
-                        d.non_unit_normals += 1;
-                    }
-                }
-            }
-        }
-        d
+        self.summary().diagnostics.clone()
     }
 
     /// An RGB8 picture of the pixel classes: surface grey, background black, invalid

@@ -12,6 +12,8 @@
 use std::collections::BTreeSet;
 use std::path::Path;
 
+use exr::block::reader::ChunksReader;
+use exr::meta::attribute::ChannelList;
 use exr::prelude::*;
 
 use crate::error::{Error as IllumError, Result};
@@ -40,9 +42,9 @@ fn gbuffer_error(path: &Path, message: impl Into<String>) -> IllumError {
 pub struct ReadOptions {
     /// The most bytes of decoded samples a G-buffer's header may claim: width × height
     /// × the sample size of every channel in the file (2 for half, 4 for float).
-    /// Checked against the header before anything is allocated. The read holds these
-    /// samples and, for the passes illum uses, f32 copies of them, so its peak memory
-    /// is up to about three times this figure.
+    /// Checked against the header before anything is allocated. The read holds f32
+    /// samples of the passes illum uses only (never the file's own copy), so its peak
+    /// memory is at most twice this figure (for half-float files).
     pub max_bytes: u64,
 }
 
@@ -68,6 +70,10 @@ pub fn read_gbuffer(path: &Path, layer: Option<&str>) -> Result<GBuffer> {
 /// [`read_gbuffer`] within `options`' budget. The header is checked first (see
 /// `exr_check.rs`): an inconsistent header, one the file is too small to hold, or one
 /// over the budget is refused before the decoder allocates anything.
+///
+/// The blocks are decompressed on every core and their lines written straight into
+/// the G-buffer's per-pixel vectors: no channel is held a second time, and channels
+/// illum does not read are skipped line by line.
 pub fn read_gbuffer_with(
     path: &Path,
     layer: Option<&str>,
@@ -80,56 +86,104 @@ pub fn read_gbuffer_with(
         });
     }
     super::exr_check::check(path, options.max_bytes)?;
-    let image = read()
-        .no_deep_data()
-        .largest_resolution_level()
-        .all_channels()
-        .all_layers()
-        .all_attributes()
-        .from_file(path)
-        .map_err(|e| gbuffer_error(path, format!("not a readable OpenEXR file: {e}")))?;
-    if image.layer_data.len() != 1 {
+    let unreadable =
+        |e: exr::error::Error| gbuffer_error(path, format!("not a readable OpenEXR file: {e}"));
+    let file = std::fs::File::open(path).map_err(|source| IllumError::Io {
+        path: path.into(),
+        source,
+    })?;
+    let reader = exr::block::read(std::io::BufReader::new(file), false).map_err(unreadable)?;
+    let headers = reader.headers();
+    if headers.len() != 1 {
         return Err(gbuffer_error(
             path,
             format!(
                 "{} parts; illum reads single-part files (Blender's multilayer EXR is one part)",
-                image.layer_data.len()
+                headers.len()
             ),
         ));
     }
-    let part = &image.layer_data[0];
-    let (width, height) = (part.size.width(), part.size.height());
-    let channels = &part.channel_data.list;
-    let names: Vec<String> = channels.iter().map(|c| c.name.to_string()).collect();
-
+    let header = &headers[0];
+    if header.deep {
+        return Err(gbuffer_error(
+            path,
+            "deep data; a G-buffer has one sample per pixel",
+        ));
+    }
+    let (width, height) = (header.layer_size.width(), header.layer_size.height());
+    let names: Vec<String> = header
+        .channels
+        .list
+        .iter()
+        .map(|c| c.name.to_string())
+        .collect();
     let prefix = layer_prefix(path, &names, layer)?;
-    let suffix = format!("{}.{}", NORMAL.0, NORMAL.1[0]);
     let part = Part {
         path,
         prefix: &prefix,
-        channels,
+        channels: &header.channels.list,
     };
+    let pixels = width * height;
+    let mut targets = Targets::new(header.channels.list.len());
     // The prefix came from a Normal channel, so the pass is there.
     let normals = part
         .pass(NORMAL.0, NORMAL.1)?
-        .ok_or_else(|| gbuffer_error(path, format!("missing channel {prefix}{suffix}")))?;
-    let positions = part.pass(POSITION.0, POSITION.1)?;
-    let albedo = part.first_of(&ALBEDO_NAMES)?;
-    let mut shininess = None;
+        .map(|c| targets.rgb(c, pixels));
+    let positions = part
+        .pass(POSITION.0, POSITION.1)?
+        .map(|c| targets.rgb(c, pixels));
+    let albedo = part
+        .first_of(&ALBEDO_NAMES)?
+        .map(|c| targets.rgb(c, pixels));
+    let kd = part.first_of(&KD_NAMES)?.map(|c| targets.rgb(c, pixels));
+    let ks = part.first_of(&KS_NAMES)?.map(|c| targets.rgb(c, pixels));
+    let ka = part.first_of(&KA_NAMES)?.map(|c| targets.rgb(c, pixels));
+    let emission = part
+        .first_of(&EMISSION_NAMES)?
+        .map(|c| targets.rgb(c, pixels));
+    let mut shininess_channel = None;
     for name in SHININESS_NAMES {
-        let full = format!("{prefix}{name}");
-        if part.find(&full).is_some() {
-            shininess = Some(part.samples(&full)?);
+        if let Some(k) = part.find(&format!("{prefix}{name}")) {
+            shininess_channel = Some(part.float(k)?);
             break;
         }
     }
+    if let Some(k) = shininess_channel {
+        targets.scalar(k, pixels);
+    }
+    let sample_types: Vec<SampleType> =
+        header.channels.list.iter().map(|c| c.sample_type).collect();
+    reader
+        .filter_chunks(false, |_, _, block| block.level == Vec2(0, 0))
+        .map_err(unreadable)?
+        .decompress_parallel(false, |meta, block| {
+            targets.insert(
+                &meta.headers[0].channels,
+                &sample_types,
+                &block,
+                width,
+                height,
+            )
+        })
+        .map_err(unreadable)?;
+    let Targets {
+        mut rgb, scalar, ..
+    } = targets;
+    let mut take = |slot: Option<usize>| slot.map(|k| std::mem::take(&mut rgb[k]));
+    let (normals, positions, albedo) = (take(normals), take(positions), take(albedo));
     let materials = MaterialLayers {
-        kd: part.first_of(&KD_NAMES)?,
-        ks: part.first_of(&KS_NAMES)?,
-        ka: part.first_of(&KA_NAMES)?,
-        emission: part.first_of(&EMISSION_NAMES)?,
-        shininess,
+        kd: take(kd),
+        ks: take(ks),
+        ka: take(ka),
+        emission: take(emission),
+        shininess: scalar,
     };
+    let normals = normals.ok_or_else(|| {
+        gbuffer_error(
+            path,
+            format!("missing channel {prefix}{}.{}", NORMAL.0, NORMAL.1[0]),
+        )
+    })?;
     let located = |e: IllumError| match e {
         IllumError::GBuffer { message, .. } => gbuffer_error(path, message),
         other => other,
@@ -141,57 +195,174 @@ pub fn read_gbuffer_with(
         .map_err(located)
 }
 
+/// Where each channel's samples go: component `c` of RGB destination `k`, or the
+/// scalar (shininess) destination; channels illum does not read go nowhere.
+struct Targets {
+    of_channel: Vec<Option<Target>>,
+    rgb: Vec<Vec<[f32; 3]>>,
+    scalar: Option<Vec<f32>>,
+}
+
+#[derive(Clone, Copy)]
+enum Target {
+    Rgb { slot: usize, component: usize },
+    Scalar,
+}
+
+impl Targets {
+    fn new(channels: usize) -> Targets {
+        Targets {
+            of_channel: vec![None; channels],
+            rgb: Vec::new(),
+            scalar: None,
+        }
+    }
+
+    /// A zeroed RGB destination for channels `c` (x, y, z); returns its slot.
+    fn rgb(&mut self, c: [usize; 3], pixels: usize) -> usize {
+        let slot = self.rgb.len();
+        self.rgb.push(vec![[0.0; 3]; pixels]);
+        for (component, k) in c.into_iter().enumerate() {
+            self.of_channel[k] = Some(Target::Rgb { slot, component });
+        }
+        slot
+    }
+
+    fn scalar(&mut self, channel: usize, pixels: usize) {
+        self.scalar = Some(vec![0.0; pixels]);
+        self.of_channel[channel] = Some(Target::Scalar);
+    }
+
+    /// Writes a decompressed block's lines into their destinations. A line outside
+    /// the data window, or of another length than its channel's samples say, is an
+    /// error, never an out-of-bounds write.
+    fn insert(
+        &mut self,
+        channels: &ChannelList,
+        types: &[SampleType],
+        block: &exr::block::UncompressedBlock,
+        width: usize,
+        height: usize,
+    ) -> exr::error::UnitResult {
+        for line in block.lines(channels) {
+            let at = line.location;
+            let Some(target) = self.of_channel.get(at.channel).copied().flatten() else {
+                continue;
+            };
+            let (x, y, n) = (at.position.x(), at.position.y(), at.sample_count);
+            if y >= height || x.checked_add(n).is_none_or(|end| end > width) {
+                return Err(exr::error::Error::Invalid(
+                    "a block outside the data window".into(),
+                ));
+            }
+            let start = y * width + x;
+            let (bytes, ty) = (line.value, types[at.channel]);
+            match target {
+                Target::Rgb { slot, component } => {
+                    let row = &mut self.rgb[slot][start..start + n];
+                    decode(bytes, ty, row.iter_mut().map(|p| &mut p[component]))?;
+                }
+                Target::Scalar => {
+                    if let Some(s) = self.scalar.as_mut() {
+                        decode(bytes, ty, s[start..start + n].iter_mut())?;
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Writes a line's samples (native-endian, as the decompressor leaves them) into
+/// `into`, which holds one place per sample.
+fn decode<'a>(
+    bytes: &[u8],
+    ty: SampleType,
+    into: impl ExactSizeIterator<Item = &'a mut f32>,
+) -> exr::error::UnitResult {
+    let n = into.len();
+    match ty {
+        SampleType::F32 if bytes.len() == 4 * n => {
+            for (to, b) in into.zip(bytes.chunks_exact(4)) {
+                *to = f32::from_ne_bytes([b[0], b[1], b[2], b[3]]);
+            }
+        }
+        SampleType::F16 if bytes.len() == 2 * n => {
+            for (to, b) in into.zip(bytes.chunks_exact(2)) {
+                *to = f16::from_bits(u16::from_ne_bytes([b[0], b[1]])).to_f32();
+            }
+        }
+        _ => {
+            return Err(exr::error::Error::Invalid(
+                "a line of the wrong length".into(),
+            ))
+        }
+    }
+    Ok(())
+}
+
 /// The channels of one layer of the file's one part.
 struct Part<'a> {
     path: &'a Path,
     prefix: &'a str,
-    channels: &'a [AnyChannel<FlatSamples>],
+    channels: &'a [ChannelDescription],
 }
 
 impl Part<'_> {
-    fn find(&self, name: &str) -> Option<&AnyChannel<FlatSamples>> {
-        self.channels.iter().find(|c| c.name.to_string() == name)
+    fn find(&self, name: &str) -> Option<usize> {
+        self.channels
+            .iter()
+            .position(|c| c.name.to_string() == name)
     }
 
-    /// The float samples of channel `full`.
-    fn column(&self, full: &str) -> Result<&FlatSamples> {
-        let c = self
-            .find(full)
-            .ok_or_else(|| gbuffer_error(self.path, format!("missing channel {full}")))?;
-        match &c.sample_data {
-            FlatSamples::U32(_) => Err(gbuffer_error(
+    /// Channel `k`, which must hold floats, one sample per pixel.
+    fn float(&self, k: usize) -> Result<usize> {
+        let c = &self.channels[k];
+        if c.sample_type == SampleType::U32 {
+            return Err(gbuffer_error(
                 self.path,
-                format!("channel {full} holds integers; G-buffer channels must be float"),
-            )),
-            floats => Ok(floats),
+                format!(
+                    "channel {} holds integers; G-buffer channels must be float",
+                    c.name
+                ),
+            ));
         }
+        if c.sampling != Vec2(1, 1) {
+            return Err(gbuffer_error(
+                self.path,
+                format!(
+                    "channel {} is subsampled ({}x{}); G-buffer channels have a sample per pixel",
+                    c.name,
+                    c.sampling.x(),
+                    c.sampling.y()
+                ),
+            ));
+        }
+        Ok(k)
     }
 
-    fn samples(&self, full: &str) -> Result<Vec<f32>> {
-        let c = self.column(full)?;
-        Ok((0..c.len()).map(|i| sample_at(c, i)).collect())
-    }
-
-    /// A pass: None when none of its channels exist, an error when only some do.
-    fn pass(&self, pass: &str, comps: [&str; 3]) -> Result<Option<Vec<[f32; 3]>>> {
+    /// A pass's three channels: None when none of them exist, an error when only
+    /// some do.
+    fn pass(&self, pass: &str, comps: [&str; 3]) -> Result<Option<[usize; 3]>> {
         let full: Vec<String> = comps
             .iter()
             .map(|c| format!("{}{pass}.{c}", self.prefix))
             .collect();
-        let present = full.iter().filter(|n| self.find(n).is_some()).count();
-        if present == 0 {
+        let found: Vec<Option<usize>> = full.iter().map(|n| self.find(n)).collect();
+        if found.iter().all(Option::is_none) {
             return Ok(None);
         }
-        let [x, y, z] = [
-            self.column(&full[0])?,
-            self.column(&full[1])?,
-            self.column(&full[2])?,
-        ];
-        Ok(Some(interleave(x, y, z)))
+        let mut out = [0; 3];
+        for (k, (name, index)) in full.iter().zip(found).enumerate() {
+            let index =
+                index.ok_or_else(|| gbuffer_error(self.path, format!("missing channel {name}")))?;
+            out[k] = self.float(index)?;
+        }
+        Ok(Some(out))
     }
 
     /// The first of the RGB passes `names` that the file has.
-    fn first_of(&self, names: &[&str]) -> Result<Option<Vec<[f32; 3]>>> {
+    fn first_of(&self, names: &[&str]) -> Result<Option<[usize; 3]>> {
         for name in names {
             if let Some(a) = self.pass(name, RGB)? {
                 return Ok(Some(a));
@@ -252,32 +423,6 @@ fn layer_prefix(path: &Path, names: &[String], layer: Option<&str>) -> Result<St
             }
         },
     })
-}
-
-/// Sample `i` of a float channel as f32.
-fn sample_at(c: &FlatSamples, i: usize) -> f32 {
-    match c {
-        FlatSamples::F16(v) => v[i].to_f32(),
-        FlatSamples::F32(v) => v[i],
-        FlatSamples::U32(v) => v[i] as f32,
-    }
-}
-
-/// Three channels as one vector per pixel (as long as the shortest: a length that
-/// is not the pixel count is the G-buffer's to report).
-fn interleave(x: &FlatSamples, y: &FlatSamples, z: &FlatSamples) -> Vec<[f32; 3]> {
-    if let (FlatSamples::F32(a), FlatSamples::F32(b), FlatSamples::F32(c)) = (x, y, z) {
-        return a
-            .iter()
-            .zip(b)
-            .zip(c)
-            .map(|((&a, &b), &c)| [a, b, c])
-            .collect();
-    }
-    let n = x.len().min(y.len()).min(z.len());
-    (0..n)
-        .map(|i| [sample_at(x, i), sample_at(y, i), sample_at(z, i)])
-        .collect()
 }
 
 fn list<'a>(items: impl Iterator<Item = &'a str>) -> String {

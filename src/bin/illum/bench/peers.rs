@@ -435,6 +435,8 @@ pub struct Row {
     pub ms: Option<f64>,
     pub ms_min: Option<f64>,
     pub ms_max: Option<f64>,
+    /// Every repeat's time, in order (repeat r of every shader ran in round r).
+    pub times: Vec<f64>,
     pub repeats: usize,
     /// Setting up the peer (compiling, uploading), ms, once.
     pub setup_ms: Option<f64>,
@@ -663,9 +665,10 @@ pub fn run(a: &Args, repeats: usize, gpu: Option<&Gpu>) -> Result<(Vec<Row>, Str
                 lights: p.spec.lights,
                 background_pixels: background,
                 shader: slot.shader.name(),
-                ms: timed.then(|| median(slot.times)).flatten(),
+                ms: timed.then(|| median(slot.times.clone())).flatten(),
                 ms_min: timed.then(|| sorted.first().copied()).flatten(),
                 ms_max: timed.then(|| sorted.last().copied()).flatten(),
+                times: slot.times,
                 repeats: sorted.len(),
                 setup_ms: slot.setup_ms,
                 check: slot.check,
@@ -679,18 +682,23 @@ pub fn run(a: &Args, repeats: usize, gpu: Option<&Gpu>) -> Result<(Vec<Row>, Str
 
 fn markdown(rows: &[Row]) -> String {
     let mut s = String::from(
-        "| scene | lights | background | shader | ms | spread | × illum GPU | × illum CPU | max rel err | rel L2 err | check |\n\
+        "| scene | lights | background | shader | ms | spread | time / illum GPU | time / illum CPU | max rel err | rel L2 err | check |\n\
          |---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let fmt_ms = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.1}"));
     for r in rows {
-        let base = |name: &str| {
-            rows.iter()
-                .find(|o| o.scene == r.scene && o.shader == name)
-                .and_then(|o| o.ms)
-        };
-        let ratio = |b: Option<f64>| match (r.ms, b) {
-            (Some(m), Some(b)) => format!("{:.2}", m / b),
+        let base = |name: &str| rows.iter().find(|o| o.scene == r.scene && o.shader == name);
+        // The median of the rounds' ratios: the two ran seconds apart in each round,
+        // so load that moves from round to round cancels.
+        let ratio = |b: Option<&Row>| match b {
+            Some(b) if r.ms.is_some() && b.ms.is_some() => median(
+                r.times
+                    .iter()
+                    .zip(&b.times)
+                    .map(|(t, base)| t / base)
+                    .collect(),
+            )
+            .map_or("—".into(), |q| format!("{q:.2}")),
             _ => "—".into(),
         };
         let (max_rel, l2) = r.check.as_ref().map_or(("—".into(), "—".into()), |c| {
