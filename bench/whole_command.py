@@ -8,7 +8,8 @@ Writes the demo's 1920x1080 G-buffer and scene with the first build (once, into
 target/whole-command/), keeps the scene's first LIGHTS lights, then runs
 `illum shade --backend gpu|cpu` under /usr/bin/time, every build and backend in turn,
 RUNS rounds. Prints per build and backend the median wall time (with the fastest and
-slowest run), the median peak RSS, the median CPU time (user + system) and the median of each stage `illum shade` reports
+slowest run), the median of each round's ratio to the first
+build's wall time, the median peak RSS, the median CPU time (user + system) and the median of each stage `illum shade` reports
 on its second line.
 """
 
@@ -73,14 +74,18 @@ def main():
                 row["stages"].append([int(x) for x in stages.groups()] if stages else None)
                 print(f"round {r + 1}/{a.runs}: {build} {backend}: {wall} s, "
                       f"{int(rss_kb) / 1024:.0f} MiB", file=sys.stderr)
-    print(f"| build | backend | wall s (median) | fastest–slowest | peak RSS MiB (median) | CPU s (median) | "
+    print(f"| build | backend | wall s (median) | fastest–slowest | wall / first build's | "
+          f"peak RSS MiB (median) | CPU s (median) | "
           + " | ".join(f"{n} ms" for n in STAGE_NAMES) + " |")
-    print("|---|---|---|---|---|---|" + "---|" * len(STAGE_NAMES))
+    print("|---|---|---|---|---|---|---|" + "---|" * len(STAGE_NAMES))
     for (k, backend), row in sorted(results.items()):
         stages = [x for x in row["stages"] if x]
         medians = [statistics.median(col) for col in zip(*stages)] if stages else []
+        # Round by round against the first build: the two ran seconds apart.
+        first = results[(0, backend)]["wall"]
+        ratio = statistics.median(w / f for w, f in zip(row["wall"], first))
         print(f"| {a.builds[k]} | {backend} | {statistics.median(row['wall']):.2f} | "
-              f"{min(row['wall']):.2f}–{max(row['wall']):.2f} | "
+              f"{min(row['wall']):.2f}–{max(row['wall']):.2f} | {ratio:.2f} | "
               f"{statistics.median(row['rss']):.0f} | {statistics.median(row['cpu']):.2f} | "
               + " | ".join(f"{m:.0f}" for m in medians) + " |")
 

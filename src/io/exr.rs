@@ -221,7 +221,7 @@ impl Targets {
     /// A zeroed RGB destination for channels `c` (x, y, z); returns its slot.
     fn rgb(&mut self, c: [usize; 3], pixels: usize) -> usize {
         let slot = self.rgb.len();
-        self.rgb.push(vec![[0.0; 3]; pixels]);
+        self.rgb.push(touched_zeros(pixels));
         for (component, k) in c.into_iter().enumerate() {
             self.of_channel[k] = Some(Target::Rgb { slot, component });
         }
@@ -229,7 +229,7 @@ impl Targets {
     }
 
     fn scalar(&mut self, channel: usize, pixels: usize) {
-        self.scalar = Some(vec![0.0; pixels]);
+        self.scalar = Some(touched_zeros(pixels));
         self.of_channel[channel] = Some(Target::Scalar);
     }
 
@@ -271,6 +271,19 @@ impl Targets {
         }
         Ok(())
     }
+}
+
+/// `n` zeros, written in order now. A zeroed allocation (`vec![0; n]`) is mapped
+/// lazily, so the first write to each page would come in the file's block order
+/// (64×64 tiles scatter it across the image), and the kernel would hand out the
+/// physical pages in that scattered order; the backends, which stream through the
+/// G-buffer in pixel order, were measurably slower on such pages (BENCHMARKS.md,
+/// *The whole command*).
+fn touched_zeros<T: Copy + Default>(n: usize) -> Vec<T> {
+    let mut v = Vec::with_capacity(n);
+    // Opaque, so that the compiler cannot turn the fill back into a zeroed allocation.
+    v.resize(n, std::hint::black_box(T::default()));
+    v
 }
 
 /// Writes a line's samples (native-endian, as the decompressor leaves them) into
