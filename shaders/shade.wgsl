@@ -100,7 +100,8 @@ struct Params {
 // range (src/gpu/passes.rs).
 const UNIFORM_LIGHTS: u32 = 512u;
 @group(0) @binding(0) var<uniform> chunk_lights: array<Light, UNIFORM_LIGHTS>;
-// Per-pixel channels, one vec4 per pixel (w unused): one load per channel and pixel.
+// Per-pixel channels, one vec4 per pixel: one load per channel and pixel. w is
+// unused, but for the normals of a culled variant: there it is the pixel's cluster.
 @group(0) @binding(1) var<storage, read> normals: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> positions: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> albedo: array<vec4<f32>>;
@@ -110,7 +111,7 @@ const UNIFORM_LIGHTS: u32 = 512u;
 @group(0) @binding(7) var<storage, read> ka_layer: array<vec4<f32>>;
 @group(0) @binding(8) var<storage, read> emission_layer: array<vec4<f32>>;
 @group(0) @binding(9) var<storage, read> shininess_layer: array<f32>;
-// Per tile: (first index into tile_lights, count).
+// Per depth cluster of a tile (src/cull): (first index into tile_lights, count).
 @group(0) @binding(10) var<storage, read> tile_ranges: array<vec2<u32>>;
 // Indices into `all_lights`.
 @group(0) @binding(11) var<storage, read> tile_lights: array<u32>;
@@ -546,6 +547,16 @@ fn finish(i: u32, sums: Sums) {
     store3(i, sum4(before, ambient, diffuse, specular));
 }
 
+// Lights of a culled list per loop iteration of `main` (src/gpu MAX_LIST_UNROLL).
+const LIST_UNROLL: u32 = 4u;
+
+// The k-th light of a culled list that starts at tile_lights[first].
+fn add_listed_light(px: Pixel, first: u32, k: u32, sums: ptr<function, Sums>) {
+    let l = tile_lights[first + k];
+    add_light(px, light_position(l), light_diffuse(l), light_specular(l), l, sums);
+    end_block(k + 1u, sums);
+}
+
 // One light at a time, each read by every invocation.
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -562,23 +573,29 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let px = load_pixel(i, raw_normal);
     var sums = start_sums();
-    var first_light = 0u;
-    var light_count = params.light_count;
     if (CULLED) {
-        let pixel = params.pixel_base + i;
-        let x = pixel % params.width;
-        let y = pixel / params.width;
-        let range = tile_ranges[(y / params.tile_size) * params.tiles_x + x / params.tile_size];
-        first_light = range.x;
-        light_count = range.y;
-    }
-    for (var k = 0u; k < light_count; k++) {
-        var l = k;
-        if (CULLED) {
-            l = tile_lights[first_light + k];
+        // The pixel's depth cluster, which the host writes in its normal's w.
+        let range = tile_ranges[u32(normals[i].w)];
+        let first_light = range.x;
+        let light_count = range.y;
+        // LIST_UNROLL lights per iteration: lavapipe ends an invocation's loops after
+        // 65535 iterations in all, and a cluster's list can be longer (the host keeps
+        // lists within LIST_UNROLL times that).
+        var k = 0u;
+        for (; k + LIST_UNROLL <= light_count; k += LIST_UNROLL) {
+            add_listed_light(px, first_light, k, &sums);
+            add_listed_light(px, first_light, k + 1u, &sums);
+            add_listed_light(px, first_light, k + 2u, &sums);
+            add_listed_light(px, first_light, k + 3u, &sums);
         }
-        add_light(px, light_position(l), light_diffuse(l), light_specular(l), l, &sums);
-        end_block(k + 1u, &sums);
+        for (; k < light_count; k++) {
+            add_listed_light(px, first_light, k, &sums);
+        }
+    } else {
+        for (var k = 0u; k < params.light_count; k++) {
+            add_light(px, light_position(k), light_diffuse(k), light_specular(k), k, &sums);
+            end_block(k + 1u, &sums);
+        }
     }
     finish(i, sums);
 }

@@ -39,6 +39,9 @@ pub struct Timings {
     pub compute: f64,
     pub readback: f64,
     pub total: f64,
+    /// Making the plan (light assignment included): set by the caller that made it,
+    /// 0 where the backend was handed a plan.
+    pub plan: f64,
 }
 
 /// What one backend did.

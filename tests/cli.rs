@@ -176,9 +176,14 @@ fn shade_on_a_blender_style_exr_matches_the_formula_on_every_backend() {
         ] {
             assert!(v.get(key).is_some(), "stats lacks {key}: {v}");
         }
-        for key in ["upload", "compute", "readback", "total"] {
+        for key in ["upload", "compute", "readback", "total", "plan"] {
             assert!(v["timings_ms"][key].is_number(), "timings_ms.{key}: {v}");
         }
+        let pairs = &v["pixel_lights"];
+        let total = (g.width() * g.height()) as u64 * f.scene_value.lights.len() as u64;
+        assert_eq!(pairs["total"].as_u64(), Some(total), "{v}");
+        let evaluated = pairs["evaluated"].as_u64().unwrap();
+        assert!(evaluated > 0 && evaluated <= total, "{v}");
         assert_eq!(v["width"], 33);
         assert_eq!(v["backend"], backend);
         assert!(v["plan"]["left_out"].is_array());

@@ -160,7 +160,15 @@ impl Gpu {
 
         let t = Instant::now();
         let mut uploads = self.uploads.lock().unwrap_or_else(|p| p.into_inner());
-        let tiles = self.tiles_that_fit(plan, plan.lights().len());
+        let every;
+        let tiles = match self.tiles_that_fit(plan, plan.lights().len()) {
+            None if self.sums_in_one_pass(plan) => {
+                every =
+                    TileLists::every_light(gbuffer.width(), gbuffer.height(), plan.lights().len());
+                Some(&every)
+            }
+            tiles => tiles,
+        };
         uploads.fill(self.device(), scene, gbuffer, plan, tiles)?;
         timings.upload = ms(t);
 
@@ -229,6 +237,21 @@ impl Gpu {
         })
     }
 
+    /// Whether a `--full` plan with more lights than one light chunk is to run through
+    /// the lists' one pass with every light listed: then each pixel sums its lights in
+    /// one run, as a culled plan does, and the two images are the same bit for bit
+    /// (light chunks would add per-chunk sums in another order).
+    fn sums_in_one_pass(&self, plan: &Plan) -> bool {
+        let lights = plan.lights().len() as u64;
+        let fits = |bytes: u64| bytes <= self.device().limits().max_storage_buffer_range;
+        plan.is_full()
+            && self.options.max_lights_per_chunk.is_none()
+            && passes::light_chunks(self.device().limits(), lights, None).len() > 1
+            && fits(lights * crate::kernel::layout::LIGHT_STRIDE)
+            && fits(lights * 4)
+            && lights <= MAX_LIST
+    }
+
     /// The plan's tile lists, when the variant is culled and they fit. Tiled culling
     /// binds every light at once; when the lists or the lights do not fit one binding
     /// (or light chunks are forced), shade without it: culling only ever saves time.
@@ -240,9 +263,16 @@ impl Gpu {
                 && fits(lights as u64 * crate::kernel::layout::LIGHT_STRIDE)
                 && fits(t.indices.len() as u64 * 4)
                 && fits(t.ranges.len() as u64 * 8)
+                && t.ranges.len() <= uploads::MAX_CLUSTERS
+                && t.ranges.iter().all(|r| r[1] as u64 <= MAX_LIST)
         })
     }
 }
+
+/// The longest light list the shader's culled loop takes: lavapipe ends an
+/// invocation's loops after 65535 iterations in all, and the loop adds the shader's
+/// LIST_UNROLL (4) lights per iteration; the margin is for the loop's last lights.
+const MAX_LIST: u64 = 4 * 65_000;
 
 /// The image in `radiance`, which a finished submission wrote.
 fn read_radiance(radiance: &Buffer, gbuffer: &GBuffer) -> Image {

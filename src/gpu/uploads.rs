@@ -8,7 +8,7 @@ use super::passes::{self, handle};
 use crate::cull::TileLists;
 use crate::error::Result;
 use crate::gbuffer::GBuffer;
-use crate::kernel::layout::{PIXEL_STRIDE, SCALAR_STRIDE};
+use crate::kernel::layout::{PIXEL_FLOATS, PIXEL_STRIDE, SCALAR_STRIDE};
 use crate::kernel::pack;
 use crate::plan::Plan;
 use crate::scene::Scene;
@@ -134,7 +134,13 @@ impl Uploads {
         // pixel classes they all read are computed (on every core).
         gbuffer.classes();
         std::thread::scope(|s| {
-            s.spawn(|| pack::fill_normals(as_f32(normals.bytes_mut()), gbuffer));
+            s.spawn(|| {
+                let dst = as_f32(normals.bytes_mut());
+                pack::fill_normals(dst, gbuffer);
+                if let Some(t) = tiles {
+                    fill_clusters(dst, &t.pixel_cluster);
+                }
+            });
             if let Some(b) = positions {
                 s.spawn(|| pack::fill_positions(as_f32(b.bytes_mut()), gbuffer, scene.eye));
             }
@@ -182,3 +188,14 @@ impl Uploads {
         (&self.tile_ranges, &self.tile_indices)
     }
 }
+
+/// Each pixel's cluster in its normal's unused w, as a float the shader converts back
+/// exactly (below 2^24: [`MAX_CLUSTERS`]).
+fn fill_clusters(normals: &mut [f32], pixel_cluster: &[u32]) {
+    for (out, &c) in normals.chunks_exact_mut(PIXEL_FLOATS).zip(pixel_cluster) {
+        out[3] = c as f32;
+    }
+}
+
+/// Clusters whose index a float holds exactly.
+pub(super) const MAX_CLUSTERS: usize = 1 << 24;

@@ -126,6 +126,9 @@ impl Plan {
         if options.culling && plan.positions && plan.lights.len() >= 2 {
             let ambient_in_play = plan.variant.light_ambient;
             let tiles = crate::cull::build(scene, gbuffer, &plan.lights, ambient_in_play);
+            let Some(tiles) = tiles else {
+                return Ok(plan);
+            };
             let saved = tiles.pixel_lights_unculled - tiles.pixel_lights;
             if saved as f64 >= CULL_WHEN_SAVING * tiles.pixel_lights_unculled as f64 && saved > 0 {
                 plan.left_out.push(format!(

@@ -63,6 +63,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     outputs.image(&a.out, &run.image)?;
     let write_ms = since(t);
     run.timings.total = since(start);
+    run.timings.plan = plan_ms;
     let diagnostics = gbuffer.diagnostics();
     if let Some(path) = &a.stats {
         outputs.text(path, &stats_json(&run, &scene, &plan, &diagnostics)?)?;
@@ -100,8 +101,17 @@ struct Stats<'a> {
     lights: usize,
     lights_evaluated: usize,
     timings_ms: &'a Timings,
+    pixel_lights: PixelLights,
     gbuffer: Diagnostics,
     plan: PlanStats<'a>,
+}
+
+/// The light loop's work: every pixel with every light of the scene, and the pairs
+/// the backend evaluated (fewer where the plan left lights out or culled them).
+#[derive(Serialize)]
+struct PixelLights {
+    total: u64,
+    evaluated: u64,
 }
 
 #[derive(Serialize)]
@@ -122,6 +132,10 @@ fn stats_json(run: &Run, scene: &Scene, plan: &Plan, diagnostics: &Diagnostics) 
         lights: scene.lights.len(),
         lights_evaluated: run.lights,
         timings_ms: &run.timings,
+        pixel_lights: PixelLights {
+            total: run.image.width as u64 * run.image.height as u64 * scene.lights.len() as u64,
+            evaluated: run.pixel_lights,
+        },
         gbuffer: diagnostics.clone(),
         plan: PlanStats {
             variant: common::variant_name(run),

@@ -29,6 +29,11 @@ pub(super) fn add_light(key: &VariantKey, px: &Pixel, light: &PackedLight, sums:
     }
     let ldir = safe_normalize(to_light, at_light_fallback(px.n));
     let w = falloff(light, to_light, ldir);
+    // A light that weighs exactly 0 at every surface lane adds exact zeros to every
+    // sum, which leaves each sum as it is (the rule culling rests on): skipped.
+    if (0..L).all(|l| !px.surface[l] || w[l] == 0.0) {
+        return;
+    }
     if key.light_ambient {
         for k in 0..3 {
             for l in 0..L {
@@ -186,7 +191,10 @@ pub(super) fn add_light_fused(key: &VariantKey, px: &Pixel, light: &PackedLight,
     }
 }
 
-/// att · spot · [d ≤ range], as the shader's `falloff`.
+/// att · spot · [d ≤ range], as the shader's `falloff`. Each factor is formed on
+/// every lane and the range selects after (the same numbers as the shader's
+/// early return, in passes LLVM vectorises: a light's models are the same at every
+/// lane).
 #[inline(always)]
 pub(super) fn falloff(light: &PackedLight, to_light: [V; 3], ldir: [V; 3]) -> V {
     let [mx, my, ..] = light.models;
@@ -194,40 +202,49 @@ pub(super) fn falloff(light: &PackedLight, to_light: [V; 3], ldir: [V; 3]) -> V 
     if mx == 0 && my == 0 && a[3] >= f32::MAX {
         return splat(1.0);
     }
+    let mut d = safe_length(to_light);
+    for l in 0..L {
+        d[l] = d[l].max(1e-6);
+    }
+    let mut att = [1.0; L];
+    match mx {
+        // As the shader's `falloff`: the weight stays a finite f32.
+        1 => {
+            for l in 0..L {
+                att[l] = 1.0 / (a[0] + a[1] * d[l] + a[2] * (d[l] * d[l])).max(f32::MIN_POSITIVE);
+            }
+        }
+        2 => {
+            for l in 0..L {
+                let q = d[l] * a[0];
+                let q2 = q * q;
+                att[l] = (1.0 - q2 * q2).clamp(0.0, 1.0) / (d[l] * d[l]);
+            }
+        }
+        _ => {}
+    }
+    let mut spot = [1.0; L];
+    if my != 0 {
+        let s = light.spot_direction;
+        let mut cd = [0.0; L];
+        for l in 0..L {
+            cd[l] = -(s[0] * ldir[0][l] + s[1] * ldir[1][l] + s[2] * ldir[2][l]);
+        }
+        if my == 1 {
+            for l in 0..L {
+                let p = specular_power(cd[l].max(0.0), light.spot[1]);
+                spot[l] = if cd[l] < light.spot[0] { 0.0 } else { p };
+            }
+        } else {
+            for l in 0..L {
+                let t = (cd[l] * light.spot[0] + light.spot[1]).clamp(0.0, 1.0);
+                spot[l] = t * t;
+            }
+        }
+    }
     let mut w = [0.0; L];
     for l in 0..L {
-        let v = [to_light[0][l], to_light[1][l], to_light[2][l]];
-        let d = safe_length(v).max(1e-6);
-        if d > a[3] {
-            continue;
-        }
-        let att = match mx {
-            // As the shader's `falloff`: the weight stays a finite f32.
-            1 => 1.0 / (a[0] + a[1] * d + a[2] * (d * d)).max(f32::MIN_POSITIVE),
-            2 => {
-                let q = d * a[0];
-                let q2 = q * q;
-                (1.0 - q2 * q2).clamp(0.0, 1.0) / (d * d)
-            }
-            _ => 1.0,
-        };
-        let s = light.spot_direction;
-        let cd = -(s[0] * ldir[0][l] + s[1] * ldir[1][l] + s[2] * ldir[2][l]);
-        let spot = match my {
-            1 => {
-                if cd < light.spot[0] {
-                    0.0
-                } else {
-                    specular_power(cd.max(0.0), light.spot[1])
-                }
-            }
-            2 => {
-                let t = (cd * light.spot[0] + light.spot[1]).clamp(0.0, 1.0);
-                t * t
-            }
-            _ => 1.0,
-        };
-        w[l] = att * spot;
+        w[l] = if d[l] > a[3] { 0.0 } else { att[l] * spot[l] };
     }
     w
 }

@@ -67,18 +67,26 @@ pub(super) fn safe_normalize(v: [V; 3], fallback: [V; 3]) -> [V; 3] {
     out
 }
 
-/// The shader's `safe_length`: |v| without overflow or underflow.
-pub(super) fn safe_length(v: [f32; 3]) -> f32 {
-    let d = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-    if (1e-30..=1e30).contains(&d) {
-        return d.sqrt();
+/// The shader's `safe_length` on every lane: |v| without overflow or underflow. Both
+/// forms are formed and the fitting one selected, so the loop vectorises.
+#[inline(always)]
+pub(super) fn safe_length(v: [V; 3]) -> V {
+    let mut out = [0.0; L];
+    for l in 0..L {
+        let (x, y, z) = (v[0][l], v[1][l], v[2][l]);
+        let d = x * x + y * y + z * z;
+        let m = x.abs().max(y.abs()).max(z.abs());
+        let (sx, sy, sz) = (x / m, y / m, z / m);
+        let scaled = m * (sx * sx + sy * sy + sz * sz).sqrt();
+        out[l] = if (1e-30..=1e30).contains(&d) {
+            d.sqrt()
+        } else if m < f32::MIN_POSITIVE {
+            0.0
+        } else {
+            scaled
+        };
     }
-    let m = v[0].abs().max(v[1].abs()).max(v[2].abs());
-    if m < f32::MIN_POSITIVE {
-        return 0.0;
-    }
-    let s = [v[0] / m, v[1] / m, v[2] / m];
-    m * (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt()
+    out
 }
 
 /// [`specular_power`] on every lane at once.

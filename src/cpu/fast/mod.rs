@@ -32,7 +32,7 @@ mod math;
 mod pixel;
 
 use crate::backend::{Backend, BackendKind, FastCpu, Run, Timings};
-use crate::cull::{TileLists, TILE};
+use crate::cull::{TileLists, DEPTH_CLUSTERS, TILE};
 use crate::error::Result;
 use crate::gbuffer::{layer_bits, GBuffer, Image, PixelClass};
 use crate::kernel::layout::{PackedLight, PackedParams};
@@ -124,14 +124,17 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<Run> {
         .collect();
     std::thread::scope(|s| {
         for _ in 0..threads {
-            s.spawn(|| loop {
-                let ty = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                if ty >= tile_rows {
-                    break;
-                }
-                let mut rows = chunks[ty].lock().unwrap_or_else(|p| p.into_inner());
-                for tx in 0..tiles_x {
-                    shade_tile(&inputs, tiles, tx, ty as u32, &mut rows);
+            s.spawn(|| {
+                let mut scratch = Scratch::default();
+                loop {
+                    let ty = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    if ty >= tile_rows {
+                        break;
+                    }
+                    let mut rows = chunks[ty].lock().unwrap_or_else(|p| p.into_inner());
+                    for tx in 0..tiles_x {
+                        shade_tile(&inputs, tiles, tx, ty as u32, &mut rows, &mut scratch);
+                    }
                 }
             });
         }
@@ -161,45 +164,102 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<Run> {
     })
 }
 
-/// One 16×16 tile, a block of sixteen pixels per row.
-fn shade_tile(inp: &Inputs, tiles: Option<&TileLists>, tx: u32, ty: u32, rows: &mut [[f32; 3]]) {
-    let all: Vec<u32>;
-    let list: &[u32] = match tiles {
-        Some(t) => {
-            let [first, count] = t.ranges[(ty * t.tiles_x + tx) as usize];
-            &t.indices[first as usize..(first + count) as usize]
-        }
-        None => {
-            all = (0..inp.lights.len() as u32).collect();
-            &all
-        }
-    };
+/// Which pixels a block's lanes hold: `index[l]` for `l < count`.
+struct Lanes {
+    index: [usize; L],
+    count: usize,
+}
+
+/// What a shading thread reuses from cluster to cluster.
+#[derive(Default)]
+struct Scratch {
+    /// The cluster's lights, gathered in list order into one contiguous run.
+    lights: Vec<PackedLight>,
+    /// The cluster's surface pixels (index within the image, within the tile rows).
+    pixels: Vec<(usize, usize)>,
+}
+
+/// One 16×16 tile: every light, a block of sixteen pixels per row; or, culled, each
+/// depth cluster's surface pixels in blocks of sixteen with the cluster's lights
+/// gathered once (so the light loop runs over contiguous lights, as unculled).
+fn shade_tile(
+    inp: &Inputs,
+    tiles: Option<&TileLists>,
+    tx: u32,
+    ty: u32,
+    rows: &mut [[f32; 3]],
+    scratch: &mut Scratch,
+) {
     let x0 = tx * TILE;
     let x1 = (x0 + TILE).min(inp.width);
-    for y in ty * TILE..((ty + 1) * TILE).min(inp.height) {
-        let mut x = x0;
-        while x < x1 {
-            let count = ((x1 - x) as usize).min(L);
-            let first = (y * inp.width + x) as usize;
-            let block = shade_block(inp, list, first, count);
-            let local = ((y - ty * TILE) * inp.width + x) as usize;
-            rows[local..local + count].copy_from_slice(&block[..count]);
-            x += count as u32;
+    let y0 = ty * TILE;
+    let y1 = (y0 + TILE).min(inp.height);
+    let local = |i: usize| i - (y0 * inp.width) as usize;
+    let Some(t) = tiles else {
+        for y in y0..y1 {
+            let mut x = x0;
+            while x < x1 {
+                let first = (y * inp.width + x) as usize;
+                let mut at = Lanes {
+                    index: [first; L],
+                    count: ((x1 - x) as usize).min(L),
+                };
+                for l in 0..at.count {
+                    at.index[l] = first + l;
+                }
+                let block = shade_block(inp, inp.lights, &at);
+                rows[local(first)..local(first) + at.count].copy_from_slice(&block[..at.count]);
+                x += at.count as u32;
+            }
+        }
+        return;
+    };
+    let tile = (ty * t.tiles_x + tx) as usize;
+    for cluster in tile * DEPTH_CLUSTERS..(tile + 1) * DEPTH_CLUSTERS {
+        // A pixel that is not a surface shades to 0, which `rows` already holds.
+        scratch.pixels.clear();
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let i = (y * inp.width + x) as usize;
+                if t.pixel_cluster[i] as usize == cluster && inp.classes[i] == PixelClass::Surface {
+                    scratch.pixels.push((i, local(i)));
+                }
+            }
+        }
+        if scratch.pixels.is_empty() {
+            continue;
+        }
+        scratch.lights.clear();
+        scratch
+            .lights
+            .extend(t.list(cluster).iter().map(|&k| inp.lights[k as usize]));
+        for chunk in scratch.pixels.chunks(L) {
+            let mut at = Lanes {
+                index: [chunk[0].0; L],
+                count: chunk.len(),
+            };
+            for (l, &(i, _)) in chunk.iter().enumerate() {
+                at.index[l] = i;
+            }
+            let block = shade_block(inp, &scratch.lights, &at);
+            for (l, &(_, o)) in chunk.iter().enumerate() {
+                rows[o] = block[l];
+            }
         }
     }
 }
 
-/// `count` lanes of a per-pixel channel from `first`, by `pack::surface_value`'s
-/// rule (0 for a pixel that is not a surface), and 0 past `count`.
+/// The lanes `at` of a per-pixel channel, by `pack::surface_value`'s rule (0 for a
+/// pixel that is not a surface), and 0 past `at.count`.
 fn surface_lanes<const C: usize>(
     inp: &Inputs,
-    first: usize,
-    count: usize,
+    at: &Lanes,
     value: impl Fn(usize) -> [f32; C],
 ) -> [V; C] {
     let mut v = [[0.0; L]; C];
-    for l in 0..count {
-        let x = pack::surface_value(inp.classes, first + l, || value(first + l));
+    for l in 0..at.count {
+        let i = at.index[l];
+        let x = pack::surface_value(inp.classes, i, || value(i));
         for k in 0..C {
             v[k][l] = x[k];
         }
@@ -209,39 +269,36 @@ fn surface_lanes<const C: usize>(
 
 /// The lanes of a normal or RGB channel; an absent channel is 0 (as
 /// `pack::fill_rgb` leaves it).
-fn lanes(inp: &Inputs, src: &[[f32; 3]], first: usize, count: usize) -> [V; 3] {
+fn lanes(inp: &Inputs, src: &[[f32; 3]], at: &Lanes) -> [V; 3] {
     if src.is_empty() {
         return [[0.0; L]; 3];
     }
-    surface_lanes(inp, first, count, |i| src[i])
+    surface_lanes(inp, at, |i| src[i])
 }
 
 /// Eye-relative positions, as `pack::fill_positions` writes them.
-fn position_lanes(inp: &Inputs, first: usize, count: usize) -> [V; 3] {
+fn position_lanes(inp: &Inputs, at: &Lanes) -> [V; 3] {
     if inp.positions.is_empty() {
         return [[0.0; L]; 3];
     }
-    surface_lanes(inp, first, count, |i| {
-        pack::eye_relative(inp.positions[i], inp.eye)
-    })
+    surface_lanes(inp, at, |i| pack::eye_relative(inp.positions[i], inp.eye))
 }
 
-/// Shades `count` (≤ L) consecutive pixels from `first` with the lights of `list`:
-/// the shader's `main`, one block of lanes at a time.
+/// Shades the pixels `at` with `lights` (the plan's, or a cluster's gathered): the
+/// shader's `main`, one block of lanes at a time.
 #[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
-fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32; 3]; L] {
+fn shade_block(inp: &Inputs, lights: &[PackedLight], at: &Lanes) -> [[f32; 3]; L] {
     let key = inp.plan.variant();
-    let Some(px) = pixel::load_pixel(inp, first, count) else {
+    let Some(px) = pixel::load_pixel(inp, at) else {
         return [[0.0; 3]; L];
     };
     let mut sums = pixel::start_sums(inp);
-    let list = if mutants::on(Mutant::DroppedLight) && !list.is_empty() {
-        &list[..list.len() - 1]
+    let lights = if mutants::on(Mutant::DroppedLight) && !lights.is_empty() {
+        &lights[..lights.len() - 1]
     } else {
-        list
+        lights
     };
-    for (k, &li) in list.iter().enumerate() {
-        let light = &inp.lights[li as usize];
+    for (k, light) in lights.iter().enumerate() {
         if key.falloff {
             light::add_light(&key, &px, light, &mut sums);
         } else {
@@ -249,5 +306,5 @@ fn shade_block(inp: &Inputs, list: &[u32], first: usize, count: usize) -> [[f32;
         }
         pixel::end_block(&key, k + 1, &mut sums);
     }
-    pixel::finish(inp, &px, &sums, first, count)
+    pixel::finish(inp, &px, &sums, at)
 }

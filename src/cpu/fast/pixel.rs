@@ -8,7 +8,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::math::{dot, neg, safe_normalize, splat};
-use super::{lanes, position_lanes, surface_lanes, Inputs, L, V};
+use super::{lanes, position_lanes, surface_lanes, Inputs, Lanes, L, V};
 use crate::cpu::combine::{self, split, times, NONE};
 use crate::gbuffer::layer_bits;
 use crate::mutants::{self, Mutant};
@@ -26,18 +26,18 @@ pub(super) struct Pixel {
     pub surface: [bool; L],
 }
 
-/// The shader's `is_surface` and `load_pixel` for `count` (≤ L) pixels from
-/// `first`; `None` when none of them is a surface.
+/// The shader's `is_surface` and `load_pixel` for the pixels `at`; `None` when none
+/// of them is a surface.
 #[inline(always)]
-pub(super) fn load_pixel(inp: &Inputs, first: usize, count: usize) -> Option<Pixel> {
+pub(super) fn load_pixel(inp: &Inputs, at: &Lanes) -> Option<Pixel> {
     let key = inp.plan.variant();
-    let raw_normal = lanes(inp, inp.normals, first, count);
+    let raw_normal = lanes(inp, inp.normals, at);
     // Background (and padding) lanes have zero normals and shade to exactly 0.
     let mut surface = [false; L];
     for l in 0..L {
         let [x, y, z] = [raw_normal[0][l], raw_normal[1][l], raw_normal[2][l]];
         let m = x.abs().max(y.abs()).max(z.abs());
-        surface[l] = l < count && m >= f32::MIN_POSITIVE && m.is_finite();
+        surface[l] = l < at.count && m >= f32::MIN_POSITIVE && m.is_finite();
     }
     if !surface.iter().any(|&s| s) {
         return None;
@@ -48,7 +48,7 @@ pub(super) fn load_pixel(inp: &Inputs, first: usize, count: usize) -> Option<Pix
         safe_normalize(raw_normal, [splat(0.0), splat(0.0), splat(1.0)])
     };
     let p = if key.positions {
-        position_lanes(inp, first, count)
+        position_lanes(inp, at)
     } else {
         [[0.0; L]; 3]
     };
@@ -65,7 +65,7 @@ pub(super) fn load_pixel(inp: &Inputs, first: usize, count: usize) -> Option<Pix
         }
     }
     let f = if key.material & layer_bits::SHININESS != 0 && !inp.shininess.is_empty() {
-        let [v] = surface_lanes(inp, first, count, |i| [inp.shininess[i]]);
+        let [v] = surface_lanes(inp, at, |i| [inp.shininess[i]]);
         v
     } else if key.material & layer_bits::SHININESS != 0 {
         [0.0; L]
@@ -174,26 +174,20 @@ pub(super) fn end_block(key: &VariantKey, done: usize, sums: &mut Sums) {
 /// Combines the sums with the material terms, overflow-safe as the shader's
 /// `finish` (see [`crate::cpu::combine`]).
 #[inline(always)]
-pub(super) fn finish(
-    inp: &Inputs,
-    px: &Pixel,
-    sums: &Sums,
-    first: usize,
-    count: usize,
-) -> [[f32; 3]; L] {
+pub(super) fn finish(inp: &Inputs, px: &Pixel, sums: &Sums, at: &Lanes) -> [[f32; 3]; L] {
     let key = inp.plan.variant();
     let p = &inp.params;
     let diffuse_sum = sums.diffuse.total();
     let specular_sum = sums.specular.total();
     let c_obj = if key.diffuse || key.ambient {
-        lanes(inp, inp.albedo, first, count)
+        lanes(inp, inp.albedo, at)
     } else {
         [[1.0; L]; 3]
     };
     // Unscaled coefficients: `scale` enters the overflow-safe combination.
     let layer = |bit: u8, idx: usize, fallback: [f32; 4]| -> [V; 3] {
         if key.material & bit != 0 {
-            lanes(inp, inp.layers[idx], first, count)
+            lanes(inp, inp.layers[idx], at)
         } else {
             [splat(fallback[0]), splat(fallback[1]), splat(fallback[2])]
         }
