@@ -2,7 +2,7 @@
 //!
 //! Level 0 holds each tile's box (the union of its clusters' boxes); each level
 //! above holds the union of 2×2 nodes of the one below, up to one root. A light
-//! walks down from the root only into nodes its reach meets ([`reaches_box`] is
+//! walks down from the root only into nodes its reach meets (`reaches_box` is
 //! monotone in the box, so a node it misses holds no cluster it could reach), and at
 //! the leaves the same [`may_reach`] as the exhaustive build decides. The work is
 //! about Σ over lights of the nodes near them, not lights × clusters (Olsson and
@@ -16,7 +16,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use glam::DVec3;
 
-use super::{ambient_part, may_reach, parallel_chunks, reaches_box, Clusters, DEPTH_CLUSTERS};
+use super::{ambient_part, may_reach, parallel_chunks, reach, Clusters, DEPTH_CLUSTERS};
+use crate::scene::Light;
 use crate::scene::Scene;
 
 /// The most list entries culling builds (1 GiB of pairs while sorting). Beyond it the
@@ -112,12 +113,26 @@ pub(super) fn lists(
         for k in run {
             let light = &scene.lights[lights[k]];
             let ambient = ambient_part(light, ambient_in_play);
+            // What `reaches_box` tests, taken out of the walk, squared with a margin
+            // far beyond the rounding of both forms (so never stricter).
+            let reach = match (light, reach(light)) {
+                (Light::Point { position, .. }, Some(r)) => {
+                    let r = r * (1.0 + 1e-5);
+                    Some((DVec3::from_array(*position), r * r * (1.0 + 1e-9)))
+                }
+                _ => None,
+            };
             stack.push((top, 0u32, 0u32));
             while let Some((level, x, y)) = stack.pop() {
                 let (w, _, boxes) = &tree.levels[level];
                 let b = boxes[(y * w + x) as usize];
-                if b.is_empty() || !reaches_box(light, b.lo, b.hi) {
+                if b.is_empty() {
                     continue;
+                }
+                if let Some((p, r2)) = reach {
+                    if (b.lo - p).max(p - b.hi).max(DVec3::ZERO).length_squared() > r2 {
+                        continue;
+                    }
                 }
                 if level == 0 {
                     let t = (y * w + x) as usize;

@@ -3,9 +3,10 @@
 //!
 //! As in tiled deferred shading (Lauritzen 2010; the ISPC deferred example), with the
 //! tile's surface pixels split in depth (2.5D, as Olsson and Assarsson's clustered
-//! shading splits a tile's depth range): [`DEPTH_CLUSTERS`] clusters per tile, cut at
-//! the widest gaps between the pixels' distances from the eye, so that a tile across
-//! a silhouette keeps apart the near and the far surface. Each cluster gets a
+//! shading splits a tile's depth range): [`DEPTH_CLUSTERS`] clusters per tile, the
+//! pixels ordered by distance from the eye and cut in halves twice, each cut where it
+//! leaves the least pixels × depth extent, so that a tile across a silhouette keeps
+//! apart the near and the far surface and a slope is cut in slices. Each cluster gets a
 //! bounding box of its surface positions and a cone holding its normals. A light is
 //! left out of a cluster when it provably contributes exactly zero to every pixel of
 //! it:
@@ -32,7 +33,7 @@ mod assign;
 /// Tile edge in pixels.
 pub const TILE: u32 = 16;
 /// Depth clusters per tile: tile `t`'s are the lists `t · DEPTH_CLUSTERS ..`.
-pub const DEPTH_CLUSTERS: usize = 2;
+pub const DEPTH_CLUSTERS: usize = 4;
 /// Angular margin of the "behind every surface" test, in radians.
 pub const BEHIND_MARGIN: f64 = 1e-3;
 
@@ -119,6 +120,22 @@ impl Bounds {
     }
 }
 
+/// Where to cut ascending `depth` in two: the cut that leaves the least Σ pixels ×
+/// depth extent over the two parts (a silhouette's gap, or about the middle of an
+/// even slope).
+fn best_cut(depth: &[f64]) -> usize {
+    let n = depth.len();
+    if n < 2 {
+        return n;
+    }
+    let cost = |j: usize| {
+        j as f64 * (depth[j - 1] - depth[0]) + (n - j) as f64 * (depth[n - 1] - depth[j])
+    };
+    (1..n)
+        .min_by(|&a, &b| cost(a).total_cmp(&cost(b)))
+        .unwrap_or(n)
+}
+
 /// One tile's clusters: their bounds (`None` without positions: nothing can be
 /// proved) and each pixel's cluster within the tile, row by row.
 struct TileClusters {
@@ -153,17 +170,23 @@ fn tile_clusters(g: &GBuffer, eye: DVec3, tx: u32, ty: u32) -> TileClusters {
             members: pixels.into_iter().map(|i| (i, 0)).collect(),
         };
     }
-    // Cut the pixels, ordered by distance from the eye, at the widest gaps.
+    // Cut the pixels, ordered by distance from the eye, in halves and halves again,
+    // each cut where it least leaves of pixels × depth extent.
     let depth: Vec<f64> = points.iter().map(|(p, _)| (*p - eye).length()).collect();
     let mut order: Vec<usize> = (0..points.len()).collect();
     order.sort_by(|&a, &b| depth[a].total_cmp(&depth[b]).then(a.cmp(&b)));
-    let mut gaps: Vec<usize> = (1..order.len()).collect();
-    gaps.sort_by(|&a, &b| {
-        let gap = |k: usize| depth[order[k]] - depth[order[k - 1]];
-        gap(b).total_cmp(&gap(a)).then(a.cmp(&b))
-    });
-    let mut cuts: Vec<usize> = gaps.into_iter().take(DEPTH_CLUSTERS - 1).collect();
-    cuts.sort_unstable();
+    let sorted: Vec<f64> = order.iter().map(|&k| depth[k]).collect();
+    let mut parts: Vec<std::ops::Range<usize>> = std::iter::once(0..sorted.len()).collect();
+    while parts.len() < DEPTH_CLUSTERS {
+        parts = parts
+            .into_iter()
+            .flat_map(|r| {
+                let cut = best_cut(&sorted[r.clone()]) + r.start;
+                [r.start..cut, cut..r.end]
+            })
+            .collect();
+    }
+    let cuts: Vec<usize> = parts.iter().skip(1).map(|r| r.start).collect();
     let mut cluster = vec![0u8; points.len()];
     let mut c = 0u8;
     for (rank, &k) in order.iter().enumerate() {
@@ -322,7 +345,7 @@ fn may_reach(light: &Light, scene_ambient_part: bool, b: &Bounds) -> bool {
     let Some((axis, theta)) = b.cone else {
         return true;
     };
-    let (towards, phi) = match light {
+    let (towards, sin_phi) = match light {
         Light::Directional { direction, .. } => (-DVec3::from_array(*direction).normalize(), 0.0),
         Light::Point { position, .. } => {
             let center = (b.lo + b.hi) * 0.5;
@@ -332,14 +355,20 @@ fn may_reach(light: &Light, scene_ambient_part: bool, b: &Bounds) -> bool {
             if d <= radius * (1.0 + 1e-9) + 1e-12 {
                 return true;
             }
-            (v / d, (radius / d).asin())
+            (v / d, radius / d)
         }
     };
-    let limit = std::f64::consts::FRAC_PI_2 + theta + phi + BEHIND_MARGIN;
+    let cos = axis.dot(towards);
+    // Within 90° of the axis, within every limit below (they all exceed 90°): the
+    // common case, decided without the inverse sines and cosines.
+    if cos >= 0.0 {
+        return true;
+    }
+    let limit = std::f64::consts::FRAC_PI_2 + theta + sin_phi.asin() + BEHIND_MARGIN;
     if limit >= std::f64::consts::PI {
         return true;
     }
-    axis.dot(towards).clamp(-1.0, 1.0).acos() <= limit
+    cos.clamp(-1.0, 1.0).acos() <= limit
 }
 
 /// Whether a light's per-pixel ambient part is in play (then δ does not mask it and

@@ -1,5 +1,6 @@
 //! `illum bench`: error against run time, over a matrix of cases.
 
+mod many_lights;
 mod measure;
 mod present;
 
@@ -36,6 +37,8 @@ pub struct Args {
     repeats: u32,
     #[command(flatten)]
     device: DeviceArg,
+    #[command(flatten)]
+    many: many_lights::Args,
     /// Write the rows as JSON.
     #[arg(long, value_name = "FILE.json")]
     json: Option<PathBuf>,
@@ -69,6 +72,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
     } else {
         None
     };
+    if !a.many.many_lights.is_empty() {
+        let (json, md) = (a.json.as_deref(), a.markdown.as_deref());
+        return many_lights::report(&a.many, &a.backends, repeats, gpu.as_ref(), json, md);
+    }
     eprintln!("bench: measuring the machine's FMA and memory limits");
     let machine = measure::measure_machine();
     let mut cases = Vec::new();
