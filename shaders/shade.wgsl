@@ -38,7 +38,7 @@ override LIGHT_AMBIENT: bool = false;
 override MATERIAL: u32 = 0u;
 // Where K_amb comes from: 0 params.k_ambient, 1 the kd layer, 2 the ka layer.
 override AMBIENT_SOURCE: u32 = 0u;
-// Per-tile light lists (src/cull.rs) instead of every light at every pixel.
+// Per-cluster light lists (src/cull) instead of every light at every pixel.
 override CULLED: bool = false;
 // The final combination overflow-safe (Term below); off when the host proved that
 // none of its products and sums can overflow, and the plain ones are the same numbers.
@@ -592,7 +592,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             add_listed_light(px, first_light, k, &sums);
         }
     } else {
-        for (var k = 0u; k < params.light_count; k++) {
+        let light_count = params.light_count;
+        for (var k = 0u; k < light_count; k++) {
             add_light(px, light_position(k), light_diffuse(k), light_specular(k), k, &sums);
             end_block(k + 1u, &sums);
         }
