@@ -375,7 +375,9 @@ impl InputLayout {
         let mut s = String::from(
             "// --- Inputs (written by src/shader.rs for this input layout) ---\n\
              fn pixel_xy(i: u32) -> vec2<i32> {\n    let pixel = params.pixel_base + i;\n    \
-             return vec2<i32>(i32(pixel % params.width), i32(pixel / params.width));\n}\n",
+             return vec2<i32>(i32(pixel % params.width), i32(pixel / params.width));\n}\n\
+             fn pixel_cluster(i: u32) -> u32 {\n    let xy = vec2<u32>(pixel_xy(i));\n    \
+             return (xy.y / params.tile_size) * params.tiles_x + xy.x / params.tile_size;\n}\n",
         );
         if self.reads_decode() {
             let _ = write!(
