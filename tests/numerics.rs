@@ -363,7 +363,21 @@ fn conformance_fails_a_wrong_shader() {
         })
         .collect();
     let g = random::gbuffer(&mut rng, 24, 16);
+    // Ranged lights over a spread G-buffer: the plan culls, and the lists run the
+    // culled loop (longer than its unrolled step).
+    let culled_g = illum::suite::culling::spread_gbuffer(&mut rng, 96, 64);
+    let mut culled_scene = random::scene(&mut rng, SceneChoice::default());
+    culled_scene.lights = illum::suite::culling::small_lights(&mut rng, 300, 0.6);
     let real = gpu();
+    let culled_plan = common::plan(&culled_scene, &culled_g);
+    assert!(
+        culled_plan.variant().culled,
+        "the ranged scene is not culled"
+    );
+    assert_within(
+        &vs_reference(&real, &culled_scene, &culled_g),
+        "the real shader, culled",
+    );
     for (lights, s) in &scenes {
         let plan = common::plan(s, &g);
         let expected = if *lights >= illum::shader::GROUPED_FROM_LIGHTS {
@@ -384,11 +398,20 @@ fn conformance_fails_a_wrong_shader() {
             Breaks::Both => &[4, grouped],
             Breaks::Each => &[4],
             Breaks::Grouped => &[grouped],
+            Breaks::Culled => &[],
         };
         let mutant = gpu_with(GpuOptions {
             shader_source: Some(m.source()),
             ..Default::default()
         });
+        if m.breaks == Breaks::Culled {
+            let c = vs_reference(&mutant, &culled_scene, &culled_g);
+            assert!(
+                !c.within_tolerance(),
+                "{name}: the mutant passed conformance on the culled scene (worst err/bound {})",
+                c.max_bound_ratio
+            );
+        }
         for (lights, s) in scenes.iter().filter(|(l, _)| counts.contains(l)) {
             let c = vs_reference(&mutant, s, &g);
             assert!(

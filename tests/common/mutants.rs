@@ -9,6 +9,8 @@ pub enum Breaks {
     Each,
     /// Only the grouped loop.
     Grouped,
+    /// Only the loop over a culled list.
+    Culled,
 }
 
 pub struct Mutant {
@@ -18,7 +20,7 @@ pub struct Mutant {
     pub breaks: Breaks,
 }
 
-pub const MUTANTS: [Mutant; 6] = [
+pub const MUTANTS: [Mutant; 8] = [
     Mutant {
         name: "missing δ mask",
         from: "if (n_dot_l > 0.0) {",
@@ -54,6 +56,18 @@ pub const MUTANTS: [Mutant; 6] = [
         from: "px.n = safe_normalize(raw_normal, vec3<f32>(0.0, 0.0, 1.0));",
         to: "px.n = raw_normal;",
         breaks: Breaks::Both,
+    },
+    Mutant {
+        name: "one light for a whole culled list",
+        from: "let l = tile_lights[first + k];",
+        to: "let l = tile_lights[first];",
+        breaks: Breaks::Culled,
+    },
+    Mutant {
+        name: "dropped light of an unrolled culled step",
+        from: "add_listed_light(px, first_light, k + 3u, &sums);",
+        to: "",
+        breaks: Breaks::Culled,
     },
 ];
 
