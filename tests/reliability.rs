@@ -869,8 +869,11 @@ fn oversized_and_endless_json_is_refused_before_reading() {
     let big = f.dir.join("big.json");
     let file = std::fs::File::create(&big).unwrap();
     file.set_len(io::JSON_CAP + 1).unwrap(); // sparse: no disk used
+    let big_scene = f.dir.join("big-scene.json");
+    let file = std::fs::File::create(&big_scene).unwrap();
+    file.set_len(io::SCENE_JSON_CAP + 1).unwrap();
     for (args, needle) in [
-        (vec!["--scene".as_ref(), big.as_os_str()], "cap"),
+        (vec!["--scene".as_ref(), big_scene.as_os_str()], "cap"),
         (vec!["--scene".as_ref(), "/dev/zero".as_ref()], "cap"),
         (
             vec![

@@ -15,9 +15,25 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 
-/// The largest scene or glTF JSON illum reads: 64 MiB, some hundred thousand lights.
+/// The largest glTF JSON illum reads: 64 MiB, some hundred thousand lights.
 /// Checked before reading, so a huge or endless file (`/dev/zero`) costs nothing.
 pub const JSON_CAP: u64 = 64 << 20;
+
+/// The largest regular scene file illum reads: 1 GiB, about four million lights at
+/// the ~250 bytes a light takes in JSON, so that million-light scenes (culled by
+/// range) can be shaded from a file. Checked against the file's stated size before
+/// reading; a file that states none (a device, a pipe: `/dev/zero`) is held to
+/// [`JSON_CAP`], so an endless one costs at most that.
+pub const SCENE_JSON_CAP: u64 = 1 << 30;
+
+/// The cap for the scene file at `path`: [`SCENE_JSON_CAP`] for a regular file,
+/// [`JSON_CAP`] for anything else (or when its kind cannot be read).
+pub(crate) fn scene_cap(path: &Path) -> u64 {
+    match std::fs::metadata(path) {
+        Ok(m) if m.is_file() => SCENE_JSON_CAP,
+        _ => JSON_CAP,
+    }
+}
 
 /// Reads at most `cap` bytes of `path`, or fails naming the size and the cap before
 /// reading anything when the file says it is larger. A file that grows past its

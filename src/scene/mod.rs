@@ -190,9 +190,11 @@ impl Scene {
     }
 
     /// Reads a scene file.
-    /// Files over [`crate::io::JSON_CAP`] are refused before reading.
+    /// Regular files over [`crate::io::SCENE_JSON_CAP`] are refused before reading;
+    /// other files (pipes, devices) are cut off at [`crate::io::JSON_CAP`].
     pub fn from_file(path: &std::path::Path) -> Result<Scene> {
-        let bytes = crate::io::read_capped(path, crate::io::JSON_CAP, "a scene file")?;
+        let cap = crate::io::scene_cap(path);
+        let bytes = crate::io::read_capped(path, cap, "a scene file")?;
         let text = String::from_utf8(bytes).map_err(|e| Error::Io {
             path: path.into(),
             source: std::io::Error::new(std::io::ErrorKind::InvalidData, e),
