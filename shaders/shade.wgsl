@@ -155,6 +155,14 @@ fn load_radiance(i: u32) -> vec3<f32> {
 fn store3(i: u32, c: vec3<f32>) {
     radiance[i] = vec4<f32>(c, 0.0);
 }
+
+// Which entry of tile_ranges holds pixel i's light list (CULLED): its 2D tile.
+fn pixel_cluster(i: u32) -> u32 {
+    let pixel = params.pixel_base + i;
+    let x = pixel % params.width;
+    let y = pixel / params.width;
+    return (y / params.tile_size) * params.tiles_x + x / params.tile_size;
+}
 // --- End of inputs ---
 
 // Per tile: (first index into tile_lights, count).
@@ -608,10 +616,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     var first_light = 0u;
     var light_count = params.light_count;
     if (CULLED) {
-        let pixel = params.pixel_base + i;
-        let x = pixel % params.width;
-        let y = pixel / params.width;
-        let range = tile_ranges[(y / params.tile_size) * params.tiles_x + x / params.tile_size];
+        let range = tile_ranges[pixel_cluster(i)];
         first_light = range.x;
         light_count = range.y;
     }

@@ -375,7 +375,9 @@ impl InputLayout {
         let mut s = String::from(
             "// --- Inputs (written by src/shader.rs for this input layout) ---\n\
              fn pixel_xy(i: u32) -> vec2<i32> {\n    let pixel = params.pixel_base + i;\n    \
-             return vec2<i32>(i32(pixel % params.width), i32(pixel / params.width));\n}\n",
+             return vec2<i32>(i32(pixel % params.width), i32(pixel / params.width));\n}\n\
+             fn pixel_cluster(i: u32) -> u32 {\n    let xy = vec2<u32>(pixel_xy(i));\n    \
+             return (xy.y / params.tile_size) * params.tiles_x + xy.x / params.tile_size;\n}\n",
         );
         if self.reads_decode() {
             let _ = write!(
@@ -552,4 +554,58 @@ pub fn compile_for(
         }
     };
     specialise(&parsed, key, light_loop)
+}
+
+/// The GPU's tiled culling for the record path (`src/gpu/gpu_cull.rs`).
+pub const CULL_SOURCE: &str = include_str!("../shaders/cull.wgsl");
+/// [`CULL_SOURCE`]'s entry point that bounds each tile's surface positions.
+pub const TILE_BOUNDS_ENTRY_POINT: &str = "tile_bounds";
+/// [`CULL_SOURCE`]'s entry point that builds each tile's light list.
+pub const ASSIGN_ENTRY_POINT: &str = "assign";
+
+/// Compiles `entry` of [`CULL_SOURCE`] with its inputs section written for `layout`, so
+/// that it reads the pixels with the shading's own loaders.
+pub fn compile_cull(layout: &InputLayout, entry: &str) -> Result<Vec<u32>> {
+    let name = format!("cull {entry}");
+    let text = layout.apply(CULL_SOURCE)?;
+    let module = naga::front::wgsl::parse_str(&text)
+        .map_err(|e| err(&name, "parse", e.emit_to_string(&text)))?;
+    let info = validator()
+        .validate(&module)
+        .map_err(|e| err(&name, "validate", e.emit_to_string(&text)))?;
+    let (module, info) = naga::back::pipeline_constants::process_overrides(
+        &module,
+        &info,
+        Some((naga::ShaderStage::Compute, entry)),
+        &naga::back::PipelineConstants::default(),
+    )
+    .map_err(|e| err(&name, "process_overrides", e))?;
+    let options = naga::back::spv::Options {
+        lang_version: (1, 3),
+        flags: naga::back::spv::WriterFlags::empty(),
+        force_loop_bounding: false,
+        ..Default::default()
+    };
+    let pipeline = naga::back::spv::PipelineOptions {
+        shader_stage: naga::ShaderStage::Compute,
+        entry_point: entry.to_string(),
+    };
+    naga::back::spv::write_vec(&module, &info, &options, Some(&pipeline))
+        .map_err(|e| err(&name, "SPIR-V output", e))
+}
+
+#[cfg(test)]
+mod cull_tests {
+    use super::*;
+
+    #[test]
+    fn the_cull_passes_compile_for_buffers_and_images() {
+        for layout in [InputLayout::default(), InputLayout::most_images()] {
+            for entry in [TILE_BOUNDS_ENTRY_POINT, ASSIGN_ENTRY_POINT] {
+                if let Err(e) = compile_cull(&layout, entry) {
+                    panic!("{e}");
+                }
+            }
+        }
+    }
 }

@@ -59,6 +59,7 @@
 
 use std::sync::{Arc, Mutex};
 
+use super::gpu_cull::{self, CullPipelines};
 use super::passes::{ChannelImages, Channels, Target};
 use super::pipelines::Pipelines;
 use super::record::{self, Forced, FrameSlot, Sources};
@@ -69,6 +70,7 @@ use crate::scene::Scene;
 use crate::shader::{LightLoop, Source};
 use crate::vk::{self, Buffer, BufferHandle, ExternalBuffer, ExternalImage, MemoryUse};
 
+pub use super::gpu_cull::PairCounts;
 pub use crate::shader::{ImageFormat, InputLayout};
 
 pub use crate::vk::{requirements, Destroy, RawHandles, Recorded, Requirements};
@@ -90,6 +92,12 @@ pub struct EngineOptions {
     pub max_pixels_per_pass: Option<u64>,
     /// Lower the lights of one chunk below the device's limit.
     pub max_lights_per_chunk: Option<u64>,
+    /// Cull ranged lights by 16×16 tile on the GPU before the shading (images stay bit
+    /// for bit the same; see [`super::gpu_cull`]).
+    pub gpu_culling: bool,
+    /// Lower the entries of one tile's own light list (tests use this to make lists
+    /// overflow).
+    pub max_lights_per_tile: Option<u32>,
 }
 
 impl Default for EngineOptions {
@@ -101,6 +109,8 @@ impl Default for EngineOptions {
             destroy: Destroy::Nothing,
             max_pixels_per_pass: None,
             max_lights_per_chunk: None,
+            gpu_culling: true,
+            max_lights_per_tile: None,
         }
     }
 }
@@ -136,6 +146,21 @@ impl EngineOptions {
     pub fn light_groups(self, light_groups: bool) -> EngineOptions {
         EngineOptions {
             light_groups,
+            ..self
+        }
+    }
+    /// Whether to cull ranged lights by tile on the GPU (on by default).
+    pub fn gpu_culling(self, gpu_culling: bool) -> EngineOptions {
+        EngineOptions {
+            gpu_culling,
+            ..self
+        }
+    }
+    /// At most `lights` entries in one tile's own list; a tile with more gets every
+    /// light.
+    pub fn max_lights_per_tile(self, lights: u32) -> EngineOptions {
+        EngineOptions {
+            max_lights_per_tile: Some(lights),
             ..self
         }
     }
@@ -384,7 +409,7 @@ impl GpuInputs {
 #[non_exhaustive]
 pub struct RecordedFrame {
     pub recorded: Recorded,
-    /// The variant that runs (never culled by tile on this path).
+    /// The variant that runs (`culled` when the GPU culled the lights by tile).
     pub variant: crate::VariantKey,
     pub light_loop: LightLoop,
     pub lights: usize,
@@ -399,6 +424,9 @@ pub struct Engine {
     pub(super) unused: Buffer,
     pub(super) light_groups: bool,
     pub(super) forced: Forced,
+    culling: CullPipelines,
+    gpu_culling: bool,
+    max_lights_per_tile: Option<u32>,
 }
 
 impl Engine {
@@ -425,7 +453,7 @@ impl Engine {
         let device = unsafe {
             vk::device_from_raw(handles, options.destroy, &options.pipeline_cache, on_drop)
         }?;
-        Engine::on_device(
+        let engine = Engine::on_device(
             device,
             options.frames_in_flight,
             options.light_groups,
@@ -434,7 +462,12 @@ impl Engine {
                 max_lights_per_chunk: options.max_lights_per_chunk,
             },
             None,
-        )
+        )?;
+        Ok(Engine {
+            gpu_culling: options.gpu_culling,
+            max_lights_per_tile: options.max_lights_per_tile,
+            ..engine
+        })
     }
 
     pub(super) fn on_device(
@@ -452,6 +485,9 @@ impl Engine {
                 .collect(),
             light_groups,
             forced,
+            culling: CullPipelines::new(&device),
+            gpu_culling: true,
+            max_lights_per_tile: None,
             device,
         })
     }
@@ -488,8 +524,31 @@ impl Engine {
     }
 
     /// The passes `plan` records for `scene` on this device (the engine path never
-    /// has host tile lists).
+    /// has host tile lists; it culls on the GPU where that applies).
     fn plan_work_for(
+        &self,
+        scene: &Scene,
+        plan: &Plan,
+        layout: InputLayout,
+    ) -> Result<record::Work> {
+        let work = self.unculled_work(scene, plan, layout)?;
+        if !self.gpu_culling {
+            return Ok(work);
+        }
+        let desc = plan.gbuffer();
+        gpu_cull::culled(
+            work,
+            &self.pipelines,
+            &self.culling,
+            self.device.limits(),
+            desc.width,
+            desc.height,
+            self.max_lights_per_tile,
+            self.forced.max_lights_per_chunk.is_some(),
+        )
+    }
+
+    fn unculled_work(
         &self,
         scene: &Scene,
         plan: &Plan,
@@ -505,6 +564,15 @@ impl Engine {
             self.forced,
             layout,
         )
+    }
+
+    /// What the GPU's culling counted in the last frame recorded with slot `frame`, when
+    /// that frame culled: pairs evaluated against surface pixels × lights. Read it
+    /// once that frame's submission completed (its fence).
+    pub fn pair_counts(&self, frame: usize) -> Option<PairCounts> {
+        let slot = self.frames.get(frame)?;
+        let slot = slot.lock().unwrap_or_else(|p| p.into_inner());
+        slot.cull.pair_counts()
     }
 
     /// Compiles the pipeline `scene` under `plan` records with, so that no frame pays

@@ -13,6 +13,7 @@
 pub(crate) mod bindings;
 pub mod engine;
 pub mod formats;
+mod gpu_cull;
 mod passes;
 mod pipelines;
 mod record;

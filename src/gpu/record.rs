@@ -5,6 +5,7 @@
 
 use std::sync::Arc;
 
+use super::gpu_cull::{self, CullSlot, GpuCull};
 use super::passes::{self, ChannelImages, Channels, Inputs, Span, Target};
 use super::pipelines::Pipelines;
 use crate::cull::TileLists;
@@ -51,6 +52,8 @@ pub(super) struct FrameSlot {
     lights: Option<Buffer>,
     decode: Option<Buffer>,
     sets: DescriptorSets,
+    /// The tile boxes and lists of GPU culling, and their passes' descriptor sets.
+    pub(super) cull: CullSlot,
     /// Whether anything was recorded with the slot.
     used: bool,
 }
@@ -61,6 +64,7 @@ impl FrameSlot {
             lights: None,
             decode: None,
             sets: DescriptorSets::new(device),
+            cull: CullSlot::new(device),
             used: false,
         }
     }
@@ -78,6 +82,7 @@ impl FrameSlot {
         if work.layout.reads_decode() && self.decode.is_none() {
             self.decode = Some(decode_buffer(device)?);
         }
+        self.cull.warm(device, work)?;
         let passes = work.pixel_spans.len() * work.light_spans.len();
         self.sets.reserve(&work.pipeline, passes)
     }
@@ -128,6 +133,8 @@ pub(super) struct Work {
     pub base: PackedParams,
     pub pixel_spans: Vec<Span>,
     pub light_spans: Vec<Span>,
+    /// Culling on the GPU before the shading (record path only).
+    pub gpu_cull: Option<GpuCull>,
 }
 
 /// Decides the work of `plan` on a `width`×`height` G-buffer; `tiles` are the plan's
@@ -201,6 +208,7 @@ pub(super) fn plan_work_for(
         base,
         pixel_spans,
         light_spans,
+        gpu_cull: None,
     })
 }
 
@@ -259,6 +267,7 @@ pub(super) unsafe fn record_sources(
         lights,
         decode,
         sets,
+        cull,
         ..
     } = slot;
     let lights = upload_lights(lights, &device, &work.lights)?;
@@ -279,6 +288,13 @@ pub(super) unsafe fn record_sources(
         buffer.bytes_mut()[..bytes.len()].copy_from_slice(bytes);
         decode_handle = Some(&*buffer);
     }
+    gpu_cull::prepare(cull, &device, work)?;
+    let CullSlot {
+        buffers: cull_buffers,
+        bounds_sets,
+        assign_sets,
+    } = cull;
+    let gpu_tiles = cull_buffers.tiles(work);
     let inputs = Inputs {
         channels,
         images: ChannelImages {
@@ -286,11 +302,34 @@ pub(super) unsafe fn record_sources(
             ..images
         },
         lights: lights.map(|b| b as &dyn BufferHandle),
-        tiles,
+        tiles: tiles.or(gpu_tiles),
         unused,
         radiance,
     };
     let dispatches = passes::dispatches(&inputs, &work.pixel_spans, &work.light_spans, work.base);
+    let culling = match dispatches.first() {
+        // SAFETY: this function's own contract, passed on; the culling writes only the
+        // slot's own buffers.
+        Some(shading) => unsafe {
+            gpu_cull::record(
+                cull_buffers,
+                bounds_sets,
+                assign_sets,
+                cb,
+                work,
+                shading,
+                unused,
+            )
+        }?,
+        None => vk::Recorded {
+            dispatches: 0,
+            barriers: 0,
+        },
+    };
     // SAFETY: this function's own contract, passed on.
-    unsafe { vk::record(cb, &work.pipeline, &dispatches, sets) }
+    let shading = unsafe { vk::record(cb, &work.pipeline, &dispatches, sets) }?;
+    Ok(vk::Recorded {
+        dispatches: culling.dispatches + shading.dispatches,
+        barriers: culling.barriers + shading.barriers,
+    })
 }

@@ -78,7 +78,7 @@ pub use instance::{version_string, Instance, Validation};
 pub use pass::{Binding, BufferHandle, BufferRange, Pass};
 pub use pipeline::{BindingKind, ComputePipeline};
 pub use raw::{device_from_raw, requirements, Destroy, ExternalBuffer, RawHandles, Requirements};
-pub use record::{record, DescriptorSets, Recorded};
+pub use record::{record, record_barrier, Barrier, DescriptorSets, Recorded};
 
 #[cfg(test)]
 mod tests;

@@ -16,13 +16,18 @@ use crate::error::{Error, Result};
 /// coherent and written before vkQueueSubmit, whose implicit host-write ordering makes
 /// them visible to the submitted work.
 #[derive(Clone, Copy)]
-pub(super) enum Barrier {
+pub enum Barrier {
     /// Light chunks after the first read and add to the radiance range an earlier pass
     /// wrote, so each pass waits for the shader writes of the ones before.
     BetweenPasses,
     /// The host reads the radiance through the mapping after the fence; the fence
     /// makes only writes that were made available to the host visible to it.
     BeforeHostReads,
+    /// The GPU's light assignment reads the tile boxes the bounds pass wrote.
+    TileBoxes,
+    /// The shading reads the tile lists the assignment wrote, and the host reads its
+    /// pair counts through the mapping after the caller's fence.
+    TileLists,
 }
 
 impl Barrier {
@@ -33,6 +38,14 @@ impl Barrier {
                 vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
             ),
             Barrier::BeforeHostReads => (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
+            Barrier::TileBoxes => (
+                vk::PipelineStageFlags::COMPUTE_SHADER,
+                vk::AccessFlags::SHADER_READ,
+            ),
+            Barrier::TileLists => (
+                vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::HOST,
+                vk::AccessFlags::SHADER_READ | vk::AccessFlags::HOST_READ,
+            ),
         };
         let barrier = vk::MemoryBarrier::default()
             .src_access_mask(vk::AccessFlags::SHADER_WRITE)
@@ -227,6 +240,14 @@ pub unsafe fn record(
         dispatches: passes.len(),
         barriers: passes.len().saturating_sub(1),
     })
+}
+
+/// Records `barrier` into `cb`, between two of illum's own passes.
+///
+/// # Safety
+/// `cb` is a command buffer of `device` in the recording state, outside a render pass.
+pub unsafe fn record_barrier(device: &Arc<Device>, cb: vk::CommandBuffer, barrier: Barrier) {
+    barrier.record(&device.raw, cb);
 }
 
 /// Binds, pushes and dispatches every pass, in order, with a barrier between

@@ -1,0 +1,261 @@
+// Tiled light culling on the GPU, for inputs the host cannot read (the record path):
+// `tile_bounds` reduces each 16x16 tile's surface positions to a box, `assign` lists
+// per tile, in ascending light order, the lights that may reach that box. The shading
+// (shade.wgsl, CULLED) then reads a tile's list. The margins, and why a light left out
+// adds exactly zero to every pixel of the tile in the shading's own f32 arithmetic,
+// are derived in src/gpu/gpu_cull.rs.
+//
+// src/shader.rs writes the inputs section below for the frame's input layout, the same
+// text the shading reads its pixels with, so the boxes hold the very f32 positions
+// (read, decoded or reconstructed from depth) that the shading uses.
+
+// As in shade.wgsl (the push constants of every pass of one frame are the same bytes).
+struct Params {
+    ambient: vec4<f32>,
+    k_ambient: vec4<f32>,
+    kd: vec4<f32>,
+    ks: vec4<f32>,
+    emission: vec4<f32>,
+    scale: vec4<f32>,
+    shininess: f32,
+    pixel_count: u32,
+    light_count: u32,
+    first_chunk: u32,
+    pixel_base: u32,
+    width: u32,
+    tiles_x: u32,
+    tile_size: u32,
+}
+
+// As in shade.wgsl.
+struct Light {
+    position: vec4<f32>,
+    diffuse: vec4<f32>,
+    specular: vec4<f32>,
+    ambient: vec4<f32>,
+    attenuation: vec4<f32>,
+    spot_direction: vec4<f32>,
+    spot: vec4<f32>,
+    models: vec4<u32>,
+}
+
+var<immediate> params: Params;
+
+// --- Inputs: replaced by src/shader.rs for the frame's input layout ---
+// --- End of inputs ---
+
+// Per tile: (first index into tile_lights, count), as the shading reads it.
+@group(0) @binding(10) var<storage, read_write> tile_ranges: array<vec2<u32>>;
+// Entries [0, light_count) hold 0, 1, ..., light_count - 1 (written by the host): the
+// list of a tile whose own list would not fit. Tile t's own list starts at
+// light_count + t * counts.capacity.
+@group(0) @binding(11) var<storage, read_write> tile_lights: array<u32>;
+@group(0) @binding(12) var<storage, read> all_lights: array<Light>;
+
+struct TileBox {
+    lo: vec3<f32>,
+    // Surface pixels in the tile.
+    surface: u32,
+    hi: vec3<f32>,
+    // 1 when some surface pixel's position is not finite (then nothing is proved).
+    not_finite: u32,
+}
+@group(0) @binding(14) var<storage, read_write> tile_boxes: array<TileBox>;
+
+struct Counts {
+    // Entries of one tile's own list (written by the host).
+    capacity: u32,
+    // Tiles whose list did not fit and got every light.
+    overflowed: atomic<u32>,
+    // [0], [1]: the low and high words of the sum over tiles of surface pixels x
+    // lights listed, the pairs the shading evaluates; [2], [3]: the same with every
+    // light (surface pixels x lights).
+    pairs: array<atomic<u32>, 4>,
+}
+@group(0) @binding(15) var<storage, read_write> counts: Counts;
+
+const MIN_NORMAL_F32: f32 = 1.17549435e-38;
+const MAX_F32: f32 = 3.40282347e38;
+const GROUP: u32 = 64u;
+const TILE_PIXELS: u32 = 256u;
+// The margins of `may_reach` (src/gpu/gpu_cull.rs derives them).
+const RELATIVE_MARGIN: f32 = 1e-4;
+const ABSOLUTE_MARGIN: f32 = 1e-30;
+
+// As in shade.wgsl: the classification and the length the shading uses.
+fn all_finite(v: vec3<f32>) -> bool {
+    let exponent = bitcast<vec3<u32>>(v) & vec3<u32>(0x7f800000u);
+    return all(exponent != vec3<u32>(0x7f800000u));
+}
+
+fn is_surface(raw_normal: vec3<f32>) -> bool {
+    let nmax = max(max(abs(raw_normal.x), abs(raw_normal.y)), abs(raw_normal.z));
+    return all_finite(raw_normal) && nmax >= MIN_NORMAL_F32;
+}
+
+fn safe_length(v: vec3<f32>) -> f32 {
+    let d = dot(v, v);
+    if (d >= 1e-30 && d <= 1e30) {
+        return sqrt(d);
+    }
+    let m = max(max(abs(v.x), abs(v.y)), abs(v.z));
+    if (!(m >= MIN_NORMAL_F32)) {
+        return 0.0;
+    }
+    let s = v / m;
+    return m * sqrt(dot(s, s));
+}
+
+var<workgroup> wg_lo: array<vec3<f32>, GROUP>;
+var<workgroup> wg_hi: array<vec3<f32>, GROUP>;
+var<workgroup> wg_surface: array<u32, GROUP>;
+var<workgroup> wg_not_finite: array<u32, GROUP>;
+
+// One workgroup per tile (dispatched along x, tile = y * tiles_x + x); each invocation
+// takes 4 of its 256 pixels, then the workgroup reduces.
+@compute @workgroup_size(64)
+fn tile_bounds(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let tile = wid.x;
+    let tx = tile % params.tiles_x;
+    let ty = tile / params.tiles_x;
+    let height = params.pixel_count / params.width;
+    let infinity = bitcast<f32>(0x7f800000u);
+    var lo = vec3<f32>(infinity);
+    var hi = vec3<f32>(-infinity);
+    var surface = 0u;
+    var not_finite = 0u;
+    for (var k = li; k < TILE_PIXELS; k += GROUP) {
+        let x = tx * params.tile_size + k % params.tile_size;
+        let y = ty * params.tile_size + k / params.tile_size;
+        if (x < params.width && y < height) {
+            let i = y * params.width + x;
+            if (is_surface(load_normal(i))) {
+                surface += 1u;
+                let p = load_position(i);
+                if (all_finite(p)) {
+                    lo = min(lo, p);
+                    hi = max(hi, p);
+                } else {
+                    not_finite = 1u;
+                }
+            }
+        }
+    }
+    wg_lo[li] = lo;
+    wg_hi[li] = hi;
+    wg_surface[li] = surface;
+    wg_not_finite[li] = not_finite;
+    workgroupBarrier();
+    for (var step = GROUP / 2u; step > 0u; step = step / 2u) {
+        if (li < step) {
+            wg_lo[li] = min(wg_lo[li], wg_lo[li + step]);
+            wg_hi[li] = max(wg_hi[li], wg_hi[li + step]);
+            wg_surface[li] = wg_surface[li] + wg_surface[li + step];
+            wg_not_finite[li] = max(wg_not_finite[li], wg_not_finite[li + step]);
+        }
+        workgroupBarrier();
+    }
+    if (li == 0u) {
+        tile_boxes[tile] = TileBox(wg_lo[0], wg_surface[0], wg_hi[0], wg_not_finite[0]);
+    }
+}
+
+// The distance from which the shading's falloff of `light` is exactly 0, or MAX_F32.
+fn reach(light: Light) -> f32 {
+    let a = light.attenuation;
+    // Directional lights, and lights without falloff (falloff() returns 1).
+    if (light.position.w == 0.0 || (light.models.x == 0u && light.models.y == 0u && a.w >= MAX_F32)) {
+        return MAX_F32;
+    }
+    var r = a.w;
+    // glTF's window: q = d * a.x >= 1 makes 1 - q^4 <= 0.
+    if (light.models.x == 2u && a.x >= MIN_NORMAL_F32) {
+        r = min(r, 1.0 / a.x);
+    }
+    return r;
+}
+
+// Whether `light` may add anything to a pixel of box b: false only when the box is
+// farther than its reach, with the margins.
+fn may_reach(light: Light, b: TileBox) -> bool {
+    let r = reach(light);
+    let p = light.position.xyz;
+    if (r >= MAX_F32 || !all_finite(p)) {
+        return true;
+    }
+    let gap = max(max(b.lo - p, p - b.hi), vec3<f32>(0.0));
+    let dist = safe_length(gap);
+    return !(dist > r * (1.0 + RELATIVE_MARGIN) + ABSOLUTE_MARGIN);
+}
+
+// Adds x to the 64-bit count in counts.pairs[k] (low word) and [k + 1] (high word).
+fn add_count(k: u32, x: u32) {
+    let before = atomicAdd(&counts.pairs[k], x);
+    if (before + x < before) {
+        atomicAdd(&counts.pairs[k + 1u], 1u);
+    }
+}
+
+var<workgroup> wg_scan: array<u32, GROUP>;
+
+// One workgroup per tile: the lights in chunks of 64, one per invocation, compacted in
+// light order by an inclusive prefix sum over the chunk.
+@compute @workgroup_size(64)
+fn assign(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let tile = wid.x;
+    let b = tile_boxes[tile];
+    let n = params.light_count;
+    let capacity = counts.capacity;
+    let first = n + tile * capacity;
+    // Background-only tiles list nothing; a tile with a non-finite position lists
+    // every light. Either way no light is tested (the same for the whole workgroup).
+    var tested = n;
+    if (b.surface == 0u || b.not_finite != 0u) {
+        tested = 0u;
+    }
+    var listed = 0u;
+    for (var chunk = 0u; chunk < tested; chunk += GROUP) {
+        let l = chunk + li;
+        var keep = 0u;
+        if (l < n && may_reach(all_lights[l], b)) {
+            keep = 1u;
+        }
+        wg_scan[li] = keep;
+        workgroupBarrier();
+        for (var offset = 1u; offset < GROUP; offset = offset * 2u) {
+            var v = wg_scan[li];
+            if (li >= offset) {
+                v += wg_scan[li - offset];
+            }
+            workgroupBarrier();
+            wg_scan[li] = v;
+            workgroupBarrier();
+        }
+        // Lights of this chunk before l that stay, after those of earlier chunks.
+        let at = listed + wg_scan[li] - keep;
+        if (keep == 1u && at < capacity) {
+            tile_lights[first + at] = l;
+        }
+        listed += wg_scan[GROUP - 1u];
+        // Every invocation has read the sums before the next chunk overwrites them.
+        workgroupBarrier();
+    }
+    if (li == 0u) {
+        var range = vec2<u32>(first, listed);
+        if (b.not_finite != 0u || listed > capacity) {
+            range = vec2<u32>(0u, n);
+        }
+        if (listed > capacity) {
+            atomicAdd(&counts.overflowed, 1u);
+        }
+        tile_ranges[tile] = range;
+        add_count(0u, b.surface * range.y);
+        add_count(2u, b.surface * n);
+    }
+}

@@ -1,0 +1,417 @@
+//! Tiled light culling on the GPU, for the record path, whose inputs the host cannot
+//! read: two compute passes recorded before the shading (`shaders/cull.wgsl`).
+//!
+//! 1. **Tile bounds**: one workgroup per 16×16 tile reads each pixel with the shading's
+//!    own loaders (the inputs section `src/shader.rs` writes for the frame's layout:
+//!    buffers, images, or positions reconstructed from depth) and reduces the surface
+//!    pixels' P − eye to a box, counting them, and marking a tile where some surface
+//!    position is not finite.
+//! 2. **Assignment**: one workgroup per tile tests the lights 64 at a time, one per
+//!    invocation, and compacts the ones that may reach the box with a workgroup prefix
+//!    sum, so each list is in ascending light order: the shading adds the same nonzero
+//!    terms in the same order as unculled.
+//!
+//! The shading (`CULLED`) then reads the tile's list through `pixel_cluster`.
+//!
+//! # Why a light left out adds exactly zero
+//! Let P be the f32 position the shading reads at a surface pixel of the tile (the box
+//! holds exactly the min and max of those values: f32 `min`/`max` are exact), L the
+//! light's f32 position, R its range (`attenuation.w`) and, for glTF attenuation,
+//! W = 1/`attenuation.x` its window, u = 2⁻²⁴.
+//! - **The shading's distance is at least the box's, less a little.** It computes
+//!   v = fl(L − P) per component, so |vᵢ| ≥ |Lᵢ − Pᵢ|(1 − u) (a flush of a subnormal
+//!   difference to 0 lowers |v| by less than 2⁻¹²⁶ per component), then
+//!   d = max(`safe_length`(v), 10⁻⁶): the dot product of three squares rounds by at
+//!   most 3u relative (contracted or not; squares that underflow lose less than 2⁻¹⁴⁹
+//!   each, against d² ≥ 10⁻³⁰ on that branch), Vulkan's `sqrt` is within about 4.5 ulp
+//!   (as 1/`inverseSqrt`), and the scaled branch adds a division of 2.5 ulp. So
+//!   d ≥ |L − P|(1 − 1.2·10⁻⁶) − 3·10⁻³⁸, and |L − P| ≥ the exact distance from L to
+//!   the box.
+//! - **The assignment's distance is at most the box's, plus a little.** It computes
+//!   the gaps fl(loᵢ − Lᵢ), fl(Lᵢ − hiᵢ) (each within u relative; `max` with 0 is
+//!   exact) and the same `safe_length`: at most the exact distance times
+//!   (1 + 1.2·10⁻⁶), plus the same absolute amount. Its reach fl(1/`attenuation.x`) is
+//!   within 2.5 ulp of W, and fl(r·(1 + 10⁻⁴)) within 1 ulp.
+//! - **The test** leaves a light out only when dist > r·(1 + 10⁻⁴) + 10⁻³⁰ with
+//!   r = min(R, W): then every pixel's d exceeds r by more than 10⁻⁴·r/2, far beyond the
+//!   rounding above. d > R makes `falloff` return 0; d ≥ W makes q = fl(d·fl(1/W))
+//!   ≥ 1, so q⁴ ≥ 1 (rounding is monotonic and 1 is exact) and the window clamps to 0,
+//!   att = 0. The light's terms are then 0 × finite: its diffuse and specular terms and
+//!   its ambient part are +0 or −0, and adding a zero to a sum that is never −0 leaves
+//!   it as it was (the compensated sum's correction too). So the sums, and the image,
+//!   are bit for bit those of the unculled shading.
+//! - Lights without a reach (directional, or no range and no window), with a position
+//!   that is not finite, and tiles with a surface position that is not finite are never
+//!   culled; a NaN distance compares false, so it keeps the light.
+//!
+//! Not culled: lights behind every normal of a tile (the host's normal-cone test) —
+//! their δ is 0 but the record path's boxes carry no cone; the range test is the one
+//! that scales with many small lights.
+//!
+//! # Capacity and overflow
+//! A frame slot's list buffer holds the identity list 0, 1, …, n − 1 (written by the
+//! host), then one region per tile of `capacity` entries, capacity derived from the
+//! buffer's size. A tile whose list would not fit gets the identity list: slower, never
+//! wrong. Blocked sums flush every 32 listed lights, which culling would move: those
+//! variants, frames of more than one pixel pass, and frames whose lights or lists do
+//! not fit one storage binding shade unculled.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+use super::record::Work;
+use crate::error::Result;
+use crate::kernel::layout::{PackedLight, PackedParams, LIGHT_STRIDE};
+use crate::shader::{InputLayout, LightLoop};
+use crate::vk::{
+    self, Binding, BindingKind, Buffer, BufferHandle, BufferRange, ComputePipeline, DescriptorSets,
+    DeviceLimits, MemoryUse, Pass, Recorded,
+};
+
+/// Tile edge in pixels (the host's tiles: `crate::cull::TILE`).
+pub const TILE: u32 = crate::cull::TILE;
+/// Entries of one tile's own list, unless lowered ([`super::EngineOptions`]).
+pub const TILE_CAPACITY: u32 = 256;
+
+const BOXES_BINDING: usize = 14;
+const TILE_BOX_BYTES: u64 = 32;
+const COUNTS_BYTES: u64 = 32;
+
+/// What the assignment of the last frame recorded with a slot counted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[non_exhaustive]
+pub struct PairCounts {
+    /// Σ over tiles of surface pixels × lights listed: the pairs the shading evaluated.
+    pub evaluated: u64,
+    /// Surface pixels × lights.
+    pub total: u64,
+    /// Tiles whose list did not fit their region and got every light.
+    pub overflowed_tiles: u32,
+    /// Entries of one tile's own list in that frame.
+    pub capacity: u32,
+}
+
+/// The two culling pipelines for one input layout.
+pub(super) struct PassPipelines {
+    bounds: ComputePipeline,
+    assign: ComputePipeline,
+}
+
+/// The culling pipelines of one device, per input layout.
+pub(super) struct CullPipelines {
+    device: Arc<vk::Device>,
+    compiled: Mutex<HashMap<InputLayout, Arc<PassPipelines>>>,
+}
+
+/// The binding kinds of the culling passes: the shading's, then the tile boxes and the
+/// counts.
+fn binding_kinds(layout: &InputLayout) -> Vec<BindingKind> {
+    let mut kinds = layout.binding_kinds();
+    kinds.resize(BOXES_BINDING, BindingKind::Storage);
+    kinds.extend([BindingKind::Storage, BindingKind::Storage]);
+    kinds
+}
+
+impl CullPipelines {
+    pub(super) fn new(device: &Arc<vk::Device>) -> CullPipelines {
+        CullPipelines {
+            device: device.clone(),
+            compiled: Mutex::new(HashMap::new()),
+        }
+    }
+
+    /// The pipelines for `layout`, compiled on first use (and whether now).
+    fn get(&self, layout: InputLayout) -> Result<(Arc<PassPipelines>, bool)> {
+        let mut cache = self.compiled.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(p) = cache.get(&layout) {
+            return Ok((p.clone(), false));
+        }
+        let kinds = binding_kinds(&layout);
+        let push = std::mem::size_of::<PackedParams>() as u32;
+        let pipeline = |entry: &str| -> Result<ComputePipeline> {
+            let spirv = crate::shader::compile_cull(&layout, entry)?;
+            #[allow(
+                clippy::expect_used,
+                reason = "entry points are constant identifiers of the shader"
+            )]
+            let name = std::ffi::CString::new(entry).expect("no NUL in names");
+            ComputePipeline::new(&self.device, &spirv, &name, &kinds, push)
+        };
+        let p = Arc::new(PassPipelines {
+            bounds: pipeline(crate::shader::TILE_BOUNDS_ENTRY_POINT)?,
+            assign: pipeline(crate::shader::ASSIGN_ENTRY_POINT)?,
+        });
+        cache.insert(layout, p.clone());
+        Ok((p, true))
+    }
+}
+
+/// The culling of one frame: its pipelines, its tiles and the list capacity it asks
+/// for.
+pub(super) struct GpuCull {
+    pipelines: Arc<PassPipelines>,
+    tiles: u32,
+    capacity: u32,
+}
+
+/// Whether a packed light has a reach (a range or a glTF window).
+fn has_reach(l: &PackedLight) -> bool {
+    let a = l.attenuation;
+    l.position[3] != 0.0 && (a[3] < f32::MAX || (l.models[0] == 2 && a[0] > 0.0))
+}
+
+/// `work` culled on the GPU, when that can pay and stays exact (see the module doc);
+/// otherwise `work` as it was.
+pub(super) fn culled(
+    mut work: Work,
+    shading: &super::pipelines::Pipelines,
+    culling: &CullPipelines,
+    limits: &DeviceLimits,
+    width: u32,
+    height: u32,
+    capacity: Option<u32>,
+    lights_forced: bool,
+) -> Result<Work> {
+    let n = work.lights.len() as u64;
+    let tiles_x = width.div_ceil(TILE);
+    let tiles = tiles_x as u64 * height.div_ceil(TILE) as u64;
+    let fits = |bytes: u64| bytes <= limits.max_storage_buffer_range;
+    let capacity = (capacity.unwrap_or(TILE_CAPACITY) as u64).min(n);
+    let applies = work.variant.positions
+        && !work.variant.blocked()
+        && n >= 2
+        && work.lights.iter().any(has_reach)
+        && work.pixel_spans.len() == 1
+        && !lights_forced
+        && tiles > 0
+        && tiles <= limits.max_workgroup_count_x as u64
+        && n * (TILE * TILE) as u64 <= u32::MAX as u64
+        && fits(n * LIGHT_STRIDE)
+        && fits(tiles * TILE_BOX_BYTES)
+        && capacity > 0
+        && fits((n + tiles * capacity) * 4);
+    if !applies {
+        return Ok(work);
+    }
+    let variant = crate::VariantKey {
+        culled: true,
+        ..work.variant
+    };
+    let (pipeline, compiled) = shading.get_for(variant, LightLoop::Each, work.layout)?;
+    let (pipelines, cull_compiled) = culling.get(work.layout)?;
+    work.variant = variant;
+    work.light_loop = LightLoop::Each;
+    work.pipeline = pipeline;
+    work.compiled |= compiled || cull_compiled;
+    work.light_spans = vec![super::passes::Span { start: 0, count: n }];
+    work.base.tiles_x = tiles_x;
+    work.base.tile_size = TILE;
+    work.gpu_cull = Some(GpuCull {
+        pipelines,
+        tiles: tiles as u32,
+        capacity: capacity as u32,
+    });
+    Ok(work)
+}
+
+/// A frame slot's culling resources, reused frame after frame; they grow only when a
+/// frame needs more than any before.
+pub(super) struct CullSlot {
+    pub(super) buffers: CullBuffers,
+    pub(super) bounds_sets: DescriptorSets,
+    pub(super) assign_sets: DescriptorSets,
+}
+
+#[derive(Default)]
+pub(super) struct CullBuffers {
+    boxes: Option<Buffer>,
+    ranges: Option<Buffer>,
+    lists: Option<Buffer>,
+    counts: Option<Buffer>,
+    /// Entries at the start of `lists` that hold the identity list.
+    identity: u64,
+    /// Whether the last frame recorded with the slot culled.
+    last_culled: bool,
+}
+
+/// `slot` holding at least `bytes`.
+fn grown<'s>(
+    slot: &'s mut Option<Buffer>,
+    device: &Arc<vk::Device>,
+    bytes: u64,
+) -> Result<&'s mut Buffer> {
+    match slot.take().filter(|b| b.size() >= bytes) {
+        Some(b) => Ok(slot.insert(b)),
+        None => Ok(slot.insert(Buffer::new(device, bytes, MemoryUse::Upload)?)),
+    }
+}
+
+impl CullSlot {
+    pub(super) fn new(device: &Arc<vk::Device>) -> CullSlot {
+        CullSlot {
+            buffers: CullBuffers::default(),
+            bounds_sets: DescriptorSets::new(device),
+            assign_sets: DescriptorSets::new(device),
+        }
+    }
+
+    /// Allocates what `work` culls with (nothing when it does not cull).
+    pub(super) fn warm(&mut self, device: &Arc<vk::Device>, work: &Work) -> Result<()> {
+        let Some(c) = &work.gpu_cull else {
+            return Ok(());
+        };
+        self.buffers.grow(device, c, work.lights.len() as u64)?;
+        self.bounds_sets.reserve(&c.pipelines.bounds, 1)?;
+        self.assign_sets.reserve(&c.pipelines.assign, 1)
+    }
+
+    /// The pair counts of the last frame recorded with the slot, when it culled. The
+    /// slot's last submission must have completed.
+    pub(super) fn pair_counts(&self) -> Option<PairCounts> {
+        let counts = self.buffers.counts.as_ref()?;
+        if !self.buffers.last_culled {
+            return None;
+        }
+        let words: &[u32] = bytemuck::cast_slice(&counts.bytes()[..COUNTS_BYTES as usize]);
+        let wide = |k: usize| words[k] as u64 | (words[k + 1] as u64) << 32;
+        Some(PairCounts {
+            evaluated: wide(2),
+            total: wide(4),
+            overflowed_tiles: words[1],
+            capacity: words[0],
+        })
+    }
+
+    /// Marks that the frame being recorded does not cull.
+    pub(super) fn unculled(&mut self) {
+        self.buffers.last_culled = false;
+    }
+}
+
+impl CullBuffers {
+    /// Grows the buffers to what `c` with `n` lights needs.
+    fn grow(&mut self, device: &Arc<vk::Device>, c: &GpuCull, n: u64) -> Result<()> {
+        let tiles = c.tiles as u64;
+        grown(&mut self.boxes, device, tiles * TILE_BOX_BYTES)?;
+        grown(&mut self.ranges, device, tiles * 8)?;
+        grown(&mut self.counts, device, COUNTS_BYTES)?;
+        let needed = (n + tiles * c.capacity as u64) * 4;
+        if self.lists.as_ref().is_none_or(|b| b.size() < needed) {
+            // A new buffer holds no identity list yet.
+            self.identity = 0;
+        }
+        grown(&mut self.lists, device, needed)?;
+        Ok(())
+    }
+
+    /// Readies the buffers for a frame of `n` lights: the identity list, the counts
+    /// zeroed with the capacity the list buffer gives each tile.
+    fn frame(&mut self, device: &Arc<vk::Device>, c: &GpuCull, n: u64) -> Result<()> {
+        self.grow(device, c, n)?;
+        let tiles = c.tiles as u64;
+        let (Some(lists), Some(counts)) = (self.lists.as_mut(), self.counts.as_mut()) else {
+            return Err(missing());
+        };
+        let entries = lists.size() / 4;
+        // What the slot's buffer gives each tile, up to what the frame asks for.
+        let capacity = ((entries - n) / tiles).min(c.capacity as u64) as u32;
+        if self.identity < n {
+            let words: &mut [u32] =
+                bytemuck::cast_slice_mut(&mut lists.bytes_mut()[..n as usize * 4]);
+            for (k, w) in words.iter_mut().enumerate() {
+                *w = k as u32;
+            }
+            self.identity = n;
+        }
+        let header: [u32; 8] = [capacity, 0, 0, 0, 0, 0, 0, 0];
+        counts.bytes_mut()[..COUNTS_BYTES as usize].copy_from_slice(bytemuck::bytes_of(&header));
+        self.last_culled = true;
+        Ok(())
+    }
+}
+
+/// `grow` always fills every buffer; kept as an error rather than a panic.
+fn missing() -> crate::Error {
+    crate::Error::GpuInput {
+        input: "tile lists",
+        message: "a culling buffer is missing".into(),
+    }
+}
+
+/// Readies the slot's buffers for `work`'s frame (or marks that it does not cull).
+pub(super) fn prepare(slot: &mut CullSlot, device: &Arc<vk::Device>, work: &Work) -> Result<()> {
+    match &work.gpu_cull {
+        Some(c) => slot.buffers.frame(device, c, work.lights.len() as u64),
+        None => {
+            slot.unculled();
+            Ok(())
+        }
+    }
+}
+
+impl CullBuffers {
+    /// The tile ranges and lists the shading of `work` binds, when it culls.
+    pub(super) fn tiles(&self, work: &Work) -> Option<(&dyn BufferHandle, &dyn BufferHandle)> {
+        work.gpu_cull.as_ref()?;
+        match (&self.ranges, &self.lists) {
+            (Some(r), Some(l)) => Some((r, l)),
+            _ => None,
+        }
+    }
+}
+
+/// Records the bounds and assignment passes of `work` into `cb`, each followed by its
+/// barrier, with the bindings of the shading's (one) pass `shading` (whose ranges and
+/// lists are the slot's `buffers`, readied by [`prepare`]).
+///
+/// # Safety
+/// As [`vk::record`]: `cb` is recording, on the device, outside a render pass, from a
+/// compute family; the slot's last submission completed; every buffer and image the
+/// shading's pass binds stays alive and unwritten by other work until the recorded
+/// commands completed.
+pub(super) unsafe fn record(
+    buffers: &CullBuffers,
+    bounds_sets: &mut DescriptorSets,
+    assign_sets: &mut DescriptorSets,
+    cb: ash::vk::CommandBuffer,
+    work: &Work,
+    shading: &Pass,
+    unused: &Buffer,
+) -> Result<Recorded> {
+    let Some(c) = &work.gpu_cull else {
+        return Ok(Recorded {
+            dispatches: 0,
+            barriers: 0,
+        });
+    };
+    let (Some(boxes), Some(counts)) = (&buffers.boxes, &buffers.counts) else {
+        return Err(missing());
+    };
+    let mut bindings: Vec<Binding> = shading
+        .bindings
+        .iter()
+        .take(BOXES_BINDING)
+        .copied()
+        .collect();
+    bindings.resize(BOXES_BINDING, Binding::Buffer(BufferRange::whole(unused)));
+    bindings.push(Binding::Buffer(BufferRange::whole(boxes)));
+    bindings.push(Binding::Buffer(BufferRange::whole(counts)));
+    let pass = || Pass {
+        bindings: bindings.clone(),
+        push: shading.push.clone(),
+        groups: c.tiles,
+    };
+    let device = BufferHandle::device(unused);
+    // SAFETY: this function's contract, passed on; the boxes and counts are the slot's.
+    let bounds = unsafe { vk::record(cb, &c.pipelines.bounds, &[pass()], bounds_sets) }?;
+    // SAFETY: `cb` is recording (this function's contract).
+    unsafe { vk::record_barrier(device, cb, vk::Barrier::TileBoxes) };
+    // SAFETY: as above.
+    let assign = unsafe { vk::record(cb, &c.pipelines.assign, &[pass()], assign_sets) }?;
+    // SAFETY: as above.
+    unsafe { vk::record_barrier(device, cb, vk::Barrier::TileLists) };
+    Ok(Recorded {
+        dispatches: bounds.dispatches + assign.dispatches,
+        barriers: 2,
+    })
+}

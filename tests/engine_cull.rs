@@ -1,0 +1,462 @@
+//! Tiled culling on the GPU for the record path (lavapipe, validation with
+//! synchronisation validation on; any message fails the test): ranged point and spot
+//! lights with glTF and OpenGL falloffs, some behind the surfaces, over buffer inputs,
+//! image inputs and positions reconstructed from depth. The culled image is the
+//! unculled one bit for bit, and the lists do cull (the GPU's own pair counts).
+
+#[path = "../examples/renderer/mod.rs"]
+mod renderer;
+
+use illum::ash::vk;
+use illum::gpu::engine::{
+    reconstruction_matrix, DepthInput, Engine, EngineOptions, GpuInputs, ImageFormat, PairCounts,
+    RecordedFrame,
+};
+use illum::kernel::layout::PIXEL_STRIDE;
+use illum::kernel::pack;
+use illum::scene::{Attenuation, Emitter, Falloff, Light, Rgb, Spot};
+use illum::{GBuffer, Plan, PlanOptions, Scene};
+use renderer::images::DeviceImage;
+use renderer::{App, HostBuffer};
+
+fn assert_quiet(app: &App) {
+    let messages = app.take_messages();
+    assert!(
+        messages.is_empty(),
+        "{} validation message(s):\n{}",
+        messages.len(),
+        messages.join("\n")
+    );
+}
+
+/// The demo's G-buffer with positions relative to the eye (the eye at the origin).
+fn eye_relative(width: u32, height: u32) -> (Scene, GBuffer) {
+    let (mut scene, g) = illum::demo::default_scene(width, height);
+    let eye = glam::DVec3::from_array(scene.eye);
+    for l in &mut scene.lights {
+        if let Light::Point { position, .. } = l {
+            *position = (glam::DVec3::from_array(*position) - eye).to_array();
+        }
+    }
+    scene.eye = [0.0; 3];
+    let rel = g
+        .positions()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            (glam::DVec3::from_array(p.map(f64::from)) - eye)
+                .as_vec3()
+                .to_array()
+        })
+        .collect();
+    let g = GBuffer::new(
+        width,
+        height,
+        g.normals().to_vec(),
+        Some(rel),
+        g.albedo().map(<[_]>::to_vec),
+    )
+    .unwrap();
+    (scene, g)
+}
+
+/// `count` small ranged lights near surface pixels of `g` (every third behind its
+/// surface), cycling through glTF and OpenGL attenuation, with and without a range, a
+/// glTF window alone, and both kinds of spot.
+fn ranged_lights(g: &GBuffer, count: usize) -> Vec<Light> {
+    let positions = g.positions().unwrap();
+    let surface: Vec<usize> = (0..g.pixel_count())
+        .filter(|&i| g.normals()[i] != [0.0; 3])
+        .collect();
+    (0..count)
+        .map(|k| {
+            let i = surface[(k * 7919 + 13) % surface.len()];
+            let p = glam::DVec3::from_array(positions[i].map(f64::from));
+            let n = glam::DVec3::from_array(g.normals()[i].map(f64::from)).normalize();
+            let side = if k % 3 == 2 { -0.15 } else { 0.15 };
+            let position = (p + side * n).to_array();
+            let spot_direction = (-n).to_array();
+            let (attenuation, spot, range) = match k % 5 {
+                0 => (Attenuation::Gltf { range: Some(0.5) }, None, None),
+                1 => (
+                    Attenuation::OpenGl {
+                        constant: 1.0,
+                        linear: 0.5,
+                        quadratic: 2.0,
+                    },
+                    None,
+                    Some(0.4),
+                ),
+                2 => (
+                    Attenuation::Gltf { range: Some(0.6) },
+                    Some(Spot::Gltf {
+                        direction: spot_direction,
+                        inner_deg: 20.0,
+                        outer_deg: 50.0,
+                    }),
+                    Some(0.45),
+                ),
+                3 => (
+                    Attenuation::OpenGl {
+                        constant: 0.5,
+                        linear: 0.0,
+                        quadratic: 1.0,
+                    },
+                    Some(Spot::OpenGl {
+                        direction: spot_direction,
+                        cutoff_deg: 60.0,
+                        exponent: 4.0,
+                    }),
+                    Some(0.5),
+                ),
+                _ => (Attenuation::Gltf { range: None }, None, Some(0.35)),
+            };
+            Light::Point {
+                position,
+                emitter: Emitter {
+                    color: Rgb([1.0, 0.8 + 0.05 * (k % 4) as f64, 0.6]),
+                    intensity: 0.05,
+                    ..Default::default()
+                },
+                falloff: Falloff {
+                    attenuation,
+                    spot,
+                    range,
+                },
+            }
+        })
+        .collect()
+}
+
+/// What one recorded frame gave.
+struct Frame {
+    pixels: Vec<[f32; 3]>,
+    recorded: RecordedFrame,
+    counts: Option<PairCounts>,
+}
+
+/// Records `inputs` (writing `out`) with `engine` in two frames of one slot, checks
+/// that the second allocated nothing, and returns the second.
+fn shade(
+    app: &App,
+    engine: &Engine,
+    scene: &Scene,
+    g: &GBuffer,
+    inputs: &GpuInputs,
+    out: &HostBuffer,
+) -> Frame {
+    let plan = Plan::for_description(scene, g.description(), PlanOptions::new()).unwrap();
+    engine.prepare_inputs(scene, &plan, inputs).unwrap();
+    let sync = app.frame_sync();
+    let mut warm = None;
+    let mut recorded = None;
+    for _ in 0..2 {
+        app.begin(&sync);
+        // SAFETY: the command buffer is recording; the slot's fence was waited for in
+        // `begin`; every buffer and image lives until after the last wait.
+        recorded = Some(unsafe { engine.record(0, sync.cb, scene, &plan, inputs) }.unwrap());
+        app.barrier(
+            sync.cb,
+            (
+                vk::PipelineStageFlags::COMPUTE_SHADER,
+                vk::AccessFlags::SHADER_WRITE,
+            ),
+            (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
+        );
+        app.submit(&sync);
+        let now = engine.device_allocations();
+        assert!(
+            warm.is_none_or(|w| w == now),
+            "a warm frame slot allocated device memory"
+        );
+        warm = Some(now);
+    }
+    app.destroy_sync(sync);
+    Frame {
+        pixels: out
+            .floats()
+            .chunks_exact(4)
+            .take(g.pixel_count())
+            .map(|c| [c[0], c[1], c[2]])
+            .collect(),
+        recorded: recorded.unwrap(),
+        counts: engine.pair_counts(0),
+    }
+}
+
+/// Bit for bit, NaN compared by class.
+fn same(a: &[[f32; 3]], b: &[[f32; 3]]) -> Option<usize> {
+    a.iter().zip(b).position(|(x, y)| {
+        x.iter()
+            .zip(y)
+            .any(|(p, q)| !(p.to_bits() == q.to_bits() || (p.is_nan() && q.is_nan())))
+    })
+}
+
+/// Shades `inputs` culled and unculled on the app's device; asserts the images are the
+/// same bits and the culled lists left pairs out, and returns the culled frame's
+/// counts.
+fn culled_matches_unculled(
+    app: &App,
+    scene: &Scene,
+    g: &GBuffer,
+    inputs: &dyn Fn(&HostBuffer) -> GpuInputs,
+    options: EngineOptions,
+) -> PairCounts {
+    let bytes = g.pixel_count() as u64 * PIXEL_STRIDE;
+    let usage = vk::BufferUsageFlags::STORAGE_BUFFER;
+    let (out_culled, out_unculled) = (app.host_buffer(bytes, usage), app.host_buffer(bytes, usage));
+    // SAFETY: the handles are the app's, created with `requirements()`; the engines
+    // drop (after every fence was waited for) before the app destroys its device.
+    let culling = unsafe { Engine::from_raw(app.handles(), options, None) }.unwrap();
+    // SAFETY: as above.
+    let plain =
+        unsafe { Engine::from_raw(app.handles(), EngineOptions::new().gpu_culling(false), None) }
+            .unwrap();
+    let culled = shade(app, &culling, scene, g, &inputs(&out_culled), &out_culled);
+    let unculled = shade(app, &plain, scene, g, &inputs(&out_unculled), &out_unculled);
+    assert!(
+        culled.recorded.variant.culled,
+        "{}",
+        culled.recorded.variant
+    );
+    assert!(!unculled.recorded.variant.culled);
+    assert!(unculled.counts.is_none());
+    // Bounds, assignment, shading, a barrier after each of the first two.
+    assert_eq!(culled.recorded.recorded.dispatches, 3);
+    assert_eq!(culled.recorded.recorded.barriers, 2);
+    if let Some(i) = same(&culled.pixels, &unculled.pixels) {
+        panic!(
+            "pixel {i}: culled {:?}, unculled {:?}",
+            culled.pixels[i], unculled.pixels[i]
+        );
+    }
+    let counts = culled.counts.expect("the culled frame's pair counts");
+    let surface = g.normals().iter().filter(|n| **n != [0.0; 3]).count() as u64;
+    assert_eq!(counts.total, surface * scene.lights.len() as u64);
+    assert!(
+        counts.evaluated < counts.total,
+        "nothing culled: {counts:?}"
+    );
+    assert!(culled.pixels.iter().flatten().any(|&c| c > 0.0));
+    drop((culling, plain));
+    app.destroy_buffer(out_culled);
+    app.destroy_buffer(out_unculled);
+    counts
+}
+
+struct Buffers {
+    normals: HostBuffer,
+    positions: HostBuffer,
+    albedo: HostBuffer,
+}
+
+fn upload(app: &App, scene: &Scene, g: &GBuffer) -> Buffers {
+    let bytes = g.pixel_count() as u64 * PIXEL_STRIDE;
+    let usage = vk::BufferUsageFlags::STORAGE_BUFFER;
+    let mut b = Buffers {
+        normals: app.host_buffer(bytes, usage),
+        positions: app.host_buffer(bytes, usage),
+        albedo: app.host_buffer(bytes, usage),
+    };
+    pack::fill_normals(b.normals.floats_mut(), g);
+    pack::fill_positions(b.positions.floats_mut(), g, scene.eye);
+    pack::fill_rgb(b.albedo.floats_mut(), g, g.albedo());
+    b
+}
+
+fn with_lights(scene: &Scene, g: &GBuffer, count: usize) -> Scene {
+    let mut s = scene.clone();
+    s.lights.extend(ranged_lights(g, count));
+    s
+}
+
+#[test]
+fn buffer_inputs_culled_on_the_gpu_are_bit_identical_and_cull() {
+    let app = App::new();
+    assert!(app.sync_validation, "VK_EXT_validation_features is missing");
+    let (scene, g) = eye_relative(83, 50);
+    let scene = with_lights(&scene, &g, 300);
+    let b = upload(&app, &scene, &g);
+    let inputs = |out: &HostBuffer| {
+        GpuInputs::new(b.normals.gpu(), out.gpu())
+            .positions(b.positions.gpu())
+            .albedo(b.albedo.gpu())
+    };
+    let counts = culled_matches_unculled(&app, &scene, &g, &inputs, EngineOptions::new());
+    assert_eq!(counts.overflowed_tiles, 0, "{counts:?}");
+    eprintln!("buffers: {counts:?}");
+    // Lists that overflow their region get every light: still the same image.
+    let small = culled_matches_unculled(
+        &app,
+        &scene,
+        &g,
+        &inputs,
+        EngineOptions::new().max_lights_per_tile(4),
+    );
+    assert_eq!(small.capacity, 4);
+    assert!(small.overflowed_tiles > 0, "{small:?}");
+    assert!(small.evaluated > counts.evaluated, "{small:?} {counts:?}");
+    eprintln!("overflowing lists: {small:?}");
+    for x in [b.normals, b.positions, b.albedo] {
+        app.destroy_buffer(x);
+    }
+    assert_quiet(&app);
+}
+
+/// A sampled image of `format` holding `values` (f32 or f16 channels).
+fn image_of(
+    app: &App,
+    cb: vk::CommandBuffer,
+    format: ImageFormat,
+    values: &[[f32; 3]],
+    (w, h): (u32, u32),
+    staging: &mut Vec<HostBuffer>,
+) -> DeviceImage {
+    let mut bytes: Vec<u8> = Vec::new();
+    for v in values {
+        match format {
+            ImageFormat::Rgba32Float => bytes.extend(bytemuck::bytes_of(&[v[0], v[1], v[2], 0.0])),
+            ImageFormat::Rgba16Float => {
+                let h = [v[0], v[1], v[2], 0.0].map(illum::gpu::formats::f32_to_f16);
+                bytes.extend(bytemuck::bytes_of(&h));
+            }
+            ImageFormat::D32Float => bytes.extend(v[0].to_le_bytes()),
+            other => panic!("no encoding for {other:?}"),
+        }
+    }
+    let image = app.device_image(format, vk::ImageUsageFlags::SAMPLED, w, h);
+    let mut buffer = app.host_buffer(bytes.len() as u64, vk::BufferUsageFlags::TRANSFER_SRC);
+    bytemuck::cast_slice_mut::<f32, u8>(buffer.floats_mut())[..bytes.len()].copy_from_slice(&bytes);
+    app.fill_image(
+        cb,
+        &image,
+        &buffer,
+        vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+    );
+    staging.push(buffer);
+    image
+}
+
+#[test]
+fn image_inputs_culled_on_the_gpu_are_bit_identical_and_cull() {
+    let app = App::new();
+    let (w, h) = (70, 45);
+    let (scene, g) = eye_relative(w, h);
+    let scene = with_lights(&scene, &g, 200);
+    let sync = app.frame_sync();
+    app.begin(&sync);
+    let mut staging = Vec::new();
+    let normals = image_of(
+        &app,
+        sync.cb,
+        ImageFormat::Rgba16Float,
+        g.normals(),
+        (w, h),
+        &mut staging,
+    );
+    let positions = image_of(
+        &app,
+        sync.cb,
+        ImageFormat::Rgba32Float,
+        g.positions().unwrap(),
+        (w, h),
+        &mut staging,
+    );
+    let albedo = image_of(
+        &app,
+        sync.cb,
+        ImageFormat::Rgba16Float,
+        g.albedo().unwrap(),
+        (w, h),
+        &mut staging,
+    );
+    app.submit(&sync);
+    app.destroy_sync(sync);
+    let inputs = |out: &HostBuffer| {
+        GpuInputs::new(normals.sampled(), out.gpu())
+            .positions(positions.sampled())
+            .albedo(albedo.sampled())
+    };
+    let counts = culled_matches_unculled(&app, &scene, &g, &inputs, EngineOptions::new());
+    eprintln!("images: {counts:?}");
+    for i in [normals, positions, albedo] {
+        app.destroy_image(i);
+    }
+    for b in staging {
+        app.destroy_buffer(b);
+    }
+    assert_quiet(&app);
+}
+
+#[test]
+fn positions_from_depth_culled_on_the_gpu_are_bit_identical_and_cull() {
+    use glam::{DMat4, DVec3, DVec4};
+    let app = App::new();
+    let (w, h) = (64, 48);
+    let (scene, base) = eye_relative(w, h);
+    let eye = DVec3::new(3.0, 1.7, -2.0);
+    let view = DMat4::look_at_rh(eye, eye + DVec3::new(0.2, -0.3, -1.0), DVec3::Y);
+    let proj = DMat4::perspective_rh(50f64.to_radians(), w as f64 / h as f64, 0.1, 100.0);
+    let view_proj = DMat4::from_scale(DVec3::new(1.0, -1.0, 1.0)) * proj * view;
+    let inverse = view_proj.inverse().to_cols_array_2d();
+    let mm = DMat4::from_cols_array_2d(&reconstruction_matrix(&inverse, eye.to_array(), w, h));
+    // A stepped depth field (planes at a few distances), so tiles hold distinct boxes.
+    let mut depth = Vec::new();
+    let mut positions = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            let centre = (x as f64 + 0.5, y as f64 + 0.5);
+            let far_point = mm * DVec4::new(centre.0, centre.1, 1.0, 1.0);
+            let dir = (far_point.truncate() / far_point.w).normalize();
+            let t = 2.0 + ((x / 10 + y / 12) % 4) as f64 * 1.5;
+            let clip = view_proj * (eye + t * dir).extend(1.0);
+            let d = (clip.z / clip.w) as f32;
+            depth.push([d, 0.0, 0.0]);
+            let q = mm * DVec4::new(centre.0, centre.1, d as f64, 1.0);
+            positions.push((q.truncate() / q.w).as_vec3().to_array());
+        }
+    }
+    let g = GBuffer::new(
+        w,
+        h,
+        base.normals().to_vec(),
+        Some(positions),
+        base.albedo().map(<[_]>::to_vec),
+    )
+    .unwrap();
+    let scene = with_lights(&scene, &g, 200);
+    let b = upload(&app, &scene, &g);
+    let sync = app.frame_sync();
+    app.begin(&sync);
+    let mut staging = Vec::new();
+    let depth_image = image_of(
+        &app,
+        sync.cb,
+        ImageFormat::D32Float,
+        &depth,
+        (w, h),
+        &mut staging,
+    );
+    app.submit(&sync);
+    app.destroy_sync(sync);
+    let inputs = |out: &HostBuffer| {
+        GpuInputs::new(b.normals.gpu(), out.gpu())
+            .albedo(b.albedo.gpu())
+            .depth(DepthInput {
+                depth: depth_image.sampled(),
+                inverse_view_projection: inverse,
+                eye: eye.to_array(),
+            })
+    };
+    let counts = culled_matches_unculled(&app, &scene, &g, &inputs, EngineOptions::new());
+    eprintln!("depth: {counts:?}");
+    app.destroy_image(depth_image);
+    for x in staging
+        .into_iter()
+        .chain([b.normals, b.positions, b.albedo])
+    {
+        app.destroy_buffer(x);
+    }
+    assert_quiet(&app);
+}
