@@ -7,7 +7,8 @@
 //! `cargo run --release --example deferred [-- --size 1920x1080 --lights 16 --frames 8]`
 //! (`--normals rgba16f|rgba32f|rgb10a2`, `--albedo srgb|unorm|rgba16f|rgba32f` choose the
 //! attachments' formats; `--storage-inputs` reads the RGBA16F/32F ones as storage
-//! images instead of sampled ones)
+//! images instead of sampled ones; `--ranged` makes the lights past the demo's three
+//! small ranged lights over the floor, which the GPU culls by tile)
 //! prints one JSON object as its last line, and exits 0 only when the frame is within
 //! tolerance and the layer reported nothing.
 
@@ -37,6 +38,10 @@ fn main() {
     if let Some(k) = args.iter().position(|a| a == "--storage-inputs") {
         args.remove(k);
         o.storage_inputs = true;
+    }
+    if let Some(k) = args.iter().position(|a| a == "--ranged") {
+        args.remove(k);
+        o.ranged = true;
     }
     for pair in args.chunks(2) {
         let value = pair.get(1).map(String::as_str).unwrap_or("");

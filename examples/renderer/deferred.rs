@@ -36,6 +36,9 @@ pub struct Options {
     pub albedo: ImageFormat,
     /// Read the normal and albedo attachments as storage images (RGBA16F/32F only).
     pub storage_inputs: bool,
+    /// The lights past the demo's three are small ranged lights over the floor (glTF
+    /// attenuation, range 0.4) instead of unranged ones on a ring.
+    pub ranged: bool,
 }
 
 impl Default for Options {
@@ -50,6 +53,7 @@ impl Default for Options {
             normals: raster::NORMAL,
             albedo: raster::ALBEDO,
             storage_inputs: false,
+            ranged: false,
         }
     }
 }
@@ -74,6 +78,14 @@ pub struct Report {
     /// attachments, positions as reconstructed in f64), same run: what the image reads
     /// and the reconstruction cost.
     pub ms_per_frame_recorded_buffers: f64,
+    /// The record path without its GPU culling, same inputs, same run.
+    pub ms_per_frame_recorded_unculled: f64,
+    /// Whether the recorded frames culled lights by tile on the GPU.
+    pub gpu_culled: bool,
+    /// The GPU culling's counts of the last frame: pairs the shading evaluated, and
+    /// surface pixels × lights (0 when it did not cull).
+    pub pairs_evaluated: u64,
+    pub pairs_total: u64,
     pub dispatches_per_frame: usize,
     /// Background pixels of the G-buffer (the rest are surface).
     pub background_pixels: u64,
@@ -99,8 +111,29 @@ impl Report {
 /// The demo's scene seen from the origin: the renderer renders camera-relative, so
 /// its depth reconstructs eye-relative positions (the eye handed to illum is the
 /// origin).
-fn scene(lights: usize, eye: DVec3) -> Scene {
+fn scene(lights: usize, eye: DVec3, ranged: bool) -> Scene {
     let mut s = illum::demo::default_scene(1, 1).0;
+    if ranged {
+        for k in s.lights.len()..lights {
+            // Two coprime strides of a lattice over the floor in view.
+            let (a, b) = (
+                (k as f64 * 0.618_034).fract(),
+                (k as f64 * 0.754_878).fract(),
+            );
+            s.lights.push(Light::Point {
+                position: [-5.0 + 10.0 * a, 0.1, -6.0 + 10.0 * b],
+                emitter: illum::scene::Emitter {
+                    color: illum::scene::Rgb([1.0, 0.8, 0.6]),
+                    intensity: 0.2,
+                    ..Default::default()
+                },
+                falloff: illum::scene::Falloff {
+                    attenuation: illum::scene::Attenuation::Gltf { range: Some(0.4) },
+                    ..Default::default()
+                },
+            });
+        }
+    }
     for k in s.lights.len()..lights {
         let a = k as f64 * 2.399_963; // the golden angle: a ring without repeats
         let mut l = s.lights[1].clone();
@@ -136,6 +169,8 @@ fn median(mut v: Vec<f64>) -> f64 {
 struct Frames<'a> {
     app: &'a App,
     engine: Engine,
+    /// The same engine without GPU culling, for the timing beside it.
+    unculled: Engine,
     raster: Raster,
     slots: Vec<raster::Frame>,
     outputs: Vec<HostBuffer>,
@@ -154,6 +189,17 @@ impl<'a> Frames<'a> {
             Engine::from_raw(
                 app.handles(),
                 EngineOptions::new().frames_in_flight(o.frames_in_flight),
+                None,
+            )
+        }
+        .expect("illum on the renderer's device");
+        // SAFETY: as above.
+        let unculled = unsafe {
+            Engine::from_raw(
+                app.handles(),
+                EngineOptions::new()
+                    .frames_in_flight(o.frames_in_flight)
+                    .gpu_culling(false),
                 None,
             )
         }
@@ -181,6 +227,7 @@ impl<'a> Frames<'a> {
             sync: (0..n).map(|_| app.frame_sync()).collect(),
             app,
             engine,
+            unculled,
             inverse_view_proj: raster::inverse_view_proj(eye, o.width, o.height),
             raster,
             push,
@@ -205,9 +252,9 @@ impl<'a> Frames<'a> {
             })
     }
 
-    /// One frame: the G-buffer pass, then illum, in one command buffer; returns the
-    /// dispatches illum recorded.
-    fn frame(&self, slot: usize, s: &Scene, plan: &Plan) -> usize {
+    /// One frame: the G-buffer pass, then illum, in one command buffer; returns what
+    /// illum recorded.
+    fn frame(&self, slot: usize, s: &Scene, plan: &Plan) -> illum::gpu::RecordedFrame {
         let (app, cb) = (self.app, self.sync[slot].cb);
         app.begin(&self.sync[slot]);
         self.raster.record(app, cb, &self.slots[slot], &self.push);
@@ -233,7 +280,7 @@ impl<'a> Frames<'a> {
             (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
         );
         app.submit(&self.sync[slot]);
-        recorded.recorded.dispatches
+        recorded
     }
 
     /// Ms of illum's recorded dispatches alone, in their own submission, waited for.
@@ -243,6 +290,18 @@ impl<'a> Frames<'a> {
 
     /// As [`Frames::time_shading`], reading `inputs`.
     fn time_shading_from(&self, slot: usize, s: &Scene, plan: &Plan, inputs: &GpuInputs) -> f64 {
+        self.time_shading_with(&self.engine, slot, s, plan, inputs)
+    }
+
+    /// As [`Frames::time_shading_from`], with `engine` (one of the two on the device).
+    fn time_shading_with(
+        &self,
+        engine: &Engine,
+        slot: usize,
+        s: &Scene,
+        plan: &Plan,
+        inputs: &GpuInputs,
+    ) -> f64 {
         let t = Instant::now();
         let cb = self.sync[slot].cb;
         self.app.begin(&self.sync[slot]);
@@ -252,8 +311,9 @@ impl<'a> Frames<'a> {
             vk::AccessFlags::SHADER_WRITE,
         );
         self.app.barrier(cb, write, write);
-        // SAFETY: as in `frame`.
-        unsafe { self.engine.record(slot, cb, s, plan, inputs) }.expect("recorded");
+        // SAFETY: as in `frame`; the other engine's slot `slot` records into the same
+        // command buffer, whose fence `begin` waited for, and reads the same inputs.
+        unsafe { engine.record(slot, cb, s, plan, inputs) }.expect("recorded");
         self.app.submit(&self.sync[slot]);
         self.wait(slot);
         t.elapsed().as_secs_f64() * 1e3
@@ -334,6 +394,7 @@ impl<'a> Frames<'a> {
             self.app.destroy_sync(s);
         }
         drop(self.engine);
+        drop(self.unculled);
         for f in self.slots {
             self.raster.destroy_frame(self.app, f);
         }
@@ -348,7 +409,7 @@ impl<'a> Frames<'a> {
 pub fn run(o: &Options) -> Report {
     let app = App::new();
     let eye = DVec3::from_array(illum::demo::default_scene(1, 1).0.eye);
-    let base = scene(o.lights, eye);
+    let base = scene(o.lights, eye, o.ranged);
     let desc = GBufferDesc {
         width: o.width,
         height: o.height,
@@ -360,12 +421,18 @@ pub fn run(o: &Options) -> Report {
         .engine
         .prepare_inputs(&base, &first, &frames.inputs(0))
         .expect("pipelines ready");
-    let (mut warm, mut last, mut dispatches) = (0, None, 0);
+    frames
+        .unculled
+        .prepare_inputs(&base, &first, &frames.inputs(0))
+        .expect("pipelines ready");
+    let (mut warm, mut last, mut dispatches, mut gpu_culled) = (0, None, 0, false);
     for f in 0..o.frames {
         let slot = f % o.frames_in_flight;
         let s = at_frame(&base, f);
         let plan = Plan::for_description(&s, desc, PlanOptions::new()).expect("valid scene");
-        dispatches = frames.frame(slot, &s, &plan);
+        let recorded = frames.frame(slot, &s, &plan);
+        dispatches = recorded.recorded.dispatches;
+        gpu_culled = recorded.variant.culled;
         if f == 0 {
             warm = frames.engine.device_allocations();
         }
@@ -374,6 +441,7 @@ pub fn run(o: &Options) -> Report {
     let (s, plan, slot) = last.expect("at least one frame");
     (0..o.frames_in_flight).for_each(|k| frames.wait(k));
     let allocations_after_warmup = frames.engine.device_allocations() - warm;
+    let pairs = frames.engine.pair_counts(slot).unwrap_or_default();
     let (g, position_error) = frames.read_gbuffer(slot, o.width, o.height);
     let got = frames.output(slot, o.width, o.height);
     let check = compare::compare(
@@ -393,8 +461,16 @@ pub fn run(o: &Options) -> Report {
         .prepare_inputs(&s, &plan, &from_buffers)
         .expect("pipelines ready");
     let (mut recorded_ms, mut host_ms, mut buffers_ms) = (Vec::new(), Vec::new(), Vec::new());
+    let mut unculled_ms = Vec::new();
     for _ in 0..o.repeats {
         recorded_ms.push(frames.time_shading(slot, &s, &plan));
+        unculled_ms.push(frames.time_shading_with(
+            &frames.unculled,
+            slot,
+            &s,
+            &plan,
+            &frames.inputs(slot),
+        ));
         host_ms.push(host.time());
         buffers_ms.push(frames.time_shading_from(slot, &s, &plan, &from_buffers));
     }
@@ -417,6 +493,10 @@ pub fn run(o: &Options) -> Report {
         ms_per_frame_recorded: median(recorded_ms),
         ms_per_frame_host_path: median(host_ms),
         ms_per_frame_recorded_buffers: median(buffers_ms),
+        ms_per_frame_recorded_unculled: median(unculled_ms),
+        gpu_culled,
+        pairs_evaluated: pairs.evaluated,
+        pairs_total: pairs.total,
         dispatches_per_frame: dispatches,
         background_pixels: g.diagnostics().background_pixels,
         matches_host_path: host.within_tolerance,
