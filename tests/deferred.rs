@@ -48,6 +48,7 @@ fn the_deferred_example_passes_with_storage_image_inputs() {
         normals: ImageFormat::Rgba16Float,
         albedo: ImageFormat::Rgba32Float,
         storage_inputs: true,
+        ranged: false,
     });
     assert!(report.messages.is_empty(), "{}", report.messages.join("\n"));
     assert!(report.within_tolerance, "{report:?}");
@@ -68,6 +69,7 @@ fn the_deferred_example_passes_with_packed_attachments() {
         normals: ImageFormat::Rgb10A2Unorm,
         albedo: ImageFormat::Rgba8Unorm,
         storage_inputs: false,
+        ranged: false,
     });
     assert!(report.messages.is_empty(), "{}", report.messages.join("\n"));
     assert!(report.within_tolerance, "{report:?}");

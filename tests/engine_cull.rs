@@ -460,3 +460,27 @@ fn positions_from_depth_culled_on_the_gpu_are_bit_identical_and_cull() {
     }
     assert_quiet(&app);
 }
+
+/// The deferred example with small ranged lights over its floor: its G-buffer pass and
+/// illum's culled shading in one command buffer, frames in flight, under
+/// synchronisation validation, the last frame within the bound; the GPU's lists cull
+/// and a warm slot allocates nothing.
+#[test]
+fn the_deferred_example_culls_ranged_lights_on_the_gpu() {
+    use renderer::deferred::{run, Options};
+    let report = run(&Options {
+        width: 128,
+        height: 72,
+        lights: 67,
+        frames: 3,
+        repeats: 1,
+        ranged: true,
+        ..Options::default()
+    });
+    assert!(report.messages.is_empty(), "{}", report.messages.join("\n"));
+    assert!(report.passed(), "{report:?}");
+    assert!(report.gpu_culled, "{report:?}");
+    assert_eq!(report.dispatches_per_frame, 3);
+    assert_eq!(report.allocations_after_warmup, 0);
+    assert!(report.pairs_evaluated < report.pairs_total, "{report:?}");
+}

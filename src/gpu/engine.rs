@@ -46,16 +46,27 @@
 //!   to what the one before wrote). No barrier before the first or after the last.
 //!   The compute pipeline binding and push constants of the command buffer are
 //!   overwritten; rebind yours after.
+//! - **Recorded, when the GPU culls** (ranged lights; `src/gpu/gpu_cull.rs`): first the
+//!   tile-bounds dispatch (reads the inputs, writes the slot's tile boxes), a barrier
+//!   `COMPUTE_SHADER` / `SHADER_WRITE` → `COMPUTE_SHADER` / `SHADER_READ` (the
+//!   assignment reads the boxes), the assignment dispatch (writes the slot's tile
+//!   lists and pair counts), a barrier `COMPUTE_SHADER` / `SHADER_WRITE` →
+//!   `COMPUTE_SHADER | HOST` / `SHADER_READ | HOST_READ` (the shading reads the lists;
+//!   [`Engine::pair_counts`] reads the counts after your fence), then the one shading
+//!   dispatch. The inputs are read by the first dispatch and the output written by the
+//!   last, so the barriers asked for before and after are the same.
 //! - **After**: the output was written at `COMPUTE_SHADER` / `SHADER_WRITE`; wait on
 //!   that (source of the renderer's next barrier) before reading it.
-//! - The light buffer, decode uniform and descriptor sets of the frame slot are
-//!   rewritten by `record`:
+//! - The light buffer, decode uniform, tile boxes, lists and counts, and descriptor
+//!   sets of the frame slot are rewritten by `record`:
 //!   the renderer must have waited for the slot's last submission (its fence), and
 //!   must not resubmit a command buffer recorded with the slot once it recorded the
 //!   slot again.
-//! - Tiled culling needs tile bounds the host cannot compute from GPU-resident data,
-//!   so the record path never culls by tile: culled images are bit-identical to
-//!   unculled ones, so only time is lost.
+//! - Tiled culling runs on the GPU: the host cannot compute tile bounds from
+//!   GPU-resident data, so two passes before the shading bound each 16×16 tile's
+//!   positions and list its lights (`src/gpu/gpu_cull.rs`), for frames with ranged
+//!   lights in one pixel pass (others shade every light). The image is the unculled
+//!   one bit for bit; [`EngineOptions::gpu_culling`] turns it off.
 
 use std::sync::{Arc, Mutex};
 
@@ -93,7 +104,7 @@ pub struct EngineOptions {
     /// Lower the lights of one chunk below the device's limit.
     pub max_lights_per_chunk: Option<u64>,
     /// Cull ranged lights by 16×16 tile on the GPU before the shading (images stay bit
-    /// for bit the same; see [`super::gpu_cull`]).
+    /// for bit the same; see `src/gpu/gpu_cull.rs`).
     pub gpu_culling: bool,
     /// Lower the entries of one tile's own light list (tests use this to make lists
     /// overflow).
@@ -541,8 +552,7 @@ impl Engine {
             &self.pipelines,
             &self.culling,
             self.device.limits(),
-            desc.width,
-            desc.height,
+            (desc.width, desc.height),
             self.max_lights_per_tile,
             self.forced.max_lights_per_chunk.is_some(),
         )

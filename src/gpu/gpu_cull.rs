@@ -160,15 +160,16 @@ fn has_reach(l: &PackedLight) -> bool {
     l.position[3] != 0.0 && (a[3] < f32::MAX || (l.models[0] == 2 && a[0] > 0.0))
 }
 
-/// `work` culled on the GPU, when that can pay and stays exact (see the module doc);
-/// otherwise `work` as it was.
+/// `work` on a `width`×`height` image culled on the GPU, when that can pay and stays
+/// exact (see the module doc), with tile lists of at most `capacity` entries (lowered
+/// by the options); otherwise `work` as it was. `lights_forced`: the options split the
+/// lights into chunks, which culling would not.
 pub(super) fn culled(
     mut work: Work,
     shading: &super::pipelines::Pipelines,
     culling: &CullPipelines,
     limits: &DeviceLimits,
-    width: u32,
-    height: u32,
+    (width, height): (u32, u32),
     capacity: Option<u32>,
     lights_forced: bool,
 ) -> Result<Work> {
