@@ -48,7 +48,7 @@ var<immediate> params: Params;
 @group(0) @binding(10) var<storage, read_write> tile_ranges: array<vec2<u32>>;
 // Entries [0, light_count) hold 0, 1, ..., light_count - 1 (written by the host): the
 // list of a tile whose own list would not fit. Tile t's own list starts at
-// light_count + t * counts.capacity.
+// light_count + t * cull.capacity.
 @group(0) @binding(11) var<storage, read_write> tile_lights: array<u32>;
 @group(0) @binding(12) var<storage, read> all_lights: array<Light>;
 
@@ -60,9 +60,10 @@ struct TileBox {
     // 1 when some surface pixel's position is not finite (then nothing is proved).
     not_finite: u32,
 }
-@group(0) @binding(14) var<storage, read_write> tile_boxes: array<TileBox>;
 
-struct Counts {
+// The counts, then the tile boxes, in one buffer at the output's binding (which these
+// passes do not write), so that they bind no more storage buffers than the shading.
+struct CullData {
     // Entries of one tile's own list (written by the host).
     capacity: u32,
     // Tiles whose list did not fit and got every light.
@@ -71,8 +72,11 @@ struct Counts {
     // lights listed, the pairs the shading evaluates; [2], [3]: the same with every
     // light (surface pixels x lights).
     pairs: array<atomic<u32>, 4>,
+    // Up to the boxes' 16-byte alignment.
+    unused: vec2<u32>,
+    boxes: array<TileBox>,
 }
-@group(0) @binding(15) var<storage, read_write> counts: Counts;
+@group(0) @binding(4) var<storage, read_write> cull: CullData;
 
 const MIN_NORMAL_F32: f32 = 1.17549435e-38;
 const MAX_F32: f32 = 3.40282347e38;
@@ -159,7 +163,7 @@ fn tile_bounds(
         workgroupBarrier();
     }
     if (li == 0u) {
-        tile_boxes[tile] = TileBox(wg_lo[0], wg_surface[0], wg_hi[0], wg_not_finite[0]);
+        cull.boxes[tile] = TileBox(wg_lo[0], wg_surface[0], wg_hi[0], wg_not_finite[0]);
     }
 }
 
@@ -191,11 +195,11 @@ fn may_reach(light: Light, b: TileBox) -> bool {
     return !(dist > r * (1.0 + RELATIVE_MARGIN) + ABSOLUTE_MARGIN);
 }
 
-// Adds x to the 64-bit count in counts.pairs[k] (low word) and [k + 1] (high word).
+// Adds x to the 64-bit count in cull.pairs[k] (low word) and [k + 1] (high word).
 fn add_count(k: u32, x: u32) {
-    let before = atomicAdd(&counts.pairs[k], x);
+    let before = atomicAdd(&cull.pairs[k], x);
     if (before + x < before) {
-        atomicAdd(&counts.pairs[k + 1u], 1u);
+        atomicAdd(&cull.pairs[k + 1u], 1u);
     }
 }
 
@@ -209,9 +213,9 @@ fn assign(
     @builtin(local_invocation_index) li: u32,
 ) {
     let tile = wid.x;
-    let b = tile_boxes[tile];
+    let b = cull.boxes[tile];
     let n = params.light_count;
-    let capacity = counts.capacity;
+    let capacity = cull.capacity;
     let first = n + tile * capacity;
     // Background-only tiles list nothing; a tile with a non-finite position lists
     // every light. Either way no light is tested (the same for the whole workgroup).
@@ -252,7 +256,7 @@ fn assign(
             range = vec2<u32>(0u, n);
         }
         if (listed > capacity) {
-            atomicAdd(&counts.overflowed, 1u);
+            atomicAdd(&cull.overflowed, 1u);
         }
         tile_ranges[tile] = range;
         add_count(0u, b.surface * range.y);

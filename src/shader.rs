@@ -369,7 +369,8 @@ impl InputLayout {
     }
 
     /// The WGSL of the inputs section for this layout.
-    fn section(&self) -> Result<String> {
+    /// `with_output`: whether it declares the output (binding 4) and its functions.
+    fn section(&self, with_output: bool) -> Result<String> {
         use std::fmt::Write;
         let bad = |m: String| err("(inputs)", "input layout", m);
         let mut s = String::from(
@@ -464,6 +465,9 @@ impl InputLayout {
                  fn {loader}(i: u32) -> {ty} {{\n    {body}\n}}\n"
             );
         }
+        if !with_output {
+            return Ok(s);
+        }
         match self.output {
             Source::StorageImage(f) => {
                 return Err(bad(format!(
@@ -492,6 +496,16 @@ impl InputLayout {
 
     /// `source` with its inputs section written for this layout.
     pub fn apply(&self, source: &str) -> Result<String> {
+        self.apply_with(source, true)
+    }
+
+    /// As [`InputLayout::apply`], without the output: the culling passes read the
+    /// inputs only, and bind their own buffer where the output would be.
+    pub fn apply_inputs(&self, source: &str) -> Result<String> {
+        self.apply_with(source, false)
+    }
+
+    fn apply_with(&self, source: &str, with_output: bool) -> Result<String> {
         const BEGIN: &str = "// --- Inputs:";
         const END: &str = "// --- End of inputs ---";
         let (Some(begin), Some(end)) = (source.find(BEGIN), source.find(END)) else {
@@ -504,7 +518,7 @@ impl InputLayout {
         Ok(format!(
             "{}{}{}",
             &source[..begin],
-            self.section()?,
+            self.section(with_output)?,
             &source[end..]
         ))
     }
@@ -567,7 +581,7 @@ pub const ASSIGN_ENTRY_POINT: &str = "assign";
 /// that it reads the pixels with the shading's own loaders.
 pub fn compile_cull(layout: &InputLayout, entry: &str) -> Result<Vec<u32>> {
     let name = format!("cull {entry}");
-    let text = layout.apply(CULL_SOURCE)?;
+    let text = layout.apply_inputs(CULL_SOURCE)?;
     let module = naga::front::wgsl::parse_str(&text)
         .map_err(|e| err(&name, "parse", e.emit_to_string(&text)))?;
     let info = validator()

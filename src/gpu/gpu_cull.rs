@@ -73,8 +73,11 @@ pub const TILE: u32 = crate::cull::TILE;
 /// Entries of one tile's own list, unless lowered ([`super::EngineOptions`]).
 pub const TILE_CAPACITY: u32 = 256;
 
-const BOXES_BINDING: usize = 14;
+/// Where the culling passes bind their counts and tile boxes: the output's binding,
+/// which they do not use, so they bind no more storage buffers than the shading does.
+const CULL_DATA_BINDING: usize = 4;
 const TILE_BOX_BYTES: u64 = 32;
+/// The counts ahead of the boxes (`CullData` in the shader).
 const COUNTS_BYTES: u64 = 32;
 
 /// What the assignment of the last frame recorded with a slot counted.
@@ -103,12 +106,11 @@ pub(super) struct CullPipelines {
     compiled: Mutex<HashMap<InputLayout, Arc<PassPipelines>>>,
 }
 
-/// The binding kinds of the culling passes: the shading's, then the tile boxes and the
-/// counts.
+/// The binding kinds of the culling passes: the shading's, with a storage buffer (the
+/// counts and boxes) in place of the output.
 fn binding_kinds(layout: &InputLayout) -> Vec<BindingKind> {
     let mut kinds = layout.binding_kinds();
-    kinds.resize(BOXES_BINDING, BindingKind::Storage);
-    kinds.extend([BindingKind::Storage, BindingKind::Storage]);
+    kinds[CULL_DATA_BINDING] = BindingKind::Storage;
     kinds
 }
 
@@ -188,7 +190,7 @@ pub(super) fn culled(
         && tiles <= limits.max_workgroup_count_x as u64
         && n * (TILE * TILE) as u64 <= u32::MAX as u64
         && fits(n * LIGHT_STRIDE)
-        && fits(tiles * TILE_BOX_BYTES)
+        && fits(COUNTS_BYTES + tiles * TILE_BOX_BYTES)
         && capacity > 0
         && fits((n + tiles * capacity) * 4);
     if !applies {
@@ -225,10 +227,10 @@ pub(super) struct CullSlot {
 
 #[derive(Default)]
 pub(super) struct CullBuffers {
-    boxes: Option<Buffer>,
+    /// The counts, then the tile boxes.
+    data: Option<Buffer>,
     ranges: Option<Buffer>,
     lists: Option<Buffer>,
-    counts: Option<Buffer>,
     /// Entries at the start of `lists` that hold the identity list.
     identity: u64,
     /// Whether the last frame recorded with the slot culled.
@@ -269,7 +271,7 @@ impl CullSlot {
     /// The pair counts of the last frame recorded with the slot, when it culled. The
     /// slot's last submission must have completed.
     pub(super) fn pair_counts(&self) -> Option<PairCounts> {
-        let counts = self.buffers.counts.as_ref()?;
+        let counts = self.buffers.data.as_ref()?;
         if !self.buffers.last_culled {
             return None;
         }
@@ -293,9 +295,12 @@ impl CullBuffers {
     /// Grows the buffers to what `c` with `n` lights needs.
     fn grow(&mut self, device: &Arc<vk::Device>, c: &GpuCull, n: u64) -> Result<()> {
         let tiles = c.tiles as u64;
-        grown(&mut self.boxes, device, tiles * TILE_BOX_BYTES)?;
+        grown(
+            &mut self.data,
+            device,
+            COUNTS_BYTES + tiles * TILE_BOX_BYTES,
+        )?;
         grown(&mut self.ranges, device, tiles * 8)?;
-        grown(&mut self.counts, device, COUNTS_BYTES)?;
         let needed = (n + tiles * c.capacity as u64) * 4;
         if self.lists.as_ref().is_none_or(|b| b.size() < needed) {
             // A new buffer holds no identity list yet.
@@ -310,7 +315,7 @@ impl CullBuffers {
     fn frame(&mut self, device: &Arc<vk::Device>, c: &GpuCull, n: u64) -> Result<()> {
         self.grow(device, c, n)?;
         let tiles = c.tiles as u64;
-        let (Some(lists), Some(counts)) = (self.lists.as_mut(), self.counts.as_mut()) else {
+        let (Some(lists), Some(counts)) = (self.lists.as_mut(), self.data.as_mut()) else {
             return Err(missing());
         };
         let entries = lists.size() / 4;
@@ -385,18 +390,11 @@ pub(super) unsafe fn record(
             barriers: 0,
         });
     };
-    let (Some(boxes), Some(counts)) = (&buffers.boxes, &buffers.counts) else {
+    let Some(data) = &buffers.data else {
         return Err(missing());
     };
-    let mut bindings: Vec<Binding> = shading
-        .bindings
-        .iter()
-        .take(BOXES_BINDING)
-        .copied()
-        .collect();
-    bindings.resize(BOXES_BINDING, Binding::Buffer(BufferRange::whole(unused)));
-    bindings.push(Binding::Buffer(BufferRange::whole(boxes)));
-    bindings.push(Binding::Buffer(BufferRange::whole(counts)));
+    let mut bindings: Vec<Binding> = shading.bindings.clone();
+    bindings[CULL_DATA_BINDING] = Binding::Buffer(BufferRange::whole(data));
     let pass = || Pass {
         bindings: bindings.clone(),
         push: shading.push.clone(),
@@ -415,4 +413,23 @@ pub(super) unsafe fn record(
         dispatches: bounds.dispatches + assign.dispatches,
         barriers: 2,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The culling passes fit in what `requirements()` asks of a device.
+    #[test]
+    fn the_culling_passes_bind_no_more_than_the_requirements() {
+        let r = vk::requirements();
+        for layout in [InputLayout::default(), InputLayout::most_images()] {
+            let kinds = binding_kinds(&layout);
+            let count = |k| kinds.iter().filter(|&&b| b == k).count() as u32;
+            assert!(count(BindingKind::Storage) <= r.max_per_stage_descriptor_storage_buffers);
+            assert!(count(BindingKind::Uniform) <= r.max_per_stage_descriptor_uniform_buffers);
+            assert!(count(BindingKind::SampledImage) <= r.max_per_stage_descriptor_sampled_images);
+            assert!(count(BindingKind::StorageImage) <= r.max_per_stage_descriptor_storage_images);
+        }
+    }
 }
