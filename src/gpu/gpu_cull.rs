@@ -38,8 +38,11 @@
 //!   ≥ 1, so q⁴ ≥ 1 (rounding is monotonic and 1 is exact) and the window clamps to 0,
 //!   att = 0. The light's terms are then 0 × finite: its diffuse and specular terms and
 //!   its ambient part are +0 or −0, and adding a zero to a sum that is never −0 leaves
-//!   it as it was (the compensated sum's correction too). So the sums, and the image,
-//!   are bit for bit those of the unculled shading.
+//!   it as it was (the compensated sum's correction too, while the sum is finite). So
+//!   the sums, and the image, are bit for bit those of the unculled shading. The one
+//!   exception: once a compensated sum has overflowed to ±∞, Neumaier's correction for
+//!   an added zero is ∞ − ∞ = NaN, so such a pixel is NaN unculled and ±∞ culled (the
+//!   host's tiled culling skips the same zeros).
 //! - Lights without a reach (directional, or no range and no window), with a position
 //!   that is not finite, and tiles with a surface position that is not finite are never
 //!   culled; a NaN distance compares false, so it keeps the light.
