@@ -85,8 +85,9 @@ struct Params {
     // 1 for the first light chunk (writes the constant terms), 0 for later chunks
     // (adds to what earlier chunks wrote).
     first_chunk: u32,
-    // For tiled culling: the pass's first pixel, the image width, tiles per row and
-    // the tile edge in pixels.
+    // For culling: the pass's first pixel, the image width, and for the GPU's 2D tile
+    // lists tiles per row and the tile edge in pixels (tile_size 0: the host's depth
+    // clusters, whose index each pixel carries; see `pixel_cluster`).
     pixel_base: u32,
     width: u32,
     tiles_x: u32,
@@ -157,10 +158,17 @@ fn store3(i: u32, c: vec3<f32>) {
     radiance[i] = vec4<f32>(c, 0.0);
 }
 
-// Which entry of tile_ranges holds pixel i's light list (CULLED): the depth cluster
-// the host wrote in its normal's w.
+// Which entry of tile_ranges holds pixel i's light list (CULLED). On the host path
+// (tile_size 0) its depth cluster, which the host wrote in its normal's w; on the
+// record path, whose lists the GPU built per 2D tile (src/gpu/gpu_cull.rs), its tile.
 fn pixel_cluster(i: u32) -> u32 {
-    return u32(normals[i].w);
+    if (params.tile_size == 0u) {
+        return u32(normals[i].w);
+    }
+    let pixel = params.pixel_base + i;
+    let x = pixel % params.width;
+    let y = pixel / params.width;
+    return (y / params.tile_size) * params.tiles_x + x / params.tile_size;
 }
 // --- End of inputs ---
 

@@ -369,7 +369,8 @@ impl InputLayout {
     }
 
     /// The WGSL of the inputs section for this layout.
-    fn section(&self) -> Result<String> {
+    /// `with_output`: whether it declares the output (binding 4) and its functions.
+    fn section(&self, with_output: bool) -> Result<String> {
         use std::fmt::Write;
         let bad = |m: String| err("(inputs)", "input layout", m);
         let mut s = String::from(
@@ -464,6 +465,9 @@ impl InputLayout {
                  fn {loader}(i: u32) -> {ty} {{\n    {body}\n}}\n"
             );
         }
+        if !with_output {
+            return Ok(s);
+        }
         match self.output {
             Source::StorageImage(f) => {
                 return Err(bad(format!(
@@ -492,6 +496,16 @@ impl InputLayout {
 
     /// `source` with its inputs section written for this layout.
     pub fn apply(&self, source: &str) -> Result<String> {
+        self.apply_with(source, true)
+    }
+
+    /// As [`InputLayout::apply`], without the output: the culling passes read the
+    /// inputs only, and bind their own buffer where the output would be.
+    pub fn apply_inputs(&self, source: &str) -> Result<String> {
+        self.apply_with(source, false)
+    }
+
+    fn apply_with(&self, source: &str, with_output: bool) -> Result<String> {
         const BEGIN: &str = "// --- Inputs:";
         const END: &str = "// --- End of inputs ---";
         let (Some(begin), Some(end)) = (source.find(BEGIN), source.find(END)) else {
@@ -504,7 +518,7 @@ impl InputLayout {
         Ok(format!(
             "{}{}{}",
             &source[..begin],
-            self.section()?,
+            self.section(with_output)?,
             &source[end..]
         ))
     }
@@ -554,4 +568,58 @@ pub fn compile_for(
         }
     };
     specialise(&parsed, key, light_loop)
+}
+
+/// The GPU's tiled culling for the record path (`src/gpu/gpu_cull.rs`).
+pub const CULL_SOURCE: &str = include_str!("../shaders/cull.wgsl");
+/// [`CULL_SOURCE`]'s entry point that bounds each tile's surface positions.
+pub const TILE_BOUNDS_ENTRY_POINT: &str = "tile_bounds";
+/// [`CULL_SOURCE`]'s entry point that builds each tile's light list.
+pub const ASSIGN_ENTRY_POINT: &str = "assign";
+
+/// Compiles `entry` of [`CULL_SOURCE`] with its inputs section written for `layout`, so
+/// that it reads the pixels with the shading's own loaders.
+pub fn compile_cull(layout: &InputLayout, entry: &str) -> Result<Vec<u32>> {
+    let name = format!("cull {entry}");
+    let text = layout.apply_inputs(CULL_SOURCE)?;
+    let module = naga::front::wgsl::parse_str(&text)
+        .map_err(|e| err(&name, "parse", e.emit_to_string(&text)))?;
+    let info = validator()
+        .validate(&module)
+        .map_err(|e| err(&name, "validate", e.emit_to_string(&text)))?;
+    let (module, info) = naga::back::pipeline_constants::process_overrides(
+        &module,
+        &info,
+        Some((naga::ShaderStage::Compute, entry)),
+        &naga::back::PipelineConstants::default(),
+    )
+    .map_err(|e| err(&name, "process_overrides", e))?;
+    let options = naga::back::spv::Options {
+        lang_version: (1, 3),
+        flags: naga::back::spv::WriterFlags::empty(),
+        force_loop_bounding: false,
+        ..Default::default()
+    };
+    let pipeline = naga::back::spv::PipelineOptions {
+        shader_stage: naga::ShaderStage::Compute,
+        entry_point: entry.to_string(),
+    };
+    naga::back::spv::write_vec(&module, &info, &options, Some(&pipeline))
+        .map_err(|e| err(&name, "SPIR-V output", e))
+}
+
+#[cfg(test)]
+mod cull_tests {
+    use super::*;
+
+    #[test]
+    fn the_cull_passes_compile_for_buffers_and_images() {
+        for layout in [InputLayout::default(), InputLayout::most_images()] {
+            for entry in [TILE_BOUNDS_ENTRY_POINT, ASSIGN_ENTRY_POINT] {
+                if let Err(e) = compile_cull(&layout, entry) {
+                    panic!("{e}");
+                }
+            }
+        }
+    }
 }
