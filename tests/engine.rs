@@ -3,12 +3,14 @@
 //! frames in flight, under validation with synchronisation validation on. Any message
 //! fails the test.
 
+mod engine_common;
 #[path = "../examples/renderer/mod.rs"]
 mod renderer;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
+use engine_common::{assert_quiet, eye_relative, upload};
 use illum::ash::vk;
 use illum::cpu::reference;
 use illum::gpu::engine::{Destroy, Engine, EngineOptions, GpuInputs};
@@ -27,37 +29,6 @@ fn moved(scene: &Scene, frame: usize) -> Scene {
         position[0] += 0.25 * frame as f64;
     }
     s
-}
-
-/// The renderer's G-buffer buffers, written the way its own pass would.
-struct Inputs {
-    normals: HostBuffer,
-    positions: HostBuffer,
-    albedo: HostBuffer,
-}
-
-fn upload(app: &App, scene: &Scene, g: &GBuffer) -> Inputs {
-    let bytes = g.pixel_count() as u64 * PIXEL_STRIDE;
-    let usage = vk::BufferUsageFlags::STORAGE_BUFFER;
-    let mut i = Inputs {
-        normals: app.host_buffer(bytes, usage),
-        positions: app.host_buffer(bytes, usage),
-        albedo: app.host_buffer(bytes, usage),
-    };
-    pack::fill_normals(i.normals.floats_mut(), g);
-    pack::fill_positions(i.positions.floats_mut(), g, scene.eye);
-    pack::fill_rgb(i.albedo.floats_mut(), g, g.albedo());
-    i
-}
-
-fn assert_quiet(app: &App) {
-    let messages = app.take_messages();
-    assert!(
-        messages.is_empty(),
-        "{} validation message(s):\n{}",
-        messages.len(),
-        messages.join("\n")
-    );
 }
 
 #[test]
@@ -512,39 +483,6 @@ fn material_layers_from_the_callers_buffers_match_the_host_path() {
 use illum::gpu::engine::{reconstruction_matrix, DepthInput, GpuImage, ImageFormat};
 use illum::gpu::formats;
 use renderer::images::DeviceImage;
-
-/// The demo's scene and G-buffer moved so that the eye is the origin: the positions
-/// are then the eye-relative ones an image holds, and the host path uploads exactly
-/// the values the images decode to.
-fn eye_relative(width: u32, height: u32) -> (Scene, GBuffer) {
-    let (mut scene, g) = illum::demo::default_scene(width, height);
-    let eye = glam::DVec3::from_array(scene.eye);
-    for l in &mut scene.lights {
-        if let Light::Point { position, .. } = l {
-            *position = (glam::DVec3::from_array(*position) - eye).to_array();
-        }
-    }
-    scene.eye = [0.0; 3];
-    let rel = g
-        .positions()
-        .unwrap()
-        .iter()
-        .map(|p| {
-            (glam::DVec3::from_array(p.map(f64::from)) - eye)
-                .as_vec3()
-                .to_array()
-        })
-        .collect();
-    let g = GBuffer::new(
-        width,
-        height,
-        g.normals().to_vec(),
-        Some(rel),
-        g.albedo().map(<[_]>::to_vec),
-    )
-    .unwrap();
-    (scene, g)
-}
 
 /// One channel as an image of `format` holds it, and the values the shader reads
 /// from it (the host's decoding, `illum::gpu::formats`).

@@ -4,61 +4,21 @@
 //! image inputs and positions reconstructed from depth. The culled image is the
 //! unculled one bit for bit, and the lists do cull (the GPU's own pair counts).
 
+mod engine_common;
 #[path = "../examples/renderer/mod.rs"]
 mod renderer;
 
+use engine_common::{assert_quiet, eye_relative, upload};
 use illum::ash::vk;
 use illum::gpu::engine::{
     reconstruction_matrix, DepthInput, Engine, EngineOptions, GpuInputs, ImageFormat, PairCounts,
     RecordedFrame,
 };
 use illum::kernel::layout::PIXEL_STRIDE;
-use illum::kernel::pack;
 use illum::scene::{Attenuation, Emitter, Falloff, Light, Rgb, Spot};
 use illum::{GBuffer, Plan, PlanOptions, Scene};
 use renderer::images::DeviceImage;
 use renderer::{App, HostBuffer};
-
-fn assert_quiet(app: &App) {
-    let messages = app.take_messages();
-    assert!(
-        messages.is_empty(),
-        "{} validation message(s):\n{}",
-        messages.len(),
-        messages.join("\n")
-    );
-}
-
-/// The demo's G-buffer with positions relative to the eye (the eye at the origin).
-fn eye_relative(width: u32, height: u32) -> (Scene, GBuffer) {
-    let (mut scene, g) = illum::demo::default_scene(width, height);
-    let eye = glam::DVec3::from_array(scene.eye);
-    for l in &mut scene.lights {
-        if let Light::Point { position, .. } = l {
-            *position = (glam::DVec3::from_array(*position) - eye).to_array();
-        }
-    }
-    scene.eye = [0.0; 3];
-    let rel = g
-        .positions()
-        .unwrap()
-        .iter()
-        .map(|p| {
-            (glam::DVec3::from_array(p.map(f64::from)) - eye)
-                .as_vec3()
-                .to_array()
-        })
-        .collect();
-    let g = GBuffer::new(
-        width,
-        height,
-        g.normals().to_vec(),
-        Some(rel),
-        g.albedo().map(<[_]>::to_vec),
-    )
-    .unwrap();
-    (scene, g)
-}
 
 /// `count` small ranged lights near surface pixels of `g` (every third behind its
 /// surface), cycling through glTF and OpenGL attenuation, with and without a range, a
@@ -243,26 +203,6 @@ fn culled_matches_unculled(
     app.destroy_buffer(out_culled);
     app.destroy_buffer(out_unculled);
     counts
-}
-
-struct Buffers {
-    normals: HostBuffer,
-    positions: HostBuffer,
-    albedo: HostBuffer,
-}
-
-fn upload(app: &App, scene: &Scene, g: &GBuffer) -> Buffers {
-    let bytes = g.pixel_count() as u64 * PIXEL_STRIDE;
-    let usage = vk::BufferUsageFlags::STORAGE_BUFFER;
-    let mut b = Buffers {
-        normals: app.host_buffer(bytes, usage),
-        positions: app.host_buffer(bytes, usage),
-        albedo: app.host_buffer(bytes, usage),
-    };
-    pack::fill_normals(b.normals.floats_mut(), g);
-    pack::fill_positions(b.positions.floats_mut(), g, scene.eye);
-    pack::fill_rgb(b.albedo.floats_mut(), g, g.albedo());
-    b
 }
 
 fn with_lights(scene: &Scene, g: &GBuffer, count: usize) -> Scene {
