@@ -58,8 +58,19 @@ mod tests {
     use std::mem::{offset_of, size_of};
 
     /// (member name, offset) of a struct type in the parsed shader, and its size.
-    fn shader_layout(name: &str) -> (Vec<(String, u32)>, u32) {
-        let module = crate::shader::module().unwrap();
+    /// The shading shader and the record path's culling shader, which declares the
+    /// same `Params` and `Light` (every pass of a frame reads the same bytes).
+    fn shader_modules() -> Vec<naga::Module> {
+        let cull = crate::shader::InputLayout::default()
+            .apply_inputs(crate::shader::CULL_SOURCE)
+            .unwrap();
+        vec![
+            crate::shader::module().unwrap().clone(),
+            naga::front::wgsl::parse_str(&cull).unwrap(),
+        ]
+    }
+
+    fn struct_layout(module: &naga::Module, name: &str) -> (Vec<(String, u32)>, u32) {
         let mut layouter = naga::proc::Layouter::default();
         layouter.update(module.to_ctx()).unwrap();
         let (handle, ty) = module
@@ -81,8 +92,14 @@ mod tests {
     }
 
     #[test]
-    fn light_layout_matches_the_shader() {
-        let (members, size) = shader_layout("Light");
+    fn light_layout_matches_the_shaders() {
+        for module in shader_modules() {
+            light_layout_matches(&module);
+        }
+    }
+
+    fn light_layout_matches(module: &naga::Module) {
+        let (members, size) = struct_layout(module, "Light");
         assert_eq!(size as usize, size_of::<PackedLight>());
         let expected = [
             ("position", offset_of!(PackedLight, position)),
@@ -102,8 +119,14 @@ mod tests {
     }
 
     #[test]
-    fn params_layout_matches_the_shader() {
-        let (members, size) = shader_layout("Params");
+    fn params_layout_matches_the_shaders() {
+        for module in shader_modules() {
+            params_layout_matches(&module);
+        }
+    }
+
+    fn params_layout_matches(module: &naga::Module) {
+        let (members, size) = struct_layout(module, "Params");
         assert_eq!(size as usize, size_of::<PackedParams>());
         let expected = [
             ("ambient", offset_of!(PackedParams, ambient)),
