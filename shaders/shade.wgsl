@@ -28,6 +28,8 @@ override POSITIONS: bool = true;
 // simplify the compensation away.
 override COMPENSATED: bool = false;
 // Blocked light sums: plain partial sums of SUM_BLOCK lights added into the total.
+// A block is a fixed run of the original light index (lights [32k, 32k + 32)), also in
+// a culled list, so culling leaves the partial sums as they were.
 override BLOCKED: bool = false;
 const SUM_BLOCK: u32 = 32u;
 // Some light has attenuation, a spot cone or a range (reads the falloff fields).
@@ -383,6 +385,8 @@ struct Sums {
     ambient: vec3<f32>,
     diffuse: LightSum,
     specular: LightSum,
+    // The block of the original light index the partial sums hold (BLOCKED, CULLED).
+    open_block: u32,
 }
 
 // Whether a (classified) normal marks a surface: background pixels have zero normals.
@@ -414,6 +418,7 @@ fn start_sums() -> Sums {
     let zero = vec3<f32>(0.0);
     sums.diffuse = LightSum(zero, zero, zero);
     sums.specular = LightSum(zero, zero, zero);
+    sums.open_block = 0u;
     return sums;
 }
 
@@ -464,6 +469,19 @@ fn end_block(done: u32, sums: ptr<function, Sums>) {
     if (BLOCKED && done % SUM_BLOCK == 0u) {
         (*sums).diffuse = flush_block((*sums).diffuse);
         (*sums).specular = flush_block((*sums).specular);
+    }
+}
+
+// Before light `l` of a culled list (BLOCKED): ends the open block when `l` lies in a
+// later one. A culled light adds an exact zero to a sum that is never -0, and a skipped
+// block's partial sum is +0, so the partial sums and the total are those of the whole
+// list, bit for bit.
+fn enter_block(l: u32, sums: ptr<function, Sums>) {
+    let block = l / SUM_BLOCK;
+    if (BLOCKED && block != (*sums).open_block) {
+        (*sums).diffuse = flush_block((*sums).diffuse);
+        (*sums).specular = flush_block((*sums).specular);
+        (*sums).open_block = block;
     }
 }
 
@@ -610,8 +628,8 @@ const LIST_UNROLL: u32 = 4u;
 // The k-th light of a culled list that starts at tile_lights[first].
 fn add_listed_light(px: Pixel, first: u32, k: u32, sums: ptr<function, Sums>) {
     let l = tile_lights[first + k];
+    enter_block(l, sums);
     add_light(px, light_position(l), light_diffuse(l), light_specular(l), l, sums);
-    end_block(k + 1u, sums);
 }
 
 // One light at a time, each read by every invocation.

@@ -137,11 +137,12 @@ fn material_layers_and_tiled_culling() {
         &mut rng,
         SceneChoice {
             falloff: true,
-            lights: Some(40),
+            lights: Some(160),
             ..Default::default()
         },
     );
-    // Keep only point lights, each reaching 0.8 units: most tiles see few of them.
+    // Keep only point lights, each reaching 0.8 units: most tiles see few of them,
+    // from several blocks of blocked sums' 32 lights.
     scene.lights.retain(|l| matches!(l, Light::Point { .. }));
     for (k, l) in scene.lights.iter_mut().enumerate() {
         if let Light::Point {
@@ -178,19 +179,26 @@ fn material_layers_and_tiled_culling() {
         ..Default::default()
     })
     .unwrap();
-    let plan = common::plan(&scene, &g);
-    assert!(plan.variant().culled, "{:?}", plan.left_out());
-    let culled = fast::shade(&scene, &g, &plan).unwrap().image;
-    let unculled_plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new().culling(false)).unwrap();
-    let unculled = fast::shade(&scene, &g, &unculled_plan).unwrap().image;
-    assert_eq!(
-        culled.pixels, unculled.pixels,
-        "culling changed the CPU result"
-    );
-    assert_within(
-        &compare::compare(&culled, &reference::shade(&scene, &g)),
-        "layers + culling",
-    );
+    let reference = reference::shade(&scene, &g);
+    for sums in SumScheme::ALL {
+        let plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new().sums(sums)).unwrap();
+        assert!(plan.variant().culled, "{:?}", plan.left_out());
+        if sums == SumScheme::Blocked {
+            common::assert_blocks_skipped_and_split(plan.tiles().unwrap());
+        }
+        let culled = fast::shade(&scene, &g, &plan).unwrap().image;
+        let unculled_options = PlanOptions::new().culling(false).sums(sums);
+        let unculled_plan = Plan::for_gbuffer(&scene, &g, unculled_options).unwrap();
+        let unculled = fast::shade(&scene, &g, &unculled_plan).unwrap().image;
+        assert_eq!(
+            culled.pixels, unculled.pixels,
+            "{sums:?}: culling changed the CPU result"
+        );
+        assert_within(
+            &compare::compare(&culled, &reference),
+            &format!("layers + culling, {sums:?}"),
+        );
+    }
 }
 
 #[test]

@@ -16,7 +16,7 @@ use illum::gpu::engine::{
 };
 use illum::kernel::layout::PIXEL_STRIDE;
 use illum::scene::{Attenuation, Emitter, Falloff, Light, Rgb, Spot};
-use illum::{GBuffer, Plan, PlanOptions, Scene};
+use illum::{GBuffer, Plan, PlanOptions, Scene, SumScheme};
 use renderer::images::DeviceImage;
 use renderer::{App, HostBuffer};
 
@@ -95,17 +95,17 @@ struct Frame {
     counts: Option<PairCounts>,
 }
 
-/// Records `inputs` (writing `out`) with `engine` in two frames of one slot, checks
-/// that the second allocated nothing, and returns the second.
+/// Records `inputs` (writing `out`) with `engine` under a plan made with `options` in
+/// two frames of one slot, checks that the second allocated nothing, and returns the
+/// second.
 fn shade(
     app: &App,
     engine: &Engine,
-    scene: &Scene,
-    g: &GBuffer,
+    (scene, g, options): (&Scene, &GBuffer, PlanOptions),
     inputs: &GpuInputs,
     out: &HostBuffer,
 ) -> Frame {
-    let plan = Plan::for_description(scene, g.description(), PlanOptions::new()).unwrap();
+    let plan = Plan::for_description(scene, g.description(), options).unwrap();
     engine.prepare_inputs(scene, &plan, inputs).unwrap();
     let sync = app.frame_sync();
     let mut warm = None;
@@ -153,13 +153,30 @@ fn same(a: &[[f32; 3]], b: &[[f32; 3]]) -> Option<usize> {
     })
 }
 
-/// Shades `inputs` culled and unculled on the app's device; asserts the images are the
-/// same bits and the culled lists left pairs out, and returns the culled frame's
-/// counts.
+/// Shades `inputs` culled and unculled on the app's device, with production's plan
+/// and with every sum scheme; asserts the images are the same bits and the culled
+/// lists left pairs out, and returns the counts of production's culled frame.
 fn culled_matches_unculled(
     app: &App,
     scene: &Scene,
     g: &GBuffer,
+    inputs: &dyn Fn(&HostBuffer) -> GpuInputs,
+    options: EngineOptions,
+) -> PairCounts {
+    let production = (scene, g, PlanOptions::new());
+    let counts = culled_matches_unculled_with(app, production, inputs, options.clone());
+    for sums in SumScheme::ALL {
+        let plan = PlanOptions::new().sums(sums);
+        let with = culled_matches_unculled_with(app, (scene, g, plan), inputs, options.clone());
+        assert_eq!(with.evaluated, counts.evaluated, "{sums:?}");
+    }
+    counts
+}
+
+/// [`culled_matches_unculled`] under a plan made with one set of options.
+fn culled_matches_unculled_with(
+    app: &App,
+    (scene, g, plan): (&Scene, &GBuffer, PlanOptions),
     inputs: &dyn Fn(&HostBuffer) -> GpuInputs,
     options: EngineOptions,
 ) -> PairCounts {
@@ -173,22 +190,38 @@ fn culled_matches_unculled(
     let plain =
         unsafe { Engine::from_raw(app.handles(), EngineOptions::new().gpu_culling(false), None) }
             .unwrap();
-    let culled = shade(app, &culling, scene, g, &inputs(&out_culled), &out_culled);
-    let unculled = shade(app, &plain, scene, g, &inputs(&out_unculled), &out_unculled);
+    let culled = shade(
+        app,
+        &culling,
+        (scene, g, plan),
+        &inputs(&out_culled),
+        &out_culled,
+    );
+    let unculled = shade(
+        app,
+        &plain,
+        (scene, g, plan),
+        &inputs(&out_unculled),
+        &out_unculled,
+    );
     assert!(
         culled.recorded.variant.culled,
         "{}",
         culled.recorded.variant
     );
     assert!(!unculled.recorded.variant.culled);
+    assert_eq!(culled.recorded.variant.sums, unculled.recorded.variant.sums);
+    if let Some(sums) = plan.sums {
+        assert_eq!(culled.recorded.variant.sums, sums);
+    }
     assert!(unculled.counts.is_none());
     // Bounds, assignment, shading, a barrier after each of the first two.
     assert_eq!(culled.recorded.recorded.dispatches, 3);
     assert_eq!(culled.recorded.recorded.barriers, 2);
     if let Some(i) = same(&culled.pixels, &unculled.pixels) {
         panic!(
-            "pixel {i}: culled {:?}, unculled {:?}",
-            culled.pixels[i], unculled.pixels[i]
+            "{}, pixel {i}: culled {:?}, unculled {:?}",
+            culled.recorded.variant, culled.pixels[i], unculled.pixels[i]
         );
     }
     let counts = culled.counts.expect("the culled frame's pair counts");

@@ -9,7 +9,7 @@ use illum::compare;
 use illum::cpu::reference;
 use illum::plan::SpecularVariant;
 use illum::scene::{Emitter, Falloff, Light, Rgb, Scene};
-use illum::{Backend, Error, GBuffer, Plan, PlanMismatch, PlanOptions};
+use illum::{Backend, Error, GBuffer, Plan, PlanMismatch, PlanOptions, SumScheme};
 
 fn base(rng: &mut Rng) -> (Scene, GBuffer) {
     let scene = random::scene(rng, SceneChoice::default());
@@ -216,29 +216,43 @@ fn tiled_culling_changes_nothing_but_the_work() {
         g.albedo().map(|a| a.to_vec()),
     )
     .unwrap();
-    let plan = common::plan(&scene, &g);
-    assert!(plan.variant().culled, "{:?}", plan.left_out());
-    let tiles = plan.tiles().unwrap();
-    assert!(
-        tiles.pixel_lights * 4 < tiles.pixel_lights_unculled,
-        "culling kept {} of {} pixel-lights",
-        tiles.pixel_lights,
-        tiles.pixel_lights_unculled
-    );
-    let unculled_plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new().culling(false)).unwrap();
-    assert!(!unculled_plan.variant().culled);
-    for backend in backends(&gpu) {
-        let _on = common::on(backend);
-        let culled = backend.shade(&scene, &g, &plan).unwrap();
-        assert!(culled.variant.unwrap().culled);
-        assert_eq!(culled.pixel_lights, tiles.pixel_lights);
-        let unculled = backend.shade(&scene, &g, &unculled_plan).unwrap();
-        // A culled light contributes exactly zero, and x + 0 = x: bit for bit.
-        assert_eq!(culled.image.pixels, unculled.image.pixels);
-        assert_within(
-            &compare::compare(&culled.image, &reference::shade(&scene, &g)),
-            "culled",
+    let reference = reference::shade(&scene, &g);
+    // The plan's own sums, then every scheme: blocked sums end their blocks at fixed
+    // light indices, so a list that skips lights groups the rest as the whole list does.
+    let schemes = [None, Some(SumScheme::Plain), Some(SumScheme::Compensated)];
+    let schemes = schemes.into_iter().chain([Some(SumScheme::Blocked)]);
+    for sums in schemes {
+        let with = |o: PlanOptions| match sums {
+            Some(s) => o.sums(s),
+            None => o,
+        };
+        let plan = Plan::for_gbuffer(&scene, &g, with(PlanOptions::new())).unwrap();
+        assert!(plan.variant().culled, "{:?}", plan.left_out());
+        let tiles = plan.tiles().unwrap();
+        assert!(
+            tiles.pixel_lights * 4 < tiles.pixel_lights_unculled,
+            "culling kept {} of {} pixel-lights",
+            tiles.pixel_lights,
+            tiles.pixel_lights_unculled
         );
+        if plan.variant().blocked() {
+            common::assert_blocks_skipped_and_split(tiles);
+        }
+        let unculled_plan =
+            Plan::for_gbuffer(&scene, &g, with(PlanOptions::new().culling(false))).unwrap();
+        assert!(!unculled_plan.variant().culled);
+        assert_eq!(unculled_plan.variant().sums, plan.variant().sums);
+        for backend in backends(&gpu) {
+            let _on = common::on(backend);
+            let what = format!("{:?}, {}", backend.kind(), plan.variant());
+            let culled = backend.shade(&scene, &g, &plan).unwrap();
+            assert!(culled.variant.unwrap().culled, "{what}");
+            assert_eq!(culled.pixel_lights, tiles.pixel_lights, "{what}");
+            let unculled = backend.shade(&scene, &g, &unculled_plan).unwrap();
+            // A culled light contributes exactly zero, and x + 0 = x: bit for bit.
+            assert_eq!(culled.image.pixels, unculled.image.pixels, "{what}");
+            assert_within(&compare::compare(&culled.image, &reference), &what);
+        }
     }
 }
 

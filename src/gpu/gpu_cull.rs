@@ -55,9 +55,10 @@
 //! A frame slot's list buffer holds the identity list 0, 1, …, n − 1 (written by the
 //! host), then one region per tile of `capacity` entries, capacity derived from the
 //! buffer's size. A tile whose list would not fit gets the identity list: slower, never
-//! wrong. Blocked sums flush every 32 listed lights, which culling would move: those
-//! variants, frames of more than one pixel pass, and frames whose lights or lists do
-//! not fit one storage binding shade unculled.
+//! wrong. Blocked sums end their blocks at fixed original light indices (the shader's
+//! `enter_block`), so a list groups its lights as the whole list does. Frames of more
+//! than one pixel pass, and frames whose lights or lists do not fit one storage binding,
+//! shade unculled.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -184,7 +185,6 @@ pub(super) fn culled(
     let fits = |bytes: u64| bytes <= limits.max_storage_buffer_range;
     let capacity = (capacity.unwrap_or(TILE_CAPACITY) as u64).min(n);
     let applies = work.variant.positions
-        && !work.variant.blocked()
         && n >= 2
         && work.lights.iter().any(has_reach)
         && work.pixel_spans.len() == 1

@@ -165,3 +165,19 @@ pub fn check_conventions(image: &Image, r: &reference::Reference) -> Result<(), 
     }
     Ok(())
 }
+
+/// Asserts that some cluster's list skips a whole block of [`illum::plan::SUM_BLOCK`] lights and
+/// that some list holds lights of two blocks (a block boundary inside it), so that a
+/// block grouped by list position would differ from one by light index.
+pub fn assert_blocks_skipped_and_split(tiles: &illum::cull::TileLists) {
+    let block = |k: &u32| k / illum::plan::SUM_BLOCK;
+    let lists = (0..tiles.ranges.len()).map(|c| tiles.list(c));
+    let (mut skips, mut splits) = (false, false);
+    for list in lists.filter(|l| !l.is_empty()) {
+        let blocks: Vec<u32> = list.iter().map(block).collect();
+        skips |= blocks[0] > 0 || blocks.windows(2).any(|w| w[1] > w[0] + 1);
+        splits |= blocks.windows(2).any(|w| w[1] > w[0]);
+    }
+    assert!(skips, "no list skips a whole block");
+    assert!(splits, "no list crosses a block boundary");
+}
