@@ -32,6 +32,10 @@ override COMPENSATED: bool = false;
 // a culled list, so culling leaves the partial sums as they were.
 override BLOCKED: bool = false;
 const SUM_BLOCK: u32 = 32u;
+// With BLOCKED: the block sums are added into the total by Neumaier's method (plain
+// within a block), so the error stays near (31 + 2)u whatever the light count. Marked
+// NoContraction by the host, as COMPENSATED is.
+override COMPENSATED_BLOCKS: bool = false;
 // Some light has attenuation, a spot cone or a range (reads the falloff fields).
 override FALLOFF: bool = false;
 // Some such light has an ambient part, which then varies per pixel.
@@ -362,11 +366,29 @@ fn accumulate(acc: LightSum, x: vec3<f32>) -> LightSum {
 
 // Adds the block's partial sum into the total (BLOCKED).
 fn flush_block(acc: LightSum) -> LightSum {
+    if (COMPENSATED_BLOCKS) {
+        // Neumaier's step with the block sum as the term. A zero block changes
+        // nothing, not even after the sum has overflowed (where the correction would
+        // be Inf - Inf): culled lists skip such blocks.
+        let s = acc.sum;
+        let b = acc.block;
+        let t = s + b;
+        let s_bigger = abs(s) >= abs(b);
+        let big = select(b, s, s_bigger);
+        let small = select(s, b, s_bigger);
+        let e = select((big - t) + small, vec3<f32>(0.0), b == vec3<f32>(0.0));
+        return LightSum(t, acc.comp + e, vec3<f32>(0.0));
+    }
     return LightSum(acc.sum + acc.block, acc.comp, vec3<f32>(0.0));
 }
 
 // The finished sum: the last block and the compensation added in.
 fn total(acc: LightSum) -> vec3<f32> {
+    if (COMPENSATED_BLOCKS) {
+        // The open block by the same step as the others, wherever the list ended.
+        let flushed = flush_block(acc);
+        return flushed.sum + flushed.comp;
+    }
     return (acc.sum + acc.block) + acc.comp;
 }
 

@@ -5,7 +5,7 @@
 use std::sync::OnceLock;
 
 use crate::error::{Error, Result};
-use crate::plan::VariantKey;
+use crate::plan::{SumScheme, VariantKey};
 
 /// The one source of the GPU model.
 pub const SOURCE: &str = include_str!("../shaders/shade.wgsl");
@@ -125,8 +125,12 @@ pub fn overrides(key: &VariantKey) -> naga::back::PipelineConstants {
         ("AMBIENT", flag(key.ambient)),
         ("EMISSION", flag(key.emission)),
         ("POSITIONS", flag(key.positions)),
-        ("COMPENSATED", flag(key.compensated())),
+        ("COMPENSATED", flag(key.sums == SumScheme::Compensated)),
         ("BLOCKED", flag(key.blocked())),
+        (
+            "COMPENSATED_BLOCKS",
+            flag(key.sums == SumScheme::CompensatedBlocks),
+        ),
         ("FALLOFF", flag(key.falloff)),
         ("LIGHT_AMBIENT", flag(key.light_ambient)),
         ("MATERIAL", key.material as f64),

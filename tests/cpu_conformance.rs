@@ -118,16 +118,23 @@ fn ten_thousand_lights_stay_within_2e_6() {
     assert!(c.max_rel_err <= 2e-6, "{:e}", c.max_rel_err);
     let r = reference::shade(&scene, &g);
     let mut errors = Vec::new();
-    for sums in [SumScheme::Plain, SumScheme::Blocked] {
+    for sums in [
+        SumScheme::Plain,
+        SumScheme::Blocked,
+        SumScheme::CompensatedBlocks,
+    ] {
         let plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new().sums(sums)).unwrap();
         let e = compare::compare(&fast::shade(&scene, &g, &plan).unwrap().image, &r);
         assert_within(&e, "alternative sums");
         errors.push(e.max_rel_err);
     }
     eprintln!(
-        "CPU, 10,000 lights: max rel err compensated {:.3e}, blocked (32) {:.3e}, plain {:.3e}",
-        c.max_rel_err, errors[1], errors[0]
+        "CPU, 10,000 lights: max rel err compensated {:.3e}, blocked (32) {:.3e}, \
+         compensated blocks {:.3e}, plain {:.3e}",
+        c.max_rel_err, errors[1], errors[2], errors[0]
     );
+    // The blocks' compensation is real: without it the scheme is plain blocked sums.
+    assert!(errors[2] * 2.0 < errors[1], "{errors:?}");
 }
 
 #[test]
@@ -183,7 +190,7 @@ fn material_layers_and_tiled_culling() {
     for sums in SumScheme::ALL {
         let plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new().sums(sums)).unwrap();
         assert!(plan.variant().culled, "{:?}", plan.left_out());
-        if sums == SumScheme::Blocked {
+        if plan.variant().blocked() {
             common::assert_blocks_skipped_and_split(plan.tiles().unwrap());
         }
         let culled = fast::shade(&scene, &g, &plan).unwrap().image;

@@ -290,12 +290,19 @@ fn ten_thousand_lights_over_eight_decades_stay_within_2e_6() {
         assert_within(&c, "compensated");
         let p = with_sums(backend, SumScheme::Plain);
         let b = with_sums(backend, SumScheme::Blocked);
+        let kb = with_sums(backend, SumScheme::CompensatedBlocks);
         assert_within(&b, "blocked");
+        assert_within(&kb, "compensated blocks");
         assert_within(&p, "plain");
         eprintln!(
-        "10,000 lights, {:?}: max rel err compensated {:.3e}, blocked (32) {:.3e}, plain {:.3e}",
-        backend.kind(), c.max_rel_err, b.max_rel_err, p.max_rel_err
-    );
+            "10,000 lights, {:?}: max rel err compensated {:.3e}, blocked (32) {:.3e}, \
+             compensated blocks {:.3e}, plain {:.3e}",
+            backend.kind(),
+            c.max_rel_err,
+            b.max_rel_err,
+            kb.max_rel_err,
+            p.max_rel_err
+        );
         assert!(c.max_rel_err <= 2e-6, "compensated: {:e}", c.max_rel_err);
         // The compensation is real (not simplified away by the driver).
         assert!(
@@ -444,10 +451,11 @@ fn grouped_and_one_at_a_time_light_loops_agree_bit_for_bit() {
         );
         let g = random::gbuffer(&mut rng, 37, 11);
         // Every accumulation scheme: compensated (the plan's, from 16 lights), blocked,
-        // plain.
+        // plain, compensated blocks.
         let options = match k {
             1 => PlanOptions::new().sums(SumScheme::Blocked),
             2 => PlanOptions::new().sums(SumScheme::Plain),
+            3 => PlanOptions::new().sums(SumScheme::CompensatedBlocks),
             _ => PlanOptions::new(),
         };
         let plan = Plan::for_gbuffer(&scene, &g, options).unwrap();

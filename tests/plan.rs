@@ -219,9 +219,7 @@ fn tiled_culling_changes_nothing_but_the_work() {
     let reference = reference::shade(&scene, &g);
     // The plan's own sums, then every scheme: blocked sums end their blocks at fixed
     // light indices, so a list that skips lights groups the rest as the whole list does.
-    let schemes = [None, Some(SumScheme::Plain), Some(SumScheme::Compensated)];
-    let schemes = schemes.into_iter().chain([Some(SumScheme::Blocked)]);
-    for sums in schemes {
+    for sums in [None].into_iter().chain(SumScheme::ALL.map(Some)) {
         let with = |o: PlanOptions| match sums {
             Some(s) => o.sums(s),
             None => o,

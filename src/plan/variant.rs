@@ -14,12 +14,20 @@ pub enum SumScheme {
     /// Neumaier's compensated sums (the plan's choice from
     /// [`COMPENSATE_FROM_LIGHTS`] lights).
     Compensated,
-    /// Plain f32 partial sums of [`SUM_BLOCK`] lights, added into the total.
+    /// Plain f32 partial sums of [`SUM_BLOCK`] lights, added into the total. A block
+    /// is a fixed run of the plan's light indices, also in a culled list.
     Blocked,
+    /// Blocked sums whose block sums are added into the total by Neumaier's method.
+    CompensatedBlocks,
 }
 
 impl SumScheme {
-    pub const ALL: [SumScheme; 3] = [SumScheme::Plain, SumScheme::Compensated, SumScheme::Blocked];
+    pub const ALL: [SumScheme; 4] = [
+        SumScheme::Plain,
+        SumScheme::Compensated,
+        SumScheme::Blocked,
+        SumScheme::CompensatedBlocks,
+    ];
 }
 
 /// Which specular formula the shader variant evaluates, if any.
@@ -156,14 +164,18 @@ impl VariantKey {
         keys
     }
 
-    /// Whether light sums are compensated.
+    /// Whether some light sum takes Neumaier's steps (every light's, or every
+    /// block's): the shader's float operations must then not be contracted.
     pub fn compensated(&self) -> bool {
-        self.sums == SumScheme::Compensated
+        matches!(
+            self.sums,
+            SumScheme::Compensated | SumScheme::CompensatedBlocks
+        )
     }
 
-    /// Whether light sums are blocked.
+    /// Whether light sums are blocked (plainly or with compensated blocks).
     pub fn blocked(&self) -> bool {
-        self.sums == SumScheme::Blocked
+        matches!(self.sums, SumScheme::Blocked | SumScheme::CompensatedBlocks)
     }
 
     /// Whether the variant reads the albedo channel.
@@ -189,6 +201,7 @@ impl fmt::Display for VariantKey {
             SumScheme::Plain => {}
             SumScheme::Compensated => f.write_str("-kahan")?,
             SumScheme::Blocked => f.write_str("-blocked")?,
+            SumScheme::CompensatedBlocks => f.write_str("-kblocks")?,
         }
         if self.falloff {
             f.write_str(if self.light_ambient {

@@ -103,7 +103,8 @@ fn specular_cosine(model: SpecularVariant, px: &Pixel, ldir: [V; 3], n_dot_l: V)
     }
 }
 
-/// The sum scheme of a const generic `SUMS` (0 plain, 1 compensated, 2 blocked).
+/// The sum scheme of a const generic `SUMS` (0 plain, 1 compensated, 2 blocked: a
+/// light's term goes into the block, as it does with compensated blocks).
 const fn scheme(sums: u8) -> SumScheme {
     match sums {
         1 => SumScheme::Compensated,
@@ -178,16 +179,24 @@ pub(super) fn add_light_fused(key: &VariantKey, px: &Pixel, light: &PackedLight,
     match (key.specular, key.sums) {
         (S::None, U::Plain) => add_light_without_falloff::<0, 0>(d, px, light, sums),
         (S::None, U::Compensated) => add_light_without_falloff::<0, 1>(d, px, light, sums),
-        (S::None, U::Blocked) => add_light_without_falloff::<0, 2>(d, px, light, sums),
+        (S::None, U::Blocked | U::CompensatedBlocks) => {
+            add_light_without_falloff::<0, 2>(d, px, light, sums)
+        }
         (S::Phong, U::Plain) => add_light_without_falloff::<1, 0>(d, px, light, sums),
         (S::Phong, U::Compensated) => add_light_without_falloff::<1, 1>(d, px, light, sums),
-        (S::Phong, U::Blocked) => add_light_without_falloff::<1, 2>(d, px, light, sums),
+        (S::Phong, U::Blocked | U::CompensatedBlocks) => {
+            add_light_without_falloff::<1, 2>(d, px, light, sums)
+        }
         (S::PhongLight, U::Plain) => add_light_without_falloff::<2, 0>(d, px, light, sums),
         (S::PhongLight, U::Compensated) => add_light_without_falloff::<2, 1>(d, px, light, sums),
-        (S::PhongLight, U::Blocked) => add_light_without_falloff::<2, 2>(d, px, light, sums),
+        (S::PhongLight, U::Blocked | U::CompensatedBlocks) => {
+            add_light_without_falloff::<2, 2>(d, px, light, sums)
+        }
         (S::Blinn, U::Plain) => add_light_without_falloff::<3, 0>(d, px, light, sums),
         (S::Blinn, U::Compensated) => add_light_without_falloff::<3, 1>(d, px, light, sums),
-        (S::Blinn, U::Blocked) => add_light_without_falloff::<3, 2>(d, px, light, sums),
+        (S::Blinn, U::Blocked | U::CompensatedBlocks) => {
+            add_light_without_falloff::<3, 2>(d, px, light, sums)
+        }
     }
 }
 

@@ -114,29 +114,47 @@ impl LightSum {
                 self.comp[k][l] += (big - t) + small;
                 self.sum[k][l] = t;
             }
-            SumScheme::Blocked => self.block[k][l] += x,
+            SumScheme::Blocked | SumScheme::CompensatedBlocks => self.block[k][l] += x,
             SumScheme::Plain => self.sum[k][l] += x,
         }
     }
 
-    /// Adds the block's partial sum into the total.
+    /// Adds the block's partial sum into the total: plainly, or by Neumaier's step
+    /// (compensated blocks), where a zero block changes nothing, not even after the
+    /// sum has overflowed (culled lists skip such blocks).
     #[inline(always)]
-    fn flush_block(&mut self) {
+    fn flush_block(&mut self, sums: SumScheme) {
         for k in 0..3 {
             for l in 0..L {
-                self.sum[k][l] += self.block[k][l];
+                let (s, b) = (self.sum[k][l], self.block[k][l]);
+                let t = s + b;
+                if sums == SumScheme::CompensatedBlocks {
+                    let (big, small) = if s.abs() >= b.abs() { (s, b) } else { (b, s) };
+                    let e = if b == 0.0 { 0.0 } else { (big - t) + small };
+                    self.comp[k][l] += e;
+                }
+                self.sum[k][l] = t;
                 self.block[k][l] = 0.0;
             }
         }
     }
 
-    /// The finished sum: (sum + block) + comp.
+    /// The finished sum: (sum + block) + comp, or with compensated blocks the open
+    /// block flushed by the same step as the others, then sum + comp.
     #[inline(always)]
-    fn total(&self) -> [V; 3] {
+    fn total(&self, sums: SumScheme) -> [V; 3] {
         let mut t = [[0.0; L]; 3];
         for k in 0..3 {
             for l in 0..L {
-                t[k][l] = (self.sum[k][l] + self.block[k][l]) + self.comp[k][l];
+                let (s, b, c) = (self.sum[k][l], self.block[k][l], self.comp[k][l]);
+                t[k][l] = if sums == SumScheme::CompensatedBlocks {
+                    let f = s + b;
+                    let (big, small) = if s.abs() >= b.abs() { (s, b) } else { (b, s) };
+                    let e = if b == 0.0 { 0.0 } else { (big - f) + small };
+                    f + (c + e)
+                } else {
+                    (s + b) + c
+                };
             }
         }
         t
@@ -170,8 +188,8 @@ pub(super) fn start_sums(inp: &Inputs) -> Sums {
 #[inline(always)]
 pub(super) fn end_block(key: &VariantKey, done: usize, sums: &mut Sums) {
     if key.blocked() && done.is_multiple_of(SUM_BLOCK as usize) {
-        sums.diffuse.flush_block();
-        sums.specular.flush_block();
+        sums.diffuse.flush_block(key.sums);
+        sums.specular.flush_block(key.sums);
     }
 }
 
@@ -184,8 +202,8 @@ pub(super) fn end_block(key: &VariantKey, done: usize, sums: &mut Sums) {
 pub(super) fn enter_block(key: &VariantKey, index: usize, sums: &mut Sums) {
     let block = index / SUM_BLOCK as usize;
     if key.blocked() && block != sums.open_block {
-        sums.diffuse.flush_block();
-        sums.specular.flush_block();
+        sums.diffuse.flush_block(key.sums);
+        sums.specular.flush_block(key.sums);
         sums.open_block = block;
     }
 }
@@ -196,8 +214,8 @@ pub(super) fn enter_block(key: &VariantKey, index: usize, sums: &mut Sums) {
 pub(super) fn finish(inp: &Inputs, px: &Pixel, sums: &Sums, at: &Lanes) -> [[f32; 3]; L] {
     let key = inp.plan.variant();
     let p = &inp.params;
-    let diffuse_sum = sums.diffuse.total();
-    let specular_sum = sums.specular.total();
+    let diffuse_sum = sums.diffuse.total(key.sums);
+    let specular_sum = sums.specular.total(key.sums);
     let c_obj = if key.diffuse || key.ambient {
         lanes(inp, inp.albedo, at)
     } else {

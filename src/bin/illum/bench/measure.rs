@@ -27,6 +27,8 @@ pub enum Variant {
     Compensated,
     /// Plain partial sums of 32 lights added into the total.
     BlockedSum,
+    /// Blocked sums with the block sums added by Neumaier's method.
+    CompensatedBlocks,
     /// Blinn's halfway vector instead of Phong's reflection.
     Blinn,
     /// Shininess 32 instead of the demo's 40 (the same `pow` code: there is no
@@ -54,6 +56,7 @@ impl Variant {
             Variant::PlainSum => "plain-sum",
             Variant::Compensated => "compensated",
             Variant::BlockedSum => "blocked-sum",
+            Variant::CompensatedBlocks => "compensated-blocks",
             Variant::Blinn => "blinn",
             Variant::IntegerShininess => "integer-shininess",
             Variant::Full => "full",
@@ -65,12 +68,13 @@ impl Variant {
         }
     }
 
-    pub fn all() -> [Variant; 12] {
+    pub fn all() -> [Variant; 13] {
         [
             Variant::Default,
             Variant::PlainSum,
             Variant::Compensated,
             Variant::BlockedSum,
+            Variant::CompensatedBlocks,
             Variant::Blinn,
             Variant::IntegerShininess,
             Variant::Full,
@@ -90,6 +94,7 @@ impl Variant {
             | Variant::PlainSum
             | Variant::Compensated
             | Variant::BlockedSum
+            | Variant::CompensatedBlocks
             | Variant::EachLight
             | Variant::Full => "base",
             Variant::Blinn => "blinn",
@@ -157,7 +162,7 @@ pub fn flops_per_pixel_light(variant: Variant) -> f64 {
         Variant::DiffuseOnly | Variant::DiffuseOnlyFull => 27.0,
         Variant::Blinn => 54.0,
         Variant::Compensated => 63.0,
-        Variant::BlockedSum => 48.0,
+        Variant::BlockedSum | Variant::CompensatedBlocks => 48.0,
         Variant::RangedCulled | Variant::RangedUnculled => 60.0,
         _ => 47.0,
     }
@@ -281,6 +286,7 @@ pub fn plan_for(scene: &Scene, g: &GBuffer, variant: Variant) -> Result<Plan> {
         Variant::PlainSum => PlanOptions::new().sums(SumScheme::Plain),
         Variant::Compensated => PlanOptions::new().sums(SumScheme::Compensated),
         Variant::BlockedSum => PlanOptions::new().sums(SumScheme::Blocked),
+        Variant::CompensatedBlocks => PlanOptions::new().sums(SumScheme::CompensatedBlocks),
         Variant::RangedUnculled => PlanOptions::new().culling(false),
         _ => PlanOptions::new(),
     };

@@ -26,6 +26,7 @@ pub struct Args {
     #[arg(long, default_value = "1,16,256,4096", value_delimiter = ',')]
     lights: Vec<usize>,
     /// Variants, comma-separated (default, plain-sum, compensated, blocked-sum,
+    /// compensated-blocks,
     /// blinn, integer-shininess, full, diffuse-only, diffuse-only-full,
     /// ranged-culled, ranged-unculled, each-light), or `all`.
     #[arg(long, default_value = "all", value_delimiter = ',')]

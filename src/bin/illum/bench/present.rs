@@ -23,20 +23,26 @@ pub fn fitted_exponent(points: &[(f64, f64)]) -> f64 {
     cov / var
 }
 
-/// Rows on the Pareto front of (time, error): no other row is both faster and more
-/// accurate, among rows that shade the same image (size, light count, image class).
+/// Rows on the Pareto front of (time, max relative error, relative-L2 error): no
+/// other row is at least as good in all three and better in one, among rows of one
+/// backend that shade the same image (size, light count, image class). Rows that ran
+/// the same shader variant (`default` and the scheme it picked) are two measurements
+/// of one configuration: neither counts against the other.
 pub fn pareto(rows: &[Row]) -> Vec<bool> {
     let class = |r: &Row| Variant::parse(&r.variant).map(Variant::image_class);
     rows.iter()
         .map(|a| {
             !rows.iter().any(|b| {
-                b.width == a.width
+                b.backend == a.backend
+                    && b.shader_variant != a.shader_variant
+                    && b.width == a.width
                     && b.height == a.height
                     && b.lights == a.lights
                     && class(b) == class(a)
                     && b.ms <= a.ms
                     && b.max_rel_err <= a.max_rel_err
-                    && (b.ms < a.ms || b.max_rel_err < a.max_rel_err)
+                    && b.rel_l2_err <= a.rel_l2_err
+                    && (b.ms < a.ms || b.max_rel_err < a.max_rel_err || b.rel_l2_err < a.rel_l2_err)
             })
         })
         .collect()
