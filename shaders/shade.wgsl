@@ -33,8 +33,9 @@ override COMPENSATED: bool = false;
 override BLOCKED: bool = false;
 const SUM_BLOCK: u32 = 32u;
 // With BLOCKED: the block sums are added into the total by Neumaier's method (plain
-// within a block), so the error stays near (31 + 2)u whatever the light count. Marked
-// NoContraction by the host, as COMPENSATED is.
+// within a block), so the error stays near 32u times the sum of the terms' magnitudes
+// whatever the light count (src/tolerance.rs). Marked NoContraction by the host, as
+// COMPENSATED is.
 override COMPENSATED_BLOCKS: bool = false;
 // Some light has attenuation, a spot cone or a range (reads the falloff fields).
 override FALLOFF: bool = false;

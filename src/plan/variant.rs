@@ -101,7 +101,9 @@ pub struct VariantKey {
 pub const SUM_BLOCK: u32 = 32;
 
 /// Light counts from which the plan asks for compensated sums: below it, plain f32
-/// sums already meet the tolerance's γ(n) term with room to spare.
+/// sums already meet the tolerance's γ(n) term with room to spare. (The default is on
+/// `illum bench`'s Pareto front of time, max relative and relative-L2 error at 1, 16,
+/// 256 and 4,096 lights on both backends: BENCHMARKS.md.)
 pub const COMPENSATE_FROM_LIGHTS: usize = 16;
 
 impl VariantKey {

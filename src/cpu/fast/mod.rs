@@ -13,10 +13,10 @@
 //! same packed, prescaled lights ([`crate::kernel`]). It mirrors `shaders/shade.wgsl`
 //! function by function, with the same names: `load_pixel`, `start_sums`,
 //! `add_light` (and its fused form for variants without falloff), `accumulate`,
-//! `end_block`, `enter_block`, `finish` (`pixel.rs`, `light.rs`), and `safe_normalize`, `safe_length`,
-//! `specular_power`, `falloff` (`math.rs`, `light.rs`). `pow` is exp2(f·log2 s) with
-//! polynomial log2 and exp2 accurate to a few ULP, inside the bound of
-//! [`crate::tolerance`].
+//! `end_block`, `enter_block`, `finish` (`pixel.rs`, `light.rs`), and `safe_normalize`,
+//! `safe_length`, `specular_power`, `falloff` (`math.rs`, `light.rs`). `pow` is
+//! exp2(f·log2 s) with polynomial log2 and exp2 accurate to a few ULP, inside the
+//! bound of [`crate::tolerance`].
 
 // Lane loops index several arrays by the same lane: that is the shape LLVM
 // vectorises, and iterators over one of them would hide it.

@@ -127,13 +127,13 @@ impl LightSum {
         for k in 0..3 {
             for l in 0..L {
                 let (s, b) = (self.sum[k][l], self.block[k][l]);
-                let t = s + b;
                 if sums == SumScheme::CompensatedBlocks {
-                    let (big, small) = if s.abs() >= b.abs() { (s, b) } else { (b, s) };
-                    let e = if b == 0.0 { 0.0 } else { (big - t) + small };
+                    let (t, e) = neumaier_block(s, b);
                     self.comp[k][l] += e;
+                    self.sum[k][l] = t;
+                } else {
+                    self.sum[k][l] = s + b;
                 }
-                self.sum[k][l] = t;
                 self.block[k][l] = 0.0;
             }
         }
@@ -148,9 +148,7 @@ impl LightSum {
             for l in 0..L {
                 let (s, b, c) = (self.sum[k][l], self.block[k][l], self.comp[k][l]);
                 t[k][l] = if sums == SumScheme::CompensatedBlocks {
-                    let f = s + b;
-                    let (big, small) = if s.abs() >= b.abs() { (s, b) } else { (b, s) };
-                    let e = if b == 0.0 { 0.0 } else { (big - f) + small };
+                    let (f, e) = neumaier_block(s, b);
                     f + (c + e)
                 } else {
                     (s + b) + c
@@ -159,6 +157,16 @@ impl LightSum {
         }
         t
     }
+}
+
+/// One Neumaier step adding block sum `b` to the total `s`: the rounded sum and its
+/// rounding error (the shader's `flush_block` with COMPENSATED_BLOCKS). A zero block
+/// gives (s, 0), also when `s` is infinite, where the step would give NaN.
+#[inline(always)]
+fn neumaier_block(s: f32, b: f32) -> (f32, f32) {
+    let t = s + b;
+    let (big, small) = if s.abs() >= b.abs() { (s, b) } else { (b, s) };
+    (t, if b == 0.0 { 0.0 } else { (big - t) + small })
 }
 
 /// The running light sums of a block's pixels.
