@@ -662,6 +662,7 @@ impl Engine {
             ka: buffer(ka),
             emission: buffer(emission),
             shininess: buffer(shininess),
+            first_pixel: 0,
         };
         let images = ChannelImages {
             normals: image(normals),

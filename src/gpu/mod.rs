@@ -31,6 +31,7 @@ use crate::scene::Scene;
 pub use crate::shader::LightLoop;
 use crate::vk::{self, Buffer};
 pub use engine::{Engine, EngineOptions, GpuBuffer, GpuInputs, RecordedFrame};
+use passes::Span;
 
 pub use crate::vk::assign;
 pub use crate::vk::{list_devices, DeviceInfo, DeviceType, Validation};
@@ -47,6 +48,9 @@ pub struct GpuOptions {
     pub max_pixels_per_pass: Option<u64>,
     /// Lower the lights of one chunk below the device's limit.
     pub max_lights_per_chunk: Option<u64>,
+    /// Lower the pixels [`Gpu::shade`] fills, shades and reads back at a time (tests use
+    /// this to exercise the chunking on small G-buffers).
+    pub max_pixels_per_chunk: Option<u64>,
     /// WGSL to use instead of `shaders/shade.wgsl`, with the same interface. Only for
     /// testing that conformance catches a wrong shader (mutation tests).
     pub shader_source: Option<String>,
@@ -62,6 +66,7 @@ impl Default for GpuOptions {
             validation: Validation::Auto,
             max_pixels_per_pass: None,
             max_lights_per_chunk: None,
+            max_pixels_per_chunk: None,
             shader_source: None,
             light_groups: true,
         }
@@ -171,7 +176,11 @@ impl Gpu {
             }
             tiles => tiles,
         };
-        uploads.fill(self.device(), scene, gbuffer, plan, tiles)?;
+        if let Some(tiles) = tiles {
+            uploads.fill_tiles(self.device(), tiles)?;
+        }
+        // The pixel classes every channel's fill reads, computed once on every core.
+        gbuffer.classes();
         timings.upload = ms(t);
 
         let t = Instant::now();
@@ -182,7 +191,7 @@ impl Gpu {
                 LightLoop::Each
             }
         };
-        let work = record::plan_work(
+        let mut work = record::plan_work(
             &self.engine.pipelines,
             self.device().limits(),
             scene,
@@ -193,38 +202,77 @@ impl Gpu {
         )?;
         timings.compile = if work.compiled { ms(t) } else { 0.0 };
 
-        let t = Instant::now();
+        let per_chunk = self
+            .options
+            .max_pixels_per_chunk
+            .unwrap_or_else(|| chunk_pixels(work.lights.len()));
+        let per_pass = self.engine.forced.max_pixels_per_pass.unwrap_or(u64::MAX);
+        let limits = self.device().limits();
+        let passes = passes::pixel_passes(limits, pixels, Some(per_pass.min(per_chunk)));
+        let chunks = chunks(passes, per_chunk);
+        let capacity = chunks
+            .iter()
+            .map(|c| c.iter().map(|s| s.count).sum())
+            .max()
+            .unwrap_or(0);
+        let mut image = Vec::with_capacity(gbuffer.pixel_count());
+        let mut dispatches = 0;
         let mut slot = self.engine.frames[0]
             .lock()
             .unwrap_or_else(|p| p.into_inner());
-        let mut dispatches = 0;
-        let radiance = &uploads.radiance;
-        vk::submit_and_wait(self.device(), |cb| {
-            // SAFETY: `cb` is recording, fresh, of this device's compute family; the
-            // slot and the uploads are locked for the whole submission, which ends (or
-            // is settled) before `submit_and_wait` returns, and so before any buffer
-            // here can be replaced or dropped.
-            let recorded = unsafe {
-                record::record_work(
-                    &mut slot,
-                    cb,
-                    &work,
-                    uploads.channels(plan),
-                    radiance,
-                    tiles.map(|_| uploads.tiles()),
-                    &self.engine.unused,
-                )
-            }?;
-            dispatches = recorded.dispatches;
-            Ok(())
-        })?;
-        drop(slot);
-        timings.compute = ms(t);
+        for spans in chunks {
+            let chunk = Span {
+                start: spans[0].start,
+                count: spans.iter().map(|s| s.count).sum(),
+            };
+            let t = Instant::now();
+            let clusters = tiles.map(|t| &t.pixel_cluster[..]);
+            uploads.fill(
+                self.device(),
+                scene,
+                gbuffer,
+                plan,
+                clusters,
+                chunk,
+                capacity,
+            )?;
+            timings.upload += ms(t);
 
-        let t = Instant::now();
-        let image = read_radiance(radiance, gbuffer);
+            let t = Instant::now();
+            work.pixel_spans = spans;
+            let uploads = &*uploads;
+            vk::submit_and_wait(self.device(), |cb| {
+                // SAFETY: `cb` is recording, fresh, of this device's compute family; the
+                // slot and the uploads are locked for the whole submission, which ends
+                // (or is settled) before `submit_and_wait` returns, and so before any
+                // buffer here can be filled again, replaced or dropped.
+                let recorded = unsafe {
+                    record::record_work(
+                        &mut slot,
+                        cb,
+                        &work,
+                        uploads.channels(plan, chunk.start),
+                        &uploads.radiance,
+                        tiles.map(|_| uploads.tiles()),
+                        &self.engine.unused,
+                    )
+                }?;
+                dispatches += recorded.dispatches;
+                Ok(())
+            })?;
+            timings.compute += ms(t);
+
+            let t = Instant::now();
+            read_radiance(&uploads.radiance, chunk.count as usize, &mut image);
+            timings.readback += ms(t);
+        }
+        drop(slot);
         drop(uploads);
-        timings.readback = ms(t);
+        let image = Image {
+            width: gbuffer.width(),
+            height: gbuffer.height(),
+            pixels: image,
+        };
         timings.total = ms(start);
         Ok(Run {
             image,
@@ -276,18 +324,49 @@ impl Gpu {
 /// LIST_UNROLL (4) lights per iteration; the margin is for the loop's last lights.
 const MAX_LIST: u64 = 4 * 65_000;
 
-/// The image in `radiance`, which a finished submission wrote.
-fn read_radiance(radiance: &Buffer, gbuffer: &GBuffer) -> Image {
-    let bytes = gbuffer.pixel_count() * PIXEL_STRIDE as usize;
-    let floats: &[f32] = bytemuck::cast_slice(&radiance.bytes()[..bytes]);
-    Image {
-        width: gbuffer.width(),
-        height: gbuffer.height(),
-        pixels: floats
-            .chunks_exact(PIXEL_FLOATS)
-            .map(|c| [c[0], c[1], c[2]])
-            .collect(),
+/// The pixels of one chunk the host path shades at a time, before the lights' share:
+/// 1 MiB per vec4 channel, so the upload buffers and the radiance add a small fraction
+/// of the G-buffer to a run's memory, and stay in the caches between the fill, the
+/// shading and the readback.
+const CHUNK_PIXELS: u64 = 1 << 16;
+
+/// The pixels of one chunk with `lights` lights: every chunk uploads the lights again
+/// (the record path's light buffer), so with many lights chunks grow to keep that copy
+/// small against the chunk's shading.
+fn chunk_pixels(lights: usize) -> u64 {
+    CHUNK_PIXELS.max(lights as u64 * 16)
+}
+
+/// `passes` (in order, none longer than `max` pixels) grouped into runs of at most
+/// `max` pixels: the chunks the host path fills, shades and reads back in turn.
+fn chunks(passes: Vec<Span>, max: u64) -> Vec<Vec<Span>> {
+    let mut out: Vec<Vec<Span>> = Vec::new();
+    let mut pixels = 0;
+    for pass in passes {
+        match out.last_mut() {
+            Some(chunk) if pixels + pass.count <= max => {
+                pixels += pass.count;
+                chunk.push(pass);
+            }
+            _ => {
+                pixels = pass.count;
+                out.push(vec![pass]);
+            }
+        }
     }
+    out
+}
+
+/// Appends the first `pixels` pixels of `radiance`, which a finished submission wrote,
+/// to `image`.
+fn read_radiance(radiance: &Buffer, pixels: usize, image: &mut Vec<[f32; 3]>) {
+    let bytes = pixels * PIXEL_STRIDE as usize;
+    let floats: &[f32] = bytemuck::cast_slice(&radiance.bytes()[..bytes]);
+    image.extend(
+        floats
+            .chunks_exact(PIXEL_FLOATS)
+            .map(|c| [c[0], c[1], c[2]]),
+    );
 }
 
 impl Backend for Gpu {

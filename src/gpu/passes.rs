@@ -82,6 +82,9 @@ pub(super) struct Channels<'a> {
     pub ka: Option<&'a dyn BufferHandle>,
     pub emission: Option<&'a dyn BufferHandle>,
     pub shininess: Option<&'a dyn BufferHandle>,
+    /// The pixel these buffers, and a radiance buffer bound with them, start at: the
+    /// host path holds one chunk of the image at a time; the record path, all of it (0).
+    pub first_pixel: u64,
 }
 
 /// The per-pixel channels read from the caller's images instead (record path only),
@@ -160,9 +163,13 @@ pub(super) fn dispatches<'a>(
             };
             let c = &inputs.channels;
             let im = &inputs.images;
+            let in_buffers = Span {
+                start: ps.start - c.first_pixel,
+                count: ps.count,
+            };
             let pixel = |b, image: Option<&'a ExternalImage>, stride| match image {
                 Some(image) => Binding::Image(image),
-                None => Binding::Buffer(channel(b, inputs.unused, ps, stride)),
+                None => Binding::Buffer(channel(b, inputs.unused, in_buffers, stride)),
             };
             let whole = |b: Option<&'a dyn BufferHandle>| {
                 Binding::Buffer(BufferRange::whole(b.unwrap_or(inputs.unused)))

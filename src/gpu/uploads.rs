@@ -1,13 +1,15 @@
 //! The host path's buffers, kept between evaluations: each per-pixel channel, the tile
-//! lists and the radiance. A buffer is replaced only when a G-buffer needs more than
-//! it holds, so shading frames of one size allocates no device memory once warm.
+//! lists and the radiance. The per-pixel ones hold one chunk of pixels, which the
+//! host path shades in turn, so they never hold a second copy of a whole G-buffer. A
+//! buffer is replaced only when a chunk needs more than it holds, so shading frames
+//! of one size allocates no device memory once warm.
 
 use std::sync::Arc;
 
-use super::passes::{self, handle};
+use super::passes::{self, handle, Span};
 use crate::cull::TileLists;
 use crate::error::Result;
-use crate::gbuffer::GBuffer;
+use crate::gbuffer::{GBuffer, PixelClass};
 use crate::kernel::layout::{PIXEL_FLOATS, PIXEL_STRIDE, SCALAR_STRIDE};
 use crate::kernel::pack;
 use crate::plan::Plan;
@@ -86,34 +88,45 @@ impl Uploads {
         })
     }
 
-    /// Fills the channels `plan` reads, the tile lists when given, and sizes the
-    /// radiance. No GPU work may use the buffers now: the host path holds them for the
-    /// whole of one evaluation, whose submission ended before it returns.
+    /// Fills the tile lists, which every chunk of one evaluation binds whole.
+    pub(super) fn fill_tiles(&mut self, device: &Arc<vk::Device>, tiles: &TileLists) -> Result<()> {
+        let up = MemoryUse::Upload;
+        grown(
+            &mut self.tile_ranges,
+            device,
+            tiles.ranges.len() as u64 * 8,
+            up,
+        )?;
+        fill_with(&mut self.tile_ranges, &tiles.ranges);
+        let bytes = tiles.indices.len() as u64 * 4;
+        grown(&mut self.tile_indices, device, bytes, up)?;
+        fill_with(&mut self.tile_indices, &tiles.indices);
+        Ok(())
+    }
+
+    /// Fills the channels `plan` reads for the pixels of `chunk` (each channel's first
+    /// element is the chunk's first pixel), with each pixel's depth cluster from
+    /// `pixel_cluster` when the variant is culled, and sizes every buffer, the radiance
+    /// included, for `capacity` pixels: the largest chunk of the evaluation, so that its
+    /// chunks reuse one set of buffers. No GPU work may use the buffers now: the host
+    /// path holds them for the whole of one evaluation, and waits for each chunk's
+    /// submission before filling the next.
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn fill(
         &mut self,
         device: &Arc<vk::Device>,
         scene: &Scene,
         gbuffer: &GBuffer,
         plan: &Plan,
-        tiles: Option<&TileLists>,
+        pixel_cluster: Option<&[u32]>,
+        chunk: Span,
+        capacity: u64,
     ) -> Result<()> {
         use crate::gbuffer::layer_bits::*;
-        let pixels = gbuffer.pixel_count() as u64;
         let bits = plan.variant().material;
         let up = MemoryUse::Upload;
-        let px = pixels * PIXEL_STRIDE;
+        let px = capacity * PIXEL_STRIDE;
         grown(&mut self.radiance, device, px, MemoryUse::Readback)?;
-        if let Some(t) = tiles {
-            grown(&mut self.tile_ranges, device, t.ranges.len() as u64 * 8, up)?;
-            fill_with(&mut self.tile_ranges, &t.ranges);
-            grown(
-                &mut self.tile_indices,
-                device,
-                t.indices.len() as u64 * 4,
-                up,
-            )?;
-            fill_with(&mut self.tile_indices, &t.indices);
-        }
         grown(&mut self.normals, device, px, up)?;
         let normals = &mut self.normals;
         let positions = sized(&mut self.positions, device, plan.reads_positions(), px, up)?;
@@ -126,23 +139,32 @@ impl Uploads {
             &mut self.shininess,
             device,
             bits & SHININESS != 0,
-            pixels * SCALAR_STRIDE,
+            capacity * SCALAR_STRIDE,
             up,
         )?;
         let layers = gbuffer.materials();
-        // Each channel is filled on its own thread (they are independent), after the
-        // pixel classes they all read are computed (on every core).
-        gbuffer.classes();
+        let classes = gbuffer.classes();
+        let first = chunk.start as usize;
+        let pixels = first..first + chunk.count as usize;
+        // Each channel is filled on its own thread: they are independent.
         std::thread::scope(|s| {
             s.spawn(|| {
                 let dst = as_f32(normals.bytes_mut());
-                pack::fill_normals(dst, gbuffer);
-                if let Some(t) = tiles {
-                    fill_clusters(dst, &t.pixel_cluster);
+                let n = gbuffer.normals();
+                fill_span(dst, PIXEL_FLOATS, classes, pixels.clone(), |i| n[i]);
+                if let Some(clusters) = pixel_cluster {
+                    fill_clusters(dst, &clusters[pixels.clone()]);
                 }
             });
-            if let Some(b) = positions {
-                s.spawn(|| pack::fill_positions(as_f32(b.bytes_mut()), gbuffer, scene.eye));
+            if let (Some(b), Some(ps)) = (positions, gbuffer.positions()) {
+                let eye = glam::DVec3::from_array(scene.eye);
+                let pixels = pixels.clone();
+                s.spawn(move || {
+                    let dst = as_f32(b.bytes_mut());
+                    fill_span(dst, PIXEL_FLOATS, classes, pixels, |i| {
+                        pack::eye_relative(ps[i], eye)
+                    });
+                });
             }
             for (b, data) in [
                 (albedo, gbuffer.albedo()),
@@ -151,21 +173,27 @@ impl Uploads {
                 (ka, layers.ka.as_deref()),
                 (emission, layers.emission.as_deref()),
             ] {
-                if let Some(b) = b {
-                    s.spawn(move || pack::fill_rgb(as_f32(b.bytes_mut()), gbuffer, data));
+                if let (Some(b), Some(data)) = (b, data) {
+                    let pixels = pixels.clone();
+                    s.spawn(move || {
+                        let dst = as_f32(b.bytes_mut());
+                        fill_span(dst, PIXEL_FLOATS, classes, pixels, |i| data[i]);
+                    });
                 }
             }
-            if let Some(b) = shininess {
-                let data = layers.shininess.as_deref();
-                s.spawn(move || pack::fill_scalar(as_f32(b.bytes_mut()), gbuffer, data));
+            if let (Some(b), Some(data)) = (shininess, layers.shininess.as_deref()) {
+                let pixels = pixels.clone();
+                s.spawn(move || {
+                    fill_span(as_f32(b.bytes_mut()), 1, classes, pixels, |i| [data[i]]);
+                });
             }
         });
         Ok(())
     }
 
     /// The channels `plan` reads, as the record path binds them (after [`Uploads::fill`]
-    /// with the same plan).
-    pub(super) fn channels(&self, plan: &Plan) -> passes::Channels<'_> {
+    /// with the same plan for the chunk that starts at `first_pixel`).
+    pub(super) fn channels(&self, plan: &Plan, first_pixel: u64) -> passes::Channels<'_> {
         use crate::gbuffer::layer_bits::*;
         let bits = plan.variant().material;
         fn when(b: &Option<Buffer>, wanted: bool) -> Option<&dyn BufferHandle> {
@@ -180,12 +208,28 @@ impl Uploads {
             ka: when(&self.ka, bits & KA != 0),
             emission: when(&self.emission, bits & EMISSION != 0),
             shininess: when(&self.shininess, bits & SHININESS != 0),
+            first_pixel,
         }
     }
 
     /// The tile lists filled by the last [`Uploads::fill`] that had them.
     pub(super) fn tiles(&self) -> (&dyn BufferHandle, &dyn BufferHandle) {
         (&self.tile_ranges, &self.tile_indices)
+    }
+}
+
+/// Writes each pixel of `pixels` as [`pack::surface_value`] has it into `dst` (whose
+/// first element is the first of `pixels`), `stride` floats per pixel: the rule
+/// `pack`'s whole-image fills follow, over one chunk.
+fn fill_span<const C: usize>(
+    dst: &mut [f32],
+    stride: usize,
+    classes: &[PixelClass],
+    pixels: std::ops::Range<usize>,
+    value: impl Fn(usize) -> [f32; C],
+) {
+    for (out, i) in dst.chunks_exact_mut(stride).zip(pixels) {
+        out[..C].copy_from_slice(&pack::surface_value(classes, i, || value(i)));
     }
 }
 
