@@ -151,7 +151,7 @@ impl Uploads {
             s.spawn(|| {
                 let dst = as_f32(normals.bytes_mut());
                 let n = gbuffer.normals();
-                fill_span(dst, PIXEL_FLOATS, classes, pixels.clone(), |i| n[i]);
+                fill_span(dst, PIXEL_FLOATS, classes, n, pixels.clone(), |&v| v);
                 if let Some(clusters) = pixel_cluster {
                     fill_clusters(dst, &clusters[pixels.clone()]);
                 }
@@ -161,8 +161,8 @@ impl Uploads {
                 let pixels = pixels.clone();
                 s.spawn(move || {
                     let dst = as_f32(b.bytes_mut());
-                    fill_span(dst, PIXEL_FLOATS, classes, pixels, |i| {
-                        pack::eye_relative(ps[i], eye)
+                    fill_span(dst, PIXEL_FLOATS, classes, ps, pixels, |&p| {
+                        pack::eye_relative(p, eye)
                     });
                 });
             }
@@ -177,14 +177,14 @@ impl Uploads {
                     let pixels = pixels.clone();
                     s.spawn(move || {
                         let dst = as_f32(b.bytes_mut());
-                        fill_span(dst, PIXEL_FLOATS, classes, pixels, |i| data[i]);
+                        fill_span(dst, PIXEL_FLOATS, classes, data, pixels, |&v| v);
                     });
                 }
             }
             if let (Some(b), Some(data)) = (shininess, layers.shininess.as_deref()) {
                 let pixels = pixels.clone();
                 s.spawn(move || {
-                    fill_span(as_f32(b.bytes_mut()), 1, classes, pixels, |i| [data[i]]);
+                    fill_span(as_f32(b.bytes_mut()), 1, classes, data, pixels, |&v| [v]);
                 });
             }
         });
@@ -221,15 +221,19 @@ impl Uploads {
 /// Writes each pixel of `pixels` as [`pack::surface_value`] has it into `dst` (whose
 /// first element is the first of `pixels`), `stride` floats per pixel: the rule
 /// `pack`'s whole-image fills follow, over one chunk.
-fn fill_span<const C: usize>(
+fn fill_span<T, const C: usize>(
     dst: &mut [f32],
     stride: usize,
     classes: &[PixelClass],
+    src: &[T],
     pixels: std::ops::Range<usize>,
-    value: impl Fn(usize) -> [f32; C],
+    value: impl Fn(&T) -> [f32; C],
 ) {
-    for (out, i) in dst.chunks_exact_mut(stride).zip(pixels) {
-        out[..C].copy_from_slice(&pack::surface_value(classes, i, || value(i)));
+    // Zipped slices of the chunk rather than indices: no bounds check per pixel.
+    let pixel = dst.chunks_exact_mut(stride);
+    for ((out, class), v) in pixel.zip(&classes[pixels.clone()]).zip(&src[pixels]) {
+        let value = pack::surface_value(std::slice::from_ref(class), 0, || value(v));
+        out[..C].copy_from_slice(&value);
     }
 }
 
