@@ -324,17 +324,18 @@ impl Gpu {
 /// LIST_UNROLL (4) lights per iteration; the margin is for the loop's last lights.
 const MAX_LIST: u64 = 4 * 65_000;
 
-/// The pixels of one chunk the host path shades at a time, before the lights' share:
-/// 1 MiB per vec4 channel, so the upload buffers and the radiance add a small fraction
-/// of the G-buffer to a run's memory, and stay in the caches between the fill, the
-/// shading and the readback.
+/// The pixels of one chunk the host path shades at a time with one light: 1 MiB per
+/// vec4 channel, so the upload buffers and the radiance add a small fraction of the
+/// G-buffer to a run's memory, and stay in the caches between the fill, the shading and
+/// the readback.
 const CHUNK_PIXELS: u64 = 1 << 16;
 
-/// The pixels of one chunk with `lights` lights: every chunk uploads the lights again
-/// (the record path's light buffer), so with many lights chunks grow to keep that copy
-/// small against the chunk's shading.
+/// The pixels of one chunk with `lights` lights. The more lights, the more a run's time
+/// is the shading rather than its memory traffic, and the more each chunk's own costs
+/// (its submission, the lights uploaded again) weigh against what a small chunk saves;
+/// so chunks grow with the lights, to one chunk of a whole 4K image from 128 lights.
 fn chunk_pixels(lights: usize) -> u64 {
-    CHUNK_PIXELS.max(lights as u64 * 16)
+    CHUNK_PIXELS.saturating_mul(lights.max(1) as u64)
 }
 
 /// `passes` (in order, none longer than `max` pixels) grouped into runs of at most
