@@ -1,9 +1,10 @@
 //! The GPU backend: a safe evaluator over the private Vulkan layer.
 //!
 //! One [`Gpu`] owns an instance, a device and an [`Engine`] on it (its pipelines keyed
-//! by [`VariantKey`] and one frame slot); [`Gpu::shade`] uploads what the [`Plan`]
-//! needs, records the passes through the engine's record path into its own command
-//! buffer, submits, waits and reads the radiance back. A renderer uses the
+//! by [`VariantKey`] and one frame slot); [`Gpu::shade`], one chunk of pixels at a
+//! time, uploads what the [`Plan`] needs, records the passes through the engine's
+//! record path into its own command buffer, submits, waits and reads the radiance
+//! back. A renderer uses the
 //! [`Engine`] directly on its own device ([`engine`]).
 
 // The engine's entry points are `unsafe`: they pass a renderer's promises about its
