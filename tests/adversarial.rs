@@ -102,3 +102,165 @@ fn a_product_that_overflows_in_a_finite_radiance_is_combined_safely() {
         "the overflow proof let the plain combination through, where ks·S overflows"
     );
 }
+
+use illum::suite::adversarial;
+
+/// One pixel at the origin with normal `n` and albedo one, the eye at `eye`·`n` and
+/// one light along `n` (directional, or a point light at `n`): N, E and L all
+/// parallel, where the unit vectors' errors along themselves go straight into every
+/// cosine.
+fn parallel(n: [f64; 3], eye: f64, point: bool, model: SpecularModel) -> (Scene, GBuffer) {
+    let light = if point {
+        Light::Point {
+            position: n,
+            emitter: Emitter::default(),
+            falloff: Falloff::default(),
+        }
+    } else {
+        Light::Directional {
+            direction: n.map(|c| -c),
+            emitter: Emitter::default(),
+        }
+    };
+    let scene = Scene {
+        eye: n.map(|c| eye * c),
+        ambient: Rgb::ZERO,
+        ambient_model: Default::default(),
+        specular_model: model,
+        diffuse_light_color: false,
+        material: Material::default(),
+        lights: vec![light],
+    };
+    let g = GBuffer::new(
+        1,
+        1,
+        vec![n.map(|c| c as f32)],
+        Some(vec![[0.0; 3]]),
+        Some(vec![[1.0; 3]]),
+    )
+    .expect("a 1×1 G-buffer");
+    (scene, g)
+}
+
+/// A case built so that one term of the bound dominates, and the lowest worst
+/// error/bound ratio the adversary must reach there.
+struct TightCase {
+    name: String,
+    scene: Scene,
+    g: GBuffer,
+    floor: f64,
+}
+
+/// The terms' cases. A radiance of 0.75 (its f32 spacing u, not 2u as above 1) and
+/// unit vectors with one component near 1 (products near a power of two, where a
+/// rounding may go either way) leave the evaluator the most room.
+fn tight_cases() -> Vec<TightCase> {
+    let mut cases = Vec::new();
+    for point in [false, true] {
+        let kind = if point { "point" } else { "directional" };
+        // Diffuse: N·L's error ε_N + ε_L + 4u and the products' roundings; along N ∥ L
+        // the two normalize allowances add up whole, the roundings only where they
+        // may go either way. Each floor sits a little under what the adversary
+        // reaches (the figures are in docs/mutants.md).
+        let (mut scene, g) = parallel([0.99, 0.12, 0.05], 2.0, point, SpecularModel::Phong);
+        scene.material.kd = Rgb::grey(0.75);
+        cases.push(TightCase {
+            name: format!("diffuse/{kind}"),
+            scene,
+            g,
+            floor: if point { 0.55 } else { 0.65 },
+        });
+        // Specular: the reflection vector's error (4ε_N of it along N) times the
+        // power's slope f at a cosine of 1, and pow's own allowance.
+        for (model, name, floor) in [
+            (
+                SpecularModel::Phong,
+                "phong",
+                if point { 0.58 } else { 0.6 },
+            ),
+            (
+                SpecularModel::PhongLight,
+                "phong-light",
+                if point { 0.53 } else { 0.6 },
+            ),
+            (SpecularModel::Blinn, "blinn", 0.4),
+        ] {
+            let n = if model == SpecularModel::Blinn {
+                [1.0, 0.0, 0.0]
+            } else {
+                [1.0, 0.1, 0.1]
+            };
+            let (mut scene, g) = parallel(n, 2.0, point, model);
+            scene.material.kd = Rgb::ZERO;
+            scene.material.ks = Rgb::grey(0.75);
+            scene.material.shininess = 16.0;
+            cases.push(TightCase {
+                name: format!("{name}/{kind}"),
+                scene,
+                g,
+                floor,
+            });
+        }
+    }
+    // Blinn's half vector with a point light whose L is known less well than E (the
+    // eye 4 units out, the light 1: L_v's allowance 15u), so that the half vector's
+    // allowance 2(ε_E + ε_L + u)/|E + L| is mostly ε_L's.
+    let (mut scene, g) = parallel([1.0, 0.0, 0.0], 4.0, true, SpecularModel::Blinn);
+    scene.material.kd = Rgb::ZERO;
+    scene.material.ks = Rgb::grey(0.75);
+    scene.material.shininess = 200.0;
+    cases.push(TightCase {
+        name: "blinn/point-far-eye".into(),
+        scene,
+        g,
+        floor: 0.35,
+    });
+    cases
+}
+
+/// The adversary's worst error/bound ratio at a case's pixel, over its channels.
+fn worst_ratio(scene: &Scene, g: &GBuffer, i: usize) -> f64 {
+    (0..3)
+        .map(|c| {
+            let w = adversarial::worst(scene, g, i, c, 3).expect("a scene in the evaluator's scope");
+            assert!(
+                w.ratio <= 1.0,
+                "a legal evaluator leaves the bound at pixel {i}, channel {c}: {w:?}\n{scene:#?}\n{g:?}"
+            );
+            w.ratio
+        })
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn each_term_is_reached_by_a_legal_evaluator_and_never_exceeded() {
+    let mut failed = Vec::new();
+    for case in tight_cases() {
+        let ratio = worst_ratio(&case.scene, &case.g, 0);
+        eprintln!("tightness {:<24} worst error/bound {ratio:.3}", case.name);
+        if ratio < case.floor {
+            failed.push(format!("{}: {ratio:.3} < {}", case.name, case.floor));
+        }
+    }
+    assert!(
+        failed.is_empty(),
+        "terms looser than a legal evaluator's error: {failed:?}"
+    );
+}
+
+#[test]
+fn random_scenes_keep_a_legal_evaluator_inside_the_bound() {
+    use illum::suite::random::{self, Rng, SceneChoice};
+    let mut top = 0.0f64;
+    for seed in 0..24 {
+        let mut rng = Rng::new(0xad5e_0000 + seed);
+        let scene = random::scene(&mut rng, SceneChoice::default());
+        let g = random::gbuffer(&mut rng, 2, 2);
+        for i in 0..g.pixel_count() {
+            if g.classify(i) == illum::gbuffer::PixelClass::Surface {
+                top = top.max(worst_ratio(&scene, &g, i));
+            }
+        }
+    }
+    eprintln!("random scenes: worst error/bound {top:.3}");
+}

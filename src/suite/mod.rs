@@ -14,6 +14,7 @@
 //! - what it claims to cover in the plan ([`Covers`]), checked when it runs, so that a
 //!   planner change cannot quietly turn a culling case into an unculled one.
 
+pub mod adversarial;
 pub mod culling;
 pub mod formula;
 pub mod lights;
