@@ -16,13 +16,14 @@ use illum::{GBuffer, Plan, PlanOptions};
 
 /// 64 identical point lights one unit above a pixel whose normal, E and every L are
 /// +z, under OpenGL attenuation 1/(1 + 10⁻³·d): every light's specular power is 1
-/// and its falloff 1/1.001. ks·S is 1.02·f32::MAX, the emission −0.04·f32::MAX, so the
-/// radiance (0.98·f32::MAX) is finite while the product ks·S is not: only the
-/// overflow-safe combination gets it right. The overflow proof must see that: ks times
-/// the prescale is within f32::MAX / 16 (each light's weight is 1/64 of the sum), so
-/// only its bound on the light sum (2·Σ falloff bounds, the falloff at the distance
-/// floor 10⁻⁶) says the product can overflow.
-fn partial_overflow_scene() -> (Scene, GBuffer) {
+/// and its falloff 1/1.001. ks·S is 1.02·f32::MAX and a negative emission of
+/// 0.04·f32::MAX takes it back, so the radiance (0.98·f32::MAX) is finite while the
+/// plain product ks·S is +Inf: only the overflow-safe combination gets it right. The
+/// overflow proof has to see that from its bound on the light sum alone (2·Σ of the
+/// falloff bounds, each taken at the distance floor of 10⁻⁶): ks times the prescale,
+/// the emission and every other factor stay within its limit of f32::MAX / 16, since
+/// the 64 lights share the sum.
+fn overflowing_product_scene() -> (Scene, GBuffer) {
     let n = 64;
     let falloff = Falloff {
         attenuation: Attenuation::OpenGl {
@@ -74,7 +75,7 @@ fn partial_overflow_scene() -> (Scene, GBuffer) {
 
 #[test]
 fn a_product_that_overflows_in_a_finite_radiance_is_combined_safely() {
-    let (scene, g) = partial_overflow_scene();
+    let (scene, g) = overflowing_product_scene();
     scene.validate().expect("the scene is valid");
     let r = reference::shade(&scene, &g);
     for (v, b) in r.value.iter().zip(&r.bound) {

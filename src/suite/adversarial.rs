@@ -9,12 +9,13 @@
 //! **Why it is a legal device.** The bound is derived for any evaluator whose every
 //! operation meets a rule of the tolerance module's table; this one is such an
 //! evaluator by construction. Each operation is computed from its f32 operands in
-//! f64 (exactly for `+ − ×` of two f32, to f64's precision otherwise) and the result
-//! is then the f32 furthest from that value, in the chosen direction, that still
-//! meets the rule:
+//! f64 (exactly for a product of two f32, to f64's precision otherwise) and the
+//! result is then the f32 furthest from that value, in the chosen direction, that
+//! still meets the rule:
 //! - `+ − ×`: within u·|x| of the exact x (strictly): the correctly rounded value,
-//!   or its other neighbour where x lies closer than u·|x| to it (near a tie). An
-//!   exact result stays exact, as IEEE arithmetic keeps it;
+//!   or its other neighbour where that one too lies within u·|x| (near a tie, or in
+//!   the upper part of a binade, where u·|x| approaches a whole ULP). An exact result
+//!   stays exact, as IEEE arithmetic keeps it;
 //! - `/`: within 5u·|x| (Vulkan's 2.5 ULP);
 //! - `normalize` (the shader's `safe_normalize`, taken whole): a unit vector within
 //!   [`tol::NORMALIZE_ERR`] (14u, Euclidean) of the exact unit vector of its f32
