@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Attenuation, Emitter, Falloff, Light, Rgb, Spot};
+use super::{Attenuation, Emitter, Falloff, Light, Rgb, Scene, Spot};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -262,5 +262,178 @@ impl From<Light> for LightFile {
             spot: falloff.spot.map(SpotFile::from),
             range: falloff.range,
         }
+    }
+}
+
+/// Below this size one thread parses the whole file: starting threads would cost more
+/// than it saves.
+const PARALLEL_BYTES: usize = 1 << 20;
+
+/// The scene in `text`, its lights parsed in contiguous runs, one per core, and kept
+/// in file order; `None` when the file is too small to pay, when its lights cannot be
+/// split so, or on any error.
+///
+/// The runs start at guesses, `,` then `{` after each core's share of the text; each
+/// run parses light after light up to the next run's start, and the guesses hold only
+/// when each run ends exactly there, so the runs together are the one sequential
+/// parse of the array. A file this accepts is one the key-tracking parse accepts with
+/// the same values (the same parser reads the same text of each light and of the
+/// rest), and one it refuses goes through that parse, for the error to name its key:
+/// the fast path changes no result, only the time.
+pub(super) fn parse_parallel(text: &str) -> Option<Scene> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if text.len() < PARALLEL_BYTES || threads == 1 {
+        return None;
+    }
+    let open = lights_array(text)?;
+    let b = text.as_bytes();
+    let mut starts = vec![open + 1];
+    for k in 1..threads {
+        let from = open + (text.len() - open) * k / threads;
+        let guess = next_object_element(b, from.max(*starts.last()?))?;
+        starts.push(guess + 1);
+    }
+    let runs: Vec<Option<(Vec<Light>, usize)>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..starts.len())
+            .map(|k| {
+                let (start, stop) = (starts[k], starts.get(k + 1).map(|&n| n - 1));
+                s.spawn(move || parse_run(text, start, stop))
+            })
+            .collect();
+        handles
+            .into_iter()
+            // A panic while parsing is a bug: it goes on as that panic.
+            .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+            .collect()
+    });
+    let mut lights = Vec::new();
+    let mut close = 0;
+    for run in runs {
+        let (run, end) = run?;
+        lights.extend(run);
+        close = end;
+    }
+    let rest = format!("{}[]{}", &text[..open], &text[close..]);
+    let mut scene: Scene = serde_json::from_str(&rest).ok()?;
+    scene.lights = lights;
+    Some(scene)
+}
+
+/// The lights from the element that begins at `start` on, each followed by `,` or
+/// the array's `]`, up to the `,` at `stop` (exactly: a run that steps over it started
+/// from a wrong guess) or, without a stop, to the `]`; and the index past where the
+/// run ended.
+fn parse_run(text: &str, mut start: usize, stop: Option<usize>) -> Option<(Vec<Light>, usize)> {
+    let b = text.as_bytes();
+    let mut lights = Vec::new();
+    loop {
+        let mut stream = serde_json::Deserializer::from_str(&text[start..]).into_iter::<Light>();
+        lights.push(stream.next()?.ok()?);
+        let mut end = start + stream.byte_offset();
+        while b.get(end)?.is_ascii_whitespace() {
+            end += 1;
+        }
+        match (b[end], stop) {
+            (b',', Some(stop)) if end == stop => return Some((lights, end)),
+            (b',', Some(stop)) if end > stop => return None,
+            (b',', _) => start = end + 1,
+            (b']', None) => return Some((lights, end + 1)),
+            _ => return None,
+        }
+    }
+}
+
+/// The index of the first `,` at or after `from` that whitespace and then `{` follow:
+/// where, in a scene file, one light ends and the next begins (or not: the runs check).
+fn next_object_element(b: &[u8], from: usize) -> Option<usize> {
+    let mut i = from;
+    loop {
+        i += b.get(i..)?.iter().position(|&c| c == b',')?;
+        let mut j = i + 1;
+        while b.get(j).is_some_and(u8::is_ascii_whitespace) {
+            j += 1;
+        }
+        if b.get(j) == Some(&b'{') {
+            return Some(i);
+        }
+        i += 1;
+    }
+}
+
+/// The index of the `[` that opens the top-level `"lights"` array, found by scanning
+/// strings and brackets only; `None` when the text is not an object with such a key
+/// spelled plainly. The array and the rest are then parsed in full, so a wrong answer
+/// for malformed text fails there.
+fn lights_array(text: &str) -> Option<usize> {
+    let b = text.as_bytes();
+    let skip_space = |mut i: usize| {
+        while b.get(i).is_some_and(u8::is_ascii_whitespace) {
+            i += 1;
+        }
+        i
+    };
+    // The index past the string whose opening quote is at `i`.
+    let skip_string = |mut i: usize| -> Option<usize> {
+        i += 1;
+        loop {
+            match *b.get(i)? {
+                b'"' => return Some(i + 1),
+                b'\\' => i += 2,
+                _ => i += 1,
+            }
+        }
+    };
+    let mut i = skip_space(0);
+    if b.get(i) != Some(&b'{') {
+        return None;
+    }
+    i += 1;
+    let mut depth = 1usize;
+    loop {
+        match *b.get(i)? {
+            b'"' => {
+                let end = skip_string(i)?;
+                let after = skip_space(end);
+                if depth == 1 && &b[i..end] == b"\"lights\"" && b.get(after) == Some(&b':') {
+                    let value = skip_space(after + 1);
+                    return (b.get(value) == Some(&b'[')).then_some(value);
+                }
+                i = end;
+            }
+            b'{' | b'[' => {
+                depth += 1;
+                i += 1;
+            }
+            b'}' | b']' => {
+                depth = depth.checked_sub(1)?;
+                i += 1;
+            }
+            _ => i += 1,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The fast path is the one a large, well-formed file takes (the scene tests hold
+    /// both paths to the same results, which a fast path never taken would pass too).
+    #[test]
+    fn a_large_file_parses_in_runs() {
+        let mut scene = crate::demo::default_scene(2, 2).0;
+        let light = scene.lights[0].clone();
+        scene.lights = vec![light; 20_000];
+        let text = serde_json::to_string(&scene).unwrap();
+        assert!(text.len() >= PARALLEL_BYTES);
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        assert_eq!(parse_parallel(&text).is_some(), threads > 1);
+        if threads > 1 {
+            assert_eq!(parse_parallel(&text).unwrap(), scene);
+        }
+        let open = text.find("\"lights\":[").unwrap() + 9;
+        assert_eq!(lights_array(&text), Some(open));
+        assert!(parse_parallel(&text.replacen("},{", "},,{", 1)).is_none());
+        assert!(parse_parallel(&text[..text.len() - 1]).is_none());
     }
 }

@@ -172,6 +172,16 @@ pub struct Scene {
 impl Scene {
     /// Parses and validates a scene from JSON text. `origin` names the source in errors.
     pub fn from_json(text: &str, origin: &str) -> Result<Scene> {
+        let scene = match file::parse_parallel(text) {
+            Some(scene) => scene,
+            None => Scene::parse_naming_key(text, origin)?,
+        };
+        scene.validate().map_err(|e| e.in_scene_file(origin))?;
+        Ok(scene)
+    }
+
+    /// Parses `text`, or fails naming the key where it went wrong.
+    fn parse_naming_key(text: &str, origin: &str) -> Result<Scene> {
         let de = &mut serde_json::Deserializer::from_str(text);
         let scene: Scene = serde_path_to_error::deserialize(de).map_err(|e| {
             let key = e.path().to_string();
@@ -185,7 +195,6 @@ impl Scene {
                 message: e.into_inner().to_string(),
             }
         })?;
-        scene.validate().map_err(|e| e.in_scene_file(origin))?;
         Ok(scene)
     }
 
