@@ -16,8 +16,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use glam::DVec3;
 
-use super::{ambient_part, may_reach, parallel_chunks, reach, Clusters, DEPTH_CLUSTERS};
-use crate::scene::Light;
+use super::{may_reach, parallel_chunks, Clusters, Reaching, DEPTH_CLUSTERS};
 use crate::scene::Scene;
 
 /// The most list entries culling builds (1 GiB of pairs while sorting). Beyond it the
@@ -111,43 +110,38 @@ pub(super) fn lists(
         let mut counted = 0;
         let top = tree.levels.len() - 1;
         for k in run {
-            let light = &scene.lights[lights[k]];
-            let ambient = ambient_part(light, ambient_in_play);
-            // What `reaches_box` tests, taken out of the walk, squared with a margin
-            // far beyond the rounding of both forms (so never stricter).
-            let reach = match (light, reach(light)) {
-                (Light::Point { position, .. }, Some(r)) => {
-                    let r = r * (1.0 + 1e-5);
-                    Some((DVec3::from_array(*position), r * r * (1.0 + 1e-9)))
-                }
-                _ => None,
+            let light = Reaching::of(&scene.lights[lights[k]], ambient_in_play);
+            // Whether the light's reach meets a node's box (every node of a light
+            // without one).
+            let squared = light.squared();
+            let meets = |b: &NodeBox| match squared {
+                _ if b.is_empty() => false,
+                Some((p, r2)) => (b.lo - p).max(p - b.hi).max(DVec3::ZERO).length_squared() <= r2,
+                None => true,
             };
-            stack.push((top, 0u32, 0u32));
+            let root = &tree.levels[top].2[0];
+            if meets(root) {
+                stack.push((top, 0u32, 0u32));
+            }
+            // Every node on the stack meets the light: its children are tested
+            // before they go on it.
             while let Some((level, x, y)) = stack.pop() {
-                let (w, _, boxes) = &tree.levels[level];
-                let b = boxes[(y * w + x) as usize];
-                if b.is_empty() {
-                    continue;
-                }
-                if let Some((p, r2)) = reach {
-                    if (b.lo - p).max(p - b.hi).max(DVec3::ZERO).length_squared() > r2 {
-                        continue;
-                    }
-                }
                 if level == 0 {
-                    let t = (y * w + x) as usize;
+                    let t = (y * tree.levels[0].0 + x) as usize;
                     for c in t * DEPTH_CLUSTERS..(t + 1) * DEPTH_CLUSTERS {
                         let cb = &clusters.bounds[c];
-                        if cb.surface_pixels > 0 && may_reach(light, ambient, cb) {
+                        if cb.surface_pixels > 0 && may_reach(&light, cb) {
                             pairs.push((c as u32, k as u32));
                         }
                     }
                     continue;
                 }
-                let (bw, bh, _) = &tree.levels[level - 1];
+                let (bw, bh, boxes) = &tree.levels[level - 1];
                 for cy in 2 * y..(2 * y + 2).min(*bh) {
                     for cx in 2 * x..(2 * x + 2).min(*bw) {
-                        stack.push((level - 1, cx, cy));
+                        if meets(&boxes[(cy * bw + cx) as usize]) {
+                            stack.push((level - 1, cx, cy));
+                        }
                     }
                 }
             }

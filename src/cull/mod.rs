@@ -92,6 +92,10 @@ pub(crate) struct Bounds {
     /// Normal cone: axis and half-angle, when it is narrower than a hemisphere.
     pub cone: Option<(DVec3, f64)>,
     pub surface_pixels: u64,
+    /// The box's centre and half its diagonal: a sphere around it, for the cone test
+    /// (formed once here rather than once per light).
+    pub center: DVec3,
+    pub radius: f64,
 }
 
 impl Bounds {
@@ -111,11 +115,22 @@ impl Bounds {
                 .fold(1.0f64, f64::min);
             (axis, min_cos.clamp(-1.0, 1.0).acos())
         });
+        Bounds::new(
+            lo,
+            hi,
+            cone.filter(|&(_, a)| a < std::f64::consts::FRAC_PI_2),
+            points.len() as u64,
+        )
+    }
+
+    fn new(lo: DVec3, hi: DVec3, cone: Option<(DVec3, f64)>, surface_pixels: u64) -> Bounds {
         Bounds {
             lo,
             hi,
-            cone: cone.filter(|&(_, a)| a < std::f64::consts::FRAC_PI_2),
-            surface_pixels: points.len() as u64,
+            cone,
+            surface_pixels,
+            center: (lo + hi) * 0.5,
+            radius: (hi - lo).length() * 0.5,
         }
     }
 }
@@ -245,12 +260,12 @@ fn clusters(scene: &Scene, g: &GBuffer) -> Clusters {
         match tile.bounds {
             Some(b) => bounds.extend(b),
             None => {
-                bounds.push(Bounds {
-                    lo: DVec3::NEG_INFINITY,
-                    hi: DVec3::INFINITY,
-                    cone: None,
-                    surface_pixels: tile.surface_pixels,
-                });
+                bounds.push(Bounds::new(
+                    DVec3::NEG_INFINITY,
+                    DVec3::INFINITY,
+                    None,
+                    tile.surface_pixels,
+                ));
                 bounds.extend((1..DEPTH_CLUSTERS).map(|_| Bounds::of(&[])));
             }
         }
@@ -333,29 +348,73 @@ pub fn reaches_box(light: &Light, lo: DVec3, hi: DVec3) -> bool {
     }
 }
 
-/// Whether `light` may reach some pixel of a cluster with these bounds.
-fn may_reach(light: &Light, scene_ambient_part: bool, b: &Bounds) -> bool {
-    // The shader compares d > range in f32: reaches_box keeps a relative margin.
-    if !reaches_box(light, b.lo, b.hi) {
-        return false;
+/// What the cluster tests read of a light, formed once per light.
+pub(crate) struct Reaching {
+    /// The point light's position and its reach with the margin `reaches_box` keeps.
+    range: Option<(DVec3, f64)>,
+    kind: Towards,
+    /// Whether its per-pixel ambient part is in play (then it is never behind).
+    ambient: bool,
+}
+
+enum Towards {
+    /// The direction towards a directional light.
+    Direction(DVec3),
+    Position(DVec3),
+}
+
+impl Reaching {
+    pub(crate) fn of(light: &Light, ambient_in_play: bool) -> Reaching {
+        let range = match (light, reach(light)) {
+            (Light::Point { position, .. }, Some(r)) => {
+                Some((DVec3::from_array(*position), r * (1.0 + 1e-5)))
+            }
+            _ => None,
+        };
+        let kind = match light {
+            Light::Directional { direction, .. } => {
+                Towards::Direction(-DVec3::from_array(*direction).normalize())
+            }
+            Light::Point { position, .. } => Towards::Position(DVec3::from_array(*position)),
+        };
+        Reaching {
+            range,
+            kind,
+            ambient: ambient_part(light, ambient_in_play),
+        }
     }
-    if scene_ambient_part {
+
+    /// The point light's position and its reach with margin, squared with a margin far
+    /// beyond the rounding of both forms (so never stricter than [`reaches_box`]): the
+    /// range test of the clusters and of the hierarchy's nodes, without a square root.
+    pub(crate) fn squared(&self) -> Option<(DVec3, f64)> {
+        self.range.map(|(p, r)| (p, r * r * (1.0 + 1e-9)))
+    }
+}
+
+/// Whether the light may reach some pixel of a cluster with these bounds.
+fn may_reach(light: &Reaching, b: &Bounds) -> bool {
+    // The shader compares d > range in f32: the reach keeps a relative margin.
+    if let Some((p, r2)) = light.squared() {
+        if (b.lo - p).max(p - b.hi).max(DVec3::ZERO).length_squared() > r2 {
+            return false;
+        }
+    }
+    if light.ambient {
         return true;
     }
     let Some((axis, theta)) = b.cone else {
         return true;
     };
-    let (towards, sin_phi) = match light {
-        Light::Directional { direction, .. } => (-DVec3::from_array(*direction).normalize(), 0.0),
-        Light::Point { position, .. } => {
-            let center = (b.lo + b.hi) * 0.5;
-            let radius = (b.hi - b.lo).length() * 0.5;
-            let v = DVec3::from_array(*position) - center;
+    let (towards, sin_phi) = match light.kind {
+        Towards::Direction(towards) => (towards, 0.0),
+        Towards::Position(position) => {
+            let v = position - b.center;
             let d = v.length();
-            if d <= radius * (1.0 + 1e-9) + 1e-12 {
+            if d <= b.radius * (1.0 + 1e-9) + 1e-12 {
                 return true;
             }
-            (v / d, radius / d)
+            (v / d, b.radius / d)
         }
     };
     let cos = axis.dot(towards);
@@ -407,8 +466,7 @@ pub fn build_exhaustive(
         let first = indices.len() as u32;
         if b.surface_pixels > 0 {
             for (k, &li) in lights.iter().enumerate() {
-                let light = &scene.lights[li];
-                if may_reach(light, ambient_part(light, ambient_in_play), b) {
+                if may_reach(&Reaching::of(&scene.lights[li], ambient_in_play), b) {
                     indices.push(k as u32);
                 }
             }
