@@ -182,3 +182,18 @@ fn a_large_scene_names_the_key_of_any_error() {
     let e = error_text(&text[..text.len() - 2]);
     assert!(e.contains("test.json") && e.contains("EOF"), "{e}");
 }
+
+#[test]
+fn the_fingerprint_of_many_lights_tells_every_light() {
+    let scene = many_lights(40_000);
+    assert_eq!(scene.fingerprint(), scene.clone().fingerprint());
+    let mut changed = scene.clone();
+    changed.lights[35_000].emitter_mut().intensity = 0.25;
+    assert_ne!(changed.fingerprint(), scene.fingerprint());
+    let mut swapped = scene.clone();
+    swapped.lights.swap(100, 20_100);
+    assert_ne!(swapped.fingerprint(), scene.fingerprint());
+    let mut shorter = scene.clone();
+    shorter.lights.pop();
+    assert_ne!(shorter.fingerprint(), scene.fingerprint());
+}

@@ -346,9 +346,40 @@ impl Scene {
         }
         d.f(m.shininess);
         d.u(self.lights.len() as u64);
-        for light in &self.lights {
-            d.light(light);
+        for digest in light_digests(&self.lights) {
+            d.u(digest);
         }
         Fingerprint(std::hash::Hasher::finish(&d.0))
     }
+}
+
+/// Lights per digest of [`light_digests`]: fixed, so that a scene's fingerprint does
+/// not depend on the machine's cores.
+const LIGHTS_PER_DIGEST: usize = 1 << 14;
+
+/// One digest per [`LIGHTS_PER_DIGEST`] lights, in order, formed on every core: a
+/// million lights take some 80 ms on one.
+fn light_digests(lights: &[Light]) -> Vec<u64> {
+    let digest = |chunk: &[Light]| {
+        let mut d = Digest(Default::default());
+        chunk.iter().for_each(|light| d.light(light));
+        std::hash::Hasher::finish(&d.0)
+    };
+    let chunks: Vec<&[Light]> = lights.chunks(LIGHTS_PER_DIGEST).collect();
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if chunks.len() < 2 || threads == 1 {
+        return chunks.into_iter().map(digest).collect();
+    }
+    let per = chunks.len().div_ceil(threads);
+    std::thread::scope(|s| {
+        let handles: Vec<_> = chunks
+            .chunks(per)
+            .map(|run| s.spawn(move || run.iter().map(|c| digest(c)).collect::<Vec<u64>>()))
+            .collect();
+        handles
+            .into_iter()
+            // A panic while hashing is a bug: it goes on as that panic.
+            .flat_map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+            .collect()
+    })
 }
