@@ -293,7 +293,7 @@ pub(super) fn parse_parallel(text: &str) -> Option<Scene> {
         let guess = next_object_element(b, from.max(*starts.last()?))?;
         starts.push(guess + 1);
     }
-    let runs: Vec<Option<(Vec<Light>, usize)>> = std::thread::scope(|s| {
+    let runs: Vec<Option<(Vec<Vec<Light>>, usize)>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..starts.len())
             .map(|k| {
                 let (start, stop) = (starts[k], starts.get(k + 1).map(|&n| n - 1));
@@ -306,12 +306,13 @@ pub(super) fn parse_parallel(text: &str) -> Option<Scene> {
             .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
             .collect()
     });
-    let mut lights = Vec::new();
-    let mut close = 0;
-    for run in runs {
-        let (run, end) = run?;
-        lights.extend(run);
-        close = end;
+    let runs: Vec<(Vec<Vec<Light>>, usize)> = runs.into_iter().collect::<Option<_>>()?;
+    let close = runs.last()?.1;
+    let total = runs.iter().flat_map(|(run, _)| run).map(Vec::len).sum();
+    // Block by block, so that only one block is held twice while the lights move.
+    let mut lights = Vec::with_capacity(total);
+    for block in runs.into_iter().flat_map(|(run, _)| run) {
+        lights.extend(block);
     }
     let rest = format!("{}[]{}", &text[..open], &text[close..]);
     let mut scene: Scene = serde_json::from_str(&rest).ok()?;
@@ -319,16 +320,31 @@ pub(super) fn parse_parallel(text: &str) -> Option<Scene> {
     Some(scene)
 }
 
+/// Lights per block of a run: the most held twice while the runs are joined.
+const BLOCK: usize = 1 << 16;
+
 /// The lights from the element that begins at `start` on, each followed by `,` or
 /// the array's `]`, up to the `,` at `stop` (exactly: a run that steps over it started
-/// from a wrong guess) or, without a stop, to the `]`; and the index past where the
-/// run ended.
-fn parse_run(text: &str, mut start: usize, stop: Option<usize>) -> Option<(Vec<Light>, usize)> {
+/// from a wrong guess) or, without a stop, to the `]`, in blocks of [`BLOCK`]; and the
+/// index past where the run ended.
+fn parse_run(
+    text: &str,
+    mut start: usize,
+    stop: Option<usize>,
+) -> Option<(Vec<Vec<Light>>, usize)> {
     let b = text.as_bytes();
-    let mut lights = Vec::new();
+    let mut lights: Vec<Vec<Light>> = Vec::new();
     loop {
         let mut stream = serde_json::Deserializer::from_str(&text[start..]).into_iter::<Light>();
-        lights.push(stream.next()?.ok()?);
+        let light = stream.next()?.ok()?;
+        match lights.last_mut() {
+            Some(block) if block.len() < BLOCK => block.push(light),
+            _ => {
+                let mut block = Vec::with_capacity(BLOCK);
+                block.push(light);
+                lights.push(block);
+            }
+        }
         let mut end = start + stream.byte_offset();
         while b.get(end)?.is_ascii_whitespace() {
             end += 1;
