@@ -2,9 +2,10 @@
 //!
 //! Level 0 holds each tile's box (the union of its clusters' boxes); each level
 //! above holds the union of 2×2 nodes of the one below, up to one root. A light
-//! walks down from the root only into nodes its reach meets (`reaches_box` is
-//! monotone in the box, so a node it misses holds no cluster it could reach), and at
-//! the leaves the same [`may_reach`] as the exhaustive build decides. The work is
+//! walks down from the root only into nodes its reach meets (the squared range test
+//! of [`Reaching::squared`] is monotone in the box, so a node it misses holds no
+//! cluster it could reach), and at the leaves the same [`may_reach`] as the exhaustive
+//! build decides. The work is
 //! about Σ over lights of the nodes near them, not lights × clusters (Olsson and
 //! Assarsson's hierarchical light assignment, here over screen tiles).
 //!
