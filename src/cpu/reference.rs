@@ -233,24 +233,54 @@ struct Vectors {
     eps_l: f64,
     eps_r_eye: f64,
     n_dot_l: f64,
-    d_ndl: f64,
+}
+
+/// Error of a reflection R = 2(N·X)N − X computed as `2.0 * dot(X, N) * N - X` from unit
+/// vectors N (error `eps_n`) and X (error `eps_x`), both outputs of normalize (length within
+/// 14u of 1). With H(v)x = 2(v·x)v − x and X̃ = X + δX, Ñ = N + δN, c̃ = Ñ·X̃ + δc:
+/// R̃ − R = H(Ñ)δX + (H(Ñ) − H(N))X + 2δc·Ñ + (the product's and the subtraction's roundings).
+/// H(Ñ) is a reflection scaled by 2|Ñ|² − 1 along Ñ, so |H(Ñ)δX| ≤ (1 + 4ε_N + 2ε_N²)·ε_X:
+/// X's error is reflected, not doubled. |(H(Ñ) − H(N))X| = 2|(N·X)δN + (δN·X)N + (δN·X)δN|
+/// ≤ 4ε_N + 2ε_N², |2δc| ≤ 2γ(3)(1 + 14u)², the product 2u and the subtraction u·|R̃| ≤
+/// u·(1 + ε_X + 65u). In all (1 + 4ε_N + u)·ε_X + 4ε_N + 9u plus terms in u² (below
+/// 10⁴u², a thousandth of u): ε_N ≤ 14u, and ε_X up to 2 multiplies only 4ε_N + u, which
+/// the ε_X·(4ε_N + 2u) term keeps explicitly, since it is far from negligible when X is
+/// known only roughly (far geometry).
+fn reflection_err(eps_n: f64, eps_x: f64) -> f64 {
+    tol::cap(eps_x * (1.0 + 4.0 * eps_n + 2.0 * U) + 4.0 * eps_n + 12.0 * U)
+}
+
+/// Error of R̃·Ỹ for a reflection R̃ (error `eps_r`, so of length up to 1 + ε_R: it is not
+/// normalized) and a normalize output Ỹ (error `eps_y`, length within 14u of 1):
+/// (R̃ − R)·Ỹ + R·(Ỹ − Y) ≤ ε_R(1 + 14u) + ε_Y, and the dot's rounding γ(3)·|R̃||Ỹ| ≤
+/// 3u(1 + ε_R)(1 + 14u) + O(u²): ε_R(1 + 18u) + ε_Y + 4u. `tol::dot_unit` takes both lengths
+/// as 1 within 14u; the ε_R·17u is its cross term when ε_R is large. Capped at 2 as every
+/// vector error is: a reflection of a unit vector about a unit vector is a unit vector.
+fn reflection_dot_err(eps_r: f64, eps_y: f64) -> f64 {
+    tol::dot_unit(tol::cap(eps_r * (1.0 + 18.0 * U)), eps_y)
 }
 
 /// The specular cosine of `model` (before clamping at 0) and a bound on its error.
 fn specular_cosine(model: SpecularModel, v: &Vectors) -> (f64, f64) {
     match model {
-        SpecularModel::Phong => (v.r_eye.dot(v.l), tol::dot_unit(v.eps_r_eye, v.eps_l)),
+        SpecularModel::Phong => (v.r_eye.dot(v.l), reflection_dot_err(v.eps_r_eye, v.eps_l)),
         SpecularModel::PhongLight => {
             let r_light = 2.0 * v.n_dot_l * v.n - v.l;
-            let eps_r = tol::cap(2.0 * v.d_ndl + 2.0 * v.eps_n + v.eps_l + 4.0 * U);
-            (r_light.dot(v.e), tol::dot_unit(eps_r, v.eps_e))
+            let eps_r = reflection_err(v.eps_n, v.eps_l);
+            (r_light.dot(v.e), reflection_dot_err(eps_r, v.eps_e))
         }
         SpecularModel::Blinn => {
             let hv = v.e + v.l;
             let h = unit_or(hv, v.n);
             let hl = hv.length();
+            // Ẽ + L̃ is off E + L by at most ε_E + ε_L plus its rounding, u·|Ẽ + L̃|: a
+            // relative ρ ≤ (ε_E + ε_L)(1 + u)/|E + L| + u. The unit vectors of two vectors a
+            // relative ρ < 1 apart are at most √2·ρ apart (about ρ for small ρ), and
+            // 2(ε_E + ε_L)/|E + L| exceeds √2·ρ since ε_E + ε_L ≥ 28u and |E + L| ≤ 2; for
+            // ρ ≥ 1 it is at least 2 − 4u, capped at 2 with normalize's 14u. So the
+            // rounding's u needs no term of its own.
             let eps_h = if hl > 0.0 {
-                tol::normalized(2.0 * (v.eps_e + v.eps_l + U) / hl)
+                tol::normalized(2.0 * (v.eps_e + v.eps_l) / hl)
             } else {
                 2.0
             };
@@ -302,7 +332,7 @@ fn shade_pixel(
     let eps_n = tol::normalized(0.0);
     let eps_e = tol::normalized(rho_p.unwrap_or(U));
     let r_eye = 2.0 * e.dot(n) * n - e;
-    let eps_r_eye = tol::cap(2.0 * tol::dot_unit(eps_e, eps_n) + 2.0 * eps_n + eps_e + 4.0 * U);
+    let eps_r_eye = reflection_err(eps_n, eps_e);
 
     let mut ambient_sum = rgb(scene.ambient);
     let mut ambient_err = DVec3::ZERO;
@@ -370,7 +400,6 @@ fn shade_pixel(
             eps_l,
             eps_r_eye,
             n_dot_l,
-            d_ndl,
         };
         let (s, ds) = specular_cosine(scene.specular_model, &v);
         let s = s.max(0.0);
