@@ -177,14 +177,14 @@ fn tight_cases() -> Vec<TightCase> {
             (
                 SpecularModel::Phong,
                 "phong",
-                if point { 0.58 } else { 0.6 },
+                if point { 0.76 } else { 0.8 },
             ),
             (
                 SpecularModel::PhongLight,
                 "phong-light",
-                if point { 0.53 } else { 0.6 },
+                if point { 0.76 } else { 0.8 },
             ),
-            (SpecularModel::Blinn, "blinn", 0.4),
+            (SpecularModel::Blinn, "blinn", 0.42),
         ] {
             let n = if model == SpecularModel::Blinn {
                 [1.0, 0.0, 0.0]
@@ -205,7 +205,7 @@ fn tight_cases() -> Vec<TightCase> {
     }
     // Blinn's half vector with a point light whose L is known less well than E (the
     // eye 4 units out, the light 1: L_v's allowance 15u), so that the half vector's
-    // allowance 2(ε_E + ε_L + u)/|E + L| is mostly ε_L's.
+    // allowance 2(ε_E + ε_L)/|E + L| is mostly ε_L's.
     let (mut scene, g) = parallel([1.0, 0.0, 0.0], 4.0, true, SpecularModel::Blinn);
     scene.material.kd = Rgb::ZERO;
     scene.material.ks = Rgb::grey(0.75);
@@ -214,7 +214,7 @@ fn tight_cases() -> Vec<TightCase> {
         name: "blinn/point-far-eye".into(),
         scene,
         g,
-        floor: 0.35,
+        floor: 0.37,
     });
     cases
 }
