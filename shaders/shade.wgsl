@@ -28,8 +28,9 @@ override POSITIONS: bool = true;
 // simplify the compensation away.
 override COMPENSATED: bool = false;
 // Blocked light sums: plain partial sums of SUM_BLOCK lights added into the total.
-// A block is a fixed run of the original light index (lights [32k, 32k + 32)), also in
-// a culled list, so culling leaves the partial sums as they were.
+// A block is a fixed run of the scene's light index (its lights [32k, 32k + 32), each
+// light's index in Light.models.z), so neither a plan that leaves lights out nor a
+// culled list changes the partial sums.
 override BLOCKED: bool = false;
 const SUM_BLOCK: u32 = 32u;
 // With BLOCKED: the block sums are added into the total by Neumaier's method (plain
@@ -68,7 +69,8 @@ struct Light {
     spot_direction: vec4<f32>,
     // OpenGL: (cos cutoff, exponent, 0, 0); glTF: (scale, offset, 0, 0).
     spot: vec4<f32>,
-    // x: attenuation model (0 none, 1 OpenGL, 2 glTF); y: spot model (same codes).
+    // x: attenuation model (0 none, 1 OpenGL, 2 glTF); y: spot model (same codes);
+    // z: the light's index in the scene (BLOCKED).
     models: vec4<u32>,
 }
 
@@ -241,6 +243,13 @@ fn light_ambient(l: u32) -> vec3<f32> {
     return chunk_lights[l].ambient.xyz;
 }
 
+fn light_scene_index(l: u32) -> u32 {
+    if (CULLED) {
+        return all_lights[l].models.z;
+    }
+    return chunk_lights[l].models.z;
+}
+
 fn light_struct(l: u32) -> Light {
     if (CULLED) {
         return all_lights[l];
@@ -408,7 +417,7 @@ struct Sums {
     ambient: vec3<f32>,
     diffuse: LightSum,
     specular: LightSum,
-    // The block of the original light index the partial sums hold (BLOCKED, CULLED).
+    // The block of the scene's light index the partial sums hold (BLOCKED).
     open_block: u32,
 }
 
@@ -487,20 +496,13 @@ fn add_light(
     }
 }
 
-// Adds the block's partial sums into the totals (BLOCKED), after `done` lights.
-fn end_block(done: u32, sums: ptr<function, Sums>) {
-    if (BLOCKED && done % SUM_BLOCK == 0u) {
-        (*sums).diffuse = flush_block((*sums).diffuse);
-        (*sums).specular = flush_block((*sums).specular);
-    }
-}
-
-// Before light `l` of a culled list (BLOCKED): ends the open block when `l` lies in a
-// later one. A culled light adds an exact zero to a sum that is never -0, and a skipped
-// block's partial sum is +0, so the partial sums and the total are those of the whole
+// Before the light whose index in the scene is `scene_index` (BLOCKED): ends the open
+// block when that index lies in a later one. A light left out by the plan or by a
+// culled list adds an exact zero to a sum that is never -0, and a skipped block's
+// partial sum is +0, so the partial sums and the total are those of the whole scene's
 // list, bit for bit.
-fn enter_block(l: u32, sums: ptr<function, Sums>) {
-    let block = l / SUM_BLOCK;
+fn enter_block(scene_index: u32, sums: ptr<function, Sums>) {
+    let block = scene_index / SUM_BLOCK;
     if (BLOCKED && block != (*sums).open_block) {
         (*sums).diffuse = flush_block((*sums).diffuse);
         (*sums).specular = flush_block((*sums).specular);
@@ -651,7 +653,9 @@ const LIST_UNROLL: u32 = 4u;
 // The k-th light of a culled list that starts at tile_lights[first].
 fn add_listed_light(px: Pixel, first: u32, k: u32, sums: ptr<function, Sums>) {
     let l = tile_lights[first + k];
-    enter_block(l, sums);
+    if (BLOCKED) {
+        enter_block(light_scene_index(l), sums);
+    }
     add_light(px, light_position(l), light_diffuse(l), light_specular(l), l, sums);
 }
 
@@ -691,8 +695,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     } else {
         let light_count = params.light_count;
         for (var k = 0u; k < light_count; k++) {
+            if (BLOCKED) {
+                enter_block(light_scene_index(k), &sums);
+            }
             add_light(px, light_position(k), light_diffuse(k), light_specular(k), k, &sums);
-            end_block(k + 1u, &sums);
         }
     }
     finish(i, sums);
@@ -743,17 +749,25 @@ fn main_grouped(
         if (SPECULAR != 0u) {
             ls = chunk_lights[l].specular.xyz;
         }
+        // Scene indices rise along the list, so a block ends within the group only
+        // when the group's last light lies past the open block: one test per group, on
+        // values every invocation shares (uniform indices), so that lavapipe branches
+        // instead of running a masked flush at every light.
+        let crosses = BLOCKED
+            && chunk_lights[g + LIGHT_GROUP - 1u].models.z / SUM_BLOCK != sums.open_block;
         // (`g` stands in for the light index, which only falloff reads.)
         for (var j = 0u; j < LIGHT_GROUP; j++) {
+            if (crosses) {
+                enter_block(chunk_lights[g + j].models.z, &sums);
+            }
             add_light(px, subgroupShuffle(lp, j), subgroupShuffle(ld, j), subgroupShuffle(ls, j), g, &sums);
         }
-        // SUM_BLOCK is a multiple of LIGHT_GROUP: only a group's last light can end a
-        // block. (Checked once per group: lavapipe would run a per-light flush masked.)
-        end_block(g + LIGHT_GROUP, &sums);
     }
     for (var k = grouped; k < count; k++) {
+        if (BLOCKED) {
+            enter_block(light_scene_index(k), &sums);
+        }
         add_light(px, light_position(k), light_diffuse(k), light_specular(k), k, &sums);
-        end_block(k + 1u, &sums);
     }
     if (!in_range) {
         return;

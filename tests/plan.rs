@@ -9,7 +9,8 @@ use illum::compare;
 use illum::cpu::reference;
 use illum::plan::SpecularVariant;
 use illum::scene::{Emitter, Falloff, Light, Rgb, Scene};
-use illum::{Backend, Error, GBuffer, Plan, PlanMismatch, PlanOptions, SumScheme};
+use illum::shader::LightLoop;
+use illum::{Backend, Error, FastCpu, GBuffer, Plan, PlanMismatch, PlanOptions, SumScheme};
 
 fn base(rng: &mut Rng) -> (Scene, GBuffer) {
     let scene = random::scene(rng, SceneChoice::default());
@@ -161,6 +162,83 @@ fn zero_intensity_lights_are_not_evaluated() {
         .contains(&"lights:3 zero intensity".to_string()));
     let run = gpu().shade(&scene, &g, &plan).unwrap();
     assert_eq!(run.lights, n, "only the lights that matter are uploaded");
+}
+
+/// Planned `a` and --full `b`, bit for bit, NaN by class (the first differing pixel
+/// when not).
+fn same_bits(a: &[[f32; 3]], b: &[[f32; 3]], what: &str) {
+    assert_eq!(a.len(), b.len());
+    let same = |x: f32, y: f32| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan());
+    if let Some(i) = (0..a.len()).find(|&i| (0..3).any(|c| !same(a[i][c], b[i][c]))) {
+        panic!(
+            "{what}: planned and --full differ at pixel {i}: {:?} vs {:?}",
+            a[i], b[i]
+        );
+    }
+}
+
+/// Zero intensity and no ambient part: the plan leaves the light out.
+fn darken(light: &mut Light) {
+    let e = light.emitter_mut();
+    e.intensity = 0.0;
+    e.ambient = Rgb::ZERO;
+    e.diffuse = Some(Rgb::ZERO);
+    e.specular = Some(Rgb::ZERO);
+}
+
+#[test]
+fn blocked_sums_are_the_same_whichever_lights_the_plan_leaves_out() {
+    // Blocks are runs of the scene's light index: a light left out in the middle of a
+    // block, a whole block left out, and the lights after them shifted in the plan's
+    // list must give the --full image bit for bit, with the grouped loop (no falloff)
+    // and the one-at-a-time loop (falloff) on the GPU, and on the CPU.
+    let gpu = gpu();
+    let mut rng = Rng::new(61);
+    let dropped = [40usize, 101].into_iter().chain(64..96);
+    for falloff in [false, true] {
+        let mut scene = random::scene(
+            &mut rng,
+            SceneChoice {
+                lights: Some(130),
+                falloff,
+                ..Default::default()
+            },
+        );
+        for i in dropped.clone() {
+            darken(&mut scene.lights[i]);
+        }
+        let g = random::gbuffer(&mut rng, 29, 13);
+        let reference = reference::shade(&scene, &g);
+        for sums in [SumScheme::Blocked, SumScheme::CompensatedBlocks] {
+            let plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new().sums(sums)).unwrap();
+            let full =
+                Plan::for_gbuffer(&scene, &g, PlanOptions::new().full(true).sums(sums)).unwrap();
+            // (With falloff the plan may leave out lights out of range, too.)
+            assert!(dropped.clone().all(|i| !plan.lights().contains(&i)));
+            assert!(
+                plan.lights().iter().any(|&i| i > 101),
+                "{:?}",
+                plan.lights()
+            );
+            assert_eq!(full.lights().len(), 130);
+            let what = format!("falloff {falloff}, {}", plan.variant());
+            let cpu = FastCpu.shade(&scene, &g, &plan).unwrap().image;
+            let cpu_full = FastCpu.shade(&scene, &g, &full).unwrap().image;
+            same_bits(&cpu.pixels, &cpu_full.pixels, &format!("Cpu, {what}"));
+            assert_within(&compare::compare(&cpu, &reference), &what);
+            for grouped in [true, false] {
+                let what = format!("Gpu, grouped {grouped}, {what}");
+                let run = gpu.shade_with(&scene, &g, &plan, grouped).unwrap();
+                let run_full = gpu.shade_with(&scene, &g, &full, grouped).unwrap();
+                if grouped && !falloff {
+                    assert_eq!(run.light_loop, Some(LightLoop::Grouped), "{what}");
+                }
+                same_bits(&run.image.pixels, &run_full.image.pixels, &what);
+                assert_within(&compare::compare(&run.image, &reference), &what);
+            }
+            assert!(gpu.take_validation_messages().is_empty());
+        }
+    }
 }
 
 use illum::suite::culling::small_lights;

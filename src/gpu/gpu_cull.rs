@@ -55,7 +55,7 @@
 //! A frame slot's list buffer holds the identity list 0, 1, …, n − 1 (written by the
 //! host), then one region per tile of `capacity` entries, capacity derived from the
 //! buffer's size. A tile whose list would not fit gets the identity list: slower, never
-//! wrong. Blocked sums end their blocks at fixed original light indices (the shader's
+//! wrong. Blocked sums end their blocks at fixed scene light indices (the shader's
 //! `enter_block`), so a list groups its lights as the whole list does. Frames of more
 //! than one pixel pass, and frames whose lights or lists do not fit one storage binding,
 //! shade unculled.

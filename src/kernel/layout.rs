@@ -17,7 +17,18 @@ pub struct PackedLight {
     pub attenuation: [f32; 4],
     pub spot_direction: [f32; 4],
     pub spot: [f32; 4],
+    /// x: attenuation model, y: spot model, z: the light's index in the scene (what
+    /// blocked sums' blocks are runs of), w unused.
     pub models: [u32; 4],
+}
+
+impl PackedLight {
+    /// The light's index in the scene's light list: its place in a blocked sum, the
+    /// same whichever lights a plan leaves out.
+    #[inline(always)]
+    pub fn scene_index(&self) -> usize {
+        self.models[2] as usize
+    }
 }
 
 /// `Params` in the shader (push constants): 128 bytes, Vulkan's guaranteed minimum.
@@ -171,8 +182,6 @@ mod tests {
         assert_eq!(constant("SUM_BLOCK"), crate::plan::SUM_BLOCK);
         assert_eq!(constant("LIGHT_GROUP"), crate::shader::LIGHT_GROUP);
         assert_eq!(constant("UNIFORM_LIGHTS") as u64, UNIFORM_LIGHTS);
-        // main_grouped ends blocks only at the last light of a group.
-        assert_eq!(crate::plan::SUM_BLOCK % crate::shader::LIGHT_GROUP, 0);
     }
 
     #[test]

@@ -141,6 +141,8 @@ pub fn lights(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<PackedLight> {
                 diffuse: rgb4(diffuse.scale(1.0 / scale.diffuse)),
                 specular: rgb4(specular.scale(1.0 / scale.specular)),
                 attenuation: [0.0, 0.0, 0.0, f32::MAX],
+                // A scene's lights are far fewer than 2^32.
+                models: [0, 0, i as u32, 0],
                 ..Default::default()
             };
             match light {

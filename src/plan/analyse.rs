@@ -41,10 +41,7 @@ pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumSch
         AmbientModel::Opengl if ambient && has(KA) => AmbientSource::KaLayer,
         _ => AmbientSource::Constant,
     };
-    // By the scene's light count, so that planned and --full runs sum alike. Not
-    // blocked sums, though compensated blocks cost less on the GPU: their blocks are
-    // runs of the plan's light list, which a light left out as zero shifts, so a
-    // planned image would no longer equal the --full one bit for bit.
+    // By the scene's light count, so that planned and --full runs sum alike.
     let sums = sums.unwrap_or(if scene.lights.len() >= COMPENSATE_FROM_LIGHTS {
         SumScheme::Compensated
     } else {

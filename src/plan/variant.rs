@@ -15,7 +15,8 @@ pub enum SumScheme {
     /// [`COMPENSATE_FROM_LIGHTS`] lights).
     Compensated,
     /// Plain f32 partial sums of [`SUM_BLOCK`] lights, added into the total. A block
-    /// is a fixed run of the plan's light indices, also in a culled list.
+    /// is a fixed run of the scene's light indices, whichever lights the plan or a
+    /// culled list leaves out.
     Blocked,
     /// Blocked sums whose block sums are added into the total by Neumaier's method.
     CompensatedBlocks,

@@ -13,7 +13,7 @@
 //! same packed, prescaled lights ([`crate::kernel`]). It mirrors `shaders/shade.wgsl`
 //! function by function, with the same names: `load_pixel`, `start_sums`,
 //! `add_light` (and its fused form for variants without falloff), `accumulate`,
-//! `end_block`, `enter_block`, `finish` (`pixel.rs`, `light.rs`), and `safe_normalize`,
+//! `enter_block`, `finish` (`pixel.rs`, `light.rs`), and `safe_normalize`,
 //! `safe_length`, `specular_power`, `falloff` (`math.rs`, `light.rs`). `pow` is
 //! exp2(f·log2 s) with polynomial log2 and exp2 accurate to a few ULP, inside the
 //! bound of [`crate::tolerance`].
@@ -207,7 +207,7 @@ fn shade_tile(
                 for l in 0..at.count {
                     at.index[l] = first + l;
                 }
-                let block = shade_block(inp, inp.lights, None, &at);
+                let block = shade_block(inp, inp.lights, &at);
                 rows[local(first)..local(first) + at.count].copy_from_slice(&block[..at.count]);
                 x += at.count as u32;
             }
@@ -241,7 +241,7 @@ fn shade_tile(
             for (l, &(i, _)) in chunk.iter().enumerate() {
                 at.index[l] = i;
             }
-            let block = shade_block(inp, &scratch.lights, Some(t.list(cluster)), &at);
+            let block = shade_block(inp, &scratch.lights, &at);
             for (l, &(_, o)) in chunk.iter().enumerate() {
                 rows[o] = block[l];
             }
@@ -284,16 +284,10 @@ fn position_lanes(inp: &Inputs, at: &Lanes) -> [V; 3] {
     surface_lanes(inp, at, |i| pack::eye_relative(inp.positions[i], inp.eye))
 }
 
-/// Shades the pixels `at` with `lights` (the plan's, or a cluster's gathered, whose
-/// indices in the plan's list are `listed`): the shader's `main`, one block of lanes
-/// at a time.
+/// Shades the pixels `at` with `lights` (the plan's, or a cluster's gathered): the
+/// shader's `main`, one block of lanes at a time.
 #[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
-fn shade_block(
-    inp: &Inputs,
-    lights: &[PackedLight],
-    listed: Option<&[u32]>,
-    at: &Lanes,
-) -> [[f32; 3]; L] {
+fn shade_block(inp: &Inputs, lights: &[PackedLight], at: &Lanes) -> [[f32; 3]; L] {
     let key = inp.plan.variant();
     let Some(px) = pixel::load_pixel(inp, at) else {
         return [[0.0; 3]; L];
@@ -304,17 +298,12 @@ fn shade_block(
     } else {
         lights
     };
-    for (k, light) in lights.iter().enumerate() {
-        if let Some(listed) = listed {
-            pixel::enter_block(&key, listed[k] as usize, &mut sums);
-        }
+    for light in lights {
+        pixel::enter_block(&key, light.scene_index(), &mut sums);
         if key.falloff {
             light::add_light(&key, &px, light, &mut sums);
         } else {
             light::add_light_fused(&key, &px, light, &mut sums);
-        }
-        if listed.is_none() {
-            pixel::end_block(&key, k + 1, &mut sums);
         }
     }
     pixel::finish(inp, &px, &sums, at)

@@ -1,6 +1,6 @@
 //! One block of pixels, as the shader holds one pixel: `Pixel` and `load_pixel`,
 //! the running `Sums` (`LightSum` with `accumulate`, `flush_block`, `total`),
-//! `start_sums`, `end_block`, `enter_block` and `finish`, each named after its twin in
+//! `start_sums`, `enter_block` and `finish`, each named after its twin in
 //! `shaders/shade.wgsl` and doing the same arithmetic, lane by lane.
 
 // Lane loops index several arrays by the same lane: that is the shape LLVM
@@ -174,8 +174,7 @@ pub(super) struct Sums {
     pub ambient: [V; 3],
     pub diffuse: LightSum,
     pub specular: LightSum,
-    /// The block of the original light index that the partial sums hold (blocked,
-    /// culled lists).
+    /// The block of the scene's light index that the partial sums hold (blocked).
     pub open_block: usize,
 }
 
@@ -192,20 +191,12 @@ pub(super) fn start_sums(inp: &Inputs) -> Sums {
     }
 }
 
-/// Adds the blocks' partial sums into the totals after `done` lights (blocked).
-#[inline(always)]
-pub(super) fn end_block(key: &VariantKey, done: usize, sums: &mut Sums) {
-    if key.blocked() && done.is_multiple_of(SUM_BLOCK as usize) {
-        sums.diffuse.flush_block(key.sums);
-        sums.specular.flush_block(key.sums);
-    }
-}
-
-/// Before the light at `index` of the plan's light list, in a culled list (blocked):
-/// ends the open block when `index` lies in a later one. Blocks are fixed runs of the
-/// original index, not of list positions, so a culled list makes the same partial
-/// sums as the whole list: a culled light adds an exact zero to a sum that is never
-/// −0, and a skipped block's partial sum is +0, whose flush leaves the total as it was.
+/// Before the light whose index in the scene is `index` (blocked): ends the open
+/// block when `index` lies in a later one. Blocks are fixed runs of the scene's light
+/// index, not of list positions, so a plan that leaves lights out and a culled list
+/// make the same partial sums as the whole list: a light left out adds an exact zero
+/// to a sum that is never −0, and a skipped block's partial sum is +0, whose flush
+/// leaves the total as it was.
 #[inline(always)]
 pub(super) fn enter_block(key: &VariantKey, index: usize, sums: &mut Sums) {
     let block = index / SUM_BLOCK as usize;
