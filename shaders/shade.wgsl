@@ -70,7 +70,8 @@ struct Light {
     // OpenGL: (cos cutoff, exponent, 0, 0); glTF: (scale, offset, 0, 0).
     spot: vec4<f32>,
     // x: attenuation model (0 none, 1 OpenGL, 2 glTF); y: spot model (same codes);
-    // z: the light's index in the scene (BLOCKED).
+    // z: the light's index in the scene; w: the lights from this one to the end of its
+    // block in the plan's list (BLOCKED).
     models: vec4<u32>,
 }
 
@@ -248,6 +249,16 @@ fn light_scene_index(l: u32) -> u32 {
         return all_lights[l].models.z;
     }
     return chunk_lights[l].models.z;
+}
+
+// Where the block that starts at light `s` of this chunk ends: the loops flush once
+// per block, not at every light (lavapipe would run a per-light flush masked). The
+// whole chunk when sums are not blocked; never before s + 1.
+fn block_end(s: u32, count: u32) -> u32 {
+    if (!BLOCKED) {
+        return count;
+    }
+    return min(s + max(chunk_lights[s].models.w, 1u), count);
 }
 
 fn light_struct(l: u32) -> Light {
@@ -694,11 +705,17 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
     } else {
         let light_count = params.light_count;
-        for (var k = 0u; k < light_count; k++) {
+        // Block by block (the whole chunk when sums are not blocked).
+        var s = 0u;
+        while (s < light_count) {
             if (BLOCKED) {
-                enter_block(light_scene_index(k), &sums);
+                enter_block(chunk_lights[s].models.z, &sums);
             }
-            add_light(px, light_position(k), light_diffuse(k), light_specular(k), k, &sums);
+            let end = block_end(s, light_count);
+            for (var k = s; k < end; k++) {
+                add_light(px, light_position(k), light_diffuse(k), light_specular(k), k, &sums);
+            }
+            s = end;
         }
     }
     finish(i, sums);
@@ -735,39 +752,36 @@ fn main_grouped(
     let px = load_pixel(at, raw_normal);
     var sums = start_sums();
     let count = params.light_count;
-    // Whole groups, then the rest one at a time (lavapipe would run every member of
-    // a partial group, masked).
-    let grouped = count - count % LIGHT_GROUP;
-    for (var g = 0u; g < grouped; g += LIGHT_GROUP) {
-        let l = g + lane % LIGHT_GROUP;
-        let lp = chunk_lights[l].position;
-        var ld = vec3<f32>(0.0);
-        if (DIFFUSE) {
-            ld = chunk_lights[l].diffuse.xyz;
-        }
-        var ls = vec3<f32>(0.0);
-        if (SPECULAR != 0u) {
-            ls = chunk_lights[l].specular.xyz;
-        }
-        // Scene indices rise along the list, so a block ends within the group only
-        // when the group's last light lies past the open block: one test per group, on
-        // values every invocation shares (uniform indices), so that lavapipe branches
-        // instead of running a masked flush at every light.
-        let crosses = BLOCKED
-            && chunk_lights[g + LIGHT_GROUP - 1u].models.z / SUM_BLOCK != sums.open_block;
-        // (`g` stands in for the light index, which only falloff reads.)
-        for (var j = 0u; j < LIGHT_GROUP; j++) {
-            if (crosses) {
-                enter_block(chunk_lights[g + j].models.z, &sums);
-            }
-            add_light(px, subgroupShuffle(lp, j), subgroupShuffle(ld, j), subgroupShuffle(ls, j), g, &sums);
-        }
-    }
-    for (var k = grouped; k < count; k++) {
+    // Block by block (the whole chunk when sums are not blocked): in each, whole groups,
+    // then the rest one at a time (lavapipe would run every member of a partial group,
+    // masked). A block starts a group, so the grouped loop never flushes inside one.
+    var s = 0u;
+    while (s < count) {
         if (BLOCKED) {
-            enter_block(light_scene_index(k), &sums);
+            enter_block(chunk_lights[s].models.z, &sums);
         }
-        add_light(px, light_position(k), light_diffuse(k), light_specular(k), k, &sums);
+        let end = block_end(s, count);
+        let grouped = end - (end - s) % LIGHT_GROUP;
+        for (var g = s; g < grouped; g += LIGHT_GROUP) {
+            let l = g + lane % LIGHT_GROUP;
+            let lp = chunk_lights[l].position;
+            var ld = vec3<f32>(0.0);
+            if (DIFFUSE) {
+                ld = chunk_lights[l].diffuse.xyz;
+            }
+            var ls = vec3<f32>(0.0);
+            if (SPECULAR != 0u) {
+                ls = chunk_lights[l].specular.xyz;
+            }
+            // (`g` stands in for the light index, which only falloff reads.)
+            for (var j = 0u; j < LIGHT_GROUP; j++) {
+                add_light(px, subgroupShuffle(lp, j), subgroupShuffle(ld, j), subgroupShuffle(ls, j), g, &sums);
+            }
+        }
+        for (var k = grouped; k < end; k++) {
+            add_light(px, light_position(k), light_diffuse(k), light_specular(k), k, &sums);
+        }
+        s = end;
     }
     if (!in_range) {
         return;

@@ -18,7 +18,8 @@ pub struct PackedLight {
     pub spot_direction: [f32; 4],
     pub spot: [f32; 4],
     /// x: attenuation model, y: spot model, z: the light's index in the scene (what
-    /// blocked sums' blocks are runs of), w unused.
+    /// blocked sums' blocks are runs of), w: the lights from this one to the end of its
+    /// block in the plan's list (where the shader's light loops flush).
     pub models: [u32; 4],
 }
 

@@ -6,7 +6,7 @@ use glam::DVec3;
 
 use super::layout::{PackedLight, PackedParams, PIXEL_FLOATS};
 use crate::gbuffer::{GBuffer, PixelClass};
-use crate::plan::{AmbientSource, Plan};
+use crate::plan::{AmbientSource, Plan, SUM_BLOCK};
 use crate::scene::{Attenuation, Light, Rgb, Scene, Spot};
 
 /// What the shader reads of pixel `i` of a per-pixel channel: `value` for a surface
@@ -131,6 +131,17 @@ fn vec4(v: DVec3, w: f32) -> [f32; 4] {
 
 /// The plan's lights, weights combined in f64, prescaled and rounded once.
 pub fn lights(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<PackedLight> {
+    let mut packed = light_terms(scene, plan, scale);
+    // Each light's run to the end of its block (blocks of the scene's light index).
+    let block = |i: usize| plan.lights()[i] / SUM_BLOCK as usize;
+    for i in (0..packed.len()).rev() {
+        let same = i + 1 < packed.len() && block(i + 1) == block(i);
+        packed[i].models[3] = if same { packed[i + 1].models[3] + 1 } else { 1 };
+    }
+    packed
+}
+
+fn light_terms(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<PackedLight> {
     let eye = DVec3::from_array(scene.eye);
     plan.lights()
         .iter()
