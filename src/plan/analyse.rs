@@ -42,6 +42,9 @@ pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumSch
         _ => AmbientSource::Constant,
     };
     // By the scene's light count, so that planned and --full runs sum alike.
+    // Compensated sums, not compensated blocks (faster on the GPU from a few hundred
+    // lights): up to 32 lights those are one block, a plain sum, off the Pareto front
+    // at 16 lights (BENCHMARKS.md, "Sum schemes side by side").
     let sums = sums.unwrap_or(if scene.lights.len() >= COMPENSATE_FROM_LIGHTS {
         SumScheme::Compensated
     } else {
