@@ -35,8 +35,8 @@ pub const MUTANTS: [Mutant; 8] = [
     },
     Mutant {
         name: "dropped light",
-        from: "for (var k = 0u; k < light_count; k++) {",
-        to: "for (var k = 1u; k < light_count; k++) {",
+        from: "for (var k = s; k < end; k++) {",
+        to: "for (var k = s + 1u; k < end; k++) {",
         breaks: Breaks::Each,
     },
     Mutant {
