@@ -241,6 +241,62 @@ fn blocked_sums_are_the_same_whichever_lights_the_plan_leaves_out() {
     }
 }
 
+#[test]
+fn sums_are_the_same_whichever_lights_the_plan_leaves_out_across_light_chunks() {
+    // More lights than one of the GPU's light chunks (512) holds, lights left out before
+    // and across a chunk's end: on the CPU every sum scheme gives the --full image bit
+    // for bit. On the GPU a planned run adds per-chunk sums, chunked by the plan's list,
+    // while --full sums in one pass, so the two differ in the last bits (README,
+    // *Plans*): both are held to the bound.
+    let gpu = gpu();
+    let mut rng = Rng::new(61);
+    let dropped = [40usize, 101].into_iter().chain(64..96).chain(500..545);
+    for falloff in [false, true] {
+        let mut scene = random::scene(
+            &mut rng,
+            SceneChoice {
+                lights: Some(1100),
+                falloff,
+                ..Default::default()
+            },
+        );
+        for i in dropped.clone() {
+            darken(&mut scene.lights[i]);
+        }
+        let g = random::gbuffer(&mut rng, 29, 13);
+        let reference = reference::shade(&scene, &g);
+        for sums in SumScheme::ALL {
+            let plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new().sums(sums)).unwrap();
+            let full =
+                Plan::for_gbuffer(&scene, &g, PlanOptions::new().full(true).sums(sums)).unwrap();
+            // (With falloff the plan may leave out lights out of range, too.)
+            assert!(dropped.clone().all(|i| !plan.lights().contains(&i)));
+            assert!(
+                plan.lights().iter().any(|&i| i > 101),
+                "{:?}",
+                plan.lights()
+            );
+            assert_eq!(full.lights().len(), 1100);
+            let what = format!("falloff {falloff}, {}", plan.variant());
+            let cpu = FastCpu.shade(&scene, &g, &plan).unwrap().image;
+            let cpu_full = FastCpu.shade(&scene, &g, &full).unwrap().image;
+            same_bits(&cpu.pixels, &cpu_full.pixels, &format!("Cpu, {what}"));
+            assert_within(&compare::compare(&cpu, &reference), &what);
+            for grouped in [true, false] {
+                let what = format!("Gpu, grouped {grouped}, {what}");
+                let run = gpu.shade_with(&scene, &g, &plan, grouped).unwrap();
+                let run_full = gpu.shade_with(&scene, &g, &full, grouped).unwrap();
+                if grouped && !falloff {
+                    assert_eq!(run.light_loop, Some(LightLoop::Grouped), "{what}");
+                }
+                assert_within(&compare::compare(&run.image, &reference), &what);
+                assert_within(&compare::compare(&run_full.image, &reference), &what);
+            }
+            assert!(gpu.take_validation_messages().is_empty());
+        }
+    }
+}
+
 use illum::suite::culling::small_lights;
 
 #[test]
