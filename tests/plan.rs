@@ -245,9 +245,9 @@ fn blocked_sums_are_the_same_whichever_lights_the_plan_leaves_out() {
 fn sums_are_the_same_whichever_lights_the_plan_leaves_out_across_light_chunks() {
     // More lights than one of the GPU's light chunks (512) holds, lights left out before
     // and across a chunk's end: on the CPU every sum scheme gives the --full image bit
-    // for bit. On the GPU a planned run adds per-chunk sums, chunked by the plan's list,
-    // while --full sums in one pass, so the two differ in the last bits (README,
-    // *Plans*): both are held to the bound.
+    // for bit. On the GPU an unculled plan of more than 512 lights adds per-chunk sums,
+    // while --full sums in one pass (as culled plans do), so the two differ in the last
+    // bits (README, *Plans*): both are held to the bound.
     let gpu = gpu();
     let mut rng = Rng::new(61);
     let dropped = [40usize, 101].into_iter().chain(64..96).chain(500..545);
@@ -286,9 +286,6 @@ fn sums_are_the_same_whichever_lights_the_plan_leaves_out_across_light_chunks() 
                 let what = format!("Gpu, grouped {grouped}, {what}");
                 let run = gpu.shade_with(&scene, &g, &plan, grouped).unwrap();
                 let run_full = gpu.shade_with(&scene, &g, &full, grouped).unwrap();
-                if grouped && !falloff {
-                    assert_eq!(run.light_loop, Some(LightLoop::Grouped), "{what}");
-                }
                 assert_within(&compare::compare(&run.image, &reference), &what);
                 assert_within(&compare::compare(&run_full.image, &reference), &what);
             }
