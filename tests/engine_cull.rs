@@ -215,9 +215,10 @@ fn culled_matches_unculled_with(
         assert_eq!(culled.recorded.variant.sums, sums);
     }
     assert!(unculled.counts.is_none());
-    // Bounds, assignment, shading, a barrier after each of the first two.
-    assert_eq!(culled.recorded.recorded.dispatches, 3);
-    assert_eq!(culled.recorded.recorded.barriers, 2);
+    // Bounds, group assignment, tile assignment, shading, a barrier after each of the
+    // first three.
+    assert_eq!(culled.recorded.recorded.dispatches, 4);
+    assert_eq!(culled.recorded.recorded.barriers, 3);
     if let Some(i) = same(&culled.pixels, &unculled.pixels) {
         panic!(
             "{}, pixel {i}: culled {:?}, unculled {:?}",
@@ -258,6 +259,7 @@ fn buffer_inputs_culled_on_the_gpu_are_bit_identical_and_cull() {
     };
     let counts = culled_matches_unculled(&app, &scene, &g, &inputs, EngineOptions::new());
     assert_eq!(counts.overflowed_tiles, 0, "{counts:?}");
+    assert_eq!(counts.overflowed_groups, 0, "{counts:?}");
     eprintln!("buffers: {counts:?}");
     // Lists that overflow their region get every light: still the same image.
     let small = culled_matches_unculled(
@@ -271,6 +273,45 @@ fn buffer_inputs_culled_on_the_gpu_are_bit_identical_and_cull() {
     assert!(small.overflowed_tiles > 0, "{small:?}");
     assert!(small.evaluated > counts.evaluated, "{small:?} {counts:?}");
     eprintln!("overflowing lists: {small:?}");
+    for x in [b.normals, b.positions, b.albedo] {
+        app.destroy_buffer(x);
+    }
+    assert_quiet(&app);
+}
+
+/// Many small lights over an image of several groups of tiles: each group's list is a
+/// small part of the lights, and the tiles' lists are taken from it. Lowering the
+/// capacity to 3 a tile (192 a group) makes some groups' lists overflow (their tiles
+/// then test every light, as with one level): still the same image.
+#[test]
+fn group_lists_of_many_small_lights_are_bit_identical_and_cull() {
+    let app = App::new();
+    assert!(app.sync_validation, "VK_EXT_validation_features is missing");
+    // 17 x 9 tiles: 3 x 2 groups.
+    let (scene, g) = eye_relative(260, 140);
+    let scene = with_lights(&scene, &g, 300);
+    let b = upload(&app, &scene, &g);
+    let inputs = |out: &HostBuffer| {
+        GpuInputs::new(b.normals.gpu(), out.gpu())
+            .positions(b.positions.gpu())
+            .albedo(b.albedo.gpu())
+    };
+    let production = (&scene, &g, PlanOptions::new());
+    let counts = culled_matches_unculled_with(&app, production, &inputs, EngineOptions::new());
+    eprintln!("groups: {counts:?}");
+    assert_eq!(counts.overflowed_groups, 0, "{counts:?}");
+    assert!(counts.evaluated * 10 < counts.total, "{counts:?}");
+    let small = culled_matches_unculled_with(
+        &app,
+        production,
+        &inputs,
+        EngineOptions::new().max_lights_per_tile(3),
+    );
+    eprintln!("overflowing group lists: {small:?}");
+    assert_eq!(small.capacity, 3);
+    assert!(small.overflowed_groups > 0, "{small:?}");
+    assert!(small.overflowed_groups < 6, "{small:?}");
+    assert!(small.evaluated > counts.evaluated, "{small:?} {counts:?}");
     for x in [b.normals, b.positions, b.albedo] {
         app.destroy_buffer(x);
     }
@@ -453,7 +494,7 @@ fn the_deferred_example_culls_ranged_lights_on_the_gpu() {
     assert!(report.messages.is_empty(), "{}", report.messages.join("\n"));
     assert!(report.passed(), "{report:?}");
     assert!(report.gpu_culled, "{report:?}");
-    assert_eq!(report.dispatches_per_frame, 3);
+    assert_eq!(report.dispatches_per_frame, 4);
     assert_eq!(report.allocations_after_warmup, 0);
     assert!(report.pairs_evaluated < report.pairs_total, "{report:?}");
 }

@@ -1,15 +1,23 @@
 //! Tiled light culling on the GPU, for the record path, whose inputs the host cannot
-//! read: two compute passes recorded before the shading (`shaders/cull.wgsl`).
+//! read: three compute passes recorded before the shading (`shaders/cull.wgsl`).
 //!
 //! 1. **Tile bounds**: one workgroup per 16×16 tile reads each pixel with the shading's
 //!    own loaders (the inputs section `src/shader.rs` writes for the frame's layout:
 //!    buffers, images, or positions reconstructed from depth) and reduces the surface
 //!    pixels' P − eye to a box, counting them, and marking a tile where some surface
 //!    position is not finite.
-//! 2. **Assignment**: one workgroup per tile tests the lights 64 at a time, one per
-//!    invocation, and compacts the ones that may reach the box with a workgroup prefix
-//!    sum, so each list is in ascending light order: the shading adds the same nonzero
-//!    terms in the same order as unculled.
+//! 2. **Group assignment**: one workgroup per group of [`GROUP_TILES`]×[`GROUP_TILES`]
+//!    tiles forms the union of its tiles' boxes (f32 `min`/`max`, exact; a group with
+//!    a tile whose positions are not all finite is never culled), tests the lights 64
+//!    at a time, one per invocation, and compacts the ones that may reach the group's
+//!    box with a workgroup prefix sum, so the group's list is in ascending light order.
+//! 3. **Assignment**: one workgroup per tile tests its group's list the same way
+//!    against the tile's box, so each tile's list is in ascending light order too: the
+//!    shading adds the same nonzero terms in the same order as unculled.
+//!
+//! Tests of a light against a box drop from tiles × lights to groups × lights plus,
+//! per tile, its group's list: with many small lights a group lists a small part of
+//! them.
 //!
 //! The shading (`CULLED`) then reads the tile's list through `pixel_cluster`.
 //!
@@ -43,6 +51,15 @@
 //!   exception: once a compensated sum has overflowed to ±∞, Neumaier's correction for
 //!   an added zero is ∞ − ∞ = NaN, so such a pixel is NaN unculled and ±∞ culled (the
 //!   host's tiled culling skips the same zeros).
+//! - **The two levels** test with the same `may_reach`, and the derivation above holds
+//!   for any box that holds every surface position of the tile: the group's box does
+//!   (it is the exact union of its tiles' boxes). So a light the group leaves out is
+//!   proved to add zero to every pixel of each of its tiles, and the tile keeps, of its
+//!   group's list, the lights its own box does not rule out. The group's gaps are at
+//!   most the tile's component by component (rounding is monotonic), so away from the
+//!   thresholds of `safe_length`'s two branches and gaps that overflow to ∞ (where the
+//!   tile's distance is NaN and keeps the light) the tile's list is the one a test of
+//!   every light would give; either way every light left out is proved zero.
 //! - Lights without a reach (directional, or no range and no window), with a position
 //!   that is not finite, and tiles with a surface position that is not finite are never
 //!   culled; a NaN distance compares false, so it keeps the light.
@@ -53,9 +70,12 @@
 //!
 //! # Capacity and overflow
 //! A frame slot's list buffer holds the identity list 0, 1, …, n − 1 (written by the
-//! host), then one region per tile of `capacity` entries, capacity derived from the
-//! buffer's size. A tile whose list would not fit gets the identity list: slower, never
-//! wrong. Blocked sums end their blocks at fixed original light indices (the shader's
+//! host), then one region per tile of `capacity` entries, then one region per group of
+//! `capacity` × [`GROUP_TILES`]² entries (as many as its tiles together), capacity
+//! derived from the buffer's size. A tile or group whose list would not fit gets the
+//! identity list: slower, never wrong (a tile of an overflowed group tests every
+//! light, as with one level). The groups' ranges follow the tiles' in the range
+//! buffer. Blocked sums end their blocks at fixed original light indices (the shader's
 //! `enter_block`), so a list groups its lights as the whole list does. Frames of more
 //! than one pixel pass, and frames whose lights or lists do not fit one storage binding,
 //! shade unculled.
@@ -76,6 +96,11 @@ use crate::vk::{
 pub const TILE: u32 = crate::cull::TILE;
 /// Entries of one tile's own list, unless lowered ([`super::EngineOptions`]).
 pub const TILE_CAPACITY: u32 = 256;
+/// Tiles along each edge of a group of the first assignment level (`GROUP_TILES` in
+/// the shader).
+pub const GROUP_TILES: u32 = 8;
+/// The entry point of the group assignment in `shaders/cull.wgsl`.
+const ASSIGN_GROUPS_ENTRY_POINT: &str = "assign_groups";
 
 /// Where the culling passes bind their counts and tile boxes: the output's binding,
 /// which they do not use, so they bind no more storage buffers than the shading does.
@@ -94,13 +119,16 @@ pub struct PairCounts {
     pub total: u64,
     /// Tiles whose list did not fit their region and got every light.
     pub overflowed_tiles: u32,
+    /// Groups of tiles whose list did not fit their region and got every light.
+    pub overflowed_groups: u32,
     /// Entries of one tile's own list in that frame.
     pub capacity: u32,
 }
 
-/// The two culling pipelines for one input layout.
+/// The three culling pipelines for one input layout.
 pub(super) struct PassPipelines {
     bounds: ComputePipeline,
+    assign_groups: ComputePipeline,
     assign: ComputePipeline,
 }
 
@@ -145,6 +173,7 @@ impl CullPipelines {
         };
         let p = Arc::new(PassPipelines {
             bounds: pipeline(crate::shader::TILE_BOUNDS_ENTRY_POINT)?,
+            assign_groups: pipeline(ASSIGN_GROUPS_ENTRY_POINT)?,
             assign: pipeline(crate::shader::ASSIGN_ENTRY_POINT)?,
         });
         cache.insert(layout, p.clone());
@@ -157,7 +186,20 @@ impl CullPipelines {
 pub(super) struct GpuCull {
     pipelines: Arc<PassPipelines>,
     tiles: u32,
+    groups: u32,
     capacity: u32,
+}
+
+impl GpuCull {
+    /// Tile regions' worth of entries the lists take past the identity list: the
+    /// tiles', then the groups' ([`GROUP_TILES`]² each).
+    fn regions(&self) -> u64 {
+        regions(self.tiles as u64, self.groups as u64)
+    }
+}
+
+fn regions(tiles: u64, groups: u64) -> u64 {
+    tiles + groups * (GROUP_TILES * GROUP_TILES) as u64
 }
 
 /// Whether a packed light has a reach (a range or a glTF window).
@@ -181,7 +223,9 @@ pub(super) fn culled(
 ) -> Result<Work> {
     let n = work.lights.len() as u64;
     let tiles_x = width.div_ceil(TILE);
-    let tiles = tiles_x as u64 * height.div_ceil(TILE) as u64;
+    let tiles_y = height.div_ceil(TILE);
+    let tiles = tiles_x as u64 * tiles_y as u64;
+    let groups = tiles_x.div_ceil(GROUP_TILES) as u64 * tiles_y.div_ceil(GROUP_TILES) as u64;
     let fits = |bytes: u64| bytes <= limits.max_storage_buffer_range;
     let capacity = (capacity.unwrap_or(TILE_CAPACITY) as u64).min(n);
     let applies = work.variant.positions
@@ -195,7 +239,8 @@ pub(super) fn culled(
         && fits(n * LIGHT_STRIDE)
         && fits(COUNTS_BYTES + tiles * TILE_BOX_BYTES)
         && capacity > 0
-        && fits((n + tiles * capacity) * 4);
+        && fits((tiles + groups) * 8)
+        && fits((n + regions(tiles, groups) * capacity) * 4);
     if !applies {
         return Ok(work);
     }
@@ -215,6 +260,7 @@ pub(super) fn culled(
     work.gpu_cull = Some(GpuCull {
         pipelines,
         tiles: tiles as u32,
+        groups: groups as u32,
         capacity: capacity as u32,
     });
     Ok(work)
@@ -225,7 +271,13 @@ pub(super) fn culled(
 pub(super) struct CullSlot {
     pub(super) buffers: CullBuffers,
     pub(super) bounds_sets: DescriptorSets,
-    pub(super) assign_sets: DescriptorSets,
+    pub(super) assign_sets: AssignSets,
+}
+
+/// The descriptor sets of the two assignment passes.
+pub(super) struct AssignSets {
+    groups: DescriptorSets,
+    tiles: DescriptorSets,
 }
 
 #[derive(Default)]
@@ -257,7 +309,10 @@ impl CullSlot {
         CullSlot {
             buffers: CullBuffers::default(),
             bounds_sets: DescriptorSets::new(device),
-            assign_sets: DescriptorSets::new(device),
+            assign_sets: AssignSets {
+                groups: DescriptorSets::new(device),
+                tiles: DescriptorSets::new(device),
+            },
         }
     }
 
@@ -268,7 +323,10 @@ impl CullSlot {
         };
         self.buffers.grow(device, c, work.lights.len() as u64)?;
         self.bounds_sets.reserve(&c.pipelines.bounds, 1)?;
-        self.assign_sets.reserve(&c.pipelines.assign, 1)
+        self.assign_sets
+            .groups
+            .reserve(&c.pipelines.assign_groups, 1)?;
+        self.assign_sets.tiles.reserve(&c.pipelines.assign, 1)
     }
 
     /// The pair counts of the last frame recorded with the slot, when it culled. The
@@ -284,6 +342,7 @@ impl CullSlot {
             evaluated: wide(2),
             total: wide(4),
             overflowed_tiles: words[1],
+            overflowed_groups: words[6],
             capacity: words[0],
         })
     }
@@ -303,8 +362,8 @@ impl CullBuffers {
             device,
             COUNTS_BYTES + tiles * TILE_BOX_BYTES,
         )?;
-        grown(&mut self.ranges, device, tiles * 8)?;
-        let needed = (n + tiles * c.capacity as u64) * 4;
+        grown(&mut self.ranges, device, (tiles + c.groups as u64) * 8)?;
+        let needed = (n + c.regions() * c.capacity as u64) * 4;
         if self.lists.as_ref().is_none_or(|b| b.size() < needed) {
             // A new buffer holds no identity list yet.
             self.identity = 0;
@@ -317,13 +376,12 @@ impl CullBuffers {
     /// zeroed with the capacity the list buffer gives each tile.
     fn frame(&mut self, device: &Arc<vk::Device>, c: &GpuCull, n: u64) -> Result<()> {
         self.grow(device, c, n)?;
-        let tiles = c.tiles as u64;
         let (Some(lists), Some(counts)) = (self.lists.as_mut(), self.data.as_mut()) else {
             return Err(missing());
         };
         let entries = lists.size() / 4;
         // What the slot's buffer gives each tile, up to what the frame asks for.
-        let capacity = ((entries - n) / tiles).min(c.capacity as u64) as u32;
+        let capacity = ((entries - n) / c.regions()).min(c.capacity as u64) as u32;
         if self.identity < n {
             let words: &mut [u32] =
                 bytemuck::cast_slice_mut(&mut lists.bytes_mut()[..n as usize * 4]);
@@ -369,7 +427,7 @@ impl CullBuffers {
     }
 }
 
-/// Records the bounds and assignment passes of `work` into `cb`, each followed by its
+/// Records the bounds and the two assignment passes of `work` into `cb`, each followed by its
 /// barrier, with the bindings of the shading's (one) pass `shading` (whose ranges and
 /// lists are the slot's `buffers`, readied by [`prepare`]).
 ///
@@ -381,7 +439,7 @@ impl CullBuffers {
 pub(super) unsafe fn record(
     buffers: &CullBuffers,
     bounds_sets: &mut DescriptorSets,
-    assign_sets: &mut DescriptorSets,
+    assign_sets: &mut AssignSets,
     cb: ash::vk::CommandBuffer,
     work: &Work,
     shading: &Pass,
@@ -398,23 +456,38 @@ pub(super) unsafe fn record(
     };
     let mut bindings: Vec<Binding> = shading.bindings.clone();
     bindings[CULL_DATA_BINDING] = Binding::Buffer(BufferRange::whole(data));
-    let pass = || Pass {
+    let pass = |groups: u32| Pass {
         bindings: bindings.clone(),
         push: shading.push.clone(),
-        groups: c.tiles,
+        groups,
     };
     let device = BufferHandle::device(unused);
     // SAFETY: this function's contract, passed on; the boxes and counts are the slot's.
-    let bounds = unsafe { vk::record(cb, &c.pipelines.bounds, &[pass()], bounds_sets) }?;
+    let bounds = unsafe { vk::record(cb, &c.pipelines.bounds, &[pass(c.tiles)], bounds_sets) }?;
     // SAFETY: `cb` is recording (this function's contract).
     unsafe { vk::record_barrier(device, cb, vk::Barrier::TileBoxes) };
+    let groups = &c.pipelines.assign_groups;
     // SAFETY: as above.
-    let assign = unsafe { vk::record(cb, &c.pipelines.assign, &[pass()], assign_sets) }?;
+    let assign_groups =
+        unsafe { vk::record(cb, groups, &[pass(c.groups)], &mut assign_sets.groups) }?;
+    // The tile assignment reads the group lists and writes the same buffers (the lists,
+    // ranges and counts), so it waits for the writes with reads and writes.
+    // SAFETY: as above.
+    unsafe { vk::record_barrier(device, cb, vk::Barrier::BetweenPasses) };
+    // SAFETY: as above.
+    let assign = unsafe {
+        vk::record(
+            cb,
+            &c.pipelines.assign,
+            &[pass(c.tiles)],
+            &mut assign_sets.tiles,
+        )
+    }?;
     // SAFETY: as above.
     unsafe { vk::record_barrier(device, cb, vk::Barrier::TileLists) };
     Ok(Recorded {
-        dispatches: bounds.dispatches + assign.dispatches,
-        barriers: 2,
+        dispatches: bounds.dispatches + assign_groups.dispatches + assign.dispatches,
+        barriers: 3,
     })
 }
 
