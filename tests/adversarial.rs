@@ -216,6 +216,50 @@ fn tight_cases() -> Vec<TightCase> {
         g,
         floor: 0.37,
     });
+    // PhongLight's reflection of an L known only roughly (ε_L 0.05 and 0.2), where the
+    // reflection allowance's cross terms in ε_L count: the pixel 4096 units from the eye
+    // and the light d beside it across the line of sight, so that L_v = l − p keeps
+    // only the few bits its upload roundings leave (ε_L ≈ 2u(|l| + |p|)/d). The eye sits
+    // where l and p round half an ULP apart in opposite directions along x, across L_v,
+    // which turns L by about 2^-11/d rather than lengthening it; N 15° off the line of
+    // sight towards the light gives a cosine of 0.5 whose slope in that turn is cos 30°.
+    for (d, floor) in [(0.02, 0.42), (0.005, 0.42)] {
+        let ulp = 2.0f64.powi(-11);
+        let p = [4096.0f32, 0.0, 0.0];
+        let a = 15.0f64.to_radians();
+        let scene = Scene {
+            eye: [-0.49 * ulp, 0.0, 0.0],
+            ambient: Rgb::ZERO,
+            ambient_model: Default::default(),
+            specular_model: SpecularModel::PhongLight,
+            diffuse_light_color: false,
+            material: Material {
+                kd: Rgb::ZERO,
+                ks: Rgb::grey(0.75),
+                shininess: 1.0,
+                ..Material::default()
+            },
+            lights: vec![Light::Point {
+                position: [4096.0 + 0.02 * ulp, d, 0.0],
+                emitter: Emitter::default(),
+                falloff: Falloff::default(),
+            }],
+        };
+        let g = GBuffer::new(
+            1,
+            1,
+            vec![[-a.cos() as f32, a.sin() as f32, 0.0]],
+            Some(vec![p]),
+            Some(vec![[1.0; 3]]),
+        )
+        .expect("a 1×1 G-buffer");
+        cases.push(TightCase {
+            name: format!("phong-light/rough-l-{d}"),
+            scene,
+            g,
+            floor,
+        });
+    }
     cases
 }
 
