@@ -14,16 +14,25 @@ use illum::scene::{Attenuation, Emitter, Falloff, Light, Material, Rgb, Scene, S
 use illum::tolerance;
 use illum::{GBuffer, Plan, PlanOptions};
 
+/// The product that overflows: ks·S (specular) or kd·c_obj·S (diffuse).
+#[derive(Clone, Copy, Debug)]
+enum Product {
+    Specular,
+    Diffuse,
+}
+
 /// 64 identical point lights one unit above a pixel whose normal, E and every L are
-/// +z, under OpenGL attenuation 1/(1 + 10⁻³·d): every light's specular power is 1
-/// and its falloff 1/1.001. ks·S is 1.02·f32::MAX and a negative emission of
-/// 0.04·f32::MAX takes it back, so the radiance (0.98·f32::MAX) is finite while the
-/// plain product ks·S is +Inf: only the overflow-safe combination gets it right. The
+/// +z, under OpenGL attenuation 1/(1 + 10⁻³·d): every light's N·L and specular power
+/// are 1 and its falloff 1/1.001. The product (ks·S, or kd·c_obj·S with albedo 1) is
+/// 1.02·f32::MAX (specular) or 1.005·f32::MAX (diffuse), and a negative emission of
+/// 0.04·f32::MAX or 0.01·f32::MAX takes it back, so the radiance is finite while the
+/// plain product is +Inf: only the overflow-safe combination gets it right. The
 /// overflow proof has to see that from its bound on the light sum alone (2·Σ of the
-/// falloff bounds, each taken at the distance floor of 10⁻⁶): ks times the prescale,
-/// the emission and every other factor stay within its limit of f32::MAX / 16, since
-/// the 64 lights share the sum.
-fn overflowing_product_scene() -> (Scene, GBuffer) {
+/// falloff bounds, each taken at the distance floor of 10⁻⁶) times the coefficient:
+/// the coefficient times the prescale, the emission, their sum with the other term's
+/// bound and every other factor stay within its limit of f32::MAX / 16, since the 64
+/// lights share the sum.
+fn overflowing_product_scene(product: Product) -> (Scene, GBuffer) {
     let n = 64;
     let falloff = Falloff {
         attenuation: Attenuation::OpenGl {
@@ -36,13 +45,21 @@ fn overflowing_product_scene() -> (Scene, GBuffer) {
     };
     let w = 1.0 / 1.001;
     let max = f64::from(f32::MAX);
-    let ks = 1e30;
-    let is = 1.02 * max / (n as f64 * w * ks);
+    let k = 1e30;
+    let (over, back) = match product {
+        Product::Specular => (1.02, 0.04),
+        Product::Diffuse => (1.005, 0.01),
+    };
+    let is = over * max / (n as f64 * w * k);
+    let (diffuse, specular, kd, ks) = match product {
+        Product::Specular => (Rgb::ZERO, Rgb::grey(is), Rgb::ZERO, Rgb::grey(k)),
+        Product::Diffuse => (Rgb::grey(is), Rgb::ZERO, Rgb::grey(k), Rgb::ZERO),
+    };
     let light = Light::Point {
         position: [0.0, 0.0, 1.0],
         emitter: Emitter {
-            diffuse: Some(Rgb::ZERO),
-            specular: Some(Rgb::grey(is)),
+            diffuse: Some(diffuse),
+            specular: Some(specular),
             ..Default::default()
         },
         falloff,
@@ -54,10 +71,10 @@ fn overflowing_product_scene() -> (Scene, GBuffer) {
         specular_model: SpecularModel::Phong,
         diffuse_light_color: false,
         material: Material {
-            kd: Rgb::ZERO,
-            ks: Rgb::grey(ks),
+            kd,
+            ks,
             ka: Rgb::ZERO,
-            emission: Rgb::grey(-0.04 * max),
+            emission: Rgb::grey(-back * max),
             shininess: 8.0,
         },
         lights: vec![light; n],
@@ -75,7 +92,13 @@ fn overflowing_product_scene() -> (Scene, GBuffer) {
 
 #[test]
 fn a_product_that_overflows_in_a_finite_radiance_is_combined_safely() {
-    let (scene, g) = overflowing_product_scene();
+    for product in [Product::Specular, Product::Diffuse] {
+        a_product_overflows_in_a_finite_radiance(product);
+    }
+}
+
+fn a_product_overflows_in_a_finite_radiance(product: Product) {
+    let (scene, g) = overflowing_product_scene(product);
     scene.validate().expect("the scene is valid");
     let r = reference::shade(&scene, &g);
     for (v, b) in r.value.iter().zip(&r.bound) {
@@ -90,7 +113,7 @@ fn a_product_that_overflows_in_a_finite_radiance_is_combined_safely() {
     let plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new()).expect("a valid scene");
     let gpu = gpu();
     for backend in backends(&gpu) {
-        let what = backend.device_name();
+        let what = format!("{product:?}, {}", backend.device_name());
         let image = backend.shade(&scene, &g, &plan).expect("shades").image;
         for p in &image.pixels {
             assert!(p.iter().all(|c| c.is_finite()), "{what}: {p:?}");
@@ -100,7 +123,7 @@ fn a_product_that_overflows_in_a_finite_radiance_is_combined_safely() {
     }
     assert!(
         plan.variant().safe_combine,
-        "the overflow proof let the plain combination through, where ks·S overflows"
+        "{product:?}: the overflow proof let the plain combination through, where the product overflows"
     );
 }
 
