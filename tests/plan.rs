@@ -186,41 +186,46 @@ fn darken(light: &mut Light) {
     e.specular = Some(Rgb::ZERO);
 }
 
-#[test]
-fn blocked_sums_are_the_same_whichever_lights_the_plan_leaves_out() {
-    // Blocks are runs of the scene's light index: a light left out in the middle of a
-    // block, a whole block left out, and the lights after them shifted in the plan's
-    // list must give the --full image bit for bit, with the grouped loop (no falloff)
-    // and the one-at-a-time loop (falloff) on the GPU, and on the CPU.
+/// On the GPU: planned and --full the same bit for bit, or each within the bound.
+#[derive(Clone, Copy, PartialEq)]
+enum OnTheGpu {
+    SameBits,
+    WithinTheBound,
+}
+
+/// A random scene of `lights` lights with the `dropped` ones darkened (so the plan
+/// leaves them out), with and without falloff: planned and --full images under each of
+/// `schemes`, on the CPU bit for bit, on the GPU (grouped and one-at-a-time loops) as
+/// `on_gpu` says, and every image within the bound.
+fn planned_against_full(lights: usize, dropped: &[usize], schemes: &[SumScheme], on_gpu: OnTheGpu) {
     let gpu = gpu();
     let mut rng = Rng::new(61);
-    let dropped = [40usize, 101].into_iter().chain(64..96);
     for falloff in [false, true] {
         let mut scene = random::scene(
             &mut rng,
             SceneChoice {
-                lights: Some(130),
+                lights: Some(lights),
                 falloff,
                 ..Default::default()
             },
         );
-        for i in dropped.clone() {
+        for &i in dropped {
             darken(&mut scene.lights[i]);
         }
         let g = random::gbuffer(&mut rng, 29, 13);
         let reference = reference::shade(&scene, &g);
-        for sums in [SumScheme::Blocked, SumScheme::CompensatedBlocks] {
+        for &sums in schemes {
             let plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new().sums(sums)).unwrap();
             let full =
                 Plan::for_gbuffer(&scene, &g, PlanOptions::new().full(true).sums(sums)).unwrap();
             // (With falloff the plan may leave out lights out of range, too.)
-            assert!(dropped.clone().all(|i| !plan.lights().contains(&i)));
+            assert!(dropped.iter().all(|i| !plan.lights().contains(i)));
             assert!(
                 plan.lights().iter().any(|&i| i > 101),
                 "{:?}",
                 plan.lights()
             );
-            assert_eq!(full.lights().len(), 130);
+            assert_eq!(full.lights().len(), lights);
             let what = format!("falloff {falloff}, {}", plan.variant());
             let cpu = FastCpu.shade(&scene, &g, &plan).unwrap().image;
             let cpu_full = FastCpu.shade(&scene, &g, &full).unwrap().image;
@@ -230,15 +235,37 @@ fn blocked_sums_are_the_same_whichever_lights_the_plan_leaves_out() {
                 let what = format!("Gpu, grouped {grouped}, {what}");
                 let run = gpu.shade_with(&scene, &g, &plan, grouped).unwrap();
                 let run_full = gpu.shade_with(&scene, &g, &full, grouped).unwrap();
-                if grouped && !falloff {
-                    assert_eq!(run.light_loop, Some(LightLoop::Grouped), "{what}");
+                match on_gpu {
+                    OnTheGpu::SameBits => {
+                        if grouped && !falloff {
+                            assert_eq!(run.light_loop, Some(LightLoop::Grouped), "{what}");
+                        }
+                        same_bits(&run.image.pixels, &run_full.image.pixels, &what);
+                    }
+                    OnTheGpu::WithinTheBound => {
+                        assert_within(&compare::compare(&run_full.image, &reference), &what)
+                    }
                 }
-                same_bits(&run.image.pixels, &run_full.image.pixels, &what);
                 assert_within(&compare::compare(&run.image, &reference), &what);
             }
             assert!(gpu.take_validation_messages().is_empty());
         }
     }
+}
+
+#[test]
+fn blocked_sums_are_the_same_whichever_lights_the_plan_leaves_out() {
+    // Blocks are runs of the scene's light index: a light left out in the middle of a
+    // block, a whole block left out, and the lights after them shifted in the plan's
+    // list must give the --full image bit for bit, with the grouped loop (no falloff)
+    // and the one-at-a-time loop (falloff) on the GPU, and on the CPU.
+    let dropped: Vec<usize> = [40, 101].into_iter().chain(64..96).collect();
+    planned_against_full(
+        130,
+        &dropped,
+        &[SumScheme::Blocked, SumScheme::CompensatedBlocks],
+        OnTheGpu::SameBits,
+    );
 }
 
 #[test]
@@ -248,50 +275,12 @@ fn sums_are_the_same_whichever_lights_the_plan_leaves_out_across_light_chunks() 
     // for bit. On the GPU an unculled plan of more than 512 lights adds per-chunk sums,
     // while --full sums in one pass (as culled plans do), so the two differ in the last
     // bits (README, *Plans*): both are held to the bound.
-    let gpu = gpu();
-    let mut rng = Rng::new(61);
-    let dropped = [40usize, 101].into_iter().chain(64..96).chain(500..545);
-    for falloff in [false, true] {
-        let mut scene = random::scene(
-            &mut rng,
-            SceneChoice {
-                lights: Some(1100),
-                falloff,
-                ..Default::default()
-            },
-        );
-        for i in dropped.clone() {
-            darken(&mut scene.lights[i]);
-        }
-        let g = random::gbuffer(&mut rng, 29, 13);
-        let reference = reference::shade(&scene, &g);
-        for sums in SumScheme::ALL {
-            let plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new().sums(sums)).unwrap();
-            let full =
-                Plan::for_gbuffer(&scene, &g, PlanOptions::new().full(true).sums(sums)).unwrap();
-            // (With falloff the plan may leave out lights out of range, too.)
-            assert!(dropped.clone().all(|i| !plan.lights().contains(&i)));
-            assert!(
-                plan.lights().iter().any(|&i| i > 101),
-                "{:?}",
-                plan.lights()
-            );
-            assert_eq!(full.lights().len(), 1100);
-            let what = format!("falloff {falloff}, {}", plan.variant());
-            let cpu = FastCpu.shade(&scene, &g, &plan).unwrap().image;
-            let cpu_full = FastCpu.shade(&scene, &g, &full).unwrap().image;
-            same_bits(&cpu.pixels, &cpu_full.pixels, &format!("Cpu, {what}"));
-            assert_within(&compare::compare(&cpu, &reference), &what);
-            for grouped in [true, false] {
-                let what = format!("Gpu, grouped {grouped}, {what}");
-                let run = gpu.shade_with(&scene, &g, &plan, grouped).unwrap();
-                let run_full = gpu.shade_with(&scene, &g, &full, grouped).unwrap();
-                assert_within(&compare::compare(&run.image, &reference), &what);
-                assert_within(&compare::compare(&run_full.image, &reference), &what);
-            }
-            assert!(gpu.take_validation_messages().is_empty());
-        }
-    }
+    let dropped: Vec<usize> = [40, 101]
+        .into_iter()
+        .chain(64..96)
+        .chain(500..545)
+        .collect();
+    planned_against_full(1100, &dropped, &SumScheme::ALL, OnTheGpu::WithinTheBound);
 }
 
 use illum::suite::culling::small_lights;
