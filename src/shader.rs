@@ -157,33 +157,38 @@ pub fn compile_loop(key: &VariantKey, light_loop: LightLoop) -> Result<Vec<u32>>
 /// Compiles `key` from another WGSL source with the same interface. For mutation
 /// tests of the conformance check itself; illum's own shader is [`SOURCE`].
 pub fn compile_source(source: &str, key: &VariantKey, light_loop: LightLoop) -> Result<Vec<u32>> {
-    let name = key.to_string();
-    let module = naga::front::wgsl::parse_str(source)
-        .map_err(|e| err(&name, "parse", e.emit_to_string(source)))?;
-    let info = validator()
-        .validate(&module)
-        .map_err(|e| err(&name, "validate", e.emit_to_string(source)))?;
-    specialise(&Parsed { module, info }, key, light_loop)
+    specialise(&parse(&key.to_string(), source)?, key, light_loop)
 }
 
-fn specialise(parsed: &Parsed, key: &VariantKey, light_loop: LightLoop) -> Result<Vec<u32>> {
-    let name = match light_loop {
-        LightLoop::Each => key.to_string(),
-        LightLoop::Grouped => format!("{key} (grouped lights)"),
-    };
-    let entry = light_loop.entry_point();
-    let constants = overrides(key);
+/// Parses and validates `text`, errors named `name`.
+fn parse(name: &str, text: &str) -> Result<Parsed> {
+    let module = naga::front::wgsl::parse_str(text)
+        .map_err(|e| err(name, "parse", e.emit_to_string(text)))?;
+    let info = validator()
+        .validate(&module)
+        .map_err(|e| err(name, "validate", e.emit_to_string(text)))?;
+    Ok(Parsed { module, info })
+}
+
+/// SPIR-V for `entry` of `parsed` with its overrides set to `constants`.
+fn to_spirv(
+    name: &str,
+    parsed: &Parsed,
+    entry: &str,
+    constants: &naga::back::PipelineConstants,
+) -> Result<Vec<u32>> {
     let (module, info) = naga::back::pipeline_constants::process_overrides(
         &parsed.module,
         &parsed.info,
         Some((naga::ShaderStage::Compute, entry)),
-        &constants,
+        constants,
     )
-    .map_err(|e| err(&name, "process_overrides", e))?;
+    .map_err(|e| err(name, "process_overrides", e))?;
     let options = naga::back::spv::Options {
         lang_version: (1, 3),
         flags: naga::back::spv::WriterFlags::empty(),
-        // The light loop is bounded by a push constant; naga's loop guard only costs.
+        // Every loop is bounded (by a push constant or a list's length); naga's loop
+        // guard only costs.
         force_loop_bounding: false,
         ..Default::default()
     };
@@ -191,8 +196,16 @@ fn specialise(parsed: &Parsed, key: &VariantKey, light_loop: LightLoop) -> Resul
         shader_stage: naga::ShaderStage::Compute,
         entry_point: entry.to_string(),
     };
-    let words = naga::back::spv::write_vec(&module, &info, &options, Some(&pipeline))
-        .map_err(|e| err(&name, "SPIR-V output", e))?;
+    naga::back::spv::write_vec(&module, &info, &options, Some(&pipeline))
+        .map_err(|e| err(name, "SPIR-V output", e))
+}
+
+fn specialise(parsed: &Parsed, key: &VariantKey, light_loop: LightLoop) -> Result<Vec<u32>> {
+    let name = match light_loop {
+        LightLoop::Each => key.to_string(),
+        LightLoop::Grouped => format!("{key} (grouped lights)"),
+    };
+    let words = to_spirv(&name, parsed, light_loop.entry_point(), &overrides(key))?;
     Ok(if key.compensated() {
         crate::spirv::no_contraction(&words)
     } else {
@@ -557,13 +570,7 @@ pub fn compile_for(
     let parsed = match cached {
         Some(p) => p,
         None => {
-            let name = key.to_string();
-            let module = naga::front::wgsl::parse_str(&text)
-                .map_err(|e| err(&name, "parse", e.emit_to_string(&text)))?;
-            let info = validator()
-                .validate(&module)
-                .map_err(|e| err(&name, "validate", e.emit_to_string(&text)))?;
-            let p = std::sync::Arc::new(Parsed { module, info });
+            let p = std::sync::Arc::new(parse(&key.to_string(), &text)?);
             cache
                 .lock()
                 .unwrap_or_else(|p| p.into_inner())
@@ -586,30 +593,8 @@ pub const ASSIGN_ENTRY_POINT: &str = "assign";
 pub fn compile_cull(layout: &InputLayout, entry: &str) -> Result<Vec<u32>> {
     let name = format!("cull {entry}");
     let text = layout.apply_inputs(CULL_SOURCE)?;
-    let module = naga::front::wgsl::parse_str(&text)
-        .map_err(|e| err(&name, "parse", e.emit_to_string(&text)))?;
-    let info = validator()
-        .validate(&module)
-        .map_err(|e| err(&name, "validate", e.emit_to_string(&text)))?;
-    let (module, info) = naga::back::pipeline_constants::process_overrides(
-        &module,
-        &info,
-        Some((naga::ShaderStage::Compute, entry)),
-        &naga::back::PipelineConstants::default(),
-    )
-    .map_err(|e| err(&name, "process_overrides", e))?;
-    let options = naga::back::spv::Options {
-        lang_version: (1, 3),
-        flags: naga::back::spv::WriterFlags::empty(),
-        force_loop_bounding: false,
-        ..Default::default()
-    };
-    let pipeline = naga::back::spv::PipelineOptions {
-        shader_stage: naga::ShaderStage::Compute,
-        entry_point: entry.to_string(),
-    };
-    naga::back::spv::write_vec(&module, &info, &options, Some(&pipeline))
-        .map_err(|e| err(&name, "SPIR-V output", e))
+    let parsed = parse(&name, &text)?;
+    to_spirv(&name, &parsed, entry, &Default::default())
 }
 
 #[cfg(test)]
