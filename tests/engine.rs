@@ -102,16 +102,7 @@ fn frames_in_flight(scene: &Scene, g: &GBuffer) -> usize {
             unsafe { engine.record(slot, sync[slot].cb, &s, &plan, &gpu_inputs) }.unwrap();
         dispatches = recorded.recorded.dispatches;
         assert_eq!(recorded.recorded.barriers, dispatches - 1);
-        // The contract's "after": the output was written by the compute shader; the
-        // host reads it after the fence.
-        app.barrier(
-            sync[slot].cb,
-            (
-                vk::PipelineStageFlags::COMPUTE_SHADER,
-                vk::AccessFlags::SHADER_WRITE,
-            ),
-            (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
-        );
+        app.output_to_host(sync[slot].cb);
         app.submit(&sync[slot]);
         if f == 0 {
             warm = engine.device_allocations();
@@ -438,14 +429,7 @@ fn material_layers_from_the_callers_buffers_match_the_host_path() {
     );
     // SAFETY: recording; the slot is fresh; the buffers outlive the wait below.
     unsafe { engine.record(0, sync.cb, &scene, &plan, &gpu_inputs) }.unwrap();
-    app.barrier(
-        sync.cb,
-        (
-            vk::PipelineStageFlags::COMPUTE_SHADER,
-            vk::AccessFlags::SHADER_WRITE,
-        ),
-        (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
-    );
+    app.output_to_host(sync.cb);
     app.submit(&sync);
     app.destroy_sync(sync);
     let got: Vec<[f32; 3]> = out
@@ -791,14 +775,7 @@ fn every_image_format_shades_the_values_the_host_decodes() {
         assert_eq!(recorded.recorded.dispatches > 1, case.split, "{label}");
         match &output_image {
             Some(i) => app.read_image(sync.cb, i, &out_buffer),
-            None => app.barrier(
-                sync.cb,
-                (
-                    vk::PipelineStageFlags::COMPUTE_SHADER,
-                    vk::AccessFlags::SHADER_WRITE,
-                ),
-                (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
-            ),
+            None => app.output_to_host(sync.cb),
         }
         app.submit(&sync);
         app.destroy_sync(sync);
@@ -987,14 +964,7 @@ fn positions_from_depth_are_within_the_derived_bound() {
     );
     // SAFETY: recording; the slot is fresh; everything lives until after the fence.
     unsafe { engine.record(0, sync.cb, &scene, &plan, &inputs) }.unwrap();
-    app.barrier(
-        sync.cb,
-        (
-            vk::PipelineStageFlags::COMPUTE_SHADER,
-            vk::AccessFlags::SHADER_WRITE,
-        ),
-        (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
-    );
+    app.output_to_host(sync.cb);
     app.submit(&sync);
     app.destroy_sync(sync);
     let image = illum::Image {

@@ -115,14 +115,7 @@ fn shade(
         // SAFETY: the command buffer is recording; the slot's fence was waited for in
         // `begin`; every buffer and image lives until after the last wait.
         recorded = Some(unsafe { engine.record(0, sync.cb, scene, &plan, inputs) }.unwrap());
-        app.barrier(
-            sync.cb,
-            (
-                vk::PipelineStageFlags::COMPUTE_SHADER,
-                vk::AccessFlags::SHADER_WRITE,
-            ),
-            (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
-        );
+        app.output_to_host(sync.cb);
         app.submit(&sync);
         let now = engine.device_allocations();
         assert!(

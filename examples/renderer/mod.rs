@@ -363,6 +363,19 @@ impl App {
         }
     }
 
+    /// The contract's "after" for an output the host reads: the compute shader wrote
+    /// it, and the host reads it after the frame's fence.
+    pub fn output_to_host(&self, cb: vk::CommandBuffer) {
+        self.barrier(
+            cb,
+            (
+                vk::PipelineStageFlags::COMPUTE_SHADER,
+                vk::AccessFlags::SHADER_WRITE,
+            ),
+            (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
+        );
+    }
+
     /// A global barrier from `src` to `dst`.
     pub fn barrier(
         &self,
