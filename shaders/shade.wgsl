@@ -213,42 +213,52 @@ fn load3_layer(layer: u32, i: u32) -> vec3<f32> {
     }
 }
 
-// Light l's fields, from the chunk or (tiled culling) from all lights. Fields are
-// loaded one by one: a whole-struct load reads all 128 bytes, and lavapipe then loads
-// the falloff fields even when FALLOFF is off.
-fn light_position(l: u32) -> vec4<f32> {
-    if (CULLED) {
-        return all_lights[l].position;
+// Light l of the chunk, or (tiled culling) of all lights, with only the fields this
+// variant reads (the others 0). Fields are loaded one by one: a whole-struct load
+// reads all 128 bytes, and lavapipe then loads the falloff fields even when FALLOFF
+// is off.
+fn chunk_light(l: u32) -> Light {
+    var light: Light;
+    light.position = chunk_lights[l].position;
+    if (DIFFUSE) {
+        light.diffuse = chunk_lights[l].diffuse;
     }
-    return chunk_lights[l].position;
+    if (SPECULAR != 0u) {
+        light.specular = chunk_lights[l].specular;
+    }
+    if (FALLOFF) {
+        light.attenuation = chunk_lights[l].attenuation;
+        light.spot_direction = chunk_lights[l].spot_direction;
+        light.spot = chunk_lights[l].spot;
+        light.models = chunk_lights[l].models;
+        if (LIGHT_AMBIENT) {
+            light.ambient = chunk_lights[l].ambient;
+        }
+    }
+    return light;
 }
 
-fn light_diffuse(l: u32) -> vec3<f32> {
-    if (CULLED) {
-        return all_lights[l].diffuse.xyz;
+fn listed_light(l: u32) -> Light {
+    var light: Light;
+    light.position = all_lights[l].position;
+    if (DIFFUSE) {
+        light.diffuse = all_lights[l].diffuse;
     }
-    return chunk_lights[l].diffuse.xyz;
-}
-
-fn light_specular(l: u32) -> vec3<f32> {
-    if (CULLED) {
-        return all_lights[l].specular.xyz;
+    if (SPECULAR != 0u) {
+        light.specular = all_lights[l].specular;
     }
-    return chunk_lights[l].specular.xyz;
-}
-
-fn light_ambient(l: u32) -> vec3<f32> {
-    if (CULLED) {
-        return all_lights[l].ambient.xyz;
+    if (FALLOFF) {
+        light.attenuation = all_lights[l].attenuation;
+        light.spot_direction = all_lights[l].spot_direction;
+        light.spot = all_lights[l].spot;
+        light.models = all_lights[l].models;
+        if (LIGHT_AMBIENT) {
+            light.ambient = all_lights[l].ambient;
+        }
+    } else if (BLOCKED) {
+        light.models.z = all_lights[l].models.z;
     }
-    return chunk_lights[l].ambient.xyz;
-}
-
-fn light_scene_index(l: u32) -> u32 {
-    if (CULLED) {
-        return all_lights[l].models.z;
-    }
-    return chunk_lights[l].models.z;
+    return light;
 }
 
 // Where the block that starts at light `s` of this chunk ends: the loops flush once
@@ -259,13 +269,6 @@ fn block_end(s: u32, count: u32) -> u32 {
         return count;
     }
     return min(s + max(chunk_lights[s].models.w, 1u), count);
-}
-
-fn light_struct(l: u32) -> Light {
-    if (CULLED) {
-        return all_lights[l];
-    }
-    return chunk_lights[l];
 }
 
 // Finite test on the bit pattern: drivers may assume no NaN in float compares.
@@ -465,30 +468,23 @@ fn start_sums() -> Sums {
     return sums;
 }
 
-// One light's terms at one pixel, added to `sums`. `l` indexes the light only for
-// its falloff fields (FALLOFF); the other fields come as arguments.
-fn add_light(
-    px: Pixel,
-    light_position: vec4<f32>,
-    light_diffuse: vec3<f32>,
-    light_specular: vec3<f32>,
-    l: u32,
-    sums: ptr<function, Sums>,
-) {
+// One light's terms at one pixel, added to `sums` (the light's fields as
+// `chunk_light` or `listed_light` give them).
+fn add_light(px: Pixel, light: Light, sums: ptr<function, Sums>) {
     // Point lights: position - P; directional lights: the stored direction.
-    let to_light = light_position.xyz - px.p * light_position.w;
+    let to_light = light.position.xyz - px.p * light.position.w;
     let ldir = safe_normalize(to_light, px.n);
     var w = 1.0;
     if (FALLOFF) {
-        w = falloff(light_struct(l), to_light, ldir);
+        w = falloff(light, to_light, ldir);
         if (LIGHT_AMBIENT) {
-            (*sums).ambient += w * light_ambient(l);
+            (*sums).ambient += w * light.ambient.xyz;
         }
     }
     let n_dot_l = dot(px.n, ldir);
     if (n_dot_l > 0.0) {
         if (DIFFUSE) {
-            (*sums).diffuse = accumulate((*sums).diffuse, (w * n_dot_l) * light_diffuse);
+            (*sums).diffuse = accumulate((*sums).diffuse, (w * n_dot_l) * light.diffuse.xyz);
         }
         if (SPECULAR != 0u) {
             var s = 0.0;
@@ -501,7 +497,7 @@ fn add_light(
                 let h = safe_normalize(px.e + ldir, px.n);
                 s = dot(px.n, h);
             }
-            let t = (w * specular_power(max(s, 0.0), px.f)) * light_specular;
+            let t = (w * specular_power(max(s, 0.0), px.f)) * light.specular.xyz;
             (*sums).specular = accumulate((*sums).specular, t);
         }
     }
@@ -658,16 +654,44 @@ fn finish(i: u32, sums: Sums) {
     store3(i, sum4(before, ambient, diffuse, specular));
 }
 
-// Lights of a culled list per loop iteration of `main` (src/gpu MAX_LIST_UNROLL).
+// Lights of a culled list per loop iteration (src/gpu MAX_LIST_UNROLL).
 const LIST_UNROLL: u32 = 4u;
 
-// The k-th light of a culled list that starts at tile_lights[first].
-fn add_listed_light(px: Pixel, first: u32, k: u32, sums: ptr<function, Sums>) {
-    let l = tile_lights[first + k];
+// Marks an invocation without a cluster (past the end or background) in
+// `main_list_grouped`.
+const NO_CLUSTER: u32 = 0xffffffffu;
+
+// Adds light l of all lights, entering its block first (BLOCKED).
+fn add_listed_light(px: Pixel, light: Light, sums: ptr<function, Sums>) {
     if (BLOCKED) {
-        enter_block(light_scene_index(l), sums);
+        enter_block(light.models.z, sums);
     }
-    add_light(px, light_position(l), light_diffuse(l), light_specular(l), l, sums);
+    add_light(px, light, sums);
+}
+
+// The k-th light of a culled list that starts at tile_lights[first].
+fn list_light(first: u32, k: u32) -> Light {
+    return listed_light(tile_lights[first + k]);
+}
+
+// Every light of this invocation's cluster list, read by this invocation alone.
+fn add_cluster_lights(px: Pixel, cluster: u32, sums: ptr<function, Sums>) {
+    let range = tile_ranges[cluster];
+    let first = range.x;
+    let count = range.y;
+    // LIST_UNROLL lights per iteration: lavapipe ends an invocation's loops after
+    // 65535 iterations in all, and a cluster's list can be longer (the host keeps
+    // lists within LIST_UNROLL times that).
+    var k = 0u;
+    for (; k + LIST_UNROLL <= count; k += LIST_UNROLL) {
+        add_listed_light(px, list_light(first, k), sums);
+        add_listed_light(px, list_light(first, k + 1u), sums);
+        add_listed_light(px, list_light(first, k + 2u), sums);
+        add_listed_light(px, list_light(first, k + 3u), sums);
+    }
+    for (; k < count; k++) {
+        add_listed_light(px, list_light(first, k), sums);
+    }
 }
 
 // One light at a time, each read by every invocation.
@@ -687,22 +711,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let px = load_pixel(i, raw_normal);
     var sums = start_sums();
     if (CULLED) {
-        let range = tile_ranges[pixel_cluster(i)];
-        let first_light = range.x;
-        let light_count = range.y;
-        // LIST_UNROLL lights per iteration: lavapipe ends an invocation's loops after
-        // 65535 iterations in all, and a cluster's list can be longer (the host keeps
-        // lists within LIST_UNROLL times that).
-        var k = 0u;
-        for (; k + LIST_UNROLL <= light_count; k += LIST_UNROLL) {
-            add_listed_light(px, first_light, k, &sums);
-            add_listed_light(px, first_light, k + 1u, &sums);
-            add_listed_light(px, first_light, k + 2u, &sums);
-            add_listed_light(px, first_light, k + 3u, &sums);
-        }
-        for (; k < light_count; k++) {
-            add_listed_light(px, first_light, k, &sums);
-        }
+        add_cluster_lights(px, pixel_cluster(i), &sums);
     } else {
         let light_count = params.light_count;
         // Block by block (the whole chunk when sums are not blocked).
@@ -713,7 +722,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
             let end = block_end(s, light_count);
             for (var k = s; k < end; k++) {
-                add_light(px, light_position(k), light_diffuse(k), light_specular(k), k, &sums);
+                add_light(px, chunk_light(k), &sums);
             }
             s = end;
         }
@@ -773,15 +782,112 @@ fn main_grouped(
             if (SPECULAR != 0u) {
                 ls = chunk_lights[l].specular.xyz;
             }
-            // (`g` stands in for the light index, which only falloff reads.)
             for (var j = 0u; j < LIGHT_GROUP; j++) {
-                add_light(px, subgroupShuffle(lp, j), subgroupShuffle(ld, j), subgroupShuffle(ls, j), g, &sums);
+                var light: Light;
+                light.position = subgroupShuffle(lp, j);
+                light.diffuse = vec4<f32>(subgroupShuffle(ld, j), 0.0);
+                light.specular = vec4<f32>(subgroupShuffle(ls, j), 0.0);
+                add_light(px, light, &sums);
             }
         }
         for (var k = grouped; k < end; k++) {
-            add_light(px, light_position(k), light_diffuse(k), light_specular(k), k, &sums);
+            add_light(px, chunk_light(k), &sums);
         }
         s = end;
+    }
+    if (!in_range) {
+        return;
+    }
+    if (!surface) {
+        if (params.first_chunk != 0u) {
+            store3(i, vec3<f32>(0.0));
+        }
+        return;
+    }
+    finish(i, sums);
+}
+
+// Light j of the group whose lights the subgroup's invocations hold (invocation j
+// holds light j, and each invocation j + LIGHT_GROUP * m the same): only the fields
+// the variant reads are shuffled.
+fn shuffled_light(held: Light, j: u32) -> Light {
+    var light: Light;
+    light.position = subgroupShuffle(held.position, j);
+    if (DIFFUSE) {
+        light.diffuse = subgroupShuffle(held.diffuse, j);
+    }
+    if (SPECULAR != 0u) {
+        light.specular = subgroupShuffle(held.specular, j);
+    }
+    if (FALLOFF) {
+        light.attenuation = subgroupShuffle(held.attenuation, j);
+        light.spot_direction = subgroupShuffle(held.spot_direction, j);
+        light.spot = subgroupShuffle(held.spot, j);
+        light.models = subgroupShuffle(held.models, j);
+        if (LIGHT_AMBIENT) {
+            light.ambient = subgroupShuffle(held.ambient, j);
+        }
+    } else if (BLOCKED) {
+        light.models.z = subgroupShuffle(held.models.z, j);
+    }
+    return light;
+}
+
+// Culled lists (CULLED) read in groups of LIGHT_GROUP where a whole subgroup shades
+// one list: on lavapipe every storage-buffer read is a per-lane loop, and this way
+// one read of each field serves LIGHT_GROUP lights (as in `main_grouped`). Where the
+// subgroup's surface pixels lie in different clusters, each invocation reads its own
+// list, as `main` does. Either way every pixel adds its list's lights in the list's
+// order with the same arithmetic as `main`, so the images are the same bit for bit.
+// Each group is unrolled, so that a list of n lights takes n / LIGHT_GROUP + 7 loop
+// iterations (lavapipe's limit of 65535 per invocation; see `add_cluster_lights`).
+@compute @workgroup_size(64)
+fn main_list_grouped(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(subgroup_invocation_id) lane: u32,
+) {
+    let i = gid.x;
+    let in_range = i < params.pixel_count;
+    let at = select(0u, i, in_range);
+    let raw_normal = load_normal(at);
+    let surface = in_range && is_surface(raw_normal);
+    if (subgroupAll(!surface)) {
+        if (in_range && params.first_chunk != 0u) {
+            store3(i, vec3<f32>(0.0));
+        }
+        return;
+    }
+    let px = load_pixel(at, raw_normal);
+    var sums = start_sums();
+    var cluster = NO_CLUSTER;
+    if (surface) {
+        cluster = pixel_cluster(at);
+    }
+    // Invocation 0's cluster, if every surface pixel of the subgroup shares it.
+    let shared_cluster = subgroupShuffle(cluster, 0u);
+    if (shared_cluster != NO_CLUSTER
+        && subgroupAll(cluster == shared_cluster || cluster == NO_CLUSTER)) {
+        let range = tile_ranges[shared_cluster];
+        let first = range.x;
+        let count = range.y;
+        let grouped = count - count % LIGHT_GROUP;
+        var k = 0u;
+        for (; k < grouped; k += LIGHT_GROUP) {
+            let held = list_light(first, k + lane % LIGHT_GROUP);
+            add_listed_light(px, shuffled_light(held, 0u), &sums);
+            add_listed_light(px, shuffled_light(held, 1u), &sums);
+            add_listed_light(px, shuffled_light(held, 2u), &sums);
+            add_listed_light(px, shuffled_light(held, 3u), &sums);
+            add_listed_light(px, shuffled_light(held, 4u), &sums);
+            add_listed_light(px, shuffled_light(held, 5u), &sums);
+            add_listed_light(px, shuffled_light(held, 6u), &sums);
+            add_listed_light(px, shuffled_light(held, 7u), &sums);
+        }
+        for (; k < count; k++) {
+            add_listed_light(px, list_light(first, k), &sums);
+        }
+    } else if (surface) {
+        add_cluster_lights(px, cluster, &sums);
     }
     if (!in_range) {
         return;

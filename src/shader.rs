@@ -13,6 +13,8 @@ pub const SOURCE: &str = include_str!("../shaders/shade.wgsl");
 pub const ENTRY_POINT: &str = "main";
 /// The entry point that reads the lights in groups, shuffled across the subgroup.
 pub const GROUPED_ENTRY_POINT: &str = "main_grouped";
+/// The entry point that reads culled lists in groups where a subgroup shades one list.
+pub const GROUPED_LIST_ENTRY_POINT: &str = "main_list_grouped";
 /// Lights per group of [`GROUPED_ENTRY_POINT`] (`LIGHT_GROUP` in the shader): the
 /// smallest subgroup size it runs with.
 pub const LIGHT_GROUP: u32 = 8;
@@ -27,6 +29,12 @@ pub enum LightLoop {
     /// at least [`GROUPED_FROM_LIGHTS`] lights, on devices with subgroups of at least
     /// [`LIGHT_GROUP`] invocations that can shuffle.
     Grouped,
+    /// Culled variants: where every surface pixel of a subgroup shades the same list,
+    /// each invocation reads one light of a group of it and shuffles it to the others
+    /// ([`GROUPED_LIST_ENTRY_POINT`]); elsewhere each invocation reads its own list.
+    /// On devices with subgroups of at least [`LIGHT_GROUP`] invocations that can
+    /// shuffle, whatever the light count.
+    GroupedLists,
 }
 
 /// Light counts from which grouped reads pay: on lavapipe the grouped entry point
@@ -43,12 +51,10 @@ impl LightLoop {
         subgroup_size: u32,
         shuffle: bool,
     ) -> LightLoop {
-        if shuffle
-            && subgroup_size >= LIGHT_GROUP
-            && lights >= GROUPED_FROM_LIGHTS
-            && !key.falloff
-            && !key.culled
-        {
+        let can_group = shuffle && subgroup_size >= LIGHT_GROUP;
+        if can_group && key.culled {
+            LightLoop::GroupedLists
+        } else if can_group && lights >= GROUPED_FROM_LIGHTS && !key.falloff {
             LightLoop::Grouped
         } else {
             LightLoop::Each
@@ -59,6 +65,7 @@ impl LightLoop {
         match self {
             LightLoop::Each => ENTRY_POINT,
             LightLoop::Grouped => GROUPED_ENTRY_POINT,
+            LightLoop::GroupedLists => GROUPED_LIST_ENTRY_POINT,
         }
     }
 }
@@ -84,7 +91,7 @@ fn validator() -> naga::valid::Validator {
         naga::valid::ValidationFlags::all(),
         Capabilities::IMMEDIATES | Capabilities::SUBGROUP,
     );
-    // Only GROUPED_ENTRY_POINT uses them, and the SPIR-V of ENTRY_POINT declares no
+    // Only the grouped entry points use them, and the SPIR-V of ENTRY_POINT declares no
     // subgroup capability (naga writes the chosen entry point only).
     v.subgroup_stages(ShaderStages::COMPUTE)
         .subgroup_operations(
@@ -204,6 +211,7 @@ fn specialise(parsed: &Parsed, key: &VariantKey, light_loop: LightLoop) -> Resul
     let name = match light_loop {
         LightLoop::Each => key.to_string(),
         LightLoop::Grouped => format!("{key} (grouped lights)"),
+        LightLoop::GroupedLists => format!("{key} (grouped list lights)"),
     };
     let words = to_spirv(&name, parsed, light_loop.entry_point(), &overrides(key))?;
     Ok(if key.compensated() {

@@ -375,11 +375,22 @@ fn conformance_fails_a_wrong_shader() {
     let culled_g = illum::suite::culling::spread_gbuffer(&mut rng, 96, 64);
     let mut culled_scene = random::scene(&mut rng, SceneChoice::default());
     culled_scene.lights = illum::suite::culling::small_lights(&mut rng, 300, 0.6);
+    // Two ranges, so that a light's falloff fields differ from its neighbours'.
+    for light in culled_scene.lights.iter_mut().step_by(2) {
+        if let Light::Point { falloff, .. } = light {
+            falloff.attenuation = illum::scene::Attenuation::Gltf { range: Some(0.4) };
+            falloff.range = Some(0.4);
+        }
+    }
     let real = gpu();
     let culled_plan = common::plan(&culled_scene, &culled_g);
     assert!(
         culled_plan.variant().culled,
         "the ranged scene is not culled"
+    );
+    assert_eq!(
+        real.light_loop(&culled_plan.variant(), culled_scene.lights.len()),
+        illum::shader::LightLoop::GroupedLists
     );
     assert_within(
         &vs_reference(&real, &culled_scene, &culled_g),
@@ -405,13 +416,15 @@ fn conformance_fails_a_wrong_shader() {
             Breaks::Both => &[4, grouped],
             Breaks::Each => &[4],
             Breaks::Grouped => &[grouped],
-            Breaks::Culled => &[],
+            Breaks::Culled | Breaks::CulledGrouped => &[],
         };
         let mutant = gpu_with(GpuOptions {
             shader_source: Some(m.source()),
+            // The loop over lists each invocation reads alone is `main`'s.
+            light_groups: m.breaks != Breaks::Culled,
             ..Default::default()
         });
-        if m.breaks == Breaks::Culled {
+        if matches!(m.breaks, Breaks::Culled | Breaks::CulledGrouped) {
             let c = vs_reference(&mutant, &culled_scene, &culled_g);
             assert!(
                 !c.within_tolerance(),
@@ -485,6 +498,87 @@ fn grouped_and_one_at_a_time_light_loops_agree_bit_for_bit() {
                 );
             }
         }
+        assert!(gpu.take_validation_messages().is_empty());
+    }
+}
+
+#[test]
+fn grouped_and_per_invocation_culled_lists_agree_bit_for_bit() {
+    // Where a subgroup's pixels shade one list its lights are read in groups and
+    // shuffled, elsewhere each invocation reads its own list: the same lights in the
+    // same order with the same arithmetic, so one image, whichever loop a subgroup took.
+    use illum::scene::{Attenuation, Falloff, Spot};
+    let gpu = gpu();
+    let mut rng = Rng::new(91);
+    let g = illum::suite::culling::spread_gbuffer(&mut rng, 64, 40);
+    for k in 0..4 {
+        let mut scene = random::scene(&mut rng, SceneChoice::default());
+        scene.lights = illum::suite::culling::small_lights(&mut rng, 203, 0.7);
+        // Every falloff field the grouped loop shuffles: OpenGL attenuation, both spot
+        // models and the per-light ambient, on a share of the lights.
+        for (j, light) in scene.lights.iter_mut().enumerate() {
+            let Light::Point {
+                emitter, falloff, ..
+            } = light
+            else {
+                continue;
+            };
+            if j % 3 == 1 {
+                *falloff = Falloff {
+                    attenuation: Attenuation::OpenGl {
+                        constant: 1.0,
+                        linear: 0.5,
+                        quadratic: 2.0,
+                    },
+                    spot: Some(Spot::OpenGl {
+                        direction: [0.0, 0.0, -1.0],
+                        cutoff_deg: 70.0,
+                        exponent: 2.0,
+                    }),
+                    range: Some(0.7),
+                };
+                emitter.ambient = Rgb([0.01, 0.02, 0.005]);
+            } else if j % 3 == 2 {
+                falloff.spot = Some(Spot::Gltf {
+                    direction: [0.2, 0.1, -1.0],
+                    inner_deg: 20.0,
+                    outer_deg: 60.0,
+                });
+            }
+        }
+        let options = match k {
+            1 => PlanOptions::new().sums(SumScheme::Blocked),
+            2 => PlanOptions::new().sums(SumScheme::Plain),
+            3 => PlanOptions::new().sums(SumScheme::CompensatedBlocks),
+            _ => PlanOptions::new(),
+        };
+        let plan = Plan::for_gbuffer(&scene, &g, options).unwrap();
+        assert!(plan.variant().culled, "{}", plan.variant());
+        let grouped = gpu.shade_with(&scene, &g, &plan, true).unwrap();
+        let each = gpu.shade_with(&scene, &g, &plan, false).unwrap();
+        assert_eq!(
+            grouped.light_loop,
+            Some(illum::shader::LightLoop::GroupedLists)
+        );
+        assert_eq!(each.light_loop, Some(illum::shader::LightLoop::Each));
+        for (i, (a, b)) in grouped
+            .image
+            .pixels
+            .iter()
+            .zip(&each.image.pixels)
+            .enumerate()
+        {
+            for c in 0..3 {
+                assert!(
+                    a[c].to_bits() == b[c].to_bits() || (a[c].is_nan() && b[c].is_nan()),
+                    "{}: pixel {i} channel {c}: grouped lists {} vs per invocation {}",
+                    plan.variant(),
+                    a[c],
+                    b[c]
+                );
+            }
+        }
+        assert_within(&vs_reference(&gpu, &scene, &g), "grouped culled lists");
         assert!(gpu.take_validation_messages().is_empty());
     }
 }

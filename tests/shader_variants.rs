@@ -54,6 +54,21 @@ fn only_the_grouped_loop_needs_subgroups() {
     );
     let grouped = capabilities(&illum::shader::compile_loop(&key, LightLoop::Grouped).unwrap());
     assert!(grouped.contains(&61), "grouped module declares {grouped:?}");
+    let culled = VariantKey::all()
+        .into_iter()
+        .find(|k| k.culled)
+        .expect("a culled variant");
+    let each = capabilities(&illum::shader::compile(&culled).unwrap());
+    assert!(
+        each.iter().all(|c| !(61..=66).contains(c)),
+        "culled one-at-a-time module declares {each:?}"
+    );
+    let lists =
+        capabilities(&illum::shader::compile_loop(&culled, LightLoop::GroupedLists).unwrap());
+    assert!(
+        lists.contains(&61),
+        "grouped list module declares {lists:?}"
+    );
 }
 
 #[test]

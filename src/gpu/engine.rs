@@ -551,6 +551,7 @@ impl Engine {
             work,
             &self.pipelines,
             &self.culling,
+            |key, lights| self.light_loop(key, lights),
             self.device.limits(),
             (desc.width, desc.height),
             self.max_lights_per_tile,

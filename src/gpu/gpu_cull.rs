@@ -212,10 +212,12 @@ fn has_reach(l: &PackedLight) -> bool {
 /// exact (see the module doc), with tile lists of at most `capacity` entries (lowered
 /// by the options); otherwise `work` as it was. `lights_forced`: the options split the
 /// lights into chunks, which culling would not.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn culled(
     mut work: Work,
     shading: &super::pipelines::Pipelines,
     culling: &CullPipelines,
+    light_loop: impl Fn(&crate::VariantKey, usize) -> LightLoop,
     limits: &DeviceLimits,
     (width, height): (u32, u32),
     capacity: Option<u32>,
@@ -248,10 +250,11 @@ pub(super) fn culled(
         culled: true,
         ..work.variant
     };
-    let (pipeline, compiled) = shading.get_for(variant, LightLoop::Each, work.layout)?;
+    let light_loop = light_loop(&variant, n as usize);
+    let (pipeline, compiled) = shading.get_for(variant, light_loop, work.layout)?;
     let (pipelines, cull_compiled) = culling.get(work.layout)?;
     work.variant = variant;
-    work.light_loop = LightLoop::Each;
+    work.light_loop = light_loop;
     work.pipeline = pipeline;
     work.compiled |= compiled || cull_compiled;
     work.light_spans = vec![super::passes::Span { start: 0, count: n }];

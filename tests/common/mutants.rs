@@ -9,8 +9,11 @@ pub enum Breaks {
     Each,
     /// Only the grouped loop.
     Grouped,
-    /// Only the loop over a culled list.
+    /// Only the loop over a culled list that each invocation reads alone (`main`, and
+    /// the grouped list loop where a subgroup's pixels shade different lists).
     Culled,
+    /// Only the grouped loop over a culled list (`main_list_grouped`).
+    CulledGrouped,
 }
 
 pub struct Mutant {
@@ -20,7 +23,7 @@ pub struct Mutant {
     pub breaks: Breaks,
 }
 
-pub const MUTANTS: [Mutant; 8] = [
+pub const MUTANTS: [Mutant; 14] = [
     Mutant {
         name: "missing δ mask",
         from: "if (n_dot_l > 0.0) {",
@@ -59,15 +62,51 @@ pub const MUTANTS: [Mutant; 8] = [
     },
     Mutant {
         name: "one light for a whole culled list",
-        from: "let l = tile_lights[first + k];",
-        to: "let l = tile_lights[first];",
+        from: "return listed_light(tile_lights[first + k]);",
+        to: "return listed_light(tile_lights[first]);",
         breaks: Breaks::Culled,
     },
     Mutant {
         name: "dropped light of an unrolled culled step",
-        from: "add_listed_light(px, first_light, k + 3u, &sums);",
+        from: "add_listed_light(px, list_light(first, k + 3u), sums);",
         to: "",
         breaks: Breaks::Culled,
+    },
+    Mutant {
+        name: "dropped light of a grouped culled step",
+        from: "add_listed_light(px, shuffled_light(held, 5u), &sums);",
+        to: "",
+        breaks: Breaks::CulledGrouped,
+    },
+    Mutant {
+        name: "a grouped culled light from the wrong invocation",
+        from: "add_listed_light(px, shuffled_light(held, 7u), &sums);",
+        to: "add_listed_light(px, shuffled_light(held, 6u), &sums);",
+        breaks: Breaks::CulledGrouped,
+    },
+    Mutant {
+        name: "a grouped culled light's falloff not shuffled",
+        from: "light.attenuation = subgroupShuffle(held.attenuation, j);",
+        to: "light.attenuation = held.attenuation;",
+        breaks: Breaks::CulledGrouped,
+    },
+    Mutant {
+        name: "a subgroup's different lists shaded as one",
+        from: "subgroupAll(cluster == shared_cluster || cluster == NO_CLUSTER)",
+        to: "true",
+        breaks: Breaks::CulledGrouped,
+    },
+    Mutant {
+        name: "a grouped culled list's rest dropped",
+        from: "        for (; k < count; k++) {\n            add_listed_light(px, list_light(first, k), &sums);",
+        to: "        for (; k < 0u; k++) {\n            add_listed_light(px, list_light(first, k), &sums);",
+        breaks: Breaks::CulledGrouped,
+    },
+    Mutant {
+        name: "a subgroup's different lists not shaded",
+        from: "    } else if (surface) {\n        add_cluster_lights(px, cluster, &sums);",
+        to: "    } else if (surface) {",
+        breaks: Breaks::CulledGrouped,
     },
 ];
 
