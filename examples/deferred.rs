@@ -8,7 +8,9 @@
 //! (`--normals rgba16f|rgba32f|rgb10a2`, `--albedo srgb|unorm|rgba16f|rgba32f` choose the
 //! attachments' formats; `--storage-inputs` reads the RGBA16F/32F ones as storage
 //! images instead of sampled ones; `--ranged` makes the lights past the demo's three
-//! small ranged lights over the floor, which the GPU culls by tile)
+//! small ranged lights over the floor, which the GPU culls by tile; `--many-lights`, for
+//! light counts beyond the f64 reference's reach, times only the recorded frames and
+//! checks the last against `Gpu::shade` of the same G-buffer bit for bit)
 //! prints one JSON object as its last line, and exits 0 only when the frame is within
 //! tolerance and the layer reported nothing.
 
@@ -38,6 +40,10 @@ fn main() {
     if let Some(k) = args.iter().position(|a| a == "--storage-inputs") {
         args.remove(k);
         o.storage_inputs = true;
+    }
+    if let Some(k) = args.iter().position(|a| a == "--many-lights") {
+        args.remove(k);
+        o.many_lights = true;
     }
     if let Some(k) = args.iter().position(|a| a == "--ranged") {
         args.remove(k);

@@ -48,7 +48,7 @@ fn the_deferred_example_passes_with_storage_image_inputs() {
         normals: ImageFormat::Rgba16Float,
         albedo: ImageFormat::Rgba32Float,
         storage_inputs: true,
-        ranged: false,
+        ..Options::default()
     });
     assert!(report.messages.is_empty(), "{}", report.messages.join("\n"));
     assert!(report.within_tolerance, "{report:?}");
@@ -69,9 +69,33 @@ fn the_deferred_example_passes_with_packed_attachments() {
         normals: ImageFormat::Rgb10A2Unorm,
         albedo: ImageFormat::Rgba8Unorm,
         storage_inputs: false,
-        ranged: false,
+        ..Options::default()
     });
     assert!(report.messages.is_empty(), "{}", report.messages.join("\n"));
     assert!(report.within_tolerance, "{report:?}");
+    assert!(report.passed());
+}
+
+/// Beyond one light chunk (512) of small ranged lights, as `--many-lights` runs it:
+/// the frame recorded from the read-back G-buffer, culled on the GPU, holds the bits
+/// of `Gpu::shade`'s host-culled image (both the unculled one's bits).
+#[test]
+fn the_deferred_example_culls_many_lights_to_the_host_paths_bits() {
+    let report = run(&Options {
+        width: 160,
+        height: 90,
+        lights: 700,
+        frames: 2,
+        frames_in_flight: 2,
+        repeats: 1,
+        ranged: true,
+        many_lights: true,
+        ..Options::default()
+    });
+    assert!(report.messages.is_empty(), "{}", report.messages.join("\n"));
+    assert!(report.gpu_culled, "{report:?}");
+    assert_eq!(report.checked_against, "host path bits");
+    assert!(report.matches_host_path, "{report:?}");
+    assert_eq!(report.allocations_after_warmup, 0, "{report:?}");
     assert!(report.passed());
 }

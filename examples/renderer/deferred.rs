@@ -39,6 +39,12 @@ pub struct Options {
     /// The lights past the demo's three are small ranged lights over the floor (glTF
     /// attenuation, range 0.4) instead of unranged ones on a ring.
     pub ranged: bool,
+    /// For light counts beyond the f64 reference's and the unculled loop's reach: time
+    /// only the recorded frames (from the attachments and from buffers), and check the
+    /// frame recorded from the read-back G-buffer against `Gpu::shade` of the same
+    /// G-buffer bit for bit instead of against the reference (both cull, and a culled
+    /// image is the unculled one's bits).
+    pub many_lights: bool,
 }
 
 impl Default for Options {
@@ -54,6 +60,7 @@ impl Default for Options {
             albedo: raster::ALBEDO,
             storage_inputs: false,
             ranged: false,
+            many_lights: false,
         }
     }
 }
@@ -66,6 +73,10 @@ pub struct Report {
     pub height: u32,
     pub lights: usize,
     pub device: String,
+    /// What the last frame was checked against: "reference" (within its bound) or,
+    /// with `many_lights`, "host path bits" (`matches_host_path` then means the same
+    /// bits, and `within_tolerance` is not measured).
+    pub checked_against: &'static str,
     pub within_tolerance: bool,
     pub max_rel_err: f64,
     pub max_bound_ratio: f64,
@@ -101,7 +112,7 @@ pub struct Report {
 
 impl Report {
     pub fn passed(&self) -> bool {
-        self.within_tolerance
+        (self.within_tolerance || self.checked_against == "host path bits")
             && self.validation_messages == 0
             && self.sync_validation
             && self.matches_host_path
@@ -160,9 +171,10 @@ fn at_frame(base: &Scene, f: usize) -> Scene {
     s
 }
 
+/// The median, NaN for no values (a path not timed).
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
 /// The renderer's per-slot objects around one engine.
@@ -444,14 +456,16 @@ pub fn run(o: &Options) -> Report {
     let pairs = frames.engine.pair_counts(slot).unwrap_or_default();
     let (g, position_error) = frames.read_gbuffer(slot, o.width, o.height);
     let got = frames.output(slot, o.width, o.height);
-    let check = compare::compare(
-        &got,
-        &reference::shade_with_position_error(&s, &g, &position_error),
-    );
+    let check = (!o.many_lights).then(|| {
+        compare::compare(
+            &got,
+            &reference::shade_with_position_error(&s, &g, &position_error),
+        )
+    });
 
     // Timing, side by side on the same G-buffer and scene, interleaved so that both
     // paths see the same machine load.
-    let host = HostPath::new(&s, &g, &plan);
+    let host = (!o.many_lights).then(|| HostPath::new(&s, &g, &plan));
     let buffers = Buffers::new(&app, &s, &g);
     let from_buffers = GpuInputs::new(buffers.0[0].gpu(), frames.outputs[slot].gpu())
         .positions(buffers.0[1].gpu())
@@ -460,18 +474,30 @@ pub fn run(o: &Options) -> Report {
         .engine
         .prepare_inputs(&s, &plan, &from_buffers)
         .expect("pipelines ready");
+    let matches_host_path = match &host {
+        Some(host) => host.within_tolerance,
+        None => {
+            frames.time_shading_from(slot, &s, &plan, &from_buffers);
+            same_bits(
+                &frames.output(slot, o.width, o.height),
+                &host_image(&s, &g, &plan),
+            )
+        }
+    };
     let (mut recorded_ms, mut host_ms, mut buffers_ms) = (Vec::new(), Vec::new(), Vec::new());
     let mut unculled_ms = Vec::new();
     for _ in 0..o.repeats {
         recorded_ms.push(frames.time_shading(slot, &s, &plan));
-        unculled_ms.push(frames.time_shading_with(
-            &frames.unculled,
-            slot,
-            &s,
-            &plan,
-            &frames.inputs(slot),
-        ));
-        host_ms.push(host.time());
+        if let Some(host) = &host {
+            unculled_ms.push(frames.time_shading_with(
+                &frames.unculled,
+                slot,
+                &s,
+                &plan,
+                &frames.inputs(slot),
+            ));
+            host_ms.push(host.time());
+        }
         buffers_ms.push(frames.time_shading_from(slot, &s, &plan, &from_buffers));
     }
     buffers.destroy(&app);
@@ -484,9 +510,14 @@ pub fn run(o: &Options) -> Report {
         height: o.height,
         lights: s.lights.len(),
         device: device_name(&app),
-        within_tolerance: check.within_tolerance(),
-        max_rel_err: check.max_rel_err,
-        max_bound_ratio: check.max_bound_ratio,
+        checked_against: if check.is_some() {
+            "reference"
+        } else {
+            "host path bits"
+        },
+        within_tolerance: check.as_ref().is_some_and(|c| c.within_tolerance()),
+        max_rel_err: check.as_ref().map_or(f64::NAN, |c| c.max_rel_err),
+        max_bound_ratio: check.as_ref().map_or(f64::NAN, |c| c.max_bound_ratio),
         validation_messages: messages.len(),
         sync_validation: app.sync_validation,
         allocations_after_warmup,
@@ -499,7 +530,7 @@ pub fn run(o: &Options) -> Report {
         pairs_total: pairs.total,
         dispatches_per_frame: dispatches,
         background_pixels: g.diagnostics().background_pixels,
-        matches_host_path: host.within_tolerance,
+        matches_host_path,
         inputs: format!(
             "{} images: D32 depth (positions reconstructed), {:?} normals, {:?} albedo",
             if o.storage_inputs {
@@ -512,6 +543,30 @@ pub fn run(o: &Options) -> Report {
         ),
         messages,
     }
+}
+
+/// `Gpu::shade`'s image of `s` on `g` (its own device, under the validation layer).
+fn host_image(s: &Scene, g: &GBuffer, plan: &Plan) -> illum::Image {
+    let gpu = Gpu::new(GpuOptions {
+        validation: Validation::Required,
+        ..Default::default()
+    })
+    .expect("the host path's device");
+    // With the G-buffer, so that the host culls too (and sums in one pass, as the
+    // record path's culled frame does).
+    let plan = Plan::for_gbuffer(s, g, plan.options()).expect("valid");
+    let image = gpu.shade(s, g, &plan).expect("host path").image;
+    let messages = gpu.take_validation_messages();
+    assert!(messages.is_empty(), "{}", messages.join("\n"));
+    image
+}
+
+/// Whether two images hold the same bits (NaN by class).
+fn same_bits(a: &illum::Image, b: &illum::Image) -> bool {
+    a.pixels.len() == b.pixels.len()
+        && a.pixels.iter().zip(&b.pixels).all(|(x, y)| {
+            (0..3).all(|c| x[c].to_bits() == y[c].to_bits() || (x[c].is_nan() && y[c].is_nan()))
+        })
 }
 
 /// Texels of `format` as the rgb values illum reads from them.
