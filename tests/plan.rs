@@ -254,6 +254,81 @@ fn planned_against_full(lights: usize, dropped: &[usize], schemes: &[SumScheme],
 }
 
 #[test]
+fn falloff_is_left_out_once_the_lights_that_had_it_are_out_of_range() {
+    // Unranged lights, and ranged ones (with spots and per-light ambient) placed far
+    // from the G-buffer: the plan drops the ranged ones, and with them the falloff
+    // code and the per-light ambient sums. The image is --full's bit for bit (there
+    // the ranged lights weigh exactly 0), on the CPU and on the GPU, whose unranged
+    // lights then run the grouped loop.
+    use illum::scene::{Attenuation, Spot};
+    let gpu = gpu();
+    let mut rng = Rng::new(17);
+    let g = random::gbuffer(&mut rng, 31, 17);
+    for sums in [SumScheme::Compensated, SumScheme::Blocked, SumScheme::Plain] {
+        let mut scene = random::scene(
+            &mut rng,
+            SceneChoice {
+                lights: Some(40),
+                falloff: false,
+                ..Default::default()
+            },
+        );
+        for k in 0..6 {
+            scene.lights.insert(
+                3 + 7 * k,
+                Light::Point {
+                    position: [1e4 + k as f64, -2e4, 3e4],
+                    emitter: Emitter {
+                        ambient: Rgb([0.2, 0.1, 0.3]),
+                        ..Default::default()
+                    },
+                    falloff: Falloff {
+                        attenuation: Attenuation::OpenGl {
+                            constant: 1.0,
+                            linear: 0.1,
+                            quadratic: 0.01,
+                        },
+                        spot: (k % 2 == 0).then_some(Spot::Gltf {
+                            direction: [0.0, 1.0, 0.0],
+                            inner_deg: 10.0,
+                            outer_deg: 40.0,
+                        }),
+                        range: Some(5.0),
+                    },
+                },
+            );
+        }
+        let options = PlanOptions::new().sums(sums);
+        let plan = Plan::for_gbuffer(&scene, &g, options).unwrap();
+        let full = Plan::for_gbuffer(&scene, &g, options.full(true)).unwrap();
+        assert_eq!(plan.lights().len(), 40, "{:?}", plan.left_out());
+        assert!(full.variant().falloff && !plan.variant().falloff);
+        assert!(
+            plan.left_out().iter().any(|w| w == "falloff"),
+            "{:?}",
+            plan.left_out()
+        );
+        let what = format!("{} against {}", plan.variant(), full.variant());
+        let cpu = FastCpu.shade(&scene, &g, &plan).unwrap().image;
+        let cpu_full = FastCpu.shade(&scene, &g, &full).unwrap().image;
+        same_bits(&cpu.pixels, &cpu_full.pixels, &format!("Cpu, {what}"));
+        let run = gpu.shade(&scene, &g, &plan).unwrap();
+        let run_full = gpu.shade(&scene, &g, &full).unwrap();
+        assert_eq!(run.light_loop, Some(LightLoop::Grouped), "{what}");
+        same_bits(
+            &run.image.pixels,
+            &run_full.image.pixels,
+            &format!("Gpu, {what}"),
+        );
+        assert_within(
+            &compare::compare(&run.image, &reference::shade(&scene, &g)),
+            &what,
+        );
+        assert!(gpu.take_validation_messages().is_empty());
+    }
+}
+
+#[test]
 fn blocked_sums_are_the_same_whichever_lights_the_plan_leaves_out() {
     // Blocks are runs of the scene's light index: a light left out in the middle of a
     // block, a whole block left out, and the lights after them shifted in the plan's

@@ -121,6 +121,7 @@ impl Plan {
             if dropped > 0 {
                 plan.left_out.push(format!("lights:{dropped} out of range"));
                 plan.content = Some(gbuffer.content_id());
+                plan.leave_out_unused_falloff(scene);
             }
         }
         if options.culling && plan.positions && plan.lights.len() >= 2 {
@@ -141,6 +142,18 @@ impl Plan {
             }
         }
         Ok(plan)
+    }
+
+    /// When no light left in the plan has falloff (the ones that had are out of range),
+    /// leaves out the falloff code and the per-light ambient sums. The same bits: a
+    /// light without falloff weighs exactly 1 there, and its ambient part is already
+    /// in the constant ambient (`kernel::pack`), so the per-light sums only added zeros.
+    fn leave_out_unused_falloff(&mut self, scene: &Scene) {
+        if self.variant.falloff && !self.lights.iter().any(|&i| scene.lights[i].has_falloff()) {
+            self.variant.falloff = false;
+            self.variant.light_ambient = false;
+            self.left_out.push("falloff".to_string());
+        }
     }
 
     /// Validates `scene` and analyses it for a G-buffer described by `gbuffer`,

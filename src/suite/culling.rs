@@ -5,7 +5,7 @@
 use super::random::{self, Rng, SceneChoice};
 use super::Built;
 use super::{rebuilt, Case, Covers, Input, Op, Term};
-use crate::scene::{Attenuation, Emitter, Falloff, Light, Rgb};
+use crate::scene::{Attenuation, Emitter, Falloff, Light, Rgb, Spot};
 use crate::GBuffer;
 
 const FAMILY: &str = "culling";
@@ -81,6 +81,55 @@ pub(super) fn cases() -> Vec<Case> {
             scene.lights = small_lights(&mut rng, 300, 0.6);
             Input::new(scene, spread_gbuffer(&mut rng, 96, 64))
         })
+        .covering(Covers::Culled)
+        .relying_on(&Op::POWER),
+        // Neighbouring lights of a list with different falloff fields: the GPU's grouped
+        // list loop hands each light's fields to every invocation (`main_list_grouped`).
+        Case::new(
+            FAMILY,
+            "tiles-by-range-mixed-falloff",
+            Term::Falloff,
+            || {
+                let mut rng = Rng::new(10);
+                let mut scene = random::scene(&mut rng, SceneChoice::default());
+                scene.lights = small_lights(&mut rng, 300, 0.6);
+                for (k, light) in scene.lights.iter_mut().enumerate() {
+                    let Light::Point {
+                        emitter, falloff, ..
+                    } = light
+                    else {
+                        continue;
+                    };
+                    let range = [0.4, 0.6, 0.8][k % 3];
+                    falloff.range = Some(range);
+                    falloff.attenuation = match k % 4 {
+                        0 => Attenuation::OpenGl {
+                            constant: 1.0,
+                            linear: 0.5,
+                            quadratic: 4.0,
+                        },
+                        _ => Attenuation::Gltf { range: Some(range) },
+                    };
+                    falloff.spot = match k % 5 {
+                        0 => Some(Spot::OpenGl {
+                            direction: [0.1, 0.0, -1.0],
+                            cutoff_deg: 75.0,
+                            exponent: 3.0,
+                        }),
+                        1 => Some(Spot::Gltf {
+                            direction: [0.0, 0.2, -1.0],
+                            inner_deg: 15.0,
+                            outer_deg: 65.0,
+                        }),
+                        _ => None,
+                    };
+                    if k % 7 == 0 {
+                        emitter.ambient = Rgb([0.02, 0.01, 0.03]);
+                    }
+                }
+                Input::new(scene, spread_gbuffer(&mut rng, 96, 64))
+            },
+        )
         .covering(Covers::Culled)
         .relying_on(&Op::POWER),
         Case::new(FAMILY, "tiles-by-facing", Term::Diffuse, || {
