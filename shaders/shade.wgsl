@@ -730,8 +730,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     finish(i, sums);
 }
 
-// Lights in groups of LIGHT_GROUP (for variants without falloff or culling, on
-// devices whose subgroups hold at least LIGHT_GROUP invocations): invocation j of a
+// Lights in groups of LIGHT_GROUP (for variants without culling, on devices whose
+// subgroups hold at least LIGHT_GROUP invocations): invocation j of a
 // subgroup reads light g + j % LIGHT_GROUP, and subgroupShuffle hands each light to
 // every invocation. On lavapipe a uniform-buffer read at an index it cannot prove
 // uniform is a per-lane gather of every component; this way one gather serves
@@ -772,22 +772,9 @@ fn main_grouped(
         let end = block_end(s, count);
         let grouped = end - (end - s) % LIGHT_GROUP;
         for (var g = s; g < grouped; g += LIGHT_GROUP) {
-            let l = g + lane % LIGHT_GROUP;
-            let lp = chunk_lights[l].position;
-            var ld = vec3<f32>(0.0);
-            if (DIFFUSE) {
-                ld = chunk_lights[l].diffuse.xyz;
-            }
-            var ls = vec3<f32>(0.0);
-            if (SPECULAR != 0u) {
-                ls = chunk_lights[l].specular.xyz;
-            }
+            let held = chunk_light(g + lane % LIGHT_GROUP);
             for (var j = 0u; j < LIGHT_GROUP; j++) {
-                var light: Light;
-                light.position = subgroupShuffle(lp, j);
-                light.diffuse = vec4<f32>(subgroupShuffle(ld, j), 0.0);
-                light.specular = vec4<f32>(subgroupShuffle(ls, j), 0.0);
-                add_light(px, light, &sums);
+                add_light(px, shuffled_light(held, j), &sums);
             }
         }
         for (var k = grouped; k < end; k++) {

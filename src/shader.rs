@@ -25,8 +25,8 @@ pub enum LightLoop {
     /// Every invocation reads each light ([`ENTRY_POINT`]).
     Each,
     /// Each invocation of a subgroup reads one light of a group and shuffles it to the
-    /// others ([`GROUPED_ENTRY_POINT`]): for variants without falloff or culling, with
-    /// at least [`GROUPED_FROM_LIGHTS`] lights, on devices with subgroups of at least
+    /// others ([`GROUPED_ENTRY_POINT`]): for variants without culling, with at least
+    /// [`GROUPED_FROM_LIGHTS`] lights, on devices with subgroups of at least
     /// [`LIGHT_GROUP`] invocations that can shuffle.
     Grouped,
     /// Culled variants: where every surface pixel of a subgroup shades the same list,
@@ -54,7 +54,7 @@ impl LightLoop {
         let can_group = shuffle && subgroup_size >= LIGHT_GROUP;
         if can_group && key.culled {
             LightLoop::GroupedLists
-        } else if can_group && lights >= GROUPED_FROM_LIGHTS && !key.falloff {
+        } else if can_group && lights >= GROUPED_FROM_LIGHTS {
             LightLoop::Grouped
         } else {
             LightLoop::Each

@@ -453,12 +453,20 @@ fn grouped_and_one_at_a_time_light_loops_agree_bit_for_bit() {
     // Same lights, same order, same arithmetic: the two loops must give one image.
     let gpu = gpu();
     let mut rng = Rng::new(77);
-    for (k, lights) in [16usize, 21, 40, 67].into_iter().enumerate() {
+    let counts = [16usize, 21, 40, 67];
+    // Without falloff, then with (the falloff fields are shuffled too).
+    for (k, (lights, falloff)) in counts
+        .map(|n| (n, false))
+        .into_iter()
+        .chain(counts.map(|n| (n, true)))
+        .enumerate()
+    {
+        let k = k % counts.len();
         let scene = random::scene(
             &mut rng,
             SceneChoice {
                 lights: Some(lights),
-                falloff: false,
+                falloff,
                 ..Default::default()
             },
         );

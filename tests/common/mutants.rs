@@ -50,8 +50,8 @@ pub const MUTANTS: [Mutant; 14] = [
     },
     Mutant {
         name: "one light for a whole group",
-        from: "let l = g + lane % LIGHT_GROUP;",
-        to: "let l = g;",
+        from: "let held = chunk_light(g + lane % LIGHT_GROUP);",
+        to: "let held = chunk_light(g);",
         breaks: Breaks::Grouped,
     },
     Mutant {
