@@ -150,7 +150,16 @@ pub(super) fn dispatches<'a>(
             // Tiled culling reads every light from the storage binding; otherwise
             // the chunk's lights come from the uniform one.
             let (chunk_range, all_range) = match inputs.lights {
-                Some(b) if inputs.tiles.is_some() => (unused, BufferRange::whole(b)),
+                // The lights only: the buffer keeps room for more, and the binding's
+                // range is what maxStorageBufferRange bounds.
+                Some(b) if inputs.tiles.is_some() => (
+                    unused,
+                    BufferRange {
+                        buffer: b,
+                        offset: 0,
+                        range: ((ls.start + ls.count) * LIGHT_STRIDE).clamp(1, b.size()),
+                    },
+                ),
                 Some(b) if ls.count > 0 => (
                     BufferRange {
                         buffer: b,
