@@ -11,35 +11,10 @@
 // text the shading reads its pixels with, so the boxes hold the very f32 positions
 // (read, decoded or reconstructed from depth) that the shading uses.
 
-// As in shade.wgsl (the push constants of every pass of one frame are the same bytes).
-struct Params {
-    ambient: vec4<f32>,
-    k_ambient: vec4<f32>,
-    kd: vec4<f32>,
-    ks: vec4<f32>,
-    emission: vec4<f32>,
-    scale: vec4<f32>,
-    shininess: f32,
-    pixel_count: u32,
-    light_count: u32,
-    first_chunk: u32,
-    pixel_base: u32,
-    width: u32,
-    tiles_x: u32,
-    tile_size: u32,
-}
-
-// As in shade.wgsl.
-struct Light {
-    position: vec4<f32>,
-    diffuse: vec4<f32>,
-    specular: vec4<f32>,
-    ambient: vec4<f32>,
-    attenuation: vec4<f32>,
-    spot_direction: vec4<f32>,
-    spot: vec4<f32>,
-    models: vec4<u32>,
-}
+// The push constants of every pass of one frame are the same bytes, and the lights the
+// same buffer: src/shader.rs writes shade.wgsl's structs here.
+// --- Shared: written by src/shader.rs ---
+// --- End of shared ---
 
 var<immediate> params: Params;
 

@@ -52,6 +52,7 @@ override CULLED: bool = false;
 // none of its products and sums can overflow, and the plain ones are the same numbers.
 override SAFE_COMBINE: bool = true;
 
+// --- Shared: src/shader.rs splices this section into cull.wgsl too ---
 // Layout pinned by `gpu::layout` tests: 8 x vec4 = 128 bytes, no padding surprises.
 struct Light {
     // xyz: eye-relative position (w = 1) or unit vector towards the light (w = 0).
@@ -103,6 +104,7 @@ struct Params {
     tiles_x: u32,
     tile_size: u32,
 }
+// --- End of shared ---
 
 // The lights of this chunk: a uniform buffer, because every invocation reads the same
 // light at the same time (a constant cache on GPUs; lavapipe loads uniform buffers

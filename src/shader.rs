@@ -596,11 +596,37 @@ pub const TILE_BOUNDS_ENTRY_POINT: &str = "tile_bounds";
 /// [`CULL_SOURCE`]'s entry point that builds each tile's light list.
 pub const ASSIGN_ENTRY_POINT: &str = "assign";
 
+/// Where a shared section begins and ends, in [`SOURCE`] and in [`CULL_SOURCE`].
+const SHARED_BEGIN: &str = "// --- Shared:";
+const SHARED_END: &str = "// --- End of shared ---";
+
+/// [`CULL_SOURCE`] with [`SOURCE`]'s shared section (the `Light` and `Params` structs)
+/// written into its own: one definition of what every pass of a frame reads.
+pub fn cull_source() -> Result<String> {
+    let section = |source: &'static str, name| {
+        let begin = source.find(SHARED_BEGIN);
+        let end = source.find(SHARED_END);
+        match (begin, end) {
+            (Some(b), Some(e)) if b < e => Ok((b, e)),
+            _ => Err(err(name, "shared section", "no shared section")),
+        }
+    };
+    let (b, e) = section(SOURCE, "shade.wgsl")?;
+    let shared = &SOURCE[b..e];
+    let (cb, ce) = section(CULL_SOURCE, "cull.wgsl")?;
+    Ok(format!(
+        "{}{}{}",
+        &CULL_SOURCE[..cb],
+        shared,
+        &CULL_SOURCE[ce..]
+    ))
+}
+
 /// Compiles `entry` of [`CULL_SOURCE`] with its inputs section written for `layout`, so
 /// that it reads the pixels with the shading's own loaders.
 pub fn compile_cull(layout: &InputLayout, entry: &str) -> Result<Vec<u32>> {
     let name = format!("cull {entry}");
-    let text = layout.apply_inputs(CULL_SOURCE)?;
+    let text = layout.apply_inputs(&cull_source()?)?;
     let parsed = parse(&name, &text)?;
     to_spirv(&name, &parsed, entry, &Default::default())
 }

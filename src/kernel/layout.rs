@@ -70,11 +70,12 @@ mod tests {
     use std::mem::{offset_of, size_of};
 
     /// (member name, offset) of a struct type in the parsed shader, and its size.
-    /// The shading shader and the record path's culling shader, which declares the
-    /// same `Params` and `Light` (every pass of a frame reads the same bytes).
+    /// The shading shader and the record path's culling shader, into which
+    /// `shader::cull_source` writes the same `Params` and `Light` (every pass of a
+    /// frame reads the same bytes).
     fn shader_modules() -> Vec<naga::Module> {
         let cull = crate::shader::InputLayout::default()
-            .apply_inputs(crate::shader::CULL_SOURCE)
+            .apply_inputs(&crate::shader::cull_source().unwrap())
             .unwrap();
         vec![
             crate::shader::module().unwrap().clone(),
