@@ -7,7 +7,8 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::math::{
-    dot, neg, normalize_lane, safe_length, safe_normalize, specular_power, specular_power_v, splat,
+    dot, integer_power_v, neg, normalize_lane, safe_length, safe_normalize, specular_power,
+    specular_power_v, splat,
 };
 use super::pixel::{Pixel, Sums};
 use super::{L, V};
@@ -63,7 +64,10 @@ pub(super) fn add_light(key: &VariantKey, px: &Pixel, light: &PackedLight, sums:
     }
     if key.specular != SpecularVariant::None {
         let s = specular_cosine(key.specular, px, ldir, n_dot_l);
-        let power = specular_power_v(s, px.f);
+        let power = match px.integer_power {
+            Some(p) => integer_power_v(s, p),
+            None => specular_power_v(s, px.f),
+        };
         for k in 0..3 {
             for l in 0..L {
                 let t = if lit[l] {
@@ -116,7 +120,10 @@ const fn scheme(sums: u8) -> SumScheme {
 /// [`add_light`] for variants without falloff (w = 1, so `w·x` is `x` exactly),
 /// fused into one pass over the lanes that LLVM vectorises. `SPEC` is the shader's
 /// SPECULAR code and `SUMS` the sum scheme ([`scheme`]), both fixed at compile time
-/// so that every inner loop is straight-line.
+/// so that every inner loop is straight-line. With an integer exponent the power
+/// needs a loop of its own (over the exponent's bits), so the pass stops before it
+/// and a second pass adds the specular terms: each sum gets the same terms in the
+/// same order either way.
 #[inline(always)]
 fn add_light_without_falloff<const SPEC: u32, const SUMS: u8>(
     diffuse: bool,
@@ -124,49 +131,89 @@ fn add_light_without_falloff<const SPEC: u32, const SUMS: u8>(
     light: &PackedLight,
     sums: &mut Sums,
 ) {
-    let lp = light.position;
+    // Read once, outside the lane loop: a read inside a lane's `if lit` is
+    // vectorised as a masked gather per channel.
+    let (dif, spec) = (light.diffuse, light.specular);
+    let Some(p) = px.integer_power.filter(|_| SPEC != 0) else {
+        for l in 0..L {
+            let (n_dot_l, s) = lane_geometry::<SPEC>(px, &light.position, l);
+            let lit = n_dot_l > 0.0 || mutants::on(Mutant::NoDeltaMask);
+            if diffuse {
+                for k in 0..3 {
+                    let t = select(lit, n_dot_l * dif[k]);
+                    sums.diffuse.accumulate(k, l, t, scheme(SUMS));
+                }
+            }
+            if SPEC != 0 {
+                let power = specular_power(s, px.f[l]);
+                for k in 0..3 {
+                    let t = select(lit, power * spec[k]);
+                    sums.specular.accumulate(k, l, t, scheme(SUMS));
+                }
+            }
+        }
+        return;
+    };
+    let mut cosine = [0.0; L];
+    let mut lit = [false; L];
     for l in 0..L {
-        let (nx, ny, nz) = (px.n[0][l], px.n[1][l], px.n[2][l]);
-        let t = [
-            lp[0] - px.p[0][l] * lp[3],
-            lp[1] - px.p[1][l] * lp[3],
-            lp[2] - px.p[2][l] * lp[3],
-        ];
-        let [lx, ly, lz] = normalize_lane(t, at_light_fallback_lane([nx, ny, nz]));
-        let n_dot_l = nx * lx + ny * ly + nz * lz;
-        let lit = n_dot_l > 0.0 || mutants::on(Mutant::NoDeltaMask);
+        let (n_dot_l, s) = lane_geometry::<SPEC>(px, &light.position, l);
+        lit[l] = n_dot_l > 0.0 || mutants::on(Mutant::NoDeltaMask);
         if diffuse {
             for k in 0..3 {
-                let t = if lit { n_dot_l * light.diffuse[k] } else { 0.0 };
+                let t = select(lit[l], n_dot_l * dif[k]);
                 sums.diffuse.accumulate(k, l, t, scheme(SUMS));
             }
         }
-        if SPEC != 0 {
-            let (ex, ey, ez) = (px.e[0][l], px.e[1][l], px.e[2][l]);
-            let s = match SPEC {
-                1 => px.r_eye[0][l] * lx + px.r_eye[1][l] * ly + px.r_eye[2][l] * lz,
-                2 => {
-                    let (rx, ry, rz) = (
-                        2.0 * n_dot_l * nx - lx,
-                        2.0 * n_dot_l * ny - ly,
-                        2.0 * n_dot_l * nz - lz,
-                    );
-                    rx * ex + ry * ey + rz * ez
-                }
-                _ => {
-                    // H = safe_normalize(E + L, N) (E = −L gives N).
-                    let fallback = blinn_fallback_lane([nx, ny, nz]);
-                    let [hx, hy, hz] = normalize_lane([ex + lx, ey + ly, ez + lz], fallback);
-                    nx * hx + ny * hy + nz * hz
-                }
-            };
-            let power = specular_power(s, px.f[l]);
-            for k in 0..3 {
-                let t = if lit { power * light.specular[k] } else { 0.0 };
-                sums.specular.accumulate(k, l, t, scheme(SUMS));
-            }
+        cosine[l] = s;
+    }
+    let power = integer_power_v(cosine, p);
+    for l in 0..L {
+        for k in 0..3 {
+            let t = select(lit[l], power[l] * spec[k]);
+            sums.specular.accumulate(k, l, t, scheme(SUMS));
         }
     }
+}
+
+/// N·L and the specular cosine of variant `SPEC` (0 without specular) at lane `l`
+/// for the light at `lp` (w = 1: a point, w = 0: a direction).
+#[inline(always)]
+fn lane_geometry<const SPEC: u32>(px: &Pixel, lp: &[f32; 4], l: usize) -> (f32, f32) {
+    let (nx, ny, nz) = (px.n[0][l], px.n[1][l], px.n[2][l]);
+    let t = [
+        lp[0] - px.p[0][l] * lp[3],
+        lp[1] - px.p[1][l] * lp[3],
+        lp[2] - px.p[2][l] * lp[3],
+    ];
+    let [lx, ly, lz] = normalize_lane(t, at_light_fallback_lane([nx, ny, nz]));
+    let n_dot_l = nx * lx + ny * ly + nz * lz;
+    let (ex, ey, ez) = (px.e[0][l], px.e[1][l], px.e[2][l]);
+    let s = match SPEC {
+        0 => 0.0,
+        1 => px.r_eye[0][l] * lx + px.r_eye[1][l] * ly + px.r_eye[2][l] * lz,
+        2 => {
+            let (rx, ry, rz) = (
+                2.0 * n_dot_l * nx - lx,
+                2.0 * n_dot_l * ny - ly,
+                2.0 * n_dot_l * nz - lz,
+            );
+            rx * ex + ry * ey + rz * ez
+        }
+        _ => {
+            // H = safe_normalize(E + L, N) (E = −L gives N).
+            let fallback = blinn_fallback_lane([nx, ny, nz]);
+            let [hx, hy, hz] = normalize_lane([ex + lx, ey + ly, ez + lz], fallback);
+            nx * hx + ny * hy + nz * hz
+        }
+    };
+    (n_dot_l, s)
+}
+
+/// `x` where `lit`, else exactly +0 (the δ mask), on bits and without a branch.
+#[inline(always)]
+fn select(lit: bool, x: f32) -> f32 {
+    f32::from_bits(x.to_bits() & (lit as u32).wrapping_neg())
 }
 
 /// [`add_light`] for a variant without falloff, through the fused pass that fits

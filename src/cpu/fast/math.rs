@@ -159,6 +159,109 @@ pub(super) fn specular_power(s: f32, f: f32) -> f32 {
     }
 }
 
+/// The largest exponent the integer path takes: nine squarings at most.
+pub(super) const MAX_INTEGER_POWER: u32 = 512;
+
+/// A block's shared integer exponent n and the cosine below which s^n is flushed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct IntegerPower {
+    n: u32,
+    floor: f32,
+}
+
+impl IntegerPower {
+    /// The integer path for exponent `f`, when f is an integer in
+    /// 1..=[`MAX_INTEGER_POWER`].
+    pub(super) fn of(f: f32) -> Option<IntegerPower> {
+        if !(1.0..=MAX_INTEGER_POWER as f32).contains(&f) || f.fract() != 0.0 {
+            return None;
+        }
+        let n = f as u32;
+        // T with T^n = 2^-126·(1 + 2.5·n·u), rounded to the nearest f32 (relative
+        // error at most u, so T^n is within 2^-126·(1 + [1.5, 3.5]·n·u)); f64's own
+        // error here is about 1e-14 relative, far inside that window.
+        let u = crate::tolerance::U;
+        let target = crate::tolerance::FLUSH_FLOOR * (1.0 + 2.5 * n as f64 * u);
+        let floor = target.powf(1.0 / n as f64) as f32;
+        Some(IntegerPower { n, floor })
+    }
+
+    /// The integer path for a block whose surface lanes all have exponent `f[l]`
+    /// equal to one integer (lanes that are not surfaces are never shaded).
+    pub(super) fn of_block(f: &V, surface: &[bool; L]) -> Option<IntegerPower> {
+        let first = (0..L).find(|&l| surface[l])?;
+        let n = f[first];
+        if (0..L).any(|l| surface[l] && f[l] != n) {
+            return None;
+        }
+        IntegerPower::of(n)
+    }
+}
+
+/// [`specular_power`] for an integer exponent n (`p`), on every lane: s^n by binary
+/// exponentiation (repeated squaring), 0 for s below `p.floor`, s above 1 taken as 1.
+///
+/// Error, within what [`crate::tolerance::power`] allows pow. With every operand and
+/// result a normal f32, each product is correctly rounded, fl(ab) = ab(1 + δ),
+/// |δ| ≤ u. The squares b_j = s^(2^j) then carry the factor Π(1 + δ)^w with
+/// Σw = 2^j − 1 (by induction: squaring doubles the weights and adds one rounding),
+/// and the product of the b_j of n's set bits adds one rounding per factor after the
+/// first: Σw = Σ(2^j − 1) + (popcount(n) − 1) = n − 1. So the result is
+/// s^n·(1 + θ), |θ| ≤ γ(n − 1) (Higham, Lemma 3.1). The allowance for pow is
+/// ln2·(n·E_log2 + |y|·u) + (3 + 2|y|)·2u relative, y = n·log2 s: for s in [½, 1]
+/// E_log2 = 2^-21 = 8u, so at least 8·ln2·n·u + 6u ≈ 5.5·n·u + 6u; below ½,
+/// |log2 s| > 1 and E_log2 = 6u·|log2 s|, at least (7·ln2 + 4)·n·u + 6u. Both exceed
+/// γ(n − 1) ≈ (n − 1)·u for every n here, relative to a value (the reference's
+/// exact + spread) at least the computed cosine's own s^n. The spread of the cosine's
+/// own error is the bound's other term, the same for every way of taking the power.
+///
+/// Flush: every intermediate is s^k, k ≤ n, so at least s^n; for s ≥ T (`floor`),
+/// s^n ≥ 2^-126·(1 + 1.5·n·u) ≥ 2^-126 / (1 − γ(n − 1)), so every computed
+/// intermediate, within γ(n − 1) of its exact value, is normal (by induction along the
+/// chain): no denormal arithmetic, and the analysis above holds. For s < T the result is
+/// 0, an error of s^n < 2^-126·(1 + 3.5·n·u): the bound's flush floor 2^-126 plus less
+/// than 5.5·n·u of it, inside the relative allowance. The exp2 path flushes where
+/// n·log2 s < −126, the same place to within a few units of n·u in s^n. A flushed lane
+/// squares 1 instead, so that no lane does denormal arithmetic.
+#[inline(always)]
+pub(super) fn integer_power_v(s: V, p: IntegerPower) -> V {
+    let mut base = [0.0; L];
+    let mut kept = [false; L];
+    for l in 0..L {
+        let x = s[l].min(1.0);
+        kept[l] = x >= p.floor;
+        base[l] = if kept[l] { x } else { 1.0 };
+    }
+    let mut acc = [1.0; L];
+    let mut first = true;
+    let mut e = p.n;
+    loop {
+        if e & 1 != 0 {
+            if first {
+                acc = base;
+                first = false;
+            } else {
+                for l in 0..L {
+                    acc[l] *= base[l];
+                }
+            }
+        }
+        e >>= 1;
+        if e == 0 {
+            break;
+        }
+        for l in 0..L {
+            base[l] *= base[l];
+        }
+    }
+    for l in 0..L {
+        if !kept[l] {
+            acc[l] = 0.0;
+        }
+    }
+    acc
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -188,5 +291,115 @@ mod tests {
         assert_eq!(exp2_lane(-200.0), 0.0);
         assert_eq!(specular_power(0.0, 0.0), 1.0);
         assert_eq!(specular_power(0.0, 3.0), 0.0);
+    }
+
+    /// The integer path against f64's powi over s in (0, 1] and every supported n,
+    /// within the γ(n − 1) its doc comment proves (the result compared with the f32
+    /// input's exact power, so only the chain's roundings count).
+    #[test]
+    fn integer_power_is_within_gamma_of_n_minus_1() {
+        let gamma = crate::tolerance::gamma;
+        for n in 1..=MAX_INTEGER_POWER {
+            let p = IntegerPower::of(n as f32).unwrap();
+            let allowed = gamma(n as usize - 1);
+            let mut worst = 0.0f64;
+            let mut checked = 0;
+            // A geometric sweep from the flush floor to 1, and 1 itself.
+            let mut s = p.floor;
+            while s <= 1.0 {
+                let mut lanes = [0.0f32; L];
+                for l in 0..L {
+                    lanes[l] = f32::from_bits(s.to_bits() + l as u32).min(1.0);
+                }
+                let got = integer_power_v(lanes, p);
+                for l in 0..L {
+                    let want = (lanes[l] as f64).powi(n as i32);
+                    let rel = (got[l] as f64 - want).abs() / want;
+                    assert!(
+                        got[l] >= f32::MIN_POSITIVE,
+                        "n = {n}, s = {}: {} is not normal",
+                        lanes[l],
+                        got[l]
+                    );
+                    worst = worst.max(rel / allowed.max(f64::MIN_POSITIVE));
+                    checked += 1;
+                }
+                if s == 1.0 {
+                    break;
+                }
+                s = (s * 1.0007).min(1.0);
+            }
+            assert!(checked > 16, "n = {n}: {checked} values");
+            if n == 1 {
+                assert_eq!(worst, 0.0, "n = 1 is s itself");
+            } else {
+                assert!(worst <= 1.0, "n = {n}: {worst} of γ(n − 1)");
+            }
+        }
+    }
+
+    /// Below the floor the integer path gives 0, as the exp2 path does where
+    /// n·log2 s < −126; and both agree (0 or not) outside a band of 1e-3 relative in
+    /// s^n about 2^-126, for every supported n and normal s.
+    #[test]
+    fn integer_power_flushes_where_exp2_does() {
+        let floor = crate::tolerance::FLUSH_FLOOR;
+        for n in 1..=MAX_INTEGER_POWER {
+            let p = IntegerPower::of(n as f32).unwrap();
+            let below = f32::from_bits(p.floor.to_bits() - 1);
+            let at = integer_power_v(
+                [
+                    p.floor, below, 0.0, -0.5, 1.5, 1.0, 0.5, 0.25, 1e-30, 1e-5, 0.9, 0.99, 0.999,
+                    0.1, 0.01, 0.7,
+                ],
+                p,
+            );
+            assert!(
+                at[0] >= f32::MIN_POSITIVE,
+                "n = {n}: {} at the floor",
+                at[0]
+            );
+            assert_eq!(at[1], 0.0, "n = {n}: just below the floor");
+            assert_eq!(
+                [at[2], at[3], at[4], at[5]],
+                [0.0, 0.0, 1.0, 1.0],
+                "n = {n}"
+            );
+            // Normal cosines only: the exp2 path takes a subnormal one as 2^-126.
+            let mut s = ((floor.powf(1.0 / n as f64) * 0.5) as f32).max(f32::MIN_POSITIVE);
+            while s < 1.0 {
+                let exact = (s as f64).powi(n as i32);
+                if (exact / floor - 1.0).abs() > 1e-3 {
+                    let int = integer_power_v([s; L], p)[0];
+                    let exp = specular_power(s, n as f32);
+                    assert_eq!(int == 0.0, exact < floor, "n = {n}, s = {s}: {int}");
+                    assert_eq!(
+                        exp == 0.0,
+                        exact < floor,
+                        "n = {n}, s = {s}: exp2 path {exp}"
+                    );
+                }
+                s *= 1.0 + 0.37 / n as f32;
+            }
+        }
+    }
+
+    #[test]
+    fn integer_power_only_for_integers_in_range() {
+        assert_eq!(IntegerPower::of(0.0), None);
+        assert_eq!(IntegerPower::of(32.5), None);
+        assert_eq!(IntegerPower::of(-2.0), None);
+        assert_eq!(IntegerPower::of(513.0), None);
+        assert_eq!(IntegerPower::of(f32::NAN), None);
+        assert_eq!(IntegerPower::of(32.0).map(|p| p.n), Some(32));
+        let mut surface = [false; L];
+        let mut f = [7.0f32; L];
+        assert_eq!(IntegerPower::of_block(&f, &surface), None);
+        surface[3] = true;
+        surface[9] = true;
+        f[0] = 2.5; // not a surface: not looked at
+        assert_eq!(IntegerPower::of_block(&f, &surface).map(|p| p.n), Some(7));
+        f[9] = 8.0;
+        assert_eq!(IntegerPower::of_block(&f, &surface), None);
     }
 }

@@ -7,7 +7,7 @@
 // vectorises, and iterators over one of them would hide it.
 #![allow(clippy::needless_range_loop)]
 
-use super::math::{dot, neg, safe_normalize, splat};
+use super::math::{dot, neg, safe_normalize, splat, IntegerPower};
 use super::{lanes, position_lanes, surface_lanes, Inputs, Lanes, L, V};
 use crate::cpu::combine::{self, split, times, NONE};
 use crate::gbuffer::layer_bits;
@@ -22,6 +22,9 @@ pub(super) struct Pixel {
     /// Phong's eye reflection is the same for every light: hoisted.
     pub r_eye: [V; 3],
     pub f: V,
+    /// The exponent when every surface lane's is one small integer: s^f then goes
+    /// by repeated squaring ([`super::math::integer_power_v`]).
+    pub integer_power: Option<IntegerPower>,
     /// Which lanes are surface pixels (the others shade to exactly 0).
     pub surface: [bool; L],
 }
@@ -77,6 +80,7 @@ pub(super) fn load_pixel(inp: &Inputs, at: &Lanes) -> Option<Pixel> {
         p,
         e,
         r_eye,
+        integer_power: IntegerPower::of_block(&f, &surface),
         f,
         surface,
     })
