@@ -131,12 +131,42 @@ fn add_light_without_falloff<const SPEC: u32, const SUMS: u8>(
     light: &PackedLight,
     sums: &mut Sums,
 ) {
+    match direction(&light.position) {
+        Some(d) => fused_pass::<SPEC, SUMS, true>(diffuse, px, light, d, sums),
+        None => fused_pass::<SPEC, SUMS, false>(diffuse, px, light, [0.0; 3], sums),
+    }
+}
+
+/// A directional light's unit vector L, normalised once for every lane. At a pixel
+/// the shader normalises lp − P·w, which for w = 0 and a finite P (every surface
+/// pixel's) is lp exactly but for the sign of a zero component: that changes no bit
+/// of an image (N·L, R·L, E + L differ at most in the sign of an exact zero, which
+/// the δ mask and `specular_power` both take as not lit), so the culled and `--full`
+/// images stay bit for bit the same, and so does the bound. `None` for a point light,
+/// and for a direction the shader would replace by its fallback N.
+#[inline(always)]
+fn direction(lp: &[f32; 4]) -> Option<[f32; 3]> {
+    let v = [lp[0], lp[1], lp[2]];
+    let m = v[0].abs().max(v[1].abs()).max(v[2].abs());
+    (lp[3] == 0.0 && (f32::MIN_POSITIVE..=f32::MAX).contains(&m)).then(|| normalize_lane(v, v))
+}
+
+/// One pass of [`add_light_without_falloff`]: `DIR` when the light is directional, with
+/// its unit vector `dir`.
+#[inline(always)]
+fn fused_pass<const SPEC: u32, const SUMS: u8, const DIR: bool>(
+    diffuse: bool,
+    px: &Pixel,
+    light: &PackedLight,
+    dir: [f32; 3],
+    sums: &mut Sums,
+) {
     // Read once, outside the lane loop: a read inside a lane's `if lit` is
     // vectorised as a masked gather per channel.
     let (dif, spec) = (light.diffuse, light.specular);
     let Some(p) = px.integer_power.filter(|_| SPEC != 0) else {
         for l in 0..L {
-            let (n_dot_l, s) = lane_geometry::<SPEC>(px, &light.position, l);
+            let (n_dot_l, s) = lane_geometry::<SPEC, DIR>(px, &light.position, dir, l);
             let lit = n_dot_l > 0.0 || mutants::on(Mutant::NoDeltaMask);
             if diffuse {
                 for k in 0..3 {
@@ -157,7 +187,7 @@ fn add_light_without_falloff<const SPEC: u32, const SUMS: u8>(
     let mut cosine = [0.0; L];
     let mut lit = [false; L];
     for l in 0..L {
-        let (n_dot_l, s) = lane_geometry::<SPEC>(px, &light.position, l);
+        let (n_dot_l, s) = lane_geometry::<SPEC, DIR>(px, &light.position, dir, l);
         lit[l] = n_dot_l > 0.0 || mutants::on(Mutant::NoDeltaMask);
         if diffuse {
             for k in 0..3 {
@@ -177,16 +207,26 @@ fn add_light_without_falloff<const SPEC: u32, const SUMS: u8>(
 }
 
 /// N·L and the specular cosine of variant `SPEC` (0 without specular) at lane `l`
-/// for the light at `lp` (w = 1: a point, w = 0: a direction).
+/// for the light at `lp` (w = 1: a point, w = 0: a direction), or with `DIR` for the
+/// directional light whose unit vector is `dir`.
 #[inline(always)]
-fn lane_geometry<const SPEC: u32>(px: &Pixel, lp: &[f32; 4], l: usize) -> (f32, f32) {
+fn lane_geometry<const SPEC: u32, const DIR: bool>(
+    px: &Pixel,
+    lp: &[f32; 4],
+    dir: [f32; 3],
+    l: usize,
+) -> (f32, f32) {
     let (nx, ny, nz) = (px.n[0][l], px.n[1][l], px.n[2][l]);
-    let t = [
-        lp[0] - px.p[0][l] * lp[3],
-        lp[1] - px.p[1][l] * lp[3],
-        lp[2] - px.p[2][l] * lp[3],
-    ];
-    let [lx, ly, lz] = normalize_lane(t, at_light_fallback_lane([nx, ny, nz]));
+    let [lx, ly, lz] = if DIR {
+        dir
+    } else {
+        let t = [
+            lp[0] - px.p[0][l] * lp[3],
+            lp[1] - px.p[1][l] * lp[3],
+            lp[2] - px.p[2][l] * lp[3],
+        ];
+        normalize_lane(t, at_light_fallback_lane([nx, ny, nz]))
+    };
     let n_dot_l = nx * lx + ny * ly + nz * lz;
     let (ex, ey, ez) = (px.e[0][l], px.e[1][l], px.e[2][l]);
     let s = match SPEC {
