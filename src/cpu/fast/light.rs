@@ -167,41 +167,41 @@ fn fused_pass<const SPEC: u32, const SUMS: u8, const DIR: bool>(
     let Some(p) = px.integer_power.filter(|_| SPEC != 0) else {
         for l in 0..L {
             let (n_dot_l, s) = lane_geometry::<SPEC, DIR>(px, &light.position, dir, l);
-            let lit = n_dot_l > 0.0 || mutants::on(Mutant::NoDeltaMask);
             if diffuse {
+                let c = lit_cosine(n_dot_l);
                 for k in 0..3 {
-                    let t = select(lit, n_dot_l * dif[k]);
-                    sums.diffuse.accumulate(k, l, t, scheme(SUMS));
+                    sums.diffuse.accumulate(k, l, c * dif[k], scheme(SUMS));
                 }
             }
             if SPEC != 0 {
-                let power = specular_power(s, px.f[l]);
+                let power = specular_power(s, px.f[l]) * lit_factor(n_dot_l);
                 for k in 0..3 {
-                    let t = select(lit, power * spec[k]);
-                    sums.specular.accumulate(k, l, t, scheme(SUMS));
+                    sums.specular
+                        .accumulate(k, l, power * spec[k], scheme(SUMS));
                 }
             }
         }
         return;
     };
     let mut cosine = [0.0; L];
-    let mut lit = [false; L];
+    let mut lit = [0.0; L];
     for l in 0..L {
         let (n_dot_l, s) = lane_geometry::<SPEC, DIR>(px, &light.position, dir, l);
-        lit[l] = n_dot_l > 0.0 || mutants::on(Mutant::NoDeltaMask);
         if diffuse {
+            let c = lit_cosine(n_dot_l);
             for k in 0..3 {
-                let t = select(lit[l], n_dot_l * dif[k]);
-                sums.diffuse.accumulate(k, l, t, scheme(SUMS));
+                sums.diffuse.accumulate(k, l, c * dif[k], scheme(SUMS));
             }
         }
         cosine[l] = s;
+        lit[l] = lit_factor(n_dot_l);
     }
     let power = integer_power_v(cosine, p);
     for l in 0..L {
+        let power = power[l] * lit[l];
         for k in 0..3 {
-            let t = select(lit[l], power[l] * spec[k]);
-            sums.specular.accumulate(k, l, t, scheme(SUMS));
+            sums.specular
+                .accumulate(k, l, power * spec[k], scheme(SUMS));
         }
     }
 }
@@ -250,10 +250,26 @@ fn lane_geometry<const SPEC: u32, const DIR: bool>(
     (n_dot_l, s)
 }
 
-/// `x` where `lit`, else exactly +0 (the δ mask), on bits and without a branch.
+/// N·L where the δ mask lets the light in (N·L > 0), else an exact zero: max(N·L, 0).
+/// The shader selects +0 there; a max may give −0, and a term of −0 leaves every sum
+/// as +0 does (a sum starts at +0 and, rounding to nearest, never becomes −0), so the
+/// images are the same bit for bit. The light colours are finite, so the products
+/// with them stay zeros. A max and not a select: LLVM splits the sum's step on a
+/// selected term into one pass for the lit lanes and one for the others.
 #[inline(always)]
-fn select(lit: bool, x: f32) -> f32 {
-    f32::from_bits(x.to_bits() & (lit as u32).wrapping_neg())
+fn lit_cosine(n_dot_l: f32) -> f32 {
+    if mutants::on(Mutant::NoDeltaMask) {
+        n_dot_l
+    } else {
+        n_dot_l.max(0.0)
+    }
+}
+
+/// The δ mask as a factor, 1 or 0: the specular power (finite) times it is the power
+/// or +0, for the same reason as [`lit_cosine`].
+#[inline(always)]
+fn lit_factor(n_dot_l: f32) -> f32 {
+    (n_dot_l > 0.0 || mutants::on(Mutant::NoDeltaMask)) as u8 as f32
 }
 
 /// [`add_light`] for a variant without falloff, through the fused pass that fits
