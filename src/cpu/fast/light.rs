@@ -7,7 +7,8 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::math::{
-    dot, neg, normalize_lane, safe_length, safe_normalize, specular_power, specular_power_v, splat,
+    dot, integer_power_v, neg, normalize_lane, safe_length, safe_normalize, specular_power,
+    specular_power_v, splat,
 };
 use super::pixel::{Pixel, Sums};
 use super::{L, V};
@@ -63,7 +64,10 @@ pub(super) fn add_light(key: &VariantKey, px: &Pixel, light: &PackedLight, sums:
     }
     if key.specular != SpecularVariant::None {
         let s = specular_cosine(key.specular, px, ldir, n_dot_l);
-        let power = specular_power_v(s, px.f);
+        let power = match px.integer_power {
+            Some(p) => integer_power_v(s, p),
+            None => specular_power_v(s, px.f),
+        };
         for k in 0..3 {
             for l in 0..L {
                 let t = if lit[l] {
@@ -116,7 +120,10 @@ const fn scheme(sums: u8) -> SumScheme {
 /// [`add_light`] for variants without falloff (w = 1, so `w·x` is `x` exactly),
 /// fused into one pass over the lanes that LLVM vectorises. `SPEC` is the shader's
 /// SPECULAR code and `SUMS` the sum scheme ([`scheme`]), both fixed at compile time
-/// so that every inner loop is straight-line.
+/// so that every inner loop is straight-line. With an integer exponent the power
+/// needs a loop of its own (over the exponent's bits), so the pass stops before it
+/// and a second pass adds the specular terms: each sum gets the same terms in the
+/// same order either way.
 #[inline(always)]
 fn add_light_without_falloff<const SPEC: u32, const SUMS: u8>(
     diffuse: bool,
@@ -124,49 +131,145 @@ fn add_light_without_falloff<const SPEC: u32, const SUMS: u8>(
     light: &PackedLight,
     sums: &mut Sums,
 ) {
-    let lp = light.position;
+    match direction(&light.position) {
+        Some(d) => fused_pass::<SPEC, SUMS, true>(diffuse, px, light, d, sums),
+        None => fused_pass::<SPEC, SUMS, false>(diffuse, px, light, [0.0; 3], sums),
+    }
+}
+
+/// A directional light's unit vector L, normalised once for every lane. At a pixel
+/// the shader normalises lp − P·w, which for w = 0 and a finite P (every surface
+/// pixel's) is lp exactly but for the sign of a zero component: that changes no bit
+/// of an image (N·L, R·L, E + L differ at most in the sign of an exact zero, which
+/// the δ mask and `specular_power` both take as not lit), so the culled and `--full`
+/// images stay bit for bit the same, and so does the bound. `None` for a point light,
+/// and for a direction the shader would replace by its fallback N.
+#[inline(always)]
+fn direction(lp: &[f32; 4]) -> Option<[f32; 3]> {
+    let v = [lp[0], lp[1], lp[2]];
+    let m = v[0].abs().max(v[1].abs()).max(v[2].abs());
+    (lp[3] == 0.0 && (f32::MIN_POSITIVE..=f32::MAX).contains(&m)).then(|| normalize_lane(v, v))
+}
+
+/// One pass of [`add_light_without_falloff`]: `DIR` when the light is directional, with
+/// its unit vector `dir`.
+#[inline(always)]
+fn fused_pass<const SPEC: u32, const SUMS: u8, const DIR: bool>(
+    diffuse: bool,
+    px: &Pixel,
+    light: &PackedLight,
+    dir: [f32; 3],
+    sums: &mut Sums,
+) {
+    // Read once, outside the lane loop: a read inside a lane's `if lit` is
+    // vectorised as a masked gather per channel.
+    let (dif, spec) = (light.diffuse, light.specular);
+    let Some(p) = px.integer_power.filter(|_| SPEC != 0) else {
+        for l in 0..L {
+            let (n_dot_l, s) = lane_geometry::<SPEC, DIR>(px, &light.position, dir, l);
+            if diffuse {
+                let c = lit_cosine(n_dot_l);
+                for k in 0..3 {
+                    sums.diffuse.accumulate(k, l, c * dif[k], scheme(SUMS));
+                }
+            }
+            if SPEC != 0 {
+                let power = specular_power(s, px.f[l]) * lit_factor(n_dot_l);
+                for k in 0..3 {
+                    sums.specular
+                        .accumulate(k, l, power * spec[k], scheme(SUMS));
+                }
+            }
+        }
+        return;
+    };
+    let mut cosine = [0.0; L];
+    let mut lit = [0.0; L];
     for l in 0..L {
-        let (nx, ny, nz) = (px.n[0][l], px.n[1][l], px.n[2][l]);
+        let (n_dot_l, s) = lane_geometry::<SPEC, DIR>(px, &light.position, dir, l);
+        if diffuse {
+            let c = lit_cosine(n_dot_l);
+            for k in 0..3 {
+                sums.diffuse.accumulate(k, l, c * dif[k], scheme(SUMS));
+            }
+        }
+        cosine[l] = s;
+        lit[l] = lit_factor(n_dot_l);
+    }
+    let power = integer_power_v(cosine, p);
+    for l in 0..L {
+        let power = power[l] * lit[l];
+        for k in 0..3 {
+            sums.specular
+                .accumulate(k, l, power * spec[k], scheme(SUMS));
+        }
+    }
+}
+
+/// N·L and the specular cosine of variant `SPEC` (0 without specular) at lane `l`
+/// for the light at `lp` (w = 1: a point, w = 0: a direction), or with `DIR` for the
+/// directional light whose unit vector is `dir`.
+#[inline(always)]
+fn lane_geometry<const SPEC: u32, const DIR: bool>(
+    px: &Pixel,
+    lp: &[f32; 4],
+    dir: [f32; 3],
+    l: usize,
+) -> (f32, f32) {
+    let (nx, ny, nz) = (px.n[0][l], px.n[1][l], px.n[2][l]);
+    let [lx, ly, lz] = if DIR {
+        dir
+    } else {
         let t = [
             lp[0] - px.p[0][l] * lp[3],
             lp[1] - px.p[1][l] * lp[3],
             lp[2] - px.p[2][l] * lp[3],
         ];
-        let [lx, ly, lz] = normalize_lane(t, at_light_fallback_lane([nx, ny, nz]));
-        let n_dot_l = nx * lx + ny * ly + nz * lz;
-        let lit = n_dot_l > 0.0 || mutants::on(Mutant::NoDeltaMask);
-        if diffuse {
-            for k in 0..3 {
-                let t = if lit { n_dot_l * light.diffuse[k] } else { 0.0 };
-                sums.diffuse.accumulate(k, l, t, scheme(SUMS));
-            }
+        normalize_lane(t, at_light_fallback_lane([nx, ny, nz]))
+    };
+    let n_dot_l = nx * lx + ny * ly + nz * lz;
+    let (ex, ey, ez) = (px.e[0][l], px.e[1][l], px.e[2][l]);
+    let s = match SPEC {
+        0 => 0.0,
+        1 => px.r_eye[0][l] * lx + px.r_eye[1][l] * ly + px.r_eye[2][l] * lz,
+        2 => {
+            let (rx, ry, rz) = (
+                2.0 * n_dot_l * nx - lx,
+                2.0 * n_dot_l * ny - ly,
+                2.0 * n_dot_l * nz - lz,
+            );
+            rx * ex + ry * ey + rz * ez
         }
-        if SPEC != 0 {
-            let (ex, ey, ez) = (px.e[0][l], px.e[1][l], px.e[2][l]);
-            let s = match SPEC {
-                1 => px.r_eye[0][l] * lx + px.r_eye[1][l] * ly + px.r_eye[2][l] * lz,
-                2 => {
-                    let (rx, ry, rz) = (
-                        2.0 * n_dot_l * nx - lx,
-                        2.0 * n_dot_l * ny - ly,
-                        2.0 * n_dot_l * nz - lz,
-                    );
-                    rx * ex + ry * ey + rz * ez
-                }
-                _ => {
-                    // H = safe_normalize(E + L, N) (E = −L gives N).
-                    let fallback = blinn_fallback_lane([nx, ny, nz]);
-                    let [hx, hy, hz] = normalize_lane([ex + lx, ey + ly, ez + lz], fallback);
-                    nx * hx + ny * hy + nz * hz
-                }
-            };
-            let power = specular_power(s, px.f[l]);
-            for k in 0..3 {
-                let t = if lit { power * light.specular[k] } else { 0.0 };
-                sums.specular.accumulate(k, l, t, scheme(SUMS));
-            }
+        _ => {
+            // H = safe_normalize(E + L, N) (E = −L gives N).
+            let fallback = blinn_fallback_lane([nx, ny, nz]);
+            let [hx, hy, hz] = normalize_lane([ex + lx, ey + ly, ez + lz], fallback);
+            nx * hx + ny * hy + nz * hz
         }
+    };
+    (n_dot_l, s)
+}
+
+/// N·L where the δ mask lets the light in (N·L > 0), else an exact zero: max(N·L, 0).
+/// The shader selects +0 there; a max may give −0, and a term of −0 leaves every sum
+/// as +0 does (a sum starts at +0 and, rounding to nearest, never becomes −0), so the
+/// images are the same bit for bit. The light colours are finite, so the products
+/// with them stay zeros. A max and not a select: LLVM splits the sum's step on a
+/// selected term into one pass for the lit lanes and one for the others.
+#[inline(always)]
+fn lit_cosine(n_dot_l: f32) -> f32 {
+    if mutants::on(Mutant::NoDeltaMask) {
+        n_dot_l
+    } else {
+        n_dot_l.max(0.0)
     }
+}
+
+/// The δ mask as a factor, 1 or 0: the specular power (finite) times it is the power
+/// or +0, for the same reason as [`lit_cosine`].
+#[inline(always)]
+fn lit_factor(n_dot_l: f32) -> f32 {
+    (n_dot_l > 0.0 || mutants::on(Mutant::NoDeltaMask)) as u8 as f32
 }
 
 /// [`add_light`] for a variant without falloff, through the fused pass that fits
