@@ -108,11 +108,14 @@ fn scene(
 
 #[test]
 fn hierarchical_lists_equal_exhaustive_lists() {
-    for seed in 0..6u64 {
+    for seed in 0..8u64 {
         let mut rng = Rng::new(100 + seed);
-        let (w, h) = [(96, 64), (53, 37), (130, 17)][seed as usize % 3];
+        // Tile grids whose tree has one level (one tile, 4×3 tiles), two, and four
+        // (1,100 × 20: 69×2 tiles).
+        let (w, h) = [(96, 64), (53, 37), (130, 17), (1100, 20)][seed as usize % 4];
+        let (w, h) = if seed == 7 { (13, 9) } else { (w, h) };
         let (mut scene, g) = scene(w, h, &mut rng, 400 + 300 * seed as usize, seed as usize % 3);
-        if seed >= 3 {
+        if seed >= 4 {
             // A G-buffer whose tiles each cover a patch of space, facing any way.
             let g = illum::suite::culling::spread_gbuffer(&mut rng, w, h);
             scene.eye = [0.3, -0.2, 4.0];

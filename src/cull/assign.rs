@@ -1,94 +1,305 @@
 //! Which lights meet which clusters, through a hierarchy of tile boxes.
 //!
-//! Level 0 holds each tile's box (the union of its clusters' boxes); each level
-//! above holds the union of 2×2 nodes of the one below, up to one root. A light
-//! walks down from the root only into nodes its reach meets (the squared range test
-//! of [`Reaching::squared`] is monotone in the box, so a node it misses holds no
-//! cluster it could reach), and at the leaves the same [`may_reach`] as the exhaustive
-//! build decides. The work is
-//! about Σ over lights of the nodes near them, not lights × clusters (Olsson and
-//! Assarsson's hierarchical light assignment, here over screen tiles).
+//! The tiles' boxes (each the union of its clusters' boxes) are grouped 4×4 under
+//! nodes, those nodes 4×4 under nodes again, up to one root. A node keeps its
+//! children's boxes side by side in f32, so that a light tests all sixteen at once
+//! (the loop vectorises) and walks down only into the children its reach meets, and at
+//! a tile into the clusters it meets; the same [`may_reach`] as the exhaustive build
+//! then decides each of those clusters. The work is about Σ over lights of the nodes
+//! near them, not lights × clusters (Olsson and Assarsson's hierarchical light
+//! assignment, here over screen tiles).
 //!
-//! Lights are taken in contiguous runs, one per core, each listing (cluster, light)
-//! pairs in light order; a stable counting sort by cluster then gives every list in
-//! the plan's light order.
+//! The f32 test only prunes: it is never stricter than the f64 range test of
+//! [`Reaching::squared`], which is monotone in the box, so every cluster `may_reach`
+//! accepts is reached, and the lists are those of the exhaustive build (see
+//! [`Near::of`] for the margin).
+//!
+//! Lights are taken in contiguous runs, one per core, each run listing per cluster its
+//! lights in light order; every cluster's list is then its runs' lists one after
+//! another, copied on every core: the plan's light order without a sort.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use glam::DVec3;
 
-use super::{may_reach, parallel_chunks, Clusters, Reaching, DEPTH_CLUSTERS};
+use super::{may_reach, parallel_chunks, Bounds, Clusters, Reaching, DEPTH_CLUSTERS};
 use crate::scene::Scene;
 
-/// The most list entries culling builds (1 GiB of pairs while sorting). Beyond it the
-/// lists would keep most pairs anyway, and the plan shades without them.
+/// The most list entries culling builds. Beyond it the lists would keep most pairs
+/// anyway, and the plan shades without them.
 pub const MAX_LISTED: usize = 1 << 27;
 
-/// A box, empty when `lo > hi`.
+/// A node's edge in nodes of the level below.
+const FAN: u32 = 4;
+/// Children of a node.
+const CHILDREN: usize = (FAN * FAN) as usize;
+
+/// `N` boxes in f32, each axis's bounds lane by lane. A lane not in `occupied` holds
+/// no surface pixel (and the empty box, `lo` = +∞, `hi` = −∞).
 #[derive(Clone, Copy)]
-struct NodeBox {
-    lo: DVec3,
-    hi: DVec3,
+struct Boxes<const N: usize> {
+    lo: [[f32; N]; 3],
+    hi: [[f32; N]; 3],
+    occupied: u32,
 }
 
-impl NodeBox {
-    const EMPTY: NodeBox = NodeBox {
-        lo: DVec3::INFINITY,
-        hi: DVec3::NEG_INFINITY,
+impl<const N: usize> Boxes<N> {
+    const EMPTY: Boxes<N> = Boxes {
+        lo: [[f32::INFINITY; N]; 3],
+        hi: [[f32::NEG_INFINITY; N]; 3],
+        occupied: 0,
     };
-    fn is_empty(&self) -> bool {
-        // Surface positions are finite: no NaN.
-        self.lo.x > self.hi.x
+
+    fn set(&mut self, lane: usize, b: &Box32) {
+        for a in 0..3 {
+            self.lo[a][lane] = b.lo[a];
+            self.hi[a][lane] = b.hi[a];
+        }
+        self.occupied |= 1 << lane;
     }
-    fn union(self, o: NodeBox) -> NodeBox {
-        if o.is_empty() {
-            return self;
+
+    /// The lanes whose boxes `near` meets.
+    #[inline(always)]
+    fn met_by(&self, near: &Near) -> u32 {
+        let mut met = 0u32;
+        for lane in 0..N {
+            let mut s = 0.0f32;
+            for a in 0..3 {
+                let d = larger(
+                    larger(self.lo[a][lane] - near.p[a], near.p[a] - self.hi[a][lane]),
+                    0.0,
+                );
+                s += d * d;
+            }
+            met |= ((s <= near.r2) as u32) << lane;
         }
-        if self.is_empty() {
-            return o;
+        met & self.occupied
+    }
+}
+
+/// `max` without NaN handling (no NaN reaches it: positions and boxes are finite or
+/// infinite, never ∞ − ∞), so that it is one instruction per lane.
+#[inline(always)]
+fn larger(a: f32, b: f32) -> f32 {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+
+/// A box in f32 that holds the f64 box it was made from.
+#[derive(Clone, Copy)]
+struct Box32 {
+    lo: [f32; 3],
+    hi: [f32; 3],
+}
+
+impl Box32 {
+    const EMPTY: Box32 = Box32 {
+        lo: [f32::INFINITY; 3],
+        hi: [f32::NEG_INFINITY; 3],
+    };
+
+    fn holding(lo: DVec3, hi: DVec3) -> Box32 {
+        Box32 {
+            lo: lo.to_array().map(f32_down),
+            hi: hi.to_array().map(f32_up),
         }
-        NodeBox {
-            lo: self.lo.min(o.lo),
-            hi: self.hi.max(o.hi),
+    }
+
+    fn union(self, o: Box32) -> Box32 {
+        Box32 {
+            lo: std::array::from_fn(|a| self.lo[a].min(o.lo[a])),
+            hi: std::array::from_fn(|a| self.hi[a].max(o.hi[a])),
         }
     }
 }
 
-/// The levels of tile boxes: `levels[0]` per tile, each next one 2×2 coarser.
+/// The largest f32 at most `x` (surface positions are f32, so their bounds convert
+/// exactly; this only makes sure).
+fn f32_down(x: f64) -> f32 {
+    let f = x as f32;
+    if f as f64 > x {
+        f.next_down()
+    } else {
+        f
+    }
+}
+
+/// The smallest f32 at least `x` (+∞ past f32's range).
+fn f32_up(x: f64) -> f32 {
+    let f = x as f32;
+    if (f as f64) < x {
+        f.next_up()
+    } else {
+        f
+    }
+}
+
+/// What the f32 box tests read of a light: its position rounded to f32, and a squared
+/// reach that holds every box the f64 test of [`Reaching::squared`] would accept.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Near {
+    p: [f32; 3],
+    r2: f32,
+}
+
+impl Near {
+    /// The f64 test accepts a box when its computed squared distance is at most `r2`;
+    /// that sum of three rounded squares is within a factor 1 − 6·2^-53 of the exact
+    /// one, so the exact distance is then at most D = √(r2 · (1 + 10^-12)). Rounding
+    /// the position to f32 moves it by at most e = 2^-24·|p|, so the exact distance
+    /// from the rounded position is at most D + e; and the f32 sum (two subtractions'
+    /// worth of rounding per axis, three squares, two additions: relative error below
+    /// 6·2^-24, and below 10^-37 absolute where it underflows) stays within
+    /// (D + e)²·(1 + 10^-5) + 10^-37, rounded up to f32. A light without a reach (or
+    /// one too long for f32) meets every box.
+    pub(super) fn of(light: &Reaching) -> Near {
+        let Some((p, r2)) = light.squared() else {
+            return Near {
+                p: [0.0; 3],
+                r2: f32::INFINITY,
+            };
+        };
+        let d = (r2 * (1.0 + 1e-12)).sqrt();
+        let e = p.length() * (1.0 / (1u64 << 24) as f64) * 1.01 + 1e-37;
+        Near {
+            p: p.to_array().map(|c| c as f32),
+            r2: f32_up((d + e) * (d + e) * (1.0 + 1e-5) + 1e-37),
+        }
+    }
+
+    /// Whether a box meets this reach (the lanes' test, one box).
+    #[cfg(test)]
+    fn meets(&self, lo: DVec3, hi: DVec3) -> bool {
+        let mut one = Boxes::<1>::EMPTY;
+        one.set(0, &Box32::holding(lo, hi));
+        one.met_by(self) != 0
+    }
+}
+
+/// Level `k + 1` of the hierarchy: each node's children are nodes of level `k` (of
+/// tiles, for the first).
+struct Level {
+    /// Nodes per row, and the level below's.
+    width: u32,
+    below_width: u32,
+    nodes: Vec<Boxes<CHILDREN>>,
+}
+
 struct Tree {
-    levels: Vec<(u32, u32, Vec<NodeBox>)>,
+    /// Per tile, its clusters' boxes.
+    tiles: Vec<Boxes<DEPTH_CLUSTERS>>,
+    /// From the tiles' parents up to the root, one node (at least one level).
+    levels: Vec<Level>,
 }
 
 impl Tree {
     fn new(c: &Clusters) -> Tree {
-        let tile_box = |t: usize| {
-            c.bounds[t * DEPTH_CLUSTERS..(t + 1) * DEPTH_CLUSTERS]
-                .iter()
-                .filter(|b| b.surface_pixels > 0)
-                .fold(NodeBox::EMPTY, |a, b| {
-                    a.union(NodeBox { lo: b.lo, hi: b.hi })
-                })
-        };
-        let base: Vec<NodeBox> = (0..(c.tiles_x * c.tiles_y) as usize)
-            .map(tile_box)
-            .collect();
-        let mut levels = Vec::new();
-        let (mut w, mut h, mut below) = (c.tiles_x, c.tiles_y, base);
-        while w > 1 || h > 1 {
-            let (nw, nh) = (w.div_ceil(2), h.div_ceil(2));
-            let mut up = vec![NodeBox::EMPTY; (nw * nh) as usize];
-            for y in 0..h {
-                for x in 0..w {
-                    let i = ((y / 2) * nw + x / 2) as usize;
-                    up[i] = up[i].union(below[(y * w + x) as usize]);
+        let tile_count = (c.tiles_x * c.tiles_y) as usize;
+        let mut tiles = vec![Boxes::EMPTY; tile_count];
+        let mut boxes = vec![Box32::EMPTY; tile_count];
+        for (t, (lanes, tile_box)) in tiles.iter_mut().zip(&mut boxes).enumerate() {
+            let clusters = &c.bounds[t * DEPTH_CLUSTERS..(t + 1) * DEPTH_CLUSTERS];
+            for (lane, b) in clusters.iter().enumerate() {
+                if b.surface_pixels > 0 {
+                    let b = Box32::holding(b.lo, b.hi);
+                    lanes.set(lane, &b);
+                    *tile_box = tile_box.union(b);
                 }
             }
-            levels.push((w, h, below));
-            (w, h, below) = (nw, nh, up);
         }
-        levels.push((w, h, below));
-        Tree { levels }
+        let mut levels = Vec::new();
+        let (mut w, mut h) = (c.tiles_x, c.tiles_y);
+        // At least one level, so that the walk always starts at a node.
+        while levels.is_empty() || w > 1 || h > 1 {
+            let (nw, nh) = (w.div_ceil(FAN), h.div_ceil(FAN));
+            let mut nodes = vec![Boxes::EMPTY; (nw * nh) as usize];
+            let mut up = vec![Box32::EMPTY; (nw * nh) as usize];
+            for y in 0..h {
+                for x in 0..w {
+                    let child = boxes[(y * w + x) as usize];
+                    if child.lo[0] > child.hi[0] {
+                        continue;
+                    }
+                    let n = ((y / FAN) * nw + x / FAN) as usize;
+                    nodes[n].set(((y % FAN) * FAN + x % FAN) as usize, &child);
+                    up[n] = up[n].union(child);
+                }
+            }
+            levels.push(Level {
+                width: nw,
+                below_width: w,
+                nodes,
+            });
+            (w, h, boxes) = (nw, nh, up);
+        }
+        Tree { tiles, levels }
     }
+}
+
+/// Each lane set in `mask`, lowest first.
+fn lanes(mut mask: u32) -> impl Iterator<Item = u32> {
+    std::iter::from_fn(move || {
+        (mask != 0).then(|| {
+            let lane = mask.trailing_zeros();
+            mask &= mask - 1;
+            lane
+        })
+    })
+}
+
+/// One run's lists: per cluster, the indices into the plan's lights of those that may
+/// reach it, ascending; `None` once `listed` passes [`MAX_LISTED`].
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
+fn walk(
+    tree: &Tree,
+    bounds: &[Bounds],
+    scene: &Scene,
+    lights: &[usize],
+    ambient_in_play: bool,
+    run: std::ops::Range<usize>,
+    listed: &AtomicUsize,
+) -> Option<Vec<Vec<u32>>> {
+    let mut lists = vec![Vec::new(); bounds.len()];
+    let mut stack = Vec::new();
+    let (mut here, mut counted) = (0usize, 0usize);
+    let top = tree.levels.len() - 1;
+    for k in run {
+        let light = Reaching::of(&scene.lights[lights[k]], ambient_in_play);
+        let near = Near::of(&light);
+        // A node's children are tested before they go on the stack (the root's own
+        // box is not: its children's are).
+        stack.push((top, 0u32, 0u32));
+        while let Some((level, nx, ny)) = stack.pop() {
+            let l = &tree.levels[level];
+            for lane in lanes(l.nodes[(ny * l.width + nx) as usize].met_by(&near)) {
+                let (x, y) = (nx * FAN + lane % FAN, ny * FAN + lane / FAN);
+                if level > 0 {
+                    stack.push((level - 1, x, y));
+                    continue;
+                }
+                let t = (y * l.below_width + x) as usize;
+                for lane in lanes(tree.tiles[t].met_by(&near)) {
+                    let c = t * DEPTH_CLUSTERS + lane as usize;
+                    if may_reach(&light, &bounds[c]) {
+                        lists[c].push(k as u32);
+                        here += 1;
+                    }
+                }
+            }
+        }
+        if here - counted >= 1 << 16 {
+            let delta = here - counted;
+            counted = here;
+            if listed.fetch_add(delta, Ordering::Relaxed) + delta > MAX_LISTED {
+                return None;
+            }
+        }
+    }
+    listed.fetch_add(here - counted, Ordering::Relaxed);
+    Some(lists)
 }
 
 /// Per cluster (first, count) into the returned indices (into `lights`), or `None`
@@ -105,80 +316,149 @@ pub(super) fn lists(
     let tree = Tree::new(clusters);
     let listed = AtomicUsize::new(0);
     // Every run adds what it listed to `listed` as it goes, and all stop past the cap.
-    let parts: Vec<Vec<(u32, u32)>> = parallel_chunks(lights.len(), |run| {
-        let mut pairs = Vec::new();
-        let mut stack = Vec::new();
-        let mut counted = 0;
-        let top = tree.levels.len() - 1;
-        for k in run {
-            let light = Reaching::of(&scene.lights[lights[k]], ambient_in_play);
-            // Whether the light's reach meets a node's box (every node of a light
-            // without one).
-            let squared = light.squared();
-            let meets = |b: &NodeBox| match squared {
-                _ if b.is_empty() => false,
-                Some((p, r2)) => (b.lo - p).max(p - b.hi).max(DVec3::ZERO).length_squared() <= r2,
-                None => true,
-            };
-            let root = &tree.levels[top].2[0];
-            if meets(root) {
-                stack.push((top, 0u32, 0u32));
-            }
-            // Every node on the stack meets the light: its children are tested
-            // before they go on it.
-            while let Some((level, x, y)) = stack.pop() {
-                if level == 0 {
-                    let t = (y * tree.levels[0].0 + x) as usize;
-                    for c in t * DEPTH_CLUSTERS..(t + 1) * DEPTH_CLUSTERS {
-                        let cb = &clusters.bounds[c];
-                        if cb.surface_pixels > 0 && may_reach(&light, cb) {
-                            pairs.push((c as u32, k as u32));
-                        }
-                    }
-                    continue;
-                }
-                let (bw, bh, boxes) = &tree.levels[level - 1];
-                for cy in 2 * y..(2 * y + 2).min(*bh) {
-                    for cx in 2 * x..(2 * x + 2).min(*bw) {
-                        if meets(&boxes[(cy * bw + cx) as usize]) {
-                            stack.push((level - 1, cx, cy));
-                        }
-                    }
-                }
-            }
-            if pairs.len() - counted >= 1 << 16 {
-                let delta = pairs.len() - counted;
-                counted = pairs.len();
-                if listed.fetch_add(delta, Ordering::Relaxed) + delta > MAX_LISTED {
-                    return Vec::new();
-                }
-            }
-        }
-        listed.fetch_add(pairs.len() - counted, Ordering::Relaxed);
-        vec![pairs]
+    let runs: Vec<Option<Vec<Vec<u32>>>> = parallel_chunks(lights.len(), |run| {
+        let bounds = &clusters.bounds;
+        vec![walk(
+            &tree,
+            bounds,
+            scene,
+            lights,
+            ambient_in_play,
+            run,
+            &listed,
+        )]
     });
+    let runs: Vec<Vec<Vec<u32>>> = runs.into_iter().collect::<Option<_>>()?;
     if listed.load(Ordering::Relaxed) > MAX_LISTED {
         return None;
     }
-    let mut counts = vec![0u32; clusters.bounds.len()];
-    for part in &parts {
-        for &(c, _) in part {
-            counts[c as usize] += 1;
-        }
-    }
-    let mut ranges = Vec::with_capacity(counts.len());
+    let mut ranges = Vec::with_capacity(clusters.bounds.len());
     let mut first = 0u32;
-    for &n in &counts {
-        ranges.push([first, n]);
-        first += n;
+    for c in 0..clusters.bounds.len() {
+        let n: usize = runs.iter().map(|r| r[c].len()).sum();
+        ranges.push([first, n as u32]);
+        first += n as u32;
     }
-    let mut next: Vec<u32> = ranges.iter().map(|r| r[0]).collect();
     let mut indices = vec![0u32; first as usize];
-    for part in &parts {
-        for &(c, k) in part {
-            indices[next[c as usize] as usize] = k;
-            next[c as usize] += 1;
-        }
-    }
+    concatenate(&runs, &ranges, &mut indices);
     Some((ranges, indices))
+}
+
+/// Writes each cluster's list, its runs' lists in run order, where `ranges` puts it,
+/// clusters split in contiguous shares over the cores.
+fn concatenate(runs: &[Vec<Vec<u32>>], ranges: &[[u32; 2]], indices: &mut [u32]) {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let per = ranges.len().div_ceil(threads).max(1);
+    std::thread::scope(|s| {
+        let mut rest = indices;
+        for start in (0..ranges.len()).step_by(per) {
+            let end = (start + per).min(ranges.len());
+            let [last, count] = ranges[end - 1];
+            let (share, after) = rest.split_at_mut((last + count - ranges[start][0]) as usize);
+            rest = after;
+            s.spawn(move || {
+                let mut at = 0;
+                for c in start..end {
+                    for run in runs {
+                        share[at..at + run[c].len()].copy_from_slice(&run[c]);
+                        at += run[c].len();
+                    }
+                }
+            });
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{Attenuation, Emitter, Falloff, Light};
+
+    fn point(position: DVec3, range: f64) -> Reaching {
+        let light = Light::Point {
+            position: position.to_array(),
+            emitter: Emitter::default(),
+            falloff: Falloff {
+                attenuation: Attenuation::Gltf { range: Some(range) },
+                spot: None,
+                range: Some(range),
+            },
+        };
+        Reaching::of(&light, false)
+    }
+
+    /// The f64 range test the tree's f32 test must never be stricter than.
+    fn f64_meets(light: &Reaching, lo: DVec3, hi: DVec3) -> bool {
+        let (p, r2) = light.squared().expect("a ranged light");
+        (lo - p).max(p - hi).max(DVec3::ZERO).length_squared() <= r2
+    }
+
+    /// A box of f32 corners (as surface positions make them) whose nearest corner
+    /// lies about `distance` from `p` along `towards`, `size` across.
+    fn box_at(p: DVec3, towards: DVec3, distance: f64, size: f64) -> (DVec3, DVec3) {
+        let near = p + towards.normalize() * distance;
+        let far = near + towards.signum() * size;
+        let f32s = |v: DVec3| DVec3::from_array(v.to_array().map(|c| c as f32 as f64));
+        let (a, b) = (f32s(near), f32s(far));
+        (a.min(b), a.max(b))
+    }
+
+    #[test]
+    fn f32_test_holds_every_box_the_f64_test_accepts() {
+        let mut state = 0x2545_F491_4F6C_DD1Du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut accepted, mut borderline) = (0, 0);
+        for _ in 0..200_000 {
+            let scale = 10f64.powf(next() * 58.0 - 28.0);
+            let p = DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5) * 2.0 * scale;
+            let range = 10f64.powf(next() * 40.0 - 20.0).min(1e29);
+            let light = point(p, range);
+            let towards = DVec3::new(next() - 0.5, next() - 0.5, next() - 0.5);
+            if towards.length() < 1e-3 {
+                continue;
+            }
+            // Around the reach, where the two tests are closest.
+            let reach = range * (1.0 + 1e-5);
+            let distance = reach * (1.0 + (next() - 0.5) * 1e-6);
+            let (lo, hi) = box_at(p, towards, distance, reach * next());
+            if !f64_meets(&light, lo, hi) {
+                continue;
+            }
+            accepted += 1;
+            let (d, r) = ((lo - p).max(p - hi).max(DVec3::ZERO).length(), reach);
+            borderline += (d > r * (1.0 - 1e-6)) as usize;
+            assert!(
+                Near::of(&light).meets(lo, hi),
+                "light at {p} with range {range}, box {lo}..{hi}"
+            );
+        }
+        // The cases near the reach are many, so the test reads the edge.
+        assert!(
+            accepted > 50_000 && borderline > 10_000,
+            "{accepted}, {borderline}"
+        );
+    }
+
+    #[test]
+    fn lights_without_a_reach_meet_every_occupied_box_and_no_empty_one() {
+        let light = Light::Directional {
+            direction: [0.0, -1.0, 0.0],
+            emitter: Emitter::default(),
+        };
+        let near = Near::of(&Reaching::of(&light, false));
+        let mut boxes = Boxes::<CHILDREN>::EMPTY;
+        let far = Box32::holding(DVec3::splat(2e38), DVec3::splat(3e38));
+        let everywhere = Box32::holding(DVec3::NEG_INFINITY, DVec3::INFINITY);
+        boxes.set(3, &far);
+        boxes.set(9, &everywhere);
+        assert_eq!(boxes.met_by(&near), (1 << 3) | (1 << 9));
+        // A ranged light meets a box around all of space, and no empty lane.
+        let near = Near::of(&point(DVec3::new(3.0, -2.0, 5.0), 0.4));
+        assert_eq!(boxes.met_by(&near), 1 << 9);
+    }
 }

@@ -393,6 +393,7 @@ impl Reaching {
 }
 
 /// Whether the light may reach some pixel of a cluster with these bounds.
+#[inline]
 fn may_reach(light: &Reaching, b: &Bounds) -> bool {
     // The shader compares d > range in f32: the reach keeps a relative margin.
     if let Some((p, r2)) = light.squared() {
@@ -410,6 +411,12 @@ fn may_reach(light: &Reaching, b: &Bounds) -> bool {
         Towards::Direction(towards) => (towards, 0.0),
         Towards::Position(position) => {
             let v = position - b.center;
+            // Clearly within 90° of the axis (by far more than the rounding of the
+            // forms below): true, as the tests below would give, without the square
+            // root and the divisions.
+            if axis.dot(v) > 1e-12 * v.abs().element_sum() {
+                return true;
+            }
             let d = v.length();
             if d <= b.radius * (1.0 + 1e-9) + 1e-12 {
                 return true;
