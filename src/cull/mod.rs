@@ -348,6 +348,21 @@ pub fn reaches_box(light: &Light, lo: DVec3, hi: DVec3) -> bool {
     }
 }
 
+/// The lights of `lights` (indices into `scene.lights`) that [`reaches_box`] keeps for
+/// the box, in order; a million lights are tested on every core.
+pub fn reaching_box(scene: &Scene, lights: &[usize], lo: DVec3, hi: DVec3) -> Vec<usize> {
+    let keep = |run: &[usize]| -> Vec<usize> {
+        run.iter()
+            .copied()
+            .filter(|&i| reaches_box(&scene.lights[i], lo, hi))
+            .collect()
+    };
+    if lights.len() < 1 << 14 {
+        return keep(lights);
+    }
+    parallel_chunks(lights.len(), |run| keep(&lights[run]))
+}
+
 /// What the cluster tests read of a light, formed once per light.
 pub(crate) struct Reaching {
     /// The point light's position and its reach with the margin `reaches_box` keeps.

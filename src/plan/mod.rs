@@ -115,8 +115,7 @@ impl Plan {
         }
         if let Some((lo, hi)) = crate::cull::gbuffer_bounds(gbuffer) {
             let before = plan.lights.len();
-            plan.lights
-                .retain(|&i| crate::cull::reaches_box(&scene.lights[i], lo, hi));
+            plan.lights = crate::cull::reaching_box(scene, &plan.lights, lo, hi);
             let dropped = before - plan.lights.len();
             if dropped > 0 {
                 plan.left_out.push(format!("lights:{dropped} out of range"));
@@ -152,7 +151,7 @@ impl Plan {
         gbuffer: GBufferDesc,
         options: PlanOptions,
     ) -> Result<Plan> {
-        scene.validate()?;
+        let fingerprint = scene.checked_fingerprint()?;
         let a = analyse::analyse(scene, gbuffer.layers, options.full, options.sums);
         Ok(Plan {
             variant: a.variant,
@@ -161,7 +160,7 @@ impl Plan {
             albedo: a.albedo,
             left_out: a.left_out,
             options,
-            scene: scene.fingerprint(),
+            scene: fingerprint,
             gbuffer,
             content: None,
             tiles: None,

@@ -249,11 +249,25 @@ impl Scene {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct Fingerprint(u64);
 
-struct Digest(std::collections::hash_map::DefaultHasher);
+/// A mix of 64-bit words. Each step is a bijection of the state for a fixed word and
+/// of the word for a fixed state (a rotation, an xor, a product with an odd constant),
+/// and so is the finish: two sequences of words of one length that differ in one word
+/// always digest differently.
+struct Digest(u64);
 
 impl Digest {
+    fn new() -> Digest {
+        Digest(0x243F_6A88_85A3_08D3)
+    }
     fn u(&mut self, v: u64) {
-        std::hash::Hasher::write_u64(&mut self.0, v);
+        self.0 = (self.0.rotate_left(26) ^ v).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    }
+    /// splitmix64's finish: the high bits the products leave mixed reach the low ones.
+    fn finish(&self) -> u64 {
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
     }
     fn f(&mut self, v: f64) {
         self.u(v.to_bits());
@@ -334,7 +348,24 @@ impl Digest {
 impl Scene {
     /// This scene's [`Fingerprint`].
     pub fn fingerprint(&self) -> Fingerprint {
-        let mut d = Digest(Default::default());
+        self.digest(per_run(&self.lights, |_, run| digest_run(run)))
+    }
+
+    /// Validates the scene ([`Scene::validate`], the same error for the same scene) and
+    /// forms its [`Fingerprint`] in the same pass over its lights: what a plan needs of
+    /// a scene it cannot know was validated.
+    pub(crate) fn checked_fingerprint(&self) -> Result<Fingerprint> {
+        self.check_globals()?;
+        let runs = per_run(&self.lights, |first, run| {
+            validate::check_lights(first, run)?;
+            Ok(digest_run(run))
+        });
+        Ok(self.digest(runs.into_iter().collect::<Result<Vec<u64>>>()?))
+    }
+
+    /// The digest of everything but the lights, then of the lights' runs.
+    fn digest(&self, runs: Vec<u64>) -> Fingerprint {
+        let mut d = Digest::new();
         d.fs(&self.eye);
         d.fs(&self.ambient.0);
         d.u(self.ambient_model as u64);
@@ -346,39 +377,62 @@ impl Scene {
         }
         d.f(m.shininess);
         d.u(self.lights.len() as u64);
-        for digest in light_digests(&self.lights) {
+        for digest in runs {
             d.u(digest);
         }
-        Fingerprint(std::hash::Hasher::finish(&d.0))
+        Fingerprint(d.finish())
     }
 }
 
-/// Lights per digest of [`light_digests`]: fixed, so that a scene's fingerprint does
-/// not depend on the machine's cores.
-const LIGHTS_PER_DIGEST: usize = 1 << 14;
+/// Lights per run of [`per_run`]: fixed, so that a scene's fingerprint does not depend
+/// on the machine's cores.
+const LIGHTS_PER_RUN: usize = 1 << 14;
 
-/// One digest per [`LIGHTS_PER_DIGEST`] lights, in order, formed on every core: a
-/// million lights take some 80 ms on one.
-fn light_digests(lights: &[Light]) -> Vec<u64> {
-    let digest = |chunk: &[Light]| {
-        let mut d = Digest(Default::default());
-        chunk.iter().for_each(|light| d.light(light));
-        std::hash::Hasher::finish(&d.0)
-    };
-    let chunks: Vec<&[Light]> = lights.chunks(LIGHTS_PER_DIGEST).collect();
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    if chunks.len() < 2 || threads == 1 {
-        return chunks.into_iter().map(digest).collect();
+/// A run of lights' digest: four digests, light `k` into the `k % 4`th, so that the
+/// chains of products run side by side, then the four into one.
+fn digest_run(run: &[Light]) -> u64 {
+    let mut lanes = [Digest::new(), Digest::new(), Digest::new(), Digest::new()];
+    for (k, light) in run.iter().enumerate() {
+        lanes[k % 4].light(light);
     }
-    let per = chunks.len().div_ceil(threads);
+    let mut d = Digest::new();
+    lanes.iter().for_each(|lane| d.u(lane.finish()));
+    d.finish()
+}
+
+/// `work` on each run of [`LIGHTS_PER_RUN`] lights (with the index of its first), in
+/// order, the runs shared out over every core: a million lights take some 40 ms on one
+/// to validate, and as long to digest.
+fn per_run<T: Send>(lights: &[Light], work: impl Fn(usize, &[Light]) -> T + Sync) -> Vec<T> {
+    let runs: Vec<(usize, &[Light])> = lights
+        .chunks(LIGHTS_PER_RUN)
+        .enumerate()
+        .map(|(k, run)| (k * LIGHTS_PER_RUN, run))
+        .collect();
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if runs.len() < 2 || threads == 1 {
+        return runs
+            .into_iter()
+            .map(|(first, run)| work(first, run))
+            .collect();
+    }
+    let per = runs.len().div_ceil(threads);
+    let work = &work;
     std::thread::scope(|s| {
-        let handles: Vec<_> = chunks
+        let handles: Vec<_> = runs
             .chunks(per)
-            .map(|run| s.spawn(move || run.iter().map(|c| digest(c)).collect::<Vec<u64>>()))
+            .map(|share| {
+                s.spawn(move || {
+                    share
+                        .iter()
+                        .map(|&(first, run)| work(first, run))
+                        .collect::<Vec<T>>()
+                })
+            })
             .collect();
         handles
             .into_iter()
-            // A panic while hashing is a bug: it goes on as that panic.
+            // A panic while validating or hashing is a bug: it goes on as that panic.
             .flat_map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
             .collect()
     })

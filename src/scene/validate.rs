@@ -4,8 +4,18 @@ use super::{Attenuation, Falloff, Light, Rgb, Scene, Spot, MAX_COORDINATE};
 use crate::error::{Error, Result};
 
 impl Scene {
-    /// Checks values serde cannot: finiteness, signs, zero directions.
+    /// Checks values serde cannot: finiteness, signs, zero directions. The lights are
+    /// checked in runs on every core; the error is the one for the first bad value
+    /// in the scene's order, as a check one value after another finds it.
     pub fn validate(&self) -> Result<()> {
+        self.check_globals()?;
+        super::per_run(&self.lights, check_lights)
+            .into_iter()
+            .collect()
+    }
+
+    /// Everything but the lights.
+    pub(super) fn check_globals(&self) -> Result<()> {
         check_point(Key::Scene("eye"), &self.eye)?;
         check_rgb(Key::Scene("ambient"), &self.ambient)?;
         let m = &self.material;
@@ -19,11 +29,16 @@ impl Scene {
                 format!("must be a finite number >= 0, got {}", m.shininess),
             ));
         }
-        for (i, light) in self.lights.iter().enumerate() {
-            check_light(i, light)?;
-        }
         Ok(())
     }
+}
+
+/// The lights of `run`, the first of which is the scene's light `first`.
+pub(super) fn check_lights(first: usize, run: &[Light]) -> Result<()> {
+    for (k, light) in run.iter().enumerate() {
+        check_light(first + k, light)?;
+    }
+    Ok(())
 }
 
 /// A key, spelled out only when an error names it: formatting one per field of a
@@ -188,4 +203,59 @@ fn check_rgb(key: Key, c: &Rgb) -> Result<()> {
         ));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::scene::{Emitter, Light, Scene};
+
+    /// 40,000 valid lights (three runs of the parallel check) but where `bad` says.
+    fn scene(bad: &[(usize, Light)]) -> Scene {
+        let mut scene = crate::demo::default_scene(2, 2).0;
+        scene.lights = (0..40_000)
+            .map(|k| Light::Directional {
+                direction: [k as f64, -1.0, 0.0],
+                emitter: Emitter::default(),
+            })
+            .collect();
+        for (k, light) in bad {
+            scene.lights[*k] = light.clone();
+        }
+        scene
+    }
+
+    fn error(scene: &Scene) -> String {
+        scene.validate().unwrap_err().to_string()
+    }
+
+    #[test]
+    fn the_first_bad_light_is_named_whichever_run_holds_it() {
+        let zero = Light::Directional {
+            direction: [0.0; 3],
+            emitter: Emitter::default(),
+        };
+        let mut nan = zero.clone();
+        *nan.emitter_mut() = Emitter {
+            intensity: f64::NAN,
+            ..Default::default()
+        };
+        if let Light::Directional { direction, .. } = &mut nan {
+            *direction = [0.0, -1.0, 0.0];
+        }
+        let one_run = scene(&[(20_000, nan.clone()), (20_001, zero.clone())]);
+        assert!(error(&one_run).contains("lights[20000].intensity"));
+        let two_runs = scene(&[(35_000, nan.clone()), (17_000, zero.clone())]);
+        assert!(error(&two_runs).contains("lights[17000].direction"));
+        let mut and_eye = two_runs.clone();
+        and_eye.eye = [f64::INFINITY, 0.0, 0.0];
+        assert!(error(&and_eye).contains("eye"));
+        // The plan's one pass that validates and digests reports the same errors.
+        for s in [&one_run, &two_runs, &and_eye] {
+            let e = s.checked_fingerprint().unwrap_err().to_string();
+            assert_eq!(e, error(s));
+        }
+        let good = scene(&[]);
+        assert!(good.validate().is_ok());
+        assert_eq!(good.checked_fingerprint().unwrap(), good.fingerprint());
+    }
 }
