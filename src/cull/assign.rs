@@ -1,11 +1,11 @@
 //! Which lights meet which clusters, through a hierarchy of tile boxes.
 //!
-//! The tiles' boxes (each the union of its clusters' boxes) are grouped 4×4 under
-//! nodes, those nodes 4×4 under nodes again, up to one root. A node keeps its
-//! children's boxes side by side in f32, so that a light tests all sixteen at once
-//! (the loop vectorises) and walks down only into the children its reach meets, and at
-//! a tile into the clusters it meets; the same [`may_reach`] as the exhaustive build
-//! then decides each of those clusters. The work is about Σ over lights of the nodes
+//! A leaf holds the clusters of 2×2 tiles; leaves are grouped 4×4 under nodes (each
+//! child's box the union of what it holds), those nodes 4×4 under nodes again, up to
+//! one root. A node or leaf keeps its sixteen children's boxes side by side in f32, so
+//! that a light tests them all at once (the loop vectorises) and walks down only into
+//! the children its reach meets; the same [`may_reach`] as the exhaustive build then
+//! decides each cluster a leaf lets through. The work is about Σ over lights of the nodes
 //! near them, not lights × clusters (Olsson and Assarsson's hierarchical light
 //! assignment, here over screen tiles).
 //!
@@ -179,8 +179,12 @@ impl Near {
     }
 }
 
+/// Tiles per leaf edge: a leaf holds the clusters of 2×2 tiles, one lane each.
+const LEAF: u32 = 2;
+const _: () = assert!((LEAF * LEAF) as usize * DEPTH_CLUSTERS == CHILDREN);
+
 /// Level `k + 1` of the hierarchy: each node's children are nodes of level `k` (of
-/// tiles, for the first).
+/// leaves, for the first).
 struct Level {
     /// Nodes per row, and the level below's.
     width: u32,
@@ -189,29 +193,34 @@ struct Level {
 }
 
 struct Tree {
-    /// Per tile, its clusters' boxes.
-    tiles: Vec<Boxes<DEPTH_CLUSTERS>>,
-    /// From the tiles' parents up to the root, one node (at least one level).
+    tiles_x: u32,
+    /// Per leaf, its tiles' clusters' boxes: lane (tile within the leaf) ·
+    /// [`DEPTH_CLUSTERS`] + cluster within the tile.
+    leaves: Vec<Boxes<CHILDREN>>,
+    /// From the leaves' parents up to the root, one node (at least one level).
     levels: Vec<Level>,
 }
 
 impl Tree {
     fn new(c: &Clusters) -> Tree {
-        let tile_count = (c.tiles_x * c.tiles_y) as usize;
-        let mut tiles = vec![Boxes::EMPTY; tile_count];
-        let mut boxes = vec![Box32::EMPTY; tile_count];
-        for (t, (lanes, tile_box)) in tiles.iter_mut().zip(&mut boxes).enumerate() {
+        let (w, h) = (c.tiles_x.div_ceil(LEAF), c.tiles_y.div_ceil(LEAF));
+        let mut leaves = vec![Boxes::EMPTY; (w * h) as usize];
+        let mut boxes = vec![Box32::EMPTY; (w * h) as usize];
+        for t in 0..(c.tiles_x * c.tiles_y) as usize {
+            let (tx, ty) = (t as u32 % c.tiles_x, t as u32 / c.tiles_x);
+            let leaf = ((ty / LEAF) * w + tx / LEAF) as usize;
+            let first = ((ty % LEAF) * LEAF + tx % LEAF) as usize * DEPTH_CLUSTERS;
             let clusters = &c.bounds[t * DEPTH_CLUSTERS..(t + 1) * DEPTH_CLUSTERS];
-            for (lane, b) in clusters.iter().enumerate() {
+            for (k, b) in clusters.iter().enumerate() {
                 if b.surface_pixels > 0 {
                     let b = Box32::holding(b.lo, b.hi);
-                    lanes.set(lane, &b);
-                    *tile_box = tile_box.union(b);
+                    leaves[leaf].set(first + k, &b);
+                    boxes[leaf] = boxes[leaf].union(b);
                 }
             }
         }
         let mut levels = Vec::new();
-        let (mut w, mut h) = (c.tiles_x, c.tiles_y);
+        let (mut w, mut h) = (w, h);
         // At least one level, so that the walk always starts at a node.
         while levels.is_empty() || w > 1 || h > 1 {
             let (nw, nh) = (w.div_ceil(FAN), h.div_ceil(FAN));
@@ -235,7 +244,11 @@ impl Tree {
             });
             (w, h, boxes) = (nw, nh, up);
         }
-        Tree { tiles, levels }
+        Tree {
+            tiles_x: c.tiles_x,
+            leaves,
+            levels,
+        }
     }
 }
 
@@ -280,9 +293,13 @@ fn walk(
                     stack.push((level - 1, x, y));
                     continue;
                 }
-                let t = (y * l.below_width + x) as usize;
-                for lane in lanes(tree.tiles[t].met_by(&near)) {
-                    let c = t * DEPTH_CLUSTERS + lane as usize;
+                let leaf = (y * l.below_width + x) as usize;
+                for lane in lanes(tree.leaves[leaf].met_by(&near)) {
+                    let tile = lane as usize / DEPTH_CLUSTERS;
+                    let tx = x * LEAF + tile as u32 % LEAF;
+                    let ty = y * LEAF + tile as u32 / LEAF;
+                    let t = (ty * tree.tiles_x + tx) as usize;
+                    let c = t * DEPTH_CLUSTERS + lane as usize % DEPTH_CLUSTERS;
                     if may_reach(&light, &bounds[c]) {
                         lists[c].push(k as u32);
                         here += 1;
