@@ -348,6 +348,21 @@ pub fn reaches_box(light: &Light, lo: DVec3, hi: DVec3) -> bool {
     }
 }
 
+/// The lights of `lights` (indices into `scene.lights`) that [`reaches_box`] keeps for
+/// the box, in order; a million lights are tested on every core.
+pub fn reaching_box(scene: &Scene, lights: &[usize], lo: DVec3, hi: DVec3) -> Vec<usize> {
+    let keep = |run: &[usize]| -> Vec<usize> {
+        run.iter()
+            .copied()
+            .filter(|&i| reaches_box(&scene.lights[i], lo, hi))
+            .collect()
+    };
+    if lights.len() < 1 << 14 {
+        return keep(lights);
+    }
+    parallel_chunks(lights.len(), |run| keep(&lights[run]))
+}
+
 /// What the cluster tests read of a light, formed once per light.
 pub(crate) struct Reaching {
     /// The point light's position and its reach with the margin `reaches_box` keeps.
@@ -393,6 +408,7 @@ impl Reaching {
 }
 
 /// Whether the light may reach some pixel of a cluster with these bounds.
+#[inline]
 fn may_reach(light: &Reaching, b: &Bounds) -> bool {
     // The shader compares d > range in f32: the reach keeps a relative margin.
     if let Some((p, r2)) = light.squared() {
@@ -410,6 +426,12 @@ fn may_reach(light: &Reaching, b: &Bounds) -> bool {
         Towards::Direction(towards) => (towards, 0.0),
         Towards::Position(position) => {
             let v = position - b.center;
+            // Clearly within 90° of the axis (by far more than the rounding of the
+            // forms below): true, as the tests below would give, without the square
+            // root and the divisions.
+            if axis.dot(v) > 1e-12 * v.abs().element_sum() {
+                return true;
+            }
             let d = v.length();
             if d <= b.radius * (1.0 + 1e-9) + 1e-12 {
                 return true;
