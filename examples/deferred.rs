@@ -8,7 +8,8 @@
 //! (`--normals rgba16f|rgba32f|rgb10a2`, `--albedo srgb|unorm|rgba16f|rgba32f` choose the
 //! attachments' formats; `--storage-inputs` reads the RGBA16F/32F ones as storage
 //! images instead of sampled ones; `--ranged` makes the lights past the demo's three
-//! small ranged lights over the floor, which the GPU culls by tile; `--many-lights`, for
+//! small ranged lights over the floor, which the GPU culls by tile; `--tile-capacity N`
+//! sets the entries of a tile's list on the GPU; `--many-lights`, for
 //! light counts beyond the f64 reference's reach, times only the recorded frames and
 //! checks the last against `Gpu::shade` of the same G-buffer bit for bit)
 //! prints one JSON object as its last line, and exits 0 only when the frame is within
@@ -60,6 +61,7 @@ fn main() {
             "--lights" => o.lights = value.parse().expect("--lights N"),
             "--frames" => o.frames = value.parse().expect("--frames N"),
             "--repeats" => o.repeats = value.parse().expect("--repeats N"),
+            "--tile-capacity" => o.tile_capacity = Some(value.parse().expect("--tile-capacity N")),
             "--normals" => o.normals = format(value, &["rgba16f", "rgba32f", "rgb10a2"]),
             "--albedo" => o.albedo = format(value, &["srgb", "unorm", "rgba16f", "rgba32f"]),
             other => {

@@ -45,6 +45,8 @@ pub struct Options {
     /// G-buffer bit for bit instead of against the reference (both cull, and a culled
     /// image is the unculled one's bits).
     pub many_lights: bool,
+    /// Entries of one tile's own light list on the GPU (the engine's default when None).
+    pub tile_capacity: Option<u32>,
 }
 
 impl Default for Options {
@@ -61,6 +63,7 @@ impl Default for Options {
             storage_inputs: false,
             ranged: false,
             many_lights: false,
+            tile_capacity: None,
         }
     }
 }
@@ -97,6 +100,9 @@ pub struct Report {
     /// surface pixels × lights (0 when it did not cull).
     pub pairs_evaluated: u64,
     pub pairs_total: u64,
+    /// Tiles and groups of the last frame whose list did not fit and got every light.
+    pub overflowed_tiles: u32,
+    pub overflowed_groups: u32,
     pub dispatches_per_frame: usize,
     /// Background pixels of the G-buffer (the rest are surface).
     pub background_pixels: u64,
@@ -197,14 +203,12 @@ impl<'a> Frames<'a> {
         // SAFETY: the app's handles, its device created with `requirements()`; every
         // frame's fence is waited for before the engine drops (`destroy`), and the
         // engine drops before the app destroys its device.
-        let engine = unsafe {
-            Engine::from_raw(
-                app.handles(),
-                EngineOptions::new().frames_in_flight(o.frames_in_flight),
-                None,
-            )
+        let mut options = EngineOptions::new().frames_in_flight(o.frames_in_flight);
+        if let Some(capacity) = o.tile_capacity {
+            options = options.max_lights_per_tile(capacity);
         }
-        .expect("illum on the renderer's device");
+        let engine = unsafe { Engine::from_raw(app.handles(), options, None) }
+            .expect("illum on the renderer's device");
         // SAFETY: as above.
         let unculled = unsafe {
             Engine::from_raw(
@@ -528,6 +532,8 @@ pub fn run(o: &Options) -> Report {
         gpu_culled,
         pairs_evaluated: pairs.evaluated,
         pairs_total: pairs.total,
+        overflowed_tiles: pairs.overflowed_tiles,
+        overflowed_groups: pairs.overflowed_groups,
         dispatches_per_frame: dispatches,
         background_pixels: g.diagnostics().background_pixels,
         matches_host_path,

@@ -198,6 +198,21 @@ impl GpuCull {
     }
 }
 
+/// Entries of a tile's own list unless the options say: a sixteenth of the lights, from
+/// [`TILE_CAPACITY`] up to what keeps a slot's list buffer within [`LIST_BUDGET`] (and
+/// the device's storage range). A list that does not fit gets every light, so with many
+/// lights the capacity is most of the frame's cost: at 100,003 lights on a 960×540 frame,
+/// 256 entries left 145 tiles with every light (3.6 G pairs, 45 s on lavapipe), 4,096
+/// left 41 (1.1 G, 10 s; BENCHMARKS.md, *Culling on the GPU*).
+fn default_capacity(lights: u64, regions: u64, limits: &DeviceLimits) -> u64 {
+    let budget = LIST_BUDGET.min(limits.max_storage_buffer_range) / 4;
+    let fitting = budget.saturating_sub(lights) / regions.max(1);
+    (lights / 16).clamp(TILE_CAPACITY as u64, fitting.max(TILE_CAPACITY as u64))
+}
+
+/// Bytes a frame slot's list buffer may take by [`default_capacity`].
+pub const LIST_BUDGET: u64 = 64 << 20;
+
 fn regions(tiles: u64, groups: u64) -> u64 {
     tiles + groups * (GROUP_TILES * GROUP_TILES) as u64
 }
@@ -229,7 +244,12 @@ pub(super) fn culled(
     let tiles = tiles_x as u64 * tiles_y as u64;
     let groups = tiles_x.div_ceil(GROUP_TILES) as u64 * tiles_y.div_ceil(GROUP_TILES) as u64;
     let fits = |bytes: u64| bytes <= limits.max_storage_buffer_range;
-    let capacity = (capacity.unwrap_or(TILE_CAPACITY) as u64).min(n);
+    let capacity = capacity
+        .map_or_else(
+            || default_capacity(n, regions(tiles, groups), limits),
+            u64::from,
+        )
+        .min(n);
     let applies = work.variant.positions
         && n >= 2
         && work.lights.iter().any(has_reach)
@@ -510,5 +530,33 @@ mod tests {
             assert!(count(BindingKind::SampledImage) <= r.max_per_stage_descriptor_sampled_images);
             assert!(count(BindingKind::StorageImage) <= r.max_per_stage_descriptor_storage_images);
         }
+    }
+
+    #[test]
+    fn the_default_capacity_grows_with_the_lights_within_the_budget() {
+        let limits = DeviceLimits {
+            max_workgroup_count_x: 65_535,
+            max_storage_buffer_range: 1 << 27,
+            min_storage_buffer_offset_alignment: 16,
+            max_uniform_buffer_range: 1 << 16,
+            min_uniform_buffer_offset_alignment: 16,
+            max_push_constants_size: 128,
+            subgroup_size: 8,
+            subgroup_shuffle: true,
+        };
+        // 960x540: 60 x 34 tiles, 8 x 5 groups.
+        let r = regions(2_040, 40);
+        assert_eq!(default_capacity(4_096, r, &limits), TILE_CAPACITY as u64);
+        assert_eq!(default_capacity(16_384, r, &limits), 1_024);
+        let many = default_capacity(100_003, r, &limits);
+        assert!(
+            many > 3_000 && (100_003 + r * many) * 4 <= LIST_BUDGET,
+            "{many}"
+        );
+        // A frame too large for the budget keeps the floor (and culls only if it fits).
+        assert_eq!(
+            default_capacity(100_003, 1 << 20, &limits),
+            TILE_CAPACITY as u64
+        );
     }
 }
