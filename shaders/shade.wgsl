@@ -743,6 +743,33 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
 // discarded only after it.
 const LIGHT_GROUP: u32 = 8u;
 
+// Whether no invocation of this subgroup has a surface pixel: then each stores its
+// zero (with the first chunk), and the grouped entry point returns, all together.
+fn subgroup_has_no_surface(i: u32, in_range: bool, surface: bool) -> bool {
+    if (subgroupAll(!surface)) {
+        if (in_range && params.first_chunk != 0u) {
+            store3(i, vec3<f32>(0.0));
+        }
+        return true;
+    }
+    return false;
+}
+
+// The end of a grouped entry point, after its loop: only now are pixels past the end
+// and background pixels discarded (a shuffle needs its source active).
+fn finish_grouped(i: u32, in_range: bool, surface: bool, sums: Sums) {
+    if (!in_range) {
+        return;
+    }
+    if (!surface) {
+        if (params.first_chunk != 0u) {
+            store3(i, vec3<f32>(0.0));
+        }
+        return;
+    }
+    finish(i, sums);
+}
+
 @compute @workgroup_size(64)
 fn main_grouped(
     @builtin(global_invocation_id) gid: vec3<u32>,
@@ -754,10 +781,7 @@ fn main_grouped(
     let raw_normal = load_normal(at);
     let surface = in_range && is_surface(raw_normal);
     // A subgroup without a surface pixel leaves at once, all together.
-    if (subgroupAll(!surface)) {
-        if (in_range && params.first_chunk != 0u) {
-            store3(i, vec3<f32>(0.0));
-        }
+    if (subgroup_has_no_surface(i, in_range, surface)) {
         return;
     }
     let px = load_pixel(at, raw_normal);
@@ -784,16 +808,7 @@ fn main_grouped(
         }
         s = end;
     }
-    if (!in_range) {
-        return;
-    }
-    if (!surface) {
-        if (params.first_chunk != 0u) {
-            store3(i, vec3<f32>(0.0));
-        }
-        return;
-    }
-    finish(i, sums);
+    finish_grouped(i, in_range, surface, sums);
 }
 
 // Light j of the group whose lights the subgroup's invocations hold (invocation j
@@ -840,10 +855,7 @@ fn main_list_grouped(
     let at = select(0u, i, in_range);
     let raw_normal = load_normal(at);
     let surface = in_range && is_surface(raw_normal);
-    if (subgroupAll(!surface)) {
-        if (in_range && params.first_chunk != 0u) {
-            store3(i, vec3<f32>(0.0));
-        }
+    if (subgroup_has_no_surface(i, in_range, surface)) {
         return;
     }
     let px = load_pixel(at, raw_normal);
@@ -878,14 +890,5 @@ fn main_list_grouped(
     } else if (surface) {
         add_cluster_lights(px, cluster, &sums);
     }
-    if (!in_range) {
-        return;
-    }
-    if (!surface) {
-        if (params.first_chunk != 0u) {
-            store3(i, vec3<f32>(0.0));
-        }
-        return;
-    }
-    finish(i, sums);
+    finish_grouped(i, in_range, surface, sums);
 }

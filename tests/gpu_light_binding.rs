@@ -4,8 +4,8 @@
 
 mod common;
 
-use common::gpu;
 use common::random::{self, Rng, SceneChoice};
+use common::{assert_same_bits, gpu};
 use illum::scene::{Attenuation, Emitter, Falloff, Light, Rgb};
 use illum::{Backend, GBuffer, Plan, PlanOptions};
 
@@ -82,20 +82,10 @@ fn lights_beyond_half_the_storage_binding_shade_as_the_ones_that_reach() {
     let crowded_image = gpu.shade(&crowded, &g, &plan).unwrap().image;
     let lit_image = gpu.shade(&lit, &g, &few).unwrap().image;
     assert!(crowded_image.pixels.iter().flatten().any(|&c| c > 0.0));
-    for (i, (a, b)) in crowded_image
-        .pixels
-        .iter()
-        .zip(&lit_image.pixels)
-        .enumerate()
-    {
-        for c in 0..3 {
-            assert!(
-                a[c].to_bits() == b[c].to_bits(),
-                "pixel {i} channel {c}: {} with the idle lights, {} without",
-                a[c],
-                b[c]
-            );
-        }
-    }
+    assert_same_bits(
+        &crowded_image.pixels,
+        &lit_image.pixels,
+        "with the idle lights and without",
+    );
     assert!(gpu.take_validation_messages().is_empty());
 }

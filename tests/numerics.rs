@@ -5,7 +5,7 @@ mod common;
 
 use common::mutants::Breaks;
 use common::random::{self, Rng, SceneChoice};
-use common::{assert_within, gpu, gpu_with, vs_reference};
+use common::{assert_same_bits, assert_within, gpu, gpu_with, vs_reference};
 use illum::compare;
 use illum::cpu::reference;
 use illum::gpu::GpuOptions;
@@ -489,23 +489,14 @@ fn grouped_and_one_at_a_time_light_loops_agree_bit_for_bit() {
         let each = gpu.shade_with(&scene, &g, &plan, false).unwrap();
         assert_eq!(grouped.light_loop, Some(illum::shader::LightLoop::Grouped));
         assert_eq!(each.light_loop, Some(illum::shader::LightLoop::Each));
-        for (i, (a, b)) in grouped
-            .image
-            .pixels
-            .iter()
-            .zip(&each.image.pixels)
-            .enumerate()
-        {
-            for c in 0..3 {
-                assert!(
-                    a[c].to_bits() == b[c].to_bits() || (a[c].is_nan() && b[c].is_nan()),
-                    "{lights} lights, {}: pixel {i} channel {c}: grouped {} vs one at a time {}",
-                    plan.variant(),
-                    a[c],
-                    b[c]
-                );
-            }
-        }
+        assert_same_bits(
+            &grouped.image.pixels,
+            &each.image.pixels,
+            &format!(
+                "{lights} lights, {}: grouped and one at a time",
+                plan.variant()
+            ),
+        );
         assert!(gpu.take_validation_messages().is_empty());
     }
 }
@@ -569,23 +560,11 @@ fn grouped_and_per_invocation_culled_lists_agree_bit_for_bit() {
             Some(illum::shader::LightLoop::GroupedLists)
         );
         assert_eq!(each.light_loop, Some(illum::shader::LightLoop::Each));
-        for (i, (a, b)) in grouped
-            .image
-            .pixels
-            .iter()
-            .zip(&each.image.pixels)
-            .enumerate()
-        {
-            for c in 0..3 {
-                assert!(
-                    a[c].to_bits() == b[c].to_bits() || (a[c].is_nan() && b[c].is_nan()),
-                    "{}: pixel {i} channel {c}: grouped lists {} vs per invocation {}",
-                    plan.variant(),
-                    a[c],
-                    b[c]
-                );
-            }
-        }
+        assert_same_bits(
+            &grouped.image.pixels,
+            &each.image.pixels,
+            &format!("{}: grouped lists and per invocation", plan.variant()),
+        );
         assert_within(&vs_reference(&gpu, &scene, &g), "grouped culled lists");
         assert!(gpu.take_validation_messages().is_empty());
     }

@@ -4,7 +4,7 @@
 mod common;
 
 use common::random::{self, Rng, SceneChoice};
-use common::{assert_within, backends, gpu};
+use common::{assert_same_bits, assert_within, backends, gpu};
 use illum::compare;
 use illum::cpu::reference;
 use illum::plan::SpecularVariant;
@@ -164,19 +164,6 @@ fn zero_intensity_lights_are_not_evaluated() {
     assert_eq!(run.lights, n, "only the lights that matter are uploaded");
 }
 
-/// Planned `a` and --full `b`, bit for bit, NaN by class (the first differing pixel
-/// when not).
-fn same_bits(a: &[[f32; 3]], b: &[[f32; 3]], what: &str) {
-    assert_eq!(a.len(), b.len());
-    let same = |x: f32, y: f32| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan());
-    if let Some(i) = (0..a.len()).find(|&i| (0..3).any(|c| !same(a[i][c], b[i][c]))) {
-        panic!(
-            "{what}: planned and --full differ at pixel {i}: {:?} vs {:?}",
-            a[i], b[i]
-        );
-    }
-}
-
 /// Zero intensity and no ambient part: the plan leaves the light out.
 fn darken(light: &mut Light) {
     let e = light.emitter_mut();
@@ -229,7 +216,7 @@ fn planned_against_full(lights: usize, dropped: &[usize], schemes: &[SumScheme],
             let what = format!("falloff {falloff}, {}", plan.variant());
             let cpu = FastCpu.shade(&scene, &g, &plan).unwrap().image;
             let cpu_full = FastCpu.shade(&scene, &g, &full).unwrap().image;
-            same_bits(&cpu.pixels, &cpu_full.pixels, &format!("Cpu, {what}"));
+            assert_same_bits(&cpu.pixels, &cpu_full.pixels, &format!("Cpu, {what}"));
             assert_within(&compare::compare(&cpu, &reference), &what);
             for grouped in [true, false] {
                 let what = format!("Gpu, grouped {grouped}, {what}");
@@ -240,7 +227,7 @@ fn planned_against_full(lights: usize, dropped: &[usize], schemes: &[SumScheme],
                         if grouped && !falloff {
                             assert_eq!(run.light_loop, Some(LightLoop::Grouped), "{what}");
                         }
-                        same_bits(&run.image.pixels, &run_full.image.pixels, &what);
+                        assert_same_bits(&run.image.pixels, &run_full.image.pixels, &what);
                     }
                     OnTheGpu::WithinTheBound => {
                         assert_within(&compare::compare(&run_full.image, &reference), &what)
@@ -311,11 +298,11 @@ fn falloff_is_left_out_once_the_lights_that_had_it_are_out_of_range() {
         let what = format!("{} against {}", plan.variant(), full.variant());
         let cpu = FastCpu.shade(&scene, &g, &plan).unwrap().image;
         let cpu_full = FastCpu.shade(&scene, &g, &full).unwrap().image;
-        same_bits(&cpu.pixels, &cpu_full.pixels, &format!("Cpu, {what}"));
+        assert_same_bits(&cpu.pixels, &cpu_full.pixels, &format!("Cpu, {what}"));
         let run = gpu.shade(&scene, &g, &plan).unwrap();
         let run_full = gpu.shade(&scene, &g, &full).unwrap();
         assert_eq!(run.light_loop, Some(LightLoop::Grouped), "{what}");
-        same_bits(
+        assert_same_bits(
             &run.image.pixels,
             &run_full.image.pixels,
             &format!("Gpu, {what}"),

@@ -112,6 +112,18 @@ pub fn assert_every_backend_within(gpu: &CheckedGpu, scene: &Scene, g: &GBuffer,
     }
 }
 
+/// Panics at the first pixel where `a` and `b` differ, bit for bit (NaN by class).
+pub fn assert_same_bits(a: &[[f32; 3]], b: &[[f32; 3]], what: &str) {
+    assert_eq!(a.len(), b.len(), "{what}: pixel counts");
+    let same = |x: f32, y: f32| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan());
+    if let Some(i) = (0..a.len()).find(|&i| (0..3).any(|c| !same(a[i][c], b[i][c]))) {
+        panic!(
+            "{what}: the images differ at pixel {i}: {:?} vs {:?}",
+            a[i], b[i]
+        );
+    }
+}
+
 /// Panics with the worst pixels when `c` is outside the derived tolerance.
 pub fn assert_within(c: &Comparison, what: &str) {
     assert!(
