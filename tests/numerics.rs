@@ -448,6 +448,17 @@ fn conformance_fails_a_wrong_shader() {
     }
 }
 
+/// The k-th accumulation scheme: compensated (the plan's, from 16 lights), blocked,
+/// plain, compensated blocks.
+fn scheme_options(k: usize) -> PlanOptions {
+    match k % 4 {
+        1 => PlanOptions::new().sums(SumScheme::Blocked),
+        2 => PlanOptions::new().sums(SumScheme::Plain),
+        3 => PlanOptions::new().sums(SumScheme::CompensatedBlocks),
+        _ => PlanOptions::new(),
+    }
+}
+
 #[test]
 fn grouped_and_one_at_a_time_light_loops_agree_bit_for_bit() {
     // Same lights, same order, same arithmetic: the two loops must give one image.
@@ -471,15 +482,7 @@ fn grouped_and_one_at_a_time_light_loops_agree_bit_for_bit() {
             },
         );
         let g = random::gbuffer(&mut rng, 37, 11);
-        // Every accumulation scheme: compensated (the plan's, from 16 lights), blocked,
-        // plain, compensated blocks.
-        let options = match k {
-            1 => PlanOptions::new().sums(SumScheme::Blocked),
-            2 => PlanOptions::new().sums(SumScheme::Plain),
-            3 => PlanOptions::new().sums(SumScheme::CompensatedBlocks),
-            _ => PlanOptions::new(),
-        };
-        let plan = Plan::for_gbuffer(&scene, &g, options).unwrap();
+        let plan = Plan::for_gbuffer(&scene, &g, scheme_options(k)).unwrap();
         assert_eq!(
             gpu.light_loop(&plan.variant(), lights),
             illum::shader::LightLoop::Grouped,
@@ -545,13 +548,7 @@ fn grouped_and_per_invocation_culled_lists_agree_bit_for_bit() {
                 });
             }
         }
-        let options = match k {
-            1 => PlanOptions::new().sums(SumScheme::Blocked),
-            2 => PlanOptions::new().sums(SumScheme::Plain),
-            3 => PlanOptions::new().sums(SumScheme::CompensatedBlocks),
-            _ => PlanOptions::new(),
-        };
-        let plan = Plan::for_gbuffer(&scene, &g, options).unwrap();
+        let plan = Plan::for_gbuffer(&scene, &g, scheme_options(k)).unwrap();
         assert!(plan.variant().culled, "{}", plan.variant());
         let grouped = gpu.shade_with(&scene, &g, &plan, true).unwrap();
         let each = gpu.shade_with(&scene, &g, &plan, false).unwrap();
