@@ -93,9 +93,7 @@ fn frames_in_flight(scene: &Scene, g: &GBuffer) -> usize {
         let plan = Plan::for_description(&s, g.description(), PlanOptions::new()).unwrap();
         assert!(engine.prepare(&s, &plan).is_ok());
         app.begin(&sync[slot]);
-        let gpu_inputs = GpuInputs::new(inputs.normals.gpu(), outputs[slot].gpu())
-            .positions(inputs.positions.gpu())
-            .albedo(inputs.albedo.gpu());
+        let gpu_inputs = inputs.gpu_inputs(&outputs[slot]);
         // SAFETY: the command buffer is recording; the slot's fence was waited for in
         // `begin`; the buffers live until the end of the test, after the last wait.
         let recorded =
@@ -145,10 +143,7 @@ fn frames_in_flight(scene: &Scene, g: &GBuffer) -> usize {
         dropped.load(Ordering::SeqCst),
         "the drop callback did not run"
     );
-    for b in outputs
-        .into_iter()
-        .chain([inputs.normals, inputs.positions, inputs.albedo])
-    {
+    for b in outputs.into_iter().chain(inputs.into_buffers()) {
         app.destroy_buffer(b);
     }
     assert_quiet(&app);
@@ -276,9 +271,7 @@ fn synchronisation_validation_reports_a_missing_barrier() {
         g.pixel_count() as u64 * PIXEL_STRIDE,
         vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST,
     );
-    let gpu_inputs = GpuInputs::new(inputs.normals.gpu(), out.gpu())
-        .positions(inputs.positions.gpu())
-        .albedo(inputs.albedo.gpu());
+    let gpu_inputs = inputs.gpu_inputs(&out);
     let sync = app.frame_sync();
     app.begin(&sync);
     // SAFETY: the buffer is the app's, recording.
@@ -403,18 +396,14 @@ fn material_layers_from_the_callers_buffers_match_the_host_path() {
         g.materials().shininess.as_deref(),
     );
     let out = app.host_buffer(n as u64 * PIXEL_STRIDE, usage);
-    let gpu_inputs = GpuInputs::new(inputs.normals.gpu(), out.gpu())
-        .positions(inputs.positions.gpu())
-        .albedo(inputs.albedo.gpu())
+    let gpu_inputs = inputs
+        .gpu_inputs(&out)
         .layer(layer_bits::KD, kd.gpu())
         .layer(layer_bits::SHININESS, shininess.gpu());
     let sync = app.frame_sync();
     app.begin(&sync);
     // Without the shininess layer the plan's input is missing: a typed error.
-    let short = GpuInputs::new(inputs.normals.gpu(), out.gpu())
-        .positions(inputs.positions.gpu())
-        .albedo(inputs.albedo.gpu())
-        .layer(layer_bits::KD, kd.gpu());
+    let short = inputs.gpu_inputs(&out).layer(layer_bits::KD, kd.gpu());
     // SAFETY: recording; nothing is recorded on error.
     let err = unsafe { engine.record(0, sync.cb, &scene, &plan, &short) }.unwrap_err();
     assert!(

@@ -4,10 +4,12 @@
 //! image inputs and positions reconstructed from depth. The culled image is the
 //! unculled one bit for bit, and the lists do cull (the GPU's own pair counts).
 
+mod common;
 mod engine_common;
 #[path = "../examples/renderer/mod.rs"]
 mod renderer;
 
+use common::assert_same_bits;
 use engine_common::{assert_quiet, eye_relative, upload};
 use illum::ash::vk;
 use illum::gpu::engine::{
@@ -137,15 +139,6 @@ fn shade(
     }
 }
 
-/// Bit for bit, NaN compared by class.
-fn same(a: &[[f32; 3]], b: &[[f32; 3]]) -> Option<usize> {
-    a.iter().zip(b).position(|(x, y)| {
-        x.iter()
-            .zip(y)
-            .any(|(p, q)| !(p.to_bits() == q.to_bits() || (p.is_nan() && q.is_nan())))
-    })
-}
-
 /// Shades `inputs` culled and unculled on the app's device, with production's plan
 /// and with every sum scheme; asserts the images are the same bits and the culled
 /// lists left pairs out, and returns the counts of production's culled frame.
@@ -212,12 +205,11 @@ fn culled_matches_unculled_with(
     // first three.
     assert_eq!(culled.recorded.recorded.dispatches, 4);
     assert_eq!(culled.recorded.recorded.barriers, 3);
-    if let Some(i) = same(&culled.pixels, &unculled.pixels) {
-        panic!(
-            "{}, pixel {i}: culled {:?}, unculled {:?}",
-            culled.recorded.variant, culled.pixels[i], unculled.pixels[i]
-        );
-    }
+    assert_same_bits(
+        &culled.pixels,
+        &unculled.pixels,
+        &format!("{}: culled and unculled", culled.recorded.variant),
+    );
     let counts = culled.counts.expect("the culled frame's pair counts");
     let surface = g.normals().iter().filter(|n| **n != [0.0; 3]).count() as u64;
     assert_eq!(counts.total, surface * scene.lights.len() as u64);
@@ -245,11 +237,7 @@ fn buffer_inputs_culled_on_the_gpu_are_bit_identical_and_cull() {
     let (scene, g) = eye_relative(83, 50);
     let scene = with_lights(&scene, &g, 300);
     let b = upload(&app, &scene, &g);
-    let inputs = |out: &HostBuffer| {
-        GpuInputs::new(b.normals.gpu(), out.gpu())
-            .positions(b.positions.gpu())
-            .albedo(b.albedo.gpu())
-    };
+    let inputs = |out: &HostBuffer| b.gpu_inputs(out);
     let counts = culled_matches_unculled(&app, &scene, &g, &inputs, EngineOptions::new());
     assert_eq!(counts.overflowed_tiles, 0, "{counts:?}");
     assert_eq!(counts.overflowed_groups, 0, "{counts:?}");
@@ -266,7 +254,7 @@ fn buffer_inputs_culled_on_the_gpu_are_bit_identical_and_cull() {
     assert!(small.overflowed_tiles > 0, "{small:?}");
     assert!(small.evaluated > counts.evaluated, "{small:?} {counts:?}");
     eprintln!("overflowing lists: {small:?}");
-    for x in [b.normals, b.positions, b.albedo] {
+    for x in b.into_buffers() {
         app.destroy_buffer(x);
     }
     assert_quiet(&app);
@@ -284,11 +272,7 @@ fn group_lists_of_many_small_lights_are_bit_identical_and_cull() {
     let (scene, g) = eye_relative(260, 140);
     let scene = with_lights(&scene, &g, 300);
     let b = upload(&app, &scene, &g);
-    let inputs = |out: &HostBuffer| {
-        GpuInputs::new(b.normals.gpu(), out.gpu())
-            .positions(b.positions.gpu())
-            .albedo(b.albedo.gpu())
-    };
+    let inputs = |out: &HostBuffer| b.gpu_inputs(out);
     let production = (&scene, &g, PlanOptions::new());
     let counts = culled_matches_unculled_with(&app, production, &inputs, EngineOptions::new());
     eprintln!("groups: {counts:?}");
@@ -305,7 +289,7 @@ fn group_lists_of_many_small_lights_are_bit_identical_and_cull() {
     assert!(small.overflowed_groups > 0, "{small:?}");
     assert!(small.overflowed_groups < 6, "{small:?}");
     assert!(small.evaluated > counts.evaluated, "{small:?} {counts:?}");
-    for x in [b.normals, b.positions, b.albedo] {
+    for x in b.into_buffers() {
         app.destroy_buffer(x);
     }
     assert_quiet(&app);
@@ -459,10 +443,7 @@ fn positions_from_depth_culled_on_the_gpu_are_bit_identical_and_cull() {
     let counts = culled_matches_unculled(&app, &scene, &g, &inputs, EngineOptions::new());
     eprintln!("depth: {counts:?}");
     app.destroy_image(depth_image);
-    for x in staging
-        .into_iter()
-        .chain([b.normals, b.positions, b.albedo])
-    {
+    for x in staging.into_iter().chain(b.into_buffers()) {
         app.destroy_buffer(x);
     }
     assert_quiet(&app);

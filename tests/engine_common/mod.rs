@@ -2,6 +2,7 @@
 //! eye at the origin, and the check that the validation layer said nothing.
 
 use illum::ash::vk;
+use illum::gpu::engine::GpuInputs;
 use illum::kernel::layout::PIXEL_STRIDE;
 use illum::kernel::pack;
 use illum::scene::Light;
@@ -25,6 +26,20 @@ pub struct Inputs {
     pub normals: HostBuffer,
     pub positions: HostBuffer,
     pub albedo: HostBuffer,
+}
+
+impl Inputs {
+    /// The engine's inputs from these buffers (normals, positions, albedo), writing `out`.
+    pub fn gpu_inputs(&self, out: &HostBuffer) -> GpuInputs {
+        GpuInputs::new(self.normals.gpu(), out.gpu())
+            .positions(self.positions.gpu())
+            .albedo(self.albedo.gpu())
+    }
+
+    /// The buffers, to destroy with the app's other objects.
+    pub fn into_buffers(self) -> [HostBuffer; 3] {
+        [self.normals, self.positions, self.albedo]
+    }
 }
 
 pub fn upload(app: &App, scene: &Scene, g: &GBuffer) -> Inputs {
