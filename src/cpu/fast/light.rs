@@ -168,10 +168,7 @@ fn fused_pass<const SPEC: u32, const SUMS: u8, const DIR: bool>(
         for l in 0..L {
             let (n_dot_l, s) = lane_geometry::<SPEC, DIR>(px, &light.position, dir, l);
             if diffuse {
-                let c = lit_cosine(n_dot_l);
-                for k in 0..3 {
-                    sums.diffuse.accumulate(k, l, c * dif[k], scheme(SUMS));
-                }
+                add_diffuse_lane::<SUMS>(sums, l, n_dot_l, dif);
             }
             if SPEC != 0 {
                 let power = specular_power(s, px.f[l]) * lit_factor(n_dot_l);
@@ -188,10 +185,7 @@ fn fused_pass<const SPEC: u32, const SUMS: u8, const DIR: bool>(
     for l in 0..L {
         let (n_dot_l, s) = lane_geometry::<SPEC, DIR>(px, &light.position, dir, l);
         if diffuse {
-            let c = lit_cosine(n_dot_l);
-            for k in 0..3 {
-                sums.diffuse.accumulate(k, l, c * dif[k], scheme(SUMS));
-            }
+            add_diffuse_lane::<SUMS>(sums, l, n_dot_l, dif);
         }
         cosine[l] = s;
         lit[l] = lit_factor(n_dot_l);
@@ -203,6 +197,16 @@ fn fused_pass<const SPEC: u32, const SUMS: u8, const DIR: bool>(
             sums.specular
                 .accumulate(k, l, power * spec[k], scheme(SUMS));
         }
+    }
+}
+
+/// Lane `l`'s diffuse terms, N·L (δ-masked, [`lit_cosine`]) times the light's `dif`,
+/// into the sums of scheme `SUMS`: the same in both of [`fused_pass`]'s loops.
+#[inline(always)]
+fn add_diffuse_lane<const SUMS: u8>(sums: &mut Sums, l: usize, n_dot_l: f32, dif: [f32; 4]) {
+    let c = lit_cosine(n_dot_l);
+    for k in 0..3 {
+        sums.diffuse.accumulate(k, l, c * dif[k], scheme(SUMS));
     }
 }
 
