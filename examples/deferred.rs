@@ -9,7 +9,7 @@
 //! attachments' formats; `--storage-inputs` reads the RGBA16F/32F ones as storage
 //! images instead of sampled ones; `--ranged` makes the lights past the demo's three
 //! small ranged lights over the floor, which the GPU culls by tile; `--tile-capacity N`
-//! sets the entries of a tile's list on the GPU; `--many-lights`, for
+//! sets the entries per tile of the GPU's cluster list pool; `--many-lights`, for
 //! light counts beyond the f64 reference's reach, times only the recorded frames and
 //! checks the last against `Gpu::shade` of the same G-buffer bit for bit)
 //! prints one JSON object as its last line, and exits 0 only when the frame is within

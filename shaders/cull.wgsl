@@ -1,11 +1,14 @@
-// Tiled light culling on the GPU, for inputs the host cannot read (the record path):
-// `tile_bounds` reduces each 16x16 tile's surface positions to a box, `assign_groups`
-// lists per group of GROUP_TILES x GROUP_TILES tiles, in ascending light order, the
-// lights that may reach the union of its tiles' boxes, and `assign` lists per tile,
-// from its group's list, the lights that may reach the tile's box. The shading
-// (shade.wgsl, CULLED) then reads a tile's list. The margins, and why a light left out
-// adds exactly zero to every pixel of the tile in the shading's own f32 arithmetic,
-// are derived in src/gpu/gpu_cull.rs.
+// Clustered light culling on the GPU, for inputs the host cannot read (the record
+// path): `tile_bounds` reduces each 16x16 tile's surface positions to a box, cuts its
+// pixels into TILE_CLUSTERS slices of distance from the eye and reduces each slice to
+// a box too, writing each pixel's slice; `assign_groups` lists per group of
+// GROUP_TILES x GROUP_TILES tiles, in ascending light order, the lights that may reach
+// the union of its tiles' boxes, and `assign` lists per cluster, from its tile's
+// group's list, the lights that may reach the cluster's box, in lists it counts first
+// and then writes to a region it takes from one pool. The shading (shade.wgsl, CULLED)
+// then reads a pixel's cluster's list. The margins, and why a light left out adds
+// exactly zero to every pixel of the cluster in the shading's own f32 arithmetic, are
+// derived in src/gpu/gpu_cull.rs.
 //
 // src/shader.rs writes the inputs section below for the frame's input layout, the same
 // text the shading reads its pixels with, so the boxes hold the very f32 positions
@@ -21,13 +24,15 @@ var<immediate> params: Params;
 // --- Inputs: replaced by src/shader.rs for the frame's input layout ---
 // --- End of inputs ---
 
-// Per tile: (first index into tile_lights, count), as the shading reads it.
-@group(0) @binding(10) var<storage, read_write> tile_ranges: array<vec2<u32>>;
-// Then, at [tiles + g], group g's list.
+// Per tile, TILE_RANGE_ENTRIES entries (shade.wgsl): its clusters' (first index into
+// tile_lights, count), as the shading reads them, then its pixels' cluster numbers.
+// Then, at [tiles * TILE_RANGE_ENTRIES + g], group g's list.
 // Entries [0, light_count) hold 0, 1, ..., light_count - 1 (written by the host): the
-// list of a tile or group whose own list would not fit. Tile t's own list starts at
-// light_count + t * cull.capacity, group g's after every tile's, at
+// list of a cluster or group whose own list would not fit. The clusters' lists take
+// their regions from the pool of tiles * cull.capacity entries from light_count on
+// (`cull.pool_used` counts what is taken); group g's list starts after the pool, at
 // light_count + tiles * cull.capacity + g * group_capacity().
+@group(0) @binding(10) var<storage, read_write> tile_ranges: array<vec2<u32>>;
 @group(0) @binding(11) var<storage, read_write> tile_lights: array<u32>;
 @group(0) @binding(12) var<storage, read> all_lights: array<Light>;
 
@@ -40,21 +45,22 @@ struct TileBox {
     not_finite: u32,
 }
 
-// The counts, then the tile boxes, in one buffer at the output's binding (which these
+// The counts, then the tile boxes, then the cluster boxes (tile t's at
+// [tiles + t * TILE_CLUSTERS ..]), in one buffer at the output's binding (which these
 // passes do not write), so that they bind no more storage buffers than the shading.
 struct CullData {
-    // Entries of one tile's own list (written by the host).
+    // Entries of the clusters' pool per tile (written by the host).
     capacity: u32,
-    // Tiles whose list did not fit and got every light.
+    // Tiles whose clusters' lists did not fit the pool and got every light.
     overflowed: atomic<u32>,
-    // [0], [1]: the low and high words of the sum over tiles of surface pixels x
+    // [0], [1]: the low and high words of the sum over clusters of surface pixels x
     // lights listed, the pairs the shading evaluates; [2], [3]: the same with every
     // light (surface pixels x lights).
     pairs: array<atomic<u32>, 4>,
     // Groups whose list did not fit and got every light.
     overflowed_groups: atomic<u32>,
-    // Up to the boxes' 16-byte alignment.
-    unused: u32,
+    // Entries of the pool taken so far (0 from the host).
+    pool_used: atomic<u32>,
     boxes: array<TileBox>,
 }
 @group(0) @binding(4) var<storage, read_write> cull: CullData;
@@ -98,14 +104,24 @@ var<workgroup> wg_hi: array<vec3<f32>, GROUP>;
 var<workgroup> wg_surface: array<u32, GROUP>;
 var<workgroup> wg_not_finite: array<u32, GROUP>;
 
+var<workgroup> wg_codes: array<atomic<u32>, 16>;
+
+const PIXELS_PER_INVOCATION: u32 = 4u;
+
 // One workgroup per tile (dispatched along x, tile = y * tiles_x + x); each invocation
-// takes 4 of its 256 pixels, then the workgroup reduces.
+// takes 4 of its 256 pixels, then the workgroup reduces: the tile's box, the range of
+// its surface pixels' distances from the eye, then, with the pixels cut into
+// TILE_CLUSTERS equal slices of that range, each slice's box. Any cut is sound (a
+// cluster's box holds exactly its own pixels' positions, and each pixel is shaded with
+// its cluster's list); equal slices keep apart a near surface from a far one behind it
+// and cut a slope into strips.
 @compute @workgroup_size(64)
 fn tile_bounds(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_index) li: u32,
 ) {
     let tile = wid.x;
+    let tiles = tile_count();
     let tx = tile % params.tiles_x;
     let ty = tile / params.tiles_x;
     let height = params.pixel_count / params.width;
@@ -114,7 +130,17 @@ fn tile_bounds(
     var hi = vec3<f32>(-infinity);
     var surface = 0u;
     var not_finite = 0u;
-    for (var k = li; k < TILE_PIXELS; k += GROUP) {
+    // The distance of each finite surface pixel of this invocation; -2 for a surface
+    // pixel whose position is not finite, -1 for the others.
+    var distance = array<f32, PIXELS_PER_INVOCATION>(-1.0, -1.0, -1.0, -1.0);
+    var position: array<vec3<f32>, PIXELS_PER_INVOCATION>;
+    var near = infinity;
+    var far = -infinity;
+    if (li < 16u) {
+        atomicStore(&wg_codes[li], 0u);
+    }
+    for (var j = 0u; j < PIXELS_PER_INVOCATION; j++) {
+        let k = li + j * GROUP;
         let x = tx * params.tile_size + k % params.tile_size;
         let y = ty * params.tile_size + k / params.tile_size;
         if (x < params.width && y < height) {
@@ -125,13 +151,61 @@ fn tile_bounds(
                 if (all_finite(p)) {
                     lo = min(lo, p);
                     hi = max(hi, p);
+                    position[j] = p;
+                    distance[j] = safe_length(p);
+                    near = min(near, distance[j]);
+                    far = max(far, distance[j]);
                 } else {
                     not_finite = 1u;
+                    distance[j] = -2.0;
                 }
             }
         }
     }
     let b = reduced(li, TileBox(lo, surface, hi, not_finite));
+    // The distances' range, reduced as a box's x.
+    let range = reduced(li, TileBox(vec3<f32>(near), 0u, vec3<f32>(far), 0u));
+    let first = range.lo.x;
+    let span = range.hi.x - first;
+    var cluster_lo = array<vec3<f32>, TILE_CLUSTERS>();
+    var cluster_hi = array<vec3<f32>, TILE_CLUSTERS>();
+    var cluster_surface = array<u32, TILE_CLUSTERS>();
+    for (var c = 0u; c < TILE_CLUSTERS; c++) {
+        cluster_lo[c] = vec3<f32>(infinity);
+        cluster_hi[c] = vec3<f32>(-infinity);
+    }
+    for (var j = 0u; j < PIXELS_PER_INVOCATION; j++) {
+        if (distance[j] >= 0.0) {
+            var c = 0u;
+            // A span of 0, or of infinity, keeps the tile one cluster.
+            if (span > 0.0 && span <= MAX_F32) {
+                let t = (distance[j] - first) / span;
+                c = min(u32(max(t, 0.0) * f32(TILE_CLUSTERS)), TILE_CLUSTERS - 1u);
+            }
+            cluster_lo[c] = min(cluster_lo[c], position[j]);
+            cluster_hi[c] = max(cluster_hi[c], position[j]);
+            cluster_surface[c] += 1u;
+            let k = li + j * GROUP;
+            atomicOr(&wg_codes[k / 16u], c << (2u * (k % 16u)));
+        } else if (distance[j] == -2.0) {
+            // Cluster 0's, which then lists every light, as the whole tile does.
+            cluster_surface[0] += 1u;
+        }
+    }
+    for (var c = 0u; c < TILE_CLUSTERS; c++) {
+        // A tile with a position that is not finite lists every light in every cluster
+        // (`assign`), whatever its boxes; its pixels that are not finite are cluster 0.
+        let own = TileBox(cluster_lo[c], cluster_surface[c], cluster_hi[c], not_finite);
+        let cb = reduced(li, own);
+        if (li == 0u) {
+            cull.boxes[tiles + tile * TILE_CLUSTERS + c] = cb;
+        }
+    }
+    // `reduced` ends with a barrier, after every invocation's atomicOr.
+    if (li < 8u) {
+        let codes = vec2<u32>(atomicLoad(&wg_codes[2u * li]), atomicLoad(&wg_codes[2u * li + 1u]));
+        tile_ranges[tile * TILE_RANGE_ENTRIES + TILE_CLUSTERS + li] = codes;
+    }
     if (li == 0u) {
         cull.boxes[tile] = b;
     }
@@ -296,41 +370,151 @@ fn assign_groups(
         if (listed > capacity) {
             atomicAdd(&cull.overflowed_groups, 1u);
         }
-        tile_ranges[tiles + group] = range;
+        tile_ranges[tiles * TILE_RANGE_ENTRIES + group] = range;
     }
 }
 
-// One workgroup per tile: its group's list, tested against the tile's box.
+var<workgroup> wg_kept: array<atomic<u32>, TILE_CLUSTERS>;
+var<workgroup> wg_first: u32;
+// 1 when the pool had room for the tile's clusters' lists.
+var<workgroup> wg_fits: u32;
+
+// Which of the tile's clusters `light` may reach: bit c for cluster c (only clusters
+// with surface pixels), 0 when it does not reach the tile's box.
+fn cluster_mask(light: Light, b: TileBox, clusters: array<TileBox, TILE_CLUSTERS>) -> u32 {
+    var mask = 0u;
+    if (may_reach(light, b)) {
+        for (var c = 0u; c < TILE_CLUSTERS; c++) {
+            if (clusters[c].surface != 0u && may_reach(light, clusters[c])) {
+                mask |= 1u << c;
+            }
+        }
+    }
+    return mask;
+}
+
+// Takes `entries` of the pool, all or none; returns their first index into the pool,
+// or 0xffffffff when they do not fit. Never takes more than the pool, so the count
+// cannot wrap.
+fn take_from_pool(entries: u32, pool: u32) -> u32 {
+    var used = atomicLoad(&cull.pool_used);
+    loop {
+        if (used > pool || entries > pool - used) {
+            return 0xffffffffu;
+        }
+        let r = atomicCompareExchangeWeak(&cull.pool_used, used, used + entries);
+        if (r.exchanged) {
+            return used;
+        }
+        used = r.old_value;
+    }
+    return 0xffffffffu;
+}
+
+// One workgroup per tile: its group's list tested against the tile's box and its
+// clusters' boxes, twice: once to count each cluster's list, then, in a region of the
+// pool the tile takes for them together, to write them, each in its group list's
+// (ascending) order. A cluster's list whose writing did not count what its counting
+// did (which the same test on the same values cannot do) or that did not fit the pool
+// gets every light.
 @compute @workgroup_size(64)
 fn assign(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(local_invocation_index) li: u32,
 ) {
     let tile = wid.x;
+    let tiles = tile_count();
     let b = cull.boxes[tile];
+    var clusters: array<TileBox, TILE_CLUSTERS>;
+    for (var c = 0u; c < TILE_CLUSTERS; c++) {
+        clusters[c] = cull.boxes[tiles + tile * TILE_CLUSTERS + c];
+    }
     let n = params.light_count;
-    let capacity = cull.capacity;
-    let first = n + tile * capacity;
     let tx = tile % params.tiles_x;
     let ty = tile / params.tiles_x;
-    let tiles = tile_count();
-    var source = tile_ranges[tiles + (ty / GROUP_TILES) * groups_x() + tx / GROUP_TILES];
+    let group = (ty / GROUP_TILES) * groups_x() + tx / GROUP_TILES;
+    var source = tile_ranges[tiles * TILE_RANGE_ENTRIES + group];
     // Background-only tiles list nothing; a tile with a non-finite position lists
     // every light. Either way no light is tested (the same for the whole workgroup).
     if (b.surface == 0u || b.not_finite != 0u) {
         source.y = 0u;
     }
-    let listed = compact(li, source, b, first, capacity);
+    if (li < TILE_CLUSTERS) {
+        atomicStore(&wg_kept[li], 0u);
+    }
+    workgroupBarrier();
+    // Counting: each invocation its own lights, then the workgroup's sums.
+    var kept = vec4<u32>(0u);
+    for (var k = li; k < source.y; k += GROUP) {
+        let mask = cluster_mask(all_lights[tile_lights[source.x + k]], b, clusters);
+        kept += (vec4<u32>(mask) >> vec4<u32>(0u, 1u, 2u, 3u)) & vec4<u32>(1u);
+    }
+    for (var c = 0u; c < TILE_CLUSTERS; c++) {
+        atomicAdd(&wg_kept[c], kept[c]);
+    }
+    workgroupBarrier();
+    var count = vec4<u32>(0u);
+    for (var c = 0u; c < TILE_CLUSTERS; c++) {
+        count[c] = atomicLoad(&wg_kept[c]);
+    }
     if (li == 0u) {
-        var range = vec2<u32>(first, listed);
-        if (b.not_finite != 0u || listed > capacity) {
-            range = vec2<u32>(0u, n);
+        let at = take_from_pool(count.x + count.y + count.z + count.w, tiles * cull.capacity);
+        wg_fits = select(0u, 1u, at != 0xffffffffu);
+        wg_first = n + select(0u, at, at != 0xffffffffu);
+    }
+    let fits = workgroupUniformLoad(&wg_fits) != 0u;
+    let base = workgroupUniformLoad(&wg_first);
+    // Cluster c's list starts after those of the clusters before it.
+    let first = base + vec4<u32>(0u, count.x, count.x + count.y, count.x + count.y + count.z);
+    // Writing: chunks of 64 lights, one per invocation, compacted by an inclusive
+    // prefix sum over the chunk of the clusters' keep bits, one byte each (at most 64).
+    var listed = vec4<u32>(0u);
+    if (fits) {
+        for (var chunk = 0u; chunk < source.y; chunk += GROUP) {
+            let k = chunk + li;
+            var mask = 0u;
+            var l = 0u;
+            if (k < source.y) {
+                l = tile_lights[source.x + k];
+                mask = cluster_mask(all_lights[l], b, clusters);
+            }
+            let keep = (mask & 1u) | (mask & 2u) << 7u | (mask & 4u) << 14u | (mask & 8u) << 21u;
+            wg_scan[li] = keep;
+            workgroupBarrier();
+            for (var offset = 1u; offset < GROUP; offset = offset * 2u) {
+                var v = wg_scan[li];
+                if (li >= offset) {
+                    v += wg_scan[li - offset];
+                }
+                workgroupBarrier();
+                wg_scan[li] = v;
+                workgroupBarrier();
+            }
+            let before = wg_scan[li] - keep;
+            for (var c = 0u; c < TILE_CLUSTERS; c++) {
+                let at = listed[c] + ((before >> (8u * c)) & 0xffu);
+                if ((mask & (1u << c)) != 0u && at < count[c]) {
+                    tile_lights[first[c] + at] = l;
+                }
+            }
+            let chunk_kept = wg_scan[GROUP - 1u];
+            listed += (vec4<u32>(chunk_kept) >> vec4<u32>(0u, 8u, 16u, 24u)) & vec4<u32>(0xffu);
+            // Every invocation has read the sums before the next chunk overwrites them.
+            workgroupBarrier();
         }
-        if (listed > capacity) {
+    }
+    if (li == 0u) {
+        if (!fits && b.surface != 0u && b.not_finite == 0u) {
             atomicAdd(&cull.overflowed, 1u);
         }
-        tile_ranges[tile] = range;
-        add_count(0u, b.surface * range.y);
+        for (var c = 0u; c < TILE_CLUSTERS; c++) {
+            var range = vec2<u32>(first[c], count[c]);
+            if (b.not_finite != 0u || !fits || listed[c] != count[c]) {
+                range = vec2<u32>(0u, n);
+            }
+            tile_ranges[tile * TILE_RANGE_ENTRIES + c] = range;
+            add_count(0u, clusters[c].surface * range.y);
+        }
         add_count(2u, b.surface * n);
     }
 }

@@ -104,6 +104,22 @@ struct Params {
     tiles_x: u32,
     tile_size: u32,
 }
+// The record path's tile lists (src/gpu/gpu_cull.rs): per 16x16 tile,
+// TILE_RANGE_ENTRIES entries of tile_ranges: its TILE_CLUSTERS depth clusters'
+// ranges, then its 256 pixels' cluster numbers, 2 bits each, 16 to a word.
+const TILE_CLUSTERS: u32 = 4u;
+const TILE_RANGE_ENTRIES: u32 = 12u;
+// The entry of tile_ranges holding the list of pixel (x, y) on the record path: its
+// tile's cluster whose number the bounds pass wrote (src/gpu/gpu_cull.rs).
+// In the shared section because the culling passes' inputs section, which defines
+// `pixel_cluster`, calls it too.
+fn tile_pixel_cluster(x: u32, y: u32) -> u32 {
+    let tile = (y / params.tile_size) * params.tiles_x + x / params.tile_size;
+    let k = (y % params.tile_size) * params.tile_size + x % params.tile_size;
+    let words = tile_ranges[tile * TILE_RANGE_ENTRIES + TILE_CLUSTERS + k / 32u];
+    let word = select(words.x, words.y, (k / 16u) % 2u == 1u);
+    return tile * TILE_RANGE_ENTRIES + ((word >> (2u * (k % 16u))) & 3u);
+}
 // --- End of shared ---
 
 // The lights of this chunk: a uniform buffer, because every invocation reads the same
@@ -172,15 +188,14 @@ fn store3(i: u32, c: vec3<f32>) {
 
 // Which entry of tile_ranges holds pixel i's light list (CULLED). On the host path
 // (tile_size 0) its depth cluster, which the host wrote in its normal's w; on the
-// record path, whose lists the GPU built per 2D tile (src/gpu/gpu_cull.rs), its tile.
+// record path, whose lists the GPU built per depth cluster of a tile
+// (src/gpu/gpu_cull.rs), the cluster its tile's bounds pass put it in.
 fn pixel_cluster(i: u32) -> u32 {
     if (params.tile_size == 0u) {
         return u32(normals[i].w);
     }
     let pixel = params.pixel_base + i;
-    let x = pixel % params.width;
-    let y = pixel / params.width;
-    return (y / params.tile_size) * params.tiles_x + x / params.tile_size;
+    return tile_pixel_cluster(pixel % params.width, pixel / params.width);
 }
 // --- End of inputs ---
 

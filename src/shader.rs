@@ -403,7 +403,7 @@ impl InputLayout {
              fn pixel_xy(i: u32) -> vec2<i32> {\n    let pixel = params.pixel_base + i;\n    \
              return vec2<i32>(i32(pixel % params.width), i32(pixel / params.width));\n}\n\
              fn pixel_cluster(i: u32) -> u32 {\n    let xy = vec2<u32>(pixel_xy(i));\n    \
-             return (xy.y / params.tile_size) * params.tiles_x + xy.x / params.tile_size;\n}\n",
+             return tile_pixel_cluster(xy.x, xy.y);\n}\n",
         );
         if self.reads_decode() {
             let _ = write!(

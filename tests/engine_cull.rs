@@ -154,7 +154,10 @@ fn culled_matches_unculled(
     for sums in SumScheme::ALL {
         let plan = PlanOptions::new().sums(sums);
         let with = culled_matches_unculled_with(app, (scene, g, plan), inputs, options.clone());
-        assert_eq!(with.evaluated, counts.evaluated, "{sums:?}");
+        // Which tiles find the pool full depends on the order the device runs them in.
+        if counts.overflowed_tiles == 0 {
+            assert_eq!(with.evaluated, counts.evaluated, "{sums:?}");
+        }
     }
     counts
 }
@@ -289,6 +292,135 @@ fn group_lists_of_many_small_lights_are_bit_identical_and_cull() {
     assert!(small.overflowed_groups > 0, "{small:?}");
     assert!(small.overflowed_groups < 6, "{small:?}");
     assert!(small.evaluated > counts.evaluated, "{small:?} {counts:?}");
+    for x in b.into_buffers() {
+        app.destroy_buffer(x);
+    }
+    assert_quiet(&app);
+}
+
+/// A 64×48 G-buffer whose every 16×16 tile holds two surfaces, columns alternating
+/// between a near wall (1 from the eye) and a far one (8 from it), facing the eye, and
+/// small glTF-ranged lights (range 0.3) just in front of the far wall only: a tile's
+/// 2D box spans both walls, so it keeps every light of its far pixels for its near ones
+/// too, while its depth clusters keep the walls apart.
+fn two_walls() -> (Scene, GBuffer) {
+    let (width, height) = (64u32, 48u32);
+    let (mut scene, _) = illum::demo::default_scene(width, height);
+    scene.eye = [0.0; 3];
+    let mut normals = Vec::new();
+    let mut positions = Vec::new();
+    for y in 0..height {
+        for x in 0..width {
+            let depth = if x % 2 == 0 { 1.0 } else { 8.0 };
+            let (u, v) = (
+                x as f32 / width as f32 - 0.5,
+                y as f32 / height as f32 - 0.5,
+            );
+            positions.push([u * depth, v * depth, -depth]);
+            normals.push([0.0, 0.0, 1.0]);
+        }
+    }
+    let albedo = vec![[0.8, 0.7, 0.6]; (width * height) as usize];
+    let g = GBuffer::new(
+        width,
+        height,
+        normals,
+        Some(positions.clone()),
+        Some(albedo),
+    )
+    .unwrap();
+    scene.lights.retain(|l| !matches!(l, Light::Point { .. }));
+    for k in 0..200usize {
+        let p = positions[(k * 7919 + 13) % positions.len()];
+        let p = if p[2] > -2.0 {
+            // A near pixel: the far wall's point behind it.
+            [p[0] * 8.0, p[1] * 8.0, -8.0]
+        } else {
+            p
+        };
+        scene.lights.push(Light::Point {
+            position: [p[0] as f64, p[1] as f64, p[2] as f64 + 0.1],
+            emitter: Emitter {
+                color: Rgb([1.0, 0.9, 0.8]),
+                intensity: 0.05,
+                ..Default::default()
+            },
+            falloff: Falloff {
+                attenuation: Attenuation::Gltf { range: Some(0.3) },
+                spot: None,
+                range: None,
+            },
+        });
+    }
+    (scene, g)
+}
+
+/// Σ over 16×16 tiles of surface pixels × lights whose range reaches the tile's box
+/// (exact, without the GPU's margins): what lists per 2D tile would evaluate.
+fn pairs_per_2d_tile(scene: &Scene, g: &GBuffer) -> u64 {
+    let positions = g.positions().unwrap();
+    let (w, h) = (g.width() as usize, g.height() as usize);
+    let mut pairs = 0;
+    for ty in (0..h).step_by(16) {
+        for tx in (0..w).step_by(16) {
+            let (mut lo, mut hi) = (glam::DVec3::splat(f64::MAX), glam::DVec3::splat(f64::MIN));
+            let mut surface = 0u64;
+            for y in ty..(ty + 16).min(h) {
+                for x in tx..(tx + 16).min(w) {
+                    let i = y * w + x;
+                    if g.normals()[i] != [0.0; 3] {
+                        let p = glam::DVec3::from_array(positions[i].map(f64::from));
+                        lo = lo.min(p);
+                        hi = hi.max(p);
+                        surface += 1;
+                    }
+                }
+            }
+            let reaching = scene
+                .lights
+                .iter()
+                .filter(|l| match l {
+                    Light::Point {
+                        position,
+                        falloff:
+                            Falloff {
+                                attenuation: Attenuation::Gltf { range: Some(r) },
+                                ..
+                            },
+                        ..
+                    } => {
+                        let p = glam::DVec3::from_array(*position);
+                        let gap = (lo - p).max(p - hi).max(glam::DVec3::ZERO);
+                        gap.length() <= *r
+                    }
+                    _ => true,
+                })
+                .count() as u64;
+            pairs += surface * reaching;
+        }
+    }
+    pairs
+}
+
+/// Tiles across a depth discontinuity: the depth clusters' lists leave out, for the
+/// near wall's pixels, the lights of the far wall that a 2D tile's list keeps. The
+/// image is the unculled one bit for bit, for every sum scheme.
+#[test]
+fn depth_clusters_keep_a_near_surface_apart_from_a_far_one() {
+    let app = App::new();
+    assert!(app.sync_validation, "VK_EXT_validation_features is missing");
+    let (scene, g) = two_walls();
+    let b = upload(&app, &scene, &g);
+    let inputs = |out: &HostBuffer| b.gpu_inputs(out);
+    let counts = culled_matches_unculled(&app, &scene, &g, &inputs, EngineOptions::new());
+    let per_2d_tile = pairs_per_2d_tile(&scene, &g);
+    eprintln!("two walls: {counts:?}, per 2D tile {per_2d_tile}");
+    assert_eq!(counts.overflowed_tiles, 0, "{counts:?}");
+    // Half of each tile's pixels are near, and no light reaches them.
+    assert!(
+        counts.evaluated * 10 <= per_2d_tile * 6,
+        "{counts:?} against {per_2d_tile} per 2D tile"
+    );
     for x in b.into_buffers() {
         app.destroy_buffer(x);
     }

@@ -167,7 +167,8 @@ impl EngineOptions {
             ..self
         }
     }
-    /// At most `lights` entries in one tile's own list; a tile with more gets every
+    /// At most `lights` entries per tile, on average, in the pool the GPU's cluster
+    /// lists share; a tile whose clusters' lists do not fit what is left gets every
     /// light.
     pub fn max_lights_per_tile(self, lights: u32) -> EngineOptions {
         EngineOptions {

@@ -1,28 +1,41 @@
-//! Tiled light culling on the GPU, for the record path, whose inputs the host cannot
-//! read: three compute passes recorded before the shading (`shaders/cull.wgsl`).
+//! Clustered light culling on the GPU, for the record path, whose inputs the host
+//! cannot read: three compute passes recorded before the shading
+//! (`shaders/cull.wgsl`).
 //!
-//! 1. **Tile bounds**: one workgroup per 16×16 tile reads each pixel with the shading's
+//! 1. **Bounds**: one workgroup per 16×16 tile reads each pixel with the shading's
 //!    own loaders (the inputs section `src/shader.rs` writes for the frame's layout:
 //!    buffers, images, or positions reconstructed from depth) and reduces the surface
 //!    pixels' P − eye to a box, counting them, and marking a tile where some surface
-//!    position is not finite.
+//!    position is not finite. It then cuts the tile's surface pixels into
+//!    [`TILE_CLUSTERS`] depth clusters, equal slices of their range of distances from
+//!    the eye (2.5D, as Olsson and Assarsson's clustered shading slices a tile's depth
+//!    range), reduces each cluster's positions to its own box, and writes each pixel's
+//!    cluster number (2 bits) beside the tile's ranges. A tile across a silhouette so
+//!    keeps the near surface apart from the far one, and a slope is cut into strips.
 //! 2. **Group assignment**: one workgroup per group of [`GROUP_TILES`]×[`GROUP_TILES`]
 //!    tiles forms the union of its tiles' boxes (f32 `min`/`max`, exact; a group with
 //!    a tile whose positions are not all finite is never culled), tests the lights 64
 //!    at a time, one per invocation, and compacts the ones that may reach the group's
 //!    box with a workgroup prefix sum, so the group's list is in ascending light order.
-//! 3. **Assignment**: one workgroup per tile tests its group's list the same way
-//!    against the tile's box, so each tile's list is in ascending light order too: the
-//!    shading adds the same nonzero terms in the same order as unculled.
+//! 3. **Assignment**: one workgroup per tile tests its group's list against the tile's
+//!    box and, where that does not rule a light out, against each cluster's box, first
+//!    counting each cluster's list, then taking one region for them together from a
+//!    pool shared by all tiles (an atomic count; lists are as long as they are, not as
+//!    a fixed region allows), then writing them with a prefix sum, so each cluster's
+//!    list is in ascending light order too: the shading adds the same nonzero terms in
+//!    the same order as unculled.
 //!
-//! Tests of a light against a box drop from tiles × lights to groups × lights plus,
-//! per tile, its group's list: with many small lights a group lists a small part of
-//! them.
+//! Tests of a light against a box drop from clusters × lights to groups × lights plus,
+//! per tile, its group's list (and per cluster the lights that reach the tile): with
+//! many small lights a group lists a small part of them.
 //!
-//! The shading (`CULLED`) then reads the tile's list through `pixel_cluster`.
+//! The shading (`CULLED`) then reads the pixel's cluster's list through
+//! `pixel_cluster`, which reads the number the bounds pass wrote: the cut is made once,
+//! so it needs no arithmetic to agree between passes. Any cut is sound, since each
+//! cluster's box holds exactly its own pixels' positions.
 //!
 //! # Why a light left out adds exactly zero
-//! Let P be the f32 position the shading reads at a surface pixel of the tile (the box
+//! Let P be the f32 position the shading reads at a surface pixel of the cluster (the box
 //! holds exactly the min and max of those values: f32 `min`/`max` are exact), L the
 //! light's f32 position, R its range (`attenuation.w`) and, for glTF attenuation,
 //! W = 1/`attenuation.x` its window, u = 2⁻²⁴.
@@ -70,15 +83,17 @@
 //!
 //! # Capacity and overflow
 //! A frame slot's list buffer holds the identity list 0, 1, …, n − 1 (written by the
-//! host), then one region per tile of `capacity` entries, then one region per group of
-//! `capacity` × [`GROUP_TILES`]² entries (as many as its tiles together), capacity
-//! derived from the buffer's size. A tile or group whose list would not fit gets the
-//! identity list: slower, never wrong (a tile of an overflowed group tests every
-//! light, as with one level). The groups' ranges follow the tiles' in the range
-//! buffer. Blocked sums end their blocks at fixed scene light indices (the shader's
-//! `enter_block`), so a list groups its lights as the whole list does. Frames of more
-//! than one pixel pass, and frames whose lights or lists do not fit one storage binding,
-//! shade unculled.
+//! host), then the clusters' pool of `capacity` entries per tile, then one region per
+//! group of `capacity` × [`GROUP_TILES`]² entries (as many as its tiles' share of the
+//! pool), capacity derived from the buffer's size. A tile whose clusters' lists do not
+//! fit what is left of the pool, and a group whose list does not fit its region, get
+//! the identity list: slower, never wrong (a tile of an overflowed group tests every
+//! light, as with one level). Which tiles find the pool full depends on the order the
+//! device runs them in; the image does not. The groups' ranges follow the tiles' in the
+//! range buffer. Blocked sums end their blocks at fixed scene light indices (the
+//! shader's `enter_block`), so a list groups its lights as the whole list does. Frames
+//! of more than one pixel pass, and frames whose lights or lists do not fit one storage
+//! binding, shade unculled.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -94,8 +109,14 @@ use crate::vk::{
 
 /// Tile edge in pixels (the host's tiles: `crate::cull::TILE`).
 pub const TILE: u32 = crate::cull::TILE;
-/// Entries of one tile's own list, unless lowered ([`super::EngineOptions`]).
+/// Entries of the clusters' list pool per tile, unless lowered
+/// ([`super::EngineOptions`]).
 pub const TILE_CAPACITY: u32 = 256;
+/// Depth clusters per tile (`TILE_CLUSTERS` in the shaders).
+pub const TILE_CLUSTERS: u32 = 4;
+/// `tile_ranges` entries per tile: its clusters' ranges, then 8 entries (16 words) of
+/// its 256 pixels' 2-bit cluster numbers (`TILE_RANGE_ENTRIES` in the shaders).
+const TILE_RANGE_ENTRIES: u64 = TILE_CLUSTERS as u64 + 8;
 /// Tiles along each edge of a group of the first assignment level (`GROUP_TILES` in
 /// the shader).
 pub const GROUP_TILES: u32 = 8;
@@ -113,15 +134,16 @@ const COUNTS_BYTES: u64 = 32;
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 #[non_exhaustive]
 pub struct PairCounts {
-    /// Σ over tiles of surface pixels × lights listed: the pairs the shading evaluated.
+    /// Σ over clusters of surface pixels × lights listed: the pairs the shading
+    /// evaluated.
     pub evaluated: u64,
     /// Surface pixels × lights.
     pub total: u64,
-    /// Tiles whose list did not fit their region and got every light.
+    /// Tiles whose clusters' lists did not fit the pool and got every light.
     pub overflowed_tiles: u32,
     /// Groups of tiles whose list did not fit their region and got every light.
     pub overflowed_groups: u32,
-    /// Entries of one tile's own list in that frame.
+    /// Entries of the clusters' pool per tile in that frame.
     pub capacity: u32,
 }
 
@@ -198,12 +220,13 @@ impl GpuCull {
     }
 }
 
-/// Entries of a tile's own list unless the options say: a sixteenth of the lights, from
+/// Pool entries per tile unless the options say: a sixteenth of the lights, from
 /// [`TILE_CAPACITY`] up to what keeps a slot's list buffer within [`LIST_BUDGET`] (and
-/// the device's storage range). A list that does not fit gets every light, so with many
-/// lights the capacity is most of the frame's cost: at 100,003 lights on a 960×540 frame,
-/// 256 entries left 145 tiles with every light (3.6 G pairs, 45 s on lavapipe), 4,096
-/// left 41 (1.1 G, 10 s; BENCHMARKS.md, *Culling on the GPU*).
+/// the device's storage range). A tile whose lists do not fit gets every light, so with
+/// many lights the capacity was most of the frame's cost while each tile had a fixed
+/// region: at 100,003 lights on a 960×540 frame, 256 entries left 145 tiles with every
+/// light (3.6 G pairs, 45 s on lavapipe), 4,096 left 41 (1.1 G, 10 s; BENCHMARKS.md,
+/// *Culling on the GPU*). Since the groups' regions are sized by it too, it stays.
 fn default_capacity(lights: u64, regions: u64, limits: &DeviceLimits) -> u64 {
     let budget = LIST_BUDGET.min(limits.max_storage_buffer_range) / 4;
     let fitting = budget.saturating_sub(lights) / regions.max(1);
@@ -212,6 +235,17 @@ fn default_capacity(lights: u64, regions: u64, limits: &DeviceLimits) -> u64 {
 
 /// Bytes a frame slot's list buffer may take by [`default_capacity`].
 pub const LIST_BUDGET: u64 = 64 << 20;
+
+/// Bytes of the counts, the tile boxes and the cluster boxes.
+fn box_bytes(tiles: u64) -> u64 {
+    COUNTS_BYTES + tiles * (1 + TILE_CLUSTERS as u64) * TILE_BOX_BYTES
+}
+
+/// Bytes of `tile_ranges`: per tile its clusters' ranges and pixels' clusters, then the
+/// groups' ranges.
+fn range_bytes(tiles: u64, groups: u64) -> u64 {
+    (tiles * TILE_RANGE_ENTRIES + groups) * 8
+}
 
 fn regions(tiles: u64, groups: u64) -> u64 {
     tiles + groups * (GROUP_TILES * GROUP_TILES) as u64
@@ -259,9 +293,9 @@ pub(super) fn culled(
         && tiles <= limits.max_workgroup_count_x as u64
         && n * (TILE * TILE) as u64 <= u32::MAX as u64
         && fits(n * LIGHT_STRIDE)
-        && fits(COUNTS_BYTES + tiles * TILE_BOX_BYTES)
+        && fits(box_bytes(tiles))
         && capacity > 0
-        && fits((tiles + groups) * 8)
+        && fits(range_bytes(tiles, groups))
         && fits((n + regions(tiles, groups) * capacity) * 4);
     if !applies {
         return Ok(work);
@@ -380,12 +414,12 @@ impl CullBuffers {
     /// Grows the buffers to what `c` with `n` lights needs.
     fn grow(&mut self, device: &Arc<vk::Device>, c: &GpuCull, n: u64) -> Result<()> {
         let tiles = c.tiles as u64;
+        grown(&mut self.data, device, box_bytes(tiles))?;
         grown(
-            &mut self.data,
+            &mut self.ranges,
             device,
-            COUNTS_BYTES + tiles * TILE_BOX_BYTES,
+            range_bytes(tiles, c.groups as u64),
         )?;
-        grown(&mut self.ranges, device, (tiles + c.groups as u64) * 8)?;
         let needed = (n + c.regions() * c.capacity as u64) * 4;
         if self.lists.as_ref().is_none_or(|b| b.size() < needed) {
             // A new buffer holds no identity list yet.
