@@ -234,26 +234,37 @@ fn reduced(li: u32, own: TileBox) -> TileBox {
 }
 
 // The distance from which the shading's falloff of `light` is exactly 0, or MAX_F32.
-fn reach(light: Light) -> f32 {
-    let a = light.attenuation;
+fn reach(position: vec4<f32>, a: vec4<f32>, models: vec4<u32>) -> f32 {
     // Directional lights, and lights without falloff (falloff() returns 1).
-    if (light.position.w == 0.0 || (light.models.x == 0u && light.models.y == 0u && a.w >= MAX_F32)) {
+    if (position.w == 0.0 || (models.x == 0u && models.y == 0u && a.w >= MAX_F32)) {
         return MAX_F32;
     }
     var r = a.w;
     // glTF's window: q = d * a.x >= 1 makes 1 - q^4 <= 0.
-    if (light.models.x == 2u && a.x >= MIN_NORMAL_F32) {
+    if (models.x == 2u && a.x >= MIN_NORMAL_F32) {
         r = min(r, 1.0 / a.x);
     }
     return r;
 }
 
-// Whether `light` may add anything to a pixel of box b: false only when the box is
-// farther than its reach, with the margins.
-fn may_reach(light: Light, b: TileBox) -> bool {
-    let r = reach(light);
-    let p = light.position.xyz;
-    if (r >= MAX_F32 || !all_finite(p)) {
+// What the tests read of light l: its position and its reach (MAX_F32 when it is not
+// culled). Only the three fields they need are loaded (on lavapipe each storage load
+// is a loop over the lanes).
+fn light_sphere(l: u32) -> vec4<f32> {
+    let position = all_lights[l].position;
+    let r = reach(position, all_lights[l].attenuation, all_lights[l].models);
+    if (!all_finite(position.xyz)) {
+        return vec4<f32>(position.xyz, MAX_F32);
+    }
+    return vec4<f32>(position.xyz, r);
+}
+
+// Whether a light of `sphere` (`light_sphere`) may add anything to a pixel of box b:
+// false only when the box is farther than its reach, with the margins.
+fn may_reach(sphere: vec4<f32>, b: TileBox) -> bool {
+    let r = sphere.w;
+    let p = sphere.xyz;
+    if (r >= MAX_F32) {
         return true;
     }
     let gap = max(max(b.lo - p, p - b.hi), vec3<f32>(0.0));
@@ -297,23 +308,12 @@ fn compact(li: u32, source: vec2<u32>, b: TileBox, first: u32, capacity: u32) ->
         var l = 0u;
         if (k < source.y) {
             l = tile_lights[source.x + k];
-            if (may_reach(all_lights[l], b)) {
+            if (may_reach(light_sphere(l), b)) {
                 keep = 1u;
             }
         }
-        wg_scan[li] = keep;
-        workgroupBarrier();
-        for (var offset = 1u; offset < GROUP; offset = offset * 2u) {
-            var v = wg_scan[li];
-            if (li >= offset) {
-                v += wg_scan[li - offset];
-            }
-            workgroupBarrier();
-            wg_scan[li] = v;
-            workgroupBarrier();
-        }
         // Lights of this chunk before l that stay, after those of earlier chunks.
-        let at = listed + wg_scan[li] - keep;
+        let at = listed + scanned(li, keep) - keep;
         if (keep == 1u && at < capacity) {
             tile_lights[first + at] = l;
         }
@@ -379,9 +379,33 @@ var<workgroup> wg_first: u32;
 // 1 when the pool had room for the tile's clusters' lists.
 var<workgroup> wg_fits: u32;
 
+// Lights that reach some cluster, kept by `assign` between its two sweeps: a light's
+// index (below 2^28: the host culls at most 2^24 lights) and its clusters' bits above.
+const SURVIVORS: u32 = 2048u;
+const SURVIVOR_MASK_SHIFT: u32 = 28u;
+const SURVIVOR_INDEX: u32 = 0x0fffffffu;
+var<workgroup> wg_survivors: array<u32, SURVIVORS>;
+
+// The workgroup's inclusive prefix sum of `own` at this invocation; wg_scan[GROUP - 1]
+// then holds the total until the caller's next barrier.
+fn scanned(li: u32, own: u32) -> u32 {
+    wg_scan[li] = own;
+    workgroupBarrier();
+    for (var offset = 1u; offset < GROUP; offset = offset * 2u) {
+        var v = wg_scan[li];
+        if (li >= offset) {
+            v += wg_scan[li - offset];
+        }
+        workgroupBarrier();
+        wg_scan[li] = v;
+        workgroupBarrier();
+    }
+    return wg_scan[li];
+}
+
 // Which of the tile's clusters `light` may reach: bit c for cluster c (only clusters
 // with surface pixels), 0 when it does not reach the tile's box.
-fn cluster_mask(light: Light, b: TileBox, clusters: array<TileBox, TILE_CLUSTERS>) -> u32 {
+fn cluster_mask(light: vec4<f32>, b: TileBox, clusters: array<TileBox, TILE_CLUSTERS>) -> u32 {
     var mask = 0u;
     if (may_reach(light, b)) {
         for (var c = 0u; c < TILE_CLUSTERS; c++) {
@@ -412,11 +436,12 @@ fn take_from_pool(entries: u32, pool: u32) -> u32 {
 }
 
 // One workgroup per tile: its group's list tested against the tile's box and its
-// clusters' boxes, twice: once to count each cluster's list, then, in a region of the
-// pool the tile takes for them together, to write them, each in its group list's
-// (ascending) order. A cluster's list whose writing did not count what its counting
-// did (which the same test on the same values cannot do) or that did not fit the pool
-// gets every light.
+// clusters' boxes, counting each cluster's list and keeping the lights that reach some
+// cluster in workgroup memory; then, in a region of the pool the tile takes for its
+// lists together, writing them from what was kept (or, where that did not fit, from
+// the group's list tested again), each in its group list's (ascending) order. A
+// cluster's list whose writing did not count what its counting did (which the same
+// test on the same values cannot do) or that did not fit the pool gets every light.
 @compute @workgroup_size(64)
 fn assign(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -442,12 +467,28 @@ fn assign(
     if (li < TILE_CLUSTERS) {
         atomicStore(&wg_kept[li], 0u);
     }
-    workgroupBarrier();
-    // Counting: each invocation its own lights, then the workgroup's sums.
+    // Counting: each invocation its own lights, then the workgroup's sums; the lights
+    // that reach some cluster are kept, in order, with their clusters, in workgroup
+    // memory while they fit (compacted by a prefix sum over each chunk of 64).
     var kept = vec4<u32>(0u);
-    for (var k = li; k < source.y; k += GROUP) {
-        let mask = cluster_mask(all_lights[tile_lights[source.x + k]], b, clusters);
+    var survivors = 0u;
+    for (var chunk = 0u; chunk < source.y; chunk += GROUP) {
+        let k = chunk + li;
+        var mask = 0u;
+        var l = 0u;
+        if (k < source.y) {
+            l = tile_lights[source.x + k];
+            mask = cluster_mask(light_sphere(l), b, clusters);
+        }
         kept += (vec4<u32>(mask) >> vec4<u32>(0u, 1u, 2u, 3u)) & vec4<u32>(1u);
+        let survives = select(0u, 1u, mask != 0u);
+        let before = survivors + scanned(li, survives) - survives;
+        if (survives == 1u && before < SURVIVORS) {
+            wg_survivors[before] = l | (mask << SURVIVOR_MASK_SHIFT);
+        }
+        survivors += wg_scan[GROUP - 1u];
+        // Every invocation has read the sums before the next chunk overwrites them.
+        workgroupBarrier();
     }
     for (var c = 0u; c < TILE_CLUSTERS; c++) {
         atomicAdd(&wg_kept[c], kept[c]);
@@ -466,31 +507,28 @@ fn assign(
     let base = workgroupUniformLoad(&wg_first);
     // Cluster c's list starts after those of the clusters before it.
     let first = base + vec4<u32>(0u, count.x, count.x + count.y, count.x + count.y + count.z);
-    // Writing: chunks of 64 lights, one per invocation, compacted by an inclusive
-    // prefix sum over the chunk of the clusters' keep bits, one byte each (at most 64).
+    // Writing: from the kept lights, or where they did not fit, from the group's list
+    // tested again; chunks of 64 lights, one per invocation, compacted by a prefix sum
+    // over the chunk of the clusters' keep bits, one byte each (at most 64).
+    let from_survivors = survivors <= SURVIVORS;
+    let entries = select(source.y, survivors, from_survivors);
     var listed = vec4<u32>(0u);
     if (fits) {
-        for (var chunk = 0u; chunk < source.y; chunk += GROUP) {
+        for (var chunk = 0u; chunk < entries; chunk += GROUP) {
             let k = chunk + li;
             var mask = 0u;
             var l = 0u;
-            if (k < source.y) {
-                l = tile_lights[source.x + k];
-                mask = cluster_mask(all_lights[l], b, clusters);
+            if (k < entries) {
+                if (from_survivors) {
+                    l = wg_survivors[k] & SURVIVOR_INDEX;
+                    mask = wg_survivors[k] >> SURVIVOR_MASK_SHIFT;
+                } else {
+                    l = tile_lights[source.x + k];
+                    mask = cluster_mask(light_sphere(l), b, clusters);
+                }
             }
             let keep = (mask & 1u) | (mask & 2u) << 7u | (mask & 4u) << 14u | (mask & 8u) << 21u;
-            wg_scan[li] = keep;
-            workgroupBarrier();
-            for (var offset = 1u; offset < GROUP; offset = offset * 2u) {
-                var v = wg_scan[li];
-                if (li >= offset) {
-                    v += wg_scan[li - offset];
-                }
-                workgroupBarrier();
-                wg_scan[li] = v;
-                workgroupBarrier();
-            }
-            let before = wg_scan[li] - keep;
+            let before = scanned(li, keep) - keep;
             for (var c = 0u; c < TILE_CLUSTERS; c++) {
                 let at = listed[c] + ((before >> (8u * c)) & 0xffu);
                 if ((mask & (1u << c)) != 0u && at < count[c]) {

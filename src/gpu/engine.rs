@@ -160,7 +160,8 @@ impl EngineOptions {
             ..self
         }
     }
-    /// Whether to cull ranged lights by tile on the GPU (on by default).
+    /// Whether to cull ranged lights by depth cluster of each tile on the GPU (on by
+    /// default).
     pub fn gpu_culling(self, gpu_culling: bool) -> EngineOptions {
         EngineOptions {
             gpu_culling,
@@ -421,7 +422,7 @@ impl GpuInputs {
 #[non_exhaustive]
 pub struct RecordedFrame {
     pub recorded: Recorded,
-    /// The variant that runs (`culled` when the GPU culled the lights by tile).
+    /// The variant that runs (`culled` when the GPU culled the lights by cluster).
     pub variant: crate::VariantKey,
     pub light_loop: LightLoop,
     pub lights: usize,

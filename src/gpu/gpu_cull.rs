@@ -19,11 +19,13 @@
 //!    box with a workgroup prefix sum, so the group's list is in ascending light order.
 //! 3. **Assignment**: one workgroup per tile tests its group's list against the tile's
 //!    box and, where that does not rule a light out, against each cluster's box, first
-//!    counting each cluster's list, then taking one region for them together from a
-//!    pool shared by all tiles (an atomic count; lists are as long as they are, not as
-//!    a fixed region allows), then writing them with a prefix sum, so each cluster's
-//!    list is in ascending light order too: the shading adds the same nonzero terms in
-//!    the same order as unculled.
+//!    counting each cluster's list (and keeping, up to 2,048, the lights that reach
+//!    some cluster in workgroup memory with their clusters' bits), then taking one
+//!    region for them together from a pool shared by all tiles (an atomic count; lists
+//!    are as long as they are, not as a fixed region allows), then writing them with a
+//!    prefix sum from what it kept (past 2,048, from the group's list tested again), so
+//!    each cluster's list is in ascending light order too: the shading adds the same
+//!    nonzero terms in the same order as unculled.
 //!
 //! Tests of a light against a box drop from clusters × lights to groups × lights plus,
 //! per tile, its group's list (and per cluster the lights that reach the tile): with
@@ -291,6 +293,8 @@ pub(super) fn culled(
         && !lights_forced
         && tiles > 0
         && tiles <= limits.max_workgroup_count_x as u64
+        // The counts add surface pixels × lights in 32 bits; it also keeps light
+        // indices below 2^28, which the assignment packs with 4 cluster bits.
         && n * (TILE * TILE) as u64 <= u32::MAX as u64
         && fits(n * LIGHT_STRIDE)
         && fits(box_bytes(tiles))
