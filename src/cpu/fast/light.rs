@@ -18,6 +18,11 @@ use crate::plan::{SpecularVariant, SumScheme, VariantKey};
 
 /// The shader's `add_light` for a variant with falloff: one light's weight, δ mask,
 /// diffuse and specular terms at every lane, added to `sums`.
+///
+/// A light that weighs exactly 0 at every surface lane adds exact zeros to every sum,
+/// which leaves each sum as it is (the rule culling rests on): skipped, first on the
+/// squared distance alone ([`beyond_range`], before L is normalised and the
+/// attenuation divided), then on the weight.
 #[inline(always)]
 pub(super) fn add_light(key: &VariantKey, px: &Pixel, light: &PackedLight, sums: &mut Sums) {
     let lp = light.position;
@@ -28,11 +33,16 @@ pub(super) fn add_light(key: &VariantKey, px: &Pixel, light: &PackedLight, sums:
             to_light[k][l] = lp[k] - px.p[k][l] * lp[3];
         }
     }
+    if beyond_range(light, to_light, &px.surface) {
+        return;
+    }
     let ldir = safe_normalize(to_light, at_light_fallback(px.n));
     let w = falloff(light, to_light, ldir);
-    // A light that weighs exactly 0 at every surface lane adds exact zeros to every
-    // sum, which leaves each sum as it is (the rule culling rests on): skipped.
-    if (0..L).all(|l| !px.surface[l] || w[l] == 0.0) {
+    let mut weighs = false;
+    for l in 0..L {
+        weighs |= px.surface[l] & (w[l] != 0.0);
+    }
+    if !weighs {
         return;
     }
     if key.light_ambient {
@@ -43,22 +53,27 @@ pub(super) fn add_light(key: &VariantKey, px: &Pixel, light: &PackedLight, sums:
         }
     }
     let n_dot_l = dot(px.n, ldir);
-    let mut lit = [false; L];
+    // The δ mask as a factor (1 or 0): w (finite, see `falloff`) times it is w or an
+    // exact zero, which adds to a sum as the shader's selected +0 does
+    // ([`lit_cosine`]). Reading the colours once, outside the lane loops, and
+    // multiplying rather than selecting, keeps each loop straight-line vector code (a
+    // colour read inside a lane's `if lit` was a masked gather per channel).
+    let mut lit_w = [0.0; L];
+    let mut any_lit = false;
     for l in 0..L {
-        lit[l] = n_dot_l[l] > 0.0 || mutants::on(Mutant::NoDeltaMask);
+        let f = lit_factor(n_dot_l[l]);
+        lit_w[l] = w[l] * f;
+        any_lit |= f != 0.0;
     }
-    if !lit.iter().any(|&b| b) {
+    if !any_lit {
         return;
     }
+    let (dif, spec) = (light.diffuse, light.specular);
     if key.diffuse {
         for k in 0..3 {
             for l in 0..L {
-                let t = if lit[l] {
-                    (w[l] * n_dot_l[l]) * light.diffuse[k]
-                } else {
-                    0.0
-                };
-                sums.diffuse.accumulate(k, l, t, key.sums);
+                sums.diffuse
+                    .accumulate(k, l, (lit_w[l] * n_dot_l[l]) * dif[k], key.sums);
             }
         }
     }
@@ -70,16 +85,41 @@ pub(super) fn add_light(key: &VariantKey, px: &Pixel, light: &PackedLight, sums:
         };
         for k in 0..3 {
             for l in 0..L {
-                let t = if lit[l] {
-                    (w[l] * power[l]) * light.specular[k]
-                } else {
-                    0.0
-                };
-                sums.specular.accumulate(k, l, t, key.sums);
+                sums.specular
+                    .accumulate(k, l, (lit_w[l] * power[l]) * spec[k], key.sums);
             }
         }
     }
 }
+
+/// Whether a light with a finite range lies beyond it at every surface lane, told
+/// from the squared distance d² (the sum [`safe_length`] takes the root of) without
+/// a root: d² > (r·(1 + 2^-19))², the square formed in f32, is d > r by a margin of
+/// more than the roundings. Proof: the threshold, two products each within u of their
+/// exact values, is at least r²(1 + 2^-19)²(1 − u)² > r²(1 + 2^-18.1); so
+/// sqrt(d²) > r(1 + 2^-19.1) and its rounding, within u below, is above r. The
+/// max with the least distance only raises d. Where d² is outside [1e-30, 1e30]
+/// `safe_length` takes the scaled form, within a few u of the exact |v|, which d²
+/// (within 3u of |v|², or +∞ only when |v|² ≥ f32::MAX(1 − 3u)) bounds the same way
+/// with room: above 1e30 the threshold is below d² only for r below 1e15, far below
+/// |v|; below 1e-30, r < 1e-15 < the least distance. Then `falloff`'s weight is 0 at
+/// every lane it tests, so the light would be skipped there anyway: this only skips it
+/// sooner. An infinite or NaN range never skips (the comparison is false).
+#[inline(always)]
+fn beyond_range(light: &PackedLight, to_light: [V; 3], surface: &[bool; L]) -> bool {
+    let r = light.attenuation[3] * (1.0 + RANGE_MARGIN);
+    let threshold = r * r;
+    let mut within = false;
+    for l in 0..L {
+        let (x, y, z) = (to_light[0][l], to_light[1][l], to_light[2][l]);
+        let d2 = x * x + y * y + z * z;
+        within |= surface[l] & !(d2 > threshold);
+    }
+    !within
+}
+
+/// The relative margin of [`beyond_range`]'s threshold: 2^-19, eight ULP of 1.
+const RANGE_MARGIN: f32 = 1.0 / (1u32 << 19) as f32;
 
 /// The specular cosine of the variant (before clamping at 0).
 #[inline(always)]

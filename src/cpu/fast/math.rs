@@ -67,10 +67,34 @@ pub(super) fn safe_normalize(v: [V; 3], fallback: [V; 3]) -> [V; 3] {
     out
 }
 
-/// The shader's `safe_length` on every lane: |v| without overflow or underflow. Both
-/// forms are formed and the fitting one selected, so the loop vectorises.
+/// The shader's `safe_length` on every lane: |v| without overflow or underflow.
+/// sqrt(v·v) on every lane first; only a block where some lane's v·v lies outside
+/// [1e-30, 1e30] (rare, so the branch is predictable) forms the scaled length too and
+/// selects, lane by lane, as the shader does. The scaled form costs three divisions
+/// and a square root per lane: formed on every block, it was most of the culled
+/// loop's falloff.
 #[inline(always)]
 pub(super) fn safe_length(v: [V; 3]) -> V {
+    let mut out = [0.0; L];
+    let mut plain = true;
+    for l in 0..L {
+        let (x, y, z) = (v[0][l], v[1][l], v[2][l]);
+        let d = x * x + y * y + z * z;
+        out[l] = d.sqrt();
+        plain &= (1e-30..=1e30).contains(&d);
+    }
+    if plain {
+        out
+    } else {
+        safe_length_scaled(v)
+    }
+}
+
+/// [`safe_length`] where some lane needs the scaled form: both forms formed and the
+/// fitting one selected, so the loop vectorises.
+#[cold]
+#[inline(never)]
+fn safe_length_scaled(v: [V; 3]) -> V {
     let mut out = [0.0; L];
     for l in 0..L {
         let (x, y, z) = (v[0][l], v[1][l], v[2][l]);
