@@ -408,6 +408,53 @@ mod tests {
         }
     }
 
+    /// `safe_length` takes the plain root where every lane's v·v is in range, and
+    /// otherwise the scaled form lane by lane: a block mixing the two kinds gives each
+    /// lane its own form's value.
+    #[test]
+    fn safe_length_scales_only_the_lanes_that_need_it() {
+        let mut v = [[0.0f32; L]; 3];
+        let want = |x: f32, y: f32, z: f32| {
+            ((x as f64).powi(2) + (y as f64).powi(2) + (z as f64).powi(2)).sqrt()
+        };
+        for l in 0..L {
+            let t = 0.1 + l as f32 * 0.37;
+            v[0][l] = t;
+            v[1][l] = -0.5 * t;
+            v[2][l] = 0.3;
+        }
+        let plain = safe_length(v);
+        for l in 0..L {
+            let (x, y, z) = (v[0][l], v[1][l], v[2][l]);
+            assert_eq!(plain[l], (x * x + y * y + z * z).sqrt(), "lane {l}");
+        }
+        // Beyond f32's squares, above and below, and a zero vector.
+        v[0][3] = 3e20;
+        v[1][3] = 4e20;
+        v[0][7] = 3e-20;
+        v[1][7] = -4e-20;
+        v[2][7] = 0.0;
+        v[2][3] = 0.0;
+        v[0][11] = 0.0;
+        v[1][11] = 0.0;
+        v[2][11] = 0.0;
+        let mixed = safe_length(v);
+        for l in 0..L {
+            let (x, y, z) = (v[0][l], v[1][l], v[2][l]);
+            let exact = want(x, y, z);
+            if [3, 7, 11].contains(&l) {
+                assert!(
+                    (mixed[l] as f64 - exact).abs() <= 4e-7 * exact,
+                    "lane {l}: {} for {exact}",
+                    mixed[l]
+                );
+            } else {
+                assert_eq!(mixed[l], plain[l], "lane {l}");
+            }
+        }
+        assert_eq!(mixed[11], 0.0);
+    }
+
     #[test]
     fn integer_power_only_for_integers_in_range() {
         assert_eq!(IntegerPower::of(0.0), None);

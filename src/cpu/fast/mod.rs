@@ -12,7 +12,8 @@
 //! are filled by ([`pack::surface_value`], eye-relative positions) and shades the
 //! same packed, prescaled lights ([`crate::kernel`]). It mirrors `shaders/shade.wgsl`
 //! function by function, with the same names: `load_pixel`, `start_sums`,
-//! `add_light` (and its fused form for variants without falloff), `accumulate`,
+//! `add_light` (and its fused forms: for variants without falloff, and for lights
+//! without a spot), `accumulate`,
 //! `enter_block`, `finish` (`pixel.rs`, `light.rs`), and `safe_normalize`,
 //! `safe_length`, `specular_power`, `falloff` (`math.rs`, `light.rs`). `pow` is
 //! exp2(f·log2 s) with polynomial log2 and exp2 accurate to a few ULP, or, where a

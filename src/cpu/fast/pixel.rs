@@ -27,6 +27,10 @@ pub(super) struct Pixel {
     pub integer_power: Option<IntegerPower>,
     /// Which lanes are surface pixels (the others shade to exactly 0).
     pub surface: [bool; L],
+    /// The same as a mask of 1 or 0 per lane: the light loop's tests over surface
+    /// lanes or-reduce it, which vectorises (reading the bools there, per light, came
+    /// out as sixteen byte loads and mask shifts).
+    pub surface_bits: [u32; L],
 }
 
 /// The shader's `is_surface` and `load_pixel` for the pixels `at`; `None` when none
@@ -83,6 +87,7 @@ pub(super) fn load_pixel(inp: &Inputs, at: &Lanes) -> Option<Pixel> {
         integer_power: IntegerPower::of_block(&f, &surface),
         f,
         surface,
+        surface_bits: surface.map(u32::from),
     })
 }
 
