@@ -248,7 +248,8 @@ fn beyond_range(light: &PackedLight, d2: &V, surface_bits: &[u32; L]) -> bool {
     let threshold = r * r;
     let mut within = 0;
     for l in 0..L {
-        within |= surface_bits[l] & !(d2[l] > threshold) as u32;
+        // 1 where d² is not above the threshold, NaN included.
+        within |= surface_bits[l] & ((d2[l] > threshold) as u32 ^ 1);
     }
     within == 0
 }
