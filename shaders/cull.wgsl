@@ -51,7 +51,7 @@ struct TileBox {
 struct CullData {
     // Entries of the clusters' pool per tile (written by the host).
     capacity: u32,
-    // Tiles whose clusters' lists did not fit the pool and got every light.
+    // Tiles that found the pool full or whose lists did not come out as counted.
     overflowed: atomic<u32>,
     // [0], [1]: the low and high words of the sum over clusters of surface pixels x
     // lights listed, the pairs the shading evaluates; [2], [3]: the same with every
@@ -386,35 +386,56 @@ const SURVIVOR_MASK_SHIFT: u32 = 28u;
 const SURVIVOR_INDEX: u32 = 0x0fffffffu;
 var<workgroup> wg_survivors: array<u32, SURVIVORS>;
 
+// One step of the prefix sum over wg_scan: adds the entry `offset` places before.
+fn scan_step(li: u32, offset: u32) {
+    var v = wg_scan[li];
+    if (li >= offset) {
+        v += wg_scan[li - offset];
+    }
+    workgroupBarrier();
+    wg_scan[li] = v;
+    workgroupBarrier();
+}
+
 // The workgroup's inclusive prefix sum of `own` at this invocation; wg_scan[GROUP - 1]
-// then holds the total until the caller's next barrier.
+// then holds the total until the caller's next barrier. Its six steps are written out,
+// not looped: lavapipe ends an invocation's loops after 65535 iterations in all, and
+// the callers' loops take one iteration per 64 lights.
 fn scanned(li: u32, own: u32) -> u32 {
     wg_scan[li] = own;
     workgroupBarrier();
-    for (var offset = 1u; offset < GROUP; offset = offset * 2u) {
-        var v = wg_scan[li];
-        if (li >= offset) {
-            v += wg_scan[li - offset];
-        }
-        workgroupBarrier();
-        wg_scan[li] = v;
-        workgroupBarrier();
-    }
+    scan_step(li, 1u);
+    scan_step(li, 2u);
+    scan_step(li, 4u);
+    scan_step(li, 8u);
+    scan_step(li, 16u);
+    scan_step(li, 32u);
     return wg_scan[li];
 }
 
+// Bit `bit` when `light` may reach cluster box `b` and the cluster has surface pixels.
+fn cluster_bit(light: vec4<f32>, b: TileBox, bit: u32) -> u32 {
+    return select(0u, bit, b.surface != 0u && may_reach(light, b));
+}
+
 // Which of the tile's clusters `light` may reach: bit c for cluster c (only clusters
-// with surface pixels), 0 when it does not reach the tile's box.
+// with surface pixels), 0 when it does not reach the tile's box. Written out, not
+// looped (see `scanned`).
 fn cluster_mask(light: vec4<f32>, b: TileBox, clusters: array<TileBox, TILE_CLUSTERS>) -> u32 {
-    var mask = 0u;
-    if (may_reach(light, b)) {
-        for (var c = 0u; c < TILE_CLUSTERS; c++) {
-            if (clusters[c].surface != 0u && may_reach(light, clusters[c])) {
-                mask |= 1u << c;
-            }
-        }
+    if (!may_reach(light, b)) {
+        return 0u;
     }
-    return mask;
+    return cluster_bit(light, clusters[0], 1u) | cluster_bit(light, clusters[1], 2u)
+        | cluster_bit(light, clusters[2], 4u) | cluster_bit(light, clusters[3], 8u);
+}
+
+// Writes light l at its place in cluster c's list, if the chunk keeps it there:
+// `before` holds, one byte per cluster, the chunk's lights kept before it.
+fn write_listed(l: u32, mask: u32, c: u32, before: u32, listed: u32, count: u32, first: u32) {
+    let at = listed + ((before >> (8u * c)) & 0xffu);
+    if ((mask & (1u << c)) != 0u && at < count) {
+        tile_lights[first + at] = l;
+    }
 }
 
 // Takes `entries` of the pool, all or none; returns their first index into the pool,
@@ -437,11 +458,11 @@ fn take_from_pool(entries: u32, pool: u32) -> u32 {
 
 // One workgroup per tile: its group's list tested against the tile's box and its
 // clusters' boxes, counting each cluster's list and keeping the lights that reach some
-// cluster in workgroup memory; then, in a region of the pool the tile takes for its
-// lists together, writing them from what was kept (or, where that did not fit, from
-// the group's list tested again), each in its group list's (ascending) order. A
-// cluster's list whose writing did not count what its counting did (which the same
-// test on the same values cannot do) or that did not fit the pool gets every light.
+// cluster, with their clusters, in workgroup memory while they fit; then, in a region
+// of the pool the tile takes for its lists together, writing them, each in its group
+// list's (ascending) order, from what was kept or, past SURVIVORS, from the group's
+// list tested again. A tile that finds the pool full, or whose lists did not come out
+// as counted, shades each cluster with its group's list.
 @compute @workgroup_size(64)
 fn assign(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -458,7 +479,8 @@ fn assign(
     let tx = tile % params.tiles_x;
     let ty = tile / params.tiles_x;
     let group = (ty / GROUP_TILES) * groups_x() + tx / GROUP_TILES;
-    var source = tile_ranges[tiles * TILE_RANGE_ENTRIES + group];
+    let group_list = tile_ranges[tiles * TILE_RANGE_ENTRIES + group];
+    var source = group_list;
     // Background-only tiles list nothing; a tile with a non-finite position lists
     // every light. Either way no light is tested (the same for the whole workgroup).
     if (b.surface == 0u || b.not_finite != 0u) {
@@ -498,6 +520,9 @@ fn assign(
     for (var c = 0u; c < TILE_CLUSTERS; c++) {
         count[c] = atomicLoad(&wg_kept[c]);
     }
+    // Where every light that reaches a cluster was kept, the lists are written from
+    // those alone; where not, from the group's list tested again.
+    let kept_all = survivors <= SURVIVORS;
     if (li == 0u) {
         let at = take_from_pool(count.x + count.y + count.z + count.w, tiles * cull.capacity);
         wg_fits = select(0u, 1u, at != 0xffffffffu);
@@ -507,11 +532,9 @@ fn assign(
     let base = workgroupUniformLoad(&wg_first);
     // Cluster c's list starts after those of the clusters before it.
     let first = base + vec4<u32>(0u, count.x, count.x + count.y, count.x + count.y + count.z);
-    // Writing: from the kept lights, or where they did not fit, from the group's list
-    // tested again; chunks of 64 lights, one per invocation, compacted by a prefix sum
-    // over the chunk of the clusters' keep bits, one byte each (at most 64).
-    let from_survivors = survivors <= SURVIVORS;
-    let entries = select(source.y, survivors, from_survivors);
+    // Writing: chunks of 64 lights, one per invocation, compacted by a prefix sum over
+    // the chunk of the clusters' keep bits, one byte each (at most 64).
+    let entries = select(source.y, survivors, kept_all);
     var listed = vec4<u32>(0u);
     if (fits) {
         for (var chunk = 0u; chunk < entries; chunk += GROUP) {
@@ -519,7 +542,7 @@ fn assign(
             var mask = 0u;
             var l = 0u;
             if (k < entries) {
-                if (from_survivors) {
+                if (kept_all) {
                     l = wg_survivors[k] & SURVIVOR_INDEX;
                     mask = wg_survivors[k] >> SURVIVOR_MASK_SHIFT;
                 } else {
@@ -529,12 +552,10 @@ fn assign(
             }
             let keep = (mask & 1u) | (mask & 2u) << 7u | (mask & 4u) << 14u | (mask & 8u) << 21u;
             let before = scanned(li, keep) - keep;
-            for (var c = 0u; c < TILE_CLUSTERS; c++) {
-                let at = listed[c] + ((before >> (8u * c)) & 0xffu);
-                if ((mask & (1u << c)) != 0u && at < count[c]) {
-                    tile_lights[first[c] + at] = l;
-                }
-            }
+            write_listed(l, mask, 0u, before, listed.x, count.x, first.x);
+            write_listed(l, mask, 1u, before, listed.y, count.y, first.y);
+            write_listed(l, mask, 2u, before, listed.z, count.z, first.z);
+            write_listed(l, mask, 3u, before, listed.w, count.w, first.w);
             let chunk_kept = wg_scan[GROUP - 1u];
             listed += (vec4<u32>(chunk_kept) >> vec4<u32>(0u, 8u, 16u, 24u)) & vec4<u32>(0xffu);
             // Every invocation has read the sums before the next chunk overwrites them.
@@ -542,13 +563,20 @@ fn assign(
         }
     }
     if (li == 0u) {
-        if (!fits && b.surface != 0u && b.not_finite == 0u) {
+        // The tests run again (compiled apart from the first run) need not round the
+        // same way at a margin: a list that did not come out as counted is not used.
+        let as_counted = all(listed == count);
+        if ((!fits || !as_counted) && b.surface != 0u && b.not_finite == 0u) {
             atomicAdd(&cull.overflowed, 1u);
         }
         for (var c = 0u; c < TILE_CLUSTERS; c++) {
             var range = vec2<u32>(first[c], count[c]);
-            if (b.not_finite != 0u || !fits || listed[c] != count[c]) {
+            if (b.not_finite != 0u) {
                 range = vec2<u32>(0u, n);
+            } else if (!fits || !as_counted) {
+                // The pool is full, or the lists did not come out as counted: the
+                // group's list holds every light that may reach the tile, in order.
+                range = group_list;
             }
             tile_ranges[tile * TILE_RANGE_ENTRIES + c] = range;
             add_count(0u, clusters[c].surface * range.y);

@@ -482,10 +482,15 @@ pub fn run(o: &Options) -> Report {
         Some(host) => host.within_tolerance,
         None => {
             frames.time_shading_from(slot, &s, &plan, &from_buffers);
-            same_bits(
-                &frames.output(slot, o.width, o.height),
-                &host_image(&s, &g, &plan),
-            )
+            let (recorded, host) = (
+                frames.output(slot, o.width, o.height),
+                host_image(&s, &g, &plan),
+            );
+            let same = same_bits(&recorded, &host);
+            if !same {
+                report_differences(&recorded, &host, o.width);
+            }
+            same
         }
     };
     let (mut recorded_ms, mut host_ms, mut buffers_ms) = (Vec::new(), Vec::new(), Vec::new());
@@ -567,12 +572,39 @@ fn host_image(s: &Scene, g: &GBuffer, plan: &Plan) -> illum::Image {
     image
 }
 
+/// On stderr: how many pixels of the recorded image differ from the host path's, and
+/// the first few, for a failed check.
+fn report_differences(recorded: &illum::Image, host: &illum::Image, width: u32) {
+    let differing: Vec<usize> = (0..recorded.pixels.len().min(host.pixels.len()))
+        .filter(|&i| !same_bits_pixel(recorded.pixels[i], host.pixels[i]))
+        .collect();
+    eprintln!(
+        "{} of {} pixels differ from the host path's",
+        differing.len(),
+        recorded.pixels.len()
+    );
+    for &i in differing.iter().take(8) {
+        eprintln!(
+            "  pixel ({}, {}): recorded {:?}, host path {:?}",
+            i as u32 % width,
+            i as u32 / width,
+            recorded.pixels[i],
+            host.pixels[i]
+        );
+    }
+}
+
+fn same_bits_pixel(x: [f32; 3], y: [f32; 3]) -> bool {
+    (0..3).all(|c| x[c].to_bits() == y[c].to_bits() || (x[c].is_nan() && y[c].is_nan()))
+}
+
 /// Whether two images hold the same bits (NaN by class).
 fn same_bits(a: &illum::Image, b: &illum::Image) -> bool {
     a.pixels.len() == b.pixels.len()
-        && a.pixels.iter().zip(&b.pixels).all(|(x, y)| {
-            (0..3).all(|c| x[c].to_bits() == y[c].to_bits() || (x[c].is_nan() && y[c].is_nan()))
-        })
+        && a.pixels
+            .iter()
+            .zip(&b.pixels)
+            .all(|(x, y)| same_bits_pixel(*x, *y))
 }
 
 /// Texels of `format` as the rgb values illum reads from them.

@@ -87,15 +87,25 @@
 //! A frame slot's list buffer holds the identity list 0, 1, …, n − 1 (written by the
 //! host), then the clusters' pool of `capacity` entries per tile, then one region per
 //! group of `capacity` × [`GROUP_TILES`]² entries (as many as its tiles' share of the
-//! pool), capacity derived from the buffer's size. A tile whose clusters' lists do not
-//! fit what is left of the pool, and a group whose list does not fit its region, get
-//! the identity list: slower, never wrong (a tile of an overflowed group tests every
-//! light, as with one level). Which tiles find the pool full depends on the order the
-//! device runs them in; the image does not. The groups' ranges follow the tiles' in the
-//! range buffer. Blocked sums end their blocks at fixed scene light indices (the
-//! shader's `enter_block`), so a list groups its lights as the whole list does. Frames
-//! of more than one pixel pass, and frames whose lights or lists do not fit one storage
-//! binding, shade unculled.
+//! pool), capacity derived from the buffer's size and kept so that a group's list fits
+//! the shading's loop (`super::MAX_LIST`). A group whose list does not fit its region
+//! gets the identity list, and its tiles test every light (as with one level). A tile
+//! that finds the pool full shades each cluster with its group's list, and so does one
+//! whose lists did not come out of the writing sweep as counted: up to 2,048 lights
+//! that reach a cluster, its workgroup keeps them between the two sweeps, and beyond
+//! that the writing sweep tests the group's list again, in code compiled apart from
+//! the counting sweep's, which need not round the same way at a margin. Either is
+//! slower, never wrong; `PairCounts` counts both. Which tiles find the pool full
+//! depends on the order the device runs them in; the image does not. The identity list
+//! reaches the shading only for a tile with a position that is not finite, or of an
+//! overflowed group and overflowing itself: beyond `super::MAX_LIST` lights such a
+//! tile's pixels pass lavapipe's loop limit (which ends an invocation's loops after
+//! 65535 iterations) and miss lights there; a device without that limit shades them
+//! whole. The groups' ranges follow the tiles' in the range buffer. Blocked sums end
+//! their blocks at fixed scene light indices (the shader's `enter_block`), so a list
+//! groups its lights as the whole list does. Frames of more than one pixel pass, of
+//! more lights than the group pass's one loop takes on lavapipe (4,160,000), and
+//! frames whose lights or lists do not fit one storage binding, shade unculled.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -141,7 +151,8 @@ pub struct PairCounts {
     pub evaluated: u64,
     /// Surface pixels × lights.
     pub total: u64,
-    /// Tiles whose clusters' lists did not fit the pool and got every light.
+    /// Tiles that found the pool full, or whose lists did not come out as counted, and
+    /// shaded with their group's list.
     pub overflowed_tiles: u32,
     /// Groups of tiles whose list did not fit their region and got every light.
     pub overflowed_groups: u32,
@@ -238,6 +249,11 @@ fn default_capacity(lights: u64, regions: u64, limits: &DeviceLimits) -> u64 {
 /// Bytes a frame slot's list buffer may take by [`default_capacity`].
 pub const LIST_BUDGET: u64 = 64 << 20;
 
+/// The most lights the group pass tests in its one loop of 64 at a time: lavapipe ends
+/// an invocation's loops after 65535 iterations in all (with a margin, as
+/// `super::MAX_LIST`).
+const MAX_GROUP_PASS_LIGHTS: u64 = 64 * 65_000;
+
 /// Bytes of the counts, the tile boxes and the cluster boxes.
 fn box_bytes(tiles: u64) -> u64 {
     COUNTS_BYTES + tiles * (1 + TILE_CLUSTERS as u64) * TILE_BOX_BYTES
@@ -285,7 +301,10 @@ pub(super) fn culled(
             || default_capacity(n, regions(tiles, groups), limits),
             u64::from,
         )
-        .min(n);
+        .min(n)
+        // A tile that cannot keep its lights shades with its group's list, which the
+        // shading's loop must take whole (lavapipe's loop limit, `super::MAX_LIST`).
+        .min(super::MAX_LIST / (GROUP_TILES * GROUP_TILES) as u64);
     let applies = work.variant.positions
         && n >= 2
         && work.lights.iter().any(has_reach)
@@ -296,6 +315,9 @@ pub(super) fn culled(
         // The counts add surface pixels × lights in 32 bits; it also keeps light
         // indices below 2^28, which the assignment packs with 4 cluster bits.
         && n * (TILE * TILE) as u64 <= u32::MAX as u64
+        // The group pass takes the lights 64 at a time in one loop (lavapipe ends an
+        // invocation's loops after 65535 iterations in all).
+        && n <= MAX_GROUP_PASS_LIGHTS
         && fits(n * LIGHT_STRIDE)
         && fits(box_bytes(tiles))
         && capacity > 0
