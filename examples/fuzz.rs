@@ -10,7 +10,10 @@
 //! - an abort or a signal, including an allocation over the cap: the worker's
 //!   allocator refuses any request that would take the live heap over
 //!   [`MEMORY_CAP`], which aborts;
-//! - a timeout: one input running longer than [`INPUT_TIMEOUT`].
+//! - a timeout: one input using more than [`INPUT_TIMEOUT`] of CPU time, or
+//!   blocking for more than [`INPUT_BLOCKED`] of wall time. CPU time, not wall time,
+//!   because a shared machine can stall a worker's file writes or take its core for
+//!   seconds, and that is no fault of the input.
 //!
 //! A failing input is written to `fuzz/crashes/<target>-<hash>`; move it into
 //! `fuzz/corpus/<target>/` once fixed, and `tests/fuzz_corpus.rs` replays it from
@@ -28,8 +31,12 @@ mod targets;
 /// The most live heap a worker may hold: four times the EXR budget, the reader's
 /// samples plus its f32 copies, with room.
 const MEMORY_CAP: usize = 256 << 20;
-/// The longest one input may run.
+/// The most CPU time one input may take.
 const INPUT_TIMEOUT: Duration = Duration::from_secs(5);
+/// The longest one input may take in wall time, for a worker that blocks rather
+/// than computes (the targets take no locks and read only their scratch files, so
+/// this guards against a stuck machine more than against an input).
+const INPUT_BLOCKED: Duration = Duration::from_secs(60);
 /// The longest input the mutator makes.
 const MAX_INPUT: usize = 64 << 10;
 
@@ -278,7 +285,7 @@ fn supervise(target: &str, seed: u64, seconds: f64, work: &Path) -> Result<u64, 
         .stderr(std::process::Stdio::piped())
         .spawn()
         .map_err(|e| e.to_string())?;
-    let mut last = (None, Instant::now());
+    let mut last = (None, Instant::now(), cpu_time(child.id()));
     loop {
         if let Some(status) = child.try_wait().map_err(|e| e.to_string())? {
             let out = child.wait_with_output().map_err(|e| e.to_string())?;
@@ -303,15 +310,40 @@ fn supervise(target: &str, seed: u64, seconds: f64, work: &Path) -> Result<u64, 
             return Err(why);
         }
         let modified = std::fs::metadata(&current).and_then(|m| m.modified()).ok();
+        let cpu = cpu_time(child.id());
         if modified != last.0 {
-            last = (modified, Instant::now());
-        } else if last.1.elapsed() > INPUT_TIMEOUT {
-            let _ = child.kill();
-            let _ = child.wait();
-            return Err(format!("timeout: one input ran over {INPUT_TIMEOUT:?}"));
+            last = (modified, Instant::now(), cpu);
+        } else {
+            let wall = last.1.elapsed();
+            let why = match cpu.zip(last.2) {
+                Some((now, then)) if now.saturating_sub(then) > INPUT_TIMEOUT => Some(format!(
+                    "timeout: one input took over {INPUT_TIMEOUT:?} of CPU time"
+                )),
+                Some(_) if wall > INPUT_BLOCKED => Some(format!(
+                    "timeout: one input blocked for over {INPUT_BLOCKED:?}"
+                )),
+                // Without the worker's CPU time, wall time is all there is.
+                None if wall > INPUT_TIMEOUT => {
+                    Some(format!("timeout: one input ran over {INPUT_TIMEOUT:?}"))
+                }
+                _ => None,
+            };
+            if let Some(why) = why {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(why);
+            }
         }
         std::thread::sleep(Duration::from_millis(50));
     }
+}
+
+/// The CPU time process `pid` has used, where the system says (Linux's
+/// `/proc/PID/schedstat`: nanoseconds on a CPU, first field).
+fn cpu_time(pid: u32) -> Option<Duration> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/schedstat")).ok()?;
+    let nanos = stat.split_whitespace().next()?.parse().ok()?;
+    Some(Duration::from_nanos(nanos))
 }
 
 fn main() {

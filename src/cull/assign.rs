@@ -461,6 +461,29 @@ mod tests {
         );
     }
 
+    /// The allowance is the rounding and no more: a box a thousandth of the reach
+    /// (plus the position's f32 rounding) beyond it is left out, wherever the light.
+    #[test]
+    fn f32_test_leaves_out_a_box_just_past_the_reach() {
+        for (p, range) in [
+            (DVec3::new(3.0, -4.0, 12.0), 0.5),
+            (DVec3::new(-250.0, 40.0, 7.5), 2.0),
+            (DVec3::new(1e6, 2e5, -3e5), 0.25),
+            (DVec3::new(1e-3, 0.0, 2e-3), 1e-4),
+        ] {
+            let light = point(p, range);
+            let (_, r2) = light.squared().expect("a ranged light");
+            let rounding = p.length() * 2f64.powi(-22);
+            let past = (r2.sqrt() + rounding) * (1.0 + 1e-3);
+            let (lo, hi) = box_at(p, DVec3::new(1.0, 2.0, -2.0), past, range);
+            assert!(!f64_meets(&light, lo, hi));
+            assert!(
+                !Near::of(&light).meets(lo, hi),
+                "light at {p} with range {range}: a box {past} away is met"
+            );
+        }
+    }
+
     #[test]
     fn lights_without_a_reach_meet_every_occupied_box_and_no_empty_one() {
         let light = Light::Directional {
