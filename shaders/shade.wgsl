@@ -671,8 +671,10 @@ fn finish(i: u32, sums: Sums) {
     store3(i, sum4(before, ambient, diffuse, specular));
 }
 
-// Lights of a culled list per loop iteration (src/gpu MAX_LIST_UNROLL).
-const LIST_UNROLL: u32 = 4u;
+// Lights of a culled list per loop iteration (src/gpu MAX_LIST): lavapipe ends an
+// invocation's loops after 65535 iterations in all, so this many times that is the
+// longest list it shades whole.
+const LIST_UNROLL: u32 = 16u;
 
 // Marks an invocation without a cluster (past the end or background) in
 // `main_list_grouped`.
@@ -696,15 +698,25 @@ fn add_cluster_lights(px: Pixel, cluster: u32, sums: ptr<function, Sums>) {
     let range = tile_ranges[cluster];
     let first = range.x;
     let count = range.y;
-    // LIST_UNROLL lights per iteration: lavapipe ends an invocation's loops after
-    // 65535 iterations in all, and a cluster's list can be longer (the host keeps
-    // lists within LIST_UNROLL times that).
+    // LIST_UNROLL lights per iteration (see there).
     var k = 0u;
     for (; k + LIST_UNROLL <= count; k += LIST_UNROLL) {
         add_listed_light(px, list_light(first, k), sums);
         add_listed_light(px, list_light(first, k + 1u), sums);
         add_listed_light(px, list_light(first, k + 2u), sums);
         add_listed_light(px, list_light(first, k + 3u), sums);
+        add_listed_light(px, list_light(first, k + 4u), sums);
+        add_listed_light(px, list_light(first, k + 5u), sums);
+        add_listed_light(px, list_light(first, k + 6u), sums);
+        add_listed_light(px, list_light(first, k + 7u), sums);
+        add_listed_light(px, list_light(first, k + 8u), sums);
+        add_listed_light(px, list_light(first, k + 9u), sums);
+        add_listed_light(px, list_light(first, k + 10u), sums);
+        add_listed_light(px, list_light(first, k + 11u), sums);
+        add_listed_light(px, list_light(first, k + 12u), sums);
+        add_listed_light(px, list_light(first, k + 13u), sums);
+        add_listed_light(px, list_light(first, k + 14u), sums);
+        add_listed_light(px, list_light(first, k + 15u), sums);
     }
     for (; k < count; k++) {
         add_listed_light(px, list_light(first, k), sums);
@@ -858,8 +870,8 @@ fn shuffled_light(held: Light, j: u32) -> Light {
 // subgroup's surface pixels lie in different clusters, each invocation reads its own
 // list, as `main` does. Either way every pixel adds its list's lights in the list's
 // order with the same arithmetic as `main`, so the images are the same bit for bit.
-// Each group is unrolled, so that a list of n lights takes n / LIGHT_GROUP + 7 loop
-// iterations (lavapipe's limit of 65535 per invocation; see `add_cluster_lights`).
+// Each pair of groups is unrolled, so that a list of n lights takes n / LIST_UNROLL
+// + 15 loop iterations (lavapipe's limit of 65535 per invocation; see LIST_UNROLL).
 @compute @workgroup_size(64)
 fn main_list_grouped(
     @builtin(global_invocation_id) gid: vec3<u32>,
@@ -886,9 +898,10 @@ fn main_list_grouped(
         let range = tile_ranges[shared_cluster];
         let first = range.x;
         let count = range.y;
-        let grouped = count - count % LIGHT_GROUP;
+        // Two groups of LIGHT_GROUP per iteration: LIST_UNROLL lights.
+        let grouped = count - count % LIST_UNROLL;
         var k = 0u;
-        for (; k < grouped; k += LIGHT_GROUP) {
+        for (; k < grouped; k += LIST_UNROLL) {
             let held = list_light(first, k + lane % LIGHT_GROUP);
             add_listed_light(px, shuffled_light(held, 0u), &sums);
             add_listed_light(px, shuffled_light(held, 1u), &sums);
@@ -898,6 +911,15 @@ fn main_list_grouped(
             add_listed_light(px, shuffled_light(held, 5u), &sums);
             add_listed_light(px, shuffled_light(held, 6u), &sums);
             add_listed_light(px, shuffled_light(held, 7u), &sums);
+            let next = list_light(first, k + LIGHT_GROUP + lane % LIGHT_GROUP);
+            add_listed_light(px, shuffled_light(next, 0u), &sums);
+            add_listed_light(px, shuffled_light(next, 1u), &sums);
+            add_listed_light(px, shuffled_light(next, 2u), &sums);
+            add_listed_light(px, shuffled_light(next, 3u), &sums);
+            add_listed_light(px, shuffled_light(next, 4u), &sums);
+            add_listed_light(px, shuffled_light(next, 5u), &sums);
+            add_listed_light(px, shuffled_light(next, 6u), &sums);
+            add_listed_light(px, shuffled_light(next, 7u), &sums);
         }
         for (; k < count; k++) {
             add_listed_light(px, list_light(first, k), &sums);

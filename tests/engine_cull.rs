@@ -604,3 +604,28 @@ fn the_deferred_example_culls_ranged_lights_on_the_gpu() {
     assert_eq!(report.allocations_after_warmup, 0);
     assert!(report.pairs_evaluated < report.pairs_total, "{report:?}");
 }
+
+/// A tile given every light, its group's list overflowing, past 262,140 lights (the
+/// most the shading's loop took whole on lavapipe at four lights an iteration, which
+/// ends an invocation's loops after 65,535 iterations in all): the recorded frame is
+/// `Gpu::shade`'s bits, so no light was dropped.
+#[test]
+fn a_tile_given_every_one_of_300_000_lights_shades_them_all() {
+    use renderer::deferred::{run, Options};
+    let report = run(&Options {
+        width: 16,
+        height: 16,
+        lights: 300_003,
+        frames: 1,
+        repeats: 1,
+        ranged: true,
+        many_lights: true,
+        tile_capacity: Some(2),
+        ..Options::default()
+    });
+    assert!(report.messages.is_empty(), "{}", report.messages.join("\n"));
+    assert!(report.gpu_culled, "{report:?}");
+    assert_eq!(report.overflowed_groups, 1, "{report:?}");
+    assert_eq!(report.pairs_evaluated, report.pairs_total, "{report:?}");
+    assert!(report.passed(), "{report:?}");
+}

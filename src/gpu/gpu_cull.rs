@@ -98,14 +98,13 @@
 //! slower, never wrong; `PairCounts` counts both. Which tiles find the pool full
 //! depends on the order the device runs them in; the image does not. The identity list
 //! reaches the shading only for a tile with a position that is not finite, or of an
-//! overflowed group and overflowing itself: beyond `super::MAX_LIST` lights such a
-//! tile's pixels pass lavapipe's loop limit (which ends an invocation's loops after
-//! 65535 iterations) and miss lights there; a device without that limit shades them
-//! whole. The groups' ranges follow the tiles' in the range buffer. Blocked sums end
-//! their blocks at fixed scene light indices (the shader's `enter_block`), so a list
-//! groups its lights as the whole list does. Frames of more than one pixel pass, of
-//! more lights than the group pass's one loop takes on lavapipe (4,160,000), and
-//! frames whose lights or lists do not fit one storage binding, shade unculled.
+//! overflowed group and overflowing itself; so that the shading's loop takes it whole
+//! on lavapipe too (which ends an invocation's loops after 65535 iterations in all),
+//! culling applies up to `super::MAX_LIST` lights (1,040,000). The groups' ranges
+//! follow the tiles' in the range buffer. Blocked sums end their blocks at fixed scene
+//! light indices (the shader's `enter_block`), so a list groups its lights as the whole
+//! list does. Frames of more than one pixel pass, of more lights than that, and frames
+//! whose lights or lists do not fit one storage binding, shade unculled.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -316,8 +315,10 @@ pub(super) fn culled(
         // indices below 2^28, which the assignment packs with 4 cluster bits.
         && n * (TILE * TILE) as u64 <= u32::MAX as u64
         // The group pass takes the lights 64 at a time in one loop (lavapipe ends an
-        // invocation's loops after 65535 iterations in all).
+        // invocation's loops after 65535 iterations in all), and the identity list,
+        // which a tile may shade with, must fit the shading's loop.
         && n <= MAX_GROUP_PASS_LIGHTS
+        && n <= super::MAX_LIST
         && fits(n * LIGHT_STRIDE)
         && fits(box_bytes(tiles))
         && capacity > 0

@@ -322,8 +322,8 @@ impl Gpu {
 
 /// The longest light list the shader's culled loop takes: lavapipe ends an
 /// invocation's loops after 65535 iterations in all, and the loop adds the shader's
-/// LIST_UNROLL (4) lights per iteration; the margin is for the loop's last lights.
-pub(crate) const MAX_LIST: u64 = 4 * 65_000;
+/// LIST_UNROLL (16) lights per iteration; the margin is for the loop's last lights.
+pub(crate) const MAX_LIST: u64 = 16 * 65_000;
 
 /// The pixels of one chunk the host path shades at a time with one light: 1 MiB per
 /// vec4 channel, so the upload buffers and the radiance add a small fraction of the
