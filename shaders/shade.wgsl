@@ -51,6 +51,9 @@ override CULLED: bool = false;
 // The final combination overflow-safe (Term below); off when the host proved that
 // none of its products and sums can overflow, and the plain ones are the same numbers.
 override SAFE_COMBINE: bool = true;
+// The culled lists' loops take 16 lights an iteration before 4, for lists beyond what
+// 4 an iteration shade whole on lavapipe (src/shader.rs LightLoop::GroupedLongLists).
+override LONG_LISTS: bool = false;
 
 // --- Shared: src/shader.rs splices this section into cull.wgsl too ---
 // Layout pinned by `gpu::layout` tests: 8 x vec4 = 128 bytes, no padding surprises.
@@ -671,10 +674,12 @@ fn finish(i: u32, sums: Sums) {
     store3(i, sum4(before, ambient, diffuse, specular));
 }
 
-// Lights of a culled list per loop iteration (src/gpu MAX_LIST): lavapipe ends an
-// invocation's loops after 65535 iterations in all, so this many times that is the
-// longest list it shades whole.
-const LIST_UNROLL: u32 = 16u;
+// Lights of a culled list per loop iteration, and with LONG_LISTS (src/shader.rs
+// SHORT_LISTS_UP_TO, LONG_LISTS_UP_TO): lavapipe ends an invocation's loops after
+// 65535 iterations in all, so these many times that are the longest lists it shades
+// whole.
+const LIST_UNROLL: u32 = 4u;
+const LONG_LIST_UNROLL: u32 = 16u;
 
 // Marks an invocation without a cluster (past the end or background) in
 // `main_list_grouped`.
@@ -698,9 +703,27 @@ fn add_cluster_lights(px: Pixel, cluster: u32, sums: ptr<function, Sums>) {
     let range = tile_ranges[cluster];
     let first = range.x;
     let count = range.y;
-    // LIST_UNROLL lights per iteration (see there).
+    // LIST_UNROLL lights per iteration, LONG_LIST_UNROLL first with LONG_LISTS (see
+    // there).
     var k = 0u;
+    if (LONG_LISTS) {
+        for (; k + LONG_LIST_UNROLL <= count; k += LONG_LIST_UNROLL) {
+            add_long_run(px, first, k, sums);
+        }
+    }
     for (; k + LIST_UNROLL <= count; k += LIST_UNROLL) {
+        add_listed_light(px, list_light(first, k), sums);
+        add_listed_light(px, list_light(first, k + 1u), sums);
+        add_listed_light(px, list_light(first, k + 2u), sums);
+        add_listed_light(px, list_light(first, k + 3u), sums);
+    }
+    for (; k < count; k++) {
+        add_listed_light(px, list_light(first, k), sums);
+    }
+}
+
+// LONG_LIST_UNROLL lights of a list from its k-th, read by this invocation alone.
+fn add_long_run(px: Pixel, first: u32, k: u32, sums: ptr<function, Sums>) {
         add_listed_light(px, list_light(first, k), sums);
         add_listed_light(px, list_light(first, k + 1u), sums);
         add_listed_light(px, list_light(first, k + 2u), sums);
@@ -717,10 +740,6 @@ fn add_cluster_lights(px: Pixel, cluster: u32, sums: ptr<function, Sums>) {
         add_listed_light(px, list_light(first, k + 13u), sums);
         add_listed_light(px, list_light(first, k + 14u), sums);
         add_listed_light(px, list_light(first, k + 15u), sums);
-    }
-    for (; k < count; k++) {
-        add_listed_light(px, list_light(first, k), sums);
-    }
 }
 
 // One light at a time, each read by every invocation.
@@ -870,8 +889,9 @@ fn shuffled_light(held: Light, j: u32) -> Light {
 // subgroup's surface pixels lie in different clusters, each invocation reads its own
 // list, as `main` does. Either way every pixel adds its list's lights in the list's
 // order with the same arithmetic as `main`, so the images are the same bit for bit.
-// Each pair of groups is unrolled, so that a list of n lights takes n / LIST_UNROLL
-// + 15 loop iterations (lavapipe's limit of 65535 per invocation; see LIST_UNROLL).
+// Each group is unrolled, so that a list of n lights takes n / LIGHT_GROUP + 7 loop
+// iterations, and with LONG_LISTS each pair of groups, n / LONG_LIST_UNROLL + 8
+// (lavapipe's limit of 65535 per invocation; see LIST_UNROLL).
 @compute @workgroup_size(64)
 fn main_list_grouped(
     @builtin(global_invocation_id) gid: vec3<u32>,
@@ -898,10 +918,16 @@ fn main_list_grouped(
         let range = tile_ranges[shared_cluster];
         let first = range.x;
         let count = range.y;
-        // Two groups of LIGHT_GROUP per iteration: LIST_UNROLL lights.
-        let grouped = count - count % LIST_UNROLL;
+        // With LONG_LISTS, two groups of LIGHT_GROUP per iteration first.
         var k = 0u;
-        for (; k < grouped; k += LIST_UNROLL) {
+        if (LONG_LISTS) {
+            let paired = count - count % LONG_LIST_UNROLL;
+            for (; k < paired; k += LONG_LIST_UNROLL) {
+                add_two_groups(px, first, k, lane, &sums);
+            }
+        }
+        let grouped = count - count % LIGHT_GROUP;
+        for (; k < grouped; k += LIGHT_GROUP) {
             let held = list_light(first, k + lane % LIGHT_GROUP);
             add_listed_light(px, shuffled_light(held, 0u), &sums);
             add_listed_light(px, shuffled_light(held, 1u), &sums);
@@ -911,15 +937,6 @@ fn main_list_grouped(
             add_listed_light(px, shuffled_light(held, 5u), &sums);
             add_listed_light(px, shuffled_light(held, 6u), &sums);
             add_listed_light(px, shuffled_light(held, 7u), &sums);
-            let next = list_light(first, k + LIGHT_GROUP + lane % LIGHT_GROUP);
-            add_listed_light(px, shuffled_light(next, 0u), &sums);
-            add_listed_light(px, shuffled_light(next, 1u), &sums);
-            add_listed_light(px, shuffled_light(next, 2u), &sums);
-            add_listed_light(px, shuffled_light(next, 3u), &sums);
-            add_listed_light(px, shuffled_light(next, 4u), &sums);
-            add_listed_light(px, shuffled_light(next, 5u), &sums);
-            add_listed_light(px, shuffled_light(next, 6u), &sums);
-            add_listed_light(px, shuffled_light(next, 7u), &sums);
         }
         for (; k < count; k++) {
             add_listed_light(px, list_light(first, k), &sums);
@@ -928,4 +945,27 @@ fn main_list_grouped(
         add_cluster_lights(px, cluster, &sums);
     }
     finish_grouped(i, in_range, surface, sums);
+}
+
+// Lights k to k + LONG_LIST_UNROLL - 1 of a list that the whole subgroup shades, in two
+// groups of LIGHT_GROUP (`main_list_grouped` with LONG_LISTS).
+fn add_two_groups(px: Pixel, first: u32, k: u32, lane: u32, sums: ptr<function, Sums>) {
+    let held = list_light(first, k + lane % LIGHT_GROUP);
+    add_listed_light(px, shuffled_light(held, 0u), sums);
+    add_listed_light(px, shuffled_light(held, 1u), sums);
+    add_listed_light(px, shuffled_light(held, 2u), sums);
+    add_listed_light(px, shuffled_light(held, 3u), sums);
+    add_listed_light(px, shuffled_light(held, 4u), sums);
+    add_listed_light(px, shuffled_light(held, 5u), sums);
+    add_listed_light(px, shuffled_light(held, 6u), sums);
+    add_listed_light(px, shuffled_light(held, 7u), sums);
+    let next = list_light(first, k + LIGHT_GROUP + lane % LIGHT_GROUP);
+    add_listed_light(px, shuffled_light(next, 0u), sums);
+    add_listed_light(px, shuffled_light(next, 1u), sums);
+    add_listed_light(px, shuffled_light(next, 2u), sums);
+    add_listed_light(px, shuffled_light(next, 3u), sums);
+    add_listed_light(px, shuffled_light(next, 4u), sums);
+    add_listed_light(px, shuffled_light(next, 5u), sums);
+    add_listed_light(px, shuffled_light(next, 6u), sums);
+    add_listed_light(px, shuffled_light(next, 7u), sums);
 }

@@ -33,9 +33,22 @@ pub enum LightLoop {
     /// each invocation reads one light of a group of it and shuffles it to the others
     /// ([`GROUPED_LIST_ENTRY_POINT`]); elsewhere each invocation reads its own list.
     /// On devices with subgroups of at least [`LIGHT_GROUP`] invocations that can
-    /// shuffle, whatever the light count.
+    /// shuffle, up to [`SHORT_LISTS_UP_TO`] lights.
     GroupedLists,
+    /// [`LightLoop::GroupedLists`] whose lists' loops take 16 lights an iteration
+    /// before 4 (the shader's `LONG_LISTS`): beyond [`SHORT_LISTS_UP_TO`] lights, so
+    /// that a list of up to [`LONG_LISTS_UP_TO`] shades whole on lavapipe. Not below:
+    /// lavapipe runs a loop's body once more, masked, as it leaves, and 16 lights of it
+    /// cost a frame of short lists 1.2–1.3×.
+    GroupedLongLists,
 }
+
+/// The longest list the culled loops take whole at 4 lights an iteration (lavapipe
+/// ends an invocation's loops after 65535 iterations in all; the margin is for the
+/// loops' last lights).
+pub const SHORT_LISTS_UP_TO: u64 = 4 * 65_000;
+/// The longest at 16 lights an iteration ([`LightLoop::GroupedLongLists`]).
+pub const LONG_LISTS_UP_TO: u64 = 16 * 65_000;
 
 /// Light counts from which grouped reads pay: on lavapipe the grouped entry point
 /// costs about 1,500–1,800 more x86 instructions per 8 pixels whatever the light count
@@ -52,7 +65,9 @@ impl LightLoop {
         shuffle: bool,
     ) -> LightLoop {
         let can_group = shuffle && subgroup_size >= LIGHT_GROUP;
-        if can_group && key.culled {
+        if can_group && key.culled && lights as u64 > SHORT_LISTS_UP_TO {
+            LightLoop::GroupedLongLists
+        } else if can_group && key.culled {
             LightLoop::GroupedLists
         } else if can_group && lights >= GROUPED_FROM_LIGHTS {
             LightLoop::Grouped
@@ -65,7 +80,15 @@ impl LightLoop {
         match self {
             LightLoop::Each => ENTRY_POINT,
             LightLoop::Grouped => GROUPED_ENTRY_POINT,
-            LightLoop::GroupedLists => GROUPED_LIST_ENTRY_POINT,
+            LightLoop::GroupedLists | LightLoop::GroupedLongLists => GROUPED_LIST_ENTRY_POINT,
+        }
+    }
+
+    /// The longest culled list this loop shades whole on every device.
+    pub fn longest_list(self) -> u64 {
+        match self {
+            LightLoop::GroupedLongLists => LONG_LISTS_UP_TO,
+            _ => SHORT_LISTS_UP_TO,
         }
     }
 }
@@ -212,8 +235,12 @@ fn specialise(parsed: &Parsed, key: &VariantKey, light_loop: LightLoop) -> Resul
         LightLoop::Each => key.to_string(),
         LightLoop::Grouped => format!("{key} (grouped lights)"),
         LightLoop::GroupedLists => format!("{key} (grouped list lights)"),
+        LightLoop::GroupedLongLists => format!("{key} (grouped long list lights)"),
     };
-    let words = to_spirv(&name, parsed, light_loop.entry_point(), &overrides(key))?;
+    let mut constants = overrides(key);
+    let long = light_loop == LightLoop::GroupedLongLists;
+    constants.insert("LONG_LISTS".to_string(), if long { 1.0 } else { 0.0 });
+    let words = to_spirv(&name, parsed, light_loop.entry_point(), &constants)?;
     Ok(if key.compensated() {
         crate::spirv::no_contraction(&words)
     } else {

@@ -88,7 +88,7 @@
 //! host), then the clusters' pool of `capacity` entries per tile, then one region per
 //! group of `capacity` × [`GROUP_TILES`]² entries (as many as its tiles' share of the
 //! pool), capacity derived from the buffer's size and kept so that a group's list fits
-//! the shading's loop (`super::MAX_LIST`). A group whose list does not fit its region
+//! the shading's loop (`LightLoop::longest_list`). A group whose list does not fit its region
 //! gets the identity list, and its tiles test every light (as with one level). A tile
 //! that finds the pool full shades each cluster with its group's list, and so does one
 //! whose lists did not come out of the writing sweep as counted: up to 2,048 lights
@@ -100,7 +100,8 @@
 //! reaches the shading only for a tile with a position that is not finite, or of an
 //! overflowed group and overflowing itself; so that the shading's loop takes it whole
 //! on lavapipe too (which ends an invocation's loops after 65535 iterations in all),
-//! culling applies up to `super::MAX_LIST` lights (1,040,000). The groups' ranges
+//! culling applies up to the lights that loop takes (1,040,000 with
+//! `LightLoop::GroupedLongLists`, past 260,000 lights). The groups' ranges
 //! follow the tiles' in the range buffer. Blocked sums end their blocks at fixed scene
 //! light indices (the shader's `enter_block`), so a list groups its lights as the whole
 //! list does. Frames of more than one pixel pass, of more lights than that, and frames
@@ -250,7 +251,7 @@ pub const LIST_BUDGET: u64 = 64 << 20;
 
 /// The most lights the group pass tests in its one loop of 64 at a time: lavapipe ends
 /// an invocation's loops after 65535 iterations in all (with a margin, as
-/// `super::MAX_LIST`).
+/// `LightLoop::longest_list`).
 const MAX_GROUP_PASS_LIGHTS: u64 = 64 * 65_000;
 
 /// Bytes of the counts, the tile boxes and the cluster boxes.
@@ -295,6 +296,11 @@ pub(super) fn culled(
     let tiles = tiles_x as u64 * tiles_y as u64;
     let groups = tiles_x.div_ceil(GROUP_TILES) as u64 * tiles_y.div_ceil(GROUP_TILES) as u64;
     let fits = |bytes: u64| bytes <= limits.max_storage_buffer_range;
+    let variant = crate::VariantKey {
+        culled: true,
+        ..work.variant
+    };
+    let light_loop = light_loop(&variant, n as usize);
     let capacity = capacity
         .map_or_else(
             || default_capacity(n, regions(tiles, groups), limits),
@@ -302,8 +308,8 @@ pub(super) fn culled(
         )
         .min(n)
         // A tile that cannot keep its lights shades with its group's list, which the
-        // shading's loop must take whole (lavapipe's loop limit, `super::MAX_LIST`).
-        .min(super::MAX_LIST / (GROUP_TILES * GROUP_TILES) as u64);
+        // shading's loop must take whole (lavapipe's loop limit).
+        .min(light_loop.longest_list() / (GROUP_TILES * GROUP_TILES) as u64);
     let applies = work.variant.positions
         && n >= 2
         && work.lights.iter().any(has_reach)
@@ -318,7 +324,7 @@ pub(super) fn culled(
         // invocation's loops after 65535 iterations in all), and the identity list,
         // which a tile may shade with, must fit the shading's loop.
         && n <= MAX_GROUP_PASS_LIGHTS
-        && n <= super::MAX_LIST
+        && n <= light_loop.longest_list()
         && fits(n * LIGHT_STRIDE)
         && fits(box_bytes(tiles))
         && capacity > 0
@@ -327,11 +333,6 @@ pub(super) fn culled(
     if !applies {
         return Ok(work);
     }
-    let variant = crate::VariantKey {
-        culled: true,
-        ..work.variant
-    };
-    let light_loop = light_loop(&variant, n as usize);
     let (pipeline, compiled) = shading.get_for(variant, light_loop, work.layout)?;
     let (pipelines, cull_compiled) = culling.get(work.layout)?;
     work.variant = variant;

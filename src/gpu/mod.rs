@@ -169,8 +169,18 @@ impl Gpu {
         let t = Instant::now();
         let mut uploads = self.uploads.lock().unwrap_or_else(|p| p.into_inner());
         let every;
-        let tiles = match self.tiles_that_fit(plan, plan.lights().len()) {
-            None if self.sums_in_one_pass(plan) => {
+        // The longest list the culled loop will take whole.
+        let longest = if light_groups {
+            let culled = VariantKey {
+                culled: true,
+                ..plan.variant()
+            };
+            self.light_loop(&culled, plan.lights().len()).longest_list()
+        } else {
+            LightLoop::Each.longest_list()
+        };
+        let tiles = match self.tiles_that_fit(plan, plan.lights().len(), longest) {
+            None if self.sums_in_one_pass(plan, longest) => {
                 every =
                     TileLists::every_light(gbuffer.width(), gbuffer.height(), plan.lights().len());
                 Some(&every)
@@ -292,7 +302,7 @@ impl Gpu {
     /// the lists' one pass with every light listed: then each pixel sums its lights in
     /// one run, as a culled plan does, and the two images are the same bit for bit
     /// (light chunks would add per-chunk sums in another order).
-    fn sums_in_one_pass(&self, plan: &Plan) -> bool {
+    fn sums_in_one_pass(&self, plan: &Plan, longest: u64) -> bool {
         let lights = plan.lights().len() as u64;
         let fits = |bytes: u64| bytes <= self.device().limits().max_storage_buffer_range;
         plan.is_full()
@@ -300,13 +310,19 @@ impl Gpu {
             && passes::light_chunks(self.device().limits(), lights, None).len() > 1
             && fits(lights * crate::kernel::layout::LIGHT_STRIDE)
             && fits(lights * 4)
-            && lights <= MAX_LIST
+            && lights <= longest
     }
 
-    /// The plan's tile lists, when the variant is culled and they fit. Tiled culling
+    /// The plan's tile lists, when the variant is culled and they fit (each no longer
+    /// than `longest`, what the culled loop takes whole). Tiled culling
     /// binds every light at once; when the lists or the lights do not fit one binding
     /// (or light chunks are forced), shade without it: culling only ever saves time.
-    fn tiles_that_fit<'p>(&self, plan: &'p Plan, lights: usize) -> Option<&'p TileLists> {
+    fn tiles_that_fit<'p>(
+        &self,
+        plan: &'p Plan,
+        lights: usize,
+        longest: u64,
+    ) -> Option<&'p TileLists> {
         let fits = |bytes: u64| bytes <= self.device().limits().max_storage_buffer_range;
         plan.tiles().filter(|t| {
             plan.variant().culled
@@ -315,15 +331,10 @@ impl Gpu {
                 && fits(t.indices.len() as u64 * 4)
                 && fits(t.ranges.len() as u64 * 8)
                 && t.ranges.len() <= uploads::MAX_CLUSTERS
-                && t.ranges.iter().all(|r| r[1] as u64 <= MAX_LIST)
+                && t.ranges.iter().all(|r| r[1] as u64 <= longest)
         })
     }
 }
-
-/// The longest light list the shader's culled loop takes: lavapipe ends an
-/// invocation's loops after 65535 iterations in all, and the loop adds the shader's
-/// LIST_UNROLL (16) lights per iteration; the margin is for the loop's last lights.
-pub(crate) const MAX_LIST: u64 = 16 * 65_000;
 
 /// The pixels of one chunk the host path shades at a time with one light: 1 MiB per
 /// vec4 channel, so the upload buffers and the radiance add a small fraction of the

@@ -68,8 +68,8 @@ pub const MUTANTS: [Mutant; 14] = [
     },
     Mutant {
         name: "dropped light of an unrolled culled step",
-        from: "add_listed_light(px, list_light(first, k + 3u), sums);",
-        to: "",
+        from: "add_listed_light(px, list_light(first, k + 3u), sums);\n    }\n    for (; k < count; k++) {",
+        to: "    }\n    for (; k < count; k++) {",
         breaks: Breaks::Culled,
     },
     Mutant {
