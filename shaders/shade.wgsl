@@ -708,38 +708,26 @@ fn add_cluster_lights(px: Pixel, cluster: u32, sums: ptr<function, Sums>) {
     var k = 0u;
     if (LONG_LISTS) {
         for (; k + LONG_LIST_UNROLL <= count; k += LONG_LIST_UNROLL) {
-            add_long_run(px, first, k, sums);
+            add_listed_run(px, first, k, sums);
+            add_listed_run(px, first, k + LIST_UNROLL, sums);
+            add_listed_run(px, first, k + 2u * LIST_UNROLL, sums);
+            add_listed_run(px, first, k + 3u * LIST_UNROLL, sums);
         }
     }
     for (; k + LIST_UNROLL <= count; k += LIST_UNROLL) {
-        add_listed_light(px, list_light(first, k), sums);
-        add_listed_light(px, list_light(first, k + 1u), sums);
-        add_listed_light(px, list_light(first, k + 2u), sums);
-        add_listed_light(px, list_light(first, k + 3u), sums);
+        add_listed_run(px, first, k, sums);
     }
     for (; k < count; k++) {
         add_listed_light(px, list_light(first, k), sums);
     }
 }
 
-// LONG_LIST_UNROLL lights of a list from its k-th, read by this invocation alone.
-fn add_long_run(px: Pixel, first: u32, k: u32, sums: ptr<function, Sums>) {
-        add_listed_light(px, list_light(first, k), sums);
-        add_listed_light(px, list_light(first, k + 1u), sums);
-        add_listed_light(px, list_light(first, k + 2u), sums);
-        add_listed_light(px, list_light(first, k + 3u), sums);
-        add_listed_light(px, list_light(first, k + 4u), sums);
-        add_listed_light(px, list_light(first, k + 5u), sums);
-        add_listed_light(px, list_light(first, k + 6u), sums);
-        add_listed_light(px, list_light(first, k + 7u), sums);
-        add_listed_light(px, list_light(first, k + 8u), sums);
-        add_listed_light(px, list_light(first, k + 9u), sums);
-        add_listed_light(px, list_light(first, k + 10u), sums);
-        add_listed_light(px, list_light(first, k + 11u), sums);
-        add_listed_light(px, list_light(first, k + 12u), sums);
-        add_listed_light(px, list_light(first, k + 13u), sums);
-        add_listed_light(px, list_light(first, k + 14u), sums);
-        add_listed_light(px, list_light(first, k + 15u), sums);
+// LIST_UNROLL lights of a list from its k-th, read by this invocation alone.
+fn add_listed_run(px: Pixel, first: u32, k: u32, sums: ptr<function, Sums>) {
+    add_listed_light(px, list_light(first, k), sums);
+    add_listed_light(px, list_light(first, k + 1u), sums);
+    add_listed_light(px, list_light(first, k + 2u), sums);
+    add_listed_light(px, list_light(first, k + 3u), sums);
 }
 
 // One light at a time, each read by every invocation.
@@ -923,20 +911,13 @@ fn main_list_grouped(
         if (LONG_LISTS) {
             let paired = count - count % LONG_LIST_UNROLL;
             for (; k < paired; k += LONG_LIST_UNROLL) {
-                add_two_groups(px, first, k, lane, &sums);
+                add_listed_group(px, first, k, lane, &sums);
+                add_listed_group(px, first, k + LIGHT_GROUP, lane, &sums);
             }
         }
         let grouped = count - count % LIGHT_GROUP;
         for (; k < grouped; k += LIGHT_GROUP) {
-            let held = list_light(first, k + lane % LIGHT_GROUP);
-            add_listed_light(px, shuffled_light(held, 0u), &sums);
-            add_listed_light(px, shuffled_light(held, 1u), &sums);
-            add_listed_light(px, shuffled_light(held, 2u), &sums);
-            add_listed_light(px, shuffled_light(held, 3u), &sums);
-            add_listed_light(px, shuffled_light(held, 4u), &sums);
-            add_listed_light(px, shuffled_light(held, 5u), &sums);
-            add_listed_light(px, shuffled_light(held, 6u), &sums);
-            add_listed_light(px, shuffled_light(held, 7u), &sums);
+            add_listed_group(px, first, k, lane, &sums);
         }
         for (; k < count; k++) {
             add_listed_light(px, list_light(first, k), &sums);
@@ -947,9 +928,9 @@ fn main_list_grouped(
     finish_grouped(i, in_range, surface, sums);
 }
 
-// Lights k to k + LONG_LIST_UNROLL - 1 of a list that the whole subgroup shades, in two
-// groups of LIGHT_GROUP (`main_list_grouped` with LONG_LISTS).
-fn add_two_groups(px: Pixel, first: u32, k: u32, lane: u32, sums: ptr<function, Sums>) {
+// Lights k to k + LIGHT_GROUP - 1 of a list that the whole subgroup shades: invocation
+// j reads light k + j % LIGHT_GROUP, and each is shuffled to every invocation.
+fn add_listed_group(px: Pixel, first: u32, k: u32, lane: u32, sums: ptr<function, Sums>) {
     let held = list_light(first, k + lane % LIGHT_GROUP);
     add_listed_light(px, shuffled_light(held, 0u), sums);
     add_listed_light(px, shuffled_light(held, 1u), sums);
@@ -959,13 +940,4 @@ fn add_two_groups(px: Pixel, first: u32, k: u32, lane: u32, sums: ptr<function, 
     add_listed_light(px, shuffled_light(held, 5u), sums);
     add_listed_light(px, shuffled_light(held, 6u), sums);
     add_listed_light(px, shuffled_light(held, 7u), sums);
-    let next = list_light(first, k + LIGHT_GROUP + lane % LIGHT_GROUP);
-    add_listed_light(px, shuffled_light(next, 0u), sums);
-    add_listed_light(px, shuffled_light(next, 1u), sums);
-    add_listed_light(px, shuffled_light(next, 2u), sums);
-    add_listed_light(px, shuffled_light(next, 3u), sums);
-    add_listed_light(px, shuffled_light(next, 4u), sums);
-    add_listed_light(px, shuffled_light(next, 5u), sums);
-    add_listed_light(px, shuffled_light(next, 6u), sums);
-    add_listed_light(px, shuffled_light(next, 7u), sums);
 }

@@ -169,16 +169,19 @@ impl Gpu {
         let t = Instant::now();
         let mut uploads = self.uploads.lock().unwrap_or_else(|p| p.into_inner());
         let every;
-        // The longest list the culled loop will take whole.
-        let longest = if light_groups {
-            let culled = VariantKey {
-                culled: true,
-                ..plan.variant()
-            };
-            self.light_loop(&culled, plan.lights().len()).longest_list()
-        } else {
-            LightLoop::Each.longest_list()
+        let light_loop = |key: &VariantKey, lights| {
+            if light_groups {
+                self.light_loop(key, lights)
+            } else {
+                LightLoop::Each
+            }
         };
+        // The longest list the culled loop will take whole.
+        let culled = VariantKey {
+            culled: true,
+            ..plan.variant()
+        };
+        let longest = light_loop(&culled, plan.lights().len()).longest_list();
         let tiles = match self.tiles_that_fit(plan, plan.lights().len(), longest) {
             None if self.sums_in_one_pass(plan, longest) => {
                 every =
@@ -195,13 +198,6 @@ impl Gpu {
         timings.upload = ms(t);
 
         let t = Instant::now();
-        let light_loop = |key: &VariantKey, lights| {
-            if light_groups {
-                self.light_loop(key, lights)
-            } else {
-                LightLoop::Each
-            }
-        };
         let mut work = record::plan_work(
             &self.engine.pipelines,
             self.device().limits(),

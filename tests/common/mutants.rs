@@ -68,20 +68,20 @@ pub const MUTANTS: [Mutant; 14] = [
     },
     Mutant {
         name: "dropped light of an unrolled culled step",
-        from: "add_listed_light(px, list_light(first, k + 3u), sums);\n    }\n    for (; k < count; k++) {",
-        to: "    }\n    for (; k < count; k++) {",
+        from: "add_listed_light(px, list_light(first, k + 3u), sums);",
+        to: "",
         breaks: Breaks::Culled,
     },
     Mutant {
         name: "dropped light of a grouped culled step",
-        from: "add_listed_light(px, shuffled_light(held, 5u), &sums);",
+        from: "add_listed_light(px, shuffled_light(held, 5u), sums);",
         to: "",
         breaks: Breaks::CulledGrouped,
     },
     Mutant {
         name: "a grouped culled light from the wrong invocation",
-        from: "add_listed_light(px, shuffled_light(held, 7u), &sums);",
-        to: "add_listed_light(px, shuffled_light(held, 6u), &sums);",
+        from: "add_listed_light(px, shuffled_light(held, 7u), sums);",
+        to: "add_listed_light(px, shuffled_light(held, 6u), sums);",
         breaks: Breaks::CulledGrouped,
     },
     Mutant {
