@@ -40,6 +40,12 @@ const SUM_BLOCK: u32 = 32u;
 override COMPENSATED_BLOCKS: bool = false;
 // Some light has attenuation, a spot cone or a range (reads the falloff fields).
 override FALLOFF: bool = false;
+// With FALLOFF, the models some light uses (src/plan/variant.rs falloff_bits): 1 OpenGL
+// attenuation, 2 glTF attenuation, 4 OpenGL spot, 8 glTF spot. lavapipe runs both sides
+// of a branch, so every pair would pay for each model; the others are never taken.
+override FALLOFF_MODELS: u32 = 15u;
+// Some light has a spot cone (the spot fields are read).
+override HAS_SPOTS: bool = (FALLOFF_MODELS & 12u) != 0u;
 // Some such light has an ambient part, which then varies per pixel.
 override LIGHT_AMBIENT: bool = false;
 // Per-pixel material layers read: 1 kd, 2 ks, 4 ka, 8 emission, 16 shininess.
@@ -248,9 +254,15 @@ fn chunk_light(l: u32) -> Light {
     }
     if (FALLOFF) {
         light.attenuation = chunk_lights[l].attenuation;
-        light.spot_direction = chunk_lights[l].spot_direction;
-        light.spot = chunk_lights[l].spot;
-        light.models = chunk_lights[l].models;
+        if (HAS_SPOTS) {
+            light.spot_direction = chunk_lights[l].spot_direction;
+            light.spot = chunk_lights[l].spot;
+        }
+        if (FALLOFF_MODELS != 0u) {
+            light.models = chunk_lights[l].models;
+        } else if (BLOCKED) {
+            light.models.z = chunk_lights[l].models.z;
+        }
         if (LIGHT_AMBIENT) {
             light.ambient = chunk_lights[l].ambient;
         }
@@ -269,9 +281,15 @@ fn listed_light(l: u32) -> Light {
     }
     if (FALLOFF) {
         light.attenuation = all_lights[l].attenuation;
-        light.spot_direction = all_lights[l].spot_direction;
-        light.spot = all_lights[l].spot;
-        light.models = all_lights[l].models;
+        if (HAS_SPOTS) {
+            light.spot_direction = all_lights[l].spot_direction;
+            light.spot = all_lights[l].spot;
+        }
+        if (FALLOFF_MODELS != 0u) {
+            light.models = all_lights[l].models;
+        } else if (BLOCKED) {
+            light.models.z = all_lights[l].models.z;
+        }
         if (LIGHT_AMBIENT) {
             light.ambient = all_lights[l].ambient;
         }
@@ -353,27 +371,29 @@ fn falloff(light: Light, to_light: vec3<f32>, ldir: vec3<f32>) -> f32 {
         return 0.0;
     }
     var att = 1.0;
-    if (models.x == 1u) {
+    if ((FALLOFF_MODELS & 1u) != 0u && models.x == 1u) {
         // A denominator below the smallest normal f32 is taken as that (as in the
         // reference): the weight stays finite, so a spot's 0 cannot meet an Inf, and
         // the division stays within the divisor range Vulkan's precision covers.
         att = 1.0 / max(a.x + a.y * d + a.z * (d * d), MIN_NORMAL_F32);
-    } else if (models.x == 2u) {
+    } else if ((FALLOFF_MODELS & 2u) != 0u && models.x == 2u) {
         let q = d * a.x;
         let q2 = q * q;
         att = clamp(1.0 - q2 * q2, 0.0, 1.0) / (d * d);
     }
     var spot = 1.0;
-    let cd = dot(light.spot_direction.xyz, -ldir);
-    if (models.y == 1u) {
-        if (cd < light.spot.x) {
-            spot = 0.0;
-        } else {
-            spot = specular_power(max(cd, 0.0), light.spot.y);
+    if (HAS_SPOTS) {
+        let cd = dot(light.spot_direction.xyz, -ldir);
+        if ((FALLOFF_MODELS & 4u) != 0u && models.y == 1u) {
+            if (cd < light.spot.x) {
+                spot = 0.0;
+            } else {
+                spot = specular_power(max(cd, 0.0), light.spot.y);
+            }
+        } else if ((FALLOFF_MODELS & 8u) != 0u && models.y == 2u) {
+            let t = clamp(cd * light.spot.x + light.spot.y, 0.0, 1.0);
+            spot = t * t;
         }
-    } else if (models.y == 2u) {
-        let t = clamp(cd * light.spot.x + light.spot.y, 0.0, 1.0);
-        spot = t * t;
     }
     return att * spot;
 }
@@ -859,9 +879,15 @@ fn shuffled_light(held: Light, j: u32) -> Light {
     }
     if (FALLOFF) {
         light.attenuation = subgroupShuffle(held.attenuation, j);
-        light.spot_direction = subgroupShuffle(held.spot_direction, j);
-        light.spot = subgroupShuffle(held.spot, j);
-        light.models = subgroupShuffle(held.models, j);
+        if (HAS_SPOTS) {
+            light.spot_direction = subgroupShuffle(held.spot_direction, j);
+            light.spot = subgroupShuffle(held.spot, j);
+        }
+        if (FALLOFF_MODELS != 0u) {
+            light.models = subgroupShuffle(held.models, j);
+        } else if (BLOCKED) {
+            light.models.z = subgroupShuffle(held.models.z, j);
+        }
         if (LIGHT_AMBIENT) {
             light.ambient = subgroupShuffle(held.ambient, j);
         }

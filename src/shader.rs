@@ -162,6 +162,7 @@ pub fn overrides(key: &VariantKey) -> naga::back::PipelineConstants {
             flag(key.sums == SumScheme::CompensatedBlocks),
         ),
         ("FALLOFF", flag(key.falloff)),
+        ("FALLOFF_MODELS", key.falloff_models as f64),
         ("LIGHT_AMBIENT", flag(key.light_ambient)),
         ("MATERIAL", key.material as f64),
         ("AMBIENT_SOURCE", key.ambient_source.shader_code() as f64),

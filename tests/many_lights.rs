@@ -204,3 +204,113 @@ fn culled_images_equal_full_at_100000_lights() {
         );
     }
 }
+
+/// The lights of `lights` with only the attenuation and spot models in `models`
+/// (`falloff_bits`): the others become no attenuation and no cone.
+fn with_models_only(lights: &[Light], models: u8) -> Vec<Light> {
+    use illum::plan::falloff_bits::*;
+    let mut out = lights.to_vec();
+    for light in &mut out {
+        if let Light::Point { falloff, .. } = light {
+            let keep = match falloff.attenuation {
+                Attenuation::None => true,
+                Attenuation::OpenGl { .. } => models & OPENGL_ATTENUATION != 0,
+                Attenuation::Gltf { .. } => models & GLTF_ATTENUATION != 0,
+            };
+            if !keep {
+                falloff.attenuation = Attenuation::None;
+            }
+            let keep = match falloff.spot {
+                None => true,
+                Some(Spot::OpenGl { .. }) => models & OPENGL_SPOT != 0,
+                Some(Spot::Gltf { .. }) => models & GLTF_SPOT != 0,
+            };
+            if !keep {
+                falloff.spot = None;
+            }
+        }
+    }
+    out
+}
+
+/// Leaving out the falloff models no light uses (the shader's FALLOFF_MODELS) changes
+/// no bit: for each of the 16 sets of models, culled and unculled plans against
+/// `--full`, which evaluates every model, on every backend.
+#[test]
+fn leaving_out_unused_falloff_models_changes_no_bit() {
+    use illum::plan::falloff_bits;
+    let gpu = gpu();
+    let mut rng = Rng::new(61);
+    // At most 512 lights: one chunk of the unculled GPU loop.
+    let (mut scene, g) = scene(48, 32, &mut rng, 500, 2);
+    let every = scene.lights.clone();
+    for models in 0..=falloff_bits::ALL {
+        scene.lights = with_models_only(&every, models);
+        let full = Plan::for_gbuffer(&scene, &g, PlanOptions::new().full(true)).unwrap();
+        assert_eq!(full.variant().falloff_models, falloff_bits::ALL);
+        for culling in [true, false] {
+            let options = PlanOptions::new().culling(culling);
+            let plan = Plan::for_gbuffer(&scene, &g, options).unwrap();
+            let what = format!("models {models}, culling {culling}, {}", plan.variant());
+            assert_eq!(plan.variant().culled, culling, "{what}");
+            assert_eq!(plan.variant().falloff_models, models, "{what}");
+            for (bit, name) in falloff_bits::NAMED {
+                let listed = plan.left_out().contains(&format!("falloff:{name}"));
+                assert_eq!(listed, models & bit == 0, "{what}: {:?}", plan.left_out());
+            }
+            for backend in backends(&gpu) {
+                let _on = common::on(backend);
+                let planned = backend.shade(&scene, &g, &plan).unwrap().image;
+                let unplanned = backend.shade(&scene, &g, &full).unwrap().image;
+                let differ = planned.pixels.iter().zip(&unplanned.pixels);
+                let first = differ.enumerate().find(|(_, (a, b))| a != b);
+                assert!(
+                    first.is_none(),
+                    "{what}, {:?}: planned and --full differ first at {first:?}",
+                    backend.kind()
+                );
+            }
+        }
+    }
+}
+
+/// A model only lights out of the G-buffer's reach use is left out with them.
+#[test]
+fn a_falloff_model_only_out_of_range_lights_use_is_left_out() {
+    use illum::plan::falloff_bits;
+    let mut rng = Rng::new(62);
+    let (mut scene, g) = scene(48, 32, &mut rng, 40, 0);
+    scene.lights = with_models_only(&scene.lights, falloff_bits::GLTF_ATTENUATION);
+    let far = Light::Point {
+        position: [0.0, 500.0, 0.0],
+        emitter: Emitter::default(),
+        falloff: Falloff {
+            attenuation: Attenuation::OpenGl {
+                constant: 1.0,
+                linear: 0.0,
+                quadratic: 1.0,
+            },
+            spot: Some(Spot::Gltf {
+                direction: [0.0, -1.0, 0.0],
+                inner_deg: 10.0,
+                outer_deg: 20.0,
+            }),
+            range: Some(1.0),
+        },
+    };
+    scene.lights.push(far);
+    let plan = common::plan(&scene, &g);
+    assert_eq!(plan.lights().len(), 40, "{:?}", plan.left_out());
+    assert_eq!(
+        plan.variant().falloff_models,
+        falloff_bits::GLTF_ATTENUATION
+    );
+    for name in ["opengl-attenuation", "gltf-spot", "opengl-spot"] {
+        let name = format!("falloff:{name}");
+        assert!(
+            plan.left_out().contains(&name),
+            "{name}: {:?}",
+            plan.left_out()
+        );
+    }
+}

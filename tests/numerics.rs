@@ -416,7 +416,7 @@ fn conformance_fails_a_wrong_shader() {
             Breaks::Both => &[4, grouped],
             Breaks::Each => &[4],
             Breaks::Grouped => &[grouped],
-            Breaks::Culled | Breaks::CulledGrouped => &[],
+            Breaks::Culled | Breaks::CulledGrouped | Breaks::FalloffModels => &[],
         };
         let mutant = gpu_with(GpuOptions {
             shader_source: Some(m.source()),

@@ -182,13 +182,9 @@ fn light_terms(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<PackedLight> 
                             [window.map_or(0.0, |r| (1.0 / r) as f32), 0.0, 0.0, range]
                         }
                     };
-                    match falloff.spot {
+                    match falloff.spot_cone() {
                         None => {}
-                        // A 180° cutoff is no spot at all (OpenGL's rule).
-                        Some(Spot::OpenGl {
-                            cutoff_deg: 180.0, ..
-                        }) => {}
-                        Some(Spot::OpenGl {
+                        Some(&Spot::OpenGl {
                             direction,
                             cutoff_deg,
                             exponent,
@@ -202,7 +198,7 @@ fn light_terms(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<PackedLight> 
                                 0.0,
                             ];
                         }
-                        Some(spot @ Spot::Gltf { direction, .. }) => {
+                        Some(spot @ &Spot::Gltf { direction, .. }) => {
                             g.models[1] = 2;
                             g.spot_direction = vec4(DVec3::from_array(direction).normalize(), 0.0);
                             let (scale, offset) = spot.gltf_terms().unwrap_or((0.0, 0.0));

@@ -3,9 +3,9 @@
 //! contributes exactly zero to every term.
 
 use super::variant::{
-    AmbientSource, SpecularVariant, SumScheme, VariantKey, COMPENSATE_FROM_LIGHTS,
+    falloff_bits, AmbientSource, SpecularVariant, SumScheme, VariantKey, COMPENSATE_FROM_LIGHTS,
 };
-use crate::scene::{AmbientModel, Light, Scene, SpecularModel};
+use crate::scene::{AmbientModel, Attenuation, Light, Scene, SpecularModel, Spot};
 
 /// The content-independent part of a plan.
 pub(super) struct Analysis {
@@ -60,6 +60,7 @@ pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumSch
             sums,
             falloff: true,
             light_ambient: true,
+            falloff_models: falloff_bits::ALL,
             material: layers
                 & if scene.ambient_model == AmbientModel::Opengl {
                     KD | KS | KA | EMISSION | SHININESS
@@ -79,7 +80,7 @@ pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumSch
         };
     }
     let mut left_out = Vec::new();
-    let mut lights = Vec::new();
+    let mut lights: Vec<usize> = Vec::new();
     let (mut any_diffuse, mut any_specular, mut any_point) = (false, false, false);
     let (mut any_falloff, mut any_light_ambient) = (false, false);
     for (i, light) in scene.lights.iter().enumerate() {
@@ -131,6 +132,7 @@ pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumSch
         sums,
         falloff: any_falloff,
         light_ambient: any_light_ambient && ambient,
+        falloff_models: falloff_models(lights.iter().map(|&i| &scene.lights[i])),
         material,
         ambient_source: source,
         culled: false,
@@ -144,6 +146,36 @@ pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumSch
         albedo: variant.reads_albedo(),
         left_out,
     }
+}
+
+/// The attenuation and spot models ([`falloff_bits`]) some of `lights` use: the codes
+/// `kernel::pack` gives them.
+pub(super) fn falloff_models<'a>(lights: impl IntoIterator<Item = &'a Light>) -> u8 {
+    let mut models = 0;
+    for light in lights {
+        let Light::Point { falloff, .. } = light else {
+            continue;
+        };
+        models |= match falloff.attenuation {
+            Attenuation::None => 0,
+            Attenuation::OpenGl { .. } => falloff_bits::OPENGL_ATTENUATION,
+            Attenuation::Gltf { .. } => falloff_bits::GLTF_ATTENUATION,
+        };
+        models |= match falloff.spot_cone() {
+            None => 0,
+            Some(Spot::OpenGl { .. }) => falloff_bits::OPENGL_SPOT,
+            Some(Spot::Gltf { .. }) => falloff_bits::GLTF_SPOT,
+        };
+    }
+    models
+}
+
+/// The left-out names of the falloff models in `models`.
+pub(super) fn falloff_model_names(models: u8) -> impl Iterator<Item = String> {
+    falloff_bits::NAMED
+        .into_iter()
+        .filter(move |(bit, _)| models & bit != 0)
+        .map(|(_, name)| format!("falloff:{name}"))
 }
 
 /// The names of the terms, channels and layers `variant` leaves out of a G-buffer
@@ -163,6 +195,11 @@ fn left_out_names(variant: &VariantKey, layers: u8) -> Vec<String> {
         if !kept {
             left_out.push(name.to_string());
         }
+    }
+    if variant.falloff {
+        left_out.extend(falloff_model_names(
+            falloff_bits::ALL & !variant.falloff_models,
+        ));
     }
     for (bit, name) in [
         (KD, "material:kd"),

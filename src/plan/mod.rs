@@ -14,7 +14,8 @@ mod overflow;
 mod variant;
 
 pub use variant::{
-    AmbientSource, SpecularVariant, SumScheme, VariantKey, COMPENSATE_FROM_LIGHTS, SUM_BLOCK,
+    falloff_bits, AmbientSource, SpecularVariant, SumScheme, VariantKey, COMPENSATE_FROM_LIGHTS,
+    SUM_BLOCK,
 };
 
 use crate::cull::TileLists;
@@ -147,12 +148,24 @@ impl Plan {
     /// leaves out the falloff code and the per-light ambient sums. The same bits: a
     /// light without falloff weighs exactly 1 there, and its ambient part is already
     /// in the constant ambient (`kernel::pack`), so the per-light sums only added zeros.
+    /// Likewise the attenuation and spot models that only left-out lights had: their
+    /// branches are never taken by the lights left.
     fn leave_out_unused_falloff(&mut self, scene: &Scene) {
-        if self.variant.falloff && !self.lights.iter().any(|&i| scene.lights[i].has_falloff()) {
+        if !self.variant.falloff {
+            return;
+        }
+        if !self.lights.iter().any(|&i| scene.lights[i].has_falloff()) {
             self.variant.falloff = false;
             self.variant.light_ambient = false;
+            self.variant.falloff_models = 0;
+            self.left_out.retain(|w| !w.starts_with("falloff:"));
             self.left_out.push("falloff".to_string());
+            return;
         }
+        let kept = analyse::falloff_models(self.lights.iter().map(|&i| &scene.lights[i]));
+        let dropped = self.variant.falloff_models & !kept;
+        self.variant.falloff_models = kept;
+        self.left_out.extend(analyse::falloff_model_names(dropped));
     }
 
     /// Validates `scene` and analyses it for a G-buffer described by `gbuffer`,

@@ -87,6 +87,10 @@ pub struct VariantKey {
     pub falloff: bool,
     /// Some light with falloff has an ambient part (so ambient varies per pixel).
     pub light_ambient: bool,
+    /// The attenuation and spot models the lights use ([`falloff_bits`]): the shader
+    /// evaluates only these (`FALLOFF_MODELS`). Empty with falloff when the lights'
+    /// only falloff is a range; [`falloff_bits::ALL`] for a plan that keeps everything.
+    pub falloff_models: u8,
     /// Per-pixel material layers read ([`crate::gbuffer::layer_bits`]).
     pub material: u8,
     pub ambient_source: AmbientSource,
@@ -96,6 +100,23 @@ pub struct VariantKey {
     /// `crate::cpu::combine`). Off when the plan proves that no product or sum of it
     /// can overflow f32; the plain products and sums are then the same numbers.
     pub safe_combine: bool,
+}
+
+/// The falloff models a variant evaluates ([`VariantKey::falloff_models`]), bits of the
+/// shader's `FALLOFF_MODELS`.
+pub mod falloff_bits {
+    pub const OPENGL_ATTENUATION: u8 = 1;
+    pub const GLTF_ATTENUATION: u8 = 2;
+    pub const OPENGL_SPOT: u8 = 4;
+    pub const GLTF_SPOT: u8 = 8;
+    pub const ALL: u8 = OPENGL_ATTENUATION | GLTF_ATTENUATION | OPENGL_SPOT | GLTF_SPOT;
+    /// Each bit with the name plans list it by when they leave it out.
+    pub const NAMED: [(u8, &str); 4] = [
+        (OPENGL_ATTENUATION, "opengl-attenuation"),
+        (GLTF_ATTENUATION, "gltf-attenuation"),
+        (OPENGL_SPOT, "opengl-spot"),
+        (GLTF_SPOT, "gltf-spot"),
+    ];
 }
 
 /// Lights per partial sum of a blocked variant.
@@ -115,6 +136,8 @@ impl VariantKey {
         let has = |bit: u8| self.material & bit != 0;
         let specular = self.specular != SpecularVariant::None;
         (!self.light_ambient || (self.falloff && self.ambient))
+            && self.falloff_models & !falloff_bits::ALL == 0
+            && (self.falloff || self.falloff_models == 0)
             && self.material < 32
             && match self.ambient_source {
                 AmbientSource::Constant => !has(KA),
@@ -152,6 +175,10 @@ impl VariantKey {
                             sums,
                             falloff: bits & 32 != 0,
                             light_ambient: bits & 64 != 0,
+                            // Every model: the subsets are the same code with some
+                            // branches gone, tested against this set bit for bit
+                            // (tests/lights.rs), not case by case.
+                            falloff_models: if bits & 32 != 0 { falloff_bits::ALL } else { 0 },
                             material,
                             ambient_source,
                             culled: bits & 16 != 0,
@@ -212,6 +239,9 @@ impl fmt::Display for VariantKey {
             } else {
                 "-falloff"
             })?;
+            if self.falloff_models != falloff_bits::ALL {
+                write!(f, ":{}", self.falloff_models)?;
+            }
         }
         if self.material != 0 {
             write!(f, "-m{}", self.material)?;

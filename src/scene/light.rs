@@ -92,6 +92,17 @@ impl Falloff {
     pub fn is_none(&self) -> bool {
         *self == Falloff::default()
     }
+
+    /// The spot cone the light has, if any: an OpenGL cutoff of 180° is no cone at all
+    /// (spot = 1 everywhere, OpenGL's rule).
+    pub fn spot_cone(&self) -> Option<&Spot> {
+        match &self.spot {
+            Some(Spot::OpenGl {
+                cutoff_deg: 180.0, ..
+            }) => None,
+            spot => spot.as_ref(),
+        }
+    }
 }
 
 /// Attenuation treats every distance below this as this (a pixel at the light gets a

@@ -14,6 +14,9 @@ pub enum Breaks {
     Culled,
     /// Only the grouped loop over a culled list (`main_list_grouped`).
     CulledGrouped,
+    /// Only lights with some falloff models and not others (`FALLOFF_MODELS`): the
+    /// suite's falloff cases.
+    FalloffModels,
 }
 
 pub struct Mutant {
@@ -23,7 +26,7 @@ pub struct Mutant {
     pub breaks: Breaks,
 }
 
-pub const MUTANTS: [Mutant; 14] = [
+pub const MUTANTS: [Mutant; 16] = [
     Mutant {
         name: "missing δ mask",
         from: "if (n_dot_l > 0.0) {",
@@ -107,6 +110,18 @@ pub const MUTANTS: [Mutant; 14] = [
         from: "    } else if (surface) {\n        add_cluster_lights(px, cluster, &sums);",
         to: "    } else if (surface) {",
         breaks: Breaks::CulledGrouped,
+    },
+    Mutant {
+        name: "an OpenGL spot's cone evaluated only with glTF spots",
+        from: "if ((FALLOFF_MODELS & 4u) != 0u && models.y == 1u) {",
+        to: "if ((FALLOFF_MODELS & 8u) != 0u && models.y == 1u) {",
+        breaks: Breaks::FalloffModels,
+    },
+    Mutant {
+        name: "glTF attenuation evaluated only with OpenGL attenuation",
+        from: "} else if ((FALLOFF_MODELS & 2u) != 0u && models.x == 2u) {",
+        to: "} else if ((FALLOFF_MODELS & 1u) != 0u && models.x == 2u) {",
+        breaks: Breaks::FalloffModels,
     },
 ];
 

@@ -831,6 +831,7 @@ mod tests {
                     sums: schemes[b % 3],
                     falloff: true,
                     light_ambient: b % 3 != 1,
+                    falloff_models: crate::plan::falloff_bits::ALL,
                     material: 0,
                     ambient_source: AmbientSource::Constant,
                     culled: true,
