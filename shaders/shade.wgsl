@@ -260,8 +260,6 @@ fn chunk_light(l: u32) -> Light {
         }
         if (FALLOFF_MODELS != 0u) {
             light.models = chunk_lights[l].models;
-        } else if (BLOCKED) {
-            light.models.z = chunk_lights[l].models.z;
         }
         if (LIGHT_AMBIENT) {
             light.ambient = chunk_lights[l].ambient;
@@ -285,14 +283,13 @@ fn listed_light(l: u32) -> Light {
             light.spot_direction = all_lights[l].spot_direction;
             light.spot = all_lights[l].spot;
         }
-        if (FALLOFF_MODELS != 0u) {
-            light.models = all_lights[l].models;
-        } else if (BLOCKED) {
-            light.models.z = all_lights[l].models.z;
-        }
         if (LIGHT_AMBIENT) {
             light.ambient = all_lights[l].ambient;
         }
+    }
+    // The models, or for a block's scene index (BLOCKED) only z.
+    if (FALLOFF && FALLOFF_MODELS != 0u) {
+        light.models = all_lights[l].models;
     } else if (BLOCKED) {
         light.models.z = all_lights[l].models.z;
     }
@@ -883,14 +880,12 @@ fn shuffled_light(held: Light, j: u32) -> Light {
             light.spot_direction = subgroupShuffle(held.spot_direction, j);
             light.spot = subgroupShuffle(held.spot, j);
         }
-        if (FALLOFF_MODELS != 0u) {
-            light.models = subgroupShuffle(held.models, j);
-        } else if (BLOCKED) {
-            light.models.z = subgroupShuffle(held.models.z, j);
-        }
         if (LIGHT_AMBIENT) {
             light.ambient = subgroupShuffle(held.ambient, j);
         }
+    }
+    if (FALLOFF && FALLOFF_MODELS != 0u) {
+        light.models = subgroupShuffle(held.models, j);
     } else if (BLOCKED) {
         light.models.z = subgroupShuffle(held.models.z, j);
     }

@@ -177,7 +177,7 @@ impl VariantKey {
                             light_ambient: bits & 64 != 0,
                             // Every model: the subsets are the same code with some
                             // branches gone, tested against this set bit for bit
-                            // (tests/lights.rs), not case by case.
+                            // (tests/many_lights.rs), not case by case.
                             falloff_models: if bits & 32 != 0 { falloff_bits::ALL } else { 0 },
                             material,
                             ambient_source,
