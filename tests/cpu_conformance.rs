@@ -139,6 +139,24 @@ fn ten_thousand_lights_stay_within_2e_6() {
 
 #[test]
 fn material_layers_and_tiled_culling() {
+    culled_with_layers(|i| (i % 11) as f32 * 4.0, "exponents 0, 4, .. 40");
+}
+
+/// The CPU takes s^f by repeated squaring where f is a small integer and by exp2
+/// elsewhere, lane by lane: culled blocks group a tile's pixels by depth, unculled ones
+/// by row, so a pixel's path must not depend on which pixels share its block.
+#[test]
+fn culling_changes_no_bit_where_integer_exponents_mix_with_others() {
+    culled_with_layers(
+        |i| if i % 23 == 0 { 40.5 } else { 40.0 },
+        "exponent 40, every 23rd pixel 40.5",
+    );
+}
+
+/// Point lights reaching 0.8 units over a plane, a per-pixel material with
+/// `shininess(pixel)`: culled and unculled images the same bits on the CPU, for every
+/// sum scheme, and within the bound.
+fn culled_with_layers(shininess: impl Fn(usize) -> f32, what: &str) {
     let mut rng = Rng::new(31);
     let mut scene = random::scene(
         &mut rng,
@@ -182,7 +200,7 @@ fn material_layers_and_tiled_culling() {
     .with_materials(MaterialLayers {
         kd: Some((0..n).map(|i| [(i % 3) as f32 * 0.3; 3]).collect()),
         ks: Some(vec![[0.4, 0.3, 0.2]; n]),
-        shininess: Some((0..n).map(|i| (i % 11) as f32 * 4.0).collect()),
+        shininess: Some((0..n).map(shininess).collect()),
         ..Default::default()
     })
     .unwrap();
@@ -199,11 +217,11 @@ fn material_layers_and_tiled_culling() {
         let unculled = fast::shade(&scene, &g, &unculled_plan).unwrap().image;
         assert_eq!(
             culled.pixels, unculled.pixels,
-            "{sums:?}: culling changed the CPU result"
+            "{what}, {sums:?}: culling changed the CPU result"
         );
         assert_within(
             &compare::compare(&culled, &reference),
-            &format!("layers + culling, {sums:?}"),
+            &format!("layers + culling, {what}, {sums:?}"),
         );
     }
 }

@@ -9,8 +9,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::math::{
-    dot, integer_power_v, neg, normalize_lane, safe_length, safe_normalize, specular_power,
-    specular_power_v, splat,
+    dot, neg, normalize_lane, power_v, safe_length, safe_normalize, specular_power, splat, Power,
 };
 use super::pixel::{Pixel, Sums};
 use super::{L, V};
@@ -88,10 +87,7 @@ fn add_light_passes(key: &VariantKey, px: &Pixel, light: &PackedLight, sums: &mu
     }
     if key.specular != SpecularVariant::None {
         let s = specular_cosine(key.specular, px, ldir, n_dot_l);
-        let power = match px.integer_power {
-            Some(p) => integer_power_v(s, p),
-            None => specular_power_v(s, px.f),
-        };
+        let power = power_v(s, &px.f, &px.power);
         for k in 0..3 {
             for l in 0..L {
                 sums.specular
@@ -216,10 +212,7 @@ fn unspotted_pass<const SPEC: u32, const SUMS: u8, const ATT: u32>(
         }
     }
     if SPEC != 0 {
-        let power = match px.integer_power {
-            Some(p) => integer_power_v(cosine, p),
-            None => specular_power_v(cosine, px.f),
-        };
+        let power = power_v(cosine, &px.f, &px.power);
         for l in 0..L {
             for k in 0..3 {
                 sums.specular
@@ -369,7 +362,7 @@ fn fused_pass<const SPEC: u32, const SUMS: u8, const DIR: bool>(
     // Read once, outside the lane loop: a read inside a lane's `if lit` is
     // vectorised as a masked gather per channel.
     let (dif, spec) = (light.diffuse, light.specular);
-    let Some(p) = px.integer_power.filter(|_| SPEC != 0) else {
+    if SPEC == 0 || px.power == Power::General {
         for l in 0..L {
             let (n_dot_l, s) = lane_geometry::<SPEC, DIR>(px, &light.position, dir, l);
             if diffuse {
@@ -384,7 +377,7 @@ fn fused_pass<const SPEC: u32, const SUMS: u8, const DIR: bool>(
             }
         }
         return;
-    };
+    }
     let mut cosine = [0.0; L];
     let mut lit = [0.0; L];
     for l in 0..L {
@@ -395,7 +388,7 @@ fn fused_pass<const SPEC: u32, const SUMS: u8, const DIR: bool>(
         cosine[l] = s;
         lit[l] = lit_factor(n_dot_l);
     }
-    let power = integer_power_v(cosine, p);
+    let power = power_v(cosine, &px.f, &px.power);
     for l in 0..L {
         let power = power[l] * lit[l];
         for k in 0..3 {
@@ -619,7 +612,6 @@ fn blinn_fallback_lane(n: [f32; 3]) -> [f32; 3] {
 
 #[cfg(test)]
 mod tests {
-    use super::super::math::IntegerPower;
     use super::super::pixel::LightSum;
     use super::*;
     use crate::plan::AmbientSource;
@@ -644,7 +636,7 @@ mod tests {
             e: n.map(neg),
             r_eye: [n[1], n[2], n[0]],
             f: [12.5; L],
-            integer_power: None,
+            power: Power::General,
             surface: [true; L],
             surface_bits: [1; L],
         }
@@ -816,10 +808,7 @@ mod tests {
                     }
                 }
                 let mut px = block(safe_normalize(n, n), to_light);
-                if b % 2 == 0 {
-                    px.integer_power = IntegerPower::of(40.0);
-                    px.f = [40.0; L];
-                }
+                with_exponents(&mut px, b);
                 px.surface_bits[b % L] = 0;
                 px.surface[b % L] = false;
                 let key = VariantKey {
@@ -857,5 +846,95 @@ mod tests {
             }
         }
         assert!(fused > 200 && other > 800, "{fused} fused, {other} other");
+    }
+
+    /// Block `b`'s exponents, by `b % 4`: the shared integer 40, the non-integer 12.5
+    /// everywhere, or 40 and 12.5 (or 40 and 7) lane by lane, so that each of
+    /// [`Power`]'s paths is taken.
+    fn with_exponents(px: &mut Pixel, b: usize) {
+        let kind = b % 4;
+        px.f = match kind {
+            0 => [40.0; L],
+            1 => [12.5; L],
+            2 => std::array::from_fn(|l| if l % 3 == 0 { 12.5 } else { 40.0 }),
+            _ => std::array::from_fn(|l| if l % 2 == 0 { 7.0 } else { 40.0 }),
+        };
+        px.power = Power::of_block(&px.f, &[true; L]);
+        let want = [kind == 0, kind == 1, kind >= 2];
+        let got = [
+            matches!(px.power, Power::Shared(_)),
+            px.power == Power::General,
+            matches!(px.power, Power::PerLane(_)),
+        ];
+        assert_eq!(got, want, "block {b}: {:?}", px.power);
+    }
+
+    /// The fused pass of variants without falloff adds the same bits as the passes do,
+    /// for point and directional lights, whichever path each lane's power takes.
+    #[test]
+    fn the_pass_without_falloff_is_the_passes_bit_for_bit() {
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let schemes = [
+            SumScheme::Plain,
+            SumScheme::Compensated,
+            SumScheme::CompensatedBlocks,
+        ];
+        let models = [
+            SpecularVariant::None,
+            SpecularVariant::Phong,
+            SpecularVariant::PhongLight,
+            SpecularVariant::Blinn,
+        ];
+        for position in [[0.0, 0.0, 0.0, 1.0], [0.3, 0.8, -0.52, 0.0]] {
+            let light = PackedLight {
+                position,
+                diffuse: [0.7, 0.2, 1.5, 0.0],
+                specular: [0.3, 0.9, 0.05, 0.0],
+                attenuation: [0.0, 0.0, 0.0, f32::INFINITY],
+                ..Default::default()
+            };
+            for b in 0..192 {
+                let mut to_light = [[0.0; L]; 3];
+                let mut n = [[0.0; L]; 3];
+                for l in 0..L {
+                    let d = 10f32.powf((b % 9) as f32 - 4.0 + next());
+                    for k in 0..3 {
+                        to_light[k][l] = (next() - 0.5) * d;
+                        n[k][l] = next() - 0.5;
+                    }
+                }
+                let mut px = block(safe_normalize(n, n), to_light);
+                with_exponents(&mut px, b);
+                px.surface_bits[b % L] = 0;
+                px.surface[b % L] = false;
+                let key = VariantKey {
+                    specular: models[b / 4 % 4],
+                    diffuse: b % 5 != 0,
+                    ambient: true,
+                    emission: false,
+                    positions: true,
+                    sums: schemes[b % 3],
+                    falloff: false,
+                    light_ambient: false,
+                    falloff_models: 0,
+                    material: 0,
+                    ambient_source: AmbientSource::Constant,
+                    culled: false,
+                    safe_combine: false,
+                };
+                let (mut got, mut want) = (zero_sums(), zero_sums());
+                for _ in 0..2 {
+                    add_light_fused(&key, &px, &light, &mut got);
+                    add_light_passes(&key, &px, &light, &mut want);
+                }
+                assert_eq!(bits(&got), bits(&want), "light at {position:?}, block {b}");
+            }
+        }
     }
 }

@@ -6,6 +6,8 @@
 // vectorises, and iterators over one of them would hide it.
 #![allow(clippy::needless_range_loop)]
 
+use multiversion::multiversion;
+
 use super::{L, V};
 
 #[inline(always)]
@@ -209,17 +211,127 @@ impl IntegerPower {
         let floor = target.powf(1.0 / n as f64) as f32;
         Some(IntegerPower { n, floor })
     }
+}
 
-    /// The integer path for a block whose surface lanes all have exponent `f[l]`
-    /// equal to one integer (lanes that are not surfaces are never shaded).
-    pub(super) fn of_block(f: &V, surface: &[bool; L]) -> Option<IntegerPower> {
-        let first = (0..L).find(|&l| surface[l])?;
-        let n = f[first];
-        if (0..L).any(|l| surface[l] && f[l] != n) {
-            return None;
+/// How a block takes s^f: by the path each surface lane's own exponent picks
+/// ([`IntegerPower::of`]), so that a pixel's power never depends on which pixels share
+/// its block (culled blocks group a tile's pixels by depth, unculled ones by row, and
+/// the images must be the same bits). The block-wide forms are the cheap common cases.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) enum Power {
+    /// Every surface lane's exponent is this one integer.
+    Shared(IntegerPower),
+    /// Some surface lanes' exponents are integers and the others' are not, or differ.
+    PerLane(LanePowers),
+    /// No surface lane's exponent is an integer in range: exp2(f·log2 s) everywhere.
+    General,
+}
+
+/// Each lane's integer exponent (0 where the lane takes the exp2 path) and flush floor.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct LanePowers {
+    n: [u32; L],
+    floor: [f32; L],
+}
+
+impl Power {
+    /// The paths of a block whose lanes have exponents `f` (lanes that are not surfaces
+    /// are never shaded, so they take the exp2 path, which costs nothing extra).
+    pub(super) fn of_block(f: &V, surface: &[bool; L]) -> Power {
+        let lane = |l: usize| {
+            if surface[l] {
+                IntegerPower::of(f[l])
+            } else {
+                None
+            }
+        };
+        let Some(first) = (0..L).find(|&l| surface[l]) else {
+            return Power::General;
+        };
+        if (0..L).all(|l| !surface[l] || f[l] == f[first]) {
+            return lane(first).map_or(Power::General, Power::Shared);
         }
-        IntegerPower::of(n)
+        let mut lanes = LanePowers {
+            n: [0; L],
+            floor: [0.0; L],
+        };
+        for l in 0..L {
+            if let Some(p) = lane(l) {
+                lanes.n[l] = p.n;
+                lanes.floor[l] = p.floor;
+            }
+        }
+        if lanes.n == [0; L] {
+            Power::General
+        } else {
+            Power::PerLane(lanes)
+        }
     }
+}
+
+/// s^f at every lane, each by its own path ([`Power`]).
+#[inline(always)]
+pub(super) fn power_v(s: V, f: &V, power: &Power) -> V {
+    match power {
+        Power::Shared(p) => integer_power_v(s, *p),
+        Power::General => specular_power_v(s, *f),
+        Power::PerLane(lanes) => mixed_power_v(s, f, lanes),
+    }
+}
+
+/// [`power_v`] for a block whose lanes take both paths. Out of line (with its own
+/// choice of vector instructions): inlined, it made the light loop of every other
+/// block 8% slower.
+#[inline(never)]
+#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
+fn mixed_power_v(s: V, f: &V, lanes: &LanePowers) -> V {
+    let general = specular_power_v(s, *f);
+    let integer = lane_integer_power_v(s, lanes);
+    let mut out = [0.0; L];
+    for l in 0..L {
+        out[l] = if lanes.n[l] != 0 {
+            integer[l]
+        } else {
+            general[l]
+        };
+    }
+    out
+}
+
+/// [`integer_power_v`] with each lane's own exponent, the same bits lane by lane: the
+/// same squarings, and the same products in the same order (the first set bit's
+/// `acc = base` is `1 · base`, exact). Every lane squares for every bit up to
+/// [`MAX_INTEGER_POWER`]'s; a square a lane's exponent still uses is normal (the
+/// proof at [`integer_power_v`]), so raising it to at least 2^-126 changes nothing,
+/// and the squares past its top bit, which it never multiplies in, stay normal too
+/// (no denormal arithmetic). A lane with n = 0 multiplies nothing in: its value is the
+/// exp2 path's.
+#[inline(always)]
+fn lane_integer_power_v(s: V, p: &LanePowers) -> V {
+    let mut base = [0.0; L];
+    let mut kept = [false; L];
+    for l in 0..L {
+        let x = s[l].min(1.0);
+        kept[l] = x >= p.floor[l];
+        base[l] = if kept[l] { x } else { 1.0 };
+    }
+    let mut acc = [1.0; L];
+    for bit in 0..=MAX_INTEGER_POWER.ilog2() {
+        for l in 0..L {
+            if bit > 0 {
+                base[l] = (base[l] * base[l]).max(f32::MIN_POSITIVE);
+            }
+            if (p.n[l] >> bit) & 1 != 0 {
+                acc[l] *= base[l];
+            }
+        }
+    }
+    for l in 0..L {
+        if !kept[l] {
+            acc[l] = 0.0;
+        }
+    }
+    acc
 }
 
 /// [`specular_power`] for an integer exponent n (`p`), on every lane: s^n by binary
@@ -463,14 +575,79 @@ mod tests {
         assert_eq!(IntegerPower::of(513.0), None);
         assert_eq!(IntegerPower::of(f32::NAN), None);
         assert_eq!(IntegerPower::of(32.0).map(|p| p.n), Some(32));
+        let shared = |p: Power| match p {
+            Power::Shared(p) => Some(p.n),
+            _ => None,
+        };
         let mut surface = [false; L];
         let mut f = [7.0f32; L];
-        assert_eq!(IntegerPower::of_block(&f, &surface), None);
+        assert_eq!(Power::of_block(&f, &surface), Power::General);
         surface[3] = true;
         surface[9] = true;
         f[0] = 2.5; // not a surface: not looked at
-        assert_eq!(IntegerPower::of_block(&f, &surface).map(|p| p.n), Some(7));
+        assert_eq!(shared(Power::of_block(&f, &surface)), Some(7));
         f[9] = 8.0;
-        assert_eq!(IntegerPower::of_block(&f, &surface), None);
+        let Power::PerLane(lanes) = Power::of_block(&f, &surface) else {
+            panic!("7 and 8: {:?}", Power::of_block(&f, &surface));
+        };
+        assert_eq!((lanes.n[3], lanes.n[9], lanes.n[0]), (7, 8, 0));
+        f[3] = 7.5;
+        f[9] = 8.5;
+        assert_eq!(Power::of_block(&f, &surface), Power::General);
+        f[9] = 8.0;
+        assert!(matches!(Power::of_block(&f, &surface), Power::PerLane(_)));
+    }
+
+    /// A block mixing exponents gives every lane the bits it has in a block of its own
+    /// exponent alone: the integer chain's for integers in range, exp2's for the rest.
+    #[test]
+    fn a_lane_takes_its_own_exponents_path_whatever_shares_its_block() {
+        let mut rng = 0x9e37_79b9u32;
+        let mut next = move || {
+            rng ^= rng << 13;
+            rng ^= rng >> 17;
+            rng ^= rng << 5;
+            rng as f32 / u32::MAX as f32
+        };
+        let surface = [true; L];
+        for round in 0..2000 {
+            let mut f = [0.0f32; L];
+            let mut s = [0.0f32; L];
+            for l in 0..L {
+                f[l] = match (round + l) % 4 {
+                    0 => (1 + (next() * MAX_INTEGER_POWER as f32) as u32).min(MAX_INTEGER_POWER)
+                        as f32,
+                    1 => 0.5 + (next() * 40.0).floor(),
+                    2 => 40.0,
+                    _ => [0.0, 600.0, 512.0, 1.0][round % 4],
+                };
+                // The flush floor itself and the f32 below it for integer lanes.
+                let floor = IntegerPower::of(f[l]).map_or(0.5, |p| p.floor);
+                let below = f32::from_bits(floor.to_bits() - 1);
+                s[l] = [
+                    next(),
+                    1.0 - next() * 1e-3,
+                    next() * 1e-2,
+                    1.5,
+                    floor,
+                    below,
+                ][(round / 4 + l) % 6];
+            }
+            let mixed = power_v(s, &f, &Power::of_block(&f, &surface));
+            for l in 0..L {
+                let alone = power_v(
+                    [s[l]; L],
+                    &[f[l]; L],
+                    &Power::of_block(&[f[l]; L], &surface),
+                );
+                assert_eq!(
+                    mixed[l].to_bits(),
+                    alone[0].to_bits(),
+                    "round {round}, lane {l}: s = {}, f = {}",
+                    s[l],
+                    f[l]
+                );
+            }
+        }
     }
 }

@@ -16,10 +16,11 @@
 //! without a spot), `accumulate`,
 //! `enter_block`, `finish` (`pixel.rs`, `light.rs`), and `safe_normalize`,
 //! `safe_length`, `specular_power`, `falloff` (`math.rs`, `light.rs`). `pow` is
-//! exp2(f·log2 s) with polynomial log2 and exp2 accurate to a few ULP, or, where a
-//! block's pixels share one integer exponent up to 512, repeated squaring
-//! (`integer_power_v`, more accurate and cheaper); both inside the bound of
-//! [`crate::tolerance`].
+//! exp2(f·log2 s) with polynomial log2 and exp2 accurate to a few ULP, or, at a
+//! pixel whose exponent is an integer up to 512, repeated squaring
+//! (`integer_power_v`, more accurate and cheaper; one chain for a block that shares
+//! the exponent); both inside the bound of [`crate::tolerance`]. Each pixel's path is
+//! its own exponent's, whatever shares its block: culled blocks group other pixels.
 
 // Lane loops index several arrays by the same lane: that is the shape LLVM
 // vectorises, and iterators over one of them would hide it.

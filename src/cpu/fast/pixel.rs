@@ -7,7 +7,7 @@
 // vectorises, and iterators over one of them would hide it.
 #![allow(clippy::needless_range_loop)]
 
-use super::math::{dot, neg, safe_normalize, splat, IntegerPower};
+use super::math::{dot, neg, safe_normalize, splat, Power};
 use super::{lanes, position_lanes, surface_lanes, Inputs, Lanes, L, V};
 use crate::cpu::combine::{self, split, times, NONE};
 use crate::gbuffer::layer_bits;
@@ -22,9 +22,9 @@ pub(super) struct Pixel {
     /// Phong's eye reflection is the same for every light: hoisted.
     pub r_eye: [V; 3],
     pub f: V,
-    /// The exponent when every surface lane's is one small integer: s^f then goes
-    /// by repeated squaring ([`super::math::integer_power_v`]).
-    pub integer_power: Option<IntegerPower>,
+    /// How s^f is taken at each lane: by repeated squaring where the lane's exponent
+    /// is a small integer ([`super::math::integer_power_v`]), else exp2(f·log2 s).
+    pub power: Power,
     /// Which lanes are surface pixels (the others shade to exactly 0).
     pub surface: [bool; L],
     /// The same as a mask of 1 or 0 per lane: the light loop's tests over surface
@@ -84,7 +84,7 @@ pub(super) fn load_pixel(inp: &Inputs, at: &Lanes) -> Option<Pixel> {
         p,
         e,
         r_eye,
-        integer_power: IntegerPower::of_block(&f, &surface),
+        power: Power::of_block(&f, &surface),
         f,
         surface,
         surface_bits: surface.map(u32::from),
