@@ -753,13 +753,7 @@ mod tests {
     /// and the fused pass is taken, and left, often enough to count.
     #[test]
     fn add_light_is_its_passes_bit_for_bit() {
-        let mut state = 0x2545_F491_4F6C_DD1Du64;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let mut next = uniform(0x2545_F491_4F6C_DD1D);
         let lights = [
             ([0, 0], [0.0, 0.0, 0.0, f32::INFINITY]),
             ([0, 0], [0.0, 0.0, 0.0, 2.0]),
@@ -848,6 +842,18 @@ mod tests {
         assert!(fused > 200 && other > 800, "{fused} fused, {other} other");
     }
 
+    /// Numbers in [0, 1) from xorshift64 seeded with `seed` (the same sequence on every
+    /// machine).
+    fn uniform(seed: u64) -> impl FnMut() -> f32 {
+        let mut state = seed;
+        move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        }
+    }
+
     /// Block `b`'s exponents, by `b % 4`: the shared integer 40, the non-integer 12.5
     /// everywhere, or 40 and 12.5 (or 40 and 7) lane by lane, so that each of
     /// [`Power`]'s paths is taken.
@@ -873,13 +879,7 @@ mod tests {
     /// for point and directional lights, whichever path each lane's power takes.
     #[test]
     fn the_pass_without_falloff_is_the_passes_bit_for_bit() {
-        let mut state = 0x9E37_79B9_7F4A_7C15u64;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let mut next = uniform(0x9E37_79B9_7F4A_7C15);
         let schemes = [
             SumScheme::Plain,
             SumScheme::Compensated,
