@@ -283,6 +283,48 @@ fn tight_cases() -> Vec<TightCase> {
             floor,
         });
     }
+    // A light whose δ is ambiguous: L exactly across N (N·L = 0, unlit in f64), so a
+    // legal device may displace L towards N and light it. The allowance is then the
+    // largest power that light can add, min(s + ds, 1 + ds)^f: with s = 0.5 (Phong's
+    // R_E·L) or 0.866 (Blinn's N·H), far below 1, a bound of the whole weight instead
+    // would leave the adversary a small fraction of it.
+    for (model, name, shininess) in [
+        (SpecularModel::Phong, "phong", 4.0),
+        (SpecularModel::Blinn, "blinn", 16.0),
+    ] {
+        let half = 0.75f64.sqrt();
+        let scene = Scene {
+            eye: [-1.0, 0.0, 2.0 * half],
+            ambient: Rgb::ZERO,
+            ambient_model: Default::default(),
+            specular_model: model,
+            diffuse_light_color: false,
+            material: Material {
+                kd: Rgb::ZERO,
+                ks: Rgb::grey(0.75),
+                shininess,
+                ..Material::default()
+            },
+            lights: vec![Light::Directional {
+                direction: [-1.0, 0.0, 0.0],
+                emitter: Emitter::default(),
+            }],
+        };
+        let g = GBuffer::new(
+            1,
+            1,
+            vec![[0.0, 0.0, 1.0]],
+            Some(vec![[0.0; 3]]),
+            Some(vec![[1.0; 3]]),
+        )
+        .expect("a 1×1 G-buffer");
+        cases.push(TightCase {
+            name: format!("ambiguous-delta/{name}"),
+            scene,
+            g,
+            floor: 0.95,
+        });
+    }
     cases
 }
 
