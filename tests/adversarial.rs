@@ -284,13 +284,15 @@ fn tight_cases() -> Vec<TightCase> {
         });
     }
     // A light whose δ is ambiguous: L exactly across N (N·L = 0, unlit in f64), so a
-    // legal device may displace L towards N and light it. The allowance is then the
-    // largest power that light can add, min(s + ds, 1 + ds)^f: with s = 0.5 (Phong's
-    // R_E·L) or 0.866 (Blinn's N·H), far below 1, a bound of the whole weight instead
-    // would leave the adversary a small fraction of it.
-    for (model, name, shininess) in [
-        (SpecularModel::Phong, "phong", 4.0),
-        (SpecularModel::Blinn, "blinn", 16.0),
+    // legal device may turn N and L towards each other and light it. The allowance is
+    // then what that light can add at most: for the diffuse term its weight times
+    // |N·L| + the cosine's error, for the specular term min(s + ds, 1 + ds)^f, where
+    // s = 0.5 (Phong's R_E·L) and 0.866 (Blinn's N·H) lie far below 1 (a bound of the
+    // whole weight there would leave the adversary a small fraction of it).
+    for (name, model, kd, ks, shininess, floor) in [
+        ("diffuse", SpecularModel::Phong, 0.75, 0.0, 0.0, 0.8),
+        ("phong", SpecularModel::Phong, 0.0, 0.75, 4.0, 0.95),
+        ("blinn", SpecularModel::Blinn, 0.0, 0.75, 16.0, 0.95),
     ] {
         let half = 0.75f64.sqrt();
         let scene = Scene {
@@ -300,8 +302,8 @@ fn tight_cases() -> Vec<TightCase> {
             specular_model: model,
             diffuse_light_color: false,
             material: Material {
-                kd: Rgb::ZERO,
-                ks: Rgb::grey(0.75),
+                kd: Rgb::grey(kd),
+                ks: Rgb::grey(ks),
                 shininess,
                 ..Material::default()
             },
@@ -322,7 +324,7 @@ fn tight_cases() -> Vec<TightCase> {
             name: format!("ambiguous-delta/{name}"),
             scene,
             g,
-            floor: 0.95,
+            floor,
         });
     }
     cases
