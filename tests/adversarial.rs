@@ -129,6 +129,18 @@ fn a_product_overflows_in_a_finite_radiance(product: Product) {
 
 use illum::suite::adversarial;
 
+/// A 1×1 G-buffer: normal, position and albedo one.
+fn one_pixel(normal: [f32; 3], position: [f32; 3]) -> GBuffer {
+    GBuffer::new(
+        1,
+        1,
+        vec![normal],
+        Some(vec![position]),
+        Some(vec![[1.0; 3]]),
+    )
+    .expect("a 1×1 G-buffer")
+}
+
 /// One pixel at the origin with normal `n` and albedo one, the eye at `eye`·`n` and
 /// one light along `n` (directional, or a point light at `n`): N, E and L all
 /// parallel, where the unit vectors' errors along themselves go straight into every
@@ -155,15 +167,7 @@ fn parallel(n: [f64; 3], eye: f64, point: bool, model: SpecularModel) -> (Scene,
         material: Material::default(),
         lights: vec![light],
     };
-    let g = GBuffer::new(
-        1,
-        1,
-        vec![n.map(|c| c as f32)],
-        Some(vec![[0.0; 3]]),
-        Some(vec![[1.0; 3]]),
-    )
-    .expect("a 1×1 G-buffer");
-    (scene, g)
+    (scene, one_pixel(n.map(|c| c as f32), [0.0; 3]))
 }
 
 /// A case built so that one term of the bound dominates, and the lowest worst
@@ -268,14 +272,7 @@ fn tight_cases() -> Vec<TightCase> {
                 falloff: Falloff::default(),
             }],
         };
-        let g = GBuffer::new(
-            1,
-            1,
-            vec![[-a.cos() as f32, a.sin() as f32, 0.0]],
-            Some(vec![p]),
-            Some(vec![[1.0; 3]]),
-        )
-        .expect("a 1×1 G-buffer");
+        let g = one_pixel([-a.cos() as f32, a.sin() as f32, 0.0], p);
         cases.push(TightCase {
             name: format!("phong-light/rough-l-{d}"),
             scene,
@@ -312,14 +309,7 @@ fn tight_cases() -> Vec<TightCase> {
                 emitter: Emitter::default(),
             }],
         };
-        let g = GBuffer::new(
-            1,
-            1,
-            vec![[0.0, 0.0, 1.0]],
-            Some(vec![[0.0; 3]]),
-            Some(vec![[1.0; 3]]),
-        )
-        .expect("a 1×1 G-buffer");
+        let g = one_pixel([0.0, 0.0, 1.0], [0.0; 3]);
         cases.push(TightCase {
             name: format!("ambiguous-delta/{name}"),
             scene,
