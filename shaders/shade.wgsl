@@ -922,31 +922,69 @@ fn main_list_grouped(
     }
     // Invocation 0's cluster, if every surface pixel of the subgroup shares it.
     let shared_cluster = subgroupShuffle(cluster, 0u);
+    // The list the whole subgroup shades: that cluster's, or else its tile's union.
+    var shared_entry = NO_CLUSTER;
     if (shared_cluster != NO_CLUSTER
         && subgroupAll(cluster == shared_cluster || cluster == NO_CLUSTER)) {
-        let range = tile_ranges[shared_cluster];
-        let first = range.x;
-        let count = range.y;
-        // With LONG_LISTS, two groups of LIGHT_GROUP per iteration first.
-        var k = 0u;
-        if (LONG_LISTS) {
-            let paired = count - count % LONG_LIST_UNROLL;
-            for (; k < paired; k += LONG_LIST_UNROLL) {
-                add_listed_group(px, first, k, lane, &sums);
-                add_listed_group(px, first, k + LIGHT_GROUP, lane, &sums);
-            }
-        }
-        let grouped = count - count % LIGHT_GROUP;
-        for (; k < grouped; k += LIGHT_GROUP) {
-            add_listed_group(px, first, k, lane, &sums);
-        }
-        for (; k < count; k++) {
-            add_listed_light(px, list_light(first, k), &sums);
-        }
+        shared_entry = shared_cluster;
+    } else {
+        shared_entry = tile_union_entry(at, in_range);
+    }
+    if (shared_entry != NO_CLUSTER) {
+        add_grouped_list(px, tile_ranges[shared_entry], lane, &sums);
     } else if (surface) {
         add_cluster_lights(px, cluster, &sums);
     }
     finish_grouped(i, in_range, surface, sums);
+}
+
+// Entries of tile_ranges per tile of the host's lists (src/gpu/tile_unions.rs): its
+// TILE_CLUSTERS clusters' ranges, then the range of their union.
+const HOST_TILE_ENTRIES: u32 = 5u;
+
+// The entry of tile_ranges with the union of the host's lists of the one tile that
+// every invocation of this subgroup in range lies in (a pixel that is not a surface
+// carries its tile's first cluster), or NO_CLUSTER: on the record path, across tiles,
+// or where the host left that tile's union out (its count NO_CLUSTER). Every
+// invocation calls it, in uniform control flow.
+fn tile_union_entry(at: u32, in_range: bool) -> u32 {
+    if (params.tile_size != 0u) {
+        return NO_CLUSTER;
+    }
+    let tile = select(NO_CLUSTER, pixel_cluster(at) / HOST_TILE_ENTRIES, in_range);
+    // Invocation 0 is in range whenever any invocation is.
+    let shared_tile = subgroupShuffle(tile, 0u);
+    if (!subgroupAll(tile == shared_tile || tile == NO_CLUSTER)) {
+        return NO_CLUSTER;
+    }
+    let entry = shared_tile * HOST_TILE_ENTRIES + TILE_CLUSTERS;
+    if (tile_ranges[entry].y == NO_CLUSTER) {
+        return NO_CLUSTER;
+    }
+    return entry;
+}
+
+// Every light of the list `range` (first entry of tile_lights, count), which the whole
+// subgroup shades, in groups of LIGHT_GROUP; with LONG_LISTS two groups an iteration
+// first.
+fn add_grouped_list(px: Pixel, range: vec2<u32>, lane: u32, sums: ptr<function, Sums>) {
+    let first = range.x;
+    let count = range.y;
+    var k = 0u;
+    if (LONG_LISTS) {
+        let paired = count - count % LONG_LIST_UNROLL;
+        for (; k < paired; k += LONG_LIST_UNROLL) {
+            add_listed_group(px, first, k, lane, sums);
+            add_listed_group(px, first, k + LIGHT_GROUP, lane, sums);
+        }
+    }
+    let grouped = count - count % LIGHT_GROUP;
+    for (; k < grouped; k += LIGHT_GROUP) {
+        add_listed_group(px, first, k, lane, sums);
+    }
+    for (; k < count; k++) {
+        add_listed_light(px, list_light(first, k), sums);
+    }
 }
 
 // Lights k to k + LIGHT_GROUP - 1 of a list that the whole subgroup shades: invocation

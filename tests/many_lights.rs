@@ -182,7 +182,7 @@ fn culled_images_equal_full_at_100000_lights() {
         let _on = common::on(backend);
         let culled = backend.shade(&scene, &g, &plan).unwrap();
         assert!(culled.variant.unwrap().culled);
-        assert_eq!(culled.pixel_lights, tiles.pixel_lights);
+        common::assert_pairs_evaluated(&culled, tiles, true, "100,000 lights");
         let unculled = backend.shade(&scene, &g, &full).unwrap();
         assert_within(
             &compare::compare(&culled.image, &r),

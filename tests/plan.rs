@@ -427,7 +427,7 @@ fn tiled_culling_changes_nothing_but_the_work() {
             let what = format!("{:?}, {}", backend.kind(), plan.variant());
             let culled = backend.shade(&scene, &g, &plan).unwrap();
             assert!(culled.variant.unwrap().culled, "{what}");
-            assert_eq!(culled.pixel_lights, tiles.pixel_lights, "{what}");
+            common::assert_pairs_evaluated(&culled, tiles, false, &what);
             let unculled = backend.shade(&scene, &g, &unculled_plan).unwrap();
             // A culled light contributes exactly zero, and x + 0 = x: bit for bit.
             assert_eq!(culled.image.pixels, unculled.image.pixels, "{what}");

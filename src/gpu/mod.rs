@@ -18,12 +18,13 @@ mod gpu_cull;
 mod passes;
 mod pipelines;
 mod record;
+pub(crate) mod tile_unions;
 mod uploads;
 
 use std::time::Instant;
 
 use crate::backend::{Backend, BackendKind, Run};
-use crate::cull::TileLists;
+use crate::cull::{TileLists, DEPTH_CLUSTERS};
 use crate::error::Result;
 use crate::gbuffer::{GBuffer, Image};
 use crate::kernel::layout::{PIXEL_FLOATS, PIXEL_STRIDE};
@@ -33,6 +34,7 @@ pub use crate::shader::LightLoop;
 use crate::vk::{self, Buffer};
 pub use engine::{Engine, EngineOptions, GpuBuffer, GpuInputs, RecordedFrame};
 use passes::Span;
+use tile_unions::{HostLists, HOST_TILE_ENTRIES};
 
 pub use crate::vk::assign;
 pub use crate::vk::{list_devices, DeviceInfo, DeviceType, Validation};
@@ -190,8 +192,18 @@ impl Gpu {
             }
             tiles => tiles,
         };
-        if let Some(tiles) = tiles {
-            uploads.fill_tiles(self.device(), tiles)?;
+        // Unions only for the plan's own lists, which the grouped list loop reads (the
+        // lists of `every` are every light, the same for every cluster).
+        let grouped_lists = matches!(
+            light_loop(&culled, plan.lights().len()),
+            LightLoop::GroupedLists | LightLoop::GroupedLongLists
+        );
+        let unions = grouped_lists
+            && tiles.is_some_and(|t| plan.tiles().is_some_and(|p| std::ptr::eq(p, t)));
+        let max_indices = self.device().limits().max_storage_buffer_range / 4;
+        let lists = tiles.map(|t| HostLists::new(t, unions, longest, max_indices));
+        if let Some(lists) = &lists {
+            uploads.fill_tiles(self.device(), lists)?;
         }
         // The pixel classes every channel's fill reads, computed once on every core.
         gbuffer.classes();
@@ -224,6 +236,7 @@ impl Gpu {
             .unwrap_or(0);
         let mut image = Vec::with_capacity(gbuffer.pixel_count());
         let mut dispatches = 0;
+        let mut union_pairs = 0;
         let mut slot = self.engine.frames[0]
             .lock()
             .unwrap_or_else(|p| p.into_inner());
@@ -245,6 +258,12 @@ impl Gpu {
             )?;
             timings.upload += ms(t);
 
+            if let (Some(t), Some(lists)) = (tiles, &lists) {
+                let subgroup = limits.subgroup_size;
+                let classes = gbuffer.classes();
+                union_pairs +=
+                    tile_unions::union_pairs(t, &lists.union_len, classes, &spans, subgroup);
+            }
             let t = Instant::now();
             work.pixel_spans = spans;
             let uploads = &*uploads;
@@ -287,7 +306,9 @@ impl Gpu {
             device: self.info().name.clone(),
             variant: Some(work.variant),
             lights: work.lights.len(),
-            pixel_lights: tiles.map_or(pixels * work.lights.len() as u64, |t| t.pixel_lights),
+            pixel_lights: tiles.map_or(pixels * work.lights.len() as u64, |t| {
+                t.pixel_lights + union_pairs
+            }),
             dispatches,
             light_loop: Some(work.light_loop),
             timings,
@@ -325,8 +346,10 @@ impl Gpu {
                 && self.options.max_lights_per_chunk.is_none()
                 && fits(lights as u64 * crate::kernel::layout::LIGHT_STRIDE)
                 && fits(t.indices.len() as u64 * 4)
-                && fits(t.ranges.len() as u64 * 8)
-                && t.ranges.len() <= uploads::MAX_CLUSTERS
+                && fits(
+                    t.ranges.len() as u64 / DEPTH_CLUSTERS as u64 * HOST_TILE_ENTRIES as u64 * 8,
+                )
+                && t.ranges.len() / DEPTH_CLUSTERS * HOST_TILE_ENTRIES <= uploads::MAX_ENTRIES
                 && t.ranges.iter().all(|r| r[1] as u64 <= longest)
         })
     }

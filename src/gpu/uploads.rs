@@ -7,7 +7,7 @@
 use std::sync::Arc;
 
 use super::passes::{self, handle, Span};
-use crate::cull::TileLists;
+use super::tile_unions::{host_entry, HostLists};
 use crate::error::Result;
 use crate::gbuffer::{GBuffer, PixelClass};
 use crate::kernel::layout::{PIXEL_FLOATS, PIXEL_STRIDE, SCALAR_STRIDE};
@@ -88,19 +88,20 @@ impl Uploads {
         })
     }
 
-    /// Fills the tile lists, which every chunk of one evaluation binds whole.
-    pub(super) fn fill_tiles(&mut self, device: &Arc<vk::Device>, tiles: &TileLists) -> Result<()> {
+    /// Fills the tile lists, which every chunk of one evaluation binds whole, in the
+    /// shader's layout (`tile_unions`).
+    pub(super) fn fill_tiles(&mut self, device: &Arc<vk::Device>, lists: &HostLists) -> Result<()> {
         let up = MemoryUse::Upload;
         grown(
             &mut self.tile_ranges,
             device,
-            tiles.ranges.len() as u64 * 8,
+            lists.ranges.len() as u64 * 8,
             up,
         )?;
-        fill_with(&mut self.tile_ranges, &tiles.ranges);
-        let bytes = tiles.indices.len() as u64 * 4;
+        fill_with(&mut self.tile_ranges, &lists.ranges);
+        let bytes = lists.indices.len() as u64 * 4;
         grown(&mut self.tile_indices, device, bytes, up)?;
-        fill_with(&mut self.tile_indices, &tiles.indices);
+        fill_with(&mut self.tile_indices, &lists.indices);
         Ok(())
     }
 
@@ -237,13 +238,14 @@ fn fill_span<T, const C: usize>(
     }
 }
 
-/// Each pixel's cluster in its normal's unused w, as a float the shader converts back
-/// exactly (below 2^24: [`MAX_CLUSTERS`]).
+/// Each pixel's cluster, as its entry of the shader's `tile_ranges`
+/// ([`host_entry`]), in its normal's unused w, as a float the shader converts back
+/// exactly (below 2^24: [`MAX_ENTRIES`]).
 fn fill_clusters(normals: &mut [f32], pixel_cluster: &[u32]) {
     for (out, &c) in normals.chunks_exact_mut(PIXEL_FLOATS).zip(pixel_cluster) {
-        out[3] = c as f32;
+        out[3] = host_entry(c) as f32;
     }
 }
 
-/// Clusters whose index a float holds exactly.
-pub(super) const MAX_CLUSTERS: usize = 1 << 24;
+/// Entries of `tile_ranges` whose index a float holds exactly.
+pub(super) const MAX_ENTRIES: usize = 1 << 24;

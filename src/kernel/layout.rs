@@ -184,6 +184,13 @@ mod tests {
         assert_eq!(constant("SUM_BLOCK"), crate::plan::SUM_BLOCK);
         assert_eq!(constant("LIGHT_GROUP"), crate::shader::LIGHT_GROUP);
         assert_eq!(constant("UNIFORM_LIGHTS") as u64, UNIFORM_LIGHTS);
+        use crate::gpu::tile_unions::{HOST_TILE_ENTRIES, NO_UNION};
+        assert_eq!(
+            constant("TILE_CLUSTERS") as usize,
+            crate::cull::DEPTH_CLUSTERS
+        );
+        assert_eq!(constant("HOST_TILE_ENTRIES") as usize, HOST_TILE_ENTRIES);
+        assert_eq!(constant("NO_CLUSTER"), NO_UNION);
     }
 
     #[test]

@@ -178,6 +178,34 @@ pub fn check_conventions(image: &Image, r: &reference::Reference) -> Result<(), 
     Ok(())
 }
 
+/// Asserts the pairs `culled` reports evaluating against the plan's lists: those the
+/// lists hold, and on the GPU's grouped list loop also the lights of a tile's union
+/// that each pixel of a subgroup mixing clusters shades beyond its own list (more
+/// than the lists hold when `unions_expected`).
+pub fn assert_pairs_evaluated(
+    culled: &Run,
+    tiles: &illum::cull::TileLists,
+    unions_expected: bool,
+    what: &str,
+) {
+    use illum::gpu::LightLoop;
+    let grouped = matches!(
+        culled.light_loop,
+        Some(LightLoop::GroupedLists | LightLoop::GroupedLongLists)
+    );
+    if culled.backend == BackendKind::Gpu && grouped {
+        assert!(culled.pixel_lights >= tiles.pixel_lights, "{what}");
+        if unions_expected {
+            assert!(
+                culled.pixel_lights > tiles.pixel_lights,
+                "{what}: no subgroup read its tile's union"
+            );
+        }
+    } else {
+        assert_eq!(culled.pixel_lights, tiles.pixel_lights, "{what}");
+    }
+}
+
 /// Asserts that some cluster's list skips a whole block of [`illum::plan::SUM_BLOCK`] lights and
 /// that some list holds lights of two blocks (a block boundary inside it), so that a
 /// block grouped by list position would differ from one by light index.
