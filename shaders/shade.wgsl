@@ -895,9 +895,12 @@ fn shuffled_light(held: Light, j: u32) -> Light {
 // Culled lists (CULLED) read in groups of LIGHT_GROUP where a whole subgroup shades
 // one list: on lavapipe every storage-buffer read is a per-lane loop, and this way
 // one read of each field serves LIGHT_GROUP lights (as in `main_grouped`). Where the
-// subgroup's surface pixels lie in different clusters, each invocation reads its own
-// list, as `main` does. Either way every pixel adds its list's lights in the list's
-// order with the same arithmetic as `main`, so the images are the same bit for bit.
+// subgroup's surface pixels lie in different clusters of one tile of the host's lists,
+// that list is the union of theirs (`subgroup_list_entry`); elsewhere each invocation
+// reads its own list, as `main` does. Either way every pixel adds its list's lights in
+// the list's order with the same arithmetic as `main`, and a union's other lights add
+// exact zeros (culling left them out of the pixel's list), so the images are the same
+// bit for bit.
 // Each group is unrolled, so that a list of n lights takes n / LIGHT_GROUP + 7 loop
 // iterations, and with LONG_LISTS each pair of groups, n / LONG_LIST_UNROLL + 8
 // (lavapipe's limit of 65535 per invocation; see LIST_UNROLL).
@@ -905,6 +908,7 @@ fn shuffled_light(held: Light, j: u32) -> Light {
 fn main_list_grouped(
     @builtin(global_invocation_id) gid: vec3<u32>,
     @builtin(subgroup_invocation_id) lane: u32,
+    @builtin(subgroup_size) size: u32,
 ) {
     let i = gid.x;
     let in_range = i < params.pixel_count;
@@ -920,34 +924,33 @@ fn main_list_grouped(
     if (surface) {
         cluster = pixel_cluster(at);
     }
-    // Invocation 0's cluster, if every surface pixel of the subgroup shares it.
-    let shared_cluster = subgroupShuffle(cluster, 0u);
-    // The list the whole subgroup shades: that cluster's, or else its tile's union.
-    var shared_entry = NO_CLUSTER;
-    if (shared_cluster != NO_CLUSTER
-        && subgroupAll(cluster == shared_cluster || cluster == NO_CLUSTER)) {
-        shared_entry = shared_cluster;
-    } else {
-        shared_entry = tile_union_entry(at, in_range);
-    }
-    if (shared_entry != NO_CLUSTER) {
-        add_grouped_list(px, tile_ranges[shared_entry], lane, &sums);
+    let entry = subgroup_list_entry(at, in_range, cluster, size);
+    if (entry != NO_CLUSTER) {
+        add_grouped_list(px, tile_ranges[entry], lane, &sums);
     } else if (surface) {
         add_cluster_lights(px, cluster, &sums);
     }
     finish_grouped(i, in_range, surface, sums);
 }
 
-// Entries of tile_ranges per tile of the host's lists (src/gpu/tile_unions.rs): its
-// TILE_CLUSTERS clusters' ranges, then the range of their union.
-const HOST_TILE_ENTRIES: u32 = 5u;
+// Entries of tile_ranges per tile of the host's lists (src/gpu/tile_unions.rs), one
+// per set of its TILE_CLUSTERS clusters (bit k: cluster k): a one-cluster set's is
+// that cluster's list, a larger set's the union of its clusters' lists.
+const HOST_TILE_ENTRIES: u32 = 16u;
 
-// The entry of tile_ranges with the union of the host's lists of the one tile that
-// every invocation of this subgroup in range lies in (a pixel that is not a surface
-// carries its tile's first cluster), or NO_CLUSTER: on the record path, across tiles,
-// or where the host left that tile's union out (its count NO_CLUSTER). Every
-// invocation calls it, in uniform control flow.
-fn tile_union_entry(at: u32, in_range: bool) -> u32 {
+// The entry of tile_ranges with the list the whole subgroup shades, or NO_CLUSTER
+// where each invocation reads its own (`cluster`, NO_CLUSTER for an invocation
+// without a surface pixel): invocation 0's cluster if every surface pixel lies in it;
+// else, on the host's lists, the entry of the set of clusters the surface pixels lie
+// in, when every invocation in range lies in one tile (a pixel that is not a surface
+// carries its tile's first cluster) and the host built that set's union (else its
+// count is NO_CLUSTER). Every invocation calls it, in uniform control flow.
+fn subgroup_list_entry(at: u32, in_range: bool, cluster: u32, size: u32) -> u32 {
+    let shared_cluster = subgroupShuffle(cluster, 0u);
+    if (shared_cluster != NO_CLUSTER
+        && subgroupAll(cluster == shared_cluster || cluster == NO_CLUSTER)) {
+        return shared_cluster;
+    }
     if (params.tile_size != 0u) {
         return NO_CLUSTER;
     }
@@ -957,7 +960,11 @@ fn tile_union_entry(at: u32, in_range: bool) -> u32 {
     if (!subgroupAll(tile == shared_tile || tile == NO_CLUSTER)) {
         return NO_CLUSTER;
     }
-    let entry = shared_tile * HOST_TILE_ENTRIES + TILE_CLUSTERS;
+    var clusters = select(cluster % HOST_TILE_ENTRIES, 0u, cluster == NO_CLUSTER);
+    for (var step = 1u; step < size; step <<= 1u) {
+        clusters |= subgroupShuffleXor(clusters, step);
+    }
+    let entry = shared_tile * HOST_TILE_ENTRIES + clusters;
     if (tile_ranges[entry].y == NO_CLUSTER) {
         return NO_CLUSTER;
     }

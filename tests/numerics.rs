@@ -371,8 +371,10 @@ fn conformance_fails_a_wrong_shader() {
         .collect();
     let g = random::gbuffer(&mut rng, 24, 16);
     // Ranged lights over a spread G-buffer: the plan culls, and the lists run the
-    // culled loop (longer than its unrolled step).
-    let culled_g = illum::suite::culling::spread_gbuffer(&mut rng, 96, 64);
+    // culled loop (longer than its unrolled step). Rows that do not end at a tile's
+    // edge, so that some subgroups span two tiles (each invocation reads its own list)
+    // and others mix one tile's clusters (their union).
+    let culled_g = illum::suite::culling::spread_gbuffer(&mut rng, 99, 61);
     let mut culled_scene = random::scene(&mut rng, SceneChoice::default());
     culled_scene.lights = illum::suite::culling::small_lights(&mut rng, 300, 0.6);
     // Two ranges, so that a light's falloff fields differ from its neighbours'.

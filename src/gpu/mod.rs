@@ -200,8 +200,12 @@ impl Gpu {
         );
         let unions = grouped_lists
             && tiles.is_some_and(|t| plan.tiles().is_some_and(|p| std::ptr::eq(p, t)));
+        let subgroup = self.device().limits().subgroup_size;
         let max_indices = self.device().limits().max_storage_buffer_range / 4;
-        let lists = tiles.map(|t| HostLists::new(t, unions, longest, max_indices));
+        let lists = tiles.map(|t| {
+            let subgroup = unions.then_some(subgroup);
+            HostLists::new(t, gbuffer.classes(), subgroup, longest, max_indices)
+        });
         if let Some(lists) = &lists {
             uploads.fill_tiles(self.device(), lists)?;
         }
@@ -259,10 +263,8 @@ impl Gpu {
             timings.upload += ms(t);
 
             if let (Some(t), Some(lists)) = (tiles, &lists) {
-                let subgroup = limits.subgroup_size;
                 let classes = gbuffer.classes();
-                union_pairs +=
-                    tile_unions::union_pairs(t, &lists.union_len, classes, &spans, subgroup);
+                union_pairs += tile_unions::union_pairs(t, lists, classes, &spans, subgroup);
             }
             let t = Instant::now();
             work.pixel_spans = spans;

@@ -83,6 +83,17 @@ pub(super) fn cases() -> Vec<Case> {
         })
         .covering(Covers::Culled)
         .relying_on(&Op::POWER),
+        // Rows that do not end at a tile's edge: subgroups of the GPU's grouped list loop
+        // that span two tiles read their own lists, those within one a union of the
+        // lists of the clusters they mix (`src/gpu/tile_unions.rs`).
+        Case::new(FAMILY, "tiles-by-range-odd-width", Term::Falloff, || {
+            let mut rng = Rng::new(11);
+            let mut scene = random::scene(&mut rng, SceneChoice::default());
+            scene.lights = small_lights(&mut rng, 300, 0.6);
+            Input::new(scene, spread_gbuffer(&mut rng, 99, 61))
+        })
+        .covering(Covers::Culled)
+        .relying_on(&Op::POWER),
         // Neighbouring lights of a list with different falloff fields: the GPU's grouped
         // list loop hands each light's fields to every invocation (`main_list_grouped`).
         Case::new(

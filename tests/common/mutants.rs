@@ -26,7 +26,7 @@ pub struct Mutant {
     pub breaks: Breaks,
 }
 
-pub const MUTANTS: [Mutant; 16] = [
+pub const MUTANTS: [Mutant; 18] = [
     Mutant {
         name: "missing δ mask",
         from: "if (n_dot_l > 0.0) {",
@@ -101,14 +101,26 @@ pub const MUTANTS: [Mutant; 16] = [
     },
     Mutant {
         name: "a grouped culled list's rest dropped",
-        from: "        for (; k < count; k++) {\n            add_listed_light(px, list_light(first, k), &sums);",
-        to: "        for (; k < 0u; k++) {\n            add_listed_light(px, list_light(first, k), &sums);",
+        from: "add_listed_group(px, first, k, lane, sums);\n    }\n    for (; k < count; k++) {",
+        to: "add_listed_group(px, first, k, lane, sums);\n    }\n    for (; k < 0u; k++) {",
         breaks: Breaks::CulledGrouped,
     },
     Mutant {
         name: "a subgroup's different lists not shaded",
         from: "    } else if (surface) {\n        add_cluster_lights(px, cluster, &sums);",
         to: "    } else if (surface) {",
+        breaks: Breaks::CulledGrouped,
+    },
+    Mutant {
+        name: "a subgroup's union missing a neighbour's cluster",
+        from: "for (var step = 1u; step < size; step <<= 1u) {",
+        to: "for (var step = 2u; step < size; step <<= 1u) {",
+        breaks: Breaks::CulledGrouped,
+    },
+    Mutant {
+        name: "a subgroup across two tiles shaded as the first tile's union",
+        from: "subgroupAll(tile == shared_tile || tile == NO_CLUSTER)",
+        to: "true",
         breaks: Breaks::CulledGrouped,
     },
     Mutant {
