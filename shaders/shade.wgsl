@@ -142,7 +142,8 @@ const UNIFORM_LIGHTS: u32 = 512u;
 // src/shader.rs writes this section anew for a caller's images: this text is the
 // buffer layout, and every layout keeps these functions' names and meanings.
 // One vec4 per pixel: one load per channel and pixel. w is unused, but for the
-// normals of a culled variant on the host path: there it is the pixel's cluster.
+// normals of a culled variant on the host path: there it is the entry of tile_ranges
+// for the pixel's cluster.
 @group(0) @binding(1) var<storage, read> normals: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> positions: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> albedo: array<vec4<f32>>;
@@ -196,7 +197,7 @@ fn store3(i: u32, c: vec3<f32>) {
 }
 
 // Which entry of tile_ranges holds pixel i's light list (CULLED). On the host path
-// (tile_size 0) its depth cluster, which the host wrote in its normal's w; on the
+// (tile_size 0) its depth cluster's entry, which the host wrote in its normal's w; on the
 // record path, whose lists the GPU built per depth cluster of a tile
 // (src/gpu/gpu_cull.rs), the cluster its tile's bounds pass put it in.
 fn pixel_cluster(i: u32) -> u32 {
@@ -208,7 +209,9 @@ fn pixel_cluster(i: u32) -> u32 {
 }
 // --- End of inputs ---
 
-// Per depth cluster of a tile (src/cull): (first index into tile_lights, count).
+// Light lists: (first index into tile_lights, count). On the host path 16 entries a
+// tile, one per set of its depth clusters (src/gpu/tile_unions.rs); on the record path
+// TILE_RANGE_ENTRIES a tile (src/gpu/gpu_cull.rs).
 @group(0) @binding(10) var<storage, read> tile_ranges: array<vec2<u32>>;
 // Indices into `all_lights`.
 @group(0) @binding(11) var<storage, read> tile_lights: array<u32>;
