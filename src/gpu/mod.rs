@@ -24,7 +24,7 @@ mod uploads;
 use std::time::Instant;
 
 use crate::backend::{Backend, BackendKind, Run};
-use crate::cull::{TileLists, DEPTH_CLUSTERS};
+use crate::cull::TileLists;
 use crate::error::Result;
 use crate::gbuffer::{GBuffer, Image};
 use crate::kernel::layout::{PIXEL_FLOATS, PIXEL_STRIDE};
@@ -34,7 +34,7 @@ pub use crate::shader::LightLoop;
 use crate::vk::{self, Buffer};
 pub use engine::{Engine, EngineOptions, GpuBuffer, GpuInputs, RecordedFrame};
 use passes::Span;
-use tile_unions::{HostLists, HOST_TILE_ENTRIES};
+use tile_unions::HostLists;
 
 pub use crate::vk::assign;
 pub use crate::vk::{list_devices, DeviceInfo, DeviceType, Validation};
@@ -184,7 +184,8 @@ impl Gpu {
             ..plan.variant()
         };
         let longest = light_loop(&culled, plan.lights().len()).longest_list();
-        let tiles = match self.tiles_that_fit(plan, plan.lights().len(), longest) {
+        let planned = self.tiles_that_fit(plan, plan.lights().len(), longest);
+        let tiles = match planned {
             None if self.sums_in_one_pass(plan, longest) => {
                 every =
                     TileLists::every_light(gbuffer.width(), gbuffer.height(), plan.lights().len());
@@ -198,8 +199,7 @@ impl Gpu {
             light_loop(&culled, plan.lights().len()),
             LightLoop::GroupedLists | LightLoop::GroupedLongLists
         );
-        let unions = grouped_lists
-            && tiles.is_some_and(|t| plan.tiles().is_some_and(|p| std::ptr::eq(p, t)));
+        let unions = grouped_lists && planned.is_some();
         let subgroup = self.device().limits().subgroup_size;
         let max_indices = self.device().limits().max_storage_buffer_range / 4;
         let lists = tiles.map(|t| {
@@ -348,10 +348,8 @@ impl Gpu {
                 && self.options.max_lights_per_chunk.is_none()
                 && fits(lights as u64 * crate::kernel::layout::LIGHT_STRIDE)
                 && fits(t.indices.len() as u64 * 4)
-                && fits(
-                    t.ranges.len() as u64 / DEPTH_CLUSTERS as u64 * HOST_TILE_ENTRIES as u64 * 8,
-                )
-                && t.ranges.len() / DEPTH_CLUSTERS * HOST_TILE_ENTRIES <= uploads::MAX_ENTRIES
+                && fits(tile_unions::entries(t) as u64 * 8)
+                && tile_unions::entries(t) <= uploads::MAX_ENTRIES
                 && t.ranges.iter().all(|r| r[1] as u64 <= longest)
         })
     }

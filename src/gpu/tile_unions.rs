@@ -54,8 +54,7 @@ impl HostLists {
         longest: u64,
         max_indices: u64,
     ) -> HostLists {
-        let count = (tiles.tiles_x * tiles.tiles_y) as usize;
-        let mut ranges = vec![[0, NO_UNION]; count * HOST_TILE_ENTRIES];
+        let mut ranges = vec![[0, NO_UNION]; entries(tiles)];
         for (c, &range) in tiles.ranges.iter().enumerate() {
             ranges[host_entry(c as u32) as usize] = range;
         }
@@ -85,6 +84,11 @@ impl HostLists {
         }
         HostLists { ranges, indices }
     }
+}
+
+/// Entries of `tile_ranges` for `tiles`: [`HOST_TILE_ENTRIES`] a tile.
+pub fn entries(tiles: &TileLists) -> usize {
+    tiles.ranges.len() / DEPTH_CLUSTERS * HOST_TILE_ENTRIES
 }
 
 /// Cluster `c` of [`TileLists`] as the shader's entry of `tile_ranges`: its tile's

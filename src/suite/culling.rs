@@ -51,6 +51,15 @@ pub fn spread_gbuffer(rng: &mut Rng, w: u32, h: u32) -> GBuffer {
     rebuilt(&g, Some(positions), g.albedo().map(|a| a.to_vec()))
 }
 
+/// A random scene (seed `seed`) with 300 small point lights of range 0.6 over a
+/// `w`×`h` spread G-buffer.
+fn small_lights_over_spread(seed: u64, w: u32, h: u32) -> Input {
+    let mut rng = Rng::new(seed);
+    let mut scene = random::scene(&mut rng, SceneChoice::default());
+    scene.lights = small_lights(&mut rng, 300, 0.6);
+    Input::new(scene, spread_gbuffer(&mut rng, w, h))
+}
+
 pub(super) fn cases() -> Vec<Case> {
     vec![
         Case::new(FAMILY, "lights-out-of-range", Term::Diffuse, || {
@@ -76,10 +85,7 @@ pub(super) fn cases() -> Vec<Case> {
         .covering(Covers::RangeDropped)
         .relying_on(&Op::POWER),
         Case::new(FAMILY, "tiles-by-range-300-lights", Term::Falloff, || {
-            let mut rng = Rng::new(8);
-            let mut scene = random::scene(&mut rng, SceneChoice::default());
-            scene.lights = small_lights(&mut rng, 300, 0.6);
-            Input::new(scene, spread_gbuffer(&mut rng, 96, 64))
+            small_lights_over_spread(8, 96, 64)
         })
         .covering(Covers::Culled)
         .relying_on(&Op::POWER),
@@ -87,10 +93,7 @@ pub(super) fn cases() -> Vec<Case> {
         // that span two tiles read their own lists, those within one a union of the
         // lists of the clusters they mix (`src/gpu/tile_unions.rs`).
         Case::new(FAMILY, "tiles-by-range-odd-width", Term::Falloff, || {
-            let mut rng = Rng::new(11);
-            let mut scene = random::scene(&mut rng, SceneChoice::default());
-            scene.lights = small_lights(&mut rng, 300, 0.6);
-            Input::new(scene, spread_gbuffer(&mut rng, 99, 61))
+            small_lights_over_spread(11, 99, 61)
         })
         .covering(Covers::Culled)
         .relying_on(&Op::POWER),

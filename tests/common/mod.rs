@@ -179,9 +179,9 @@ pub fn check_conventions(image: &Image, r: &reference::Reference) -> Result<(), 
 }
 
 /// Asserts the pairs `culled` reports evaluating against the plan's lists: those the
-/// lists hold, and on the GPU's grouped list loop also the lights of a tile's union
-/// that each pixel of a subgroup mixing clusters shades beyond its own list (more
-/// than the lists hold when `unions_expected`).
+/// lists hold, and on the GPU's grouped list loop also the lights of a union that each
+/// pixel of a subgroup mixing clusters shades beyond its own list (more than the lists
+/// hold when `unions_expected`).
 pub fn assert_pairs_evaluated(
     culled: &Run,
     tiles: &illum::cull::TileLists,
@@ -198,7 +198,7 @@ pub fn assert_pairs_evaluated(
         if unions_expected {
             assert!(
                 culled.pixel_lights > tiles.pixel_lights,
-                "{what}: no subgroup read its tile's union"
+                "{what}: no subgroup read a union"
             );
         }
     } else {
