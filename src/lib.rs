@@ -37,6 +37,7 @@ pub mod io;
 pub mod kernel;
 pub mod mutants;
 pub mod plan;
+mod prune;
 pub mod scene;
 pub mod shader;
 mod spirv;

@@ -19,6 +19,17 @@ pub const GROUPED_LIST_ENTRY_POINT: &str = "main_list_grouped";
 /// smallest subgroup size it runs with.
 pub const LIGHT_GROUP: u32 = 8;
 
+/// Which of a variant's branches go to the driver.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Branches {
+    /// Only those its override constants leave live (`crate::prune`): what illum runs.
+    #[default]
+    Live,
+    /// Every branch, as `process_overrides` leaves them: for tests that hold the
+    /// pruned modules to these bit for bit.
+    All,
+}
+
 /// How a variant's light loop reads the lights.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum LightLoop {
@@ -182,13 +193,18 @@ pub fn compile(key: &VariantKey) -> Result<Vec<u32>> {
 
 /// Compiles the variant `key` with the light loop `light_loop`.
 pub fn compile_loop(key: &VariantKey, light_loop: LightLoop) -> Result<Vec<u32>> {
-    specialise(parsed()?, key, light_loop)
+    specialise(parsed()?, key, light_loop, Branches::Live)
 }
 
 /// Compiles `key` from another WGSL source with the same interface. For mutation
 /// tests of the conformance check itself; illum's own shader is [`SOURCE`].
 pub fn compile_source(source: &str, key: &VariantKey, light_loop: LightLoop) -> Result<Vec<u32>> {
-    specialise(&parse(&key.to_string(), source)?, key, light_loop)
+    specialise(
+        &parse(&key.to_string(), source)?,
+        key,
+        light_loop,
+        Branches::Live,
+    )
 }
 
 /// Parses and validates `text`, errors named `name`.
@@ -201,13 +217,15 @@ fn parse(name: &str, text: &str) -> Result<Parsed> {
     Ok(Parsed { module, info })
 }
 
-/// SPIR-V for `entry` of `parsed` with its overrides set to `constants`.
-fn to_spirv(
+/// `entry` of `parsed` with its overrides set to `constants`, and only the branches
+/// they leave live unless `branches` asks for all (`crate::prune`).
+fn specialised(
     name: &str,
     parsed: &Parsed,
     entry: &str,
     constants: &naga::back::PipelineConstants,
-) -> Result<Vec<u32>> {
+    branches: Branches,
+) -> Result<(naga::Module, naga::valid::ModuleInfo)> {
     let (module, info) = naga::back::pipeline_constants::process_overrides(
         &parsed.module,
         &parsed.info,
@@ -215,6 +233,27 @@ fn to_spirv(
         constants,
     )
     .map_err(|e| err(name, "process_overrides", e))?;
+    if branches == Branches::All {
+        return Ok((module.into_owned(), info.into_owned()));
+    }
+    let mut module = module.into_owned();
+    crate::prune::decided_branches(&mut module);
+    naga::compact::compact(&mut module, naga::compact::KeepUnused::No);
+    let info = validator()
+        .validate(&module)
+        .map_err(|e| err(name, "validate the pruned module", format!("{e:?}")))?;
+    Ok((module, info))
+}
+
+/// SPIR-V for `entry` of `parsed` with its overrides set to `constants`.
+fn to_spirv(
+    name: &str,
+    parsed: &Parsed,
+    entry: &str,
+    constants: &naga::back::PipelineConstants,
+    branches: Branches,
+) -> Result<Vec<u32>> {
+    let (module, info) = specialised(name, parsed, entry, constants, branches)?;
     let options = naga::back::spv::Options {
         lang_version: (1, 3),
         flags: naga::back::spv::WriterFlags::empty(),
@@ -231,17 +270,34 @@ fn to_spirv(
         .map_err(|e| err(name, "SPIR-V output", e))
 }
 
-fn specialise(parsed: &Parsed, key: &VariantKey, light_loop: LightLoop) -> Result<Vec<u32>> {
+/// The override values that select `key` with `light_loop`.
+fn loop_overrides(key: &VariantKey, light_loop: LightLoop) -> naga::back::PipelineConstants {
+    let mut constants = overrides(key);
+    let long = light_loop == LightLoop::GroupedLongLists;
+    constants.insert("LONG_LISTS".to_string(), if long { 1.0 } else { 0.0 });
+    constants
+}
+
+fn specialise(
+    parsed: &Parsed,
+    key: &VariantKey,
+    light_loop: LightLoop,
+    branches: Branches,
+) -> Result<Vec<u32>> {
     let name = match light_loop {
         LightLoop::Each => key.to_string(),
         LightLoop::Grouped => format!("{key} (grouped lights)"),
         LightLoop::GroupedLists => format!("{key} (grouped list lights)"),
         LightLoop::GroupedLongLists => format!("{key} (grouped long list lights)"),
     };
-    let mut constants = overrides(key);
-    let long = light_loop == LightLoop::GroupedLongLists;
-    constants.insert("LONG_LISTS".to_string(), if long { 1.0 } else { 0.0 });
-    let words = to_spirv(&name, parsed, light_loop.entry_point(), &constants)?;
+    let constants = loop_overrides(key, light_loop);
+    let words = to_spirv(
+        &name,
+        parsed,
+        light_loop.entry_point(),
+        &constants,
+        branches,
+    )?;
     Ok(if key.compensated() {
         crate::spirv::no_contraction(&words)
     } else {
@@ -578,22 +634,25 @@ impl InputLayout {
 }
 
 /// Compiles `key` with `light_loop` for the inputs `layout`, from `source` (illum's
-/// own shader when `None`). Parsed modules are kept per layout.
+/// own shader when `None`), with `branches`. Parsed modules are kept per layout.
 pub fn compile_for(
     key: &VariantKey,
     light_loop: LightLoop,
     layout: &InputLayout,
     source: Option<&str>,
+    branches: Branches,
 ) -> Result<Vec<u32>> {
+    let from_text =
+        |text: &str| specialise(&parse(&key.to_string(), text)?, key, light_loop, branches);
     if *layout == InputLayout::default() {
         return match source {
-            Some(s) => compile_source(s, key, light_loop),
-            None => compile_loop(key, light_loop),
+            Some(s) => from_text(s),
+            None => specialise(parsed()?, key, light_loop, branches),
         };
     }
     let text = layout.apply(source.unwrap_or(SOURCE))?;
     if source.is_some() {
-        return compile_source(&text, key, light_loop);
+        return from_text(&text);
     }
     type Cache = std::sync::Mutex<std::collections::HashMap<InputLayout, std::sync::Arc<Parsed>>>;
     static PARSED_LAYOUTS: OnceLock<Cache> = OnceLock::new();
@@ -614,7 +673,7 @@ pub fn compile_for(
             p
         }
     };
-    specialise(&parsed, key, light_loop)
+    specialise(&parsed, key, light_loop, branches)
 }
 
 /// The GPU's tiled culling for the record path (`src/gpu/gpu_cull.rs`).
@@ -656,7 +715,7 @@ pub fn compile_cull(layout: &InputLayout, entry: &str) -> Result<Vec<u32>> {
     let name = format!("cull {entry}");
     let text = layout.apply_inputs(&cull_source()?)?;
     let parsed = parse(&name, &text)?;
-    to_spirv(&name, &parsed, entry, &Default::default())
+    to_spirv(&name, &parsed, entry, &Default::default(), Branches::Live)
 }
 
 #[cfg(test)]
@@ -672,5 +731,132 @@ mod cull_tests {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod prune_tests {
+    use super::*;
+
+    fn module(key: &VariantKey, light_loop: LightLoop, branches: Branches) -> naga::Module {
+        let constants = loop_overrides(key, light_loop);
+        let entry = light_loop.entry_point();
+        let parsed = parsed().unwrap();
+        specialised("test", parsed, entry, &constants, branches)
+            .unwrap_or_else(|e| panic!("{key} {light_loop:?}: {e}"))
+            .0
+    }
+
+    fn function_names(m: &naga::Module) -> std::collections::BTreeSet<String> {
+        m.functions
+            .iter()
+            .filter_map(|(_, f)| f.name.clone())
+            .collect()
+    }
+
+    fn loops(key: &VariantKey) -> &'static [LightLoop] {
+        if key.culled {
+            &[
+                LightLoop::Each,
+                LightLoop::GroupedLists,
+                LightLoop::GroupedLongLists,
+            ]
+        } else {
+            &[LightLoop::Each, LightLoop::Grouped]
+        }
+    }
+
+    /// A spread sample of the variants, with each light loop they run: the pruned
+    /// module keeps no decided `if` and no function the whole one lacks.
+    #[test]
+    fn no_decided_branch_is_left() {
+        let all = VariantKey::all();
+        let mut pruned_any = 0;
+        for key in all.iter().step_by(29) {
+            for &light_loop in loops(key) {
+                let pruned = module(key, light_loop, Branches::Live);
+                let whole = module(key, light_loop, Branches::All);
+                assert_eq!(
+                    crate::prune::decided_left(&pruned),
+                    0,
+                    "{key} {light_loop:?}"
+                );
+                assert!(
+                    crate::prune::decided_left(&whole) > 0,
+                    "{key} {light_loop:?}"
+                );
+                let (kept, had) = (function_names(&pruned), function_names(&whole));
+                assert!(kept.is_subset(&had), "{key} {light_loop:?}");
+                pruned_any += usize::from(kept.len() < had.len());
+            }
+        }
+        assert!(pruned_any > 0);
+    }
+
+    /// What the override leaves out is gone: a variant without culling has none of the
+    /// list loops, one with culling keeps them, and only `LONG_LISTS` the long ones.
+    #[test]
+    fn each_variant_keeps_the_loops_its_constants_choose() {
+        let all = VariantKey::all();
+        let plain = all.iter().find(|k| !k.culled).unwrap();
+        let culled = all.iter().find(|k| k.culled).unwrap();
+        let has = |key, light_loop, branches, name: &str| {
+            function_names(&module(key, light_loop, branches)).contains(name)
+        };
+        assert!(!has(
+            plain,
+            LightLoop::Each,
+            Branches::Live,
+            "add_cluster_lights"
+        ));
+        assert!(has(
+            plain,
+            LightLoop::Each,
+            Branches::All,
+            "add_cluster_lights"
+        ));
+        assert!(has(
+            culled,
+            LightLoop::Each,
+            Branches::Live,
+            "add_cluster_lights"
+        ));
+        let long = |light_loop| {
+            let m = module(culled, light_loop, Branches::Live);
+            count_calls(&m, "add_grouped_list", "add_listed_group")
+        };
+        assert!(long(LightLoop::GroupedLongLists) > long(LightLoop::GroupedLists));
+    }
+
+    /// Calls to `callee` in the body of the function `caller`.
+    fn count_calls(m: &naga::Module, caller: &str, callee: &str) -> usize {
+        let target = m
+            .functions
+            .iter()
+            .find(|(_, f)| f.name.as_deref() == Some(callee))
+            .map(|(h, _)| h);
+        let Some(target) = target else { return 0 };
+        let (_, f) = m
+            .functions
+            .iter()
+            .find(|(_, f)| f.name.as_deref() == Some(caller))
+            .unwrap_or_else(|| panic!("no {caller}"));
+        fn calls(block: &naga::Block, target: naga::Handle<naga::Function>) -> usize {
+            block
+                .iter()
+                .map(|s| match s {
+                    naga::Statement::Call { function, .. } => usize::from(*function == target),
+                    naga::Statement::Block(b) => calls(b, target),
+                    naga::Statement::If { accept, reject, .. } => {
+                        calls(accept, target) + calls(reject, target)
+                    }
+                    naga::Statement::Loop {
+                        body, continuing, ..
+                    } => calls(body, target) + calls(continuing, target),
+                    _ => 0,
+                })
+                .sum()
+        }
+        calls(&f.body, target)
     }
 }

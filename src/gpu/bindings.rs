@@ -109,7 +109,11 @@ mod tests {
             }
             assert_eq!(seen, kinds.len(), "{layout:?}");
             let key = crate::plan::VariantKey::all()[0];
-            crate::shader::compile_for(&key, crate::shader::LightLoop::Each, &layout, None)
+            let (each, live) = (
+                crate::shader::LightLoop::Each,
+                crate::shader::Branches::Live,
+            );
+            crate::shader::compile_for(&key, each, &layout, None, live)
                 .unwrap_or_else(|e| panic!("{layout:?}: {e}"));
         }
     }

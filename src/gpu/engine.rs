@@ -475,6 +475,7 @@ impl Engine {
                 max_lights_per_chunk: options.max_lights_per_chunk,
             },
             None,
+            crate::shader::Branches::Live,
         )?;
         Ok(Engine {
             gpu_culling: options.gpu_culling,
@@ -489,10 +490,11 @@ impl Engine {
         light_groups: bool,
         forced: Forced,
         shader_source: Option<String>,
+        branches: crate::shader::Branches,
     ) -> Result<Engine> {
         Ok(Engine {
             unused: Buffer::new(&device, LIGHT_STRIDE, MemoryUse::Upload)?,
-            pipelines: Pipelines::new(&device, shader_source),
+            pipelines: Pipelines::new(&device, shader_source, branches),
             frames: (0..frames_in_flight.max(1))
                 .map(|_| Mutex::new(FrameSlot::new(&device)))
                 .collect(),

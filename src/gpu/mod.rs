@@ -57,6 +57,9 @@ pub struct GpuOptions {
     /// WGSL to use instead of `shaders/shade.wgsl`, with the same interface. Only for
     /// testing that conformance catches a wrong shader (mutation tests).
     pub shader_source: Option<String>,
+    /// Which branches of a variant go to the driver: those its constants leave live
+    /// (the default), or all, for tests that hold the two to the same bits.
+    pub branches: crate::shader::Branches,
     /// Read lights in subgroup-broadcast groups where the device and the variant
     /// allow ([`crate::shader::LightLoop`]); off: one light at a time everywhere.
     pub light_groups: bool,
@@ -71,6 +74,7 @@ impl Default for GpuOptions {
             max_lights_per_chunk: None,
             max_pixels_per_chunk: None,
             shader_source: None,
+            branches: crate::shader::Branches::Live,
             light_groups: true,
         }
     }
@@ -106,6 +110,7 @@ impl Gpu {
             options.light_groups,
             forced,
             options.shader_source.clone(),
+            options.branches,
         )?;
         let uploads = std::sync::Mutex::new(uploads::Uploads::new(&engine.device)?);
         Ok(Gpu {

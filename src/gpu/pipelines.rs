@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex};
 use crate::error::Result;
 use crate::kernel::layout::PackedParams;
 use crate::plan::VariantKey;
-use crate::shader::{InputLayout, LightLoop};
+use crate::shader::{Branches, InputLayout, LightLoop};
 use crate::vk::{self, ComputePipeline};
 
 pub(super) struct Pipelines {
@@ -15,14 +15,20 @@ pub(super) struct Pipelines {
     compiled: Mutex<HashMap<(VariantKey, LightLoop, InputLayout), Arc<ComputePipeline>>>,
     /// WGSL instead of `shaders/shade.wgsl` (mutation tests only).
     shader_source: Option<String>,
+    branches: Branches,
 }
 
 impl Pipelines {
-    pub(super) fn new(device: &Arc<vk::Device>, shader_source: Option<String>) -> Pipelines {
+    pub(super) fn new(
+        device: &Arc<vk::Device>,
+        shader_source: Option<String>,
+        branches: Branches,
+    ) -> Pipelines {
         Pipelines {
             device: device.clone(),
             compiled: Mutex::new(HashMap::new()),
             shader_source,
+            branches,
         }
     }
 
@@ -48,8 +54,8 @@ impl Pipelines {
         if let Some(p) = cache.get(&(key, light_loop, layout)) {
             return Ok((p.clone(), false));
         }
-        let spirv =
-            crate::shader::compile_for(&key, light_loop, &layout, self.shader_source.as_deref())?;
+        let source = self.shader_source.as_deref();
+        let spirv = crate::shader::compile_for(&key, light_loop, &layout, source, self.branches)?;
         #[allow(
             clippy::expect_used,
             reason = "entry points are constant identifiers of the shader"

@@ -37,9 +37,6 @@ pub struct Args {
 /// All or nothing: the image, the stats and the mask are staged under temporary names
 /// and renamed into place only after the last step (the report on standard output)
 /// succeeded; on any error none of them is touched.
-/// All or nothing: the image, the stats and the mask are staged under temporary names
-/// and renamed into place only after the last step (the report on standard output)
-/// succeeded; on any error none of them is touched.
 pub fn run(a: Args) -> Result<ExitCode> {
     let start = Instant::now();
     let since = |t: Instant| t.elapsed().as_secs_f64() * 1e3;

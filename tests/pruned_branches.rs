@@ -1,0 +1,52 @@
+//! Leaving out the branches a variant's constants decide (`src/prune.rs`) changes no
+//! bit: every case of the conformance suite, shaded on the test device with the pruned
+//! modules (what illum runs) and with every branch (`Branches::All`, as naga's
+//! `process_overrides` leaves them), gives the same image, bit for bit, through
+//! production's plan.
+
+mod common;
+
+use std::collections::HashSet;
+
+use common::{assert_same_bits, gpu, gpu_with};
+use illum::gpu::GpuOptions;
+use illum::shader::{Branches, LightLoop};
+use illum::suite::{self, Sums};
+use illum::{Backend, Plan, PlanOptions, SumScheme};
+
+#[test]
+fn pruned_modules_shade_every_suite_case_as_the_whole_module() {
+    let pruned = gpu();
+    let whole = gpu_with(GpuOptions {
+        branches: Branches::All,
+        ..GpuOptions::default()
+    });
+    let mut variants = HashSet::new();
+    let mut loops = HashSet::new();
+    for case in suite::cases() {
+        let input = case.input();
+        let options = match input.sums {
+            Sums::Planned => PlanOptions::new(),
+            Sums::Plain => PlanOptions::new().sums(SumScheme::Plain),
+        };
+        let plan = Plan::for_gbuffer(&input.scene, &input.gbuffer, options)
+            .unwrap_or_else(|e| panic!("{}: plan: {e}", case.name));
+        let shade = |gpu: &dyn Backend, what: &str| {
+            gpu.shade(&input.scene, &input.gbuffer, &plan)
+                .unwrap_or_else(|e| panic!("{} ({what}): {e}", case.name))
+        };
+        let a = shade(&pruned, "pruned");
+        let b = shade(&whole, "every branch");
+        assert_eq!(a.variant, b.variant, "{}", case.name);
+        assert_eq!(a.light_loop, b.light_loop, "{}", case.name);
+        assert_same_bits(&a.image.pixels, &b.image.pixels, &case.name);
+        variants.insert(a.variant.map(|v| v.to_string()));
+        loops.extend(a.light_loop);
+    }
+    eprintln!("{} variants, light loops {loops:?}", variants.len());
+    // The cases reach many variants and the light loops below 260,000 lights.
+    assert!(variants.len() >= 40, "{} variants", variants.len());
+    for l in [LightLoop::Each, LightLoop::Grouped, LightLoop::GroupedLists] {
+        assert!(loops.contains(&l), "no case ran {l:?}: {loops:?}");
+    }
+}
