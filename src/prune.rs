@@ -19,18 +19,34 @@ use naga::{Block, Expression, Literal, Statement};
 /// and one named in a dropped branch would stay, never evaluated, which the validator
 /// refuses. Names only label debug output, which illum does not ask naga to write.
 pub(crate) fn decided_branches(module: &mut naga::Module) {
+    for_each_body(module, prune);
+    for function in functions_mut(&mut module.functions, &mut module.entry_points) {
+        function.named_expressions.clear();
+    }
+}
+
+/// The module's functions and its entry points' functions.
+fn functions_mut<'a>(
+    functions: &'a mut naga::Arena<naga::Function>,
+    entry_points: &'a mut [naga::EntryPoint],
+) -> impl Iterator<Item = &'a mut naga::Function> {
+    let entries = entry_points.iter_mut().map(|e| &mut e.function);
+    functions.iter_mut().map(|(_, f)| f).chain(entries)
+}
+
+/// Calls `visit` with the body of every function and entry point of `module` and the
+/// expressions its conditions are read from.
+fn for_each_body(module: &mut naga::Module, mut visit: impl FnMut(&mut Block, &Expressions)) {
     let constants = Constants {
         constants: &module.constants,
         global_expressions: &module.global_expressions,
     };
-    let functions = module.functions.iter_mut().map(|(_, f)| f);
-    for function in functions.chain(module.entry_points.iter_mut().map(|e| &mut e.function)) {
+    for function in functions_mut(&mut module.functions, &mut module.entry_points) {
         let expressions = Expressions {
             local: &function.expressions,
             constants: &constants,
         };
-        prune(&mut function.body, &expressions);
-        function.named_expressions.clear();
+        visit(&mut function.body, &expressions);
     }
 }
 
@@ -60,67 +76,43 @@ fn decided(expressions: &Expressions, condition: naga::Handle<Expression>) -> Op
     }
 }
 
+/// The blocks a statement holds: an `if`'s two branches, a block, a loop's body and
+/// continuing, a switch's cases.
+pub(crate) fn nested_blocks(statement: &mut Statement) -> Vec<&mut Block> {
+    match statement {
+        Statement::If { accept, reject, .. } => vec![accept, reject],
+        Statement::Block(inner) => vec![inner],
+        Statement::Loop {
+            body, continuing, ..
+        } => vec![body, continuing],
+        Statement::Switch { cases, .. } => cases.iter_mut().map(|c| &mut c.body).collect(),
+        _ => Vec::new(),
+    }
+}
+
 fn prune(block: &mut Block, expressions: &Expressions) {
     let statements = std::mem::take(block);
-    for (statement, span) in statements.span_into_iter() {
-        match statement {
-            Statement::If {
-                condition,
-                mut accept,
-                mut reject,
-            } => match decided(expressions, condition) {
-                // The branch taken, in the `if`'s place: naga's structured IR scopes
-                // nothing by block (locals are the function's), and `break`, `continue`
-                // and `return` inside it refer to the same loop, switch and function.
-                Some(taken) => {
-                    let mut kept = if taken { accept } else { reject };
-                    prune(&mut kept, expressions);
-                    block.extend_block(kept);
-                }
-                None => {
-                    prune(&mut accept, expressions);
-                    prune(&mut reject, expressions);
-                    block.push(
-                        Statement::If {
-                            condition,
-                            accept,
-                            reject,
-                        },
-                        span,
-                    );
-                }
-            },
-            Statement::Block(mut inner) => {
-                prune(&mut inner, expressions);
-                block.push(Statement::Block(inner), span);
+    for (mut statement, span) in statements.span_into_iter() {
+        if let Statement::If {
+            condition,
+            ref mut accept,
+            ref mut reject,
+        } = statement
+        {
+            // The branch taken, in the `if`'s place: naga's structured IR scopes
+            // nothing by block (locals are the function's), and `break`, `continue`
+            // and `return` inside it refer to the same loop, switch and function.
+            if let Some(taken) = decided(expressions, condition) {
+                let mut kept = std::mem::take(if taken { accept } else { reject });
+                prune(&mut kept, expressions);
+                block.extend_block(kept);
+                continue;
             }
-            Statement::Loop {
-                mut body,
-                mut continuing,
-                break_if,
-            } => {
-                prune(&mut body, expressions);
-                prune(&mut continuing, expressions);
-                block.push(
-                    Statement::Loop {
-                        body,
-                        continuing,
-                        break_if,
-                    },
-                    span,
-                );
-            }
-            Statement::Switch {
-                selector,
-                mut cases,
-            } => {
-                for case in &mut cases {
-                    prune(&mut case.body, expressions);
-                }
-                block.push(Statement::Switch { selector, cases }, span);
-            }
-            other => block.push(other, span),
         }
+        for inner in nested_blocks(&mut statement) {
+            prune(inner, expressions);
+        }
+        block.push(statement, span);
     }
 }
 
@@ -128,43 +120,26 @@ fn prune(block: &mut Block, expressions: &Expressions) {
 /// [`decided_branches`]).
 #[cfg(test)]
 pub(crate) fn decided_left(module: &naga::Module) -> usize {
-    fn count(block: &Block, expressions: &Expressions) -> usize {
+    fn count(block: &mut Block, expressions: &Expressions) -> usize {
         block
-            .iter()
-            .map(|s| match s {
-                Statement::If {
-                    condition,
-                    accept,
-                    reject,
-                } => {
-                    usize::from(decided(expressions, *condition).is_some())
-                        + count(accept, expressions)
-                        + count(reject, expressions)
-                }
-                Statement::Block(b) => count(b, expressions),
-                Statement::Loop {
-                    body, continuing, ..
-                } => count(body, expressions) + count(continuing, expressions),
-                Statement::Switch { cases, .. } => {
-                    cases.iter().map(|c| count(&c.body, expressions)).sum()
-                }
-                _ => 0,
+            .iter_mut()
+            .map(|s| {
+                let here = match *s {
+                    Statement::If { condition, .. } => decided(expressions, condition),
+                    _ => None,
+                };
+                let inside: usize = nested_blocks(s)
+                    .into_iter()
+                    .map(|b| count(b, expressions))
+                    .sum();
+                usize::from(here.is_some()) + inside
             })
             .sum()
     }
-    let constants = Constants {
-        constants: &module.constants,
-        global_expressions: &module.global_expressions,
-    };
-    let functions = module.functions.iter().map(|(_, f)| f);
-    functions
-        .chain(module.entry_points.iter().map(|e| &e.function))
-        .map(|f| {
-            let expressions = Expressions {
-                local: &f.expressions,
-                constants: &constants,
-            };
-            count(&f.body, &expressions)
-        })
-        .sum()
+    let mut module = module.clone();
+    let mut total = 0;
+    for_each_body(&mut module, |body, expressions| {
+        total += count(body, expressions)
+    });
+    total
 }

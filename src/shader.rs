@@ -199,12 +199,17 @@ pub fn compile_loop(key: &VariantKey, light_loop: LightLoop) -> Result<Vec<u32>>
 /// Compiles `key` from another WGSL source with the same interface. For mutation
 /// tests of the conformance check itself; illum's own shader is [`SOURCE`].
 pub fn compile_source(source: &str, key: &VariantKey, light_loop: LightLoop) -> Result<Vec<u32>> {
-    specialise(
-        &parse(&key.to_string(), source)?,
-        key,
-        light_loop,
-        Branches::Live,
-    )
+    compile_text(source, key, light_loop, Branches::Live)
+}
+
+/// Parses `text` and compiles `key` from it with `light_loop` and `branches`.
+fn compile_text(
+    text: &str,
+    key: &VariantKey,
+    light_loop: LightLoop,
+    branches: Branches,
+) -> Result<Vec<u32>> {
+    specialise(&parse(&key.to_string(), text)?, key, light_loop, branches)
 }
 
 /// Parses and validates `text`, errors named `name`.
@@ -642,17 +647,15 @@ pub fn compile_for(
     source: Option<&str>,
     branches: Branches,
 ) -> Result<Vec<u32>> {
-    let from_text =
-        |text: &str| specialise(&parse(&key.to_string(), text)?, key, light_loop, branches);
     if *layout == InputLayout::default() {
         return match source {
-            Some(s) => from_text(s),
+            Some(s) => compile_text(s, key, light_loop, branches),
             None => specialise(parsed()?, key, light_loop, branches),
         };
     }
     let text = layout.apply(source.unwrap_or(SOURCE))?;
     if source.is_some() {
-        return from_text(&text);
+        return compile_text(&text, key, light_loop, branches);
     }
     type Cache = std::sync::Mutex<std::collections::HashMap<InputLayout, std::sync::Arc<Parsed>>>;
     static PARSED_LAYOUTS: OnceLock<Cache> = OnceLock::new();
@@ -823,13 +826,13 @@ mod prune_tests {
         ));
         let long = |light_loop| {
             let m = module(culled, light_loop, Branches::Live);
-            count_calls(&m, "add_grouped_list", "add_listed_group")
+            count_calls(m, "add_grouped_list", "add_listed_group")
         };
         assert!(long(LightLoop::GroupedLongLists) > long(LightLoop::GroupedLists));
     }
 
     /// Calls to `callee` in the body of the function `caller`.
-    fn count_calls(m: &naga::Module, caller: &str, callee: &str) -> usize {
+    fn count_calls(mut m: naga::Module, caller: &str, callee: &str) -> usize {
         let target = m
             .functions
             .iter()
@@ -838,25 +841,23 @@ mod prune_tests {
         let Some(target) = target else { return 0 };
         let (_, f) = m
             .functions
-            .iter()
+            .iter_mut()
             .find(|(_, f)| f.name.as_deref() == Some(caller))
             .unwrap_or_else(|| panic!("no {caller}"));
-        fn calls(block: &naga::Block, target: naga::Handle<naga::Function>) -> usize {
+        fn calls(block: &mut naga::Block, target: naga::Handle<naga::Function>) -> usize {
             block
-                .iter()
-                .map(|s| match s {
-                    naga::Statement::Call { function, .. } => usize::from(*function == target),
-                    naga::Statement::Block(b) => calls(b, target),
-                    naga::Statement::If { accept, reject, .. } => {
-                        calls(accept, target) + calls(reject, target)
-                    }
-                    naga::Statement::Loop {
-                        body, continuing, ..
-                    } => calls(body, target) + calls(continuing, target),
-                    _ => 0,
+                .iter_mut()
+                .map(|s| {
+                    let here =
+                        matches!(*s, naga::Statement::Call { function, .. } if function == target);
+                    let inside: usize = crate::prune::nested_blocks(s)
+                        .into_iter()
+                        .map(|b| calls(b, target))
+                        .sum();
+                    usize::from(here) + inside
                 })
                 .sum()
         }
-        calls(&f.body, target)
+        calls(&mut f.body, target)
     }
 }

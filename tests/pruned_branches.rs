@@ -11,8 +11,8 @@ use std::collections::HashSet;
 use common::{assert_same_bits, gpu, gpu_with};
 use illum::gpu::GpuOptions;
 use illum::shader::{Branches, LightLoop};
-use illum::suite::{self, Sums};
-use illum::{Backend, Plan, PlanOptions, SumScheme};
+use illum::suite;
+use illum::{Backend, Plan};
 
 #[test]
 fn pruned_modules_shade_every_suite_case_as_the_whole_module() {
@@ -25,11 +25,7 @@ fn pruned_modules_shade_every_suite_case_as_the_whole_module() {
     let mut loops = HashSet::new();
     for case in suite::cases() {
         let input = case.input();
-        let options = match input.sums {
-            Sums::Planned => PlanOptions::new(),
-            Sums::Plain => PlanOptions::new().sums(SumScheme::Plain),
-        };
-        let plan = Plan::for_gbuffer(&input.scene, &input.gbuffer, options)
+        let plan = Plan::for_gbuffer(&input.scene, &input.gbuffer, input.plan_options())
             .unwrap_or_else(|e| panic!("{}: plan: {e}", case.name));
         let shade = |gpu: &dyn Backend, what: &str| {
             gpu.shade(&input.scene, &input.gbuffer, &plan)

@@ -30,7 +30,7 @@ pub mod tight;
 
 use serde::Serialize;
 
-use crate::{GBuffer, Scene};
+use crate::{GBuffer, PlanOptions, Scene, SumScheme};
 pub use probe::{Op, Probe, ProbeResult};
 pub use run::{run_case, run_cases, tightness, CaseResult, Status, Tightness, WorstPixel};
 
@@ -136,6 +136,14 @@ impl Input {
             sums: Sums::Planned,
             oracle: false,
             conventions: Vec::new(),
+        }
+    }
+
+    /// The plan options of the case's choice of sums (production's plan otherwise).
+    pub fn plan_options(&self) -> PlanOptions {
+        match self.sums {
+            Sums::Planned => PlanOptions::new(),
+            Sums::Plain => PlanOptions::new().sums(SumScheme::Plain),
         }
     }
 

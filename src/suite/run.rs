@@ -5,11 +5,11 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use super::{Case, Covers, Input, ProbeResult, Sums, Term};
+use super::{Case, Covers, Input, ProbeResult, Term};
 use crate::compare::{self, Comparison};
 use crate::cpu::reference::{self, Reference};
 use crate::shader::LightLoop;
-use crate::{Backend, GBuffer, Image, Plan, PlanOptions, SumScheme};
+use crate::{Backend, GBuffer, Image, Plan, SumScheme};
 
 /// A case's result, named as in Vulkan's CTS.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -105,11 +105,7 @@ struct Shaded {
 /// The one place the suite calls the planner and a backend: the path `illum shade`
 /// takes (production's plan), with the case's choice of sums.
 fn shade(backend: &dyn Backend, input: &Input) -> crate::Result<Shaded> {
-    let options = match input.sums {
-        Sums::Planned => PlanOptions::new(),
-        Sums::Plain => PlanOptions::new().sums(SumScheme::Plain),
-    };
-    let plan = Plan::for_gbuffer(&input.scene, &input.gbuffer, options)?;
+    let plan = Plan::for_gbuffer(&input.scene, &input.gbuffer, input.plan_options())?;
     let run = backend.shade(&input.scene, &input.gbuffer, &plan)?;
     Ok(Shaded {
         image: run.image,
