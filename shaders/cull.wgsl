@@ -4,8 +4,9 @@
 // a box too, writing each pixel's slice; `assign_groups` lists per group of
 // GROUP_TILES x GROUP_TILES tiles, in ascending light order, the lights that may reach
 // the union of its tiles' boxes, and `assign` lists per cluster, from its tile's
-// group's list, the lights that may reach the cluster's box, in lists it counts first
-// and then writes to a region it takes from one pool. The shading (shade.wgsl, CULLED)
+// group's list, the lights that may reach the cluster's box. Both count their lists
+// first and then write them to a region they take from one pool, the groups' before
+// the tiles'. The shading (shade.wgsl, CULLED)
 // then reads a pixel's cluster's list. The margins, and why a light left out adds
 // exactly zero to every pixel of the cluster in the shading's own f32 arithmetic, are
 // derived in src/gpu/gpu_cull.rs.
@@ -28,10 +29,9 @@ var<immediate> params: Params;
 // tile_lights, count), as the shading reads them, then its pixels' cluster numbers.
 // Then, at [tiles * TILE_RANGE_ENTRIES + g], group g's list.
 // Entries [0, light_count) hold 0, 1, ..., light_count - 1 (written by the host): the
-// list of a cluster or group whose own list would not fit. The clusters' lists take
-// their regions from the pool of tiles * cull.capacity entries from light_count on
-// (`cull.pool_used` counts what is taken); group g's list starts after the pool, at
-// light_count + tiles * cull.capacity + g * group_capacity().
+// list of a cluster or group whose own list would not fit. The groups' lists, then the
+// clusters', take their regions from one pool of pool_entries() entries from
+// light_count on (`cull.pool_used` counts what is taken).
 @group(0) @binding(10) var<storage, read_write> tile_ranges: array<vec2<u32>>;
 @group(0) @binding(11) var<storage, read_write> tile_lights: array<u32>;
 @group(0) @binding(12) var<storage, read> all_lights: array<Light>;
@@ -49,7 +49,7 @@ struct TileBox {
 // [tiles + t * TILE_CLUSTERS ..]), in one buffer at the output's binding (which these
 // passes do not write), so that they bind no more storage buffers than the shading.
 struct CullData {
-    // Entries of the clusters' pool per tile (written by the host).
+    // Entries of the pool per tile, and per tile of each group (written by the host).
     capacity: u32,
     // Tiles that found the pool full or whose lists did not come out as counted.
     overflowed: atomic<u32>,
@@ -291,9 +291,11 @@ fn groups_x() -> u32 {
     return (params.tiles_x + GROUP_TILES - 1u) / GROUP_TILES;
 }
 
-// Entries of one group's own list: those of its tiles together.
-fn group_capacity() -> u32 {
-    return cull.capacity * GROUP_TILES * GROUP_TILES;
+// Entries of the pool the groups' and the clusters' lists take their regions from:
+// cull.capacity per tile and per tile of every group (src/gpu/gpu_cull.rs, `regions`).
+fn pool_entries() -> u32 {
+    let groups = groups_x() * ((tile_count() / params.tiles_x + GROUP_TILES - 1u) / GROUP_TILES);
+    return cull.capacity * (tile_count() + groups * GROUP_TILES * GROUP_TILES);
 }
 
 // Writes from `first` on, up to `capacity` entries, the lights of the list
@@ -353,21 +355,36 @@ fn assign_groups(
     }
     let b = reduced(li, own);
     let n = params.light_count;
-    let capacity = group_capacity();
-    let first = n + tiles * cull.capacity + group * capacity;
     // Background-only groups list nothing; a group with a non-finite position lists
     // every light. Either way no light is tested (the same for the whole workgroup).
     var tested = n;
     if (b.surface == 0u || b.not_finite != 0u) {
         tested = 0u;
     }
-    let listed = compact(li, vec2<u32>(0u, tested), b, first, capacity);
+    // Counting (nothing written), then a region of the pool as long as the list, then
+    // writing: a group's list is as long as it is, not as a fixed share allows, so the
+    // groups far from the eye, which meet many more lights, still get their lists.
+    let counted = compact(li, vec2<u32>(0u, tested), b, 0u, 0u);
     if (li == 0u) {
-        var range = vec2<u32>(first, listed);
-        if (b.not_finite != 0u || listed > capacity) {
+        let at = take_from_pool(counted, pool_entries());
+        wg_fits = select(0u, 1u, at != 0xffffffffu);
+        wg_first = n + select(0u, at, at != 0xffffffffu);
+    }
+    let fits = workgroupUniformLoad(&wg_fits) != 0u;
+    let first = workgroupUniformLoad(&wg_first);
+    var listed = 0u;
+    if (fits) {
+        listed = compact(li, vec2<u32>(0u, select(tested, 0u, counted == 0u)), b, first, counted);
+    }
+    if (li == 0u) {
+        // The tests run again (compiled apart from the counting) need not round the same
+        // way at a margin: a list that did not come out as counted is not used.
+        let kept = fits && listed == counted;
+        var range = vec2<u32>(first, counted);
+        if (b.not_finite != 0u || !kept) {
             range = vec2<u32>(0u, n);
         }
-        if (listed > capacity) {
+        if (!kept) {
             atomicAdd(&cull.overflowed_groups, 1u);
         }
         tile_ranges[tiles * TILE_RANGE_ENTRIES + group] = range;
@@ -376,7 +393,7 @@ fn assign_groups(
 
 var<workgroup> wg_kept: array<atomic<u32>, TILE_CLUSTERS>;
 var<workgroup> wg_first: u32;
-// 1 when the pool had room for the tile's clusters' lists.
+// 1 when the pool had room for the workgroup's lists (a group's, or a tile's clusters').
 var<workgroup> wg_fits: u32;
 
 // Lights that reach some cluster, kept by `assign` between its two sweeps: a light's
@@ -524,7 +541,7 @@ fn assign(
     // those alone; where not, from the group's list tested again.
     let kept_all = survivors <= SURVIVORS;
     if (li == 0u) {
-        let at = take_from_pool(count.x + count.y + count.z + count.w, tiles * cull.capacity);
+        let at = take_from_pool(count.x + count.y + count.z + count.w, pool_entries());
         wg_fits = select(0u, 1u, at != 0xffffffffu);
         wg_first = n + select(0u, at, at != 0xffffffffu);
     }

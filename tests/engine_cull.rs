@@ -264,37 +264,51 @@ fn buffer_inputs_culled_on_the_gpu_are_bit_identical_and_cull() {
 }
 
 /// Many small lights over an image of several groups of tiles: each group's list is a
-/// small part of the lights, and the tiles' lists are taken from it. Lowering the
-/// capacity to 3 a tile (192 a group) makes some groups' lists overflow (their tiles
-/// then test every light, as with one level): still the same image.
+/// small part of the lights, and the tiles' lists are taken from it. The groups' lists
+/// take their regions from the pool first: at 1 entry a tile (537 of 17 x 9 tiles and
+/// their 3 x 2 groups), they still fit while tiles overflow; over 9 x 9 tiles (2 x 2
+/// groups, 337 entries) they do not all fit, and the groups that find the pool full
+/// test every light, as with one level (at least one: their lists together are longer
+/// than the pool; not all four: each is at most the 300 lights, which the empty pool
+/// takes). Every time the same image.
 #[test]
 fn group_lists_of_many_small_lights_are_bit_identical_and_cull() {
     let app = App::new();
     assert!(app.sync_validation, "VK_EXT_validation_features is missing");
-    // 17 x 9 tiles: 3 x 2 groups.
-    let (scene, g) = eye_relative(260, 140);
-    let scene = with_lights(&scene, &g, 300);
-    let b = upload(&app, &scene, &g);
-    let inputs = |out: &HostBuffer| b.gpu_inputs(out);
-    let production = (&scene, &g, PlanOptions::new());
-    let counts = culled_matches_unculled_with(&app, production, &inputs, EngineOptions::new());
-    eprintln!("groups: {counts:?}");
-    assert_eq!(counts.overflowed_groups, 0, "{counts:?}");
-    assert!(counts.evaluated * 10 < counts.total, "{counts:?}");
-    let small = culled_matches_unculled_with(
-        &app,
-        production,
-        &inputs,
-        EngineOptions::new().max_lights_per_tile(3),
-    );
-    eprintln!("overflowing group lists: {small:?}");
-    assert_eq!(small.capacity, 3);
-    assert!(small.overflowed_groups > 0, "{small:?}");
-    assert!(small.overflowed_groups < 6, "{small:?}");
-    assert!(small.evaluated > counts.evaluated, "{small:?} {counts:?}");
-    for x in b.into_buffers() {
-        app.destroy_buffer(x);
+    let mut seen = Vec::new();
+    for (w, h, capacity) in [(260, 140, None), (260, 140, Some(1)), (144, 144, Some(1))] {
+        let (scene, g) = eye_relative(w, h);
+        let scene = with_lights(&scene, &g, 300);
+        let b = upload(&app, &scene, &g);
+        let inputs = |out: &HostBuffer| b.gpu_inputs(out);
+        let options = match capacity {
+            Some(c) => EngineOptions::new().max_lights_per_tile(c),
+            None => EngineOptions::new(),
+        };
+        let counts =
+            culled_matches_unculled_with(&app, (&scene, &g, PlanOptions::new()), &inputs, options);
+        eprintln!("{w}x{h}, capacity {capacity:?}: {counts:?}");
+        for x in b.into_buffers() {
+            app.destroy_buffer(x);
+        }
+        seen.push(counts);
     }
+    let [roomy, tiles_full, groups_full] = seen[..] else {
+        unreachable!()
+    };
+    assert_eq!(roomy.overflowed_groups, 0, "{roomy:?}");
+    assert!(roomy.evaluated * 10 < roomy.total, "{roomy:?}");
+    assert_eq!(tiles_full.capacity, 1);
+    assert_eq!(tiles_full.overflowed_groups, 0, "{tiles_full:?}");
+    assert!(tiles_full.overflowed_tiles > 0, "{tiles_full:?}");
+    assert!(
+        tiles_full.evaluated > roomy.evaluated,
+        "{tiles_full:?} {roomy:?}"
+    );
+    assert!(
+        (1..4).contains(&groups_full.overflowed_groups),
+        "{groups_full:?}"
+    );
     assert_quiet(&app);
 }
 

@@ -63,10 +63,13 @@
 //!   must not resubmit a command buffer recorded with the slot once it recorded the
 //!   slot again.
 //! - Tiled culling runs on the GPU: the host cannot compute tile bounds from
-//!   GPU-resident data, so two passes before the shading bound each 16×16 tile's
+//!   GPU-resident data, so three passes before the shading bound each 16×16 tile's
 //!   positions and list its lights (`src/gpu/gpu_cull.rs`), for frames with ranged
-//!   lights in one pixel pass (others shade every light). The image is the unculled
-//!   one bit for bit; [`EngineOptions::gpu_culling`] turns it off.
+//!   lights in one pixel pass (others shade every light). The image is, bit for bit,
+//!   the one that sums every light in one run: the host path's, culled or `--full`,
+//!   and the unculled frame's up to one light chunk (512 lights; past that an unculled
+//!   frame sums per chunk, so it can differ in the last bits, within the bound);
+//!   [`EngineOptions::gpu_culling`] turns it off.
 
 use std::sync::{Arc, Mutex};
 
@@ -103,8 +106,9 @@ pub struct EngineOptions {
     pub max_pixels_per_pass: Option<u64>,
     /// Lower the lights of one chunk below the device's limit.
     pub max_lights_per_chunk: Option<u64>,
-    /// Cull ranged lights by 16×16 tile on the GPU before the shading (images stay bit
-    /// for bit the same; see `src/gpu/gpu_cull.rs`).
+    /// Cull ranged lights by 16×16 tile on the GPU before the shading (the image is
+    /// the host path's bit for bit, and the unculled frame's up to 512 lights; see the
+    /// module doc and `src/gpu/gpu_cull.rs`).
     pub gpu_culling: bool,
     /// Lower the entries of one tile's own light list (tests use this to make lists
     /// overflow).
@@ -168,9 +172,10 @@ impl EngineOptions {
             ..self
         }
     }
-    /// At most `lights` entries per tile, on average, in the pool the GPU's cluster
-    /// lists share; a tile whose clusters' lists do not fit what is left gets every
-    /// light.
+    /// At most `lights` entries per tile, on average, in the pool the GPU's group and
+    /// cluster lists share (as many again for each tile of a group); a group whose list
+    /// does not fit what is left gets every light, and a tile whose clusters' lists do
+    /// not, its group's list.
     pub fn max_lights_per_tile(self, lights: u32) -> EngineOptions {
         EngineOptions {
             max_lights_per_tile: Some(lights),

@@ -15,8 +15,11 @@
 //! 2. **Group assignment**: one workgroup per group of [`GROUP_TILES`]×[`GROUP_TILES`]
 //!    tiles forms the union of its tiles' boxes (f32 `min`/`max`, exact; a group with
 //!    a tile whose positions are not all finite is never culled), tests the lights 64
-//!    at a time, one per invocation, and compacts the ones that may reach the group's
-//!    box with a workgroup prefix sum, so the group's list is in ascending light order.
+//!    at a time, one per invocation, counting the ones that may reach the group's
+//!    box; it then takes a region as long as that from the pool the tiles take theirs
+//!    from too, and tests the lights again, compacting the ones that reach the box
+//!    into the region with a workgroup prefix sum, so the group's list is in ascending
+//!    light order and as long as it is.
 //! 3. **Assignment**: one workgroup per tile tests its group's list against the tile's
 //!    box and, where that does not rule a light out, against each cluster's box, first
 //!    counting each cluster's list (and keeping, up to 2,048, the lights that reach
@@ -62,7 +65,9 @@
 //!   att = 0. The light's terms are then 0 × finite: its diffuse and specular terms and
 //!   its ambient part are +0 or −0, and adding a zero to a sum that is never −0 leaves
 //!   it as it was (the compensated sum's correction too, while the sum is finite). So
-//!   the sums, and the image, are bit for bit those of the unculled shading. The one
+//!   the sums, and the image, are bit for bit those of the unculled shading of every
+//!   light in one run (the record path's unculled frames of more than 512 lights sum
+//!   per light chunk, and the host path's `--full` plans in one run). The one
 //!   exception: once a compensated sum has overflowed to ±∞, Neumaier's correction for
 //!   an added zero is ∞ − ∞ = NaN, so such a pixel is NaN unculled and ±∞ culled (the
 //!   host's tiled culling skips the same zeros).
@@ -85,11 +90,16 @@
 //!
 //! # Capacity and overflow
 //! A frame slot's list buffer holds the identity list 0, 1, …, n − 1 (written by the
-//! host), then the clusters' pool of `capacity` entries per tile, then one region per
-//! group of `capacity` × [`GROUP_TILES`]² entries (as many as its tiles' share of the
-//! pool), capacity derived from the buffer's size and kept so that a group's list fits
-//! the shading's loop (`LightLoop::longest_list`). A group whose list does not fit its region
-//! gets the identity list, and its tiles test every light (as with one level). A tile
+//! host), then one pool of `capacity` entries per tile and per tile of every group
+//! (capacity derived from the buffer's size), from which the groups' lists take their
+//! regions first and then the tiles' lists theirs, each as long as it counted. A fixed
+//! region per group, its tiles' share, left the groups far from the eye without their
+//! lists at a million lights (4 of 40 groups of a 960×540 frame, each of whose tiles
+//! then tested every light), while the groups near the eye used little of theirs. A
+//! group that finds the pool full, or whose list did not come out of the writing sweep
+//! as counted, gets the identity list, and its tiles test every light (as with one
+//! level). A group's list is never longer than the lights, which the shading's loop
+//! takes whole (below). A tile
 //! that finds the pool full shades each cluster with its group's list, and so does one
 //! whose lists did not come out of the writing sweep as counted: up to 2,048 lights
 //! that reach a cluster, its workgroup keeps them between the two sweeps, and beyond
@@ -154,9 +164,10 @@ pub struct PairCounts {
     /// Tiles that found the pool full, or whose lists did not come out as counted, and
     /// shaded with their group's list.
     pub overflowed_tiles: u32,
-    /// Groups of tiles whose list did not fit their region and got every light.
+    /// Groups of tiles that found the pool full, or whose list did not come out as
+    /// counted, and got every light.
     pub overflowed_groups: u32,
-    /// Entries of the clusters' pool per tile in that frame.
+    /// Entries of the pool per tile, and per tile of each group, in that frame.
     pub capacity: u32,
 }
 
@@ -239,7 +250,7 @@ impl GpuCull {
 /// many lights the capacity was most of the frame's cost while each tile had a fixed
 /// region: at 100,003 lights on a 960×540 frame, 256 entries left 145 tiles with every
 /// light (3.6 G pairs, 45 s on lavapipe), 4,096 left 41 (1.1 G, 10 s; BENCHMARKS.md,
-/// *Culling on the GPU*). Since the groups' regions are sized by it too, it stays.
+/// *Culling on the GPU*). The groups' lists take from the same pool.
 fn default_capacity(lights: u64, regions: u64, limits: &DeviceLimits) -> u64 {
     let budget = LIST_BUDGET.min(limits.max_storage_buffer_range) / 4;
     let fitting = budget.saturating_sub(lights) / regions.max(1);
@@ -249,10 +260,10 @@ fn default_capacity(lights: u64, regions: u64, limits: &DeviceLimits) -> u64 {
 /// Bytes a frame slot's list buffer may take by [`default_capacity`].
 pub const LIST_BUDGET: u64 = 64 << 20;
 
-/// The most lights the group pass tests in its one loop of 64 at a time: lavapipe ends
-/// an invocation's loops after 65535 iterations in all (with a margin, as
-/// `LightLoop::longest_list`).
-const MAX_GROUP_PASS_LIGHTS: u64 = 64 * 65_000;
+/// The most lights the group pass tests in its two loops of 64 at a time (counting,
+/// then writing): lavapipe ends an invocation's loops after 65535 iterations in all
+/// (with a margin, as `LightLoop::longest_list`).
+const MAX_GROUP_PASS_LIGHTS: u64 = 64 * 32_500;
 
 /// Bytes of the counts, the tile boxes and the cluster boxes.
 fn box_bytes(tiles: u64) -> u64 {
@@ -306,10 +317,7 @@ pub(super) fn culled(
             || default_capacity(n, regions(tiles, groups), limits),
             u64::from,
         )
-        .min(n)
-        // A tile that cannot keep its lights shades with its group's list, which the
-        // shading's loop must take whole (lavapipe's loop limit).
-        .min(light_loop.longest_list() / (GROUP_TILES * GROUP_TILES) as u64);
+        .min(n);
     let applies = work.variant.positions
         && n >= 2
         && work.lights.iter().any(has_reach)
