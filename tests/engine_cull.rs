@@ -275,27 +275,23 @@ fn buffer_inputs_culled_on_the_gpu_are_bit_identical_and_cull() {
 fn group_lists_of_many_small_lights_are_bit_identical_and_cull() {
     let app = App::new();
     assert!(app.sync_validation, "VK_EXT_validation_features is missing");
-    let mut seen = Vec::new();
-    for (w, h, capacity) in [(260, 140, None), (260, 140, Some(1)), (144, 144, Some(1))] {
+    let counts = |w: u32, h: u32, options: EngineOptions| {
         let (scene, g) = eye_relative(w, h);
         let scene = with_lights(&scene, &g, 300);
         let b = upload(&app, &scene, &g);
         let inputs = |out: &HostBuffer| b.gpu_inputs(out);
-        let options = match capacity {
-            Some(c) => EngineOptions::new().max_lights_per_tile(c),
-            None => EngineOptions::new(),
-        };
+        let capacity = options.max_lights_per_tile;
         let counts =
             culled_matches_unculled_with(&app, (&scene, &g, PlanOptions::new()), &inputs, options);
         eprintln!("{w}x{h}, capacity {capacity:?}: {counts:?}");
         for x in b.into_buffers() {
             app.destroy_buffer(x);
         }
-        seen.push(counts);
-    }
-    let [roomy, tiles_full, groups_full] = seen[..] else {
-        unreachable!()
+        counts
     };
+    let roomy = counts(260, 140, EngineOptions::new());
+    let tiles_full = counts(260, 140, EngineOptions::new().max_lights_per_tile(1));
+    let groups_full = counts(144, 144, EngineOptions::new().max_lights_per_tile(1));
     assert_eq!(roomy.overflowed_groups, 0, "{roomy:?}");
     assert!(roomy.evaluated * 10 < roomy.total, "{roomy:?}");
     assert_eq!(tiles_full.capacity, 1);
