@@ -28,13 +28,14 @@ override POSITIONS: bool = true;
 // simplify the compensation away.
 override COMPENSATED: bool = false;
 // Blocked light sums: plain partial sums of SUM_BLOCK lights added into the total.
-// A block is a fixed run of the scene's light index (its lights [32k, 32k + 32), each
+// A block is a fixed run of the scene's light index (its lights [8k, 8k + 8), each
 // light's index in Light.models.z), so neither a plan that leaves lights out nor a
-// culled list changes the partial sums.
+// culled list changes the partial sums. SUM_BLOCK is LIGHT_GROUP: where the plan
+// lists every light of the scene, each group of `main_grouped` is one block.
 override BLOCKED: bool = false;
-const SUM_BLOCK: u32 = 32u;
+const SUM_BLOCK: u32 = 8u;
 // With BLOCKED: the block sums are added into the total by Neumaier's method (plain
-// within a block), so the error stays near 32u times the sum of the terms' magnitudes
+// within a block), so the error stays near 8u times the sum of the terms' magnitudes
 // whatever the light count (src/tolerance.rs). Marked NoContraction by the host, as
 // COMPENSATED is.
 override COMPENSATED_BLOCKS: bool = false;
@@ -60,6 +61,12 @@ override SAFE_COMBINE: bool = true;
 // The culled lists' loops take 16 lights an iteration before 4, for lists beyond what
 // 4 an iteration shade whole on lavapipe (src/shader.rs LightLoop::GroupedLongLists).
 override LONG_LISTS: bool = false;
+// With BLOCKED, in `main_grouped`: the chunk's blocks are its runs of SUM_BLOCK lights
+// from its start (the plan lists every light of the scene in order, and the chunk
+// starts at a multiple of SUM_BLOCK; src/shader.rs LightLoop::GroupedBlocks), so the
+// loop flushes after each group instead of finding each block's end, which on
+// lavapipe costs a second, masked pass of a block's loop.
+override GROUPS_ARE_BLOCKS: bool = false;
 
 // --- Shared: src/shader.rs splices this section into cull.wgsl too ---
 // Layout pinned by `gpu::layout` tests: 8 x vec4 = 128 bytes, no padding surprises.
@@ -841,28 +848,50 @@ fn main_grouped(
     let px = load_pixel(at, raw_normal);
     var sums = start_sums();
     let count = params.light_count;
-    // Block by block (the whole chunk when sums are not blocked): in each, whole groups,
-    // then the rest one at a time (lavapipe would run every member of a partial group,
-    // masked). A block starts a group, so the grouped loop never flushes inside one.
-    var s = 0u;
-    while (s < count) {
-        if (BLOCKED) {
-            enter_block(chunk_lights[s].models.z, &sums);
+    if (BLOCKED && GROUPS_ARE_BLOCKS) {
+        // Each group is one block, flushed as it ends: the same partial sums, in the same
+        // order, as the block-by-block loop below (an unfinished last block is flushed by
+        // `total`).
+        let grouped = count - count % LIGHT_GROUP;
+        for (var g = 0u; g < grouped; g += LIGHT_GROUP) {
+            add_chunk_group(px, g, lane, &sums);
+            sums.diffuse = flush_block(sums.diffuse);
+            sums.specular = flush_block(sums.specular);
         }
-        let end = block_end(s, count);
-        let grouped = end - (end - s) % LIGHT_GROUP;
-        for (var g = s; g < grouped; g += LIGHT_GROUP) {
-            let held = chunk_light(g + lane % LIGHT_GROUP);
-            for (var j = 0u; j < LIGHT_GROUP; j++) {
-                add_light(px, shuffled_light(held, j), &sums);
-            }
-        }
-        for (var k = grouped; k < end; k++) {
+        for (var k = grouped; k < count; k++) {
             add_light(px, chunk_light(k), &sums);
         }
-        s = end;
+    } else {
+        // Block by block (the whole chunk when sums are not blocked): in each, whole
+        // groups, then the rest one at a time (lavapipe would run every member of a
+        // partial group, masked). A block starts a group, so the grouped loop never
+        // flushes inside one.
+        var s = 0u;
+        while (s < count) {
+            if (BLOCKED) {
+                enter_block(chunk_lights[s].models.z, &sums);
+            }
+            let end = block_end(s, count);
+            let grouped = end - (end - s) % LIGHT_GROUP;
+            for (var g = s; g < grouped; g += LIGHT_GROUP) {
+                add_chunk_group(px, g, lane, &sums);
+            }
+            for (var k = grouped; k < end; k++) {
+                add_light(px, chunk_light(k), &sums);
+            }
+            s = end;
+        }
     }
     finish_grouped(i, in_range, surface, sums);
+}
+
+// The LIGHT_GROUP lights of the chunk from light g: invocation j reads light
+// g + j % LIGHT_GROUP, and each is shuffled to every invocation.
+fn add_chunk_group(px: Pixel, g: u32, lane: u32, sums: ptr<function, Sums>) {
+    let held = chunk_light(g + lane % LIGHT_GROUP);
+    for (var j = 0u; j < LIGHT_GROUP; j++) {
+        add_light(px, shuffled_light(held, j), sums);
+    }
 }
 
 // Light j of the group whose lights the subgroup's invocations hold (invocation j

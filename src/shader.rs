@@ -18,6 +18,8 @@ pub const GROUPED_LIST_ENTRY_POINT: &str = "main_list_grouped";
 /// Lights per group of [`GROUPED_ENTRY_POINT`] (`LIGHT_GROUP` in the shader): the
 /// smallest subgroup size it runs with.
 pub const LIGHT_GROUP: u32 = 8;
+// A group of the grouped loop is one block of blocked sums (LightLoop::GroupedBlocks).
+const _: () = assert!(LIGHT_GROUP == crate::plan::SUM_BLOCK);
 
 /// Which of a variant's branches go to the driver.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
@@ -52,6 +54,15 @@ pub enum LightLoop {
     /// lavapipe runs a loop's body once more, masked, as it leaves, and 16 lights of it
     /// cost a frame of short lists 1.2–1.3×.
     GroupedLongLists,
+    /// [`LightLoop::Grouped`] for blocked sums where the chunk's blocks are its runs of
+    /// [`SUM_BLOCK`](crate::plan::SUM_BLOCK) = [`LIGHT_GROUP`] lights from its start
+    /// (the plan lists every light of the scene in order, each chunk starts at a
+    /// multiple of the block): each group is a block, flushed as it ends (the shader's
+    /// `GROUPS_ARE_BLOCKS`), the same partial sums as the block-by-block loop, which
+    /// on lavapipe runs each block's group loop once more, masked, as it leaves (1.25×
+    /// the instructions of plain sums at 256 lights, where this loop takes 1.12×).
+    /// Chosen by the plan's work (`gpu::record`), never by [`LightLoop::for_variant`].
+    GroupedBlocks,
 }
 
 /// The longest list the culled loops take whole at 4 lights an iteration (lavapipe
@@ -90,7 +101,7 @@ impl LightLoop {
     pub fn entry_point(self) -> &'static str {
         match self {
             LightLoop::Each => ENTRY_POINT,
-            LightLoop::Grouped => GROUPED_ENTRY_POINT,
+            LightLoop::Grouped | LightLoop::GroupedBlocks => GROUPED_ENTRY_POINT,
             LightLoop::GroupedLists | LightLoop::GroupedLongLists => GROUPED_LIST_ENTRY_POINT,
         }
     }
@@ -280,6 +291,11 @@ fn loop_overrides(key: &VariantKey, light_loop: LightLoop) -> naga::back::Pipeli
     let mut constants = overrides(key);
     let long = light_loop == LightLoop::GroupedLongLists;
     constants.insert("LONG_LISTS".to_string(), if long { 1.0 } else { 0.0 });
+    let blocks = light_loop == LightLoop::GroupedBlocks;
+    constants.insert(
+        "GROUPS_ARE_BLOCKS".to_string(),
+        if blocks { 1.0 } else { 0.0 },
+    );
     constants
 }
 
@@ -292,6 +308,7 @@ fn specialise(
     let name = match light_loop {
         LightLoop::Each => key.to_string(),
         LightLoop::Grouped => format!("{key} (grouped lights)"),
+        LightLoop::GroupedBlocks => format!("{key} (grouped lights, a block a group)"),
         LightLoop::GroupedLists => format!("{key} (grouped list lights)"),
         LightLoop::GroupedLongLists => format!("{key} (grouped long list lights)"),
     };
@@ -763,6 +780,12 @@ mod prune_tests {
                 LightLoop::Each,
                 LightLoop::GroupedLists,
                 LightLoop::GroupedLongLists,
+            ]
+        } else if key.blocked() {
+            &[
+                LightLoop::Each,
+                LightLoop::Grouped,
+                LightLoop::GroupedBlocks,
             ]
         } else {
             &[LightLoop::Each, LightLoop::Grouped]

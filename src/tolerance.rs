@@ -49,25 +49,26 @@
 //!   expensive: Vulkan allows a relative error of about 3.3e-7·f there.
 //! - Sums over n lights in f32, in any order and in chunks: γ(n)·Σ|terms|, with
 //!   γ(n) = n·u/(1 − n·u) (Higham, Accuracy and Stability, §3.1). Blocked sums (a
-//!   plain sum per block of 32 lights, the blocks added plainly) are one such order.
+//!   plain sum per block of 8 lights, `plan::SUM_BLOCK`, the blocks added plainly)
+//!   are one such order.
 //!   Culled lights are exact zeros and change no partial sum.
 //! - Compensated blocks (`SumScheme::CompensatedBlocks`) are within the same γ(n)·A,
-//!   A = Σ|x_i|, S = Σx_i. With n ≤ 32 there is one block and every flush before the
-//!   end adds +0: the result is the block's plain sum, within γ(n − 1)·A. With n ≥ 33,
-//!   K ≤ n/32 + 1 blocks of A_j:
-//!   1. each block's plain sum B̂_j = B_j + β_j, |β_j| ≤ γ(31)·A_j, so
-//!      |ΣB̂_j − S| ≤ γ(31)·A;
+//!   A = Σ|x_i|, S = Σx_i, blocks of b = 8 lights. With n ≤ b there is one block and
+//!   every flush before the end adds +0: the result is the block's plain sum, within
+//!   γ(n − 1)·A. With n > b, K ≤ n/b + 1 blocks of A_j:
+//!   1. each block's plain sum B̂_j = B_j + β_j, |β_j| ≤ γ(b − 1)·A_j, so
+//!      |ΣB̂_j − S| ≤ γ(b − 1)·A;
 //!   2. each flush t_j = fl(t_{j−1} + B̂_j), e_j = (big − t_j) + small is Fast2Sum
 //!      (|big| ≥ |small|, no overflow): t_{j−1} + B̂_j = t_j + e_j exactly,
-//!      |e_j| ≤ u·|t_j| ≤ u·(1 + γ(31 + K))·A; a zero block gives t_j = t_{j−1},
+//!      |e_j| ≤ u·|t_j| ≤ u·(1 + γ(b − 1 + K))·A; a zero block gives t_j = t_{j−1},
 //!      e_j = 0, also exact;
 //!   3. the correction c = fl(Σe_j), a plain sum of K terms: within
-//!      γ(K)·Σ|e_j| ≤ γ(K)·K·u·(1 + γ(31 + K))·A;
-//!   4. the result fl(t_K + c): one rounding, u·|t_K + c| ≤ u·(1 + γ(32 + K))·A.
+//!      γ(K)·Σ|e_j| ≤ γ(K)·K·u·(1 + γ(b − 1 + K))·A;
+//!   4. the result fl(t_K + c): one rounding, u·|t_K + c| ≤ u·(1 + γ(b + K))·A.
 //!
-//!   In all: (γ(31) + u + K²u² + O(u²))·A ≈ (32 + K²u)·u·A, against
-//!   γ(n)·A ≥ (n + n²u)·u·A: the margin (n − 32)·u ≥ u exceeds K²u² for every
-//!   n < 1/u. Blocked sums reach about (31 + K)·u·A, plain ones (n − 1)·u·A.
+//!   In all: (γ(b − 1) + u + K²u² + O(u²))·A ≈ (b + K²u)·u·A, against
+//!   γ(n)·A ≥ (n + n²u)·u·A: the margin (n − b)·u ≥ u exceeds K²u² for every
+//!   n < 1/u. Blocked sums reach about (b − 1 + K)·u·A, plain ones (n − 1)·u·A.
 //! - Coefficients and light weights are combined in f64 on the host and rounded once:
 //!   u each; every final product and sum: u each.
 //!

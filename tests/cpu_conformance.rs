@@ -167,7 +167,7 @@ fn culled_with_layers(shininess: impl Fn(usize) -> f32, what: &str) {
         },
     );
     // Keep only point lights, each reaching 0.8 units: most tiles see few of them,
-    // from several blocks of blocked sums' 32 lights.
+    // from several blocks of blocked sums' 8 lights.
     scene.lights.retain(|l| matches!(l, Light::Point { .. }));
     for (k, l) in scene.lights.iter_mut().enumerate() {
         if let Light::Point {

@@ -467,6 +467,7 @@ fn grouped_and_one_at_a_time_light_loops_agree_bit_for_bit() {
     let gpu = gpu();
     let mut rng = Rng::new(77);
     let counts = [16usize, 21, 40, 67];
+    let mut groups_as_blocks = 0;
     // Without falloff, then with (the falloff fields are shuffled too).
     for (k, (lights, falloff)) in counts
         .map(|n| (n, false))
@@ -492,7 +493,15 @@ fn grouped_and_one_at_a_time_light_loops_agree_bit_for_bit() {
         );
         let grouped = gpu.shade_with(&scene, &g, &plan, true).unwrap();
         let each = gpu.shade_with(&scene, &g, &plan, false).unwrap();
-        assert_eq!(grouped.light_loop, Some(illum::shader::LightLoop::Grouped));
+        // Blocked sums over every light of the scene flush a block per group.
+        let every_light = plan.lights().iter().enumerate().all(|(at, &l)| at == l);
+        let expected = if plan.variant().blocked() && every_light {
+            groups_as_blocks += 1;
+            illum::shader::LightLoop::GroupedBlocks
+        } else {
+            illum::shader::LightLoop::Grouped
+        };
+        assert_eq!(grouped.light_loop, Some(expected), "{}", plan.variant());
         assert_eq!(each.light_loop, Some(illum::shader::LightLoop::Each));
         assert_same_bits(
             &grouped.image.pixels,
@@ -504,6 +513,10 @@ fn grouped_and_one_at_a_time_light_loops_agree_bit_for_bit() {
         );
         assert!(gpu.take_validation_messages().is_empty());
     }
+    assert!(
+        groups_as_blocks >= 2,
+        "{groups_as_blocks} runs flushed a block per group"
+    );
 }
 
 #[test]

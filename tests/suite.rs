@@ -283,43 +283,48 @@ fn the_suite_passes_on_the_fast_cpu_backend_too() {
 
 #[test]
 fn compensated_sums_beat_plain_ones_on_every_backend_and_light_kind() {
+    // The ties lose 499 u in plain sums; Neumaier light by light keeps every one, and
+    // compensated blocks (the plan's choice here: every light is listed) all but the
+    // first block's other 7: 499/7 = 71 times less.
     let gpu = gpu();
     for kind in LightKind::ALL {
         let (scene, g) = tight::sum_ties(kind, 500);
         let plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new()).unwrap();
         assert_eq!(
             plan.variant().sums,
-            SumScheme::Compensated,
+            SumScheme::CompensatedBlocks,
             "{}",
             kind.name()
         );
         assert_eq!(plan.variant().falloff, kind == LightKind::PointWithFalloff);
-        let plain =
-            Plan::for_gbuffer(&scene, &g, PlanOptions::new().sums(SumScheme::Plain)).unwrap();
+        let with = |sums| Plan::for_gbuffer(&scene, &g, PlanOptions::new().sums(sums)).unwrap();
+        let (plain, by_light) = (with(SumScheme::Plain), with(SumScheme::Compensated));
         let r = reference::shade(&scene, &g);
         for backend in common::backends(&gpu) {
             let what = format!("{}, {}", backend.device_name(), kind.name());
             let image = |plan: &Plan| backend.shade(&scene, &g, plan).unwrap().image;
-            let c = compare::compare(&image(&plan), &r);
             let p = compare::compare(&image(&plain), &r);
-            common::assert_within(&c, &what);
             common::assert_within(&p, &what);
-            eprintln!(
-                "{what}: max abs error compensated {:.3e}, plain {:.3e}",
-                c.max_abs_err, p.max_abs_err
-            );
-            // The ties lose 499 u in plain sums; Neumaier keeps every one of them.
             assert!(
                 p.max_bound_ratio > 0.85,
                 "{what}: plain only {}",
                 p.max_bound_ratio
             );
-            assert!(
-                c.max_abs_err * 100.0 < p.max_abs_err,
-                "{what}: compensated {:e} vs plain {:e}",
-                c.max_abs_err,
-                p.max_abs_err
-            );
+            for (plan, times) in [(&by_light, 100.0), (&plan, 50.0)] {
+                let c = compare::compare(&image(plan), &r);
+                common::assert_within(&c, &what);
+                let sums = plan.variant().sums;
+                eprintln!(
+                    "{what}: max abs error {sums:?} {:.3e}, plain {:.3e}",
+                    c.max_abs_err, p.max_abs_err
+                );
+                assert!(
+                    c.max_abs_err * times < p.max_abs_err,
+                    "{what}: {sums:?} {:e} vs plain {:e}",
+                    c.max_abs_err,
+                    p.max_abs_err
+                );
+            }
         }
     }
 }

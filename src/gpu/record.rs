@@ -12,7 +12,7 @@ use crate::cull::TileLists;
 use crate::error::Result;
 use crate::kernel::layout::{PackedLight, PackedParams, LIGHT_STRIDE};
 use crate::kernel::pack;
-use crate::plan::{Plan, VariantKey};
+use crate::plan::{Plan, VariantKey, SUM_BLOCK};
 use crate::scene::Scene;
 use crate::shader::{InputLayout, LightLoop};
 use crate::vk::{self, Buffer, BufferHandle, ComputePipeline, DescriptorSets, MemoryUse};
@@ -181,8 +181,6 @@ pub(super) fn plan_work_for(
         culled: tiles.is_some(),
         ..plan.variant()
     };
-    let light_loop = light_loop(&variant, lights.len());
-    let (pipeline, compiled) = pipelines.get_for(variant, light_loop, layout)?;
     let pixel_spans = passes::pixel_passes(limits, pixels, forced.max_pixels_per_pass);
     let light_spans = if tiles.is_some() {
         vec![Span {
@@ -192,6 +190,13 @@ pub(super) fn plan_work_for(
     } else {
         passes::light_chunks(limits, lights.len() as u64, forced.max_lights_per_chunk)
     };
+    let light_loop = match light_loop(&variant, lights.len()) {
+        LightLoop::Grouped if variant.blocked() && groups_are_blocks(plan, &light_spans) => {
+            LightLoop::GroupedBlocks
+        }
+        other => other,
+    };
+    let (pipeline, compiled) = pipelines.get_for(variant, light_loop, layout)?;
     let base = PackedParams {
         width: desc.width,
         // The host's lists are per depth cluster, and each pixel's cluster travels in
@@ -213,6 +218,17 @@ pub(super) fn plan_work_for(
         light_spans,
         gpu_cull: None,
     })
+}
+
+/// Whether every chunk's blocks of the scene's light index are its runs of
+/// [`SUM_BLOCK`] lights from its start ([`LightLoop::GroupedBlocks`]): the plan lists
+/// each light at its own index, and every chunk starts at a multiple of the block.
+fn groups_are_blocks(plan: &Plan, chunks: &[Span]) -> bool {
+    plan.lights()
+        .iter()
+        .enumerate()
+        .all(|(at, &light)| at == light)
+        && chunks.iter().all(|c| c.start % SUM_BLOCK as u64 == 0)
 }
 
 /// Records `work` into `cb` with `slot`'s resources.

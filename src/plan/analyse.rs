@@ -24,6 +24,30 @@ fn scene_specular(model: SpecularModel) -> SpecularVariant {
     }
 }
 
+/// The plan's light sums for `scene` whose lights feed a term where `feeds` says:
+/// plain below [`COMPENSATE_FROM_LIGHTS`] lights; from there, compensated blocks where
+/// the plan lists every light of the scene at its own index (no light is left out as
+/// feeding nothing, none has a range to be dropped or culled by), so that the GPU's
+/// grouped loop adds a block per group of lights (`LightLoop::GroupedBlocks`: 1.4×
+/// less time than compensated sums at 256 lights on lavapipe, for the same error to
+/// two digits, BENCHMARKS.md); else Neumaier's steps light by light, as culled lists
+/// and lists with gaps would test for a block's end at every light.
+fn default_sums(scene: &Scene, feeds: impl Fn(&Light) -> bool) -> SumScheme {
+    let listed_whole = || {
+        scene.lights.iter().all(|light| {
+            let ranged = matches!(light, Light::Point { falloff, .. } if falloff.range.is_some());
+            !ranged && feeds(light)
+        })
+    };
+    if scene.lights.len() < COMPENSATE_FROM_LIGHTS {
+        SumScheme::Plain
+    } else if listed_whole() {
+        SumScheme::CompensatedBlocks
+    } else {
+        SumScheme::Compensated
+    }
+}
+
 /// What `scene` needs on a G-buffer holding the material layers `layers`, before
 /// anything that depends on the G-buffer's content (range dropping, tiles).
 pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumScheme>) -> Analysis {
@@ -41,15 +65,14 @@ pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumSch
         AmbientModel::Opengl if ambient && has(KA) => AmbientSource::KaLayer,
         _ => AmbientSource::Constant,
     };
-    // By the scene's light count, so that planned and --full runs sum alike.
-    // Compensated sums, not compensated blocks (faster on the GPU from a few hundred
-    // lights): up to 32 lights those are one block, a plain sum, off the Pareto front
-    // at 16 lights (BENCHMARKS.md, "Sum schemes side by side").
-    let sums = sums.unwrap_or(if scene.lights.len() >= COMPENSATE_FROM_LIGHTS {
-        SumScheme::Compensated
-    } else {
-        SumScheme::Plain
-    });
+    // Which terms each light feeds; a light that feeds none is left out.
+    let feeds = |light: &Light| {
+        let (d, s) = scene.light_weights(light);
+        let ambient = light.has_falloff() && k_amb_any && !light.emitter().ambient.is_zero();
+        (kd_any && !d.is_zero(), ks_any && !s.is_zero(), ambient)
+    };
+    // By the scene alone, so that planned and --full runs sum alike.
+    let sums = sums.unwrap_or_else(|| default_sums(scene, |l| feeds(l) != (false, false, false)));
     if full {
         let variant = VariantKey {
             specular: scene_specular(scene.specular_model),
@@ -84,11 +107,8 @@ pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumSch
     let (mut any_diffuse, mut any_specular, mut any_point) = (false, false, false);
     let (mut any_falloff, mut any_light_ambient) = (false, false);
     for (i, light) in scene.lights.iter().enumerate() {
-        let (d, s) = scene.light_weights(light);
-        let feeds_diffuse = kd_any && !d.is_zero();
-        let feeds_specular = ks_any && !s.is_zero();
+        let (feeds_diffuse, feeds_specular, feeds_ambient) = feeds(light);
         let falloff = light.has_falloff();
-        let feeds_ambient = falloff && k_amb_any && !light.emitter().ambient.is_zero();
         if feeds_diffuse || feeds_specular || feeds_ambient {
             lights.push(i);
             any_diffuse |= feeds_diffuse;

@@ -12,13 +12,16 @@ pub enum SumScheme {
     /// Plain f32 sums.
     Plain,
     /// Neumaier's compensated sums (the plan's choice from
-    /// [`COMPENSATE_FROM_LIGHTS`] lights).
+    /// [`COMPENSATE_FROM_LIGHTS`] lights where some light has a range or feeds no
+    /// term).
     Compensated,
     /// Plain f32 partial sums of [`SUM_BLOCK`] lights, added into the total. A block
     /// is a fixed run of the scene's light indices, whichever lights the plan or a
     /// culled list leaves out.
     Blocked,
-    /// Blocked sums whose block sums are added into the total by Neumaier's method.
+    /// Blocked sums whose block sums are added into the total by Neumaier's method
+    /// (the plan's choice from [`COMPENSATE_FROM_LIGHTS`] lights where it lists every
+    /// light of the scene).
     CompensatedBlocks,
 }
 
@@ -119,8 +122,10 @@ pub mod falloff_bits {
     ];
 }
 
-/// Lights per partial sum of a blocked variant.
-pub const SUM_BLOCK: u32 = 32;
+/// Lights per partial sum of a blocked variant: the GPU's light group
+/// ([`crate::shader::LIGHT_GROUP`]), so that where the plan lists every light each
+/// group of the grouped loop is one block ([`crate::shader::LightLoop::GroupedBlocks`]).
+pub const SUM_BLOCK: u32 = 8;
 
 /// Light counts from which the plan asks for compensated sums: below it, plain f32
 /// sums already meet the tolerance's γ(n) term with room to spare. (The default is on

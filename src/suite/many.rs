@@ -65,7 +65,7 @@ pub(super) fn cases() -> Vec<Case> {
             }
             Input::new(scene, random::gbuffer(&mut rng, 16, 9))
         })
-        .covering(Covers::Compensated)
+        .covering(Covers::CompensatedBlocks)
         .relying_on(&Op::POWER),
         Case::new(
             FAMILY,
@@ -73,10 +73,24 @@ pub(super) fn cases() -> Vec<Case> {
             Term::Sum,
             || {
                 let (s, g) = ten_thousand();
-                Input::new(s, g)
+                Input {
+                    sums: Sums::Compensated,
+                    ..Input::new(s, g)
+                }
             },
         )
         .covering(Covers::Compensated)
+        .relying_on(&Op::POWER),
+        Case::new(
+            FAMILY,
+            "10000-lights-8-decades/compensated-blocks",
+            Term::Sum,
+            || {
+                let (s, g) = ten_thousand();
+                Input::new(s, g)
+            },
+        )
+        .covering(Covers::CompensatedBlocks)
         .relying_on(&Op::POWER),
         Case::new(FAMILY, "10000-lights-8-decades/plain", Term::Sum, || {
             let (s, g) = ten_thousand();

@@ -85,10 +85,12 @@ impl Term {
 /// How the light sums of a case are evaluated.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Sums {
-    /// As the plan chooses (compensated from 16 lights).
+    /// As the plan chooses (from 16 lights compensated, by light or by block of 8).
     Planned,
     /// Plain f32 sums whatever the light count (the bound holds for them too).
     Plain,
+    /// Neumaier's compensated sums, light by light, whatever the plan would choose.
+    Compensated,
 }
 
 /// What a case claims to exercise; checked against the plan and the run.
@@ -99,8 +101,10 @@ pub enum Covers {
     Culled,
     /// The plan must leave lights out as out of range of the whole G-buffer.
     RangeDropped,
-    /// The plan must compensate the light sums.
+    /// The plan must compensate the light sums light by light.
     Compensated,
+    /// The plan must compensate the light sums block by block.
+    CompensatedBlocks,
     /// The shader must read lights in subgroup groups; NotSupported on devices that
     /// cannot.
     Grouped,
@@ -144,6 +148,7 @@ impl Input {
         match self.sums {
             Sums::Planned => PlanOptions::new(),
             Sums::Plain => PlanOptions::new().sums(SumScheme::Plain),
+            Sums::Compensated => PlanOptions::new().sums(SumScheme::Compensated),
         }
     }
 

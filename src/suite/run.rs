@@ -141,13 +141,21 @@ fn check_covers(covers: Covers, s: &Shaded) -> Result<(), (Status, String)> {
         Covers::Compensated if v.sums != SumScheme::Compensated => {
             fail("the plan did not compensate")
         }
+        Covers::CompensatedBlocks if v.sums != SumScheme::CompensatedBlocks => {
+            fail("the plan did not compensate by blocks")
+        }
         // The CPU backends have no light loop to choose: nothing to check there.
-        Covers::Grouped if s.light_loop.is_some_and(|l| l != LightLoop::Grouped) => Err((
-            Status::NotSupported,
-            "the device cannot read lights in subgroup groups (needs subgroups of 8 \
-             with shuffles)"
-                .into(),
-        )),
+        Covers::Grouped
+            if s.light_loop
+                .is_some_and(|l| !matches!(l, LightLoop::Grouped | LightLoop::GroupedBlocks)) =>
+        {
+            Err((
+                Status::NotSupported,
+                "the device cannot read lights in subgroup groups (needs subgroups of 8 \
+                 with shuffles)"
+                    .into(),
+            ))
+        }
         Covers::Layers if v.material == 0 => fail("the plan read no material layer"),
         _ => Ok(()),
     }

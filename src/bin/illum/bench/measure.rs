@@ -19,13 +19,14 @@ use illum::{FastCpu, GBuffer, Image, Plan, PlanOptions, SumScheme};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Variant {
-    /// The plan as made (compensated sums from 16 lights).
+    /// The plan as made (compensated sums from 16 lights: by blocks of 8 where the
+    /// plan lists every light, else light by light).
     Default,
     /// Plain f32 light sums.
     PlainSum,
     /// Neumaier sums with NoContraction, whatever the light count.
     Compensated,
-    /// Plain partial sums of 32 lights added into the total.
+    /// Plain partial sums of 8 lights added into the total.
     BlockedSum,
     /// Blocked sums with the block sums added by Neumaier's method.
     CompensatedBlocks,
