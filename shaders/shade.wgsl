@@ -67,6 +67,11 @@ override LONG_LISTS: bool = false;
 // loop flushes after each group instead of finding each block's end, which on
 // lavapipe costs a second, masked pass of a block's loop.
 override GROUPS_ARE_BLOCKS: bool = false;
+// The scene's shininess n where the specular term takes s^n by repeated squaring (an
+// integer in 1..=512, no shininess layer; src/plan/variant.rs integer_shininess), else
+// 0; SHININESS_FLOOR is the cosine below which s^n is flushed to 0.
+override INTEGER_SHININESS: u32 = 0u;
+override SHININESS_FLOOR: f32 = 0.0;
 
 // --- Shared: src/shader.rs splices this section into cull.wgsl too ---
 // Layout pinned by `gpu::layout` tests: 8 x vec4 = 128 bytes, no padding surprises.
@@ -352,6 +357,31 @@ fn specular_power(s: f32, f: f32) -> f32 {
     return pow(min(s, 1.0), f);
 }
 
+// s^f of the specular term: by repeated squaring for an integer shininess, as the fast
+// CPU backend does (src/cpu/fast/math.rs integer_power_v, whose proof holds on any
+// device that rounds products correctly, as Vulkan's rules say: within γ(n − 1) of
+// s^n, inside what the bound allows pow; every square it uses stays a normal f32 above
+// SHININESS_FLOOR, below which s^n is flushed to 0); else `specular_power`.
+fn shininess_power(s: f32, f: f32) -> f32 {
+    if (INTEGER_SHININESS == 0u) {
+        return specular_power(s, f);
+    }
+    let x = min(s, 1.0);
+    let kept = x >= SHININESS_FLOOR;
+    var square = select(1.0, x, kept);
+    var power = 1.0;
+    // s^(2^bit) for every bit of n, multiplied in where the bit is set.
+    for (var bit = 0u; bit < 10u; bit++) {
+        if (((INTEGER_SHININESS >> bit) & 1u) != 0u) {
+            power = power * square;
+        }
+        if ((INTEGER_SHININESS >> (bit + 1u)) != 0u) {
+            square = square * square;
+        }
+    }
+    return select(0.0, power, kept);
+}
+
 // |v| without overflow or underflow (as in safe_normalize).
 fn safe_length(v: vec3<f32>) -> f32 {
     let d = dot(v, v);
@@ -544,7 +574,7 @@ fn add_light(px: Pixel, light: Light, sums: ptr<function, Sums>) {
                 let h = safe_normalize(px.e + ldir, px.n);
                 s = dot(px.n, h);
             }
-            let t = (w * specular_power(max(s, 0.0), px.f)) * light.specular.xyz;
+            let t = (w * shininess_power(max(s, 0.0), px.f)) * light.specular.xyz;
             (*sums).specular = accumulate((*sums).specular, t);
         }
     }

@@ -190,6 +190,14 @@ pub fn overrides(key: &VariantKey) -> naga::back::PipelineConstants {
         ("AMBIENT_SOURCE", key.ambient_source.shader_code() as f64),
         ("CULLED", flag(key.culled)),
         ("SAFE_COMBINE", flag(key.safe_combine)),
+        ("INTEGER_SHININESS", key.integer_shininess as f64),
+        (
+            "SHININESS_FLOOR",
+            match key.integer_shininess {
+                0 => 0.0,
+                n => crate::tolerance::integer_power_floor(n) as f64,
+            },
+        ),
     ] {
         constants.insert(name.to_string(), value);
     }

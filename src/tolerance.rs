@@ -46,7 +46,11 @@
 //! - s^f for a specular cosine s known to ±δs: the spread of the exact power over
 //!   [s − δs, s + δs], plus pow's own error ln2·(f·E_log2 + |y|·u) + (3 + 2|y|)·2u
 //!   relative, y = f·log2 s. E_log2 = 2^-21 for s in [0.5, 2] makes high shininess
-//!   expensive: Vulkan allows a relative error of about 3.3e-7·f there.
+//!   expensive: Vulkan allows a relative error of about 3.3e-7·f there. An integer f
+//!   in 1..=512 taken by repeated squaring (the fast CPU backend pixel by pixel, the
+//!   GPU by the variant's `INTEGER_SHININESS`) is within γ(f − 1) of s^f, inside that
+//!   allowance, and flushed to 0 below [`integer_power_floor`] (the proof at
+//!   `integer_power_v` in `src/cpu/fast/math.rs`).
 //! - Sums over n lights in f32, in any order and in chunks: γ(n)·Σ|terms|, with
 //!   γ(n) = n·u/(1 − n·u) (Higham, Accuracy and Stability, §3.1). Blocked sums (a
 //!   plain sum per block of 8 lights, `plan::SUM_BLOCK`, the blocks added plainly)
@@ -101,6 +105,16 @@ pub const NORMALIZE_ERR: f64 = 14.0 * U;
 pub const LOG2_ABS_ERR: f64 = 4.768_371_582_031_25e-7; // 2^-21
 /// Results below the smallest normal f32 may be flushed to zero.
 pub const FLUSH_FLOOR: f64 = 1.175_494_350_822_287_5e-38;
+
+/// The cosine T below which s^n by repeated squaring is flushed to 0 (both backends'
+/// integer powers; the proof at `integer_power_v` in `src/cpu/fast/math.rs`): T with
+/// T^n = 2^-126·(1 + 2.5·n·u), rounded to the nearest f32 (relative error at most u,
+/// so T^n is within 2^-126·(1 + [1.5, 3.5]·n·u)); f64's own error here is about 1e-14
+/// relative, far inside that window.
+pub fn integer_power_floor(n: u32) -> f32 {
+    let target = FLUSH_FLOOR * (1.0 + 2.5 * n as f64 * U);
+    target.powf(1.0 / n as f64) as f32
+}
 
 /// γ(n) = n·u / (1 − n·u), the relative error of an n-term float sum.
 pub fn gamma(n: usize) -> f64 {

@@ -568,6 +568,7 @@ fn absent_layers_cost_nothing_and_unused_ones_are_not_uploaded() {
     // Without the data, the description's plan keeps the overflow-safe combination.
     let planned_variant = illum::VariantKey {
         safe_combine: true,
+        integer_shininess: 0,
         ..planned.variant()
     };
     assert_eq!(planned_variant, plain.variant());

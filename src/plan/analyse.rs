@@ -3,7 +3,8 @@
 //! contributes exactly zero to every term.
 
 use super::variant::{
-    falloff_bits, AmbientSource, SpecularVariant, SumScheme, VariantKey, COMPENSATE_FROM_LIGHTS,
+    falloff_bits, integer_shininess, AmbientSource, SpecularVariant, SumScheme, VariantKey,
+    COMPENSATE_FROM_LIGHTS,
 };
 use crate::scene::{AmbientModel, Attenuation, Light, Scene, SpecularModel, Spot};
 
@@ -45,6 +46,18 @@ fn default_sums(scene: &Scene, feeds: impl Fn(&Light) -> bool) -> SumScheme {
         SumScheme::CompensatedBlocks
     } else {
         SumScheme::Compensated
+    }
+}
+
+/// The variant's [`VariantKey::integer_shininess`]: the scene's shininess where the
+/// specular term takes it by repeated squaring, for planned and --full runs alike.
+fn integer_power(scene: &Scene, variant: &VariantKey) -> u32 {
+    use crate::gbuffer::layer_bits::SHININESS;
+    let reads_layer = variant.material & SHININESS != 0;
+    if variant.specular == SpecularVariant::None || reads_layer {
+        0
+    } else {
+        integer_shininess(scene.material.shininess as f32)
     }
 }
 
@@ -93,6 +106,11 @@ pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumSch
             ambient_source: ambient_source(true),
             culled: false,
             safe_combine: true,
+            integer_shininess: 0,
+        };
+        let variant = VariantKey {
+            integer_shininess: integer_power(scene, &variant),
+            ..variant
         };
         return Analysis {
             variant,
@@ -157,6 +175,11 @@ pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumSch
         ambient_source: source,
         culled: false,
         safe_combine: true,
+        integer_shininess: 0,
+    };
+    let variant = VariantKey {
+        integer_shininess: integer_power(scene, &variant),
+        ..variant
     };
     left_out.extend(left_out_names(&variant, layers));
     Analysis {

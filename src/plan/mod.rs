@@ -14,8 +14,8 @@ mod overflow;
 mod variant;
 
 pub use variant::{
-    falloff_bits, AmbientSource, SpecularVariant, SumScheme, VariantKey, COMPENSATE_FROM_LIGHTS,
-    SUM_BLOCK,
+    falloff_bits, integer_shininess, AmbientSource, SpecularVariant, SumScheme, VariantKey,
+    COMPENSATE_FROM_LIGHTS, MAX_INTEGER_SHININESS, SUM_BLOCK,
 };
 
 use crate::cull::TileLists;
@@ -315,7 +315,11 @@ mod tests {
                     let plan = Plan::for_description(&s, desc, PlanOptions::new().full(full))
                         .expect("the demo scene is valid");
                     assert!(plan.variant.is_valid(), "{}", plan.variant);
-                    assert!(all.contains(&plan.variant), "{}", plan.variant);
+                    let listed = VariantKey {
+                        integer_shininess: 0,
+                        ..plan.variant
+                    };
+                    assert!(all.contains(&listed), "{}", plan.variant);
                 }
             }
         }

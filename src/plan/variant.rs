@@ -103,6 +103,26 @@ pub struct VariantKey {
     /// `crate::cpu::combine`). Off when the plan proves that no product or sum of it
     /// can overflow f32; the plain products and sums are then the same numbers.
     pub safe_combine: bool,
+    /// The scene's shininess f where the shader takes s^f by repeated squaring
+    /// ([`integer_shininess`]): an integer in 1..=[`MAX_INTEGER_SHININESS`] with no
+    /// shininess layer read; 0 where it takes exp2(f·log2 s).
+    pub integer_shininess: u32,
+}
+
+/// The largest shininess taken by repeated squaring (nine squarings at most), on the
+/// GPU and, pixel by pixel, on the fast CPU backend.
+pub const MAX_INTEGER_SHININESS: u32 = 512;
+
+/// `f` where s^f is taken by repeated squaring (an integer in
+/// 1..=[`MAX_INTEGER_SHININESS`]), else 0. Within γ(f − 1) ≈ (f − 1)·u of s^f, inside
+/// what the bound allows pow (the proof at `integer_power_v` in
+/// `src/cpu/fast/math.rs`; Vulkan rounds products correctly, as the CPU does).
+pub fn integer_shininess(f: f32) -> u32 {
+    if (1.0..=MAX_INTEGER_SHININESS as f32).contains(&f) && f.fract() == 0.0 {
+        f as u32
+    } else {
+        0
+    }
 }
 
 /// The falloff models a variant evaluates ([`VariantKey::falloff_models`]), bits of the
@@ -153,9 +173,13 @@ impl VariantKey {
             && (!has(KS) || specular)
             && (!has(SHININESS) || specular)
             && (!has(EMISSION) || self.emission)
+            && self.integer_shininess <= MAX_INTEGER_SHININESS
+            && (self.integer_shininess == 0 || (specular && !has(SHININESS)))
     }
 
-    /// Every variant a plan can request.
+    /// Every variant a plan can request, each with the exp2 power
+    /// (`integer_shininess` 0): a plan's integer shininess is the same code with its
+    /// own constant in the shader's loop of squarings.
     pub fn all() -> Vec<VariantKey> {
         let mut keys = Vec::new();
         for specular in [
@@ -188,6 +212,7 @@ impl VariantKey {
                             ambient_source,
                             culled: bits & 16 != 0,
                             safe_combine: bits & 128 != 0,
+                            integer_shininess: 0,
                         };
                         if key.is_valid() {
                             keys.push(key);
@@ -261,6 +286,9 @@ impl fmt::Display for VariantKey {
         }
         if self.safe_combine {
             f.write_str("-safe")?;
+        }
+        if self.integer_shininess != 0 {
+            write!(f, "-pow{}", self.integer_shininess)?;
         }
         Ok(())
     }

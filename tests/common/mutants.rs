@@ -26,7 +26,7 @@ pub struct Mutant {
     pub breaks: Breaks,
 }
 
-pub const MUTANTS: [Mutant; 18] = [
+pub const MUTANTS: [Mutant; 19] = [
     Mutant {
         name: "missing δ mask",
         from: "if (n_dot_l > 0.0) {",
@@ -56,6 +56,12 @@ pub const MUTANTS: [Mutant; 18] = [
         from: "let held = chunk_light(g + lane % LIGHT_GROUP);",
         to: "let held = chunk_light(g);",
         breaks: Breaks::Grouped,
+    },
+    Mutant {
+        name: "an integer shininess squared once too few",
+        from: "if ((INTEGER_SHININESS >> (bit + 1u)) != 0u) {",
+        to: "if ((INTEGER_SHININESS >> (bit + 2u)) != 0u) {",
+        breaks: Breaks::Both,
     },
     Mutant {
         name: "unnormalised normal",

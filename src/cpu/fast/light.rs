@@ -819,6 +819,7 @@ mod tests {
                     ambient_source: AmbientSource::Constant,
                     culled: true,
                     safe_combine: false,
+                    integer_shininess: 0,
                 };
                 let (mut got, mut want) = (zero_sums(), zero_sums());
                 // Twice, so that the second light's terms meet sums that are not 0.
@@ -927,6 +928,7 @@ mod tests {
                     ambient_source: AmbientSource::Constant,
                     culled: false,
                     safe_combine: false,
+                    integer_shininess: 0,
                 };
                 let (mut got, mut want) = (zero_sums(), zero_sums());
                 for _ in 0..2 {

@@ -186,7 +186,7 @@ pub(super) fn specular_power(s: f32, f: f32) -> f32 {
 }
 
 /// The largest exponent the integer path takes: nine squarings at most.
-pub(super) const MAX_INTEGER_POWER: u32 = 512;
+pub(super) const MAX_INTEGER_POWER: u32 = crate::plan::MAX_INTEGER_SHININESS;
 
 /// A block's shared integer exponent n and the cosine below which s^n is flushed.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -203,12 +203,7 @@ impl IntegerPower {
             return None;
         }
         let n = f as u32;
-        // T with T^n = 2^-126·(1 + 2.5·n·u), rounded to the nearest f32 (relative
-        // error at most u, so T^n is within 2^-126·(1 + [1.5, 3.5]·n·u)); f64's own
-        // error here is about 1e-14 relative, far inside that window.
-        let u = crate::tolerance::U;
-        let target = crate::tolerance::FLUSH_FLOOR * (1.0 + 2.5 * n as f64 * u);
-        let floor = target.powf(1.0 / n as f64) as f32;
+        let floor = crate::tolerance::integer_power_floor(n);
         Some(IntegerPower { n, floor })
     }
 }

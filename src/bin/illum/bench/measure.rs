@@ -32,8 +32,8 @@ pub enum Variant {
     CompensatedBlocks,
     /// Blinn's halfway vector instead of Phong's reflection.
     Blinn,
-    /// Shininess 32 instead of the demo's 40 (the same `pow` code: there is no
-    /// separate integer path).
+    /// Shininess 32 instead of the demo's 40 (both integers, taken by repeated
+    /// squaring: five squarings, and 40 two products more).
     IntegerShininess,
     /// `--full`: nothing left out.
     Full,
