@@ -60,7 +60,8 @@ pub enum LightLoop {
     /// multiple of the block): each group is a block, flushed as it ends (the shader's
     /// `GROUPS_ARE_BLOCKS`), the same partial sums as the block-by-block loop, which
     /// on lavapipe runs each block's group loop once more, masked, as it leaves (1.25×
-    /// the instructions of plain sums at 256 lights, where this loop takes 1.12×).
+    /// the instructions of plain sums at 256 lights, where this loop takes 1.06× with
+    /// compensated blocks).
     /// Chosen by the plan's work (`gpu::record`), never by [`LightLoop::for_variant`].
     GroupedBlocks,
 }

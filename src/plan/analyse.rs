@@ -29,10 +29,11 @@ fn scene_specular(model: SpecularModel) -> SpecularVariant {
 /// plain below [`COMPENSATE_FROM_LIGHTS`] lights; from there, compensated blocks where
 /// the plan lists every light of the scene at its own index (no light is left out as
 /// feeding nothing, none has a range to be dropped or culled by), so that the GPU's
-/// grouped loop adds a block per group of lights (`LightLoop::GroupedBlocks`: 1.4×
-/// less time than compensated sums at 256 lights on lavapipe, for the same error to
-/// two digits, BENCHMARKS.md); else Neumaier's steps light by light, as culled lists
-/// and lists with gaps would test for a block's end at every light.
+/// grouped loop adds a block per group of lights (`LightLoop::GroupedBlocks`: 1.6×
+/// fewer instructions than compensated sums at 256 lights on lavapipe, for the same
+/// relative-L2 error to two digits, BENCHMARKS.md); else Neumaier's steps light by
+/// light, as culled lists and lists with gaps would test for a block's end at every
+/// light.
 fn default_sums(scene: &Scene, feeds: impl Fn(&Light) -> bool) -> SumScheme {
     let listed_whole = || {
         scene.lights.iter().all(|light| {
