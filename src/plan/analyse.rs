@@ -52,10 +52,9 @@ fn default_sums(scene: &Scene, feeds: impl Fn(&Light) -> bool) -> SumScheme {
 
 /// The variant's [`VariantKey::integer_shininess`]: the scene's shininess where the
 /// specular term takes it by repeated squaring, for planned and --full runs alike.
-fn integer_power(scene: &Scene, variant: &VariantKey) -> u32 {
+fn integer_power(scene: &Scene, specular: SpecularVariant, material: u8) -> u32 {
     use crate::gbuffer::layer_bits::SHININESS;
-    let reads_layer = variant.material & SHININESS != 0;
-    if variant.specular == SpecularVariant::None || reads_layer {
+    if specular == SpecularVariant::None || material & SHININESS != 0 {
         0
     } else {
         integer_shininess(scene.material.shininess as f32)
@@ -88,8 +87,15 @@ pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumSch
     // By the scene alone, so that planned and --full runs sum alike.
     let sums = sums.unwrap_or_else(|| default_sums(scene, |l| feeds(l) != (false, false, false)));
     if full {
+        let specular = scene_specular(scene.specular_model);
+        let material = layers
+            & if scene.ambient_model == AmbientModel::Opengl {
+                KD | KS | KA | EMISSION | SHININESS
+            } else {
+                KD | KS | EMISSION | SHININESS
+            };
         let variant = VariantKey {
-            specular: scene_specular(scene.specular_model),
+            specular,
             diffuse: true,
             ambient: true,
             emission: true,
@@ -98,20 +104,11 @@ pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumSch
             falloff: true,
             light_ambient: true,
             falloff_models: falloff_bits::ALL,
-            material: layers
-                & if scene.ambient_model == AmbientModel::Opengl {
-                    KD | KS | KA | EMISSION | SHININESS
-                } else {
-                    KD | KS | EMISSION | SHININESS
-                },
+            material,
             ambient_source: ambient_source(true),
             culled: false,
             safe_combine: true,
-            integer_shininess: 0,
-        };
-        let variant = VariantKey {
-            integer_shininess: integer_power(scene, &variant),
-            ..variant
+            integer_shininess: integer_power(scene, specular, material),
         };
         return Analysis {
             variant,
@@ -176,11 +173,7 @@ pub(super) fn analyse(scene: &Scene, layers: u8, full: bool, sums: Option<SumSch
         ambient_source: source,
         culled: false,
         safe_combine: true,
-        integer_shininess: 0,
-    };
-    let variant = VariantKey {
-        integer_shininess: integer_power(scene, &variant),
-        ..variant
+        integer_shininess: integer_power(scene, specular, material),
     };
     left_out.extend(left_out_names(&variant, layers));
     Analysis {

@@ -199,12 +199,13 @@ impl IntegerPower {
     /// The integer path for exponent `f`, when f is an integer in
     /// 1..=[`MAX_INTEGER_POWER`].
     pub(super) fn of(f: f32) -> Option<IntegerPower> {
-        if !(1.0..=MAX_INTEGER_POWER as f32).contains(&f) || f.fract() != 0.0 {
-            return None;
+        match crate::plan::integer_shininess(f) {
+            0 => None,
+            n => Some(IntegerPower {
+                n,
+                floor: crate::tolerance::integer_power_floor(n),
+            }),
         }
-        let n = f as u32;
-        let floor = crate::tolerance::integer_power_floor(n);
-        Some(IntegerPower { n, floor })
     }
 }
 
