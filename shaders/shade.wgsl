@@ -72,8 +72,23 @@ override GROUPS_ARE_BLOCKS: bool = false;
 // 0; SHININESS_FLOOR is the cosine below which s^n is flushed to 0.
 override INTEGER_SHININESS: u32 = 0u;
 override SHININESS_FLOOR: f32 = 0.0;
+// The chunk's lights where `main` writes its light loop out (src/shader.rs
+// LightLoop::Unrolled: no culling, one light chunk, 1..=UNROLLED_UP_TO lights), else 0.
+// lavapipe runs a loop's body once more, masked, as the loop leaves, and reads a
+// uniform inside any loop or branch lane by lane: written out and read before the
+// first branch, each light is read once for all lanes.
+override UNROLLED_LIGHTS: u32 = 0u;
+const UNROLLED_UP_TO: u32 = 15u;
 
 // --- Shared: src/shader.rs splices this section into cull.wgsl too ---
+// One pixel of a vec4 channel: xyz read as one vec3. lavapipe loads a storage buffer
+// lane by lane and component by component, so reading the unused w would cost a
+// quarter more; w is read only where it carries something (a culled normal's list).
+struct Texel {
+    v: vec3<f32>,
+    w: f32,
+}
+
 // Layout pinned by `gpu::layout` tests: 8 x vec4 = 128 bytes, no padding surprises.
 struct Light {
     // xyz: eye-relative position (w = 1) or unit vector towards the light (w = 0).
@@ -156,43 +171,43 @@ const UNIFORM_LIGHTS: u32 = 512u;
 // One vec4 per pixel: one load per channel and pixel. w is unused, but for the
 // normals of a culled variant on the host path: there it is the entry of tile_ranges
 // for the pixel's cluster.
-@group(0) @binding(1) var<storage, read> normals: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> positions: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read> albedo: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> normals: array<Texel>;
+@group(0) @binding(2) var<storage, read> positions: array<Texel>;
+@group(0) @binding(3) var<storage, read> albedo: array<Texel>;
 @group(0) @binding(4) var<storage, read_write> radiance: array<vec4<f32>>;
-@group(0) @binding(5) var<storage, read> kd_layer: array<vec4<f32>>;
-@group(0) @binding(6) var<storage, read> ks_layer: array<vec4<f32>>;
-@group(0) @binding(7) var<storage, read> ka_layer: array<vec4<f32>>;
-@group(0) @binding(8) var<storage, read> emission_layer: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> kd_layer: array<Texel>;
+@group(0) @binding(6) var<storage, read> ks_layer: array<Texel>;
+@group(0) @binding(7) var<storage, read> ka_layer: array<Texel>;
+@group(0) @binding(8) var<storage, read> emission_layer: array<Texel>;
 @group(0) @binding(9) var<storage, read> shininess_layer: array<f32>;
 
 fn load_normal(i: u32) -> vec3<f32> {
-    return normals[i].xyz;
+    return normals[i].v;
 }
 
 // P - eye.
 fn load_position(i: u32) -> vec3<f32> {
-    return positions[i].xyz;
+    return positions[i].v;
 }
 
 fn load_albedo(i: u32) -> vec3<f32> {
-    return albedo[i].xyz;
+    return albedo[i].v;
 }
 
 fn load_kd(i: u32) -> vec3<f32> {
-    return kd_layer[i].xyz;
+    return kd_layer[i].v;
 }
 
 fn load_ks(i: u32) -> vec3<f32> {
-    return ks_layer[i].xyz;
+    return ks_layer[i].v;
 }
 
 fn load_ka(i: u32) -> vec3<f32> {
-    return ka_layer[i].xyz;
+    return ka_layer[i].v;
 }
 
 fn load_emission(i: u32) -> vec3<f32> {
-    return emission_layer[i].xyz;
+    return emission_layer[i].v;
 }
 
 fn load_shininess(i: u32) -> f32 {
@@ -493,6 +508,12 @@ fn total(acc: LightSum) -> vec3<f32> {
     return (acc.sum + acc.block) + acc.comp;
 }
 
+// Whether this dispatch shades the first light chunk (which writes the constant
+// terms): always where the loop is written out, for one chunk.
+fn first_chunk(pc: Params) -> bool {
+    return UNROLLED_LIGHTS != 0u || pc.first_chunk != 0u;
+}
+
 // What the light loop needs of one pixel.
 struct Pixel {
     n: vec3<f32>,
@@ -518,7 +539,7 @@ fn is_surface(raw_normal: vec3<f32>) -> bool {
     return all_finite(raw_normal) && nmax >= MIN_NORMAL_F32;
 }
 
-fn load_pixel(i: u32, raw_normal: vec3<f32>) -> Pixel {
+fn load_pixel(i: u32, raw_normal: vec3<f32>, pc: Params) -> Pixel {
     var px: Pixel;
     px.n = safe_normalize(raw_normal, vec3<f32>(0.0, 0.0, 1.0));
     px.p = vec3<f32>(0.0);
@@ -527,17 +548,17 @@ fn load_pixel(i: u32, raw_normal: vec3<f32>) -> Pixel {
     }
     px.e = safe_normalize(-px.p, px.n);
     px.r_eye = 2.0 * dot(px.e, px.n) * px.n - px.e;
-    px.f = params.shininess;
+    px.f = pc.shininess;
     if ((MATERIAL & 16u) != 0u) {
         px.f = load_shininess(i);
     }
     return px;
 }
 
-fn start_sums() -> Sums {
+fn start_sums(pc: Params) -> Sums {
     var sums: Sums;
     // Later light chunks add only their lights' ambient parts.
-    sums.ambient = select(vec3<f32>(0.0), params.ambient.xyz, params.first_chunk != 0u);
+    sums.ambient = select(vec3<f32>(0.0), pc.ambient.xyz, first_chunk(pc));
     let zero = vec3<f32>(0.0);
     sums.diffuse = LightSum(zero, zero, zero);
     sums.specular = LightSum(zero, zero, zero);
@@ -653,29 +674,35 @@ fn sum4(a: Term, b: Term, c: Term, d: Term) -> vec3<f32> {
     return r;
 }
 
-// Combines the sums with the material terms and writes pixel i.
-fn finish(i: u32, sums: Sums) {
-    let first = params.first_chunk != 0u;
+// Writes pixel i's radiance.
+fn store_finished(i: u32, sums: Sums, pc: Params) {
+    store3(i, finish(i, sums, pc));
+}
+
+// Pixel i's radiance: the sums combined with the material terms (and, after the first
+// light chunk, with what earlier chunks wrote).
+fn finish(i: u32, sums: Sums, pc: Params) -> vec3<f32> {
+    let first = first_chunk(pc);
     let none = Term(vec3<f32>(0.0), vec3<i32>(0));
-    let scale = split(params.scale.xyz);
+    let scale = split(pc.scale.xyz);
 
     var c_obj = vec3<f32>(1.0);
     if (DIFFUSE || AMBIENT) {
         c_obj = load_albedo(i);
     }
-    var kd = params.kd.xyz;
+    var kd = pc.kd.xyz;
     if ((MATERIAL & 1u) != 0u) {
         kd = load3_layer(1u, i);
     }
-    var ks = params.ks.xyz;
+    var ks = pc.ks.xyz;
     if ((MATERIAL & 2u) != 0u) {
         ks = load3_layer(2u, i);
     }
-    var k_ambient = params.k_ambient.xyz;
+    var k_ambient = pc.k_ambient.xyz;
     if (AMBIENT_SOURCE != 0u) {
         k_ambient = load3_layer(select(4u, 1u, AMBIENT_SOURCE == 1u), i);
     }
-    var emission = params.emission.xyz;
+    var emission = pc.emission.xyz;
     if ((MATERIAL & 8u) != 0u) {
         emission = load3_layer(8u, i);
     }
@@ -690,16 +717,15 @@ fn finish(i: u32, sums: Sums) {
             c = load_radiance(i);
         }
         if (AMBIENT && (first || LIGHT_AMBIENT)) {
-            c += ((k_ambient * params.scale.z) * c_obj) * sums.ambient;
+            c += ((k_ambient * pc.scale.z) * c_obj) * sums.ambient;
         }
         if (DIFFUSE) {
-            c += ((kd * params.scale.x) * c_obj) * total(sums.diffuse);
+            c += ((kd * pc.scale.x) * c_obj) * total(sums.diffuse);
         }
         if (SPECULAR != 0u) {
-            c += (ks * params.scale.y) * total(sums.specular);
+            c += (ks * pc.scale.y) * total(sums.specular);
         }
-        store3(i, c);
-        return;
+        return c;
     }
     // What is there already: the emission with the first chunk, earlier chunks' sum
     // with later ones.
@@ -728,7 +754,7 @@ fn finish(i: u32, sums: Sums) {
         let k = times(split(ks), Term(scale.m.yyy, scale.e.yyy));
         specular = times(k, split(total(sums.specular)));
     }
-    store3(i, sum4(before, ambient, diffuse, specular));
+    return sum4(before, ambient, diffuse, specular);
 }
 
 // Lights of a culled list per loop iteration, and with LONG_LISTS (src/shader.rs
@@ -788,39 +814,167 @@ fn add_listed_run(px: Pixel, first: u32, k: u32, sums: ptr<function, Sums>) {
 }
 
 // One light at a time, each read by every invocation.
+// Every uniform is read first, before any branch: lavapipe reads a uniform once for
+// all lanes only outside branches and loops (and an early return would put the rest
+// of the function inside one). Out-of-range invocations read pixel 0 and store
+// nothing; the one store is the last thing.
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let pc = params;
+    let held = unrolled_lights();
     let i = gid.x;
-    if (i >= params.pixel_count) {
-        return;
-    }
-    let raw_normal = load_normal(i);
-    if (!is_surface(raw_normal)) {
-        if (params.first_chunk != 0u) {
-            store3(i, vec3<f32>(0.0));
-        }
-        return;
-    }
-    let px = load_pixel(i, raw_normal);
-    var sums = start_sums();
-    if (CULLED) {
-        add_cluster_lights(px, pixel_cluster(i), &sums);
-    } else {
-        let light_count = params.light_count;
-        // Block by block (the whole chunk when sums are not blocked).
-        var s = 0u;
-        while (s < light_count) {
-            if (BLOCKED) {
-                enter_block(chunk_lights[s].models.z, &sums);
+    let in_range = i < pc.pixel_count;
+    let at = select(0u, i, in_range);
+    let raw_normal = load_normal(at);
+    let surface = in_range && is_surface(raw_normal);
+    // Background pixels shade to 0, written with the first light chunk.
+    var c = vec3<f32>(0.0);
+    if (surface) {
+        let px = load_pixel(at, raw_normal, pc);
+        var sums = start_sums(pc);
+        if (CULLED) {
+            add_cluster_lights(px, pixel_cluster(at), &sums);
+        } else if (UNROLLED_LIGHTS != 0u) {
+            add_unrolled_lights(px, held, &sums);
+        } else {
+            let light_count = pc.light_count;
+            // Block by block (the whole chunk when sums are not blocked).
+            var s = 0u;
+            while (s < light_count) {
+                if (BLOCKED) {
+                    enter_block(chunk_lights[s].models.z, &sums);
+                }
+                let end = block_end(s, light_count);
+                for (var k = s; k < end; k++) {
+                    add_light(px, chunk_light(k), &sums);
+                }
+                s = end;
             }
-            let end = block_end(s, light_count);
-            for (var k = s; k < end; k++) {
-                add_light(px, chunk_light(k), &sums);
-            }
-            s = end;
         }
+        c = finish(at, sums, pc);
     }
-    finish(i, sums);
+    if (in_range && (surface || first_chunk(pc))) {
+        store3(i, c);
+    }
+}
+
+// Light k of the chunk where the loop is written out, with its scene index for
+// blocked sums.
+fn unrolled_light(k: u32) -> Light {
+    var light = chunk_light(k);
+    if (BLOCKED) {
+        light.models.z = chunk_lights[k].models.z;
+    }
+    return light;
+}
+
+// The chunk's lights where the loop is written out, read before any branch. Each line
+// is decided by UNROLLED_LIGHTS alone, so the pruned module keeps only the chunk's.
+fn unrolled_lights() -> array<Light, UNROLLED_UP_TO> {
+    var held: array<Light, UNROLLED_UP_TO>;
+    if (UNROLLED_LIGHTS > 0u) {
+        held[0] = unrolled_light(0u);
+    }
+    if (UNROLLED_LIGHTS > 1u) {
+        held[1] = unrolled_light(1u);
+    }
+    if (UNROLLED_LIGHTS > 2u) {
+        held[2] = unrolled_light(2u);
+    }
+    if (UNROLLED_LIGHTS > 3u) {
+        held[3] = unrolled_light(3u);
+    }
+    if (UNROLLED_LIGHTS > 4u) {
+        held[4] = unrolled_light(4u);
+    }
+    if (UNROLLED_LIGHTS > 5u) {
+        held[5] = unrolled_light(5u);
+    }
+    if (UNROLLED_LIGHTS > 6u) {
+        held[6] = unrolled_light(6u);
+    }
+    if (UNROLLED_LIGHTS > 7u) {
+        held[7] = unrolled_light(7u);
+    }
+    if (UNROLLED_LIGHTS > 8u) {
+        held[8] = unrolled_light(8u);
+    }
+    if (UNROLLED_LIGHTS > 9u) {
+        held[9] = unrolled_light(9u);
+    }
+    if (UNROLLED_LIGHTS > 10u) {
+        held[10] = unrolled_light(10u);
+    }
+    if (UNROLLED_LIGHTS > 11u) {
+        held[11] = unrolled_light(11u);
+    }
+    if (UNROLLED_LIGHTS > 12u) {
+        held[12] = unrolled_light(12u);
+    }
+    if (UNROLLED_LIGHTS > 13u) {
+        held[13] = unrolled_light(13u);
+    }
+    if (UNROLLED_LIGHTS > 14u) {
+        held[14] = unrolled_light(14u);
+    }
+    return held;
+}
+
+// The held lights in the chunk's order, as `main`'s loop adds them: each entering its
+// block first (BLOCKED), which flushes exactly where the loop's blocks end.
+fn add_unrolled_lights(px: Pixel, held: array<Light, UNROLLED_UP_TO>, sums: ptr<function, Sums>) {
+    if (UNROLLED_LIGHTS > 0u) {
+        add_unrolled_light(px, held[0], sums);
+    }
+    if (UNROLLED_LIGHTS > 1u) {
+        add_unrolled_light(px, held[1], sums);
+    }
+    if (UNROLLED_LIGHTS > 2u) {
+        add_unrolled_light(px, held[2], sums);
+    }
+    if (UNROLLED_LIGHTS > 3u) {
+        add_unrolled_light(px, held[3], sums);
+    }
+    if (UNROLLED_LIGHTS > 4u) {
+        add_unrolled_light(px, held[4], sums);
+    }
+    if (UNROLLED_LIGHTS > 5u) {
+        add_unrolled_light(px, held[5], sums);
+    }
+    if (UNROLLED_LIGHTS > 6u) {
+        add_unrolled_light(px, held[6], sums);
+    }
+    if (UNROLLED_LIGHTS > 7u) {
+        add_unrolled_light(px, held[7], sums);
+    }
+    if (UNROLLED_LIGHTS > 8u) {
+        add_unrolled_light(px, held[8], sums);
+    }
+    if (UNROLLED_LIGHTS > 9u) {
+        add_unrolled_light(px, held[9], sums);
+    }
+    if (UNROLLED_LIGHTS > 10u) {
+        add_unrolled_light(px, held[10], sums);
+    }
+    if (UNROLLED_LIGHTS > 11u) {
+        add_unrolled_light(px, held[11], sums);
+    }
+    if (UNROLLED_LIGHTS > 12u) {
+        add_unrolled_light(px, held[12], sums);
+    }
+    if (UNROLLED_LIGHTS > 13u) {
+        add_unrolled_light(px, held[13], sums);
+    }
+    if (UNROLLED_LIGHTS > 14u) {
+        add_unrolled_light(px, held[14], sums);
+    }
+}
+
+fn add_unrolled_light(px: Pixel, light: Light, sums: ptr<function, Sums>) {
+    if (BLOCKED) {
+        enter_block(light.models.z, sums);
+    }
+    add_light(px, light, sums);
 }
 
 // Lights in groups of LIGHT_GROUP (for variants without culling, on devices whose
@@ -848,7 +1002,7 @@ fn subgroup_has_no_surface(i: u32, in_range: bool, surface: bool) -> bool {
 
 // The end of a grouped entry point, after its loop: only now are pixels past the end
 // and background pixels discarded (a shuffle needs its source active).
-fn finish_grouped(i: u32, in_range: bool, surface: bool, sums: Sums) {
+fn finish_grouped(i: u32, in_range: bool, surface: bool, sums: Sums, pc: Params) {
     if (!in_range) {
         return;
     }
@@ -858,7 +1012,7 @@ fn finish_grouped(i: u32, in_range: bool, surface: bool, sums: Sums) {
         }
         return;
     }
-    finish(i, sums);
+    store_finished(i, sums, pc);
 }
 
 @compute @workgroup_size(64)
@@ -866,8 +1020,10 @@ fn main_grouped(
     @builtin(global_invocation_id) gid: vec3<u32>,
     @builtin(subgroup_invocation_id) lane: u32,
 ) {
+    // The uniforms before any branch (see `main`).
+    let pc = params;
     let i = gid.x;
-    let in_range = i < params.pixel_count;
+    let in_range = i < pc.pixel_count;
     let at = select(0u, i, in_range);
     let raw_normal = load_normal(at);
     let surface = in_range && is_surface(raw_normal);
@@ -875,9 +1031,9 @@ fn main_grouped(
     if (subgroup_has_no_surface(i, in_range, surface)) {
         return;
     }
-    let px = load_pixel(at, raw_normal);
-    var sums = start_sums();
-    let count = params.light_count;
+    let px = load_pixel(at, raw_normal, pc);
+    var sums = start_sums(pc);
+    let count = pc.light_count;
     if (BLOCKED && GROUPS_ARE_BLOCKS) {
         // Each group is one block, flushed as it ends: the same partial sums, in the same
         // order, as the block-by-block loop below (an unfinished last block is flushed by
@@ -912,7 +1068,7 @@ fn main_grouped(
             s = end;
         }
     }
-    finish_grouped(i, in_range, surface, sums);
+    finish_grouped(i, in_range, surface, sums, pc);
 }
 
 // The LIGHT_GROUP lights of the chunk from light g: invocation j reads light
@@ -972,16 +1128,18 @@ fn main_list_grouped(
     @builtin(subgroup_invocation_id) lane: u32,
     @builtin(subgroup_size) size: u32,
 ) {
+    // The uniforms before any branch (see `main`).
+    let pc = params;
     let i = gid.x;
-    let in_range = i < params.pixel_count;
+    let in_range = i < pc.pixel_count;
     let at = select(0u, i, in_range);
     let raw_normal = load_normal(at);
     let surface = in_range && is_surface(raw_normal);
     if (subgroup_has_no_surface(i, in_range, surface)) {
         return;
     }
-    let px = load_pixel(at, raw_normal);
-    var sums = start_sums();
+    let px = load_pixel(at, raw_normal, pc);
+    var sums = start_sums(pc);
     var cluster = NO_CLUSTER;
     if (surface) {
         cluster = pixel_cluster(at);
@@ -992,7 +1150,7 @@ fn main_list_grouped(
     } else if (surface) {
         add_cluster_lights(px, cluster, &sums);
     }
-    finish_grouped(i, in_range, surface, sums);
+    finish_grouped(i, in_range, surface, sums, pc);
 }
 
 // Entries of tile_ranges per tile of the host's lists (src/gpu/tile_unions.rs), one

@@ -64,7 +64,22 @@ pub enum LightLoop {
     /// compensated blocks).
     /// Chosen by the plan's work (`gpu::record`), never by [`LightLoop::for_variant`].
     GroupedBlocks,
+    /// [`LightLoop::Each`] written out for a chunk of this many lights, 1 to
+    /// [`UNROLLED_UP_TO`] (the shader's `UNROLLED_LIGHTS`): no loop, and the lights
+    /// and push constants read before the first branch, where lavapipe reads a uniform
+    /// once for all lanes rather than lane by lane. The same lights in the same order
+    /// with the same arithmetic as `Each`, so the same image bit for bit. For variants
+    /// without culling whose lights are one chunk; the host path's choice
+    /// ([`LightLoop::unrolled`]), whose light count is fixed per evaluation (a
+    /// renderer's may change every frame, and each count is a pipeline of its own).
+    Unrolled(u32),
 }
+
+/// The most lights [`LightLoop::Unrolled`] writes out: below
+/// [`GROUPED_FROM_LIGHTS`], from where the grouped loop reads them (`UNROLLED_UP_TO`
+/// in the shader, which holds this many lights).
+pub const UNROLLED_UP_TO: usize = 15;
+const _: () = assert!(UNROLLED_UP_TO < GROUPED_FROM_LIGHTS);
 
 /// The longest list the culled loops take whole at 4 lights an iteration (lavapipe
 /// ends an invocation's loops after 65535 iterations in all; the margin is for the
@@ -99,9 +114,20 @@ impl LightLoop {
         }
     }
 
+    /// This loop, or for [`LightLoop::Each`] over `lights` lights of a variant without
+    /// culling, 1 to [`UNROLLED_UP_TO`] of them, the loop written out.
+    pub fn unrolled(self, key: &VariantKey, lights: usize) -> LightLoop {
+        match self {
+            LightLoop::Each if !key.culled && (1..=UNROLLED_UP_TO).contains(&lights) => {
+                LightLoop::Unrolled(lights as u32)
+            }
+            other => other,
+        }
+    }
+
     pub fn entry_point(self) -> &'static str {
         match self {
-            LightLoop::Each => ENTRY_POINT,
+            LightLoop::Each | LightLoop::Unrolled(_) => ENTRY_POINT,
             LightLoop::Grouped | LightLoop::GroupedBlocks => GROUPED_ENTRY_POINT,
             LightLoop::GroupedLists | LightLoop::GroupedLongLists => GROUPED_LIST_ENTRY_POINT,
         }
@@ -305,6 +331,11 @@ fn loop_overrides(key: &VariantKey, light_loop: LightLoop) -> naga::back::Pipeli
         "GROUPS_ARE_BLOCKS".to_string(),
         if blocks { 1.0 } else { 0.0 },
     );
+    let unrolled = match light_loop {
+        LightLoop::Unrolled(n) => n,
+        _ => 0,
+    };
+    constants.insert("UNROLLED_LIGHTS".to_string(), f64::from(unrolled));
     constants
 }
 
@@ -320,6 +351,7 @@ fn specialise(
         LightLoop::GroupedBlocks => format!("{key} (grouped lights, a block a group)"),
         LightLoop::GroupedLists => format!("{key} (grouped list lights)"),
         LightLoop::GroupedLongLists => format!("{key} (grouped long list lights)"),
+        LightLoop::Unrolled(n) => format!("{key} ({n} lights written out)"),
     };
     let constants = loop_overrides(key, light_loop);
     let words = to_spirv(
@@ -543,8 +575,8 @@ impl InputLayout {
             };
             let format = match source {
                 Source::Buffer => {
-                    let element = if *scalar { "f32" } else { "vec4<f32>" };
-                    let read = if *scalar { "" } else { ".xyz" };
+                    let element = if *scalar { "f32" } else { "Texel" };
+                    let read = if *scalar { "" } else { ".v" };
                     let _ = write!(
                         s,
                         "@group(0) @binding({binding}) var<storage, read> {name}: array<{element}>;\n\
@@ -793,11 +825,12 @@ mod prune_tests {
         } else if key.blocked() {
             &[
                 LightLoop::Each,
+                LightLoop::Unrolled(11),
                 LightLoop::Grouped,
                 LightLoop::GroupedBlocks,
             ]
         } else {
-            &[LightLoop::Each, LightLoop::Grouped]
+            &[LightLoop::Each, LightLoop::Unrolled(3), LightLoop::Grouped]
         }
     }
 

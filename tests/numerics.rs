@@ -350,8 +350,9 @@ fn a_nan_pixel_does_not_leak_into_its_neighbours() {
 /// shader source (the edit is asserted to apply) and runs it through the same path.
 #[test]
 fn conformance_fails_a_wrong_shader() {
-    // A scene of 4 lights runs the one-at-a-time light loop; one of 20 runs the grouped
-    // loop (16 lights in two groups, 4 one at a time). Each mutant breaks one or both.
+    // A scene of 4 lights runs the one-at-a-time light loop written out (and, with
+    // `unrolled_loops` off, the loop itself); one of 20 runs the grouped loop (16
+    // lights in two groups, 4 one at a time). Each mutant breaks one or more of them.
     let grouped = illum::shader::GROUPED_FROM_LIGHTS + 4;
     let mut rng = Rng::new(4242);
     let scenes: Vec<(usize, Scene)> = [4, grouped]
@@ -403,7 +404,7 @@ fn conformance_fails_a_wrong_shader() {
         let expected = if *lights >= illum::shader::GROUPED_FROM_LIGHTS {
             illum::shader::LightLoop::Grouped
         } else {
-            illum::shader::LightLoop::Each
+            illum::shader::LightLoop::Unrolled(*lights as u32)
         };
         assert_eq!(
             real.light_loop(&plan.variant(), *lights),
@@ -416,7 +417,7 @@ fn conformance_fails_a_wrong_shader() {
         let name = m.name;
         let counts: &[usize] = match m.breaks {
             Breaks::Both => &[4, grouped],
-            Breaks::Each => &[4],
+            Breaks::Each | Breaks::Unrolled => &[4],
             Breaks::Grouped => &[grouped],
             Breaks::Culled | Breaks::CulledGrouped | Breaks::FalloffModels => &[],
         };
@@ -424,6 +425,8 @@ fn conformance_fails_a_wrong_shader() {
             shader_source: Some(m.source()),
             // The loop over lists each invocation reads alone is `main`'s.
             light_groups: m.breaks != Breaks::Culled,
+            // The one-at-a-time loop runs only where it is not written out.
+            unrolled_loops: m.breaks != Breaks::Each,
             ..Default::default()
         });
         if matches!(m.breaks, Breaks::Culled | Breaks::CulledGrouped) {
@@ -459,6 +462,58 @@ fn scheme_options(k: usize) -> PlanOptions {
         3 => PlanOptions::new().sums(SumScheme::CompensatedBlocks),
         _ => PlanOptions::new(),
     }
+}
+
+#[test]
+fn the_written_out_and_the_looped_one_at_a_time_loops_agree_bit_for_bit() {
+    // Same lights, same order, same arithmetic: the host path's written-out loop
+    // (1 to 15 lights) and the loop it replaces must give one image, for every sum
+    // scheme, with falloff, and where the plan leaves ranged lights out (blocked sums
+    // then see gaps in the scene's light index).
+    let gpu = gpu();
+    let mut rng = Rng::new(1515);
+    let counts = [1usize, 2, 5, 8, 9, 15];
+    let (mut written_out, mut with_gaps) = (0, 0);
+    for (k, (lights, falloff)) in counts
+        .map(|n| (n, false))
+        .into_iter()
+        .chain(counts.map(|n| (n, true)))
+        .enumerate()
+    {
+        let scene = random::scene(
+            &mut rng,
+            SceneChoice {
+                lights: Some(lights),
+                falloff,
+                ..Default::default()
+            },
+        );
+        let g = random::gbuffer(&mut rng, 37, 11);
+        let plan = Plan::for_gbuffer(&scene, &g, scheme_options(k)).unwrap();
+        let unrolled = gpu.shade_with(&scene, &g, &plan, true).unwrap();
+        let looped = gpu.shade_with(&scene, &g, &plan, false).unwrap();
+        let n = plan.lights().len();
+        let expected = if plan.variant().culled || n == 0 {
+            illum::shader::LightLoop::Each
+        } else {
+            written_out += 1;
+            with_gaps += usize::from(n < lights);
+            illum::shader::LightLoop::Unrolled(n as u32)
+        };
+        assert_eq!(unrolled.light_loop, Some(expected), "{}", plan.variant());
+        assert_eq!(looped.light_loop, Some(illum::shader::LightLoop::Each));
+        assert_same_bits(
+            &unrolled.image.pixels,
+            &looped.image.pixels,
+            &format!(
+                "{lights} lights ({n} planned), {}: written out and looped",
+                plan.variant()
+            ),
+        );
+        assert!(gpu.take_validation_messages().is_empty());
+    }
+    assert!(written_out >= 10, "{written_out} runs wrote the loop out");
+    assert!(with_gaps >= 1, "{with_gaps} runs left lights out");
 }
 
 #[test]

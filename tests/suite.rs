@@ -99,6 +99,9 @@ fn the_suite_fails_every_shader_mutant() {
     for m in &MUTANTS {
         let mutant = gpu_with(GpuOptions {
             shader_source: Some(m.source()),
+            // Below 16 lights the host path writes the one-at-a-time loop out: its
+            // mutants need the loop itself, as a renderer's recorded frames run it.
+            unrolled_loops: m.breaks != Breaks::Each,
             ..Default::default()
         });
         let results = run_on(&mutant, &cases, None);

@@ -63,6 +63,10 @@ pub struct GpuOptions {
     /// Read lights in subgroup-broadcast groups where the device and the variant
     /// allow ([`crate::shader::LightLoop`]); off: one light at a time everywhere.
     pub light_groups: bool,
+    /// Write the one-at-a-time loop out for a chunk of up to
+    /// [`crate::shader::UNROLLED_UP_TO`] lights ([`crate::shader::LightLoop::Unrolled`],
+    /// the same image bit for bit); off: the loop as it is (tests use this to run it).
+    pub unrolled_loops: bool,
 }
 
 impl Default for GpuOptions {
@@ -76,6 +80,7 @@ impl Default for GpuOptions {
             shader_source: None,
             branches: crate::shader::Branches::Live,
             light_groups: true,
+            unrolled_loops: true,
         }
     }
 }
@@ -144,9 +149,15 @@ impl Gpu {
         self.engine.device_allocations()
     }
 
-    /// The light loop this evaluator uses for `key` with `lights` lights.
+    /// The light loop this evaluator uses for `key` with `lights` lights: the engine's,
+    /// written out for few lights (a host-path evaluation's light count is its plan's).
     pub fn light_loop(&self, key: &VariantKey, lights: usize) -> LightLoop {
-        self.engine.light_loop(key, lights)
+        let light_loop = self.engine.light_loop(key, lights);
+        if self.options.unrolled_loops {
+            light_loop.unrolled(key, lights)
+        } else {
+            light_loop
+        }
     }
 
     /// Compiles the pipeline for `key` with `lights` lights now rather than on first
@@ -158,9 +169,16 @@ impl Gpu {
             .map(|_| ())
     }
 
-    /// As [`Backend::shade`]; `light_groups: false` reads one light at a time even
-    /// where grouped reads are possible (to measure or test the two against each
-    /// other).
+    /// Compiles the pipeline for `key` with `light_loop` now (the loops a plan's work
+    /// may choose beyond [`Gpu::light_loop`]'s, or the one [`Gpu::shade_with`] runs
+    /// without grouped reads).
+    pub fn prepare_loop(&self, key: VariantKey, light_loop: LightLoop) -> Result<()> {
+        self.engine.pipelines.get(key, light_loop).map(|_| ())
+    }
+
+    /// As [`Backend::shade`]; `light_groups: false` reads one light at a time through
+    /// the loop ([`LightLoop::Each`]) even where grouped reads or the written-out loop
+    /// are possible (to measure or test them against each other).
     pub fn shade_with(
         &self,
         scene: &Scene,

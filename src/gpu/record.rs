@@ -194,6 +194,10 @@ pub(super) fn plan_work_for(
         LightLoop::Grouped if variant.blocked() && groups_are_blocks(plan, &light_spans) => {
             LightLoop::GroupedBlocks
         }
+        // Written out for one chunk of exactly its lights (forced chunks split them).
+        LightLoop::Unrolled(n) if light_spans.len() != 1 || n as usize != lights.len() => {
+            LightLoop::Each
+        }
         other => other,
     };
     let (pipeline, compiled) = pipelines.get_for(variant, light_loop, layout)?;

@@ -9,6 +9,8 @@ pub enum Breaks {
     Each,
     /// Only the grouped loop.
     Grouped,
+    /// Only the one-at-a-time loop written out (`LightLoop::Unrolled`).
+    Unrolled,
     /// Only the loop over a culled list that each invocation reads alone (`main`, and
     /// the grouped list loop where a subgroup's pixels shade different lists).
     Culled,
@@ -26,7 +28,7 @@ pub struct Mutant {
     pub breaks: Breaks,
 }
 
-pub const MUTANTS: [Mutant; 19] = [
+pub const MUTANTS: [Mutant; 20] = [
     Mutant {
         name: "missing δ mask",
         from: "if (n_dot_l > 0.0) {",
@@ -44,6 +46,12 @@ pub const MUTANTS: [Mutant; 19] = [
         from: "for (var k = s; k < end; k++) {",
         to: "for (var k = s + 1u; k < end; k++) {",
         breaks: Breaks::Each,
+    },
+    Mutant {
+        name: "dropped light of the written-out loop",
+        from: "add_unrolled_light(px, held[2], sums);",
+        to: "",
+        breaks: Breaks::Unrolled,
     },
     Mutant {
         name: "dropped light of a group",

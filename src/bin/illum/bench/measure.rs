@@ -9,7 +9,7 @@ use serde::Serialize;
 
 use illum::compare;
 use illum::cpu::reference;
-use illum::gpu::Gpu;
+use illum::gpu::{Gpu, LightLoop};
 use illum::scene::{Attenuation, Emitter, Falloff, Light, Rgb, Scene, SpecularModel};
 use illum::Backend as _;
 use illum::Result;
@@ -385,7 +385,18 @@ pub fn run(
     if let Some(gpu) = gpu {
         for (c, p) in cases.iter().zip(&prepared) {
             if c.backend == Backend::Gpu {
-                gpu.prepare(p.plan.variant(), p.plan.lights().len())?;
+                let key = p.plan.variant();
+                let light_loop = if c.variant == Variant::EachLight {
+                    LightLoop::Each
+                } else {
+                    gpu.light_loop(&key, p.plan.lights().len())
+                };
+                gpu.prepare_loop(key, light_loop)?;
+                // A blocked plan over every light of the scene flushes a block per group
+                // (the work's choice, beyond the device's).
+                if light_loop == LightLoop::Grouped && key.blocked() {
+                    gpu.prepare_loop(key, LightLoop::GroupedBlocks)?;
+                }
             }
         }
     }
