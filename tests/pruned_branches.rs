@@ -21,6 +21,17 @@ fn pruned_modules_shade_every_suite_case_as_the_whole_module() {
         branches: Branches::All,
         ..GpuOptions::default()
     });
+    // The loop itself, where the host path writes it out (a renderer's frames run it).
+    let looped = |branches| GpuOptions {
+        branches,
+        unrolled_loops: false,
+        ..GpuOptions::default()
+    };
+    let (pruned_looped, whole_looped) = (
+        gpu_with(looped(Branches::Live)),
+        gpu_with(looped(Branches::All)),
+    );
+    let mut looped_cases = 0;
     let mut variants = HashSet::new();
     let mut loops = HashSet::new();
     for case in suite::cases() {
@@ -38,6 +49,15 @@ fn pruned_modules_shade_every_suite_case_as_the_whole_module() {
         assert_same_bits(&a.image.pixels, &b.image.pixels, &case.name);
         variants.insert(a.variant.map(|v| v.to_string()));
         loops.extend(a.light_loop);
+        if matches!(a.light_loop, Some(LightLoop::Unrolled(_))) && looped_cases < 12 {
+            looped_cases += 1;
+            let a = shade(&pruned_looped, "pruned, looped");
+            let b = shade(&whole_looped, "every branch, looped");
+            assert_eq!(a.light_loop, Some(LightLoop::Each), "{}", case.name);
+            assert_eq!(b.light_loop, Some(LightLoop::Each), "{}", case.name);
+            assert_same_bits(&a.image.pixels, &b.image.pixels, &case.name);
+            loops.extend(a.light_loop);
+        }
     }
     eprintln!("{} variants, light loops {loops:?}", variants.len());
     // The cases reach many variants and the light loops below 260,000 lights.
@@ -45,4 +65,12 @@ fn pruned_modules_shade_every_suite_case_as_the_whole_module() {
     for l in [LightLoop::Each, LightLoop::Grouped, LightLoop::GroupedLists] {
         assert!(loops.contains(&l), "no case ran {l:?}: {loops:?}");
     }
+    let written_out = loops
+        .iter()
+        .filter(|l| matches!(l, LightLoop::Unrolled(_)))
+        .count();
+    assert!(
+        written_out >= 3,
+        "{written_out} light counts written out: {loops:?}"
+    );
 }
