@@ -14,7 +14,7 @@ use engine_common::{assert_quiet, eye_relative, upload};
 use illum::ash::vk;
 use illum::cpu::reference;
 use illum::gpu::engine::{Destroy, Engine, EngineOptions, GpuInputs};
-use illum::gpu::{Gpu, GpuOptions, Validation};
+use illum::gpu::{Gpu, GpuOptions, LightLoop, Validation};
 use illum::kernel::layout::PIXEL_STRIDE;
 use illum::kernel::pack;
 use illum::scene::Light;
@@ -33,8 +33,21 @@ fn moved(scene: &Scene, frame: usize) -> Scene {
 
 #[test]
 fn frames_in_flight_match_the_host_path_bit_for_bit() {
+    // The engine runs the loop; the host path writes it out for the demo's 3 lights.
     let (scene, g) = illum::demo::default_scene(97, 61);
-    assert_eq!(frames_in_flight(&scene, &g), 1);
+    let options = EngineOptions::new().frames_in_flight(SLOTS);
+    let each = |l| l == LightLoop::Each;
+    assert_eq!(frames_in_flight(&scene, &g, options, each), 1);
+}
+
+#[test]
+fn written_out_loops_in_the_callers_command_buffer_match_the_host_path() {
+    let (scene, g) = illum::demo::default_scene(97, 61);
+    let options = EngineOptions::new()
+        .frames_in_flight(SLOTS)
+        .unrolled_loops(true);
+    let written_out = |l| l == LightLoop::Unrolled(scene.lights.len() as u32);
+    assert_eq!(frames_in_flight(&scene, &g, options, written_out), 1);
 }
 
 /// 700 lights are two light chunks: two dispatches with illum's barrier between them,
@@ -52,13 +65,25 @@ fn light_chunks_in_the_callers_command_buffer_match_the_host_path() {
         l.emitter_mut().intensity = 0.01;
         scene.lights.push(l);
     }
-    assert_eq!(frames_in_flight(&scene, &g), 2);
+    let options = EngineOptions::new()
+        .frames_in_flight(SLOTS)
+        .unrolled_loops(true);
+    // Two chunks: never written out (a chunk of fewer lights is not the scene's count).
+    let not_written_out = |l| !matches!(l, LightLoop::Unrolled(_));
+    assert_eq!(frames_in_flight(&scene, &g, options, not_written_out), 2);
 }
 
 /// Shades moving-light frames of `scene` over three frame slots on the test's own
-/// device, checks the last against `Gpu::shade` (bit for bit) and the reference, and
-/// returns the dispatches of a frame.
-fn frames_in_flight(scene: &Scene, g: &GBuffer) -> usize {
+/// device with an engine of `options`, whose loop must be one `expected` accepts,
+/// checks the last
+/// against `Gpu::shade` (bit for bit) and the reference, and returns the dispatches of
+/// a frame.
+fn frames_in_flight(
+    scene: &Scene,
+    g: &GBuffer,
+    options: EngineOptions,
+    expected: impl Fn(LightLoop) -> bool,
+) -> usize {
     let (scene, g) = (scene.clone(), g);
     let app = App::new();
     assert!(app.sync_validation, "VK_EXT_validation_features is missing");
@@ -69,7 +94,7 @@ fn frames_in_flight(scene: &Scene, g: &GBuffer) -> usize {
     let engine = unsafe {
         Engine::from_raw(
             app.handles(),
-            EngineOptions::new().frames_in_flight(SLOTS),
+            options,
             Some(Box::new(move || flag.store(true, Ordering::SeqCst))),
         )
     }
@@ -100,6 +125,7 @@ fn frames_in_flight(scene: &Scene, g: &GBuffer) -> usize {
             unsafe { engine.record(slot, sync[slot].cb, &s, &plan, &gpu_inputs) }.unwrap();
         dispatches = recorded.recorded.dispatches;
         assert_eq!(recorded.recorded.barriers, dispatches - 1);
+        assert!(expected(recorded.light_loop), "{:?}", recorded.light_loop);
         app.output_to_host(sync[slot].cb);
         app.submit(&sync[slot]);
         if f == 0 {

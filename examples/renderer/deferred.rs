@@ -203,7 +203,11 @@ impl<'a> Frames<'a> {
         // SAFETY: the app's handles, its device created with `requirements()`; every
         // frame's fence is waited for before the engine drops (`destroy`), and the
         // engine drops before the app destroys its device.
-        let mut options = EngineOptions::new().frames_in_flight(o.frames_in_flight);
+        // Its light count is the same every frame: one pipeline with the loop written
+        // out, as the host path it is compared with has.
+        let mut options = EngineOptions::new()
+            .frames_in_flight(o.frames_in_flight)
+            .unrolled_loops(true);
         if let Some(capacity) = o.tile_capacity {
             options = options.max_lights_per_tile(capacity);
         }
@@ -215,6 +219,7 @@ impl<'a> Frames<'a> {
                 app.handles(),
                 EngineOptions::new()
                     .frames_in_flight(o.frames_in_flight)
+                    .unrolled_loops(true)
                     .gpu_culling(false),
                 None,
             )

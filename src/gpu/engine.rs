@@ -97,6 +97,13 @@ pub struct EngineOptions {
     pub frames_in_flight: usize,
     /// Read lights in subgroup-broadcast groups where the device and variant allow.
     pub light_groups: bool,
+    /// Write the one-at-a-time loop out for a chunk of 1 to
+    /// [`crate::shader::UNROLLED_UP_TO`] lights without culling
+    /// ([`LightLoop::Unrolled`], the loop's image bit for bit, about twice as fast on
+    /// lavapipe). Off by default: each light count is a pipeline of its own, so a
+    /// renderer whose light count changes from frame to frame would compile one per
+    /// count it meets ([`Engine::prepare`] compiles the count it is given).
+    pub unrolled_loops: bool,
     /// Bytes from an earlier [`Engine::pipeline_cache_data`] (empty: a cold cache).
     pub pipeline_cache: Vec<u8>,
     /// Which of the handles illum destroys.
@@ -120,6 +127,7 @@ impl Default for EngineOptions {
         EngineOptions {
             frames_in_flight: 2,
             light_groups: true,
+            unrolled_loops: false,
             pipeline_cache: Vec::new(),
             destroy: Destroy::Nothing,
             max_pixels_per_pass: None,
@@ -161,6 +169,14 @@ impl EngineOptions {
     pub fn light_groups(self, light_groups: bool) -> EngineOptions {
         EngineOptions {
             light_groups,
+            ..self
+        }
+    }
+    /// Whether to write the one-at-a-time loop out for few lights (off by default; see
+    /// [`EngineOptions::unrolled_loops`]).
+    pub fn unrolled_loops(self, unrolled_loops: bool) -> EngineOptions {
+        EngineOptions {
+            unrolled_loops,
             ..self
         }
     }
@@ -441,6 +457,7 @@ pub struct Engine {
     pub(super) frames: Vec<Mutex<FrameSlot>>,
     pub(super) unused: Buffer,
     pub(super) light_groups: bool,
+    pub(super) unrolled_loops: bool,
     pub(super) forced: Forced,
     culling: CullPipelines,
     gpu_culling: bool,
@@ -485,6 +502,7 @@ impl Engine {
         Ok(Engine {
             gpu_culling: options.gpu_culling,
             max_lights_per_tile: options.max_lights_per_tile,
+            unrolled_loops: options.unrolled_loops,
             ..engine
         })
     }
@@ -504,6 +522,7 @@ impl Engine {
                 .map(|_| Mutex::new(FrameSlot::new(&device)))
                 .collect(),
             light_groups,
+            unrolled_loops: false,
             forced,
             culling: CullPipelines::new(&device),
             gpu_culling: true,
@@ -535,12 +554,17 @@ impl Engine {
     /// The light loop for `key` with `lights` lights on this device.
     pub fn light_loop(&self, key: &crate::VariantKey, lights: usize) -> LightLoop {
         let limits = self.device.limits();
-        LightLoop::for_variant(
+        let light_loop = LightLoop::for_variant(
             key,
             lights,
             limits.subgroup_size,
             limits.subgroup_shuffle && self.light_groups,
-        )
+        );
+        if self.unrolled_loops {
+            light_loop.unrolled(key, lights)
+        } else {
+            light_loop
+        }
     }
 
     /// The passes `plan` records for `scene` on this device (the engine path never

@@ -109,7 +109,7 @@ impl Gpu {
             max_pixels_per_pass: options.max_pixels_per_pass,
             max_lights_per_chunk: options.max_lights_per_chunk,
         };
-        let engine = Engine::on_device(
+        let mut engine = Engine::on_device(
             device,
             1,
             options.light_groups,
@@ -117,6 +117,7 @@ impl Gpu {
             options.shader_source.clone(),
             options.branches,
         )?;
+        engine.unrolled_loops = options.unrolled_loops;
         let uploads = std::sync::Mutex::new(uploads::Uploads::new(&engine.device)?);
         Ok(Gpu {
             engine,
@@ -149,15 +150,11 @@ impl Gpu {
         self.engine.device_allocations()
     }
 
-    /// The light loop this evaluator uses for `key` with `lights` lights: the engine's,
-    /// written out for few lights (a host-path evaluation's light count is its plan's).
+    /// The light loop this evaluator uses for `key` with `lights` lights (written out
+    /// for few lights unless [`GpuOptions::unrolled_loops`] is off: a host-path
+    /// evaluation's light count is its plan's).
     pub fn light_loop(&self, key: &VariantKey, lights: usize) -> LightLoop {
-        let light_loop = self.engine.light_loop(key, lights);
-        if self.options.unrolled_loops {
-            light_loop.unrolled(key, lights)
-        } else {
-            light_loop
-        }
+        self.engine.light_loop(key, lights)
     }
 
     /// Compiles the pipeline for `key` with `lights` lights now rather than on first
