@@ -69,9 +69,10 @@ pub enum LightLoop {
     /// and push constants read before the first branch, where lavapipe reads a uniform
     /// once for all lanes rather than lane by lane. The same lights in the same order
     /// with the same arithmetic as `Each`, so the same image bit for bit. For variants
-    /// without culling whose lights are one chunk; the host path's choice
-    /// ([`LightLoop::unrolled`]), whose light count is fixed per evaluation (a
-    /// renderer's may change every frame, and each count is a pipeline of its own).
+    /// without culling whose lights are one chunk ([`LightLoop::unrolled`]): the host
+    /// path's choice, whose light count is fixed per evaluation, and a renderer's that
+    /// opts in (`EngineOptions::unrolled_loops`; its count may change every frame,
+    /// and each count is a pipeline of its own).
     Unrolled(u32),
 }
 

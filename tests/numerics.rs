@@ -464,6 +464,49 @@ fn scheme_options(k: usize) -> PlanOptions {
     }
 }
 
+/// Random scenes for the light-loop comparisons: one of each of `counts` lights without
+/// falloff, then one of each with (the falloff fields are read and shuffled too), each
+/// on a 37×11 G-buffer drawn after it: (its index, its lights, the scene, the G-buffer).
+fn loop_cases(seed: u64, counts: &[usize]) -> Vec<(usize, usize, Scene, GBuffer)> {
+    let mut rng = Rng::new(seed);
+    let without = counts.iter().map(|&n| (n, false));
+    let with = counts.iter().map(|&n| (n, true));
+    without
+        .chain(with)
+        .enumerate()
+        .map(|(k, (lights, falloff))| {
+            let scene = random::scene(
+                &mut rng,
+                SceneChoice {
+                    lights: Some(lights),
+                    falloff,
+                    ..Default::default()
+                },
+            );
+            let g = random::gbuffer(&mut rng, 37, 11);
+            (k, lights, scene, g)
+        })
+        .collect()
+}
+
+/// Shades `plan` through the loop the device chooses and one light at a time
+/// (`LightLoop::Each`), holds the two images to the same bits (`what` names the
+/// pair), and returns the first run.
+fn against_one_at_a_time(
+    gpu: &common::CheckedGpu,
+    scene: &Scene,
+    g: &GBuffer,
+    plan: &Plan,
+    what: &str,
+) -> illum::Run {
+    let chosen = gpu.shade_with(scene, g, plan, true).unwrap();
+    let each = gpu.shade_with(scene, g, plan, false).unwrap();
+    assert_eq!(each.light_loop, Some(illum::shader::LightLoop::Each));
+    assert_same_bits(&chosen.image.pixels, &each.image.pixels, what);
+    assert!(gpu.take_validation_messages().is_empty());
+    chosen
+}
+
 #[test]
 fn the_written_out_and_the_looped_one_at_a_time_loops_agree_bit_for_bit() {
     // Same lights, same order, same arithmetic: the host path's written-out loop
@@ -471,28 +514,15 @@ fn the_written_out_and_the_looped_one_at_a_time_loops_agree_bit_for_bit() {
     // scheme, with falloff, and where the plan leaves ranged lights out (blocked sums
     // then see gaps in the scene's light index).
     let gpu = gpu();
-    let mut rng = Rng::new(1515);
-    let counts = [1usize, 2, 5, 8, 9, 15];
     let (mut written_out, mut with_gaps) = (0, 0);
-    for (k, (lights, falloff)) in counts
-        .map(|n| (n, false))
-        .into_iter()
-        .chain(counts.map(|n| (n, true)))
-        .enumerate()
-    {
-        let scene = random::scene(
-            &mut rng,
-            SceneChoice {
-                lights: Some(lights),
-                falloff,
-                ..Default::default()
-            },
-        );
-        let g = random::gbuffer(&mut rng, 37, 11);
+    for (k, lights, scene, g) in loop_cases(1515, &[1, 2, 5, 8, 9, 15]) {
         let plan = Plan::for_gbuffer(&scene, &g, scheme_options(k)).unwrap();
-        let unrolled = gpu.shade_with(&scene, &g, &plan, true).unwrap();
-        let looped = gpu.shade_with(&scene, &g, &plan, false).unwrap();
         let n = plan.lights().len();
+        let what = format!(
+            "{lights} lights ({n} planned), {}: written out and looped",
+            plan.variant()
+        );
+        let unrolled = against_one_at_a_time(&gpu, &scene, &g, &plan, &what);
         let expected = if plan.variant().culled || n == 0 {
             illum::shader::LightLoop::Each
         } else {
@@ -501,16 +531,6 @@ fn the_written_out_and_the_looped_one_at_a_time_loops_agree_bit_for_bit() {
             illum::shader::LightLoop::Unrolled(n as u32)
         };
         assert_eq!(unrolled.light_loop, Some(expected), "{}", plan.variant());
-        assert_eq!(looped.light_loop, Some(illum::shader::LightLoop::Each));
-        assert_same_bits(
-            &unrolled.image.pixels,
-            &looped.image.pixels,
-            &format!(
-                "{lights} lights ({n} planned), {}: written out and looped",
-                plan.variant()
-            ),
-        );
-        assert!(gpu.take_validation_messages().is_empty());
     }
     assert!(written_out >= 10, "{written_out} runs wrote the loop out");
     assert!(with_gaps >= 1, "{with_gaps} runs left lights out");
@@ -520,34 +540,21 @@ fn the_written_out_and_the_looped_one_at_a_time_loops_agree_bit_for_bit() {
 fn grouped_and_one_at_a_time_light_loops_agree_bit_for_bit() {
     // Same lights, same order, same arithmetic: the two loops must give one image.
     let gpu = gpu();
-    let mut rng = Rng::new(77);
     let counts = [16usize, 21, 40, 67];
     let mut groups_as_blocks = 0;
-    // Without falloff, then with (the falloff fields are shuffled too).
-    for (k, (lights, falloff)) in counts
-        .map(|n| (n, false))
-        .into_iter()
-        .chain(counts.map(|n| (n, true)))
-        .enumerate()
-    {
+    for (k, lights, scene, g) in loop_cases(77, &counts) {
         let k = k % counts.len();
-        let scene = random::scene(
-            &mut rng,
-            SceneChoice {
-                lights: Some(lights),
-                falloff,
-                ..Default::default()
-            },
-        );
-        let g = random::gbuffer(&mut rng, 37, 11);
         let plan = Plan::for_gbuffer(&scene, &g, scheme_options(k)).unwrap();
         assert_eq!(
             gpu.light_loop(&plan.variant(), lights),
             illum::shader::LightLoop::Grouped,
             "lavapipe groups lights"
         );
-        let grouped = gpu.shade_with(&scene, &g, &plan, true).unwrap();
-        let each = gpu.shade_with(&scene, &g, &plan, false).unwrap();
+        let what = format!(
+            "{lights} lights, {}: grouped and one at a time",
+            plan.variant()
+        );
+        let grouped = against_one_at_a_time(&gpu, &scene, &g, &plan, &what);
         // Blocked sums over every light of the scene flush a block per group.
         let every_light = plan.lights().iter().enumerate().all(|(at, &l)| at == l);
         let expected = if plan.variant().blocked() && every_light {
@@ -557,16 +564,6 @@ fn grouped_and_one_at_a_time_light_loops_agree_bit_for_bit() {
             illum::shader::LightLoop::Grouped
         };
         assert_eq!(grouped.light_loop, Some(expected), "{}", plan.variant());
-        assert_eq!(each.light_loop, Some(illum::shader::LightLoop::Each));
-        assert_same_bits(
-            &grouped.image.pixels,
-            &each.image.pixels,
-            &format!(
-                "{lights} lights, {}: grouped and one at a time",
-                plan.variant()
-            ),
-        );
-        assert!(gpu.take_validation_messages().is_empty());
     }
     assert!(
         groups_as_blocks >= 2,
