@@ -251,6 +251,8 @@ pub enum Limit {
     MaxUniformBufferRange,
     MinStorageBufferOffsetAlignment,
     MinUniformBufferOffsetAlignment,
+    MaxTexelBufferElements,
+    MinTexelBufferOffsetAlignment,
 }
 
 impl std::fmt::Display for Limit {
@@ -262,6 +264,8 @@ impl std::fmt::Display for Limit {
             Limit::MaxUniformBufferRange => "maxUniformBufferRange",
             Limit::MinStorageBufferOffsetAlignment => "minStorageBufferOffsetAlignment",
             Limit::MinUniformBufferOffsetAlignment => "minUniformBufferOffsetAlignment",
+            Limit::MaxTexelBufferElements => "maxTexelBufferElements",
+            Limit::MinTexelBufferOffsetAlignment => "minTexelBufferOffsetAlignment",
         })
     }
 }

@@ -446,6 +446,9 @@ pub enum Source {
     Image(ImageFormat),
     /// An input image of this format read as a storage image (RGBA32F, RGBA16F, R32F).
     StorageImage(ImageFormat),
+    /// The buffer's layout read as a storage texel buffer: one RGBA32F texel per pixel
+    /// (shininess: R32F), at the pixel's index in the chunk (`vk::TexelFormat`).
+    TexelBuffer,
 }
 
 /// Where each per-pixel channel of one evaluation comes from and goes to. The
@@ -504,6 +507,24 @@ impl InputLayout {
         }
     }
 
+    /// The host path's channels read as storage texel buffers: the same buffers and
+    /// layout as [`InputLayout::default`], another way of reading them (lavapipe
+    /// gathers texels where it loops over lanes for storage-buffer loads).
+    pub fn texel_buffers() -> InputLayout {
+        InputLayout {
+            normals: Source::TexelBuffer,
+            positions: Source::TexelBuffer,
+            albedo: Source::TexelBuffer,
+            layers: [Source::TexelBuffer; 5],
+            output: Source::Buffer,
+        }
+    }
+
+    /// Whether any channel is read as a storage texel buffer.
+    pub fn reads_texel_buffers(&self) -> bool {
+        self.sources().contains(&Source::TexelBuffer)
+    }
+
     /// Whether positions are reconstructed from depth.
     pub fn reconstructs_positions(&self) -> bool {
         self.positions == Source::Image(ImageFormat::D32Float)
@@ -529,6 +550,7 @@ impl InputLayout {
             match source {
                 Source::Image(_) => kinds[*binding as usize] = K::SampledImage,
                 Source::StorageImage(_) => kinds[*binding as usize] = K::StorageImage,
+                Source::TexelBuffer => kinds[*binding as usize] = K::StorageTexelBuffer,
                 Source::Buffer => {}
             }
         }
@@ -549,10 +571,17 @@ impl InputLayout {
         let mut s = String::from(
             "// --- Inputs (written by src/shader.rs for this input layout) ---\n\
              fn pixel_xy(i: u32) -> vec2<i32> {\n    let pixel = params.pixel_base + i;\n    \
-             return vec2<i32>(i32(pixel % params.width), i32(pixel / params.width));\n}\n\
-             fn pixel_cluster(i: u32) -> u32 {\n    let xy = vec2<u32>(pixel_xy(i));\n    \
-             return tile_pixel_cluster(xy.x, xy.y);\n}\n",
+             return vec2<i32>(i32(pixel % params.width), i32(pixel / params.width));\n}\n",
         );
+        // The host's clusters travel in the normals' w, as in the shader's own text.
+        s.push_str(if self.normals == Source::TexelBuffer {
+            "fn pixel_cluster(i: u32) -> u32 {\n    if (params.tile_size == 0u) {\n        \
+             return u32(textureLoad(normals, i32(i)).w);\n    }\n    \
+             let xy = vec2<u32>(pixel_xy(i));\n    return tile_pixel_cluster(xy.x, xy.y);\n}\n"
+        } else {
+            "fn pixel_cluster(i: u32) -> u32 {\n    let xy = vec2<u32>(pixel_xy(i));\n    \
+             return tile_pixel_cluster(xy.x, xy.y);\n}\n"
+        });
         if self.reads_decode() {
             let _ = write!(
                 s,
@@ -582,6 +611,17 @@ impl InputLayout {
                         s,
                         "@group(0) @binding({binding}) var<storage, read> {name}: array<{element}>;\n\
                          fn {loader}(i: u32) -> {ty} {{\n    return {name}[i]{read};\n}}\n"
+                    );
+                    continue;
+                }
+                Source::TexelBuffer => {
+                    let format = if *scalar { "r32float" } else { "rgba32float" };
+                    // A 1D storage image in WGSL, which has no texel buffers; the
+                    // SPIR-V is made a texel buffer after (`spirv::texel_buffers`).
+                    let _ = write!(
+                        s,
+                        "@group(0) @binding({binding}) var {name}: texture_storage_1d<{format}, read>;\n\
+                         fn {loader}(i: u32) -> {ty} {{\n    return textureLoad({name}, i32(i)).{swizzle};\n}}\n"
                     );
                     continue;
                 }
@@ -642,6 +682,9 @@ impl InputLayout {
             return Ok(s);
         }
         match self.output {
+            Source::TexelBuffer => {
+                return Err(bad("the output cannot be a texel buffer".to_string()))
+            }
             Source::StorageImage(f) => {
                 return Err(bad(format!(
                     "the output is a storage image of {f:?}: give it as Source::Image"
@@ -700,6 +743,21 @@ impl InputLayout {
 /// Compiles `key` with `light_loop` for the inputs `layout`, from `source` (illum's
 /// own shader when `None`), with `branches`. Parsed modules are kept per layout.
 pub fn compile_for(
+    key: &VariantKey,
+    light_loop: LightLoop,
+    layout: &InputLayout,
+    source: Option<&str>,
+    branches: Branches,
+) -> Result<Vec<u32>> {
+    let words = compile_layout(key, light_loop, layout, source, branches)?;
+    Ok(if layout.reads_texel_buffers() {
+        crate::spirv::texel_buffers(&words)
+    } else {
+        words
+    })
+}
+
+fn compile_layout(
     key: &VariantKey,
     light_loop: LightLoop,
     layout: &InputLayout,

@@ -1,5 +1,6 @@
-//! A post-pass over naga's SPIR-V: marks every float add, subtract and multiply
-//! `NoContraction`.
+//! Post-passes over naga's SPIR-V: [`no_contraction`] marks every float add, subtract
+//! and multiply `NoContraction`; [`texel_buffers`] turns 1D storage images into storage
+//! texel buffers.
 //!
 //! naga has no way to ask for it, and without it SPIR-V lets a driver fuse,
 //! reassociate or simplify float arithmetic: `(big − t) + small` in a compensated sum
@@ -8,6 +9,14 @@
 //! 10,000-light error with or without it, 6.7e-7; the decoration is the guarantee for
 //! drivers that do simplify.)
 
+const OP_CAPABILITY: u32 = 17;
+const OP_TYPE_IMAGE: u32 = 25;
+const DIM_1D: u32 = 0;
+const DIM_BUFFER: u32 = 5;
+/// OpTypeImage's Sampled operand for an image read without a sampler (storage).
+const SAMPLED_STORAGE: u32 = 2;
+const CAPABILITY_IMAGE_1D: u32 = 44;
+const CAPABILITY_IMAGE_BUFFER: u32 = 47;
 const OP_DECORATE: u32 = 71;
 const OP_MEMBER_DECORATE: u32 = 72;
 const OP_DECORATION_GROUP: u32 = 73;
@@ -75,9 +84,76 @@ pub fn no_contraction(words: &[u32]) -> Vec<u32> {
     out
 }
 
+/// Returns `words` with every 1D storage image type made a buffer (`Dim Buffer`) and
+/// the `Image1D` capability `ImageBuffer`: WGSL has no texel buffers, so
+/// `shader::InputLayout` declares a texel-buffer channel as a
+/// `texture_storage_1d<F, read>` read with `textureLoad(t, i32(i))`, which is
+/// `OpImageRead` of a scalar coordinate, valid as written for either dimension. illum
+/// uses 1D images for nothing else. Malformed input is returned as it is, for the
+/// validation layer to report.
+pub fn texel_buffers(words: &[u32]) -> Vec<u32> {
+    let mut out = words.to_vec();
+    let mut i = HEADER_WORDS;
+    while i < out.len() {
+        let count = (out[i] >> 16) as usize;
+        let op = out[i] & 0xffff;
+        if count == 0 || i + count > out.len() {
+            return words.to_vec();
+        }
+        // OpCapability: [opcode, capability].
+        if op == OP_CAPABILITY && count == 2 && out[i + 1] == CAPABILITY_IMAGE_1D {
+            out[i + 1] = CAPABILITY_IMAGE_BUFFER;
+        }
+        // OpTypeImage: [opcode, result, sampled type, dim, depth, arrayed, ms, sampled,
+        // format, (access)].
+        if op == OP_TYPE_IMAGE
+            && count >= 9
+            && out[i + 3] == DIM_1D
+            && out[i + 7] == SAMPLED_STORAGE
+        {
+            out[i + 3] = DIM_BUFFER;
+        }
+        i += count;
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every 1D storage image of the host path's texel layout becomes a buffer, and
+    /// the capability follows; nothing 1D is left.
+    #[test]
+    fn texel_channels_become_texel_buffers() {
+        let layout = crate::shader::InputLayout::texel_buffers();
+        let key = crate::plan::VariantKey::all()[63];
+        let loops = crate::shader::LightLoop::Each;
+        let live = crate::shader::Branches::Live;
+        let words = crate::shader::compile_for(&key, loops, &layout, None, live).unwrap();
+        let (mut buffers, mut one_d, mut caps) = (0, 0, Vec::new());
+        let mut i = HEADER_WORDS;
+        while i < words.len() {
+            let count = (words[i] >> 16) as usize;
+            let op = words[i] & 0xffff;
+            if op == OP_TYPE_IMAGE {
+                match words[i + 3] {
+                    DIM_BUFFER => buffers += 1,
+                    DIM_1D => one_d += 1,
+                    _ => {}
+                }
+            }
+            if op == OP_CAPABILITY {
+                caps.push(words[i + 1]);
+            }
+            i += count;
+        }
+        // One type a format the variant reads (naga declares only those).
+        assert!(buffers >= 1, "no texel buffer type");
+        assert_eq!(one_d, 0);
+        assert!(caps.contains(&CAPABILITY_IMAGE_BUFFER));
+        assert!(!caps.contains(&CAPABILITY_IMAGE_1D));
+    }
 
     #[test]
     fn every_float_add_is_decorated_once() {

@@ -111,3 +111,65 @@ fn culled_chunks_read_their_own_clusters() {
     assert!(plan.variant().culled, "{:?}", plan.left_out());
     chunked_equals_whole(&scene, &g, &plan, 1000, 1 << 20);
 }
+
+/// The host path reads its channels as storage texel buffers where the device allows:
+/// the same buffers read another way, so the image is the storage buffers' bit for
+/// bit, with every channel (shininess's R32F texels too), with the chunk and pass
+/// offsets a texel view must align, with light chunks, and with a culled plan's
+/// clusters in the normals' w.
+#[test]
+fn texel_buffers_give_the_storage_buffers_image_bit_for_bit() {
+    use illum::shader::InputLayout;
+    let both = |options: GpuOptions| {
+        let texels = gpu_with(GpuOptions {
+            texel_buffers: true,
+            ..options.clone()
+        });
+        let buffers = gpu_with(GpuOptions {
+            texel_buffers: false,
+            ..options
+        });
+        assert_eq!(
+            texels.input_layout(),
+            InputLayout::texel_buffers(),
+            "the test device reads no texel buffers"
+        );
+        assert_eq!(buffers.input_layout(), InputLayout::default());
+        (texels, buffers)
+    };
+    let compare = |options: GpuOptions, scene: &Scene, g: &GBuffer, plan: &Plan, what: &str| {
+        let (texels, buffers) = both(options);
+        let a = texels.shade(scene, g, plan).unwrap();
+        let b = buffers.shade(scene, g, plan).unwrap();
+        assert_eq!(a.dispatches, b.dispatches, "{what}");
+        assert_same(&a.image, &b.image, what);
+    };
+
+    let mut rng = Rng::new(23);
+    let scene = random::scene(
+        &mut rng,
+        SceneChoice {
+            lights: Some(7),
+            ..Default::default()
+        },
+    );
+    let g = random::gbuffer(&mut rng, 61, 37);
+    let g = with_every_layer(&mut rng, g);
+    let plan = common::plan(&scene, &g);
+    assert!(plan.variant().material & 16 != 0, "no shininess layer");
+    compare(GpuOptions::default(), &scene, &g, &plan, "every layer");
+    let split = GpuOptions {
+        max_pixels_per_chunk: Some(333),
+        max_pixels_per_pass: Some(97),
+        max_lights_per_chunk: Some(3),
+        ..Default::default()
+    };
+    compare(split, &scene, &g, &plan, "chunks, passes and light chunks");
+
+    let mut scene = random::scene(&mut rng, SceneChoice::default());
+    scene.lights = small_lights(&mut rng, 300, 0.6);
+    let g = spread_gbuffer(&mut rng, 96, 64);
+    let plan = common::plan(&scene, &g);
+    assert!(plan.variant().culled, "{:?}", plan.left_out());
+    compare(GpuOptions::default(), &scene, &g, &plan, "culled");
+}

@@ -126,7 +126,9 @@ fn limit_errors_carry_the_limit_and_both_numbers() {
 
 /// The evaluator plans its dispatches within the device's limits, so no typed limit
 /// error comes out of a public call, even with the pass and chunk limits forced down
-/// to nothing: they are rounded up to the smallest aligned split (one pixel, one light).
+/// to nothing: they are rounded up to the smallest aligned split (one light, and the
+/// fewest pixels that keep every channel's offset aligned: 4 where offsets align to 16
+/// bytes, as on lavapipe, since shininess has 4 bytes a pixel).
 #[test]
 fn limits_forced_to_zero_split_to_the_smallest_passes_without_a_limit_error() {
     let gpu = common::gpu_with(GpuOptions {
@@ -138,7 +140,8 @@ fn limits_forced_to_zero_split_to_the_smallest_passes_without_a_limit_error() {
     let run = gpu
         .shade(&scene, &gbuffer, &common::plan(&scene, &gbuffer))
         .unwrap_or_else(|e| panic!("{e} ({e:?})"));
-    assert!(run.dispatches > 7 * 5, "{} dispatches", run.dispatches);
+    let smallest = (7 * 5usize).div_ceil(4) * run.lights;
+    assert!(run.dispatches >= smallest, "{} dispatches", run.dispatches);
     common::assert_within(
         &illum::compare::compare(&run.image, &illum::cpu::reference::shade(&scene, &gbuffer)),
         "forced single-pixel passes",

@@ -613,6 +613,9 @@ mod tests {
             max_push_constants_size: 128,
             subgroup_size: 8,
             subgroup_shuffle: true,
+            max_texel_buffer_elements: 1 << 27,
+            min_texel_buffer_offset_alignment: 16,
+            storage_texel_buffers: true,
         };
         // 960x540: 60 x 34 tiles, 8 x 5 groups.
         let r = regions(2_040, 40);

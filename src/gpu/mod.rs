@@ -30,6 +30,7 @@ use crate::gbuffer::{GBuffer, Image};
 use crate::kernel::layout::{PIXEL_FLOATS, PIXEL_STRIDE};
 use crate::plan::{Plan, VariantKey};
 use crate::scene::Scene;
+use crate::shader::InputLayout;
 pub use crate::shader::LightLoop;
 use crate::vk::{self, Buffer};
 pub use engine::{Engine, EngineOptions, GpuBuffer, GpuInputs, RecordedFrame};
@@ -67,6 +68,10 @@ pub struct GpuOptions {
     /// [`crate::shader::UNROLLED_UP_TO`] lights ([`crate::shader::LightLoop::Unrolled`],
     /// the same image bit for bit); off: the loop as it is (tests use this to run it).
     pub unrolled_loops: bool,
+    /// Read the per-pixel channels as storage texel buffers where the device allows
+    /// ([`crate::shader::InputLayout::texel_buffers`]: the same buffers, the same
+    /// image bit for bit); off: as storage buffers.
+    pub texel_buffers: bool,
 }
 
 impl Default for GpuOptions {
@@ -81,6 +86,7 @@ impl Default for GpuOptions {
             branches: crate::shader::Branches::Live,
             light_groups: true,
             unrolled_loops: true,
+            texel_buffers: true,
         }
     }
 }
@@ -160,17 +166,27 @@ impl Gpu {
     /// Compiles the pipeline for `key` with `lights` lights now rather than on first
     /// use.
     pub fn prepare(&self, key: VariantKey, lights: usize) -> Result<()> {
-        self.engine
-            .pipelines
-            .get(key, self.light_loop(&key, lights))
-            .map(|_| ())
+        self.prepare_loop(key, self.light_loop(&key, lights))
     }
 
     /// Compiles the pipeline for `key` with `light_loop` now (the loops a plan's work
     /// may choose beyond [`Gpu::light_loop`]'s, or the one [`Gpu::shade_with`] runs
     /// without grouped reads).
     pub fn prepare_loop(&self, key: VariantKey, light_loop: LightLoop) -> Result<()> {
-        self.engine.pipelines.get(key, light_loop).map(|_| ())
+        self.engine
+            .pipelines
+            .get_for(key, light_loop, self.input_layout())
+            .map(|_| ())
+    }
+
+    /// How the host path reads its channels: as storage texel buffers where the
+    /// device allows and [`GpuOptions::texel_buffers`] is on, else as storage buffers.
+    pub fn input_layout(&self) -> InputLayout {
+        if self.options.texel_buffers && self.device().limits().storage_texel_buffers {
+            InputLayout::texel_buffers()
+        } else {
+            InputLayout::default()
+        }
     }
 
     /// As [`Backend::shade`]; `light_groups: false` reads one light at a time through
@@ -234,7 +250,8 @@ impl Gpu {
         timings.upload = ms(t);
 
         let t = Instant::now();
-        let mut work = record::plan_work(
+        let layout = self.input_layout();
+        let mut work = record::plan_work_for(
             &self.engine.pipelines,
             self.device().limits(),
             scene,
@@ -242,6 +259,7 @@ impl Gpu {
             tiles,
             light_loop,
             self.engine.forced,
+            layout,
         )?;
         timings.compile = if work.compiled { ms(t) } else { 0.0 };
 
@@ -251,7 +269,12 @@ impl Gpu {
             .unwrap_or_else(|| chunk_pixels(work.lights.len()));
         let per_pass = self.engine.forced.max_pixels_per_pass.unwrap_or(u64::MAX);
         let limits = self.device().limits();
-        let passes = passes::pixel_passes(limits, pixels, Some(per_pass.min(per_chunk)));
+        let passes = passes::pixel_passes(
+            limits,
+            pixels,
+            Some(per_pass.min(per_chunk)),
+            layout.reads_texel_buffers(),
+        );
         let chunks = chunks(passes, per_chunk);
         let capacity = chunks
             .iter()

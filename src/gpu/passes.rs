@@ -9,7 +9,9 @@ use crate::kernel::layout::{
     PackedParams, LIGHT_STRIDE, PIXEL_STRIDE, SCALAR_STRIDE, UNIFORM_LIGHTS,
 };
 use crate::shader::WORKGROUP_SIZE;
-use crate::vk::{Binding, BufferHandle, BufferRange, DeviceLimits, ExternalImage, Pass};
+use crate::vk::{
+    Binding, BufferHandle, BufferRange, DeviceLimits, ExternalImage, Pass, TexelFormat,
+};
 
 /// A half-open range `[start, start + count)` of pixels or lights.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -45,15 +47,26 @@ fn split(total: u64, max: u64, unit: u64) -> Vec<Span> {
 
 /// Pixel passes for `pixels` pixels; `forced` lowers the limit (tests use it to
 /// exercise splitting on any device).
-pub fn pixel_passes(limits: &DeviceLimits, pixels: u64, forced: Option<u64>) -> Vec<Span> {
+/// `texels`: the channels are read as storage texel buffers, whose views have a limit
+/// and an offset alignment of their own.
+pub fn pixel_passes(
+    limits: &DeviceLimits,
+    pixels: u64,
+    forced: Option<u64>,
+    texels: bool,
+) -> Vec<Span> {
     let by_groups = limits.max_workgroup_count_x as u64 * WORKGROUP_SIZE as u64;
     let by_range = limits.max_storage_buffer_range / PIXEL_STRIDE;
-    let max = by_groups.min(by_range).min(forced.unwrap_or(u64::MAX));
-    split(
-        pixels,
-        max,
-        unit(PIXEL_STRIDE, limits.min_storage_buffer_offset_alignment),
-    )
+    let mut max = by_groups.min(by_range).min(forced.unwrap_or(u64::MAX));
+    // Every channel's offset aligned, shininess's 4-byte one too: Vulkan's alignments
+    // are powers of two, so each unit divides the largest.
+    let aligned = |align| unit(PIXEL_STRIDE, align).max(unit(SCALAR_STRIDE, align));
+    let mut step = aligned(limits.min_storage_buffer_offset_alignment);
+    if texels {
+        max = max.min(limits.max_texel_buffer_elements);
+        step = step.max(aligned(limits.min_texel_buffer_offset_alignment));
+    }
+    split(pixels, max, step)
 }
 
 /// Light chunks for `lights` lights (one empty chunk when there are none).
@@ -125,6 +138,9 @@ pub(super) struct Inputs<'a> {
     /// Stands in for every binding the variant does not read.
     pub unused: &'a dyn BufferHandle,
     pub radiance: Target<'a>,
+    /// The channels in buffers are read as storage texel buffers
+    /// (`InputLayout::texel_buffers`: all of them or none).
+    pub texels: bool,
 }
 
 /// One dispatch per pixel pass and light chunk, light chunks innermost, with the
@@ -178,13 +194,21 @@ pub(super) fn dispatches<'a>(
             };
             let pixel = |b, image: Option<&'a ExternalImage>, stride| match image {
                 Some(image) => Binding::Image(image),
-                None => Binding::Buffer(channel(b, inputs.unused, in_buffers, stride)),
+                None => {
+                    let range = channel(b, inputs.unused, in_buffers, stride);
+                    match TexelFormat::for_stride(stride).filter(|_| inputs.texels) {
+                        Some(format) => Binding::TexelBuffer(range, format),
+                        None => Binding::Buffer(range),
+                    }
+                }
             };
+            let radiance =
+                |b| Binding::Buffer(channel(Some(b), inputs.unused, in_buffers, PIXEL_STRIDE));
             let whole = |b: Option<&'a dyn BufferHandle>| {
                 Binding::Buffer(BufferRange::whole(b.unwrap_or(inputs.unused)))
             };
             let radiance = match inputs.radiance {
-                Target::Buffer(b) => pixel(Some(b), None, PIXEL_STRIDE),
+                Target::Buffer(b) => radiance(b),
                 Target::Image(image) => Binding::Image(image),
             };
             let mut bindings = vec![
@@ -246,6 +270,9 @@ mod tests {
             max_push_constants_size: 128,
             subgroup_size: 8,
             subgroup_shuffle: true,
+            max_texel_buffer_elements: range / 16,
+            min_texel_buffer_offset_alignment: align,
+            storage_texel_buffers: true,
         }
     }
 
@@ -263,7 +290,7 @@ mod tests {
     #[test]
     fn a_4k_image_needs_two_passes_at_65535_groups() {
         let l = limits(65535, 1 << 27, 16);
-        let p = pixel_passes(&l, 3840 * 2160, None);
+        let p = pixel_passes(&l, 3840 * 2160, None, false);
         assert_eq!(p.len(), 2);
         assert!(covers(&p, 3840 * 2160));
         assert!(p.iter().all(|s| s.count <= 65535 * 64));
@@ -273,11 +300,21 @@ mod tests {
     fn offsets_respect_alignment_and_range() {
         for align in [1, 4, 16, 64, 256] {
             let l = limits(1000, 12_000, align);
-            let p = pixel_passes(&l, 123_457, None);
-            assert!(covers(&p, 123_457));
-            for s in &p {
-                assert_eq!(s.start * PIXEL_STRIDE % align, 0);
-                assert!(s.count * PIXEL_STRIDE <= 12_000);
+            for (texels, forced) in [
+                (false, None),
+                (true, None),
+                (false, Some(97)),
+                (true, Some(97)),
+            ] {
+                let p = pixel_passes(&l, 123_457, forced, texels);
+                assert!(covers(&p, 123_457));
+                for s in &p {
+                    // Shininess's offsets (4 bytes a pixel) too.
+                    assert_eq!(s.start * SCALAR_STRIDE % align, 0, "{align} {texels}");
+                    assert_eq!(s.start * PIXEL_STRIDE % align, 0);
+                    assert!(s.count * PIXEL_STRIDE <= 12_000);
+                    assert!(!texels || s.count <= l.max_texel_buffer_elements);
+                }
             }
             let c = light_chunks(&l, 1001, None);
             assert!(covers(&c, 1001));

@@ -32,16 +32,6 @@ impl Pipelines {
         }
     }
 
-    /// The pipeline of `key` with `light_loop` over buffers, compiled on first use (and
-    /// whether it was compiled now).
-    pub(super) fn get(
-        &self,
-        key: VariantKey,
-        light_loop: LightLoop,
-    ) -> Result<(Arc<ComputePipeline>, bool)> {
-        self.get_for(key, light_loop, InputLayout::default())
-    }
-
     /// The pipeline of `key` with `light_loop` reading `layout`, compiled on first use
     /// (and whether it was compiled now).
     pub(super) fn get_for(

@@ -139,29 +139,7 @@ pub(super) struct Work {
 
 /// Decides the work of `plan` on a `width`×`height` G-buffer; `tiles` are the plan's
 /// tile lists when the variant is culled and they fit; `light_loop` picks the loop for
-/// a variant and light count.
-pub(super) fn plan_work(
-    pipelines: &Pipelines,
-    limits: &vk::DeviceLimits,
-    scene: &Scene,
-    plan: &Plan,
-    tiles: Option<&TileLists>,
-    light_loop: impl Fn(&VariantKey, usize) -> LightLoop,
-    forced: Forced,
-) -> Result<Work> {
-    plan_work_for(
-        pipelines,
-        limits,
-        scene,
-        plan,
-        tiles,
-        light_loop,
-        forced,
-        InputLayout::default(),
-    )
-}
-
-/// As [`plan_work`], reading the channels from where `layout` says.
+/// a variant and light count; `layout` says where the channels are read from.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn plan_work_for(
     pipelines: &Pipelines,
@@ -181,7 +159,8 @@ pub(super) fn plan_work_for(
         culled: tiles.is_some(),
         ..plan.variant()
     };
-    let pixel_spans = passes::pixel_passes(limits, pixels, forced.max_pixels_per_pass);
+    let texels = layout.reads_texel_buffers();
+    let pixel_spans = passes::pixel_passes(limits, pixels, forced.max_pixels_per_pass, texels);
     let light_spans = if tiles.is_some() {
         vec![Span {
             start: 0,
@@ -328,6 +307,7 @@ pub(super) unsafe fn record_sources(
         tiles: tiles.or(gpu_tiles),
         unused,
         radiance,
+        texels: work.layout.reads_texel_buffers(),
     };
     let dispatches = passes::dispatches(&inputs, &work.pixel_spans, &work.light_spans, work.base);
     let culling = match dispatches.first() {

@@ -1,11 +1,13 @@
 //! Buffers in host-visible, coherent memory, mapped for their whole life. Every buffer
-//! may be bound as a storage or a uniform buffer.
+//! may be bound as a storage or a uniform buffer, or read as a storage texel buffer
+//! (its views are its own, `texel.rs`).
 
 use std::sync::Arc;
 
 use ash::vk;
 
 use super::device::Device;
+use super::texel::{TexelFormat, Views};
 use crate::error::{Error, Result};
 
 /// What the host does with a buffer: picks the memory type.
@@ -23,6 +25,7 @@ pub struct Buffer {
     memory: vk::DeviceMemory,
     mapped: *mut u8,
     size: u64,
+    views: Views,
     device: Arc<Device>,
 }
 
@@ -42,6 +45,15 @@ impl super::pass::BufferHandle for Buffer {
     fn device(&self) -> &Arc<Device> {
         &self.device
     }
+    fn texel_readable(&self) -> bool {
+        true
+    }
+    fn texel_view(&self, format: TexelFormat, offset: u64) -> Option<Result<vk::BufferView>> {
+        Some(
+            self.views
+                .get(&self.device, self.raw, self.size, format, offset),
+        )
+    }
 }
 
 impl Buffer {
@@ -50,7 +62,11 @@ impl Buffer {
         let size = size.max(16);
         let info = vk::BufferCreateInfo::default()
             .size(size)
-            .usage(vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::UNIFORM_BUFFER)
+            .usage(
+                vk::BufferUsageFlags::STORAGE_BUFFER
+                    | vk::BufferUsageFlags::UNIFORM_BUFFER
+                    | vk::BufferUsageFlags::STORAGE_TEXEL_BUFFER,
+            )
             .sharing_mode(vk::SharingMode::EXCLUSIVE);
         // SAFETY: valid create info; the buffer is destroyed in Drop or below.
         let raw = unsafe { device.raw.create_buffer(&info, None) }
@@ -102,6 +118,7 @@ impl Buffer {
             memory,
             mapped,
             size,
+            views: Views::default(),
             device: device.clone(),
         })
     }
@@ -130,8 +147,9 @@ impl Drop for Buffer {
         if !self.device.may_destroy() {
             return;
         }
+        self.views.destroy(&self.device);
         // SAFETY: `vk::run` returns only after its submission ended, so no work uses
-        // the buffer or its memory; freeing mapped memory unmaps it.
+        // the buffer, its views or its memory; freeing mapped memory unmaps it.
         unsafe {
             self.device.raw.destroy_buffer(self.raw, None);
             self.device.raw.free_memory(self.memory, None);

@@ -98,6 +98,9 @@ impl fmt::Display for DeviceInfo {
     }
 }
 
+/// The storage texel buffers the host path binds: its eight per-pixel channels.
+pub const STORAGE_TEXEL_BINDINGS: u32 = 8;
+
 /// The limits illum plans its passes by.
 #[derive(Clone, Copy, Debug)]
 pub struct DeviceLimits {
@@ -112,6 +115,13 @@ pub struct DeviceLimits {
     /// Compute shaders may use subgroupAll and subgroupShuffle (basic, vote and
     /// shuffle operations).
     pub subgroup_shuffle: bool,
+    pub max_texel_buffer_elements: u64,
+    pub min_texel_buffer_offset_alignment: u64,
+    /// Both [`super::TexelFormat`]s may be read as storage texel buffers (Vulkan
+    /// requires that of every device; checked all the same), and a compute shader may
+    /// bind [`STORAGE_TEXEL_BINDINGS`] of them (they count as storage images, of which
+    /// Vulkan promises only 4).
+    pub storage_texel_buffers: bool,
 }
 
 pub(super) struct Candidate {
@@ -189,6 +199,23 @@ pub(super) fn candidates(instance: &Instance) -> Result<Vec<Candidate>> {
                 max_push_constants_size: l.max_push_constants_size,
                 subgroup_size: extended.subgroup_size,
                 subgroup_shuffle: extended.subgroup_shuffle,
+                max_texel_buffer_elements: l.max_texel_buffer_elements as u64,
+                min_texel_buffer_offset_alignment: l.min_texel_buffer_offset_alignment.max(1),
+                storage_texel_buffers: l.max_per_stage_descriptor_storage_images
+                    >= STORAGE_TEXEL_BINDINGS
+                    && l.max_descriptor_set_storage_images >= STORAGE_TEXEL_BINDINGS
+                    && super::texel::TexelFormat::ALL.into_iter().all(|f| {
+                        // SAFETY: a plain query on a device just enumerated from this
+                        // instance.
+                        let props = unsafe {
+                            instance
+                                .raw
+                                .get_physical_device_format_properties(physical, f.vk())
+                        };
+                        props
+                            .buffer_features
+                            .contains(vk::FormatFeatureFlags::STORAGE_TEXEL_BUFFER)
+                    }),
             },
             compute_family,
         });

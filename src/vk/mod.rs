@@ -4,7 +4,7 @@
 //! Choices, and why:
 //! - **One file per concept**: the instance (`instance.rs`) with its validation canary
 //!   (`canary.rs`), device choice and the logical device (`device.rs`), buffers
-//!   (`buffer.rs`), a caller's images as a dispatch binds them (`image.rs`), pipelines (`pipeline.rs`), a dispatch and its checks (`pass.rs`),
+//!   (`buffer.rs`) and the views that read them as texels (`texel.rs`), a caller's images as a dispatch binds them (`image.rs`), pipelines (`pipeline.rs`), a dispatch and its checks (`pass.rs`),
 //!   recording into a command buffer, illum's or a caller's (`record.rs`), submission
 //!   and the wait (`dispatch.rs`), a caller's device and buffers (`raw.rs`), and the
 //!   pipeline cache (`cache.rs`).
@@ -67,6 +67,7 @@ mod pass;
 mod pipeline;
 mod raw;
 mod record;
+mod texel;
 
 pub use buffer::{Buffer, MemoryUse};
 pub use device::{list_devices, Device, DeviceInfo, DeviceLimits, DeviceType};
@@ -79,6 +80,7 @@ pub use pass::{Binding, BufferHandle, BufferRange, Pass};
 pub use pipeline::{BindingKind, ComputePipeline};
 pub use raw::{device_from_raw, requirements, Destroy, ExternalBuffer, RawHandles, Requirements};
 pub use record::{record, record_barrier, Barrier, DescriptorSets, Recorded};
+pub use texel::TexelFormat;
 
 #[cfg(test)]
 mod tests;

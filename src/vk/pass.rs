@@ -8,6 +8,7 @@ use ash::vk;
 use super::device::Device;
 use super::image::ExternalImage;
 use super::pipeline::{BindingKind, ComputePipeline};
+use super::texel::TexelFormat;
 use crate::error::{Error, Limit, Mismatch, Result};
 
 /// A buffer a dispatch can bind: illum's own [`super::Buffer`], or a caller's
@@ -19,6 +20,16 @@ pub trait BufferHandle: Sync {
     fn size(&self) -> u64;
     /// The device the buffer belongs to.
     fn device(&self) -> &Arc<Device>;
+    /// A view of the buffer from `offset` as storage texels of `format`; `None` for a
+    /// buffer that cannot be read so (a caller's, whose usage illum does not know).
+    fn texel_view(&self, format: TexelFormat, offset: u64) -> Option<Result<vk::BufferView>> {
+        let _ = (format, offset);
+        None
+    }
+    /// Whether [`BufferHandle::texel_view`] can give views of this buffer.
+    fn texel_readable(&self) -> bool {
+        false
+    }
 }
 
 /// A byte range of a buffer bound to one binding.
@@ -45,6 +56,8 @@ impl<'a> BufferRange<'a> {
 pub enum Binding<'a> {
     Buffer(BufferRange<'a>),
     Image(&'a ExternalImage),
+    /// A range of one of illum's buffers read as storage texels of a format.
+    TexelBuffer(BufferRange<'a>, TexelFormat),
 }
 
 impl<'a> From<BufferRange<'a>> for Binding<'a> {
@@ -121,14 +134,18 @@ fn check(pass: &Pass, pipeline: &ComputePipeline, k: usize) -> Result<()> {
         });
     }
     for (b, (binding, kind)) in pass.bindings.iter().zip(&pipeline.bindings).enumerate() {
-        let r = match (binding, kind.is_image()) {
-            (Binding::Image(image), true) => {
+        let r = match (binding, kind) {
+            (Binding::Image(image), k) if k.is_image() => {
                 if !Arc::ptr_eq(image.device(), device) {
                     return mismatch(Some(b), Mismatch::ForeignBuffer);
                 }
                 continue;
             }
-            (Binding::Buffer(r), false) => r,
+            (Binding::TexelBuffer(r, format), BindingKind::StorageTexelBuffer) => {
+                check_texels(r, *format, device, k, b)?;
+                continue;
+            }
+            (Binding::Buffer(r), BindingKind::Storage | BindingKind::Uniform) => r,
             _ => return mismatch(Some(b), Mismatch::BindingType),
         };
         if !Arc::ptr_eq(r.buffer.device(), device) {
@@ -147,7 +164,9 @@ fn check(pass: &Pass, pipeline: &ComputePipeline, k: usize) -> Result<()> {
                 limits.max_uniform_buffer_range,
                 Limit::MaxUniformBufferRange,
             ),
-            BindingKind::SampledImage | BindingKind::StorageImage => continue,
+            BindingKind::SampledImage
+            | BindingKind::StorageImage
+            | BindingKind::StorageTexelBuffer => continue,
         };
         if r.offset % alignment != 0 {
             return Err(Error::Misaligned {
@@ -178,6 +197,63 @@ fn check(pass: &Pass, pipeline: &ComputePipeline, k: usize) -> Result<()> {
                 binding: Some(b),
             });
         }
+    }
+    Ok(())
+}
+
+/// A texel binding: a range of whole texels of a buffer of the device that can be
+/// viewed so, at an aligned offset, within maxTexelBufferElements.
+fn check_texels(
+    r: &BufferRange,
+    format: TexelFormat,
+    device: &Arc<Device>,
+    k: usize,
+    b: usize,
+) -> Result<()> {
+    let limits = device.limits();
+    let mismatch = |mismatch| {
+        Err(Error::PassMismatch {
+            pass: k,
+            binding: Some(b),
+            mismatch,
+        })
+    };
+    if !Arc::ptr_eq(r.buffer.device(), device) {
+        return mismatch(Mismatch::ForeignBuffer);
+    }
+    if !limits.storage_texel_buffers || !r.buffer.texel_readable() {
+        return mismatch(Mismatch::BindingType);
+    }
+    let alignment = limits.min_texel_buffer_offset_alignment;
+    if !r.offset.is_multiple_of(alignment) {
+        return Err(Error::Misaligned {
+            pass: k,
+            binding: b,
+            offset: r.offset,
+            alignment,
+            limit: Limit::MinTexelBufferOffsetAlignment,
+        });
+    }
+    let size = r.buffer.size();
+    if r.range == 0
+        || !r.range.is_multiple_of(format.bytes())
+        || r.offset.checked_add(r.range).is_none_or(|end| end > size)
+    {
+        return mismatch(Mismatch::OutsideBuffer {
+            offset: r.offset,
+            range: r.range,
+            size,
+        });
+    }
+    let texels = r.range / format.bytes();
+    if texels > limits.max_texel_buffer_elements {
+        return Err(Error::DeviceLimit {
+            limit: Limit::MaxTexelBufferElements,
+            needed: texels,
+            available: limits.max_texel_buffer_elements,
+            pass: Some(k),
+            binding: Some(b),
+        });
     }
     Ok(())
 }

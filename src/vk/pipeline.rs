@@ -1,5 +1,5 @@
-//! A compute pipeline over one descriptor set of storage and uniform buffers and
-//! sampled and storage images, plus push constants.
+//! A compute pipeline over one descriptor set of storage and uniform buffers, storage
+//! texel buffers and sampled and storage images, plus push constants.
 
 use std::sync::Arc;
 
@@ -19,14 +19,18 @@ pub enum BindingKind {
     SampledImage,
     /// A caller's image the shader reads and writes with a declared format.
     StorageImage,
+    /// A range of one of illum's buffers the shader reads as formatted texels
+    /// (`texel.rs`).
+    StorageTexelBuffer,
 }
 
 impl BindingKind {
-    pub const ALL: [BindingKind; 4] = [
+    pub const ALL: [BindingKind; 5] = [
         BindingKind::Storage,
         BindingKind::Uniform,
         BindingKind::SampledImage,
         BindingKind::StorageImage,
+        BindingKind::StorageTexelBuffer,
     ];
 
     pub(super) fn descriptor_type(self) -> vk::DescriptorType {
@@ -35,6 +39,7 @@ impl BindingKind {
             BindingKind::Uniform => vk::DescriptorType::UNIFORM_BUFFER,
             BindingKind::SampledImage => vk::DescriptorType::SAMPLED_IMAGE,
             BindingKind::StorageImage => vk::DescriptorType::STORAGE_IMAGE,
+            BindingKind::StorageTexelBuffer => vk::DescriptorType::STORAGE_TEXEL_BUFFER,
         }
     }
 

@@ -144,6 +144,7 @@ impl DescriptorSets {
         // writes below can point into them.
         let mut buffers = Vec::new();
         let mut images = Vec::new();
+        let mut views = Vec::new();
         for p in c.passes {
             for b in &p.bindings {
                 match b {
@@ -152,6 +153,16 @@ impl DescriptorSets {
                         offset: r.offset,
                         range: r.range,
                     }),
+                    // `Checked` made sure the buffer gives views (`texel_readable`).
+                    Binding::TexelBuffer(r, format) => {
+                        views.push(r.buffer.texel_view(*format, r.offset).ok_or(
+                            Error::PassMismatch {
+                                pass: 0,
+                                binding: None,
+                                mismatch: crate::error::Mismatch::BindingType,
+                            },
+                        )??)
+                    }
                     Binding::Image(image) => images.push(vk::DescriptorImageInfo {
                         sampler: vk::Sampler::null(),
                         image_view: image.view(),
@@ -160,7 +171,7 @@ impl DescriptorSets {
                 }
             }
         }
-        let (mut next_buffer, mut next_image) = (0, 0);
+        let (mut next_buffer, mut next_image, mut next_view) = (0, 0, 0);
         let mut writes = Vec::with_capacity(buffers.len() + images.len());
         for (&set, p) in sets.iter().zip(c.passes) {
             for (b, (binding, kind)) in p.bindings.iter().zip(&c.pipeline.bindings).enumerate() {
@@ -177,12 +188,17 @@ impl DescriptorSets {
                         next_image += 1;
                         write.image_info(std::slice::from_ref(&images[next_image - 1]))
                     }
+                    Binding::TexelBuffer(..) => {
+                        next_view += 1;
+                        write.texel_buffer_view(std::slice::from_ref(&views[next_view - 1]))
+                    }
                 });
             }
         }
         // SAFETY: every range is an in-bounds, aligned range of a live buffer of this
-        // device, within its range limit, and every image a live view of this device in
-        // the layout it names, each with the binding's descriptor type (`Checked`, and
+        // device, within its range limit, every texel view a live view of such a
+        // buffer (owned by it), and every image a live view of this device in the
+        // layout it names, each with the binding's descriptor type (`Checked`, and
         // `ExternalImage::new`'s contract);
         // no pending or recorded command buffer uses the sets: a new submission's are
         // fresh, and a frame slot is only written once its last use completed (the

@@ -259,3 +259,152 @@ fn a_failed_fence_wait_waits_for_the_queue_before_destroying() {
     let messages = gpu.take_validation_messages();
     assert!(messages.is_empty(), "{messages:#?}");
 }
+
+/// Texel bindings are checked like buffer ones, against their own limits: the kind,
+/// the device, the texel offset alignment and whole texels inside the buffer; a good
+/// pass runs under the validation layer, twice (the second reusing the views).
+#[test]
+fn texel_bindings_are_checked_before_any_vulkan_call() {
+    use crate::shader::{Branches, InputLayout, LightLoop};
+    let device = device();
+    assert!(
+        device.limits().storage_texel_buffers,
+        "the test device reads no texel buffers"
+    );
+    let layout = InputLayout::texel_buffers();
+    let kinds = layout.binding_kinds();
+    let key = crate::plan::VariantKey::all()[0];
+    let spirv =
+        crate::shader::compile_for(&key, LightLoop::Each, &layout, None, Branches::Live).unwrap();
+    let pipeline = ComputePipeline::new(&device, &spirv, c"main", &kinds, P as u32).unwrap();
+    let buffer = Buffer::new(&device, 64, MemoryUse::Upload).unwrap();
+    let other_device = self::device();
+    let foreign = Buffer::new(&other_device, 64, MemoryUse::Upload).unwrap();
+    let whole = BufferRange::whole(&buffer);
+    fn texel(range: BufferRange<'_>, k: usize) -> Binding<'_> {
+        let format = if k == 9 {
+            TexelFormat::R32Float
+        } else {
+            TexelFormat::Rgba32Float
+        };
+        Binding::TexelBuffer(range, format)
+    }
+    let good: Vec<Binding> = kinds
+        .iter()
+        .enumerate()
+        .map(|(k, kind)| match kind {
+            BindingKind::StorageTexelBuffer => texel(whole, k),
+            _ => Binding::Buffer(whole),
+        })
+        .collect();
+    let first = kinds
+        .iter()
+        .position(|&k| k == BindingKind::StorageTexelBuffer)
+        .unwrap();
+    let storage = kinds
+        .iter()
+        .position(|&k| k == BindingKind::Storage)
+        .unwrap();
+    let align = device.limits().min_texel_buffer_offset_alignment;
+    assert!(
+        align > 1 && align < 48,
+        "the cases below assume an alignment in 2..48"
+    );
+    let at = |offset, range| BufferRange {
+        buffer: &buffer,
+        offset,
+        range,
+    };
+    let cases: Vec<(Vec<Binding>, Error)> = vec![
+        (
+            {
+                let mut b = good.clone();
+                b[first] = Binding::Buffer(whole);
+                b
+            },
+            Error::PassMismatch {
+                pass: 0,
+                binding: Some(first),
+                mismatch: Mismatch::BindingType,
+            },
+        ),
+        (
+            {
+                let mut b = good.clone();
+                b[storage] = texel(whole, storage);
+                b
+            },
+            Error::PassMismatch {
+                pass: 0,
+                binding: Some(storage),
+                mismatch: Mismatch::BindingType,
+            },
+        ),
+        (
+            {
+                let mut b = good.clone();
+                b[first] = texel(at(1, 16), first);
+                b
+            },
+            Error::Misaligned {
+                pass: 0,
+                binding: first,
+                offset: 1,
+                alignment: align,
+                limit: Limit::MinTexelBufferOffsetAlignment,
+            },
+        ),
+        (
+            {
+                let mut b = good.clone();
+                b[first] = texel(at(0, 20), first);
+                b
+            },
+            Error::PassMismatch {
+                pass: 0,
+                binding: Some(first),
+                mismatch: Mismatch::OutsideBuffer {
+                    offset: 0,
+                    range: 20,
+                    size: 64,
+                },
+            },
+        ),
+        (
+            {
+                let mut b = good.clone();
+                b[first] = texel(BufferRange::whole(&foreign), first);
+                b
+            },
+            Error::PassMismatch {
+                pass: 0,
+                binding: Some(first),
+                mismatch: Mismatch::ForeignBuffer,
+            },
+        ),
+    ];
+    for (k, (bindings, expected)) in cases.into_iter().enumerate() {
+        let passes = [Pass {
+            bindings,
+            push: vec![0; P],
+            groups: 1,
+        }];
+        let got = run(&pipeline, &passes);
+        assert_eq!(
+            format!("{got:?}"),
+            format!("{:?}", Err::<(), _>(expected)),
+            "case {k}"
+        );
+    }
+    for _ in 0..2 {
+        let passes = [Pass {
+            bindings: good.clone(),
+            push: vec![0; P],
+            groups: 1,
+        }];
+        run(&pipeline, &passes).unwrap();
+    }
+    drop(pipeline);
+    assert!(device.instance().canary().drain().is_empty());
+    assert!(other_device.instance().canary().drain().is_empty());
+}
