@@ -132,7 +132,7 @@ fn texel_buffers_give_the_storage_buffers_image_bit_for_bit() {
         assert_eq!(
             texels.input_layout(),
             InputLayout::texel_buffers(),
-            "the test device reads no texel buffers"
+            "the test device is not a CPU device that reads texel buffers (lavapipe)"
         );
         assert_eq!(buffers.input_layout(), InputLayout::default());
         (texels, buffers)

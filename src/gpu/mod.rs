@@ -68,9 +68,12 @@ pub struct GpuOptions {
     /// [`crate::shader::UNROLLED_UP_TO`] lights ([`crate::shader::LightLoop::Unrolled`],
     /// the same image bit for bit); off: the loop as it is (tests use this to run it).
     pub unrolled_loops: bool,
-    /// Read the per-pixel channels as storage texel buffers where the device allows
-    /// ([`crate::shader::InputLayout::texel_buffers`]: the same buffers, the same
-    /// image bit for bit); off: as storage buffers.
+    /// Read the per-pixel channels as storage texel buffers on a CPU device that
+    /// allows them ([`crate::shader::InputLayout::texel_buffers`]: the same buffers,
+    /// the same image bit for bit). lavapipe gathers texels for all lanes at once but
+    /// loops over the lanes for a storage buffer (BENCHMARKS.md, *Texel buffers*); a
+    /// GPU's vector loads need no such help, and the texel path is unmeasured there,
+    /// so GPUs keep storage buffers. Off: storage buffers everywhere.
     pub texel_buffers: bool,
 }
 
@@ -179,10 +182,12 @@ impl Gpu {
             .map(|_| ())
     }
 
-    /// How the host path reads its channels: as storage texel buffers where the
-    /// device allows and [`GpuOptions::texel_buffers`] is on, else as storage buffers.
+    /// How the host path reads its channels: as storage texel buffers on a CPU device
+    /// that allows them while [`GpuOptions::texel_buffers`] is on, else as storage
+    /// buffers.
     pub fn input_layout(&self) -> InputLayout {
-        if self.options.texel_buffers && self.device().limits().storage_texel_buffers {
+        let cpu = self.info().device_type == vk::DeviceType::Cpu;
+        if self.options.texel_buffers && cpu && self.device().limits().storage_texel_buffers {
             InputLayout::texel_buffers()
         } else {
             InputLayout::default()
