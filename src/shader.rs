@@ -525,6 +525,16 @@ impl InputLayout {
         self.sources().contains(&Source::TexelBuffer)
     }
 
+    /// naga's SPIR-V of a module with this layout's inputs section, made what the
+    /// layout binds: its texel channels, WGSL 1D storage images, made texel buffers.
+    fn finish_spirv(&self, words: Vec<u32>) -> Vec<u32> {
+        if self.reads_texel_buffers() {
+            crate::spirv::texel_buffers(&words)
+        } else {
+            words
+        }
+    }
+
     /// Whether positions are reconstructed from depth.
     pub fn reconstructs_positions(&self) -> bool {
         self.positions == Source::Image(ImageFormat::D32Float)
@@ -750,11 +760,7 @@ pub fn compile_for(
     branches: Branches,
 ) -> Result<Vec<u32>> {
     let words = compile_layout(key, light_loop, layout, source, branches)?;
-    Ok(if layout.reads_texel_buffers() {
-        crate::spirv::texel_buffers(&words)
-    } else {
-        words
-    })
+    Ok(layout.finish_spirv(words))
 }
 
 fn compile_layout(
@@ -835,7 +841,8 @@ pub fn compile_cull(layout: &InputLayout, entry: &str) -> Result<Vec<u32>> {
     let name = format!("cull {entry}");
     let text = layout.apply_inputs(&cull_source()?)?;
     let parsed = parse(&name, &text)?;
-    to_spirv(&name, &parsed, entry, &Default::default(), Branches::Live)
+    let words = to_spirv(&name, &parsed, entry, &Default::default(), Branches::Live)?;
+    Ok(layout.finish_spirv(words))
 }
 
 #[cfg(test)]

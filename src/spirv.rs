@@ -41,6 +41,23 @@ fn is_annotation(op: u32) -> bool {
     )
 }
 
+/// Where each instruction after the header starts, with its opcode and its word
+/// count; `None` when one is malformed (a zero count, or one past the end), which the
+/// passes leave to the validation layer to report.
+fn instructions(words: &[u32]) -> Option<Vec<(usize, u32, usize)>> {
+    let mut out = Vec::new();
+    let mut i = HEADER_WORDS;
+    while i < words.len() {
+        let count = (words[i] >> 16) as usize;
+        if count == 0 || i + count > words.len() {
+            return None;
+        }
+        out.push((i, words[i] & 0xffff, count));
+        i += count;
+    }
+    Some(out)
+}
+
 /// Returns `words` with an `OpDecorate %id NoContraction` for the result of every
 /// OpFAdd, OpFSub, OpFMul, OpVectorTimesScalar and OpDot, placed after the existing
 /// annotations (where the SPIR-V logical layout requires decorations).
@@ -48,14 +65,10 @@ pub fn no_contraction(words: &[u32]) -> Vec<u32> {
     let mut targets = Vec::new();
     let mut last_annotation_end = None;
     let mut first_after_debug = None;
-    let mut i = HEADER_WORDS;
-    while i < words.len() {
-        let count = (words[i] >> 16) as usize;
-        let op = words[i] & 0xffff;
-        if count == 0 || i + count > words.len() {
-            // Malformed input: leave it to the validation layer to report.
-            return words.to_vec();
-        }
+    let Some(list) = instructions(words) else {
+        return words.to_vec();
+    };
+    for (i, op, count) in list {
         if is_annotation(op) {
             last_annotation_end = Some(i + count);
         }
@@ -70,7 +83,6 @@ pub fn no_contraction(words: &[u32]) -> Vec<u32> {
             // Layout: [opcode, result type, result id, operands…].
             targets.push(words[i + 2]);
         }
-        i += count;
     }
     let Some(at) = last_annotation_end.or(first_after_debug) else {
         return words.to_vec();
@@ -93,13 +105,10 @@ pub fn no_contraction(words: &[u32]) -> Vec<u32> {
 /// validation layer to report.
 pub fn texel_buffers(words: &[u32]) -> Vec<u32> {
     let mut out = words.to_vec();
-    let mut i = HEADER_WORDS;
-    while i < out.len() {
-        let count = (out[i] >> 16) as usize;
-        let op = out[i] & 0xffff;
-        if count == 0 || i + count > out.len() {
-            return words.to_vec();
-        }
+    let Some(list) = instructions(words) else {
+        return out;
+    };
+    for (i, op, count) in list {
         // OpCapability: [opcode, capability].
         if op == OP_CAPABILITY && count == 2 && out[i + 1] == CAPABILITY_IMAGE_1D {
             out[i + 1] = CAPABILITY_IMAGE_BUFFER;
@@ -113,7 +122,6 @@ pub fn texel_buffers(words: &[u32]) -> Vec<u32> {
         {
             out[i + 3] = DIM_BUFFER;
         }
-        i += count;
     }
     out
 }
@@ -132,10 +140,7 @@ mod tests {
         let live = crate::shader::Branches::Live;
         let words = crate::shader::compile_for(&key, loops, &layout, None, live).unwrap();
         let (mut buffers, mut one_d, mut caps) = (0, 0, Vec::new());
-        let mut i = HEADER_WORDS;
-        while i < words.len() {
-            let count = (words[i] >> 16) as usize;
-            let op = words[i] & 0xffff;
+        for (i, op, _) in instructions(&words).unwrap() {
             if op == OP_TYPE_IMAGE {
                 match words[i + 3] {
                     DIM_BUFFER => buffers += 1,
@@ -146,7 +151,6 @@ mod tests {
             if op == OP_CAPABILITY {
                 caps.push(words[i + 1]);
             }
-            i += count;
         }
         // One type a format the variant reads (naga declares only those).
         assert!(buffers >= 1, "no texel buffer type");
@@ -163,17 +167,13 @@ mod tests {
         };
         let words = crate::shader::compile(&key).unwrap();
         let (mut fadds, mut decorated) = (Vec::new(), Vec::new());
-        let mut i = HEADER_WORDS;
-        while i < words.len() {
-            let count = (words[i] >> 16) as usize;
-            let op = words[i] & 0xffff;
+        for (i, op, _) in instructions(&words).unwrap() {
             if op == OP_FADD {
                 fadds.push(words[i + 2]);
             }
             if op == OP_DECORATE && words[i + 2] == DECORATION_NO_CONTRACTION {
                 decorated.push(words[i + 1]);
             }
-            i += count;
         }
         assert!(!fadds.is_empty());
         for id in &fadds {

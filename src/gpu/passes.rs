@@ -202,13 +202,14 @@ pub(super) fn dispatches<'a>(
                     }
                 }
             };
-            let radiance =
-                |b| Binding::Buffer(channel(Some(b), inputs.unused, in_buffers, PIXEL_STRIDE));
             let whole = |b: Option<&'a dyn BufferHandle>| {
                 Binding::Buffer(BufferRange::whole(b.unwrap_or(inputs.unused)))
             };
             let radiance = match inputs.radiance {
-                Target::Buffer(b) => radiance(b),
+                // Written, so never a texel buffer.
+                Target::Buffer(b) => {
+                    Binding::Buffer(channel(Some(b), inputs.unused, in_buffers, PIXEL_STRIDE))
+                }
                 Target::Image(image) => Binding::Image(image),
             };
             let mut bindings = vec![

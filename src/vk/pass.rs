@@ -134,22 +134,27 @@ fn check(pass: &Pass, pipeline: &ComputePipeline, k: usize) -> Result<()> {
         });
     }
     for (b, (binding, kind)) in pass.bindings.iter().zip(&pipeline.bindings).enumerate() {
-        let r = match (binding, kind) {
+        let (r, unit) = match (binding, kind) {
             (Binding::Image(image), k) if k.is_image() => {
                 if !Arc::ptr_eq(image.device(), device) {
                     return mismatch(Some(b), Mismatch::ForeignBuffer);
                 }
                 continue;
             }
+            // A texel range is counted in texels, of which it must hold whole ones.
             (Binding::TexelBuffer(r, format), BindingKind::StorageTexelBuffer) => {
-                check_texels(r, *format, device, k, b)?;
-                continue;
+                (r, format.bytes())
             }
-            (Binding::Buffer(r), BindingKind::Storage | BindingKind::Uniform) => r,
+            (Binding::Buffer(r), BindingKind::Storage | BindingKind::Uniform) => (r, 1),
             _ => return mismatch(Some(b), Mismatch::BindingType),
         };
         if !Arc::ptr_eq(r.buffer.device(), device) {
             return mismatch(Some(b), Mismatch::ForeignBuffer);
+        }
+        if *kind == BindingKind::StorageTexelBuffer
+            && !(limits.storage_texel_buffers && r.buffer.texel_readable())
+        {
+            return mismatch(Some(b), Mismatch::BindingType);
         }
         let (alignment, alignment_limit, max_range, range_limit) = match kind {
             BindingKind::Storage => (
@@ -164,9 +169,13 @@ fn check(pass: &Pass, pipeline: &ComputePipeline, k: usize) -> Result<()> {
                 limits.max_uniform_buffer_range,
                 Limit::MaxUniformBufferRange,
             ),
-            BindingKind::SampledImage
-            | BindingKind::StorageImage
-            | BindingKind::StorageTexelBuffer => continue,
+            BindingKind::StorageTexelBuffer => (
+                limits.min_texel_buffer_offset_alignment,
+                Limit::MinTexelBufferOffsetAlignment,
+                limits.max_texel_buffer_elements,
+                Limit::MaxTexelBufferElements,
+            ),
+            BindingKind::SampledImage | BindingKind::StorageImage => continue,
         };
         if r.offset % alignment != 0 {
             return Err(Error::Misaligned {
@@ -178,7 +187,10 @@ fn check(pass: &Pass, pipeline: &ComputePipeline, k: usize) -> Result<()> {
             });
         }
         let size = r.buffer.size();
-        if r.range == 0 || r.offset.checked_add(r.range).is_none_or(|end| end > size) {
+        if r.range == 0
+            || !r.range.is_multiple_of(unit)
+            || r.offset.checked_add(r.range).is_none_or(|end| end > size)
+        {
             return mismatch(
                 Some(b),
                 Mismatch::OutsideBuffer {
@@ -188,72 +200,15 @@ fn check(pass: &Pass, pipeline: &ComputePipeline, k: usize) -> Result<()> {
                 },
             );
         }
-        if r.range > max_range {
+        if r.range / unit > max_range {
             return Err(Error::DeviceLimit {
                 limit: range_limit,
-                needed: r.range,
+                needed: r.range / unit,
                 available: max_range,
                 pass: Some(k),
                 binding: Some(b),
             });
         }
-    }
-    Ok(())
-}
-
-/// A texel binding: a range of whole texels of a buffer of the device that can be
-/// viewed so, at an aligned offset, within maxTexelBufferElements.
-fn check_texels(
-    r: &BufferRange,
-    format: TexelFormat,
-    device: &Arc<Device>,
-    k: usize,
-    b: usize,
-) -> Result<()> {
-    let limits = device.limits();
-    let mismatch = |mismatch| {
-        Err(Error::PassMismatch {
-            pass: k,
-            binding: Some(b),
-            mismatch,
-        })
-    };
-    if !Arc::ptr_eq(r.buffer.device(), device) {
-        return mismatch(Mismatch::ForeignBuffer);
-    }
-    if !limits.storage_texel_buffers || !r.buffer.texel_readable() {
-        return mismatch(Mismatch::BindingType);
-    }
-    let alignment = limits.min_texel_buffer_offset_alignment;
-    if !r.offset.is_multiple_of(alignment) {
-        return Err(Error::Misaligned {
-            pass: k,
-            binding: b,
-            offset: r.offset,
-            alignment,
-            limit: Limit::MinTexelBufferOffsetAlignment,
-        });
-    }
-    let size = r.buffer.size();
-    if r.range == 0
-        || !r.range.is_multiple_of(format.bytes())
-        || r.offset.checked_add(r.range).is_none_or(|end| end > size)
-    {
-        return mismatch(Mismatch::OutsideBuffer {
-            offset: r.offset,
-            range: r.range,
-            size,
-        });
-    }
-    let texels = r.range / format.bytes();
-    if texels > limits.max_texel_buffer_elements {
-        return Err(Error::DeviceLimit {
-            limit: Limit::MaxTexelBufferElements,
-            needed: texels,
-            available: limits.max_texel_buffer_elements,
-            pass: Some(k),
-            binding: Some(b),
-        });
     }
     Ok(())
 }
