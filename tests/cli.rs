@@ -577,6 +577,49 @@ fn batch_shades_many_frames_and_reports_the_bad_one() {
 }
 
 #[test]
+fn bench_pixels_per_chunk_splits_the_submissions_and_keeps_the_image() {
+    let dir = tempdir("bench-chunks");
+    let row = |chunk: Option<&str>| {
+        let json = dir.join(format!("b{}.json", chunk.unwrap_or("default")));
+        let mut args = vec![
+            "bench",
+            "--sizes",
+            "48x32",
+            "--lights",
+            "1",
+            "--variants",
+            "default",
+            "--backends",
+            "gpu",
+            "--repeats",
+            "1",
+            "--json",
+            s(&json),
+        ];
+        if let Some(c) = chunk {
+            args.extend(["--pixels-per-chunk", c]);
+        }
+        let o = illum(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        v["rows"][0].clone()
+    };
+    let whole = row(None);
+    let split = row(Some("512"));
+    assert_eq!(whole["dispatches"], 1, "{whole}");
+    // 1,536 pixels in chunks of 512.
+    assert_eq!(split["dispatches"], 3, "{split}");
+    // The same pixels shaded by the same code: the same image, so the same errors.
+    for key in ["max_rel_err", "rel_l2_err"] {
+        assert_eq!(whole[key], split[key], "{key}: {whole} against {split}");
+    }
+    let o = illum(&["bench", "--pixels-per-chunk", "0"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--pixels-per-chunk"), "{}", stderr(&o));
+}
+
+#[test]
 fn bench_writes_the_error_against_time_table_json_and_plot() {
     let dir = tempdir("bench");
     let (json, md, svg) = (dir.join("b.json"), dir.join("b.md"), dir.join("b.svg"));

@@ -52,8 +52,10 @@ pub struct GpuOptions {
     pub max_pixels_per_pass: Option<u64>,
     /// Lower the lights of one chunk below the device's limit.
     pub max_lights_per_chunk: Option<u64>,
-    /// Lower the pixels [`Gpu::shade`] fills, shades and reads back at a time (tests use
-    /// this to exercise the chunking on small G-buffers).
+    /// The pixels [`Gpu::shade`] fills, shades and reads back at a time, in place of its
+    /// default (65,536 per light). Tests lower it to exercise the chunking on small
+    /// G-buffers; `illum bench --pixels-per-chunk` raises it to measure fewer, larger
+    /// submissions against their memory.
     pub max_pixels_per_chunk: Option<u64>,
     /// WGSL to use instead of `shaders/shade.wgsl`, with the same interface. Only for
     /// testing that conformance catches a wrong shader (mutation tests).

@@ -142,6 +142,9 @@ pub struct Row {
     pub rel_l2_err: f64,
     /// Pixel-light pairs actually scheduled (less than pixels × lights when culled).
     pub pixel_lights: u64,
+    /// Compute dispatches of one repeat (the GPU host path's chunks and passes; 1 on
+    /// the CPU backend).
+    pub dispatches: usize,
 }
 
 /// The machine's limits, measured.
@@ -363,6 +366,7 @@ pub fn run(
         last: Option<Image>,
         shader_variant: String,
         pixel_lights: u64,
+        dispatches: usize,
     }
     let mut prepared: Vec<Prepared> = cases
         .iter()
@@ -378,6 +382,7 @@ pub fn run(
                 last: None,
                 shader_variant: String::new(),
                 pixel_lights: 0,
+                dispatches: 0,
             })
         })
         .collect::<Result<_>>()?;
@@ -418,6 +423,7 @@ pub fn run(
                 Backend::Cpu => t.compute,
             });
             p.pixel_lights = run.pixel_lights;
+            p.dispatches = run.dispatches;
             p.shader_variant = run.variant.map(|v| v.to_string()).unwrap_or_default();
             p.last = Some(run.image);
             progress(&format!(
@@ -457,6 +463,7 @@ pub fn run(
             max_rel_err,
             rel_l2_err,
             pixel_lights: p.pixel_lights,
+            dispatches: p.dispatches,
         });
     }
     Ok(rows)

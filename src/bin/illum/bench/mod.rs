@@ -39,6 +39,11 @@ pub struct Args {
     repeats: u32,
     #[command(flatten)]
     device: DeviceArg,
+    /// Pixels the GPU backend fills, shades and reads back per submission, in place of
+    /// its default (65,536 per light): more pixels, fewer submissions and more memory
+    /// (BENCHMARKS.md, *The GPU host path in chunks*).
+    #[arg(long, value_name = "PIXELS", value_parser = clap::value_parser!(u64).range(1..))]
+    pixels_per_chunk: Option<u64>,
     #[command(flatten)]
     many: many_lights::Args,
     /// Write the rows as JSON.
@@ -71,6 +76,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         Some(Gpu::new(GpuOptions {
             device: a.device.device.clone(),
             validation: illum::gpu::Validation::Off,
+            max_pixels_per_chunk: a.pixels_per_chunk,
             ..Default::default()
         })?)
     } else {
