@@ -28,88 +28,8 @@ fn err<T>(message: impl Into<String>) -> Result<T, SpecError> {
     Err(SpecError(message.into()))
 }
 
-/// Expands a `--frames` spec into frame numbers, in the order written.
-///
-/// Items are separated by commas; each is `N`, `A-B`, `A-BxS` or `A-B:S` (S ≥ 1, A ≤ B),
-/// and any number may be negative (`-5-5` is −5 to 5, `-10--5` is −10 to −5). A frame
-/// listed twice is an error, since both would write the same output.
-pub fn parse_frames(spec: &str) -> Result<Vec<i64>, SpecError> {
-    let mut frames = Vec::new();
-    let mut seen = std::collections::HashSet::new();
-    if spec.trim().is_empty() {
-        return err("--frames is empty");
-    }
-    for item in spec.split(',') {
-        let item = item.trim();
-        let (first, last, step) = parse_item(item)
-            .map_err(|SpecError(m)| SpecError(format!("--frames `{item}`: {m}")))?;
-        let count = (last - first) as u128 / step as u128 + 1;
-        if frames.len() as u128 + count > MAX_FRAMES as u128 {
-            return err(format!("--frames `{spec}`: more than {MAX_FRAMES} frames"));
-        }
-        let mut f = first;
-        while f <= last {
-            if !seen.insert(f) {
-                return err(format!("--frames `{spec}`: frame {f} is listed twice"));
-            }
-            frames.push(f);
-            match f.checked_add(step) {
-                Some(next) => f = next,
-                None => break,
-            }
-        }
-    }
-    Ok(frames)
-}
-
-/// One item: `N`, `A-B`, `A-BxS` or `A-B:S`.
-fn parse_item(item: &str) -> Result<(i64, i64, i64), SpecError> {
-    if item.is_empty() {
-        return err("empty item");
-    }
-    let (range, step) = match item.find(['x', ':']) {
-        Some(k) => (&item[..k], Some(&item[k + 1..])),
-        None => (item, None),
-    };
-    let (first, rest) = number(range)?;
-    let (last, rest, is_range) = match rest.strip_prefix('-') {
-        Some(r) => {
-            let (last, rest) = number(r)?;
-            (last, rest, true)
-        }
-        None => (first, rest, false),
-    };
-    if !rest.is_empty() {
-        return err(format!("unexpected `{rest}`"));
-    }
-    let step = match step {
-        None => 1,
-        Some(_) if !is_range => return err("a step needs a range (A-BxS)"),
-        Some(s) => match s.trim().parse::<i64>() {
-            Ok(s) if s >= 1 => s,
-            _ => return err(format!("the step `{s}` must be a whole number ≥ 1")),
-        },
-    };
-    if first > last {
-        return err(format!("the range starts after it ends ({first} > {last})"));
-    }
-    Ok((first, last, step))
-}
-
-/// A leading integer with an optional minus sign, and the rest of the text.
-fn number(s: &str) -> Result<(i64, &str), SpecError> {
-    let digits_from = usize::from(s.starts_with('-'));
-    let end = s[digits_from..]
-        .find(|c: char| !c.is_ascii_digit())
-        .map_or(s.len(), |k| k + digits_from);
-    if end == digits_from {
-        return err(format!("expected a frame number at `{s}`"));
-    }
-    s[..end]
-        .parse::<i64>()
-        .map(|n| (n, &s[end..]))
-        .map_err(|_| SpecError(format!("frame number `{}` is out of range", &s[..end])))
-}
+mod spec;
+pub use spec::{parse_frames, FrameSpec};
 
 #[derive(Clone, Debug, PartialEq, Eq)]
 enum Piece {
@@ -238,6 +158,65 @@ impl Pattern {
     /// Whether the pattern has `{stem}`.
     pub fn has_stem(&self) -> bool {
         self.pieces.contains(&Piece::Stem)
+    }
+
+    /// The frame whose path is `text`, if any: the reverse of [`Pattern::path`] for a
+    /// pattern with a frame token and no `{stem}`.
+    pub fn frame_of(&self, text: &str) -> Option<i64> {
+        if !self.has_frame() || self.has_stem() {
+            return None;
+        }
+        let prefix: String = self
+            .pieces
+            .iter()
+            .map_while(|p| match p {
+                Piece::Text(t) => Some(t.as_str()),
+                _ => None,
+            })
+            .collect();
+        let rest = text.strip_prefix(&prefix)?;
+        let sign = usize::from(rest.starts_with('-'));
+        let digits = rest[sign..].bytes().take_while(u8::is_ascii_digit).count();
+        (1..=digits)
+            .rev()
+            .filter_map(|n| rest[..sign + n].parse::<i64>().ok())
+            .find(|&f| {
+                self.path(Some(f), Path::new(""))
+                    .is_ok_and(|p| p.as_os_str() == text)
+            })
+    }
+
+    /// The pattern with its leading folder (the text up to the last `/` before the
+    /// first token; `.` when there is none) replaced by `dir(folder)`: to compare paths
+    /// with the pattern after resolving links in the folder.
+    pub fn rebased(&self, dir: impl FnOnce(&Path) -> PathBuf) -> Pattern {
+        let (head, rest) = match self.pieces.first() {
+            Some(Piece::Text(t)) => match t.rfind(std::path::MAIN_SEPARATOR) {
+                Some(k) => (&t[..k.max(1)], &t[k + 1..]),
+                None => (".", t.as_str()),
+            },
+            _ => (".", ""),
+        };
+        let mut prefix = dir(Path::new(head)).to_string_lossy().into_owned();
+        if !prefix.ends_with(std::path::MAIN_SEPARATOR) {
+            prefix.push(std::path::MAIN_SEPARATOR);
+        }
+        prefix.push_str(rest);
+        let mut pieces = self.pieces.clone();
+        match pieces.first_mut() {
+            Some(Piece::Text(t)) => *t = prefix,
+            _ => pieces.insert(0, Piece::Text(prefix)),
+        }
+        let source = pieces
+            .iter()
+            .map(|p| match p {
+                Piece::Text(t) => t.clone(),
+                Piece::Frame { width: 0 } => "@".into(),
+                Piece::Frame { width } => "#".repeat(*width),
+                Piece::Stem => "{stem}".into(),
+            })
+            .collect();
+        Pattern { source, pieces }
     }
 
     /// The path for `frame` (None: no frame number, for file lists), with `input`'s
@@ -425,6 +404,27 @@ mod tests {
         assert_eq!(chunk_count(8, 1), 8);
         assert!(chunk(10, 4, 3).unwrap_err().0.contains("3 task(s)"));
         assert!(chunk(10, 0, 0).is_err());
+    }
+
+    #[test]
+    fn a_path_reads_back_to_its_frame() {
+        for (source, f) in [
+            ("in/f.####.exr", 7),
+            ("in/f.####.exr", -5),
+            ("in/f.####.exr", 123_456),
+            ("in/f.@.exr", 42),
+            ("in/f%03d_#.exr", 9),
+            ("in/f.#.1.exr", 31),
+        ] {
+            let p = Pattern::parse(source, false).unwrap();
+            let path = p.path(Some(f), Path::new("")).unwrap();
+            assert_eq!(p.frame_of(path.to_str().unwrap()), Some(f), "{source}");
+        }
+        let p = Pattern::parse("in/f.####.exr", false).unwrap();
+        assert_eq!(p.frame_of("in/f.7.exr"), None, "padding differs");
+        assert_eq!(p.frame_of("in/g.0007.exr"), None);
+        let rebased = p.rebased(|d| Path::new("/real").join(d));
+        assert_eq!(rebased.frame_of("/real/in/f.0007.exr"), Some(7));
     }
 
     #[test]
