@@ -3,13 +3,21 @@
 //! Every output is written under a temporary name in the destination's folder and
 //! renamed into place, so a failed or interrupted write never leaves a half-written
 //! file under the real name (nor replaces a good one). [`Outputs`] does that for all
-//! of a run's files at once: none is replaced unless the whole run succeeded.
+//! of a run's files at once: none is replaced unless the whole run succeeded. Each
+//! temporary file is flushed and `fsync`ed before its rename, so a file under its real
+//! name was written whole: a full disk or a file-size limit is the run's error, never
+//! an empty frame. [`Claims`] keeps a run's outputs off its inputs and off each other,
+//! by file identity; [`complete`] tells a finished output from a broken one.
 
+pub mod complete;
 pub mod exr;
 mod exr_check;
 pub mod gltf;
+mod identity;
 pub mod png;
 mod temp;
+
+pub use identity::{resolve_entry, Claims, FileIdentity};
 
 use std::path::{Path, PathBuf};
 
@@ -99,6 +107,8 @@ pub struct Outputs {
 struct Staged {
     temporary: PathBuf,
     destination: PathBuf,
+    /// Open, holding the writer's `flock` (see `temp.rs`), until the rename.
+    _locked: std::fs::File,
     _registration: temp::Registration,
 }
 
@@ -109,7 +119,8 @@ impl Outputs {
     }
 
     /// Writes one output: `write` gets the temporary path (an empty file, created for
-    /// it), and may replace the file there.
+    /// it) and writes into that file (not a new one in its place: the lock and the
+    /// `fsync` are on the file created). Its data reaches the disk before this returns.
     pub fn write(&mut self, path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
         let io_error = |source| Error::Io {
             path: path.into(),
@@ -130,14 +141,22 @@ impl Outputs {
             )));
         }
         temp::remove_stale(path, name);
-        let (temporary, registration) = create_temporary(path, name).map_err(io_error)?;
-        if let Err(e) = write(&temporary) {
+        let (temporary, locked, registration) = create_temporary(path, name).map_err(io_error)?;
+        let written = write(&temporary).and_then(|()| {
+            // Data and size on the disk before the rename can make the file visible
+            // under its real name; a delayed ENOSPC or EIO shows up here.
+            check_same_file(&locked, &temporary)
+                .and_then(|()| locked.sync_all())
+                .map_err(io_error)
+        });
+        if let Err(e) = written {
             let _ = std::fs::remove_file(&temporary);
             return Err(e);
         }
         self.staged.push(Staged {
             temporary,
             destination: path.into(),
+            _locked: locked,
             _registration: registration,
         });
         Ok(())
@@ -164,8 +183,10 @@ impl Outputs {
         }
     }
 
-    /// Writes RGB8 bytes to `path` as a PNG.
+    /// Writes RGB8 bytes to `path` as a PNG; a name that does not end in `.png` is
+    /// refused, since the bytes would not be what the name says.
     pub fn rgb8(&mut self, path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<()> {
+        png_name(path)?;
         self.write(path, |tmp| png::encode_rgb8(tmp, path, width, height, rgb))
     }
 
@@ -206,13 +227,31 @@ impl Drop for Outputs {
     }
 }
 
-/// Creates a fresh temporary file for `path`, registered for [`remove_temporaries`].
-/// The create is exclusive, so a leftover of the same name (another process that had
-/// this pid) is never written into.
+/// Fails unless `tmp` is still the file `locked` is: a writer that put a new file in
+/// its place would leave it unlocked and unsynced.
+fn check_same_file(locked: &std::fs::File, tmp: &Path) -> std::io::Result<()> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        let (a, b) = (locked.metadata()?, std::fs::metadata(tmp)?);
+        if (a.dev(), a.ino()) != (b.dev(), b.ino()) {
+            return Err(std::io::Error::other(
+                "the temporary file was replaced while being written",
+            ));
+        }
+    }
+    #[cfg(not(unix))]
+    let _ = (locked, tmp);
+    Ok(())
+}
+
+/// Creates a fresh temporary file for `path`, registered for [`remove_temporaries`]
+/// and locked (see `temp.rs`). The create is exclusive, so a leftover of the same
+/// name (another process that had this pid) is never written into.
 fn create_temporary(
     path: &Path,
     name: &std::ffi::OsStr,
-) -> std::io::Result<(PathBuf, temp::Registration)> {
+) -> std::io::Result<(PathBuf, std::fs::File, temp::Registration)> {
     for _ in 0..16 {
         let temporary = temp::fresh_name(path, name);
         let Some(registration) = temp::register(&temporary) else {
@@ -222,7 +261,13 @@ fn create_temporary(
             ));
         };
         match std::fs::File::create_new(&temporary) {
-            Ok(_) => return Ok((temporary, registration)),
+            Ok(file) => {
+                if let Err(e) = temp::lock(&file) {
+                    let _ = std::fs::remove_file(&temporary);
+                    return Err(e);
+                }
+                return Ok((temporary, file, registration));
+            }
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
             Err(e) => return Err(e),
         }
@@ -251,6 +296,17 @@ pub fn image_format(path: &Path) -> Result<ImageFormat> {
         _ => Err(Error::Image {
             path: path.into(),
             message: "unknown output format: use a .exr (linear float) or .png (sRGB) name".into(),
+        }),
+    }
+}
+
+/// Refuses a PNG output whose name says otherwise (`--mask m.exr`).
+pub fn png_name(path: &Path) -> Result<()> {
+    match extension(path).as_deref() {
+        Some("png") => Ok(()),
+        _ => Err(Error::Image {
+            path: path.into(),
+            message: "this output is a PNG: give it a .png name".into(),
         }),
     }
 }

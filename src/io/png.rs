@@ -25,7 +25,10 @@ pub fn write_rgb8(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<()
     super::write_atomically(path, |tmp| encode_rgb8(tmp, path, width, height, rgb))
 }
 
-/// Encodes RGB8 bytes as a PNG at `tmp`; errors name `path`, the destination.
+/// Encodes RGB8 bytes as a PNG into the file at `tmp`; errors name `path`, the
+/// destination. Through a buffer of its own that is flushed explicitly: a buffer
+/// flushed only when dropped loses the error of its last write (a full disk), and the
+/// file would look finished.
 pub(crate) fn encode_rgb8(
     tmp: &Path,
     path: &Path,
@@ -33,18 +36,28 @@ pub(crate) fn encode_rgb8(
     height: u32,
     rgb: &[u8],
 ) -> Result<()> {
-    image::save_buffer_with_format(
-        tmp,
-        rgb,
-        width,
-        height,
-        image::ExtendedColorType::Rgb8,
-        image::ImageFormat::Png,
-    )
-    .map_err(|e| Error::Image {
+    use image::ImageEncoder;
+    use std::io::Write;
+    let io_error = |source| Error::Io {
         path: path.into(),
-        message: e.to_string(),
-    })
+        source,
+    };
+    let file = std::fs::OpenOptions::new()
+        .write(true)
+        .truncate(true)
+        .open(tmp)
+        .map_err(io_error)?;
+    let mut out = std::io::BufWriter::new(file);
+    image::codecs::png::PngEncoder::new(&mut out)
+        .write_image(rgb, width, height, image::ExtendedColorType::Rgb8)
+        .map_err(|e| match e {
+            image::ImageError::IoError(source) => io_error(source),
+            e => Error::Image {
+                path: path.into(),
+                message: e.to_string(),
+            },
+        })?;
+    out.flush().map_err(io_error)
 }
 
 /// The 8-bit sRGB bytes of `image`.

@@ -1,11 +1,23 @@
 //! Temporary names for atomic writes, the process-wide registry of live temporary
 //! files, and the removal of ones a killed run left behind.
 //!
-//! A temporary name is `.<prefix>~<hash>.<pid>.<n>.illum-tmp`: at most 24 bytes of the
-//! output's name (for people reading a directory listing), a 64-bit FNV-1a hash of the
-//! whole name (so the name stays short for a 255-byte output name and still says which
-//! output it belongs to), the writing process's id, and a per-process counter (so two
+//! A temporary name is `.<prefix>~<hash>.<pid>@<ns>.<n>.illum-tmp`: at most 24 bytes of
+//! the output's name (for people reading a directory listing), a 64-bit FNV-1a hash of
+//! the whole name (so the name stays short for a 255-byte output name and still says
+//! which output it belongs to), the writing process's id and its PID namespace (the
+//! inode of `/proc/self/ns/pid`, 0 when unknown), and a per-process counter (so two
 //! writes to one name from one process never share a file).
+//!
+//! Staleness is decided by a lock the kernel releases: the writer holds
+//! `flock(LOCK_EX)` on its temporary file from just after creating it until it was
+//! renamed or removed, and dies holding it at worst, which the kernel then drops. The
+//! sweep removes a temporary file only when it can take that lock itself without
+//! waiting (`LOCK_NB`), so a live writer's file is never taken, whatever PID namespace
+//! (container, pod) either side runs in. The instant between the writer's create and
+//! its lock is closed by a second condition: the file must also be older than
+//! [`STALE_AFTER`] (by its modification time), or name a process of this very PID
+//! namespace that is gone. PID liveness alone never decides; names of earlier
+//! versions (no namespace, no lock) are still taken only once their pid is gone.
 //!
 //! The registry is a fixed array of slots, each a state and a NUL-terminated path in
 //! static memory, so that [`remove_all`] touches only atomics and `unlink(2)`, both
@@ -16,11 +28,17 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering::SeqCst};
 use std::sync::Mutex;
+use std::time::Duration;
 
 const SUFFIX: &str = ".illum-tmp";
 const PREFIX_BYTES: usize = 24;
 const SLOTS: usize = 64;
 const PATH_BYTES: usize = 4096;
+
+/// How old an unlocked temporary file of another PID namespace must be before the
+/// sweep takes it: far longer than a create and a `flock` take, and short enough that
+/// a killed pod's leftovers go with the next run.
+pub(crate) const STALE_AFTER: Duration = Duration::from_secs(10);
 
 const FREE: u8 = 0;
 /// Being filled in by its owner; the sweep skips it (the file does not exist yet: a
@@ -157,16 +175,91 @@ fn tag(name: &std::ffi::OsStr) -> String {
 /// the rename is atomic.
 pub(crate) fn fresh_name(path: &Path, name: &std::ffi::OsStr) -> PathBuf {
     let n = COUNTER.fetch_add(1, SeqCst);
-    path.with_file_name(format!("{}.{}.{n}{SUFFIX}", tag(name), std::process::id()))
+    path.with_file_name(format!(
+        "{}.{}@{}.{n}{SUFFIX}",
+        tag(name),
+        std::process::id(),
+        pid_namespace()
+    ))
 }
 
-/// The pid in a temporary name of tag `tag`, or `None` when `file` is not one.
-fn owner(file: &str, tag: &str) -> Option<u32> {
+/// Who wrote a temporary file: its pid, and its PID namespace when the name says
+/// (`None` for earlier versions' names; `Some(0)` for a writer that could not tell).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Owner {
+    pid: u32,
+    namespace: Option<u64>,
+}
+
+/// The owner in a temporary name of tag `tag`, or `None` when `file` is not one.
+fn owner(file: &str, tag: &str) -> Option<Owner> {
     let rest = file.strip_prefix(tag)?.strip_prefix('.')?;
     let rest = rest.strip_suffix(SUFFIX)?;
-    let (pid, n) = rest.split_once('.')?;
+    let (who, n) = rest.split_once('.')?;
     n.parse::<u64>().ok()?;
-    pid.parse::<u32>().ok()
+    let (pid, namespace) = match who.split_once('@') {
+        Some((pid, ns)) => (pid, Some(ns.parse::<u64>().ok()?)),
+        None => (who, None),
+    };
+    Some(Owner {
+        pid: pid.parse::<u32>().ok()?,
+        namespace,
+    })
+}
+
+/// This process's PID namespace: the inode `/proc/self/ns/pid` names
+/// (`pid:[4026531836]`), or 0 when it cannot be read.
+fn pid_namespace() -> u64 {
+    static NAMESPACE: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+    *NAMESPACE.get_or_init(|| {
+        std::fs::read_link("/proc/self/ns/pid")
+            .ok()
+            .and_then(|l| {
+                let l = l.to_string_lossy().into_owned();
+                let digits = l.strip_prefix("pid:[")?.strip_suffix(']')?.to_string();
+                digits.parse::<u64>().ok()
+            })
+            .unwrap_or(0)
+    })
+}
+
+/// Takes the writer's lock on a temporary file it just created, for as long as `file`
+/// stays open (the kernel drops it when the process dies).
+#[cfg(unix)]
+pub(crate) fn lock(file: &std::fs::File) -> std::io::Result<()> {
+    use std::os::fd::AsRawFd;
+    loop {
+        // SAFETY: flock on a file descriptor this process owns.
+        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX) } == 0 {
+            return Ok(());
+        }
+        let e = std::io::Error::last_os_error();
+        if e.kind() != std::io::ErrorKind::Interrupted {
+            return Err(e);
+        }
+    }
+}
+
+#[cfg(not(unix))]
+pub(crate) fn lock(_file: &std::fs::File) -> std::io::Result<()> {
+    Ok(())
+}
+
+/// Whether another process holds `path`'s lock; an error opening or locking counts as
+/// held, so what cannot be checked is left alone. On `false` the lock is this
+/// process's until the returned file is dropped.
+#[cfg(unix)]
+fn try_take(path: &Path) -> Option<std::fs::File> {
+    use std::os::fd::AsRawFd;
+    let file = std::fs::File::open(path).ok()?;
+    // SAFETY: flock on a file descriptor this process owns.
+    let r = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+    (r == 0).then_some(file)
+}
+
+#[cfg(not(unix))]
+fn try_take(_path: &Path) -> Option<std::fs::File> {
+    None
 }
 
 #[cfg(unix)]
@@ -189,13 +282,11 @@ fn alive(_pid: u32) -> bool {
 }
 
 /// Stale temporary files per folder, by tag; filled by the first write into a folder.
-type Scan = HashMap<PathBuf, HashMap<String, Vec<PathBuf>>>;
+type Scan = HashMap<PathBuf, HashMap<String, Vec<(PathBuf, Owner)>>>;
 static SCANNED: Mutex<Option<Scan>> = Mutex::new(None);
 
-/// Removes the temporary files of `path`'s name that no live process owns: those a
-/// killed run left behind. A file whose pid is alive is left alone, even if that pid
-/// now belongs to another program; a later run removes it once that process is gone.
-/// Each folder is listed once per process, so a batch of many frames into one folder
+/// Removes the temporary files of `path`'s name that no live writer holds: those a
+/// killed run left behind (see the module's text for the rule). Each folder is listed once per process, so a batch of many frames into one folder
 /// does not list it per frame. Earlier versions' `.NAME.illum-tmp-PID` files count too.
 pub(crate) fn remove_stale(path: &Path, name: &std::ffi::OsStr) {
     let dir = match path.parent() {
@@ -212,46 +303,73 @@ pub(crate) fn remove_stale(path: &Path, name: &std::ffi::OsStr) {
         let by_tag = scans.entry(dir.clone()).or_insert_with(|| scan(&dir));
         by_tag.remove(&tag).unwrap_or_default()
     };
-    for file in stale {
-        let _ = std::fs::remove_file(file);
+    for (file, owner) in stale {
+        // The lock is held across the unlink, so no writer can take the file between
+        // the check and the removal.
+        let Some(_held) = try_take(&file) else {
+            continue;
+        };
+        if is_stale(&file, owner) {
+            let _ = std::fs::remove_file(&file);
+        }
     }
 }
 
-fn scan(dir: &Path) -> HashMap<String, Vec<PathBuf>> {
-    let mut found: HashMap<String, Vec<PathBuf>> = HashMap::new();
+/// For an unlocked temporary file: whether its writer is surely gone, not just before
+/// its `flock`.
+fn is_stale(file: &Path, owner: Owner) -> bool {
+    let dead_here = || owner.pid != std::process::id() && !alive(owner.pid);
+    match owner.namespace {
+        // An earlier version's name: it took no lock, so only its pid can tell.
+        None => dead_here(),
+        Some(ns) => {
+            let old = std::fs::symlink_metadata(file)
+                .and_then(|m| m.modified())
+                .ok()
+                .and_then(|t| t.elapsed().ok())
+                .is_some_and(|age| age >= STALE_AFTER);
+            old || (ns != 0 && ns == pid_namespace() && dead_here())
+        }
+    }
+}
+
+/// The temporary files in `dir`, by tag: candidates, each decided when its name is
+/// next written (see [`remove_stale`]).
+fn scan(dir: &Path) -> HashMap<String, Vec<(PathBuf, Owner)>> {
+    let mut found: HashMap<String, Vec<(PathBuf, Owner)>> = HashMap::new();
     let Ok(entries) = std::fs::read_dir(dir) else {
         return found;
     };
-    let me = std::process::id();
     for entry in entries.flatten() {
         let file = entry.file_name();
-        let Some((tag, pid)) = file.to_str().and_then(parse) else {
+        let Some((tag, owner)) = file.to_str().and_then(parse) else {
             continue;
         };
-        // This process's own files are live (pid reuse aside, which the counter and
-        // the exclusive create survive); another's are stale once it is gone.
-        if pid != me && !alive(pid) {
-            found.entry(tag).or_default().push(entry.path());
-        }
+        found.entry(tag).or_default().push((entry.path(), owner));
     }
     found
 }
 
-/// The tag and pid of a temporary file's name: `.<prefix>~<hash>.<pid>.<n>.illum-tmp`,
+/// The tag and owner of a temporary file's name:
+/// `.<prefix>~<hash>.<pid>@<ns>.<n>.illum-tmp`, `.<prefix>~<hash>.<pid>.<n>.illum-tmp`,
 /// or `.<name>.illum-tmp-<pid>` as earlier versions named it.
-fn parse(file: &str) -> Option<(String, u32)> {
+fn parse(file: &str) -> Option<(String, Owner)> {
     if let Some(rest) = file.strip_suffix(SUFFIX) {
         // The tag is everything before the last two dots.
         let mut parts = rest.rsplitn(3, '.');
         let (Some(_), Some(_), Some(tag)) = (parts.next(), parts.next(), parts.next()) else {
             return None;
         };
-        return owner(file, tag).map(|pid| (tag.to_string(), pid));
+        return owner(file, tag).map(|o| (tag.to_string(), o));
     }
     let (head, pid) = file.rsplit_once(".illum-tmp-")?;
     let name = head.strip_prefix('.')?;
     let pid = pid.parse::<u32>().ok()?;
-    Some((tag(std::ffi::OsStr::new(name)), pid))
+    let owner = Owner {
+        pid,
+        namespace: None,
+    };
+    Some((tag(std::ffi::OsStr::new(name)), owner))
 }
 
 #[cfg(test)]
@@ -263,7 +381,14 @@ mod tests {
         let name = std::ffi::OsStr::new("frame.0001.exr");
         let tmp = fresh_name(Path::new("out/frame.0001.exr"), name);
         let file = tmp.file_name().unwrap().to_str().unwrap();
-        assert_eq!(owner(file, &tag(name)), Some(std::process::id()));
+        assert_eq!(
+            owner(file, &tag(name)).map(|o| o.pid),
+            Some(std::process::id())
+        );
+        assert_eq!(
+            owner(file, &tag(name)).and_then(|o| o.namespace),
+            Some(pid_namespace())
+        );
         assert_eq!(
             owner(file, &tag(std::ffi::OsStr::new("frame.0002.exr"))),
             None
@@ -283,8 +408,18 @@ mod tests {
     fn both_name_forms_parse() {
         let name = std::ffi::OsStr::new("a.exr");
         let file = format!("{}.77.3{SUFFIX}", tag(name));
-        assert_eq!(parse(&file), Some((tag(name), 77)));
-        assert_eq!(parse(".a.exr.illum-tmp-77"), Some((tag(name), 77)));
+        let old = |pid| Owner {
+            pid,
+            namespace: None,
+        };
+        assert_eq!(parse(&file), Some((tag(name), old(77))));
+        assert_eq!(parse(".a.exr.illum-tmp-77"), Some((tag(name), old(77))));
+        let with_ns = format!("{}.77@4026531836.3{SUFFIX}", tag(name));
+        let owner = Owner {
+            pid: 77,
+            namespace: Some(4_026_531_836),
+        };
+        assert_eq!(parse(&with_ns), Some((tag(name), owner)));
         assert_eq!(parse("a.exr"), None);
         assert_eq!(parse(".a.exr.illum-tmp-x"), None);
     }

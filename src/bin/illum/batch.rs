@@ -81,8 +81,8 @@ pub struct Args {
     /// Print the number of chunks and exit (for `--array=0-$((n-1))`).
     #[arg(long, requires = "chunk_size")]
     task_count: bool,
-    /// Skip frames whose output exists. Outputs are only ever renamed into place once
-    /// complete, so an output that exists is complete.
+    /// Skip frames whose output is a complete image of the input's size (read from
+    /// the headers); an empty, cut or wrong-size file there is shaded again.
     #[arg(long)]
     skip_existing: bool,
     /// Progress: a bar on a terminal (auto), lines (human), JSON lines on stdout
@@ -133,7 +133,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         (Some(pattern), Some(frames)) => Inputs::Sequence { pattern, frames },
         _ => Inputs::List(&a.files),
     };
-    let all = jobs::expand(inputs, &output)?;
+    let all = jobs::All::new(inputs, &output)?;
     if a.task_count {
         let k = a.chunk_size.context("--task-count needs --chunk-size")?;
         anyhow::ensure!(k >= 1, "--chunk-size must be at least 1");
@@ -144,10 +144,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             .context("writing the task count to stdout")?;
         return Ok(ExitCode::SUCCESS);
     }
-    for j in &all {
-        check_extension(j)?;
-    }
-    let assigned = assign(&a, all)?;
+    let assigned = assign(&a, &all)?;
     let scene_path = a.scene.as_deref().context("--scene is required")?;
     let scene = common::load_scene(scene_path, a.lights.as_deref())?;
     let (backend, (name, uuid, driver)) = match open(&a) {
@@ -200,8 +197,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
     Ok(ExitCode::from(code))
 }
 
-/// The shard, the skipped frames, and a check that every frame left to shade exists.
-fn assign(a: &Args, all: Vec<Job>) -> Result<Assigned> {
+/// The shard, checked (names, collisions, inputs), the skipped frames, and a check
+/// that every frame left to shade exists.
+fn assign(a: &Args, all: &jobs::All) -> Result<Assigned> {
     let (jobs, task) = match (a.chunk_size, &a.task_index) {
         (Some(k), Some(i)) => {
             let (index, source) = jobs::task_index(i)?;
@@ -209,8 +207,19 @@ fn assign(a: &Args, all: Vec<Job>) -> Result<Assigned> {
             (jobs, Some(task))
         }
         (Some(_), None) => bail!("--chunk-size needs --task-index I|auto (or --task-count)"),
-        (None, _) => (all, None),
+        (None, _) => (all.jobs(0..all.len())?, None),
     };
+    for j in &jobs {
+        check_extension(j)?;
+    }
+    let mut scene_files: Vec<(&str, &std::path::Path)> = Vec::new();
+    if let Some(p) = &a.scene {
+        scene_files.push(("--scene", p));
+    }
+    if let Some(p) = &a.lights {
+        scene_files.push(("--lights", p));
+    }
+    all.check(&jobs, &scene_files)?;
     let frames = if jobs.iter().all(|j| j.frame.is_some()) && !jobs.is_empty() {
         let numbers: Vec<i64> = jobs.iter().filter_map(|j| j.frame).collect();
         frames::describe(&numbers)

@@ -13,6 +13,7 @@ use illum::cpu::reference;
 use illum::{Plan, PlanOptions};
 
 use crate::common::{self, BackendArg, Inputs};
+use crate::guard;
 use crate::report;
 
 /// The f32 backends the suite can hold to the reference.
@@ -78,6 +79,9 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<ExitCode> {
     if a.suite {
+        let shader_input: Vec<(&str, &std::path::Path)> =
+            a.shader.iter().map(|p| ("--shader", p.as_path())).collect();
+        guard::checked(&shader_input, &[("--json", a.json.as_ref())])?;
         let shader = match &a.shader {
             Some(path) => Some(
                 std::fs::read_to_string(path)
@@ -101,6 +105,20 @@ pub fn run(a: Args) -> Result<ExitCode> {
         lights: a.lights,
         max_gbuffer_mib: a.max_gbuffer_mib,
     };
+    let report_files: Vec<(String, PathBuf)> = a
+        .report
+        .iter()
+        .flat_map(|dir| {
+            report::FILES
+                .iter()
+                .map(|f| (format!("--report {f}"), dir.join(f)))
+        })
+        .collect();
+    let outputs: Vec<(&str, Option<&PathBuf>)> = report_files
+        .iter()
+        .map(|(what, path)| (what.as_str(), Some(path)))
+        .collect();
+    guard::claims(&inputs, &outputs)?;
     let (scene, gbuffer) = common::load(&inputs)?;
     let plan = Plan::for_gbuffer(&scene, &gbuffer, PlanOptions::new().full(a.full))?;
     let gpu = common::open(BackendArg::Gpu, &a.device)?;

@@ -10,6 +10,7 @@ use illum::cpu::reference;
 use illum::{io, Plan, PlanOptions};
 
 use crate::common::{self, BackendArg, DeviceArg};
+use crate::guard;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -32,6 +33,14 @@ pub struct Args {
 pub fn run(a: Args) -> Result<ExitCode> {
     let (w, h) = a.size;
     io::image_format(&a.out)?;
+    guard::checked(
+        &[],
+        &[
+            ("--out", Some(&a.out)),
+            ("--write-gbuffer", a.write_gbuffer.as_ref()),
+            ("--write-scene", a.write_scene.as_ref()),
+        ],
+    )?;
     let (scene, gbuffer) = illum::demo::default_scene(w, h);
     // All or nothing: every file is renamed into place only after the last line is out.
     let mut outputs = io::Outputs::new();

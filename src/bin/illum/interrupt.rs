@@ -22,7 +22,17 @@ static GRACEFUL: AtomicBool = AtomicBool::new(false);
 
 /// Starts listening. A failure to install (no threads, no pipe) leaves the default
 /// disposition, which still ends the process.
+///
+/// SIGXFSZ (a write past `ulimit -f`) is ignored, so that the write fails with EFBIG
+/// instead: an error the command reports and cleans up after (its temporary file
+/// removed; exit 74 in `batch`, 2 elsewhere), not a death by signal that leaves the
+/// temporary behind.
 pub fn install() {
+    #[cfg(unix)]
+    // SAFETY: setting a signal's disposition to SIG_IGN installs no handler code.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
     let Ok(mut signals) = Signals::new([SIGINT, SIGTERM]) else {
         return;
     };

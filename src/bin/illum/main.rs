@@ -7,6 +7,7 @@ mod common;
 mod conform;
 mod demo;
 mod devices;
+mod guard;
 mod interrupt;
 mod report;
 mod shade;

@@ -68,6 +68,16 @@ pub fn summary_text_for(c: &Comparison, device: &str, variant: &str, g: &GBuffer
 
 /// Stages summary.txt, report.json, heatmap.png, heatmap.svg, histogram.svg and
 /// mask.png in `dir` (created if missing), for the caller to commit.
+/// The files [`stage`] writes into a report folder.
+pub const FILES: [&str; 6] = [
+    "summary.txt",
+    "report.json",
+    "heatmap.png",
+    "heatmap.svg",
+    "histogram.svg",
+    "mask.png",
+];
+
 pub fn stage(dir: &Path, c: &Comparison, summary: &str, g: &GBuffer) -> Result<io::Outputs> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut outputs = io::Outputs::new();

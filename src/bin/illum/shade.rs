@@ -10,6 +10,7 @@ use serde::Serialize;
 use illum::{io, BackendKind, Diagnostics, Plan, PlanOptions, Run, Scene, Timings};
 
 use crate::common::{self, BackendArg, DeviceArg, Inputs, Opening};
+use crate::guard;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -41,6 +42,17 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let start = Instant::now();
     let since = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
     io::image_format(&a.out)?;
+    if let Some(mask) = &a.mask {
+        io::png_name(mask)?;
+    }
+    guard::claims(
+        &a.inputs,
+        &[
+            ("--out", Some(&a.out)),
+            ("--mask", a.mask.as_ref()),
+            ("--stats", a.stats.as_ref()),
+        ],
+    )?;
     // Device creation overlaps reading the inputs; joined on every path (`Opening`).
     let opening = Opening::start(a.backend, &a.device.device);
     let (scene, gbuffer) = common::load(&a.inputs)?;

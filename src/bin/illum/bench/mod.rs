@@ -70,6 +70,14 @@ fn variants(names: &[String]) -> Result<Vec<Variant>> {
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
+    crate::guard::checked(
+        &[],
+        &[
+            ("--json", a.json.as_ref()),
+            ("--markdown", a.markdown.as_ref()),
+            ("--plot", a.plot.as_ref()),
+        ],
+    )?;
     let variants = variants(&a.variants)?;
     let repeats = a.repeats as usize;
     let gpu = if a.backends.contains(&Backend::Gpu) {
