@@ -1,12 +1,14 @@
 //! Temporary names for atomic writes, the process-wide registry of live temporary
 //! files, and the removal of ones a killed run left behind.
 //!
-//! A temporary name is `.<prefix>~<hash>.<pid>@<ns>.<n>.illum-tmp`: at most 24 bytes of
-//! the output's name (for people reading a directory listing), a 64-bit FNV-1a hash of
-//! the whole name (so the name stays short for a 255-byte output name and still says
-//! which output it belongs to), the writing process's id and its PID namespace (the
-//! inode of `/proc/self/ns/pid`, 0 when unknown), and a per-process counter (so two
-//! writes to one name from one process never share a file).
+//! A temporary name is `.<prefix>~<hash>.<pid>@<ns>.<n>.illum-tmp`: at most 24 bytes
+//! of the output's name (for people reading a directory listing), a 64-bit FNV-1a hash
+//! of the whole name (so the name stays short for a 255-byte output name and still
+//! says which output it belongs to), the writing process's id and its PID namespace
+//! (in hex: a hash of the machine's boot id and the namespace's inode, so that two
+//! machines sharing a volume never look like one namespace; 0 when unknown), and a
+//! per-process counter (so two writes to one name from one process never share a
+//! file).
 //!
 //! Staleness is decided by a lock the kernel releases: the writer holds
 //! `flock(LOCK_EX)` on its temporary file from just after creating it until it was
@@ -176,7 +178,7 @@ fn tag(name: &std::ffi::OsStr) -> String {
 pub(crate) fn fresh_name(path: &Path, name: &std::ffi::OsStr) -> PathBuf {
     let n = COUNTER.fetch_add(1, SeqCst);
     path.with_file_name(format!(
-        "{}.{}@{}.{n}{SUFFIX}",
+        "{}.{}@{:x}.{n}{SUFFIX}",
         tag(name),
         std::process::id(),
         pid_namespace()
@@ -198,7 +200,7 @@ fn owner(file: &str, tag: &str) -> Option<Owner> {
     let (who, n) = rest.split_once('.')?;
     n.parse::<u64>().ok()?;
     let (pid, namespace) = match who.split_once('@') {
-        Some((pid, ns)) => (pid, Some(ns.parse::<u64>().ok()?)),
+        Some((pid, ns)) => (pid, Some(u64::from_str_radix(ns, 16).ok()?)),
         None => (who, None),
     };
     Some(Owner {
@@ -207,19 +209,21 @@ fn owner(file: &str, tag: &str) -> Option<Owner> {
     })
 }
 
-/// This process's PID namespace: the inode `/proc/self/ns/pid` names
-/// (`pid:[4026531836]`), or 0 when it cannot be read.
+/// This process's PID namespace on this machine since its boot: a hash of the boot id
+/// and of what `/proc/self/ns/pid` names (`pid:[4026531836]`, the same on every
+/// machine for the initial namespace), or 0 when either cannot be read.
 fn pid_namespace() -> u64 {
     static NAMESPACE: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
     *NAMESPACE.get_or_init(|| {
-        std::fs::read_link("/proc/self/ns/pid")
-            .ok()
-            .and_then(|l| {
-                let l = l.to_string_lossy().into_owned();
-                let digits = l.strip_prefix("pid:[")?.strip_suffix(']')?.to_string();
-                digits.parse::<u64>().ok()
-            })
-            .unwrap_or(0)
+        let boot = std::fs::read("/proc/sys/kernel/random/boot_id");
+        let ns = std::fs::read_link("/proc/self/ns/pid");
+        match (boot, ns) {
+            (Ok(mut boot), Ok(ns)) => {
+                boot.extend_from_slice(ns.as_os_str().as_encoded_bytes());
+                fnv1a(&boot).max(1)
+            }
+            _ => 0,
+        }
     })
 }
 
@@ -251,7 +255,9 @@ pub(crate) fn lock(_file: &std::fs::File) -> std::io::Result<()> {
 #[cfg(unix)]
 fn try_take(path: &Path) -> Option<std::fs::File> {
     use std::os::fd::AsRawFd;
-    let file = std::fs::File::open(path).ok()?;
+    // Open for writing (nothing is written): over NFS, flock is a POSIX lock, and an
+    // exclusive one needs a descriptor open for writing.
+    let file = std::fs::OpenOptions::new().write(true).open(path).ok()?;
     // SAFETY: flock on a file descriptor this process owns.
     let r = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
     (r == 0).then_some(file)
@@ -414,10 +420,10 @@ mod tests {
         };
         assert_eq!(parse(&file), Some((tag(name), old(77))));
         assert_eq!(parse(".a.exr.illum-tmp-77"), Some((tag(name), old(77))));
-        let with_ns = format!("{}.77@4026531836.3{SUFFIX}", tag(name));
+        let with_ns = format!("{}.77@f00d.3{SUFFIX}", tag(name));
         let owner = Owner {
             pid: 77,
-            namespace: Some(4_026_531_836),
+            namespace: Some(0xf00d),
         };
         assert_eq!(parse(&with_ns), Some((tag(name), owner)));
         assert_eq!(parse("a.exr"), None);

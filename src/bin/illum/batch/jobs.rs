@@ -179,8 +179,7 @@ fn resolved_pattern(input: &Pattern) -> Pattern {
 /// `others` when given): an error naming both. Compared by file identity.
 fn check_collisions(jobs: &[Job], others: Option<&[(&str, &Path)]>) -> Result<()> {
     let identity = |j: &Job, path: &Path| {
-        FileIdentity::of(path)
-            .map_err(|e| anyhow::anyhow!("{}: {} ({e})", path.display(), j.name()))
+        FileIdentity::of(path).map_err(|e| anyhow::anyhow!("{}: {}: {e}", j.name(), path.display()))
     };
     let mut inputs: HashMap<FileIdentity, String> = HashMap::new();
     for (what, path) in others.unwrap_or_default() {
