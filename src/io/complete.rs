@@ -300,6 +300,20 @@ mod tests {
         super::super::write_image(&exr, &image(37, 41)).unwrap();
         check_cuts(&exr, ImageFormat::Exr);
         assert_eq!(exr_size(&exr), Some((37, 41)));
+        // Scan lines, as other writers make them, in chunks of 16 lines (ZIP).
+        use exr::prelude::*;
+        let scan = d.join("scan.exr");
+        let encoding = Encoding {
+            compression: Compression::ZIP16,
+            blocks: Blocks::ScanLines,
+            line_order: LineOrder::Increasing,
+        };
+        let channels = SpecificChannels::rgb(|_: Vec2<usize>| (0.5f32, 0.25f32, 1.0f32));
+        Image::from_encoded_channels((37, 41), encoding, channels)
+            .write()
+            .to_file(&scan)
+            .unwrap();
+        check_cuts(&scan, ImageFormat::Exr);
         assert!(!is_complete(&d, ImageFormat::Exr, None), "a folder");
         assert!(
             !is_complete(&png, ImageFormat::Exr, None),

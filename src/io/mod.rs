@@ -175,7 +175,10 @@ impl Outputs {
     /// Writes `image` to `path` as EXR or PNG, by the extension (see [`write_image`]).
     pub fn image(&mut self, path: &Path, image: &crate::Image) -> Result<()> {
         match image_format(path)? {
-            ImageFormat::Exr => self.write(path, |tmp| exr::encode_image(tmp, path, image)),
+            ImageFormat::Exr => self.write(path, |tmp| {
+                exr::encode_image(tmp, path, image)?;
+                written_whole(tmp, path, ImageFormat::Exr, (image.width, image.height))
+            }),
             ImageFormat::Png => {
                 let bytes = png::srgb_bytes(image);
                 self.rgb8(path, image.width, image.height, &bytes)
@@ -187,7 +190,10 @@ impl Outputs {
     /// refused, since the bytes would not be what the name says.
     pub fn rgb8(&mut self, path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<()> {
         png_name(path)?;
-        self.write(path, |tmp| png::encode_rgb8(tmp, path, width, height, rgb))
+        self.write(path, |tmp| {
+            png::encode_rgb8(tmp, path, width, height, rgb)?;
+            written_whole(tmp, path, ImageFormat::Png, (width, height))
+        })
     }
 
     /// Writes a G-buffer to `path` (see [`exr::write_gbuffer`]).
@@ -225,6 +231,19 @@ impl Drop for Outputs {
             let _ = std::fs::remove_file(&staged.temporary);
         }
     }
+}
+
+/// Fails unless the image at `tmp` is complete (see [`complete`]): an encoder that
+/// writes its last bytes when dropped (the PNG encoder's IEND chunk) drops their error
+/// too, and a file without its end must not be renamed into place.
+fn written_whole(tmp: &Path, path: &Path, format: ImageFormat, size: (u32, u32)) -> Result<()> {
+    if complete::is_complete(tmp, format, Some(size)) {
+        return Ok(());
+    }
+    Err(Error::Image {
+        path: path.into(),
+        message: "the image was not written whole (its end is missing)".into(),
+    })
 }
 
 /// Fails unless `tmp` is still the file `locked` is: a writer that put a new file in
