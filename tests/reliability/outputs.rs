@@ -388,20 +388,32 @@ fn shade_on_a_full_disk_is_exit_2_and_commits_nothing() {
     let (_, g) = illum::demo::default_scene(96, 64);
     let big = i.dir.join("big.exr");
     io::exr::write_gbuffer(&big, &g, "ViewLayer", false).unwrap();
-    for out in ["o.png", "o.exr"] {
+    // The GPU (lavapipe) and the fast CPU backend: the image each hands over is
+    // written the same way, and each run must fail the same way.
+    for (backend, out) in [("cpu", "o.png"), ("cpu", "o.exr"), ("gpu", "o.png")] {
         let o = on_small_disk(
             8,
             &i.dir,
             &format!(
-                "\"$ILLUM\" shade --backend cpu --gbuffer {} --scene {} --out \"$T/{out}\" \
-                 --mask \"$T/m.png\"; echo \"shade $?\"; ls -A \"$T\"",
+                "\"$ILLUM\" shade --backend {backend} --device lavapipe --gbuffer {} \
+                 --scene {} --out \"$T/{out}\" --mask \"$T/m.png\"; echo \"shade $?\"; \
+                 ls -A \"$T\"",
                 s(&big),
                 s(&i.scene)
             ),
         );
-        assert_eq!(code_in(&o, "shade"), 2, "{out}: {}", stderr(&o));
+        assert_eq!(code_in(&o, "shade"), 2, "{backend} {out}: {}", stderr(&o));
+        assert!(
+            stderr(&o).contains("No space left"),
+            "{backend} {out}: {}",
+            stderr(&o)
+        );
         let listed = String::from_utf8_lossy(&o.stdout);
-        assert_eq!(listed.lines().count(), 1, "{out}: files left: {listed}");
+        assert_eq!(
+            listed.lines().count(),
+            1,
+            "{backend} {out}: files left: {listed}"
+        );
     }
 }
 
