@@ -1,7 +1,12 @@
 //! One error type for the library. Each variant carries the context a user needs to
 //! act on it: which file, which channel, which key, which light.
+//!
+//! Names in errors come from input files and command lines nobody checked: every
+//! string an error displays goes through [`escaped`] (or [`escaped_within`]), so that
+//! an error stays one line and no terminal escape reaches a terminal.
 
-use std::path::PathBuf;
+use std::borrow::Cow;
+use std::path::{Path, PathBuf};
 
 /// Everything that can go wrong in illum. New variants may be added, so match with
 /// a wildcard arm.
@@ -23,12 +28,16 @@ pub enum Error {
     NoDevice,
 
     /// `--device` matched nothing.
-    #[error("no Vulkan device matches `{wanted}`; devices found: {found}")]
+    #[error(
+        "no Vulkan device matches `{}`; devices found: {}",
+        name(wanted),
+        text(found)
+    )]
     DeviceNotFound { wanted: String, found: String },
 
     /// `--device auto` under a scheduler's GPU assignment (`CUDA_VISIBLE_DEVICES`, …)
     /// that names no device here. Never answered by falling back to another device.
-    #[error("{message}; devices found: {found}")]
+    #[error("{}; devices found: {}", text(message), text(found))]
     AssignedDeviceMissing { message: String, found: String },
 
     /// The validation layer was required (tests) but is not installed.
@@ -99,22 +108,32 @@ pub enum Error {
     NoMemoryType { bytes: u64 },
 
     /// WGSL → SPIR-V compilation failed (a bug in illum, never user input).
-    #[error("shader variant {variant}: {stage} failed: {message}")]
+    #[error("shader variant {}: {stage} failed: {}", name(variant), text(message))]
     Shader {
         variant: String,
         stage: &'static str,
         message: String,
     },
 
+    /// WGSL given in place of illum's shader does not compile; `at` is the line and
+    /// column (1-based) where naga found the error.
+    #[error("{}: {}{stage} failed: {}", origin_name(origin), line_column(*at), text(message))]
+    ShaderSource {
+        origin: String,
+        stage: &'static str,
+        at: Option<(u32, u32)>,
+        message: String,
+    },
+
     /// A file could not be read or written.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {}", shown(path), text(&source.to_string()))]
     Io {
         path: PathBuf,
         source: std::io::Error,
     },
 
     /// The scene is malformed: `key` is a path such as `lights[2].intensity`.
-    #[error("{origin}: {key}: {message}")]
+    #[error("{}: {}: {}", origin_name(origin), name(key), text(message))]
     Scene {
         origin: String,
         key: String,
@@ -122,11 +141,14 @@ pub enum Error {
     },
 
     /// The G-buffer is malformed.
-    #[error("{origin}: {message}")]
+    #[error("{}: {}", origin_name(origin), text(message))]
     GBuffer { origin: String, message: String },
 
     /// The G-buffer lacks channels the plan reads.
-    #[error("{origin}: no {channels} channels; this scene needs them for {needed_for}")]
+    #[error(
+        "{}: no {channels} channels; this scene needs them for {needed_for}",
+        origin_name(origin)
+    )]
     MissingChannel {
         origin: String,
         /// The channel names looked for, e.g. `Position.X/Y/Z`.
@@ -142,8 +164,10 @@ pub enum Error {
     /// An input claims more memory than its budget allows (see
     /// [`crate::io::exr::ReadOptions`]): nothing was allocated for it.
     #[error(
-        "{origin}: {what} claims {} of decoded samples, over the budget of {} \
+        "{}: {} claims {} of decoded samples, over the budget of {} \
          (--max-gbuffer-mib, or ReadOptions::max_bytes)",
+        origin_name(origin),
+        name(what),
         crate::error::bytes(*claimed),
         crate::error::bytes(*budget)
     )]
@@ -155,7 +179,7 @@ pub enum Error {
     },
 
     /// An input file is larger than its cap; it was not read.
-    #[error("{}: {} bytes, over the cap of {} for {what}", path.display(), size, cap)]
+    #[error("{}: {} bytes, over the cap of {} for {what}", shown(path), size, cap)]
     TooLarge {
         path: PathBuf,
         what: &'static str,
@@ -164,11 +188,11 @@ pub enum Error {
     },
 
     /// An image file could not be decoded or encoded.
-    #[error("{}: {message}", path.display())]
+    #[error("{}: {}", shown(path), text(message))]
     Image { path: PathBuf, message: String },
 
     /// A caller's device lacks what illum needs (see `gpu::engine::requirements`).
-    #[error("the device does not meet illum's requirements: {requirement}")]
+    #[error("the device does not meet illum's requirements: {}", text(requirement))]
     DeviceUnsupported { requirement: String },
 
     /// A frame slot outside the engine's `frames_in_flight`.
@@ -176,7 +200,7 @@ pub enum Error {
     FrameSlot { slot: usize, slots: usize },
 
     /// A caller's GPU buffer is missing or too small for what the plan reads.
-    #[error("GPU input {input}: {message}")]
+    #[error("GPU input {input}: {}", text(message))]
     GpuInput {
         input: &'static str,
         message: String,
@@ -292,6 +316,13 @@ pub enum Mismatch {
     OutsideBuffer { offset: u64, range: u64, size: u64 },
 }
 
+/// "line 20, column 33: " in front of a message, when the place is known.
+fn line_column(at: Option<(u32, u32)>) -> String {
+    at.map_or(String::new(), |(line, column)| {
+        format!("line {line}, column {column}: ")
+    })
+}
+
 /// "pass 3, binding 4: " (or less) in front of a message.
 fn site(pass: Option<usize>, binding: Option<usize>) -> String {
     match (pass, binding) {
@@ -347,3 +378,130 @@ pub(crate) fn bytes(n: u64) -> String {
 
 /// illum's result type.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// The most bytes [`escaped`] shows of one name (a key, a layer, a channel, a device):
+/// enough for any name a person gave, while a hostile one (a 10 MB key) stays short.
+pub const NAME_CAP: usize = 256;
+
+/// The most bytes an error shows of a path or of a message that may quote names
+/// (a parser's, a decoder's): a path as long as Linux allows (`PATH_MAX`) fits.
+pub const TEXT_CAP: usize = 4096;
+
+/// `text` as one printable line of at most [`NAME_CAP`] bytes (see [`escaped_within`]).
+pub fn escaped(text: &str) -> Cow<'_, str> {
+    escaped_within(text, NAME_CAP)
+}
+
+/// `text` as one printable line: control characters (C0, DEL, C1) as `\n`, `\r`,
+/// `\t`, `\x1b` or `\u{9b}`, and the Unicode line separators and bidirectional
+/// overrides, which reorder or break what a terminal shows, as `\u{202e}`; any other
+/// character, `Vüé层🌈` say, as itself. Past `cap` bytes the rest is left out and a
+/// marker says how long `text` was: `…(10485760 bytes in all)`. Backslashes are kept,
+/// so escaping twice changes nothing.
+pub fn escaped_within(text: &str, cap: usize) -> Cow<'_, str> {
+    if text.len() <= cap && !text.chars().any(needs_escape) {
+        return Cow::Borrowed(text);
+    }
+    let mut out = String::with_capacity(text.len().min(cap) + 32);
+    for c in text.chars() {
+        let before = out.len();
+        push_escaped(&mut out, c);
+        if out.len() > cap {
+            out.truncate(before);
+            out += &format!("…({} bytes in all)", text.len());
+            break;
+        }
+    }
+    Cow::Owned(out)
+}
+
+fn needs_escape(c: char) -> bool {
+    c.is_control()
+        || matches!(c, '\u{2028}' | '\u{2029}' | '\u{202a}'..='\u{202e}' | '\u{2066}'..='\u{2069}')
+}
+
+fn push_escaped(out: &mut String, c: char) {
+    use std::fmt::Write;
+    match c {
+        '\n' => out.push_str("\\n"),
+        '\r' => out.push_str("\\r"),
+        '\t' => out.push_str("\\t"),
+        c if needs_escape(c) && (c as u32) < 0x80 => {
+            let _ = write!(out, "\\x{:02x}", c as u32);
+        }
+        c if needs_escape(c) => {
+            let _ = write!(out, "\\u{{{:x}}}", c as u32);
+        }
+        c => out.push(c),
+    }
+}
+
+/// A name, escaped and capped at [`NAME_CAP`].
+fn name(text: &str) -> Cow<'_, str> {
+    escaped(text)
+}
+
+/// A message or list that may quote names, escaped and capped at [`TEXT_CAP`].
+fn text(text: &str) -> Cow<'_, str> {
+    escaped_within(text, TEXT_CAP)
+}
+
+/// Where an error came from: a path (or "scene"), capped like one.
+fn origin_name(origin: &str) -> Cow<'_, str> {
+    escaped_within(origin, TEXT_CAP)
+}
+
+/// A path, escaped and capped at [`TEXT_CAP`].
+fn shown(path: &Path) -> String {
+    escaped_within(&path.display().to_string(), TEXT_CAP).into_owned()
+}
+
+/// `message` with each name it quotes between backticks capped at [`NAME_CAP`]:
+/// serde's messages quote the key they refused (`unknown field `…``).
+pub(crate) fn quoted_names_capped(message: &str) -> Cow<'_, str> {
+    if message.len() <= NAME_CAP {
+        return Cow::Borrowed(message);
+    }
+    let mut out = String::new();
+    for (k, part) in message.split('`').enumerate() {
+        if k > 0 {
+            out.push('`');
+        }
+        // Odd parts are between backticks.
+        if k % 2 == 1 {
+            out += &escaped(part);
+        } else {
+            out += part;
+        }
+    }
+    Cow::Owned(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn control_characters_are_escaped_and_other_text_kept() {
+        assert_eq!(escaped("Vüé层🌈"), "Vüé层🌈");
+        assert_eq!(escaped("a\nb\x1b[31mc\td\r"), "a\\nb\\x1b[31mc\\td\\r");
+        assert_eq!(
+            escaped("\u{7f}\u{9b}\u{202e}\0"),
+            "\\x7f\\u{9b}\\u{202e}\\x00"
+        );
+        let once = escaped("x\ny").into_owned();
+        assert_eq!(escaped(&once), once);
+    }
+
+    #[test]
+    fn long_names_are_capped_with_their_length() {
+        let long = "层".repeat(1000);
+        let e = escaped(&long);
+        assert!(e.len() <= NAME_CAP + 32, "{}", e.len());
+        assert!(e.ends_with("…(3000 bytes in all)"), "{e}");
+        assert!(e.starts_with("层层"));
+        let msg = format!("unknown field `{}`, expected `eye`", "k".repeat(10_000));
+        let m = quoted_names_capped(&msg);
+        assert!(m.len() < 400 && m.ends_with("`, expected `eye`"), "{m}");
+    }
+}

@@ -290,11 +290,13 @@ impl GBuffer {
                 let handles: Vec<_> = classes
                     .chunks_mut(per)
                     .enumerate()
-                    .map(|(k, part)| s.spawn(move || self.summarise(k * per, part)))
+                    .map(|(k, part)| {
+                        crate::threads::spawn(s, move || self.summarise(k * per, part))
+                    })
                     .collect();
                 handles
                     .into_iter()
-                    .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+                    .map(crate::threads::Task::join)
                     .collect()
             });
             let mut diagnostics = Diagnostics::default();

@@ -42,6 +42,7 @@ pub mod scene;
 pub mod shader;
 mod spirv;
 pub mod suite;
+mod threads;
 pub mod tolerance;
 mod vk;
 

@@ -190,6 +190,40 @@ fn parsed() -> Result<&'static Parsed> {
         .map_err(|m| err("(all)", "parse/validate", m))
 }
 
+/// Checks that `source`, WGSL given in place of illum's shader
+/// ([`crate::gpu::GpuOptions::shader_source`]), parses and validates as written, so
+/// that a mistake in it is one error with its line before anything runs, not a
+/// failure of every variant compiled from it. `origin` names it in the error.
+pub fn check_source(source: &str, origin: &str) -> Result<()> {
+    let at = |l: Option<naga::SourceLocation>| l.map(|l| (l.line_number, l.line_position));
+    let module = naga::front::wgsl::parse_str(source).map_err(|e| Error::ShaderSource {
+        origin: origin.into(),
+        stage: "parse",
+        at: at(e.location(source)),
+        message: e.message().into(),
+    })?;
+    validator()
+        .validate(&module)
+        .map_err(|e| Error::ShaderSource {
+            origin: origin.into(),
+            stage: "validation",
+            at: at(e.location(source)),
+            message: error_chain(e.as_inner()),
+        })?;
+    Ok(())
+}
+
+/// An error and its sources, one after another on one line.
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut next = e.source();
+    while let Some(cause) = next {
+        text += &format!(": {cause}");
+        next = cause.source();
+    }
+    text
+}
+
 /// The parsed, validated module before specialisation (for layout checks).
 pub fn module() -> Result<&'static naga::Module> {
     Ok(&parsed()?.module)

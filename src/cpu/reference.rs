@@ -172,7 +172,7 @@ fn shade_inner(scene: &Scene, gbuffer: &GBuffer, position_error: Option<&[f64]>)
             .enumerate()
         {
             let lights = &lights;
-            s.spawn(move || {
+            crate::threads::spawn(s, move || {
                 for (j, (v, b)) in vs.iter_mut().zip(bs.iter_mut()).enumerate() {
                     let i = k * chunk + j;
                     if gbuffer.classify(i) == PixelClass::Surface {

@@ -373,7 +373,7 @@ fn concatenate(runs: &[Vec<Vec<u32>>], ranges: &[[u32; 2]], indices: &mut [u32])
             let [last, count] = ranges[end - 1];
             let (share, after) = rest.split_at_mut((last + count - ranges[start][0]) as usize);
             rest = after;
-            s.spawn(move || {
+            crate::threads::spawn(s, move || {
                 let mut at = 0;
                 for c in start..end {
                     for run in runs {

@@ -290,12 +290,12 @@ pub(crate) fn parallel_chunks<T: Send>(
         let work = &work;
         let handles: Vec<_> = (0..count)
             .step_by(per)
-            .map(|start| s.spawn(move || work(start..(start + per).min(count))))
+            .map(|start| crate::threads::spawn(s, move || work(start..(start + per).min(count))))
             .collect();
         handles
             .into_iter()
             // A panic in a culling thread is a bug: it goes on as that panic.
-            .flat_map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+            .flat_map(crate::threads::Task::join)
             .collect()
     })
 }

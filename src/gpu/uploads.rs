@@ -149,7 +149,7 @@ impl Uploads {
         let pixels = first..first + chunk.count as usize;
         // Each channel is filled on its own thread: they are independent.
         std::thread::scope(|s| {
-            s.spawn(|| {
+            crate::threads::spawn(s, || {
                 let dst = as_f32(normals.bytes_mut());
                 let n = gbuffer.normals();
                 fill_span(dst, PIXEL_FLOATS, classes, n, pixels.clone(), |&v| v);
@@ -160,7 +160,7 @@ impl Uploads {
             if let (Some(b), Some(ps)) = (positions, gbuffer.positions()) {
                 let eye = glam::DVec3::from_array(scene.eye);
                 let pixels = pixels.clone();
-                s.spawn(move || {
+                crate::threads::spawn(s, move || {
                     let dst = as_f32(b.bytes_mut());
                     fill_span(dst, PIXEL_FLOATS, classes, ps, pixels, |&p| {
                         pack::eye_relative(p, eye)
@@ -176,7 +176,7 @@ impl Uploads {
             ] {
                 if let (Some(b), Some(data)) = (b, data) {
                     let pixels = pixels.clone();
-                    s.spawn(move || {
+                    crate::threads::spawn(s, move || {
                         let dst = as_f32(b.bytes_mut());
                         fill_span(dst, PIXEL_FLOATS, classes, data, pixels, |&v| v);
                     });
@@ -184,7 +184,7 @@ impl Uploads {
             }
             if let (Some(b), Some(data)) = (shininess, layers.shininess.as_deref()) {
                 let pixels = pixels.clone();
-                s.spawn(move || {
+                crate::threads::spawn(s, move || {
                     fill_span(as_f32(b.bytes_mut()), 1, classes, data, pixels, |&v| [v]);
                 });
             }

@@ -297,13 +297,13 @@ pub(super) fn parse_parallel(text: &str) -> Option<Scene> {
         let handles: Vec<_> = (0..starts.len())
             .map(|k| {
                 let (start, stop) = (starts[k], starts.get(k + 1).map(|&n| n - 1));
-                s.spawn(move || parse_run(text, start, stop))
+                crate::threads::spawn(s, move || parse_run(text, start, stop))
             })
             .collect();
+        // A panic while parsing is a bug: it goes on as that panic.
         handles
             .into_iter()
-            // A panic while parsing is a bug: it goes on as that panic.
-            .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+            .map(crate::threads::Task::join)
             .collect()
     });
     let runs: Vec<(Vec<Vec<Light>>, usize)> = runs.into_iter().collect::<Option<_>>()?;

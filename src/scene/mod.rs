@@ -185,14 +185,16 @@ impl Scene {
         let de = &mut serde_json::Deserializer::from_str(text);
         let scene: Scene = serde_path_to_error::deserialize(de).map_err(|e| {
             let key = e.path().to_string();
+            // Capped here, not only when shown: a 10 MB key would be held twice more.
             Error::Scene {
                 origin: origin.into(),
                 key: if key == "." {
                     "(top level)".into()
                 } else {
-                    key
+                    crate::error::escaped(&key).into_owned()
                 },
-                message: e.into_inner().to_string(),
+                message: crate::error::quoted_names_capped(&e.into_inner().to_string())
+                    .into_owned(),
             }
         })?;
         Ok(scene)
@@ -422,7 +424,7 @@ fn per_run<T: Send>(lights: &[Light], work: impl Fn(usize, &[Light]) -> T + Sync
         let handles: Vec<_> = runs
             .chunks(per)
             .map(|share| {
-                s.spawn(move || {
+                crate::threads::spawn(s, move || {
                     share
                         .iter()
                         .map(|&(first, run)| work(first, run))
@@ -433,7 +435,7 @@ fn per_run<T: Send>(lights: &[Light], work: impl Fn(usize, &[Light]) -> T + Sync
         handles
             .into_iter()
             // A panic while validating or hashing is a bug: it goes on as that panic.
-            .flat_map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+            .flat_map(crate::threads::Task::join)
             .collect()
     })
 }

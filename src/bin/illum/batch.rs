@@ -7,7 +7,6 @@ mod outcome;
 mod pipeline;
 mod progress;
 
-use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -138,10 +137,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let k = a.chunk_size.context("--task-count needs --chunk-size")?;
         anyhow::ensure!(k >= 1, "--chunk-size must be at least 1");
         // The count is the whole answer, so failing to write it is an error (exit 2).
-        let mut out = std::io::stdout().lock();
-        writeln!(out, "{}", frames::chunk_count(all.len(), k))
-            .and_then(|()| out.flush())
-            .context("writing the task count to stdout")?;
+        common::out(&format!("{}\n", frames::chunk_count(all.len(), k)))
+            .context("writing the task count")?;
         return Ok(ExitCode::SUCCESS);
     }
     for j in &all {

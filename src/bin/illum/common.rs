@@ -106,37 +106,54 @@ pub fn write_text(path: &Path, text: &str) -> Result<()> {
 /// inputs are read; the thread is always joined, also when the command fails before
 /// it needs the device, because a process that exits while a thread is inside
 /// `vkCreateDevice` runs the driver's destructors under it (and crashes).
+///
+/// When no thread can be started (`ulimit -v`, `ulimit -u`), the device is opened on
+/// this thread in [`Opening::finish`] instead: later, never a panic.
 pub struct Opening {
     gpu: Option<std::thread::JoinHandle<illum::Result<Gpu>>>,
     backend: BackendArg,
+    device: String,
+}
+
+fn open_gpu(device: String) -> illum::Result<Gpu> {
+    Gpu::new(GpuOptions {
+        device,
+        ..Default::default()
+    })
 }
 
 impl Opening {
     pub fn start(backend: BackendArg, device: &str) -> Opening {
-        let gpu = (backend == BackendArg::Gpu).then(|| {
-            let device = device.to_string();
-            std::thread::spawn(move || {
-                Gpu::new(GpuOptions {
-                    device,
-                    ..Default::default()
-                })
+        let gpu = (backend == BackendArg::Gpu)
+            .then(|| {
+                let device = device.to_string();
+                std::thread::Builder::new()
+                    .name("open-device".into())
+                    .spawn(move || open_gpu(device))
+                    .ok()
             })
-        });
-        Opening { gpu, backend }
+            .flatten();
+        Opening {
+            gpu,
+            backend,
+            device: device.to_string(),
+        }
     }
 
     /// The opened backend.
     pub fn finish(mut self) -> Result<Box<dyn Backend>> {
         Ok(match self.backend {
-            BackendArg::Gpu => Box::new(join(self.gpu.take())?),
+            BackendArg::Gpu => Box::new(match self.gpu.take() {
+                Some(handle) => join(handle)?,
+                None => open_gpu(std::mem::take(&mut self.device))?,
+            }),
             BackendArg::Cpu => Box::new(FastCpu),
             BackendArg::Reference => Box::new(ReferenceCpu),
         })
     }
 }
 
-fn join(handle: Option<std::thread::JoinHandle<illum::Result<Gpu>>>) -> Result<Gpu> {
-    let handle = handle.context("the GPU was not being opened")?;
+fn join(handle: std::thread::JoinHandle<illum::Result<Gpu>>) -> Result<Gpu> {
     match handle.join() {
         Ok(gpu) => Ok(gpu?),
         Err(panic) => std::panic::resume_unwind(panic),
@@ -174,14 +191,48 @@ pub fn variant_name(run: &Run) -> String {
     )
 }
 
-/// Prints `text` to standard output and flushes it, so that a full disk or a closed
-/// pipe is an error the command reports (exit 2) before it commits its files, not a
-/// panic.
+/// Prints `text` to standard output and flushes it, so that a full disk, a closed
+/// pipe or a closed descriptor is an error the command reports (exit 2) before it
+/// commits its files, not a panic or a report lost without a word.
 pub fn out(text: &str) -> Result<()> {
     use std::io::Write;
+    check_stdout()?;
     let mut stdout = std::io::stdout().lock();
     stdout
         .write_all(text.as_bytes())
         .and_then(|()| stdout.flush())
         .context("writing standard output")
+}
+
+/// Fails when standard output was closed at start (see [`stdout_was_closed`]):
+/// [`out`] checks it, and commands that run long before they report check it first.
+pub fn check_stdout() -> Result<()> {
+    anyhow::ensure!(
+        !stdout_was_closed(),
+        "writing standard output: it was closed when illum started (`>&-`); \
+         redirect it to a file or /dev/null instead"
+    );
+    Ok(())
+}
+
+/// Whether descriptor 1 was closed when the process started. Rust's runtime opens
+/// /dev/null over a closed standard descriptor before `main`, after which writes
+/// succeed and the report is lost without a word; so this is recorded earlier, by a
+/// function the loader runs before the runtime starts (`.init_array`).
+pub fn stdout_was_closed() -> bool {
+    STDOUT_CLOSED.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+static STDOUT_CLOSED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+#[cfg(target_os = "linux")]
+#[used]
+#[link_section = ".init_array"]
+static RECORD_STDOUT: extern "C" fn() = record_stdout;
+
+#[cfg(target_os = "linux")]
+extern "C" fn record_stdout() {
+    // SAFETY: F_GETFD reads a descriptor's flags; it touches no memory.
+    let closed = unsafe { libc::fcntl(1, libc::F_GETFD) } == -1;
+    STDOUT_CLOSED.store(closed, std::sync::atomic::Ordering::Relaxed);
 }

@@ -77,12 +77,17 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
+    // The summary is the point of the run: no stdout, no run.
+    common::check_stdout()?;
     if a.suite {
         let shader = match &a.shader {
-            Some(path) => Some(
-                std::fs::read_to_string(path)
-                    .with_context(|| format!("reading {}", path.display()))?,
-            ),
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                // Before any case: one error with its line, not a failure per variant.
+                illum::shader::check_source(&text, &path.display().to_string())?;
+                Some(text)
+            }
             None => None,
         };
         return suite::run(&suite::Options {

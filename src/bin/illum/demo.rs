@@ -27,11 +27,37 @@ pub struct Args {
     write_gbuffer: Option<PathBuf>,
     #[arg(long, value_name = "SCENE.json")]
     write_scene: Option<PathBuf>,
+    /// The most memory the demo's G-buffer may take, in MiB (width x height x its nine
+    /// f32 channels), as `shade` counts a G-buffer file; checked before anything is made.
+    #[arg(long, value_name = "MIB", default_value_t = illum::io::exr::ReadOptions::DEFAULT_MAX_BYTES >> 20)]
+    max_gbuffer_mib: u64,
+}
+
+/// Normal, Position and DiffCol: three f32 channels each.
+const GBUFFER_BYTES_PER_PIXEL: u64 = 9 * 4;
+
+/// Refuses a size whose G-buffer is over the budget before it is made: 16384x16384
+/// would take 9 GiB for the G-buffer alone and more to shade and check it.
+fn check_budget(a: &Args) -> Result<()> {
+    let (w, h) = a.size;
+    let claimed = u64::from(w) * u64::from(h) * GBUFFER_BYTES_PER_PIXEL;
+    let budget = a.max_gbuffer_mib.saturating_mul(1 << 20);
+    if claimed > budget {
+        return Err(illum::Error::Budget {
+            origin: format!("demo --size {w}x{h}"),
+            what: "the demo's G-buffer".into(),
+            claimed,
+            budget,
+        }
+        .into());
+    }
+    Ok(())
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
     let (w, h) = a.size;
     io::image_format(&a.out)?;
+    check_budget(&a)?;
     let (scene, gbuffer) = illum::demo::default_scene(w, h);
     // All or nothing: every file is renamed into place only after the last line is out.
     let mut outputs = io::Outputs::new();

@@ -61,6 +61,10 @@ enum Command {
     Devices(devices::Args),
 }
 
+/// The most bytes of the error line: room for two paths as long as Linux allows and
+/// the names in them, each capped by the library (`illum::error::NAME_CAP`).
+const LINE_CAP: usize = 16 << 10;
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     interrupt::install();
@@ -77,7 +81,10 @@ fn main() -> ExitCode {
         Err(e) => {
             // Not eprintln!: an unwritable stderr must not turn exit 2 into a panic.
             use std::io::Write;
-            let _ = writeln!(std::io::stderr(), "illum: error: {e:#}");
+            // Escaped whole: contexts quote paths and names the library never saw.
+            let text = format!("{e:#}");
+            let line = illum::error::escaped_within(&text, LINE_CAP);
+            let _ = writeln!(std::io::stderr(), "illum: error: {line}");
             ExitCode::from(2)
         }
     }

@@ -128,7 +128,7 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<Run> {
         .collect();
     std::thread::scope(|s| {
         for _ in 0..threads {
-            s.spawn(|| {
+            crate::threads::spawn(s, || {
                 let mut scratch = Scratch::default();
                 loop {
                     let ty = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);

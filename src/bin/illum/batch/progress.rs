@@ -58,15 +58,44 @@ pub struct Progress {
 
 /// One line on stdout. A closed stdout (a driver that went away) must not stop the
 /// frames, so write errors are dropped, here and in [`log`].
+/// Human and openjd lines are escaped whole (`illum::error::escaped_within`): they
+/// quote file names and errors, which may hold newlines or terminal escapes.
 fn line(text: &str) {
+    raw_line(&shown(text));
+}
+
+fn raw_line(text: &str) {
     let mut out = std::io::stdout().lock();
     let _ = writeln!(out, "{text}");
     let _ = out.flush();
 }
 
-/// One line on stderr.
+/// One JSON line on stdout. serde escapes C0 controls already; DEL, C1 and the
+/// Unicode line separators it leaves raw are written as `\u` escapes too, so that the
+/// line stays valid JSON and inert on a terminal.
+fn json_line(value: &Value) {
+    let text = value.to_string();
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        if shown(c.encode_utf8(&mut [0; 4])).len() > c.len_utf8() {
+            out += &format!("\\u{:04x}", c as u32);
+        } else {
+            out.push(c);
+        }
+    }
+    raw_line(&out);
+}
+
+/// The most bytes of one progress line: room for two long paths and an error.
+const LINE_CAP: usize = 16 << 10;
+
+fn shown(text: &str) -> std::borrow::Cow<'_, str> {
+    illum::error::escaped_within(text, LINE_CAP)
+}
+
+/// One line on stderr, escaped like [`line`].
 pub fn log(text: &str) {
-    let _ = writeln!(std::io::stderr().lock(), "{text}");
+    let _ = writeln!(std::io::stderr().lock(), "{}", shown(text));
 }
 
 fn job_json(event: &str, j: &Job) -> serde_json::Map<String, Value> {
@@ -115,7 +144,7 @@ impl Progress {
 
     fn human(&self, text: &str) {
         match &self.bar {
-            Some(bar) => bar.println(text),
+            Some(bar) => bar.println(shown(text)),
             None => log(text),
         }
     }
@@ -127,19 +156,16 @@ impl Progress {
             .task
             .map(|t| format!("task {} of {} ({})", t.index, t.count, t.source));
         match self.mode {
-            Mode::Json => line(
-                &json!({
-                    "event": "start",
-                    "host": s.host,
-                    "version": version,
-                    "device": {"name": s.device_name, "uuid": s.device_uuid, "driver": s.device_driver},
-                    "assignment": s.assignment,
-                    "task": s.task.map(|t| json!({"index": t.index, "count": t.count, "source": t.source})),
-                    "frames": s.frames,
-                    "total": s.total,
-                })
-                .to_string(),
-            ),
+            Mode::Json => json_line(&json!({
+                "event": "start",
+                "host": s.host,
+                "version": version,
+                "device": {"name": s.device_name, "uuid": s.device_uuid, "driver": s.device_driver},
+                "assignment": s.assignment,
+                "task": s.task.map(|t| json!({"index": t.index, "count": t.count, "source": t.source})),
+                "frames": s.frames,
+                "total": s.total,
+            })),
             Mode::None => {}
             _ => {
                 let text = format!(
@@ -181,7 +207,7 @@ impl Progress {
             Mode::Json => {
                 let mut m = job_json("skip", j);
                 m.insert("reason".into(), json!("output exists"));
-                line(&Value::Object(m).to_string());
+                json_line(&Value::Object(m));
             }
             Mode::Openjd => line(&format!("openjd_progress: {}", self.percent(n))),
             Mode::None => {}
@@ -200,7 +226,7 @@ impl Progress {
             Mode::Json => {
                 let mut m = job_json("frame", j);
                 m.insert("ms".into(), json!((ms * 1e3).round() / 1e3));
-                line(&Value::Object(m).to_string());
+                json_line(&Value::Object(m));
             }
             Mode::Openjd => {
                 line(&format!(
@@ -231,7 +257,7 @@ impl Progress {
                 let mut m = job_json("fail", j);
                 m.insert("error".into(), json!(error));
                 m.insert("exit_code".into(), json!(code));
-                line(&Value::Object(m).to_string());
+                json_line(&Value::Object(m));
                 // stdout belongs to the driver; the log gets the error too.
                 log(&format!("illum: {}: {error}", j.name()));
             }
@@ -273,19 +299,16 @@ impl Progress {
             interrupted.map_or(String::new(), |s| format!(", stopped by {s}"))
         );
         match self.mode {
-            Mode::Json => line(
-                &json!({
-                    "event": "end",
-                    "done": c.done,
-                    "skipped": c.skipped,
-                    "failed": c.failed,
-                    "total": self.total,
-                    "ms": (secs * 1e6).round() / 1e3,
-                    "interrupted": interrupted,
-                    "exit_code": code,
-                })
-                .to_string(),
-            ),
+            Mode::Json => json_line(&json!({
+                "event": "end",
+                "done": c.done,
+                "skipped": c.skipped,
+                "failed": c.failed,
+                "total": self.total,
+                "ms": (secs * 1e6).round() / 1e3,
+                "interrupted": interrupted,
+                "exit_code": code,
+            })),
             Mode::Openjd => line(&format!("openjd_status: {summary}")),
             Mode::None => {}
             _ => line(&summary),

@@ -136,39 +136,50 @@ pub fn contributing_pairs(scene: &Scene, g: &GBuffer) -> u64 {
         .collect();
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let per = surface.len().div_ceil(threads).max(1);
-    std::thread::scope(|s| {
-        let handles: Vec<_> = surface
-            .chunks(per)
-            .map(|chunk| {
-                let (grid, lights) = (&grid, &lights);
-                s.spawn(move || {
-                    let mut count = 0u64;
-                    for &i in chunk {
-                        let p = DVec3::from_array(positions[i].map(|c| c as f64));
-                        let n = DVec3::from_array(g.normals()[i].map(|c| c as f64));
-                        let [cx, cy, cz] = key(p);
-                        for dz in -1..=1 {
-                            for dy in -1..=1 {
-                                for dx in -1..=1 {
-                                    let Some(list) = grid.get(&[cx + dx, cy + dy, cz + dz]) else {
-                                        continue;
-                                    };
-                                    for &k in list {
-                                        let (lp, r) = lights[k as usize];
-                                        let v = lp - p;
-                                        if v.length() <= r && n.dot(v) > 0.0 {
-                                            count += 1;
-                                        }
-                                    }
-                                }
+    let (grid, lights) = (&grid, &lights);
+    let count_chunk = |chunk: &[usize]| -> u64 {
+        let mut count = 0u64;
+        for &i in chunk {
+            let p = DVec3::from_array(positions[i].map(|c| c as f64));
+            let n = DVec3::from_array(g.normals()[i].map(|c| c as f64));
+            let [cx, cy, cz] = key(p);
+            for dz in -1..=1 {
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        let Some(list) = grid.get(&[cx + dx, cy + dy, cz + dz]) else {
+                            continue;
+                        };
+                        for &k in list {
+                            let (lp, r) = lights[k as usize];
+                            let v = lp - p;
+                            if v.length() <= r && n.dot(v) > 0.0 {
+                                count += 1;
                             }
                         }
                     }
-                    count
-                })
+                }
+            }
+        }
+        count
+    };
+    let count_chunk = &count_chunk;
+    std::thread::scope(|s| {
+        // A chunk whose thread the system refuses (`ulimit -u`) is counted here.
+        let handles: Vec<_> = surface
+            .chunks(per)
+            .map(|chunk| {
+                std::thread::Builder::new()
+                    .spawn_scoped(s, move || count_chunk(chunk))
+                    .map_err(|_| chunk)
             })
             .collect();
-        handles.into_iter().map(|h| h.join().unwrap_or(0)).sum()
+        handles
+            .into_iter()
+            .map(|h| match h {
+                Ok(h) => h.join().unwrap_or(0),
+                Err(chunk) => count_chunk(chunk),
+            })
+            .sum()
     })
 }
 

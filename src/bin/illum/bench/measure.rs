@@ -176,7 +176,13 @@ pub fn flops_per_pixel_light(variant: Variant) -> f64 {
 pub fn measure_machine() -> Machine {
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let fma = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..threads).map(|_| s.spawn(fma_rate)).collect();
+        // Threads the system refuses (`ulimit -u`) are left out of the rate.
+        let handles: Vec<_> = (0..threads)
+            .filter_map(|_| std::thread::Builder::new().spawn_scoped(s, fma_rate).ok())
+            .collect();
+        if handles.is_empty() {
+            return fma_rate();
+        }
         handles
             .into_iter()
             .map(|h| h.join().unwrap_or(0.0))

@@ -69,7 +69,31 @@ fn variants(names: &[String]) -> Result<Vec<Variant>> {
         .collect()
 }
 
+/// The most lights one bench case may ask for (`--lights`, `--many-lights`,
+/// `--dense-lights`): as many as the largest scene file holds (`io::SCENE_JSON_CAP`,
+/// about 256 bytes a light). A case holds its lights a few times over (scene, plan,
+/// packed), so a count far past this would fail allocating, which aborts.
+pub const MAX_LIGHTS: usize = (illum::io::SCENE_JSON_CAP / 256) as usize;
+
+/// Refuses a light count over [`MAX_LIGHTS`] before anything is measured or allocated.
+fn check_light_counts(a: &Args) -> Result<()> {
+    let counts = [
+        ("--lights", &a.lights[..]),
+        ("--many-lights", &a.many.many_lights[..]),
+        ("--dense-lights", std::slice::from_ref(&a.many.dense_lights)),
+    ];
+    for (flag, counts) in counts {
+        if let Some(n) = counts.iter().find(|&&n| n > MAX_LIGHTS) {
+            anyhow::bail!("{flag}: {n} lights, over the bench's cap of {MAX_LIGHTS}");
+        }
+    }
+    Ok(())
+}
+
 pub fn run(a: Args) -> Result<ExitCode> {
+    check_light_counts(&a)?;
+    // The table is the point of a run that may take hours: no stdout, no run.
+    common::check_stdout()?;
     let variants = variants(&a.variants)?;
     let repeats = a.repeats as usize;
     let gpu = if a.backends.contains(&Backend::Gpu) {

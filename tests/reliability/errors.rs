@@ -1,0 +1,494 @@
+//! Errors that keep their promise: one line on stderr, exit 2, whatever the names in
+//! the input hold (escaped and capped), whatever the shader, standard output or the
+//! machine's limits; never a panic, an abort or a runaway allocation.
+
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+
+use super::*;
+
+/// Exit 2 with one line, and no raw control character on stderr at all.
+fn assert_escaped_error(o: &std::process::Output, what: &str) {
+    assert_clean_error(o, what);
+    let raw = o.stderr[..o.stderr.len() - 1]
+        .iter()
+        .any(|&b| b < 0x20 || b == 0x7f);
+    assert!(!raw, "{what}: raw control bytes on stderr: {:?}", stderr(o));
+}
+
+fn shade_cpu(gbuffer: &Path, scene: &Path, out: &Path) -> std::process::Output {
+    illum()
+        .args(["shade", "--backend", "cpu", "--gbuffer"])
+        .arg(gbuffer)
+        .arg("--scene")
+        .arg(scene)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
+/// An EXR with these float channels, 2×2.
+fn exr_with_channels(path: &Path, names: &[&str]) {
+    use exr::prelude::*;
+    let mut list: SmallVec<[AnyChannel<FlatSamples>; 4]> = SmallVec::new();
+    for name in names {
+        list.push(AnyChannel::new(*name, FlatSamples::F32(vec![0.5; 4])));
+    }
+    Image::from_channels((2, 2), AnyChannels::sort(list))
+        .write()
+        .to_file(path)
+        .unwrap();
+}
+
+#[test]
+fn names_from_input_files_are_escaped_and_capped_in_errors() {
+    let f = inputs("escaped-names");
+    let out = f.dir.join("out.png");
+
+    // A scene key with a newline and a terminal escape.
+    let scene = f.dir.join("key.json");
+    std::fs::write(&scene, r#"{"eye": [0, 0, 5], "bad\nkey\u001b[31m": 1}"#).unwrap();
+    let o = shade_cpu(&f.gbuffer, &scene, &out);
+    assert_escaped_error(&o, "scene key");
+    assert!(stderr(&o).contains(r"bad\nkey\x1b[31m"), "{}", stderr(&o));
+
+    // A 10 MB unknown key: the line stays short and says how long the key was.
+    let key = "k".repeat(10 << 20);
+    let scene = f.dir.join("long-key.json");
+    std::fs::write(&scene, format!(r#"{{"eye": [0, 0, 5], "{key}": 1}}"#)).unwrap();
+    let o = shade_cpu(&f.gbuffer, &scene, &out);
+    assert_escaped_error(&o, "10 MB key");
+    assert!(o.stderr.len() < 4096, "{} bytes on stderr", o.stderr.len());
+    assert!(
+        stderr(&o).contains(&format!("({} bytes in all)", key.len())),
+        "{}",
+        stderr(&o)
+    );
+
+    // Channel and layer names of an EXR.
+    let channel = f.dir.join("channel.exr");
+    exr_with_channels(&channel, &["Bad\nChannel\x1b[2J.R"]);
+    let o = shade_cpu(&channel, &f.scene, &out);
+    assert_escaped_error(&o, "channel name");
+    assert!(
+        stderr(&o).contains(r"Bad\nChannel\x1b[2J.R"),
+        "{}",
+        stderr(&o)
+    );
+    let layers = f.dir.join("layers.exr");
+    let mut names = Vec::new();
+    for layer in ["View\nLayer\x1b]0;title\x07", "Other"] {
+        for c in ["X", "Y", "Z"] {
+            names.push(format!("{layer}.Normal.{c}"));
+        }
+    }
+    exr_with_channels(
+        &layers,
+        &names.iter().map(String::as_str).collect::<Vec<_>>(),
+    );
+    let o = shade_cpu(&layers, &f.scene, &out);
+    assert_escaped_error(&o, "layer name");
+    assert!(
+        stderr(&o).contains(r"View\nLayer\x1b]0;title\x07"),
+        "{}",
+        stderr(&o)
+    );
+
+    // A file name with a newline, through the library's error and the CLI's context.
+    let missing = f.dir.join("no\nsuch\x1b[1m.exr");
+    let o = shade_cpu(&missing, &f.scene, &out);
+    assert_escaped_error(&o, "file name");
+    assert!(
+        stderr(&o).contains(r"no\nsuch\x1b[1m.exr"),
+        "{}",
+        stderr(&o)
+    );
+    let o = illum()
+        .args(["conform", "--suite", "--shader"])
+        .arg(&missing)
+        .output()
+        .unwrap();
+    assert_escaped_error(&o, "--shader file name");
+    assert!(!out.exists());
+}
+
+#[test]
+fn ordinary_unicode_in_names_is_shown_as_itself() {
+    let f = inputs("unicode-names");
+    let scene = f.dir.join("key.json");
+    std::fs::write(&scene, r#"{"eye": [0, 0, 5], "Vüé层🌈": 1}"#).unwrap();
+    let o = shade_cpu(&f.gbuffer, &scene, &f.dir.join("out.png"));
+    assert_escaped_error(&o, "unicode key");
+    assert!(stderr(&o).contains("Vüé层🌈"), "{}", stderr(&o));
+}
+
+/// A shader with a syntax error on line 20: exit 2 and naga's message with the line,
+/// before any case runs (it was exit 1, every case failing, nothing on stderr).
+#[test]
+fn a_wgsl_syntax_error_in_conform_shader_is_an_error_with_its_line() {
+    let dir = tempdir("bad-shader");
+    let shader = dir.join("bad.wgsl");
+    let mut lines: Vec<String> = include_str!("../../shaders/shade.wgsl")
+        .lines()
+        .map(str::to_string)
+        .collect();
+    lines[19] += " @@@ not wgsl";
+    std::fs::write(&shader, lines.join("\n")).unwrap();
+    let o = illum()
+        .args(["conform", "--suite", "--filter", "options/phong/"])
+        .arg("--shader")
+        .arg(&shader)
+        .output()
+        .unwrap();
+    assert_escaped_error(&o, "bad shader");
+    let err = stderr(&o);
+    assert!(err.contains("bad.wgsl") && err.contains("line 20"), "{err}");
+    assert!(err.contains("parse failed: expected"), "{err}");
+    assert!(
+        o.stdout.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+}
+
+/// `illum ARGS >&-`: descriptor 1 closed in the child.
+fn with_stdout_closed(args: &[&std::ffi::OsStr], dir: &Path) -> std::process::Output {
+    let mut c = illum();
+    c.args(args).current_dir(dir);
+    // SAFETY: close(2) is async-signal-safe; the child runs nothing else before exec.
+    unsafe {
+        c.pre_exec(|| {
+            libc::close(1);
+            Ok(())
+        });
+    }
+    c.output().unwrap()
+}
+
+/// Rust's runtime opens /dev/null over a closed descriptor 1, after which the report
+/// vanished with exit 0; it must be exit 2 like `> /dev/full`, with no file committed.
+#[test]
+fn a_closed_stdout_is_exit_2_for_every_command_that_reports() {
+    let f = inputs("closed-stdout");
+    let out = f.dir.join("out.png");
+    let os = |s: &str| std::ffi::OsString::from(s);
+    let p = |p: &Path| p.as_os_str().to_owned();
+    let shade = |backend: &str| {
+        vec![
+            os("shade"),
+            os("--backend"),
+            os(backend),
+            os("--gbuffer"),
+            p(&f.gbuffer),
+            os("--scene"),
+            p(&f.scene),
+            os("--out"),
+            p(&out),
+            os("--stats"),
+            p(&f.dir.join("stats.json")),
+        ]
+    };
+    let pattern = f.dir.join("f.####.exr");
+    let cases: Vec<Vec<std::ffi::OsString>> = vec![
+        shade("cpu"),
+        shade("gpu"),
+        ["demo", "--size", "8x8", "--backend", "cpu", "--out"]
+            .map(os)
+            .into_iter()
+            .chain([p(&out)])
+            .collect(),
+        vec![os("devices")],
+        vec![
+            os("conform"),
+            os("--gbuffer"),
+            p(&f.gbuffer),
+            os("--scene"),
+            p(&f.scene),
+            os("--report"),
+            p(&f.dir.join("report")),
+        ],
+        vec![
+            os("batch"),
+            os("--input"),
+            p(&pattern),
+            os("--frames=1-7"),
+            os("--output"),
+            p(&f.dir.join("o.####.exr")),
+            os("--chunk-size"),
+            os("3"),
+            os("--task-count"),
+        ],
+        [
+            "bench",
+            "--sizes",
+            "8x8",
+            "--lights",
+            "1",
+            "--variants",
+            "default",
+            "--backends",
+            "cpu",
+            "--repeats",
+            "1",
+            "--json",
+        ]
+        .map(os)
+        .into_iter()
+        .chain([p(&f.dir.join("bench.json"))])
+        .collect(),
+    ];
+    for args in cases {
+        let args: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
+        let o = with_stdout_closed(&args, &f.dir);
+        assert_escaped_error(&o, &format!("{args:?} >&-"));
+        assert!(stderr(&o).contains("standard output"), "{}", stderr(&o));
+    }
+    for name in ["out.png", "stats.json", "report", "bench.json"] {
+        assert!(!f.dir.join(name).exists(), "{name} was committed");
+    }
+    assert!(temporaries(&f.dir).is_empty(), "{:?}", files(&f.dir));
+    // A stdout redirected to /dev/null is fine.
+    let o = illum()
+        .args(["demo", "--size", "8x8", "--backend", "cpu", "--out"])
+        .arg(&out)
+        .stdout(std::process::Stdio::null())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+/// Runs `c` and measures it: (output, wall seconds, max RSS in bytes, from `wait4`).
+#[allow(
+    clippy::zombie_processes,
+    reason = "reaped by wait4, which also reports its resource use"
+)]
+fn measured(c: &mut Command) -> (std::process::Output, f64, u64) {
+    use std::io::Read;
+    let start = std::time::Instant::now();
+    let mut child = c
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err_pipe = child.stderr.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        let mut v = Vec::new();
+        err_pipe.read_to_end(&mut v).unwrap();
+        v
+    });
+    let mut stdout = Vec::new();
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_end(&mut stdout)
+        .unwrap();
+    let stderr = reader.join().unwrap();
+    let mut status = 0;
+    // SAFETY: plain wait4 on our own child, with valid out-pointers.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    let pid = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut usage) };
+    assert_eq!(pid, child.id() as i32);
+    let output = std::process::Output {
+        status: std::process::ExitStatus::from_raw(status),
+        stdout,
+        stderr,
+    };
+    let rss = usage.ru_maxrss as u64 * 1024;
+    (output, start.elapsed().as_secs_f64(), rss)
+}
+
+/// Each was an abort (allocation failure, SIGABRT) after seconds and gigabytes.
+#[test]
+fn light_counts_and_demo_sizes_over_their_caps_are_refused_before_allocating() {
+    let _serial = serial();
+    let dir = tempdir("caps");
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec!["bench", "--lights", "99999999999", "--backends", "cpu"],
+            "--lights",
+        ),
+        (
+            vec![
+                "bench",
+                "--many-lights",
+                "1,99999999999",
+                "--backends",
+                "cpu",
+            ],
+            "--many-lights",
+        ),
+        (
+            vec!["bench", "--lights", "1", "--dense-lights", "99999999999"],
+            "--dense-lights",
+        ),
+        (
+            vec!["demo", "--size", "16384x16384", "--backend", "cpu"],
+            "budget",
+        ),
+        (
+            vec!["demo", "--size", "16384x16384", "--backend", "gpu"],
+            "budget",
+        ),
+        (
+            vec!["demo", "--size", "64x64", "--max-gbuffer-mib", "0"],
+            "budget",
+        ),
+    ];
+    for (args, needle) in cases {
+        let (o, seconds, rss) = measured(illum().args(&args).current_dir(&dir));
+        assert_eq!(o.status.signal(), None, "{args:?}: {}", stderr(&o));
+        assert_escaped_error(&o, &format!("{args:?}"));
+        assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
+        assert!(seconds < 10.0, "{args:?}: {seconds:.1} s");
+        assert!(rss < 256 << 20, "{args:?}: {} MiB resident", rss >> 20);
+    }
+    assert!(files(&dir).is_empty(), "{:?}", files(&dir));
+    // The largest demo the default budget allows is 8192x8192 and a bit (the nine f32
+    // channels of the G-buffer it writes, as `shade` counts a G-buffer file).
+    const { assert!(8192 * 8192 * 36 <= io::exr::ReadOptions::DEFAULT_MAX_BYTES) };
+    let o = illum()
+        .args(["demo", "--size", "16x16", "--backend", "cpu", "--out"])
+        .arg(dir.join("ok.png"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+/// The caps the reliability page states are the constants, said once, and the README
+/// points there instead of repeating the numbers.
+#[test]
+fn the_documented_json_caps_are_the_constants() {
+    let doc = include_str!("../../docs/reliability.md");
+    let readme = include_str!("../../README.md");
+    for (name, value) in [
+        ("io::SCENE_JSON_CAP", io::SCENE_JSON_CAP),
+        ("io::JSON_CAP", io::JSON_CAP),
+    ] {
+        let quoted = format!("(`{name}`");
+        let stated: Vec<u64> = doc
+            .match_indices(&quoted)
+            .map(|(at, _)| {
+                let before: Vec<&str> = doc[..at].split_whitespace().rev().take(2).collect();
+                let number: u64 = before[1].parse().unwrap_or_else(|_| {
+                    panic!("no number before {quoted} in docs/reliability.md: {before:?}")
+                });
+                match before[0] {
+                    "GiB" => number << 30,
+                    "MiB" => number << 20,
+                    unit => panic!("unit {unit} before {quoted}"),
+                }
+            })
+            .collect();
+        assert_eq!(stated, vec![value], "docs/reliability.md on {name}");
+        let line = readme
+            .lines()
+            .find(|l| l.contains(&format!("`{name}`")))
+            .unwrap_or_else(|| panic!("the README does not name {name}"));
+        assert!(
+            !line.contains("MiB") && !line.contains("GiB") && line.contains("reliability.md"),
+            "the README states the cap itself: {line}"
+        );
+    }
+}
+
+/// `illum ARGS` with its address space capped at `bytes` (`ulimit -v`), killed after
+/// `seconds`: (exit status, stderr), `None` when it had to be killed.
+fn under_address_limit(
+    args: &[&std::ffi::OsStr],
+    bytes: u64,
+    seconds: u64,
+    validation: bool,
+) -> Option<(std::process::ExitStatus, String)> {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_illum"));
+    c.args(args)
+        .env("ILLUM_VALIDATION", if validation { "1" } else { "0" })
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped());
+    // SAFETY: setrlimit is async-signal-safe; the child runs nothing else before exec.
+    unsafe {
+        c.pre_exec(move || {
+            let limit = libc::rlimit {
+                rlim_cur: bytes,
+                rlim_max: bytes,
+            };
+            if libc::setrlimit(libc::RLIMIT_AS, &limit) == 0 {
+                Ok(())
+            } else {
+                Err(std::io::Error::last_os_error())
+            }
+        });
+    }
+    let mut child = c.spawn().unwrap();
+    let mut err_pipe = child.stderr.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        let mut s = String::new();
+        std::io::Read::read_to_string(&mut err_pipe, &mut s).unwrap();
+        s
+    });
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(seconds);
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return Some((status, reader.join().unwrap()));
+        }
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            return None;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+}
+
+/// Under `ulimit -v` a thread cannot start; `std::thread::scope`'s spawn then panicked
+/// (exit 101, "failed to spawn thread": on the machine this was written on at a limit
+/// of 150 MB for the fast CPU backend). Every address-space limit from too small to
+/// start to enough must give exit 0, or exit 2 with one line: never a panic, a
+/// signal or a hang. The window where only a thread fails is a few MB wide and moves
+/// with the machine, so the limits are swept in 1 MB steps; on the GPU backend
+/// lavapipe's own failures (instance, device, its threads) must come back as errors.
+///
+/// The GPU sweep runs without the validation layer: under such limits the layer
+/// itself fails to load ("layer specified does not exist") or, inside a failed
+/// submission, leaves the run waiting for good in `Device::settle`.
+#[test]
+fn a_thread_that_cannot_start_is_never_a_panic() {
+    let _serial = serial();
+    let f = inputs("no-threads");
+    let out = f.dir.join("out.png");
+    let args = |backend: &'static str| {
+        vec![
+            "shade".into(),
+            "--backend".into(),
+            backend.into(),
+            "--gbuffer".into(),
+            f.gbuffer.clone().into_os_string(),
+            "--scene".into(),
+            f.scene.clone().into_os_string(),
+            "--out".into(),
+            out.clone().into_os_string(),
+        ]
+    };
+    let sweeps: [(&str, std::ops::Range<u64>, u64); 2] =
+        [("cpu", 16..320, 1), ("gpu", 16..1024, 8)];
+    for (backend, mib, step) in sweeps {
+        let args: Vec<std::ffi::OsString> = args(backend);
+        let args: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
+        let mut passed = 0;
+        for limit in mib.step_by(step as usize) {
+            let what = format!("--backend {backend} under ulimit -v {} KiB", limit << 10);
+            let (status, err) = under_address_limit(&args, limit << 20, 60, false)
+                .unwrap_or_else(|| panic!("{what}: still running after 60 s"));
+            assert_eq!(status.signal(), None, "{what}: killed by a signal: {err}");
+            match status.code() {
+                Some(0) => passed += 1,
+                Some(2) => assert_eq!(err.trim().lines().count(), 1, "{what}: {err}"),
+                code => panic!("{what}: exit {code:?}: {err}"),
+            }
+        }
+        assert!(
+            passed > 0,
+            "--backend {backend} never ran: the sweep is too low"
+        );
+    }
+}
