@@ -492,3 +492,47 @@ fn a_thread_that_cannot_start_is_never_a_panic() {
         );
     }
 }
+
+/// Batch's progress lines quote file names and errors: in every mode a frame whose
+/// name holds a newline and a terminal escape is one escaped line (JSON lines stay
+/// valid JSON, with serde's escapes).
+#[test]
+fn batch_progress_lines_escape_the_names_they_quote() {
+    let f = inputs("batch-names");
+    let frames = f.dir.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    let bad = frames.join("bad\nna\x1b[31mme\u{9b}.exr");
+    std::fs::write(&bad, "not an exr").unwrap();
+    for mode in ["human", "openjd", "json", "none"] {
+        let o = illum()
+            .args(["batch", "--backend", "cpu", "--progress", mode, "--scene"])
+            .arg(&f.scene)
+            .arg("--out-dir")
+            .arg(f.dir.join("lit"))
+            .arg(&bad)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(65), "{mode}: {}", stderr(&o));
+        for (stream, bytes) in [("stdout", &o.stdout), ("stderr", &o.stderr)] {
+            let text = String::from_utf8(bytes.clone()).unwrap();
+            let raw = text
+                .chars()
+                .any(|c| (c.is_control() && c != '\n') || c == '\u{9b}');
+            assert!(!raw, "{mode} {stream}: raw control characters: {text:?}");
+            for line in text
+                .lines()
+                .filter(|_| mode == "json" && stream == "stdout")
+            {
+                serde_json::from_str::<serde_json::Value>(line)
+                    .unwrap_or_else(|e| panic!("{mode}: not JSON ({e}): {line}"));
+            }
+        }
+        let all = format!("{}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
+        let shown = if mode == "json" {
+            r"bad\nna\u001b[31mme\u009b.exr"
+        } else {
+            r"bad\nna\x1b[31mme\u{9b}.exr"
+        };
+        assert!(all.contains(shown), "{mode}: {all}");
+    }
+}
