@@ -448,9 +448,13 @@ fn under_address_limit(
 /// with the machine, so the limits are swept in 1 MB steps; on the GPU backend
 /// lavapipe's own failures (instance, device, its threads) must come back as errors.
 ///
-/// The GPU sweep runs without the validation layer: under such limits the layer
-/// itself fails to load ("layer specified does not exist") or, inside a failed
-/// submission, leaves the run waiting for good in `Device::settle`.
+/// The GPU sweep runs without the validation layer. Under such limits the layer
+/// fails to start a thread of its own inside the first `vkQueueSubmit` and throws
+/// `std::system_error` out of it (seen with gdb's `catch throw`): a C++ exception
+/// through the C interface into Rust, which is undefined behaviour; seen here as the
+/// unwinding running `Submission`'s drop without the queue lock's, and the run
+/// waiting for that lock for good in `Device::settle`. Without the layer, lavapipe's
+/// own failures come back as Vulkan errors.
 #[test]
 fn a_thread_that_cannot_start_is_never_a_panic() {
     let _serial = serial();
