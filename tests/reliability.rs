@@ -3,6 +3,8 @@
 //! `docs/reliability.md` lists which test holds which promise.
 
 mod common;
+#[path = "reliability/errors.rs"]
+mod errors;
 #[path = "reliability/outputs.rs"]
 mod outputs;
 

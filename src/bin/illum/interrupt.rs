@@ -45,7 +45,9 @@ pub fn install() {
                 if !first || !GRACEFUL.load(SeqCst) {
                     stop_now(signal);
                 }
-                std::thread::spawn(move || {
+                // A watchdog that cannot start (no threads left) leaves the graceful
+                // stop without its deadline; the scheduler's SIGKILL is still one.
+                let _ = std::thread::Builder::new().spawn(move || {
                     std::thread::sleep(GRACE);
                     use std::io::Write;
                     let _ = writeln!(

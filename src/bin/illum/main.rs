@@ -78,7 +78,11 @@ fn main() -> ExitCode {
         Err(e) => {
             // Not eprintln!: an unwritable stderr must not turn exit 2 into a panic.
             use std::io::Write;
-            let _ = writeln!(std::io::stderr(), "illum: error: {e:#}");
+            let _ = writeln!(
+                std::io::stderr(),
+                "illum: error: {}",
+                common::error_line(&e)
+            );
             ExitCode::from(2)
         }
     }
