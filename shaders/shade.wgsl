@@ -361,7 +361,9 @@ fn safe_normalize(v: vec3<f32>, fallback: vec3<f32>) -> vec3<f32> {
 
 // s^f with 0^0 = 1 and s <= 0 giving 0 (s is already clamped at 0 by the caller).
 // s is a cosine: exactly at most 1, so a rounded one above 1 is taken as 1 (a huge f
-// would otherwise turn it into +Inf where the exact power is at most 1).
+// would otherwise turn it into +Inf where the exact power is at most 1), and 1 to any
+// exponent is exactly 1: pow's exp2(f * log2(1)) may be off there by f times log2's
+// error (up to +Inf for f near MAX_F32 on a conforming device).
 fn specular_power(s: f32, f: f32) -> f32 {
     if (f == 0.0) {
         return 1.0;
@@ -369,7 +371,10 @@ fn specular_power(s: f32, f: f32) -> f32 {
     if (s <= 0.0) {
         return 0.0;
     }
-    return pow(min(s, 1.0), f);
+    if (s >= 1.0) {
+        return 1.0;
+    }
+    return pow(s, f);
 }
 
 // s^f of the specular term: by repeated squaring for an integer shininess, as the fast

@@ -35,6 +35,11 @@ pub struct Comparison {
     pub channels_over_bound: u64,
     /// NaN or infinity in one image where the other has a finite value.
     pub class_mismatches: u64,
+    /// Channels where the bound gave up (it is NaN or infinite: the analysis says
+    /// nothing there). Neither within nor over it, so not a failure; counted, and
+    /// printed with the verdict, so that a pass over them is not mistaken for one
+    /// the bound vouches for. A NaN in the image there is still a class mismatch.
+    pub channels_without_bound: u64,
     /// The worst channels, worst first (at most [`WORST_KEPT`]).
     pub worst: Vec<PixelError>,
     /// Per-pixel max over channels of err/bound, row-major (for heatmaps).
@@ -74,6 +79,7 @@ pub fn compare(image: &Image, reference: &Reference) -> Comparison {
         max_bound: 0.0,
         channels_over_bound: 0,
         class_mismatches: 0,
+        channels_without_bound: 0,
         worst: Vec::new(),
         ratio_map: vec![0.0; image.pixels.len()],
     };
@@ -88,6 +94,14 @@ pub fn compare(image: &Image, reference: &Reference) -> Comparison {
         let mut pixel_ratio = 0.0f64;
         for ch in 0..3 {
             let (got, want, bound) = (px[ch], rv[ch], rb[ch]);
+            if !bound.is_finite() {
+                c.channels_without_bound += 1;
+                if (got as f64).is_nan() && !want.is_nan() {
+                    c.class_mismatches += 1;
+                    pixel_ratio = f64::INFINITY;
+                }
+                continue;
+            }
             c.max_bound = c.max_bound.max(bound);
             let ok = tolerance::within(got, want, bound);
             if !(got as f64).is_finite() || !want.is_finite() {

@@ -75,6 +75,15 @@
 //!   n < 1/u. Blocked sums reach about (b − 1 + K)·u·A, plain ones (n − 1)·u·A.
 //! - Coefficients and light weights are combined in f64 on the host and rounded once:
 //!   u each; every final product and sum: u each.
+//! - A coefficient k below the smallest normal f32 (kd, ks, K_amb, ke from the scene or
+//!   a layer, and c_obj) is known only to its own magnitude, [`subnormal_coefficient`]:
+//!   rounded to f32 it is a multiple of 2^-149 within 2^-150 of k, which is below |k|
+//!   unless k rounds to 0 (an error of |k|), and a device may flush a subnormal operand
+//!   to 0 (an error of |k| again). The u relative above says nothing there (kd = 1e-45
+//!   becomes 2^-149, 40 % off). Its product with the rest of its term, of magnitude M
+//!   (the light sum's magnitude plus its error), is off by up to |k|·M, whatever the
+//!   host's prescale makes of kd·scale: the scale is an exact power of two and the
+//!   weights are divided by it.
 //!
 //! **Overflow semantics.** Every backend's result is in the class of the f64
 //! reference rounded to f32, never NaN from finite accepted inputs:
@@ -90,7 +99,22 @@
 //!   normal range that rounds exactly as the plain products and sums, so the bound
 //!   above holds unchanged;
 //! - a computed cosine above 1 is taken as 1 before the power (the exact one is at
-//!   most 1; with a huge exponent it would become +Inf).
+//!   most 1; with a huge exponent it would become +Inf);
+//! - exponents (a shininess, from the scene or a layer, and an OpenGL spot's exponent)
+//!   are f32 numbers: `Scene::validate` refuses one that is not finite, negative, or
+//!   beyond f32::MAX, naming its key (`material.shininess`, `lights[i].spot.exponent`),
+//!   and a layer's non-finite or negative shininess makes its pixel invalid. Beyond
+//!   f32::MAX it would round to +Inf, and pow(1, +Inf) = exp2(∞·0) is NaN;
+//! - a cosine of exactly 1 (or a computed one above it) raised to any f32 exponent is
+//!   exactly 1 on every backend (`specular_power`: the shader, `src/cpu/fast/math.rs`,
+//!   the integer path, which multiplies ones): pow's exp2(f·log2 1) may be off by
+//!   f·E_log2 there, which for f near f32::MAX is +Inf on a conforming device. The
+//!   bound's [`power`] still allows pow's error at the top of the cosine's interval,
+//!   for a computed cosine just below 1; where that makes a bound enormous (f ≈ 1e38)
+//!   it stays a number: [`power`] never forms ∞·0, and `falloff_weight` clamps the
+//!   spot cosine at 1 before its power, in the value and in the spread;
+//! - a bound that is not a finite number (the analysis gives up) is counted apart,
+//!   `Comparison::channels_without_bound`, neither within it nor over it.
 //!
 //! Outside the promise: light weights that themselves overflow f32 after the
 //! host's prescale, for example an OpenGL attenuation of 1/(kc + kl·d + kq·d²) with
@@ -114,6 +138,17 @@ pub const FLUSH_FLOOR: f64 = 1.175_494_350_822_287_5e-38;
 pub fn integer_power_floor(n: u32) -> f32 {
     let target = FLUSH_FLOOR * (1.0 + 2.5 * n as f64 * U);
     target.powf(1.0 / n as f64) as f32
+}
+
+/// Absolute error of a coefficient `k` as an f32 evaluator holds it, beyond the u
+/// relative of its rounding: |k| below the smallest normal f32 (rounded to a subnormal
+/// or to 0, or flushed; see the module docs), else 0.
+pub fn subnormal_coefficient(k: f64) -> f64 {
+    if k.abs() < FLUSH_FLOOR {
+        k.abs()
+    } else {
+        0.0
+    }
 }
 
 /// γ(n) = n·u / (1 − n·u), the relative error of an n-term float sum.

@@ -280,6 +280,24 @@ fn tight_cases() -> Vec<TightCase> {
             floor,
         });
     }
+    // A coefficient that rounds to a subnormal f32: kd just above 2^-150 becomes
+    // 2^-149 on upload, almost twice itself, under a light bright enough (2^120) that
+    // the radiance is a normal number. The bound's |kd|·M term then is nearly the whole
+    // error; the rest (N·L's and the products' u) is a few u of it.
+    for point in [false, true] {
+        let (mut scene, g) = parallel([0.99, 0.12, 0.05], 2.0, point, SpecularModel::Phong);
+        scene.material.kd = Rgb::grey(2f64.powi(-150) * (1.0 + 2f64.powi(-10)));
+        scene.lights[0].emitter_mut().intensity = 2f64.powi(120);
+        cases.push(TightCase {
+            name: format!(
+                "subnormal-kd/{}",
+                if point { "point" } else { "directional" }
+            ),
+            scene,
+            g,
+            floor: 0.95,
+        });
+    }
     // A light whose δ is ambiguous: L exactly across N (N·L = 0, unlit in f64), so a
     // legal device may turn N and L towards each other and light it. The allowance is
     // then what that light can add at most: for the diffuse term its weight times

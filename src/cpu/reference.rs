@@ -90,7 +90,10 @@ pub fn falloff_weight(f: &Falloff, d: f64, cd: f64) -> f64 {
             } else if exponent == 0.0 {
                 1.0
             } else {
-                cd.max(0.0).powf(exponent)
+                // The exact cosine is at most 1; a rounded one above it must not
+                // turn a huge exponent into +Inf (in the value or in the bound's
+                // spread at cd + its error).
+                cd.clamp(0.0, 1.0).powf(exponent)
             }
         }
         Some(spot @ Spot::Gltf { .. }) => {
@@ -466,7 +469,19 @@ fn combine(sums: &Sums, [ke, k_amb, kd, ks, c_obj]: [DVec3; 5], lights: usize) -
     let radiance = constant + diffuse + specular;
 
     let n_terms = lights + 1;
-    let err = ke.abs() * U
+    let sub = |k: DVec3| k.map(tol::subnormal_coefficient);
+    // The light sums' magnitudes with their errors: what a coefficient known only to
+    // its own magnitude multiplies.
+    let ambient_mag = sums.ambient.abs() + sums.ambient_err;
+    let diffuse_mag = sums.diffuse_mag + sums.diffuse_err;
+    let specular_mag = sums.specular_mag + sums.specular_err;
+    let subnormal = sub(ke)
+        + sub(k_amb) * (c_obj * ambient_mag).abs()
+        + sub(kd) * (c_obj * diffuse_mag).abs()
+        + sub(ks) * specular_mag
+        + sub(c_obj) * (k_amb.abs() * ambient_mag + kd.abs() * diffuse_mag);
+    let err = subnormal
+        + ke.abs() * U
         + (ambient * c_obj).abs() * (3.0 * U + tol::gamma(n_terms))
         + (k_amb * c_obj).abs() * sums.ambient_err
         + (kd * c_obj).abs() * (sums.diffuse_err + tol::gamma(n_terms) * sums.diffuse_mag)

@@ -23,13 +23,7 @@ impl Scene {
         check_rgb(Key::Scene("material.ks"), &m.ks)?;
         check_rgb(Key::Scene("material.ka"), &m.ka)?;
         check_rgb(Key::Scene("material.emission"), &m.emission)?;
-        if !m.shininess.is_finite() || m.shininess < 0.0 {
-            return Err(Error::scene(
-                "material.shininess",
-                format!("must be a finite number >= 0, got {}", m.shininess),
-            ));
-        }
-        Ok(())
+        check_exponent(Key::Scene("material.shininess"), m.shininess)
     }
 }
 
@@ -150,7 +144,7 @@ fn check_falloff(light: usize, f: &Falloff) -> Result<()> {
                     format!("must be in [0, 90] or exactly 180 (as in OpenGL), got {cutoff_deg}"),
                 ));
             }
-            non_negative("spot.exponent", exponent)?;
+            check_exponent(key("spot.exponent"), exponent)?;
         }
         Some(Spot::Gltf {
             direction,
@@ -171,6 +165,20 @@ fn check_falloff(light: usize, f: &Falloff) -> Result<()> {
                 ));
             }
         }
+    }
+    Ok(())
+}
+
+/// An exponent (shininess, an OpenGL spot's): finite, at least 0, and within f32's
+/// range, since both f32 backends raise a cosine to it in f32. One that does not fit
+/// would round to +Inf, where a cosine of exactly 1 gives exp2(∞·0) = NaN
+/// (`crate::tolerance`'s overflow semantics).
+fn check_exponent(key: Key, v: f64) -> Result<()> {
+    if !v.is_finite() || v < 0.0 || v > f32::MAX as f64 {
+        return Err(Error::scene(
+            key.name(),
+            format!("must be a finite number >= 0 that fits in f32, got {v}"),
+        ));
     }
     Ok(())
 }

@@ -58,6 +58,8 @@ pub struct Device {
     choices: Vec<u8>,
     options: Vec<u8>,
     next: usize,
+    /// The choice of every operation not in `choices` (where the search starts).
+    start: u8,
 }
 
 impl Device {
@@ -68,7 +70,11 @@ impl Device {
             self.options.resize(k + 1, 1);
         }
         self.options[k] = options;
-        self.choices.get(k).copied().unwrap_or(0).min(options - 1)
+        self.choices
+            .get(k)
+            .copied()
+            .unwrap_or(self.start)
+            .min(options - 1)
     }
 
     /// The f32 within `rel`·|x| of `x` (strictly) furthest from it in the chosen
@@ -150,16 +156,16 @@ impl Device {
         unit.as_vec3().to_array()
     }
 
-    /// `specular_power`: 1 for f = 0, 0 for s ≤ 0, else pow(min(s, 1), f) within
-    /// the tolerance's allowance for exp2(f·log2 s).
+    /// `specular_power`: 1 for f = 0, 0 for s ≤ 0, 1 for s ≥ 1, else pow(s, f)
+    /// within the tolerance's allowance for exp2(f·log2 s).
     fn power(&mut self, s: f32, f: f32) -> f32 {
-        if f == 0.0 {
+        if f == 0.0 || s >= 1.0 {
             return 1.0;
         }
         if s <= 0.0 {
             return 0.0;
         }
-        let s = f64::from(s.min(1.0));
+        let s = f64::from(s);
         let f = f64::from(f);
         let log2 = s.log2();
         let e_log2 = if (0.5..=2.0).contains(&s) {
@@ -359,7 +365,7 @@ pub struct Worst {
 
 /// Searches the device's choices for the result of pixel `i`, channel `channel`,
 /// furthest from the reference (above it and below it, the worse kept): coordinate
-/// ascent over every operation's choice, `passes` times over. `None` when the scene
+/// ascent over every operation's choice, `passes` times over, from two starts. `None` when the scene
 /// is outside the evaluator's scope or the pixel is not a surface.
 pub fn worst(scene: &Scene, g: &GBuffer, i: usize, channel: usize, passes: usize) -> Option<Worst> {
     let inputs = Inputs::new(scene, g)?;
@@ -369,8 +375,15 @@ pub fn worst(scene: &Scene, g: &GBuffer, i: usize, channel: usize, passes: usize
     let r = reference::shade(scene, g);
     let (reference, bound) = (r.value[i][channel], r.bound[i][channel]);
     let mut best: Option<Worst> = None;
-    for sign in [1.0, -1.0] {
-        let mut dev = Device::default();
+    // Two starts: every operation's first choice, and every one's second (a unit
+    // vector shortened rather than lengthened, a rounding down). A cosine of 1 is
+    // exact in the power, so reaching pow's allowance there needs two vectors
+    // shortened at once, which no single step from the first start takes.
+    for (sign, start) in [(1.0, 0), (-1.0, 0), (1.0, 1), (-1.0, 1)] {
+        let mut dev = Device {
+            start,
+            ..Device::default()
+        };
         let score = |dev: &mut Device| {
             let v = shade_pixel(dev, &inputs, g, i)[channel];
             (v, (f64::from(v) - reference) * sign)
@@ -380,14 +393,14 @@ pub fn worst(scene: &Scene, g: &GBuffer, i: usize, channel: usize, passes: usize
             let mut moved = false;
             let mut k = 0;
             while k < dev.options.len() {
-                let keep = dev.choices.get(k).copied().unwrap_or(0);
+                let keep = dev.choices.get(k).copied().unwrap_or(start);
                 for c in 0..dev.options[k] {
                     if c == keep {
                         continue;
                     }
                     let mut trial = dev.clone();
                     if trial.choices.len() <= k {
-                        trial.choices.resize(k + 1, 0);
+                        trial.choices.resize(k + 1, start);
                     }
                     trial.choices[k] = c;
                     let (v, s) = score(&mut trial);

@@ -290,6 +290,11 @@ pub fn run_case(
             } else if let Err((status, why)) = check_covers(case.covers, &shaded) {
                 result.status = status;
                 result.note = why;
+            } else if c.channels_without_bound > 0 {
+                result.note = format!(
+                    "{} channels without a defined bound",
+                    c.channels_without_bound
+                );
             }
             if result.status != Status::Pass {
                 result.comparison = Some(c);

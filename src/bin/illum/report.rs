@@ -38,9 +38,19 @@ pub fn summary_text_for(c: &Comparison, device: &str, variant: &str, g: &GBuffer
         "tolerance:       per-channel derived bound (largest {:.3e}); worst error/bound = {:.3}",
         c.max_bound, c.max_bound_ratio
     );
+    // A channel whose bound gave up is neither a pass the bound vouches for nor a
+    // failure: said on the verdict's line, only where there is one.
+    let unbounded = if c.channels_without_bound > 0 {
+        format!(
+            ", {} channels without a defined bound",
+            c.channels_without_bound
+        )
+    } else {
+        String::new()
+    };
     let _ = writeln!(
         s,
-        "result:          {} ({} channels over the bound, {} NaN/Inf class mismatches)",
+        "result:          {} ({} channels over the bound, {} NaN/Inf class mismatches{unbounded})",
         if c.within_tolerance() { "PASS" } else { "FAIL" },
         c.channels_over_bound,
         c.class_mismatches
