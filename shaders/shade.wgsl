@@ -6,8 +6,10 @@
 // compiler removes.
 //
 // Conventions shared with the f64 reference (`src/cpu/reference.rs`):
-// - Positions and light positions are relative to the eye (the host subtracts the
-//   eye in f64 before upload), so the eye is the origin and E = normalize(-P).
+// - Positions and light positions are relative to an anchor near the surfaces (the
+//   host subtracts it in f64 before upload: `kernel::pack::anchor`), and so is the
+//   eye (`eye_position`): E = normalize(eye - P). The record path's anchor is the eye
+//   itself (positions from depth are eye-relative), where eye - P is -P exactly.
 // - A background pixel has a zero normal (the host writes one for every pixel it
 //   classifies as background); it shades to exactly 0.
 // - A vector shorter than the smallest normal f32 (a pixel at a light or at the eye)
@@ -91,7 +93,8 @@ struct Texel {
 
 // Layout pinned by `gpu::layout` tests: 8 x vec4 = 128 bytes, no padding surprises.
 struct Light {
-    // xyz: eye-relative position (w = 1) or unit vector towards the light (w = 0).
+    // xyz: position relative to the anchor (w = 1) or unit vector towards the light
+    // (w = 0).
     position: vec4<f32>,
     // Id (times the light colour when the scene tints the diffuse term).
     diffuse: vec4<f32>,
@@ -117,7 +120,9 @@ struct Params {
     ambient: vec4<f32>,
     // K_amb (kd or ka); the shader multiplies it by scale.z.
     k_ambient: vec4<f32>,
-    // kd and ks; the shader multiplies them by scale.x and scale.y.
+    // kd and ks; the shader multiplies them by scale.x and scale.y. The w lanes of
+    // kd, ks and emission hold the eye relative to the anchor (`eye_position`):
+    // these 128 bytes are Vulkan's guaranteed minimum, all in use.
     kd: vec4<f32>,
     ks: vec4<f32>,
     emission: vec4<f32>,
@@ -185,7 +190,7 @@ fn load_normal(i: u32) -> vec3<f32> {
     return normals[i].v;
 }
 
-// P - eye.
+// P - anchor.
 fn load_position(i: u32) -> vec3<f32> {
     return positions[i].v;
 }
@@ -544,6 +549,11 @@ fn is_surface(raw_normal: vec3<f32>) -> bool {
     return all_finite(raw_normal) && nmax >= MIN_NORMAL_F32;
 }
 
+// The eye relative to the anchor (see Params).
+fn eye_position(pc: Params) -> vec3<f32> {
+    return vec3<f32>(pc.kd.w, pc.ks.w, pc.emission.w);
+}
+
 fn load_pixel(i: u32, raw_normal: vec3<f32>, pc: Params) -> Pixel {
     var px: Pixel;
     px.n = safe_normalize(raw_normal, vec3<f32>(0.0, 0.0, 1.0));
@@ -551,7 +561,7 @@ fn load_pixel(i: u32, raw_normal: vec3<f32>, pc: Params) -> Pixel {
     if (POSITIONS) {
         px.p = load_position(i);
     }
-    px.e = safe_normalize(-px.p, px.n);
+    px.e = safe_normalize(eye_position(pc) - px.p, px.n);
     px.r_eye = 2.0 * dot(px.e, px.n) * px.n - px.e;
     px.f = pc.shininess;
     if ((MATERIAL & 16u) != 0u) {

@@ -26,10 +26,22 @@
 //!   (dot 5u, inverseSqrt 4u → 2u in the length, one multiply u: 7.5u; the scaling by a
 //!   power of two that comes first is exact. 14u leaves room for an implementation that
 //!   scales by a division instead, 5u more).
-//! - N from an f32 normal: ε_N = 14u. E from −P (P rounded once on upload): ε_E = 15u.
+//! - Positions, point lights and the eye are uploaded relative to an anchor a near the
+//!   surfaces (`kernel::pack::anchor`: the centre of the surface positions' bounds),
+//!   subtracted in f64 and rounded once; every length below is of an anchor-relative
+//!   vector (|l| for |l − a|, |p| for |p − a|, |e| for |e − a|).
+//! - N from an f32 normal: ε_N = 14u.
 //! - L of a point light: L_v = l − p with l and p rounded on upload and one rounded
-//!   subtraction: ρ = u·(2(|l| + |p|)/|L_v| + 1); this is where large coordinates
-//!   cost accuracy, and why positions are made eye-relative in f64 on the host.
+//!   subtraction: ρ = u·(2(|l| + |p|)/|L_v| + 1) ([`point_light_vector`]); this is
+//!   where large coordinates cost accuracy, and why they are made relative to an
+//!   anchor near the surfaces: relative to the eye, |l| and |p| would grow with the
+//!   viewer's distance and L_v lose what the diffuse term needs (at an eye 1e5 away
+//!   from unit-sized geometry, 1.4 % of the image).
+//! - E from E_v = e − p the same way ([`eye_vector`]): ρ_E = u·(2(|e| + |p|)/|E_v| + 1),
+//!   which stays near 3u however far the eye is (|e| ≈ |E_v| ≫ |p|): E needs only
+//!   direction accuracy, and `safe_normalize`'s power-of-two prescale keeps it finite
+//!   up to the largest coordinates. Where the anchor is the eye (the record path),
+//!   E_v = 0 − p is −p exactly: ρ_E = u, ε_E = 15u.
 //! - Positions reconstructed from depth (the record path's `D32_SFLOAT` input) are
 //!   known to |δp| ≤ [`depth_reconstruction`] + u·|p| instead of u·|p|: E and L_v then
 //!   take ρ_E = |δp|/|p| and ρ = (2u·|l| + u·|p| + |δp|)/|L_v| + u
@@ -176,13 +188,24 @@ pub fn dot_unit(ea: f64, eb: f64) -> f64 {
     ea + eb + 4.0 * U
 }
 
-/// Relative error of L_v = l − p computed in f32 from eye-relative l and p, both
+/// Relative error of L_v = l − p computed in f32 from anchor-relative l and p, both
 /// rounded on upload (`l_len`, `p_len`: their lengths; `lv_len`: |l − p|).
 pub fn point_light_vector(l_len: f64, p_len: f64, lv_len: f64) -> f64 {
     if lv_len <= 0.0 {
         return 2.0;
     }
     U * (2.0 * (l_len + p_len) / lv_len + 1.0)
+}
+
+/// Relative error of E_v = e − p computed in f32 from the anchor-relative eye and
+/// position, both rounded on upload (`e_len`, `p_len`: their lengths; `ev_len`:
+/// |e − p|): [`point_light_vector`]'s form, or u where the eye is the anchor (e = 0
+/// exactly, so the subtraction is exact and only p's rounding counts).
+pub fn eye_vector(e_len: f64, p_len: f64, ev_len: f64) -> f64 {
+    if e_len == 0.0 {
+        return U;
+    }
+    point_light_vector(e_len, p_len, ev_len)
 }
 
 /// As [`point_light_vector`] for a position p known to `p_err` (absolute) instead of

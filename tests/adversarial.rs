@@ -272,7 +272,18 @@ fn tight_cases() -> Vec<TightCase> {
                 falloff: Falloff::default(),
             }],
         };
-        let g = one_pixel([-a.cos() as f32, a.sin() as f32, 0.0], p);
+        // A second pixel one ULP beyond −4096 spreads the positions' bounds about the
+        // eye, which is then their anchor (`pack::anchor`): the coordinates are
+        // eye-relative, 4096 + 0.49 and + 0.51 ULPs, rounding apart. (Alone, the pixel
+        // would be the anchor, and L_v would be exact.)
+        let g = GBuffer::new(
+            2,
+            1,
+            vec![[-a.cos() as f32, a.sin() as f32, 0.0], [1.0, 0.0, 0.0]],
+            Some(vec![p, [-4096.0 - ulp as f32, 0.0, 0.0]]),
+            Some(vec![[1.0; 3]; 2]),
+        )
+        .expect("a 2×1 G-buffer");
         cases.push(TightCase {
             name: format!("phong-light/rough-l-{d}"),
             scene,

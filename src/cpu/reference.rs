@@ -134,7 +134,7 @@ pub fn shade(scene: &Scene, gbuffer: &GBuffer) -> Reference {
 /// As [`shade`], for an evaluator whose eye-relative position at pixel i differs from
 /// the G-buffer's by at most `position_error[i]` times its length (instead of the one
 /// rounding, u, of an upload): positions reconstructed from depth
-/// ([`tol::depth_reconstruction`]).
+/// ([`tol::depth_reconstruction`]), the record path's, whose anchor is the eye.
 pub fn shade_with_position_error(
     scene: &Scene,
     gbuffer: &GBuffer,
@@ -144,6 +144,12 @@ pub fn shade_with_position_error(
 }
 
 fn shade_inner(scene: &Scene, gbuffer: &GBuffer, position_error: Option<&[f64]>) -> Reference {
+    // What an f32 evaluator's positions are relative to: the host path's anchor, or
+    // the eye for positions reconstructed from depth (the record path).
+    let anchor = match position_error {
+        None => crate::kernel::pack::anchor(scene, gbuffer),
+        Some(_) => DVec3::from_array(scene.eye),
+    };
     let lights: Vec<LightTerms> = scene
         .lights
         .iter()
@@ -180,7 +186,7 @@ fn shade_inner(scene: &Scene, gbuffer: &GBuffer, position_error: Option<&[f64]>)
                     let i = k * chunk + j;
                     if gbuffer.classify(i) == PixelClass::Surface {
                         let rho_p = position_error.and_then(|e| e.get(i).copied());
-                        let (c, e) = shade_pixel(scene, lights, gbuffer, i, rho_p);
+                        let (c, e) = shade_pixel(scene, lights, gbuffer, i, anchor, rho_p);
                         *v = c.to_array();
                         *b = e.to_array();
                     }
@@ -314,12 +320,14 @@ fn material_at(scene: &Scene, g: &GBuffer, i: usize) -> ([DVec3; 4], f64) {
     ([ke, k_amb, kd, ks], f)
 }
 
-/// One pixel: (radiance, bound on an f32 evaluator's error).
+/// One pixel: (radiance, bound on an f32 evaluator's error), for an evaluator whose
+/// positions are relative to `anchor`.
 fn shade_pixel(
     scene: &Scene,
     lights: &[LightTerms],
     g: &GBuffer,
     i: usize,
+    anchor: DVec3,
     rho_p: Option<f64>,
 ) -> (DVec3, DVec3) {
     let ([ke, k_amb, kd, ks], f) = material_at(scene, g, i);
@@ -330,10 +338,13 @@ fn shade_pixel(
     let p = g.positions().map(|ps| v3(ps[i]));
     let to_eye = p.map_or(n, |p| eye - p);
     let e = unit_or(to_eye, n);
-    let p_rel_len = p.map_or(0.0, |p| (p - eye).length());
+    let p_rel_len = p.map_or(0.0, |p| (p - anchor).length());
 
     let eps_n = tol::normalized(0.0);
-    let eps_e = tol::normalized(rho_p.unwrap_or(U));
+    let eps_e = tol::normalized(match rho_p {
+        Some(r) => r,
+        None => tol::eye_vector((eye - anchor).length(), p_rel_len, to_eye.length()),
+    });
     let r_eye = 2.0 * e.dot(n) * n - e;
     let eps_r_eye = reflection_err(eps_n, eps_e);
 
@@ -356,10 +367,10 @@ fn shade_pixel(
                     lv,
                     match rho_p {
                         None => {
-                            tol::point_light_vector((lp - eye).length(), p_rel_len, lv.length())
+                            tol::point_light_vector((lp - anchor).length(), p_rel_len, lv.length())
                         }
                         Some(r) => tol::point_light_vector_with(
-                            (lp - eye).length(),
+                            (lp - anchor).length(),
                             p_rel_len,
                             lv.length(),
                             r * p_rel_len,

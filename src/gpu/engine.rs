@@ -598,11 +598,14 @@ impl Engine {
         plan: &Plan,
         layout: InputLayout,
     ) -> Result<record::Work> {
+        // The record path's positions come from depth relative to the eye (or from the
+        // caller's buffer, filled by `pack::fill_positions` with the eye): its anchor.
         record::plan_work_for(
             &self.pipelines,
             self.device.limits(),
             scene,
             plan,
+            glam::DVec3::from_array(scene.eye),
             None,
             |key, lights| self.light_loop(key, lights),
             self.forced,

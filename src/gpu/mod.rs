@@ -258,11 +258,13 @@ impl Gpu {
 
         let t = Instant::now();
         let layout = self.input_layout();
+        let anchor = crate::kernel::pack::anchor(scene, gbuffer);
         let mut work = record::plan_work_for(
             &self.engine.pipelines,
             self.device().limits(),
             scene,
             plan,
+            anchor,
             tiles,
             light_loop,
             self.engine.forced,
@@ -303,7 +305,7 @@ impl Gpu {
             let clusters = tiles.map(|t| &t.pixel_cluster[..]);
             uploads.fill(
                 self.device(),
-                scene,
+                anchor,
                 gbuffer,
                 plan,
                 clusters,

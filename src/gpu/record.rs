@@ -139,13 +139,17 @@ pub(super) struct Work {
 
 /// Decides the work of `plan` on a `width`×`height` G-buffer; `tiles` are the plan's
 /// tile lists when the variant is culled and they fit; `light_loop` picks the loop for
-/// a variant and light count; `layout` says where the channels are read from.
+/// a variant and light count; `layout` says where the channels are read from;
+/// `anchor` is what the positions are relative to (the host path's
+/// [`pack::anchor`]; the record path's is the eye, since its positions come from depth
+/// relative to the eye).
 #[allow(clippy::too_many_arguments)]
 pub(super) fn plan_work_for(
     pipelines: &Pipelines,
     limits: &vk::DeviceLimits,
     scene: &Scene,
     plan: &Plan,
+    anchor: glam::DVec3,
     tiles: Option<&TileLists>,
     light_loop: impl Fn(&VariantKey, usize) -> LightLoop,
     forced: Forced,
@@ -154,7 +158,7 @@ pub(super) fn plan_work_for(
     let desc = plan.gbuffer();
     let pixels = desc.width as u64 * desc.height as u64;
     let prescale = pack::Prescale::of(scene, plan);
-    let lights = pack::lights(scene, plan, prescale);
+    let lights = pack::lights(scene, plan, prescale, anchor);
     let variant = VariantKey {
         culled: tiles.is_some(),
         ..plan.variant()
@@ -187,7 +191,7 @@ pub(super) fn plan_work_for(
         // record path's GPU culling sets its 2D tiles instead.)
         tiles_x: 0,
         tile_size: 0,
-        ..pack::params(scene, plan, prescale)
+        ..pack::params(scene, plan, prescale, anchor)
     };
     Ok(Work {
         variant,

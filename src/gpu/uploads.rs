@@ -13,7 +13,6 @@ use crate::gbuffer::{GBuffer, PixelClass};
 use crate::kernel::layout::{PIXEL_FLOATS, PIXEL_STRIDE, SCALAR_STRIDE};
 use crate::kernel::pack;
 use crate::plan::Plan;
-use crate::scene::Scene;
 use crate::vk::{self, Buffer, BufferHandle, MemoryUse};
 
 /// The buffers; the optional channels are `None` until a plan first reads them.
@@ -111,12 +110,13 @@ impl Uploads {
     /// included, for `capacity` pixels: the largest chunk of the evaluation, so that its
     /// chunks reuse one set of buffers. No GPU work may use the buffers now: the host
     /// path holds them for the whole of one evaluation, and waits for each chunk's
-    /// submission before filling the next.
+    /// submission before filling the next. Positions are made relative to `anchor`
+    /// ([`pack::anchor`], computed once per evaluation).
     #[allow(clippy::too_many_arguments)]
     pub(super) fn fill(
         &mut self,
         device: &Arc<vk::Device>,
-        scene: &Scene,
+        anchor: glam::DVec3,
         gbuffer: &GBuffer,
         plan: &Plan,
         pixel_cluster: Option<&[u32]>,
@@ -158,12 +158,11 @@ impl Uploads {
                 }
             });
             if let (Some(b), Some(ps)) = (positions, gbuffer.positions()) {
-                let eye = glam::DVec3::from_array(scene.eye);
                 let pixels = pixels.clone();
                 s.spawn(move || {
                     let dst = as_f32(b.bytes_mut());
                     fill_span(dst, PIXEL_FLOATS, classes, ps, pixels, |&p| {
-                        pack::eye_relative(p, eye)
+                        pack::relative(p, anchor)
                     });
                 });
             }

@@ -9,7 +9,8 @@ use bytemuck::{Pod, Zeroable};
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct PackedLight {
-    /// xyz: eye-relative position (w = 1) or unit vector towards the light (w = 0).
+    /// xyz: position relative to the anchor (w = 1) or unit vector towards the light
+    /// (w = 0).
     pub position: [f32; 4],
     pub diffuse: [f32; 4],
     pub specular: [f32; 4],
@@ -32,14 +33,20 @@ impl PackedLight {
     }
 }
 
-/// `Params` in the shader (push constants): 128 bytes, Vulkan's guaranteed minimum.
+/// `Params` in the shader (push constants): 128 bytes, Vulkan's guaranteed minimum,
+/// all of them in use; so the eye relative to the positions' anchor travels in the w
+/// lanes of `kd`, `ks` and `emission` ([`PackedParams::eye`], the shader's
+/// `eye_position`).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct PackedParams {
     pub ambient: [f32; 4],
     pub k_ambient: [f32; 4],
+    /// xyz: kd; w: the eye's x relative to the anchor.
     pub kd: [f32; 4],
+    /// xyz: ks; w: the eye's y relative to the anchor.
     pub ks: [f32; 4],
+    /// xyz: ke; w: the eye's z relative to the anchor.
     pub emission: [f32; 4],
     pub scale: [f32; 4],
     pub shininess: f32,
@@ -50,6 +57,15 @@ pub struct PackedParams {
     pub width: u32,
     pub tiles_x: u32,
     pub tile_size: u32,
+}
+
+impl PackedParams {
+    /// The eye relative to the positions' anchor (`kernel::pack::anchor`): zero on the
+    /// record path, whose anchor is the eye.
+    #[inline(always)]
+    pub fn eye(&self) -> [f32; 3] {
+        [self.kd[3], self.ks[3], self.emission[3]]
+    }
 }
 
 /// Floats per pixel of each per-pixel channel: `array<vec4<f32>>`, w unused. One

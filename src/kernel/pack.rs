@@ -1,6 +1,8 @@
-//! Host-side preparation of what the shader reads: classified normals, eye-relative
-//! positions (subtracted in f64, so geometry far from the origin keeps its precision
-//! near the viewer), albedo, material layers, lights and push constants.
+//! Host-side preparation of what the shader reads: classified normals, positions
+//! relative to an anchor near the surfaces (subtracted in f64, so geometry far from
+//! the origin, or from the viewer, keeps its precision where L = l − P is formed),
+//! albedo, material layers, lights, the eye relative to the same anchor, and push
+//! constants.
 
 use glam::DVec3;
 
@@ -46,19 +48,87 @@ pub fn fill_normals(dst: &mut [f32], g: &GBuffer) {
     fill(dst, PIXEL_FLOATS, g, |i| normals[i]);
 }
 
-/// `p` relative to the eye, subtracted in f64 and rounded once.
+/// How far from the surfaces the eye may be, in half-widths of their bounds, and still
+/// be their anchor: there the eye-relative coordinates are at most this many times
+/// larger (and their roundings too) than those of the bounds' centre.
+pub const EYE_ANCHOR_REACH: f64 = 16.0;
+
+/// The point every position the f32 backends read is relative to on the host path,
+/// chosen near the surfaces so that P − anchor and l − anchor keep what L = l − P
+/// needs however far the eye is: the eye itself where it lies within
+/// [`EYE_ANCHOR_REACH`] half-widths of the surface pixels' position bounds (the
+/// common case, where images stay as eye-relative coordinates made them, and a pixel
+/// turned invalid changes no other pixel's bits); else the centre of those bounds, in
+/// f64; the eye where the G-buffer has no positions or no surface. The eye goes up as
+/// a vector relative to the anchor ([`params`]), which E = eye − P needs only to
+/// direction accuracy. The record path (positions from depth, relative to the eye)
+/// keeps the eye as its anchor.
+pub fn anchor(scene: &Scene, g: &GBuffer) -> DVec3 {
+    let eye = DVec3::from_array(scene.eye);
+    match surface_bounds(g) {
+        Some((lo, hi)) => {
+            let centre = (lo + hi) * 0.5;
+            let half_width = ((hi - lo) * 0.5).max_element();
+            if (eye - centre).abs().max_element() <= EYE_ANCHOR_REACH * half_width {
+                eye
+            } else {
+                centre
+            }
+        }
+        None => eye,
+    }
+}
+
+/// The bounds of the surface pixels' positions, in f64; `None` without positions or
+/// surface pixels.
+fn surface_bounds(g: &GBuffer) -> Option<(DVec3, DVec3)> {
+    let ps = g.positions()?;
+    let classes = g.classes();
+    let bounds = |range: std::ops::Range<usize>| {
+        let (mut lo, mut hi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
+        for i in range.filter(|&i| classes[i] == PixelClass::Surface) {
+            let p = DVec3::from_array(ps[i].map(f64::from));
+            lo = lo.min(p);
+            hi = hi.max(p);
+        }
+        (lo, hi)
+    };
+    // Every core a contiguous share: a 4K frame's positions are 100 MB.
+    let n = ps.len().min(classes.len());
+    let threads = std::thread::available_parallelism().map_or(1, |t| t.get());
+    let per = n.div_ceil(threads).max(1 << 16);
+    let parts: Vec<(DVec3, DVec3)> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..n)
+            .step_by(per)
+            .map(|first| s.spawn(move || bounds(first..(first + per).min(n))))
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
+    });
+    let (lo, hi) = parts.into_iter().fold(
+        (DVec3::INFINITY, DVec3::NEG_INFINITY),
+        |(lo, hi), (a, b)| (lo.min(a), hi.max(b)),
+    );
+    lo.cmple(hi).all().then_some((lo, hi))
+}
+
+/// `p` relative to `anchor`, subtracted in f64 and rounded once.
 #[inline]
-pub fn eye_relative(p: [f32; 3], eye: DVec3) -> [f32; 3] {
-    (DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) - eye)
+pub fn relative(p: [f32; 3], anchor: DVec3) -> [f32; 3] {
+    (DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) - anchor)
         .as_vec3()
         .to_array()
 }
 
-/// Positions relative to the eye, subtracted in f64 and rounded once.
-pub fn fill_positions(dst: &mut [f32], g: &GBuffer, eye: [f64; 3]) {
-    let eye = DVec3::from_array(eye);
+/// Positions relative to `anchor`, subtracted in f64 and rounded once: the host
+/// path's is [`anchor`]; the record path's (an engine's caller filling its own
+/// position buffer) is the eye, with the eye's anchor-relative vector then zero.
+pub fn fill_positions(dst: &mut [f32], g: &GBuffer, anchor: [f64; 3]) {
+    let anchor = DVec3::from_array(anchor);
     if let Some(ps) = g.positions() {
-        fill(dst, PIXEL_FLOATS, g, |i| eye_relative(ps[i], eye));
+        fill(dst, PIXEL_FLOATS, g, |i| relative(ps[i], anchor));
     }
 }
 
@@ -124,14 +194,19 @@ fn rgb4(c: Rgb) -> [f32; 4] {
     [c.0[0] as f32, c.0[1] as f32, c.0[2] as f32, 0.0]
 }
 
+fn with_w(v: [f32; 4], w: f32) -> [f32; 4] {
+    [v[0], v[1], v[2], w]
+}
+
 fn vec4(v: DVec3, w: f32) -> [f32; 4] {
     let v = v.as_vec3();
     [v.x, v.y, v.z, w]
 }
 
-/// The plan's lights, weights combined in f64, prescaled and rounded once.
-pub fn lights(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<PackedLight> {
-    let mut packed = light_terms(scene, plan, scale);
+/// The plan's lights, weights combined in f64, prescaled and rounded once; point
+/// lights' positions relative to `anchor` (see [`anchor`]).
+pub fn lights(scene: &Scene, plan: &Plan, scale: Prescale, anchor: DVec3) -> Vec<PackedLight> {
+    let mut packed = light_terms(scene, plan, scale, anchor);
     // Each light's run to the end of its block (blocks of the scene's light index).
     let block = |i: usize| plan.lights()[i] / SUM_BLOCK as usize;
     for i in (0..packed.len()).rev() {
@@ -141,8 +216,7 @@ pub fn lights(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<PackedLight> {
     packed
 }
 
-fn light_terms(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<PackedLight> {
-    let eye = DVec3::from_array(scene.eye);
+fn light_terms(scene: &Scene, plan: &Plan, scale: Prescale, anchor: DVec3) -> Vec<PackedLight> {
     plan.lights()
         .iter()
         .map(|&i| {
@@ -162,7 +236,7 @@ fn light_terms(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<PackedLight> 
                     falloff,
                     emitter,
                 } => {
-                    g.position = vec4(DVec3::from_array(*position) - eye, 1.0);
+                    g.position = vec4(DVec3::from_array(*position) - anchor, 1.0);
                     if !falloff.is_none() {
                         g.ambient = rgb4(emitter.ambient.scale(1.0 / scale.ambient));
                     }
@@ -215,9 +289,11 @@ fn light_terms(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<PackedLight> 
         .collect()
 }
 
-/// Push constants, without the per-pass counts.
-pub fn params(scene: &Scene, plan: &Plan, scale: Prescale) -> PackedParams {
+/// Push constants, without the per-pass counts; the eye relative to `anchor`
+/// ([`PackedParams::eye`]).
+pub fn params(scene: &Scene, plan: &Plan, scale: Prescale, anchor: DVec3) -> PackedParams {
     let m = &scene.material;
+    let eye = (DVec3::from_array(scene.eye) - anchor).as_vec3();
     let k_ambient = if plan.variant().ambient_source == AmbientSource::Constant {
         scene.ambient_material()
     } else {
@@ -229,9 +305,9 @@ pub fn params(scene: &Scene, plan: &Plan, scale: Prescale) -> PackedParams {
         // overflow-safe combination, where kd·scale may exceed f32 and the product
         // with the (scaled-down) sums still fit.
         k_ambient: rgb4(k_ambient),
-        kd: rgb4(m.kd),
-        ks: rgb4(m.ks),
-        emission: rgb4(m.emission),
+        kd: with_w(rgb4(m.kd), eye.x),
+        ks: with_w(rgb4(m.ks), eye.y),
+        emission: with_w(rgb4(m.emission), eye.z),
         scale: [
             scale.diffuse as f32,
             scale.specular as f32,

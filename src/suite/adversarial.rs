@@ -25,8 +25,9 @@
 //! - `dot`: three products and two sums, each as above;
 //! - `pow(s, f)`: within the relative error the tolerance composes for
 //!   exp2(f·log2 s): ln2·(f·E_log2 + |y|·u) + (3 + 2|y|)·2u, y = f·log2 s;
-//! - what the host computes (the packing in [`crate::kernel::pack`]: eye-relative
-//!   positions, light directions, prescaled weights) is the library's own code,
+//! - what the host computes (the packing in [`crate::kernel::pack`]: positions, lights
+//!   and the eye relative to the anchor, light directions, prescaled weights) is the
+//!   library's own code,
 //!   correctly rounded: the evaluator reads it as the shader does.
 //!
 //! Which neighbour each operation takes is the only freedom, so the search over
@@ -187,7 +188,7 @@ pub struct Inputs {
     diffuse: bool,
     ambient: bool,
     emission: bool,
-    eye: DVec3,
+    anchor: DVec3,
 }
 
 impl Inputs {
@@ -207,14 +208,15 @@ impl Inputs {
             return None;
         }
         let scale = Prescale::of(scene, &plan);
+        let anchor = pack::anchor(scene, g);
         Some(Inputs {
-            params: pack::params(scene, &plan, scale),
-            lights: pack::lights(scene, &plan, scale),
+            params: pack::params(scene, &plan, scale, anchor),
+            lights: pack::lights(scene, &plan, scale, anchor),
             specular: v.specular,
             diffuse: v.diffuse,
             ambient: v.ambient,
             emission: v.emission,
-            eye: DVec3::from_array(scene.eye),
+            anchor,
         })
     }
 }
@@ -237,8 +239,9 @@ fn load_pixel(dev: &mut Device, inputs: &Inputs, g: &GBuffer, i: usize) -> Pixel
     let n = dev.normalize(g.normals()[i], [0.0, 0.0, 1.0]);
     let p = g
         .positions()
-        .map_or([0.0; 3], |ps| pack::eye_relative(ps[i], inputs.eye));
-    let e = dev.normalize(p.map(|c| -c), n);
+        .map_or([0.0; 3], |ps| pack::relative(ps[i], inputs.anchor));
+    let to_eye = dev.sub3(inputs.params.eye(), p);
+    let e = dev.normalize(to_eye, n);
     let en = dev.dot(e, n);
     let twice = dev.mul(2.0, en);
     let scaled = dev.scale3(twice, n);

@@ -144,9 +144,13 @@ fn far_ties(height: u32, across: f64, ks: f64, f: f64) -> (Scene, GBuffer) {
         },
         ..plain_scene(lights, f, SpecularModel::Phong)
     };
-    // Pixels along x on exact f32 values: only the heights round.
-    let w = 8u32;
-    let positions = (0..w).map(|i| [i as f32 * -0.125, 0.0, 0.0]).collect();
+    // Pixels along x on exact f32 values: only the heights round. The last one, far
+    // above the eye and facing away from every light (so it shades to exactly 0),
+    // spreads the positions' bounds about the eye, which is then their anchor
+    // (`kernel::pack::anchor`): the coordinates are eye-relative, as the ties need.
+    let w = 9u32;
+    let mut positions: Vec<[f32; 3]> = (0..w - 1).map(|i| [i as f32 * -0.125, 0.0, 0.0]).collect();
+    positions.push([0.0, 0.0, 2.0 * eye_z as f32]);
     let g = GBuffer::new(
         w,
         1,

@@ -329,3 +329,91 @@ fn a_bound_that_gives_up_is_counted_never_failed() {
     assert!(c.within_tolerance(), "{c:?}");
     assert_eq!(c.channels_without_bound, 6);
 }
+
+/// A 16×16 patch of unit-sized, bumpy geometry near (3, −2, 1) under four point lights
+/// a unit or two away, diffuse only, with the eye at `eye`.
+fn diffuse_patch(eye: [f64; 3]) -> (Scene, GBuffer) {
+    let (w, h) = (16u32, 16u32);
+    let mut normals = Vec::new();
+    let mut positions = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            let (u, v) = (x as f32 / w as f32, y as f32 / h as f32);
+            let (nx, ny) = ((u * 7.0).sin() * 0.4, (v * 5.0).cos() * 0.4);
+            normals.push([nx, ny, 1.0]);
+            positions.push([3.0 + u, -2.0 + v, 1.0 + 0.1 * (u * v)]);
+        }
+    }
+    let g = GBuffer::new(
+        w,
+        h,
+        normals,
+        Some(positions),
+        Some(vec![[0.8, 0.6, 0.4]; (w * h) as usize]),
+    )
+    .unwrap();
+    let lights = [
+        [3.2, -1.7, 2.0],
+        [4.1, -2.3, 1.6],
+        [2.5, -0.9, 3.0],
+        [3.6, -1.2, 1.3],
+    ]
+    .into_iter()
+    .map(|position| Light::Point {
+        position,
+        emitter: Emitter::default(),
+        falloff: Falloff::default(),
+    })
+    .collect();
+    let scene = Scene {
+        eye,
+        ambient: Rgb::ZERO,
+        ambient_model: Default::default(),
+        specular_model: SpecularModel::Phong,
+        diffuse_light_color: false,
+        material: Material {
+            kd: Rgb::ONE,
+            ks: Rgb::ZERO,
+            ..Material::default()
+        },
+        lights,
+    };
+    (scene, g)
+}
+
+/// The largest relative difference between two images, pixel by pixel and channel by
+/// channel, against max(|a|, 1e-3 × a's peak).
+fn largest_relative_difference(a: &Image, b: &Image) -> f64 {
+    let peak = a
+        .pixels
+        .iter()
+        .flatten()
+        .fold(0.0f32, |m, v| m.max(v.abs()));
+    let floor = f64::from(peak) * 1e-3;
+    a.pixels
+        .iter()
+        .flatten()
+        .zip(b.pixels.iter().flatten())
+        .map(|(&x, &y)| (f64::from(x) - f64::from(y)).abs() / f64::from(x.abs()).max(floor))
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn the_diffuse_term_does_not_depend_on_how_far_the_eye_is() {
+    let gpu = common::gpu();
+    let (near, g) = diffuse_patch([3.5, -1.5, 6.0]);
+    let images = every_image(&gpu, &near, &g);
+    for far in [1e5, 1e8, 1e30] {
+        let (scene, g) = diffuse_patch([far, far, far]);
+        scene.validate().unwrap();
+        let r = reference::shade(&scene, &g);
+        for ((what, base), (_, image)) in images.iter().zip(every_image(&gpu, &scene, &g)) {
+            let what = format!("eye at {far:e}, {what}");
+            let d = largest_relative_difference(base, &image);
+            assert!(d <= 1e-4, "{what}: the image moved by {d:.3e} relative");
+            let c = compare::compare(&image, &r);
+            assert_eq!(c.channels_without_bound, 0, "{what}");
+            common::assert_within(&c, &what);
+        }
+    }
+}

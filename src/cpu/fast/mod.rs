@@ -9,7 +9,7 @@
 //!
 //! It follows the same [`Plan`] as the GPU (terms, channels, lights, tile lists) and
 //! the same conventions: it reads the G-buffer in place by the rules the GPU's buffers
-//! are filled by ([`pack::surface_value`], eye-relative positions) and shades the
+//! are filled by ([`pack::surface_value`], positions relative to [`pack::anchor`]) and shades the
 //! same packed, prescaled lights ([`crate::kernel`]). It mirrors `shaders/shade.wgsl`
 //! function by function, with the same names: `load_pixel`, `start_sums`,
 //! `add_light` (and its fused forms: for variants without falloff, and for lights
@@ -52,7 +52,7 @@ type V = [f32; L];
 /// Everything a block needs. The channels are the G-buffer's own (nothing is copied):
 /// a block reads its lanes the way [`pack`] fills the GPU's buffers (0 for a
 /// pixel that is not a surface or a channel that is absent, positions made
-/// eye-relative in f64).
+/// relative to the anchor in f64).
 struct Inputs<'a> {
     width: u32,
     height: u32,
@@ -60,7 +60,8 @@ struct Inputs<'a> {
     normals: &'a [[f32; 3]],
     /// Empty when the plan does not read positions.
     positions: &'a [[f32; 3]],
-    eye: DVec3,
+    /// What positions are relative to ([`pack::anchor`]).
+    anchor: DVec3,
     albedo: &'a [[f32; 3]],
     layers: [&'a [[f32; 3]]; 4],
     shininess: &'a [f32],
@@ -87,8 +88,9 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<Run> {
     let m = g.materials();
     let bits = key.material;
     let prescale = pack::Prescale::of(scene, plan);
-    let lights = pack::lights(scene, plan, prescale);
-    let params = pack::params(scene, plan, prescale);
+    let anchor = pack::anchor(scene, g);
+    let lights = pack::lights(scene, plan, prescale, anchor);
+    let params = pack::params(scene, plan, prescale, anchor);
     let prepare_ms = t.elapsed().as_secs_f64() * 1e3;
 
     let inputs = Inputs {
@@ -97,7 +99,7 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<Run> {
         classes,
         normals: g.normals(),
         positions: channel(plan.reads_positions(), g.positions()),
-        eye: DVec3::from_array(scene.eye),
+        anchor,
         albedo: channel(plan.reads_albedo(), g.albedo()),
         layers: [
             channel(bits & layer_bits::KD != 0, m.kd.as_deref()),
@@ -280,12 +282,12 @@ fn lanes(inp: &Inputs, src: &[[f32; 3]], at: &Lanes) -> [V; 3] {
     surface_lanes(inp, at, |i| src[i])
 }
 
-/// Eye-relative positions, as `pack::fill_positions` writes them.
+/// Positions relative to the anchor, as `pack::fill_positions` writes them.
 fn position_lanes(inp: &Inputs, at: &Lanes) -> [V; 3] {
     if inp.positions.is_empty() {
         return [[0.0; L]; 3];
     }
-    surface_lanes(inp, at, |i| pack::eye_relative(inp.positions[i], inp.eye))
+    surface_lanes(inp, at, |i| pack::relative(inp.positions[i], inp.anchor))
 }
 
 /// Shades the pixels `at` with `lights` (the plan's, or a cluster's gathered): the

@@ -7,7 +7,7 @@
 // vectorises, and iterators over one of them would hide it.
 #![allow(clippy::needless_range_loop)]
 
-use super::math::{dot, neg, safe_normalize, splat, Power};
+use super::math::{dot, safe_normalize, splat, Power};
 use super::{lanes, position_lanes, surface_lanes, Inputs, Lanes, L, V};
 use crate::cpu::combine::{self, split, times, NONE};
 use crate::gbuffer::layer_bits;
@@ -59,7 +59,15 @@ pub(super) fn load_pixel(inp: &Inputs, at: &Lanes) -> Option<Pixel> {
     } else {
         [[0.0; L]; 3]
     };
-    let e = safe_normalize([neg(p[0]), neg(p[1]), neg(p[2])], n);
+    // E = eye − P, both relative to the anchor (−P exactly where the eye is it).
+    let eye = inp.params.eye();
+    let mut to_eye = [[0.0; L]; 3];
+    for k in 0..3 {
+        for l in 0..L {
+            to_eye[k][l] = eye[k] - p[k][l];
+        }
+    }
+    let e = safe_normalize(to_eye, n);
     let e_dot_n = dot(e, n);
     let mut r_eye = [[0.0; L]; 3];
     for k in 0..3 {
