@@ -171,14 +171,11 @@ fn exp2_lane(y: f32) -> f32 {
 }
 
 /// s^f with 0^0 = 1, s ≤ 0 giving 0 and s ≥ 1 giving 1, as the shader's
-/// `specular_power`; without branches, so that it vectorises. Subnormal s is taken as
-/// the smallest normal f32 (s^f is then below the flush floor for f ≥ 1, as on a
-/// device that flushes).
+/// `specular_power`; branch-free, so that it vectorises. Subnormal s is taken as 2^-126
+/// (s^f is then below the flush floor for f ≥ 1, as on a device that flushes).
 #[inline(always)]
 pub(super) fn specular_power(s: f32, f: f32) -> f32 {
-    // A cosine is at most 1 (see the shader's `specular_power`), and 1 to any f32
-    // exponent is 1 (log2_lane(1) is 0, so exp2_lane gives 1 already: the select
-    // states the rule rather than relying on it).
+    // A cosine is at most 1, and 1^f is exactly 1 (the shader's `specular_power`).
     let p = exp2_lane(f * log2_lane(s.clamp(f32::MIN_POSITIVE, 1.0)));
     let p = if s >= 1.0 { 1.0 } else { p };
     let p = if s <= 0.0 { 0.0 } else { p };
