@@ -252,13 +252,14 @@ impl Gpu {
         if let Some(lists) = &lists {
             uploads.fill_tiles(self.device(), lists)?;
         }
-        // The pixel classes every channel's fill reads, computed once on every core.
+        // The pixel classes every channel's fill reads, computed once on every core,
+        // and what the positions are made relative to (once for every chunk).
         gbuffer.classes();
+        let anchor = crate::kernel::pack::anchor(scene, gbuffer);
         timings.upload = ms(t);
 
         let t = Instant::now();
         let layout = self.input_layout();
-        let anchor = crate::kernel::pack::anchor(scene, gbuffer);
         let mut work = record::plan_work_for(
             &self.engine.pipelines,
             self.device().limits(),
