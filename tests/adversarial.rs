@@ -272,12 +272,41 @@ fn tight_cases() -> Vec<TightCase> {
                 falloff: Falloff::default(),
             }],
         };
-        let g = one_pixel([-a.cos() as f32, a.sin() as f32, 0.0], p);
+        // A second pixel one ULP beyond −4096 spreads the positions' bounds about the
+        // eye, which is then their anchor (`pack::anchor`): the coordinates are
+        // eye-relative, 4096 + 0.49 and + 0.51 ULPs, rounding apart. (Alone, the pixel
+        // would be the anchor, and L_v would be exact.)
+        let g = GBuffer::new(
+            2,
+            1,
+            vec![[-a.cos() as f32, a.sin() as f32, 0.0], [1.0, 0.0, 0.0]],
+            Some(vec![p, [-4096.0 - ulp as f32, 0.0, 0.0]]),
+            Some(vec![[1.0; 3]; 2]),
+        )
+        .expect("a 2×1 G-buffer");
         cases.push(TightCase {
             name: format!("phong-light/rough-l-{d}"),
             scene,
             g,
             floor,
+        });
+    }
+    // A coefficient that rounds to a subnormal f32: kd just above 2^-150 becomes
+    // 2^-149 on upload, almost twice itself, under a light bright enough (2^120) that
+    // the radiance is a normal number. The bound's |kd|·M term then is nearly the whole
+    // error; the rest (N·L's and the products' u) is a few u of it.
+    for point in [false, true] {
+        let (mut scene, g) = parallel([0.99, 0.12, 0.05], 2.0, point, SpecularModel::Phong);
+        scene.material.kd = Rgb::grey(2f64.powi(-150) * (1.0 + 2f64.powi(-10)));
+        scene.lights[0].emitter_mut().intensity = 2f64.powi(120);
+        cases.push(TightCase {
+            name: format!(
+                "subnormal-kd/{}",
+                if point { "point" } else { "directional" }
+            ),
+            scene,
+            g,
+            floor: 0.95,
         });
     }
     // A light whose δ is ambiguous: L exactly across N (N·L = 0, unlit in f64), so a

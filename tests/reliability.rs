@@ -7,6 +7,8 @@ mod common;
 mod errors;
 #[path = "reliability/outputs.rs"]
 mod outputs;
+#[path = "reliability/numerics.rs"]
+mod numerics;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

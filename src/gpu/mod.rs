@@ -252,8 +252,10 @@ impl Gpu {
         if let Some(lists) = &lists {
             uploads.fill_tiles(self.device(), lists)?;
         }
-        // The pixel classes every channel's fill reads, computed once on every core.
+        // The pixel classes every channel's fill reads, computed once on every core,
+        // and what the positions are made relative to (once for every chunk).
         gbuffer.classes();
+        let anchor = crate::kernel::pack::anchor(scene, gbuffer);
         timings.upload = ms(t);
 
         let t = Instant::now();
@@ -263,6 +265,7 @@ impl Gpu {
             self.device().limits(),
             scene,
             plan,
+            anchor,
             tiles,
             light_loop,
             self.engine.forced,
@@ -303,7 +306,7 @@ impl Gpu {
             let clusters = tiles.map(|t| &t.pixel_cluster[..]);
             uploads.fill(
                 self.device(),
-                scene,
+                anchor,
                 gbuffer,
                 plan,
                 clusters,
