@@ -8,32 +8,55 @@ use std::sync::{Arc, Mutex};
 use std::thread::{Scope, ScopedJoinHandle};
 
 /// Work started by [`spawn`]: on its own thread, or already done on the caller's.
-pub(crate) enum Task<'scope, T> {
-    Running(ScopedJoinHandle<'scope, Option<T>>),
+#[must_use = "join the task: a thread that panicked before it took its work leaves the \
+              work to the join"]
+pub(crate) enum Task<'scope, T, F> {
+    /// The thread and the work it takes when it starts (still there if it never did).
+    Running(ScopedJoinHandle<'scope, Option<T>>, Arc<Mutex<Option<F>>>),
     Done(T),
 }
 
-impl<T> Task<'_, T> {
-    /// The work's result. A panic in it is a bug and goes on as that panic.
+impl<T, F: FnOnce() -> T> Task<'_, T, F> {
+    /// The work's result. A panic in the work is a bug and goes on as that panic. A
+    /// thread that panicked before it took its work did not start it (Rust's runtime
+    /// panics in a new thread whose signal stack it cannot map, which a `ulimit -v`
+    /// near the process's size causes), and the work runs here.
     pub(crate) fn join(self) -> T {
         match self {
             Task::Done(value) => value,
-            Task::Running(handle) => match handle.join() {
+            Task::Running(handle, slot) => match handle.join() {
                 Ok(Some(value)) => value,
                 // The caller takes the work only where the thread did not start.
                 Ok(None) => unreachable!("a started thread found its work taken"),
-                Err(panic) => std::panic::resume_unwind(panic),
+                Err(panic) => match take(&slot) {
+                    Some(work) => work(),
+                    None => std::panic::resume_unwind(panic),
+                },
             },
         }
     }
 }
 
+/// Joins every task of `tasks`, for work whose results are written in place.
+pub(crate) fn join_all<'scope, T, F: FnOnce() -> T>(
+    tasks: impl IntoIterator<Item = Task<'scope, T, F>>,
+) {
+    for task in tasks {
+        task.join();
+    }
+}
+
+fn take<F>(slot: &Mutex<Option<F>>) -> Option<F> {
+    slot.lock().unwrap_or_else(|p| p.into_inner()).take()
+}
+
 /// Runs `work` on a new thread of `scope`, or here and now when the system refuses
-/// one. Join it with [`Task::join`] (or let the scope join it).
+/// one. Join it with [`Task::join`] or [`join_all`] before the scope ends: the scope's
+/// own join would turn a thread that failed at its start into a panic.
 pub(crate) fn spawn<'scope, 'env, T, F>(
     scope: &'scope Scope<'scope, 'env>,
     work: F,
-) -> Task<'scope, T>
+) -> Task<'scope, T, F>
 where
     T: Send + 'scope,
     F: FnOnce() -> T + Send + 'scope,
@@ -42,19 +65,14 @@ where
     // thread is dropped then, and with it only its handle on the work.
     let slot = Arc::new(Mutex::new(Some(work)));
     let theirs = Arc::clone(&slot);
-    let started = std::thread::Builder::new().spawn_scoped(scope, move || {
-        let work = theirs.lock().unwrap_or_else(|p| p.into_inner()).take();
-        work.map(|work| work())
-    });
+    let started =
+        std::thread::Builder::new().spawn_scoped(scope, move || take(&theirs).map(|work| work()));
     match started {
-        Ok(handle) => Task::Running(handle),
-        Err(_) => {
-            let work = slot.lock().unwrap_or_else(|p| p.into_inner()).take();
-            match work {
-                Some(work) => Task::Done(work()),
-                None => unreachable!("a thread that did not start took its work"),
-            }
-        }
+        Ok(handle) => Task::Running(handle, slot),
+        Err(_) => match take(&slot) {
+            Some(work) => Task::Done(work()),
+            None => unreachable!("a thread that did not start took its work"),
+        },
     }
 }
 

@@ -175,13 +175,14 @@ fn shade_inner(scene: &Scene, gbuffer: &GBuffer, position_error: Option<&[f64]>)
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let chunk = count.div_ceil(threads).max(1);
     std::thread::scope(|s| {
+        let mut tasks = Vec::new();
         for (k, (vs, bs)) in value
             .chunks_mut(chunk)
             .zip(bound.chunks_mut(chunk))
             .enumerate()
         {
             let lights = &lights;
-            crate::threads::spawn(s, move || {
+            tasks.push(crate::threads::spawn(s, move || {
                 for (j, (v, b)) in vs.iter_mut().zip(bs.iter_mut()).enumerate() {
                     let i = k * chunk + j;
                     if gbuffer.classify(i) == PixelClass::Surface {
@@ -191,8 +192,9 @@ fn shade_inner(scene: &Scene, gbuffer: &GBuffer, position_error: Option<&[f64]>)
                         *b = e.to_array();
                     }
                 }
-            });
+            }));
         }
+        crate::threads::join_all(tasks);
     });
     Reference {
         width: gbuffer.width(),

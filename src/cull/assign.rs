@@ -367,13 +367,14 @@ fn concatenate(runs: &[Vec<Vec<u32>>], ranges: &[[u32; 2]], indices: &mut [u32])
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let per = ranges.len().div_ceil(threads).max(1);
     std::thread::scope(|s| {
+        let mut tasks = Vec::new();
         let mut rest = indices;
         for start in (0..ranges.len()).step_by(per) {
             let end = (start + per).min(ranges.len());
             let [last, count] = ranges[end - 1];
             let (share, after) = rest.split_at_mut((last + count - ranges[start][0]) as usize);
             rest = after;
-            crate::threads::spawn(s, move || {
+            tasks.push(crate::threads::spawn(s, move || {
                 let mut at = 0;
                 for c in start..end {
                     for run in runs {
@@ -381,8 +382,9 @@ fn concatenate(runs: &[Vec<Vec<u32>>], ranges: &[[u32; 2]], indices: &mut [u32])
                         at += run[c].len();
                     }
                 }
-            });
+            }));
         }
+        crate::threads::join_all(tasks);
     });
 }
 

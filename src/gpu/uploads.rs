@@ -149,7 +149,7 @@ impl Uploads {
         let pixels = first..first + chunk.count as usize;
         // Each channel is filled on its own thread: they are independent.
         std::thread::scope(|s| {
-            crate::threads::spawn(s, || {
+            let normals_task = crate::threads::spawn(s, || {
                 let dst = as_f32(normals.bytes_mut());
                 let n = gbuffer.normals();
                 fill_span(dst, PIXEL_FLOATS, classes, n, pixels.clone(), |&v| v);
@@ -157,15 +157,19 @@ impl Uploads {
                     fill_clusters(dst, &clusters[pixels.clone()]);
                 }
             });
-            if let (Some(b), Some(ps)) = (positions, gbuffer.positions()) {
-                let pixels = pixels.clone();
-                crate::threads::spawn(s, move || {
-                    let dst = as_f32(b.bytes_mut());
-                    fill_span(dst, PIXEL_FLOATS, classes, ps, pixels, |&p| {
-                        pack::relative(p, anchor)
-                    });
-                });
-            }
+            let positions_task = match (positions, gbuffer.positions()) {
+                (Some(b), Some(ps)) => {
+                    let pixels = pixels.clone();
+                    Some(crate::threads::spawn(s, move || {
+                        let dst = as_f32(b.bytes_mut());
+                        fill_span(dst, PIXEL_FLOATS, classes, ps, pixels, |&p| {
+                            pack::relative(p, anchor)
+                        });
+                    }))
+                }
+                _ => None,
+            };
+            let mut rgb_tasks = Vec::new();
             for (b, data) in [
                 (albedo, gbuffer.albedo()),
                 (kd, layers.kd.as_deref()),
@@ -175,18 +179,25 @@ impl Uploads {
             ] {
                 if let (Some(b), Some(data)) = (b, data) {
                     let pixels = pixels.clone();
-                    crate::threads::spawn(s, move || {
+                    rgb_tasks.push(crate::threads::spawn(s, move || {
                         let dst = as_f32(b.bytes_mut());
                         fill_span(dst, PIXEL_FLOATS, classes, data, pixels, |&v| v);
-                    });
+                    }));
                 }
             }
-            if let (Some(b), Some(data)) = (shininess, layers.shininess.as_deref()) {
-                let pixels = pixels.clone();
-                crate::threads::spawn(s, move || {
-                    fill_span(as_f32(b.bytes_mut()), 1, classes, data, pixels, |&v| [v]);
-                });
-            }
+            let shininess_task = match (shininess, layers.shininess.as_deref()) {
+                (Some(b), Some(data)) => {
+                    let pixels = pixels.clone();
+                    Some(crate::threads::spawn(s, move || {
+                        fill_span(as_f32(b.bytes_mut()), 1, classes, data, pixels, |&v| [v]);
+                    }))
+                }
+                _ => None,
+            };
+            normals_task.join();
+            crate::threads::join_all(positions_task);
+            crate::threads::join_all(rgb_tasks);
+            crate::threads::join_all(shininess_task);
         });
         Ok(())
     }

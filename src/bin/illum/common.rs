@@ -110,9 +110,17 @@ pub fn write_text(path: &Path, text: &str) -> Result<()> {
 /// When no thread can be started (`ulimit -v`, `ulimit -u`), the device is opened on
 /// this thread in [`Opening::finish`] instead: later, never a panic.
 pub struct Opening {
-    gpu: Option<std::thread::JoinHandle<illum::Result<Gpu>>>,
+    gpu: Option<Device>,
     backend: BackendArg,
     device: String,
+}
+
+/// The device thread, and whether it began its work: Rust's runtime panics in a new
+/// thread whose signal stack it cannot map (a `ulimit -v` near the process's size),
+/// before the work starts; such a device is opened on the caller's thread instead.
+struct Device {
+    thread: std::thread::JoinHandle<illum::Result<Gpu>>,
+    began: std::sync::Arc<std::sync::atomic::AtomicBool>,
 }
 
 fn open_gpu(device: String) -> illum::Result<Gpu> {
@@ -127,10 +135,16 @@ impl Opening {
         let gpu = (backend == BackendArg::Gpu)
             .then(|| {
                 let device = device.to_string();
+                let began = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+                let flag = began.clone();
                 std::thread::Builder::new()
                     .name("open-device".into())
-                    .spawn(move || open_gpu(device))
+                    .spawn(move || {
+                        flag.store(true, std::sync::atomic::Ordering::SeqCst);
+                        open_gpu(device)
+                    })
                     .ok()
+                    .map(|thread| Device { thread, began })
             })
             .flatten();
         Opening {
@@ -144,7 +158,10 @@ impl Opening {
     pub fn finish(mut self) -> Result<Box<dyn Backend>> {
         Ok(match self.backend {
             BackendArg::Gpu => Box::new(match self.gpu.take() {
-                Some(handle) => join(handle)?,
+                Some(device) => match join(device)? {
+                    Some(gpu) => gpu,
+                    None => open_gpu(std::mem::take(&mut self.device))?,
+                },
                 None => open_gpu(std::mem::take(&mut self.device))?,
             }),
             BackendArg::Cpu => Box::new(FastCpu),
@@ -153,18 +170,20 @@ impl Opening {
     }
 }
 
-fn join(handle: std::thread::JoinHandle<illum::Result<Gpu>>) -> Result<Gpu> {
-    match handle.join() {
-        Ok(gpu) => Ok(gpu?),
+/// The opened device, or `None` when its thread failed before it began.
+fn join(device: Device) -> Result<Option<Gpu>> {
+    match device.thread.join() {
+        Ok(gpu) => Ok(Some(gpu?)),
+        Err(_) if !device.began.load(std::sync::atomic::Ordering::SeqCst) => Ok(None),
         Err(panic) => std::panic::resume_unwind(panic),
     }
 }
 
 impl Drop for Opening {
     fn drop(&mut self) {
-        if let Some(handle) = self.gpu.take() {
+        if let Some(device) = self.gpu.take() {
             // Dropping the device here, before the process exits, is the point.
-            let _ = handle.join();
+            let _ = device.thread.join();
         }
     }
 }

@@ -129,21 +129,25 @@ pub fn shade(scene: &Scene, g: &GBuffer, plan: &Plan) -> Result<Run> {
         .map(std::sync::Mutex::new)
         .collect();
     std::thread::scope(|s| {
-        for _ in 0..threads {
-            crate::threads::spawn(s, || {
-                let mut scratch = Scratch::default();
-                loop {
-                    let ty = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    if ty >= tile_rows {
-                        break;
+        let workers: Vec<_> = (0..threads)
+            .map(|_| {
+                crate::threads::spawn(s, || {
+                    let mut scratch = Scratch::default();
+                    loop {
+                        let ty = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        if ty >= tile_rows {
+                            break;
+                        }
+                        let mut rows = chunks[ty].lock().unwrap_or_else(|p| p.into_inner());
+                        for tx in 0..tiles_x {
+                            shade_tile(&inputs, tiles, tx, ty as u32, &mut rows, &mut scratch);
+                        }
                     }
-                    let mut rows = chunks[ty].lock().unwrap_or_else(|p| p.into_inner());
-                    for tx in 0..tiles_x {
-                        shade_tile(&inputs, tiles, tx, ty as u32, &mut rows, &mut scratch);
-                    }
-                }
-            });
-        }
+                })
+            })
+            .collect();
+        // A worker that never started leaves its share to the others, or to its join.
+        crate::threads::join_all(workers);
     });
     drop(chunks);
     let compute_ms = t.elapsed().as_secs_f64() * 1e3;
