@@ -2,13 +2,17 @@
 //! headers, overflow at f32's limits, and the command line's behaviour on failure.
 //! `docs/reliability.md` lists which test holds which promise.
 
+// The tests' own helper threads (load, pipe readers) may panic when they cannot
+// start: that fails the test, as it should.
+#![allow(clippy::disallowed_methods)]
+
 mod common;
 #[path = "reliability/errors.rs"]
 mod errors;
-#[path = "reliability/outputs.rs"]
-mod outputs;
 #[path = "reliability/numerics.rs"]
 mod numerics;
+#[path = "reliability/outputs.rs"]
+mod outputs;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

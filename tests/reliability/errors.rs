@@ -443,10 +443,19 @@ fn under_address_limit(
 /// Under `ulimit -v` a thread cannot start; `std::thread::scope`'s spawn then panicked
 /// (exit 101, "failed to spawn thread": on the machine this was written on at a limit
 /// of 150 MB for the fast CPU backend). Every address-space limit from too small to
-/// start to enough must give exit 0, or exit 2 with one line: never a panic, a
-/// signal or a hang. The window where only a thread fails is a few MB wide and moves
-/// with the machine, so the limits are swept in 1 MB steps; on the GPU backend
-/// lavapipe's own failures (instance, device, its threads) must come back as errors.
+/// start to enough must end in exit 0, or in one `illum: error:` line and exit 2:
+/// never a panic (of illum's, or of Rust's runtime when it cannot map a new thread's
+/// signal stack: that thread's work then runs on its caller's), never Rust's abort on
+/// a failed allocation (`src/bin/illum/fatal.rs` makes it that one line), never a
+/// hang. The window where only a thread fails is a few MB wide and moves with the
+/// machine, so the limits are swept in 1 MB steps; on the GPU backend lavapipe's own
+/// failures (instance, device, its threads) must come back as errors.
+///
+/// One death is outside any program's reach and is told apart by its message: glibc
+/// aborts ("Fatal glibc error: failed to register TLS destructor: out of memory")
+/// when a thread's first thread-local destructor finds no memory, inside the C
+/// library, before any handler can run. It is counted, and must stay a minority of
+/// the limits tried.
 ///
 /// The GPU sweep runs without the validation layer. Under such limits the layer
 /// fails to start a thread of its own inside the first `vkQueueSubmit` and throws
@@ -478,21 +487,34 @@ fn a_thread_that_cannot_start_is_never_a_panic() {
     for (backend, mib, step) in sweeps {
         let args: Vec<std::ffi::OsString> = args(backend);
         let args: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
-        let mut passed = 0;
+        let (mut passed, mut tried, mut glibc) = (0, 0, 0);
         for limit in mib.step_by(step as usize) {
+            tried += 1;
             let what = format!("--backend {backend} under ulimit -v {} KiB", limit << 10);
             let (status, err) = under_address_limit(&args, limit << 20, 60, false)
                 .unwrap_or_else(|| panic!("{what}: still running after 60 s"));
+            assert!(!err.contains("panicked"), "{what}: a panic: {err}");
+            if status.signal() == Some(libc::SIGABRT) && err.contains("Fatal glibc error") {
+                glibc += 1;
+                continue;
+            }
             assert_eq!(status.signal(), None, "{what}: killed by a signal: {err}");
             match status.code() {
                 Some(0) => passed += 1,
-                Some(2) => assert_eq!(err.trim().lines().count(), 1, "{what}: {err}"),
+                Some(2) => {
+                    assert_eq!(err.trim().lines().count(), 1, "{what}: {err}");
+                    assert!(err.starts_with("illum: error: "), "{what}: {err}");
+                }
                 code => panic!("{what}: exit {code:?}: {err}"),
             }
         }
         assert!(
             passed > 0,
             "--backend {backend} never ran: the sweep is too low"
+        );
+        assert!(
+            glibc * 4 < tried,
+            "--backend {backend}: glibc aborted at {glibc} of {tried} limits"
         );
     }
 }
@@ -539,4 +561,32 @@ fn batch_progress_lines_escape_the_names_they_quote() {
         };
         assert!(all.contains(shown), "{mode}: {all}");
     }
+}
+
+/// An allocation the system refuses is one line and exit 2 (75 in `batch`), with no
+/// file committed and no temporary left: Rust's own answer is an abort ("memory
+/// allocation of N bytes failed", SIGABRT). A demo of 8192² fits the G-buffer budget
+/// (about 2.4 GB) and not a 512 MB address space.
+#[test]
+fn an_allocation_the_system_refuses_is_one_line_and_leaves_nothing() {
+    let _serial = serial();
+    let dir = tempdir("out-of-memory");
+    let out = dir.join("demo.png");
+    let args: Vec<std::ffi::OsString> = vec![
+        "demo".into(),
+        "--backend".into(),
+        "cpu".into(),
+        "--size".into(),
+        "8192x8192".into(),
+        "--out".into(),
+        out.clone().into_os_string(),
+    ];
+    let args: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
+    let (status, err) = under_address_limit(&args, 512 << 20, 60, false)
+        .unwrap_or_else(|| panic!("still running after 60 s"));
+    assert_eq!(status.signal(), None, "killed by a signal: {err}");
+    assert_eq!(status.code(), Some(2), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.starts_with("illum: error: out of memory"), "{err}");
+    assert!(files(&dir).is_empty(), "{:?}", files(&dir));
 }

@@ -117,6 +117,7 @@ struct Assigned {
 
 pub fn run(a: Args) -> Result<ExitCode> {
     interrupt::graceful();
+    crate::fatal::out_of_memory_exits(outcome::TRANSIENT);
     let output = match (&a.output, &a.out_dir) {
         (Some(o), _) => Pattern::parse(o, true)?,
         (None, Some(dir)) => {

@@ -7,6 +7,7 @@ mod common;
 mod conform;
 mod demo;
 mod devices;
+mod fatal;
 mod guard;
 mod interrupt;
 mod report;
@@ -62,7 +63,11 @@ enum Command {
     Devices(devices::Args),
 }
 
+#[global_allocator]
+static ALLOCATOR: fatal::Allocator = fatal::Allocator;
+
 fn main() -> ExitCode {
+    fatal::install_panic_hook();
     let cli = Cli::parse();
     interrupt::install();
     let result = match cli.command {
