@@ -560,52 +560,102 @@ impl Header {
     }
 }
 
-/// Runs `illum shade` on `gbuffer` and measures it: (output, wall seconds, max RSS
-/// in bytes), the RSS from `wait4` for this child alone.
+/// Runs `illum shade` on `gbuffer` and measures it (see [`measured`]).
+fn measured_shade(gbuffer: &Path, scene: &Path, out: &Path) -> (std::process::Output, f64, u64) {
+    measured(
+        illum()
+            .args(["shade", "--backend", "cpu", "--gbuffer"])
+            .arg(gbuffer)
+            .arg("--scene")
+            .arg(scene)
+            .arg("--out")
+            .arg(out),
+    )
+}
+
+/// Runs `c` and measures it: (output, wall seconds, peak RSS in bytes).
+///
+/// Through a trampoline, this test binary started afresh, which runs `c` and reports
+/// its `wait4` figures: Linux carries a process's resident high-water mark across
+/// `exec`, so a child forked straight from this process (which holds lavapipe and
+/// every other test's memory, 200 MiB and more) would report at least this
+/// process's size. The trampoline is a few MiB.
+fn measured(c: &mut Command) -> (std::process::Output, f64, u64) {
+    use std::os::unix::process::ExitStatusExt;
+    static RUN: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = RUN.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    let dir = tempdir(&format!("measured-{n}"));
+    let spec = serde_json::json!({
+        "program": c.get_program().to_string_lossy(),
+        "args": c.get_args().map(|a| a.to_string_lossy().into_owned()).collect::<Vec<_>>(),
+        "env": c.get_envs().map(|(k, v)| (k.to_string_lossy().into_owned(),
+            v.map(|v| v.to_string_lossy().into_owned()))).collect::<Vec<_>>(),
+        "dir": c.get_current_dir().map(|d| d.to_string_lossy().into_owned()),
+        "out": dir.to_string_lossy(),
+    });
+    std::fs::write(dir.join("spec.json"), spec.to_string()).unwrap();
+    let o = child(
+        "measure_through_a_trampoline",
+        &dir.join("spec.json").to_string_lossy(),
+    )
+    .stdout(std::process::Stdio::null())
+    .output()
+    .unwrap();
+    assert!(o.status.success(), "the trampoline failed: {}", stderr(&o));
+    let report = std::fs::read_to_string(dir.join("report")).unwrap();
+    let [status, seconds, rss]: [&str; 3] = report
+        .split_whitespace()
+        .collect::<Vec<_>>()
+        .try_into()
+        .unwrap();
+    let output = std::process::Output {
+        status: std::process::ExitStatus::from_raw(status.parse().unwrap()),
+        stdout: std::fs::read(dir.join("stdout")).unwrap(),
+        stderr: std::fs::read(dir.join("stderr")).unwrap(),
+    };
+    let measured = (output, seconds.parse().unwrap(), rss.parse().unwrap());
+    let _ = std::fs::remove_dir_all(&dir);
+    measured
+}
+
+/// The trampoline side of [`measured`]: runs the command its spec names, with its
+/// output in files, and writes the raw wait status, wall seconds and peak RSS.
+#[test]
 #[allow(
     clippy::zombie_processes,
     reason = "reaped by wait4, which also reports its resource use"
 )]
-fn measured_shade(gbuffer: &Path, scene: &Path, out: &Path) -> (std::process::Output, f64, u64) {
-    use std::io::Read;
-    use std::os::unix::process::ExitStatusExt;
+fn measure_through_a_trampoline() {
+    let Some(spec) = child_arg() else { return };
+    let spec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(spec).unwrap()).unwrap();
+    let text = |v: &serde_json::Value| v.as_str().unwrap().to_string();
+    let out = PathBuf::from(text(&spec["out"]));
+    let mut c = Command::new(text(&spec["program"]));
+    c.args(spec["args"].as_array().unwrap().iter().map(text));
+    for kv in spec["env"].as_array().unwrap() {
+        match kv[1].as_str() {
+            Some(v) => c.env(text(&kv[0]), v),
+            None => c.env_remove(text(&kv[0])),
+        };
+    }
+    if let Some(d) = spec["dir"].as_str() {
+        c.current_dir(d);
+    }
+    c.env_remove("ILLUM_REL_CHILD")
+        .stdin(std::process::Stdio::null())
+        .stdout(std::fs::File::create(out.join("stdout")).unwrap())
+        .stderr(std::fs::File::create(out.join("stderr")).unwrap());
     let start = std::time::Instant::now();
-    let mut child = illum()
-        .args(["shade", "--backend", "cpu", "--gbuffer"])
-        .arg(gbuffer)
-        .arg("--scene")
-        .arg(scene)
-        .arg("--out")
-        .arg(out)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let (mut stdout, mut stderr) = (Vec::new(), Vec::new());
-    child
-        .stdout
-        .take()
-        .unwrap()
-        .read_to_end(&mut stdout)
-        .unwrap();
-    child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_end(&mut stderr)
-        .unwrap();
+    let child = c.spawn().unwrap();
     let mut status = 0;
     // SAFETY: plain wait4 on our own child, with valid out-pointers.
     let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
     let pid = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut usage) };
     assert_eq!(pid, child.id() as i32);
     let seconds = start.elapsed().as_secs_f64();
-    let output = std::process::Output {
-        status: std::process::ExitStatus::from_raw(status),
-        stdout,
-        stderr,
-    };
-    (output, seconds, usage.ru_maxrss as u64 * 1024)
+    let rss = usage.ru_maxrss as u64 * 1024;
+    std::fs::write(out.join("report"), format!("{status} {seconds} {rss}")).unwrap();
 }
 
 /// The bad-header catalogue: each a tiny file whose header claims what it cannot

@@ -132,7 +132,12 @@ fn a_wgsl_syntax_error_in_conform_shader_is_an_error_with_its_line() {
         .lines()
         .map(str::to_string)
         .collect();
-    lines[19] += " @@@ not wgsl";
+    // The first declaration, so the junk is code, not a comment.
+    let at = lines
+        .iter()
+        .position(|l| l.starts_with("override "))
+        .unwrap();
+    lines[at] += " @@@ not wgsl";
     std::fs::write(&shader, lines.join("\n")).unwrap();
     let o = illum()
         .args(["conform", "--suite", "--filter", "options/phong/"])
@@ -142,7 +147,8 @@ fn a_wgsl_syntax_error_in_conform_shader_is_an_error_with_its_line() {
         .unwrap();
     assert_escaped_error(&o, "bad shader");
     let err = stderr(&o);
-    assert!(err.contains("bad.wgsl") && err.contains("line 20"), "{err}");
+    let line = format!("line {}", at + 1);
+    assert!(err.contains("bad.wgsl") && err.contains(&line), "{err}");
     assert!(err.contains("parse failed: expected"), "{err}");
     assert!(
         o.stdout.is_empty(),
@@ -257,47 +263,6 @@ fn a_closed_stdout_is_exit_2_for_every_command_that_reports() {
     assert!(o.status.success(), "{}", stderr(&o));
 }
 
-/// Runs `c` and measures it: (output, wall seconds, max RSS in bytes, from `wait4`).
-#[allow(
-    clippy::zombie_processes,
-    reason = "reaped by wait4, which also reports its resource use"
-)]
-fn measured(c: &mut Command) -> (std::process::Output, f64, u64) {
-    use std::io::Read;
-    let start = std::time::Instant::now();
-    let mut child = c
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut err_pipe = child.stderr.take().unwrap();
-    let reader = std::thread::spawn(move || {
-        let mut v = Vec::new();
-        err_pipe.read_to_end(&mut v).unwrap();
-        v
-    });
-    let mut stdout = Vec::new();
-    child
-        .stdout
-        .take()
-        .unwrap()
-        .read_to_end(&mut stdout)
-        .unwrap();
-    let stderr = reader.join().unwrap();
-    let mut status = 0;
-    // SAFETY: plain wait4 on our own child, with valid out-pointers.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    let pid = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut usage) };
-    assert_eq!(pid, child.id() as i32);
-    let output = std::process::Output {
-        status: std::process::ExitStatus::from_raw(status),
-        stdout,
-        stderr,
-    };
-    let rss = usage.ru_maxrss as u64 * 1024;
-    (output, start.elapsed().as_secs_f64(), rss)
-}
-
 /// Each was an abort (allocation failure, SIGABRT) after seconds and gigabytes.
 #[test]
 fn light_counts_and_demo_sizes_over_their_caps_are_refused_before_allocating() {
@@ -402,6 +367,7 @@ fn under_address_limit(
 ) -> Option<(std::process::ExitStatus, String)> {
     let mut c = Command::new(env!("CARGO_BIN_EXE_illum"));
     c.args(args)
+        .env_remove("RUST_BACKTRACE")
         .env("ILLUM_VALIDATION", if validation { "1" } else { "0" })
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped());

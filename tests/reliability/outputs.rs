@@ -592,42 +592,10 @@ fn a_file_size_limit_is_an_error_that_leaves_no_temporary() {
     );
 }
 
-/// Peak RSS in bytes of `c` run to the end, from `wait4` for this child alone.
-#[allow(
-    clippy::zombie_processes,
-    reason = "reaped by wait4, which also reports its resource use"
-)]
+/// `c`'s output and peak RSS (see `measured`).
 fn peak_rss(mut c: Command) -> (Output, u64) {
-    use std::io::Read;
-    let mut child = c
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let (mut stdout, mut stderr) = (Vec::new(), Vec::new());
-    child
-        .stdout
-        .take()
-        .unwrap()
-        .read_to_end(&mut stdout)
-        .unwrap();
-    child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_end(&mut stderr)
-        .unwrap();
-    let mut status = 0;
-    // SAFETY: plain wait4 on our own child, with valid out-pointers.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    let pid = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut usage) };
-    assert_eq!(pid, child.id() as i32);
-    let output = Output {
-        status: std::process::ExitStatus::from_raw(status),
-        stdout,
-        stderr,
-    };
-    (output, usage.ru_maxrss as u64 * 1024)
+    let (o, _, rss) = measured(&mut c);
+    (o, rss)
 }
 
 #[test]

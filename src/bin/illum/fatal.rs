@@ -98,12 +98,12 @@ fn out_of_memory(bytes: usize) -> ! {
 const NO_SIGNAL_STACK: &str = "failed to allocate an alternative stack";
 
 /// Panics as one escaped line (`RUST_BACKTRACE` set: Rust's own report, for
-/// whoever debugs).
+/// whoever debugs); the runtime's recovered [`NO_SIGNAL_STACK`] panic not at all.
 pub fn install_panic_hook() {
-    if std::env::var_os("RUST_BACKTRACE").is_some() {
-        return;
-    }
-    std::panic::set_hook(Box::new(|info| {
+    let rusts_own = std::env::var_os("RUST_BACKTRACE")
+        .is_some()
+        .then(std::panic::take_hook);
+    std::panic::set_hook(Box::new(move |info| {
         let payload = info.payload();
         let message = payload
             .downcast_ref::<&str>()
@@ -112,6 +112,9 @@ pub fn install_panic_hook() {
             .unwrap_or("a panic");
         if message.starts_with(NO_SIGNAL_STACK) {
             return;
+        }
+        if let Some(hook) = &rusts_own {
+            return hook(info);
         }
         let at = info
             .location()
