@@ -135,6 +135,17 @@ pub struct GBufferDesc {
     pub layers: u8,
 }
 
+/// What a G-buffer file holds, as its header says before any sample is read: the
+/// description a plan is made from, and which of the optional passes are there. Lets
+/// a reader refuse a file that lacks what the scene needs before decoding it
+/// ([`crate::plan::Plan::check_header`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GBufferHeader {
+    pub desc: GBufferDesc,
+    pub positions: bool,
+    pub albedo: bool,
+}
+
 fn next_content_id() -> u64 {
     static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
     NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
@@ -240,6 +251,14 @@ impl GBuffer {
             width: self.width,
             height: self.height,
             layers: self.materials.present(),
+        }
+    }
+    /// The description and the optional passes present, as a header would say them.
+    pub fn header(&self) -> GBufferHeader {
+        GBufferHeader {
+            desc: self.description(),
+            positions: self.positions.is_some(),
+            albedo: self.albedo.is_some(),
         }
     }
     pub fn width(&self) -> u32 {

@@ -12,12 +12,15 @@
 use std::collections::BTreeSet;
 use std::path::Path;
 
+mod targets;
+
 use exr::block::reader::ChunksReader;
-use exr::meta::attribute::ChannelList;
+use exr::meta::BlockDescription;
 use exr::prelude::*;
 
 use crate::error::{Error as IllumError, Result};
-use crate::gbuffer::{GBuffer, Image as RadianceImage, MaterialLayers};
+use crate::gbuffer::{GBuffer, GBufferDesc, GBufferHeader, Image as RadianceImage, MaterialLayers};
+use targets::Targets;
 
 const NORMAL: (&str, [&str; 3]) = ("Normal", ["X", "Y", "Z"]);
 const POSITION: (&str, [&str; 3]) = ("Position", ["X", "Y", "Z"]);
@@ -68,8 +71,9 @@ pub fn read_gbuffer(path: &Path, layer: Option<&str>) -> Result<GBuffer> {
 }
 
 /// [`read_gbuffer`] within `options`' budget. The header is checked first (see
-/// `exr_check.rs`): an inconsistent header, one the file is too small to hold, or one
-/// over the budget is refused before the decoder allocates anything.
+/// `exr_check.rs`): an inconsistent header, one the file is too small to hold, one
+/// over the budget, or a chunk table that does not match it is refused before the
+/// decoder allocates anything.
 ///
 /// The blocks are decompressed on every core and their lines written straight into
 /// the G-buffer's per-pixel vectors: no channel is held a second time, and channels
@@ -78,6 +82,20 @@ pub fn read_gbuffer_with(
     path: &Path,
     layer: Option<&str>,
     options: &ReadOptions,
+) -> Result<GBuffer> {
+    read_gbuffer_for(path, layer, options, &|_, _| Ok(()))
+}
+
+/// [`read_gbuffer_with`] for a caller that knows what it will read: `required` gets
+/// the file's name and what its header holds, before a sample is decoded or a pixel
+/// allocated, and its error ends the read (the command line passes
+/// [`crate::Plan::check_header`] for its scene, so a file that lacks a pass the scene
+/// needs is refused at once, with the error shading would give).
+pub fn read_gbuffer_for(
+    path: &Path,
+    layer: Option<&str>,
+    options: &ReadOptions,
+    required: &dyn Fn(&str, &GBufferHeader) -> Result<()>,
 ) -> Result<GBuffer> {
     if !path.exists() {
         return Err(IllumError::Io {
@@ -111,46 +129,24 @@ pub fn read_gbuffer_with(
         ));
     }
     let (width, height) = (header.layer_size.width(), header.layer_size.height());
-    let names: Vec<String> = header
-        .channels
-        .list
-        .iter()
-        .map(|c| c.name.to_string())
-        .collect();
+    let names: Vec<String> = header.channels.list.iter().map(name).collect();
     let prefix = layer_prefix(path, &names, layer)?;
     let part = Part {
         path,
         prefix: &prefix,
+        names: &names,
         channels: &header.channels.list,
     };
-    let pixels = width * height;
-    let mut targets = Targets::new(header.channels.list.len());
-    // The prefix came from a Normal channel, so the pass is there.
-    let normals = part
-        .pass(NORMAL.0, NORMAL.1)?
-        .map(|c| targets.rgb(c, pixels));
-    let positions = part
-        .pass(POSITION.0, POSITION.1)?
-        .map(|c| targets.rgb(c, pixels));
-    let albedo = part
-        .first_of(&ALBEDO_NAMES)?
-        .map(|c| targets.rgb(c, pixels));
-    let kd = part.first_of(&KD_NAMES)?.map(|c| targets.rgb(c, pixels));
-    let ks = part.first_of(&KS_NAMES)?.map(|c| targets.rgb(c, pixels));
-    let ka = part.first_of(&KA_NAMES)?.map(|c| targets.rgb(c, pixels));
-    let emission = part
-        .first_of(&EMISSION_NAMES)?
-        .map(|c| targets.rgb(c, pixels));
-    let mut shininess_channel = None;
-    for name in SHININESS_NAMES {
-        if let Some(k) = part.find(&format!("{prefix}{name}")) {
-            shininess_channel = Some(part.float(k)?);
-            break;
-        }
-    }
-    if let Some(k) = shininess_channel {
-        targets.scalar(k, pixels);
-    }
+    let passes = Passes::find(&part)?;
+    let origin = path.display().to_string();
+    required(&origin, &passes.header(width as u32, height as u32))?;
+    let block = match header.blocks {
+        BlockDescription::Tiles(t) => (t.tile_size.x(), t.tile_size.y()),
+        BlockDescription::ScanLines => (width, header.compression.scan_lines_per_block()),
+    };
+    let coverage = targets::Coverage::new((width, height), block);
+    let mut targets = Targets::new(header.channels.list.len(), coverage, options.max_bytes);
+    let slots = passes.allocate(&mut targets, width * height);
     let sample_types: Vec<SampleType> =
         header.channels.list.iter().map(|c| c.sample_type).collect();
     reader
@@ -166,166 +162,148 @@ pub fn read_gbuffer_with(
             )
         })
         .map_err(unreadable)?;
-    let Targets {
-        mut rgb, scalar, ..
-    } = targets;
-    let mut take = |slot: Option<usize>| slot.map(|k| std::mem::take(&mut rgb[k]));
-    let (normals, positions, albedo) = (take(normals), take(positions), take(albedo));
-    let materials = MaterialLayers {
-        kd: take(kd),
-        ks: take(ks),
-        ka: take(ka),
-        emission: take(emission),
-        shininess: scalar,
-    };
-    let normals = normals.ok_or_else(|| {
-        gbuffer_error(
-            path,
-            format!("missing channel {prefix}{}.{}", NORMAL.0, NORMAL.1[0]),
-        )
-    })?;
+    if let Some(missing) = targets.coverage().first_missing() {
+        return Err(gbuffer_error(path, format!("a corrupt file: {missing}")));
+    }
     let located = |e: IllumError| match e {
         IllumError::GBuffer { message, .. } => gbuffer_error(path, message),
         other => other,
     };
+    let (normals, positions, albedo, materials) = slots.take(targets);
     GBuffer::new(width as u32, height as u32, normals, positions, albedo)
         .map_err(located)?
-        .with_origin(path.display().to_string())
+        .with_origin(origin)
         .with_materials(materials)
         .map_err(located)
 }
 
-/// Where each channel's samples go: component `c` of RGB destination `k`, or the
-/// scalar (shininess) destination; channels illum does not read go nowhere.
-struct Targets {
-    of_channel: Vec<Option<Target>>,
-    rgb: Vec<Vec<[f32; 3]>>,
-    scalar: Option<Vec<f32>>,
+/// A channel's name as OpenEXR defines attribute text: UTF-8 (the exr crate's `Text`
+/// shows it as Latin-1, so `Vüé层🌈` came out as mojibake and matched no `--layer`).
+fn name(c: &ChannelDescription) -> String {
+    super::exr_check::text(c.name.bytes())
 }
 
-#[derive(Clone, Copy)]
-enum Target {
-    Rgb { slot: usize, component: usize },
-    Scalar,
+/// The channel indices of every pass the file holds for the chosen layer.
+struct Passes {
+    normals: [usize; 3],
+    positions: Option<[usize; 3]>,
+    albedo: Option<[usize; 3]>,
+    kd: Option<[usize; 3]>,
+    ks: Option<[usize; 3]>,
+    ka: Option<[usize; 3]>,
+    emission: Option<[usize; 3]>,
+    shininess: Option<usize>,
 }
 
-impl Targets {
-    fn new(channels: usize) -> Targets {
-        Targets {
-            of_channel: vec![None; channels],
-            rgb: Vec::new(),
-            scalar: None,
-        }
-    }
+/// Each pass's destination slot in [`Targets`].
+struct Slots {
+    rgb: [Option<usize>; 7],
+}
 
-    /// A zeroed RGB destination for channels `c` (x, y, z); returns its slot.
-    fn rgb(&mut self, c: [usize; 3], pixels: usize) -> usize {
-        let slot = self.rgb.len();
-        self.rgb.push(touched_zeros(pixels));
-        for (component, k) in c.into_iter().enumerate() {
-            self.of_channel[k] = Some(Target::Rgb { slot, component });
-        }
-        slot
-    }
-
-    fn scalar(&mut self, channel: usize, pixels: usize) {
-        self.scalar = Some(touched_zeros(pixels));
-        self.of_channel[channel] = Some(Target::Scalar);
-    }
-
-    /// Writes a decompressed block's lines into their destinations. A line outside
-    /// the data window, or of another length than its channel's samples say, is an
-    /// error, never an out-of-bounds write.
-    fn insert(
-        &mut self,
-        channels: &ChannelList,
-        types: &[SampleType],
-        block: &exr::block::UncompressedBlock,
-        width: usize,
-        height: usize,
-    ) -> exr::error::UnitResult {
-        for line in block.lines(channels) {
-            let at = line.location;
-            let Some(target) = self.of_channel.get(at.channel).copied().flatten() else {
-                continue;
-            };
-            let (x, y, n) = (at.position.x(), at.position.y(), at.sample_count);
-            if y >= height || x.checked_add(n).is_none_or(|end| end > width) {
-                return Err(exr::error::Error::Invalid(
-                    "a block outside the data window".into(),
-                ));
-            }
-            let start = y * width + x;
-            let (bytes, ty) = (line.value, types[at.channel]);
-            match target {
-                Target::Rgb { slot, component } => {
-                    let row = &mut self.rgb[slot][start..start + n];
-                    decode(bytes, ty, row.iter_mut().map(|p| &mut p[component]))?;
-                }
-                Target::Scalar => {
-                    if let Some(s) = self.scalar.as_mut() {
-                        decode(bytes, ty, s[start..start + n].iter_mut())?;
-                    }
-                }
+impl Passes {
+    fn find(part: &Part) -> Result<Passes> {
+        // The prefix came from a Normal channel, so the pass is there (or a part of
+        // it, which `pass` refuses).
+        let normals = part.pass(NORMAL.0, NORMAL.1)?.ok_or_else(|| {
+            gbuffer_error(
+                part.path,
+                format!(
+                    "missing channel {}{}.{}",
+                    part.prefix, NORMAL.0, NORMAL.1[0]
+                ),
+            )
+        })?;
+        let mut shininess = None;
+        for name in SHININESS_NAMES {
+            if let Some(k) = part.find(&format!("{}{name}", part.prefix)) {
+                shininess = Some(part.float(k)?);
+                break;
             }
         }
-        Ok(())
+        Ok(Passes {
+            normals,
+            positions: part.pass(POSITION.0, POSITION.1)?,
+            albedo: part.first_of(&ALBEDO_NAMES)?,
+            kd: part.first_of(&KD_NAMES)?,
+            ks: part.first_of(&KS_NAMES)?,
+            ka: part.first_of(&KA_NAMES)?,
+            emission: part.first_of(&EMISSION_NAMES)?,
+            shininess,
+        })
+    }
+
+    fn header(&self, width: u32, height: u32) -> GBufferHeader {
+        use crate::gbuffer::layer_bits::*;
+        let bit = |present: bool, bit: u8| if present { bit } else { 0 };
+        GBufferHeader {
+            desc: GBufferDesc {
+                width,
+                height,
+                layers: bit(self.kd.is_some(), KD)
+                    | bit(self.ks.is_some(), KS)
+                    | bit(self.ka.is_some(), KA)
+                    | bit(self.emission.is_some(), EMISSION)
+                    | bit(self.shininess.is_some(), SHININESS),
+            },
+            positions: self.positions.is_some(),
+            albedo: self.albedo.is_some(),
+        }
+    }
+
+    fn allocate(&self, targets: &mut Targets, pixels: usize) -> Slots {
+        let mut rgb = |c: Option<[usize; 3]>| c.map(|c| targets.rgb(c, pixels));
+        let slots = Slots {
+            rgb: [
+                rgb(Some(self.normals)),
+                rgb(self.positions),
+                rgb(self.albedo),
+                rgb(self.kd),
+                rgb(self.ks),
+                rgb(self.ka),
+                rgb(self.emission),
+            ],
+        };
+        if let Some(k) = self.shininess {
+            targets.scalar(k, pixels);
+        }
+        slots
     }
 }
 
-/// `n` zeros, written in order now. A zeroed allocation (`vec![0; n]`) is mapped
-/// lazily, so the first write to each page would come in the file's block order
-/// (64×64 tiles scatter it across the image), and the kernel would hand out the
-/// physical pages in that scattered order; the backends, which stream through the
-/// G-buffer in pixel order, were measurably slower on such pages (BENCHMARKS.md,
-/// *The whole command*).
-fn touched_zeros<T: Copy + Default>(n: usize) -> Vec<T> {
-    let mut v = Vec::with_capacity(n);
-    // Opaque, so that the compiler cannot turn the fill back into a zeroed allocation.
-    v.resize(n, std::hint::black_box(T::default()));
-    v
-}
+type Rgb = Vec<[f32; 3]>;
 
-/// Writes a line's samples (native-endian, as the decompressor leaves them) into
-/// `into`, which holds one place per sample.
-fn decode<'a>(
-    bytes: &[u8],
-    ty: SampleType,
-    into: impl ExactSizeIterator<Item = &'a mut f32>,
-) -> exr::error::UnitResult {
-    let n = into.len();
-    match ty {
-        SampleType::F32 if bytes.len() == 4 * n => {
-            for (to, b) in into.zip(bytes.chunks_exact(4)) {
-                *to = f32::from_ne_bytes([b[0], b[1], b[2], b[3]]);
-            }
-        }
-        SampleType::F16 if bytes.len() == 2 * n => {
-            for (to, b) in into.zip(bytes.chunks_exact(2)) {
-                *to = f16::from_bits(u16::from_ne_bytes([b[0], b[1]])).to_f32();
-            }
-        }
-        _ => {
-            return Err(exr::error::Error::Invalid(
-                "a line of the wrong length".into(),
-            ))
-        }
+impl Slots {
+    /// The decoded passes: normals, positions, albedo and the material layers.
+    fn take(self, targets: Targets) -> (Rgb, Option<Rgb>, Option<Rgb>, MaterialLayers) {
+        let Targets {
+            mut rgb, scalar, ..
+        } = targets;
+        let [n, p, a, kd, ks, ka, e] = self
+            .rgb
+            .map(|slot| slot.map(|k| std::mem::take(&mut rgb[k])));
+        let materials = MaterialLayers {
+            kd,
+            ks,
+            ka,
+            emission: e,
+            shininess: scalar,
+        };
+        (n.unwrap_or_default(), p, a, materials)
     }
-    Ok(())
 }
 
 /// The channels of one layer of the file's one part.
 struct Part<'a> {
     path: &'a Path,
     prefix: &'a str,
+    /// The channels' names, decoded as UTF-8 ([`name`]).
+    names: &'a [String],
     channels: &'a [ChannelDescription],
 }
 
 impl Part<'_> {
     fn find(&self, name: &str) -> Option<usize> {
-        self.channels
-            .iter()
-            .position(|c| c.name.to_string() == name)
+        self.names.iter().position(|n| n == name)
     }
 
     /// Channel `k`, which must hold floats, one sample per pixel.
@@ -336,7 +314,7 @@ impl Part<'_> {
                 self.path,
                 format!(
                     "channel {} holds integers; G-buffer channels must be float",
-                    c.name
+                    self.names[k]
                 ),
             ));
         }
@@ -345,7 +323,7 @@ impl Part<'_> {
                 self.path,
                 format!(
                     "channel {} is subsampled ({}x{}); G-buffer channels have a sample per pixel",
-                    c.name,
+                    self.names[k],
                     c.sampling.x(),
                     c.sampling.y()
                 ),

@@ -11,6 +11,12 @@
 //! "Too small to hold them": every chunk needs its offset-table entry and its chunk
 //! header, and its data cannot be smaller than the decoded bytes divided by the
 //! compression's largest possible ratio (see [`max_ratio`]).
+//!
+//! Then the offset table and every chunk header it points at (`chunks.rs`): a table
+//! that does not match the header is refused as OpenEXR's own reader refuses it. A
+//! channel named twice is refused too.
+
+mod chunks;
 
 use std::io::{BufRead, BufReader, Read};
 use std::path::Path;
@@ -86,7 +92,7 @@ impl<R: BufRead> Reader<R> {
                 .map_err(|e| format!("reading an attribute name: {e}"))?;
             self.left -= 1;
             if b[0] == 0 {
-                return Ok(String::from_utf8_lossy(&v).into_owned());
+                return Ok(text(&v));
             }
             if v.len() == 255 {
                 return Err("an attribute name longer than 255 bytes".into());
@@ -103,9 +109,24 @@ struct Part {
     /// Bytes per sample and x, y sampling of each channel.
     channels: Vec<(u64, u32, u32)>,
     compression: Option<u8>,
-    tiles: Option<(u32, u32)>,
+    tiles: Option<chunks::TileLayout>,
     chunk_count: Option<u32>,
+    line_order: Option<u8>,
     deep: bool,
+}
+
+/// Attribute text (names, channel names) as OpenEXR defines it, UTF-8; a byte that is
+/// not part of valid UTF-8 is shown escaped (`\xff`), so that a name is never shown
+/// as mojibake and no two different names read the same by accident of decoding.
+pub(crate) fn text(bytes: &[u8]) -> String {
+    let mut out = String::with_capacity(bytes.len());
+    for chunk in bytes.utf8_chunks() {
+        out.push_str(chunk.valid());
+        for b in chunk.invalid() {
+            out.push_str(&format!("\\x{b:02x}"));
+        }
+    }
+    out
 }
 
 fn i32_at(b: &[u8], at: usize) -> i32 {
@@ -116,16 +137,22 @@ fn i32_at(b: &[u8], at: usize) -> i32 {
 }
 
 /// `chlist`: per channel a name, pixel type, pLinear, 3 reserved bytes and the
-/// sampling; a NUL ends the list.
+/// sampling; a NUL ends the list. A name given twice is refused, as OpenEXR does: the
+/// decoder would fill one of the two and leave the other as zeros.
 fn channels(v: &[u8]) -> std::result::Result<Vec<(u64, u32, u32)>, String> {
     let mut out = Vec::new();
+    let mut names = std::collections::HashSet::new();
     let mut at = 0;
     while at < v.len() && v[at] != 0 {
         let end = v[at..]
             .iter()
             .position(|&b| b == 0)
             .ok_or("a channel name without its end")?;
-        let name = String::from_utf8_lossy(&v[at..at + end]).into_owned();
+        let raw = &v[at..at + end];
+        let name = text(raw);
+        if !names.insert(raw) {
+            return Err(format!("channel {name} appears twice in the channel list"));
+        }
         at += end + 1;
         if v.len() < at + 16 {
             return Err(format!("channel {name}: its description is cut short"));
@@ -171,6 +198,7 @@ fn part<R: BufRead>(r: &mut Reader<R>) -> std::result::Result<Part, String> {
             "compression" => Some("compression"),
             "tiles" => Some("tiledesc"),
             "chunkCount" => Some("int"),
+            "lineOrder" => Some("lineOrder"),
             "type" => Some("string"),
             _ => None,
         };
@@ -181,7 +209,13 @@ fn part<R: BufRead>(r: &mut Reader<R>) -> std::result::Result<Part, String> {
         }
         let parsed = matches!(
             name.as_str(),
-            "channels" | "dataWindow" | "compression" | "tiles" | "chunkCount" | "type"
+            "channels"
+                | "dataWindow"
+                | "compression"
+                | "tiles"
+                | "chunkCount"
+                | "lineOrder"
+                | "type"
         );
         if !parsed {
             r.skip(u64::from(size), &what)?;
@@ -209,8 +243,16 @@ fn part<R: BufRead>(r: &mut Reader<R>) -> std::result::Result<Part, String> {
                 p.compression = Some(v[0]);
             }
             "tiles" => {
-                need(8)?;
-                p.tiles = Some((i32_at(&v, 0) as u32, i32_at(&v, 4) as u32));
+                need(9)?;
+                p.tiles = Some(chunks::TileLayout {
+                    size: (i32_at(&v, 0) as u32, i32_at(&v, 4) as u32),
+                    level_mode: v[8] & 0x0f,
+                    rounding: v[8] >> 4,
+                });
+            }
+            "lineOrder" => {
+                need(1)?;
+                p.line_order = Some(v[0]);
             }
             "chunkCount" => {
                 need(4)?;
@@ -251,7 +293,8 @@ fn max_ratio(compression: u8) -> u64 {
     }
 }
 
-/// Parses `path`'s header and checks its claims against the file and `budget`.
+/// Parses `path`'s header and checks its claims against the file and `budget`, then
+/// its chunk table against the header.
 pub(crate) fn check(path: &Path, budget: u64) -> Result<()> {
     let file = std::fs::File::open(path).map_err(|source| Error::Io {
         path: path.into(),
@@ -298,8 +341,10 @@ pub(crate) fn check(path: &Path, budget: u64) -> Result<()> {
                     claim.width,
                     claim.height,
                     p.channels.len(),
-                    p.tiles
-                        .map_or(String::new(), |(tx, ty)| format!(" in {tx}x{ty} tiles"))
+                    p.tiles.map_or(String::new(), |t| format!(
+                        " in {}x{} tiles",
+                        t.size.0, t.size.1
+                    ))
                 ),
                 claimed: u64::try_from(samples).unwrap_or(u64::MAX),
                 budget,
@@ -319,7 +364,8 @@ pub(crate) fn check(path: &Path, budget: u64) -> Result<()> {
             ));
         }
     }
-    Ok(())
+    chunks::check(r.inner.get_ref(), len, header_bytes, &p)
+        .map_err(|m| bad(path, format!("a corrupt chunk table: {m}")))
 }
 
 struct Claim {
@@ -363,7 +409,7 @@ fn claim(p: &Part, version: u32) -> std::result::Result<Claim, String> {
         .map(|&(b, xs, ys)| w.div_ceil(u128::from(xs)) * h.div_ceil(u128::from(ys)) * u128::from(b))
         .sum();
     // Only tiled parts have a `tiles` attribute.
-    let (chunks, chunk_header) = match p.tiles {
+    let (chunks, chunk_header) = match p.tiles.map(|t| t.size) {
         Some((tx, ty)) => {
             if tx == 0 || ty == 0 {
                 return Err(format!("tiles of {tx}x{ty} pixels"));
@@ -376,7 +422,7 @@ fn claim(p: &Part, version: u32) -> std::result::Result<Claim, String> {
     // The decoder decompresses a whole tile at once, however much of it lies outside
     // the data window: a tile larger than the image claims its own area (found by the
     // fuzzer: 8323136x64 tiles on a 4x3 image made it allocate 862 MB).
-    let decoded = match p.tiles {
+    let decoded = match p.tiles.map(|t| t.size) {
         Some((tx, ty)) => {
             let (tx, ty) = (u128::from(tx), u128::from(ty));
             let tile: u128 = p

@@ -20,7 +20,7 @@ pub use variant::{
 
 use crate::cull::TileLists;
 use crate::error::{Error, PlanMismatch, Result};
-use crate::gbuffer::{GBuffer, GBufferDesc};
+use crate::gbuffer::{GBuffer, GBufferDesc, GBufferHeader};
 use crate::scene::{Fingerprint, Scene};
 
 /// Tiled culling is used when it removes at least this fraction of pixel-light pairs.
@@ -201,24 +201,26 @@ impl Plan {
         if self.content.is_some_and(|c| c != gbuffer.content_id()) {
             return Err(Error::PlanMismatch(PlanMismatch::Content));
         }
-        let missing = |channels, needed_for| Error::MissingChannel {
-            origin: gbuffer.origin().to_string(),
-            channels,
-            needed_for,
-        };
-        if self.positions && gbuffer.positions().is_none() {
-            return Err(missing(
-                "position (Position.X/Y/Z)",
-                "its point lights or specular term",
-            ));
-        }
-        if self.albedo && gbuffer.albedo().is_none() {
-            return Err(missing(
-                "albedo (DiffCol.R/G/B or Diffuse Color.R/G/B)",
-                "its diffuse or ambient term",
-            ));
-        }
-        Ok(())
+        missing_passes(
+            (self.positions, self.albedo),
+            gbuffer.origin(),
+            &gbuffer.header(),
+        )
+    }
+
+    /// Checks, from a G-buffer file's header alone, that it has every channel a plan
+    /// of `scene` with `options` would read: the error [`Plan::check`] would give once
+    /// the file was decoded, before a sample is. A plan's passes depend only on the
+    /// scene and the material layers present (range dropping and tiles never change
+    /// them), so the two checks agree.
+    pub fn check_header(
+        scene: &Scene,
+        options: PlanOptions,
+        origin: &str,
+        header: &GBufferHeader,
+    ) -> Result<()> {
+        let a = analyse::analyse(scene, header.desc.layers, options.full, options.sums);
+        missing_passes((a.positions, a.albedo), origin, header)
     }
 
     /// Checks that this plan was made for `scene`.
@@ -291,6 +293,28 @@ impl Plan {
     pub fn tiles(&self) -> Option<&TileLists> {
         self.tiles.as_ref().filter(|_| self.variant.culled)
     }
+}
+
+/// The first of the passes a plan `reads` (positions, albedo) that `header` lacks.
+fn missing_passes(reads: (bool, bool), origin: &str, header: &GBufferHeader) -> Result<()> {
+    let missing = |channels, needed_for| Error::MissingChannel {
+        origin: origin.to_string(),
+        channels,
+        needed_for,
+    };
+    if reads.0 && !header.positions {
+        return Err(missing(
+            "position (Position.X/Y/Z)",
+            "its point lights or specular term",
+        ));
+    }
+    if reads.1 && !header.albedo {
+        return Err(missing(
+            "albedo (DiffCol.R/G/B or Diffuse Color.R/G/B)",
+            "its diffuse or ambient term",
+        ));
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -77,12 +77,21 @@ pub fn load_scene(path: &Path, lights: Option<&Path>) -> Result<Scene> {
     Ok(scene)
 }
 
-pub fn load(inputs: &Inputs) -> Result<(Scene, GBuffer)> {
+/// The scene, then the G-buffer, refused from its header alone when it lacks a pass
+/// the scene's plan (`--full` when `full`) reads.
+pub fn load(inputs: &Inputs, full: bool) -> Result<(Scene, GBuffer)> {
     let scene = load_scene(&inputs.scene, inputs.lights.as_deref())?;
     let options = io::exr::ReadOptions {
         max_bytes: inputs.max_gbuffer_mib.saturating_mul(1 << 20),
     };
-    let gbuffer = io::exr::read_gbuffer_with(&inputs.gbuffer, inputs.layer.as_deref(), &options)?;
+    let plan = illum::PlanOptions::new().full(full);
+    let required = |origin: &str, h: &_| Plan::check_header(&scene, plan, origin, h);
+    let gbuffer = io::exr::read_gbuffer_for(
+        &inputs.gbuffer,
+        inputs.layer.as_deref(),
+        &options,
+        &required,
+    )?;
     Ok((scene, gbuffer))
 }
 

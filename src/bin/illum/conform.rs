@@ -101,7 +101,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         lights: a.lights,
         max_gbuffer_mib: a.max_gbuffer_mib,
     };
-    let (scene, gbuffer) = common::load(&inputs)?;
+    let (scene, gbuffer) = common::load(&inputs, a.full)?;
     let plan = Plan::for_gbuffer(&scene, &gbuffer, PlanOptions::new().full(a.full))?;
     let gpu = common::open(BackendArg::Gpu, &a.device)?;
     let run = common::shade(gpu.as_ref(), &scene, &gbuffer, &plan)?;

@@ -43,7 +43,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     io::image_format(&a.out)?;
     // Device creation overlaps reading the inputs; joined on every path (`Opening`).
     let opening = Opening::start(a.backend, &a.device.device);
-    let (scene, gbuffer) = common::load(&a.inputs)?;
+    let (scene, gbuffer) = common::load(&a.inputs, a.full)?;
     let read_ms = since(start);
     let mut outputs = io::Outputs::new();
     if let Some(path) = &a.mask {

@@ -44,6 +44,8 @@ pub fn run(r: &Run) -> Option<Failure> {
     // The backend stays on this thread (it need not be Sync); the others get what
     // they use.
     let (jobs, progress, layer, read) = (r.jobs, r.progress, r.layer, &r.read);
+    let plan = PlanOptions::new().full(r.full);
+    let required = |origin: &str, h: &_| Plan::check_header(r.scene, plan, origin, h);
     let abort = AtomicBool::new(false);
     let stop = || abort.load(SeqCst) || interrupt::requested().is_some();
     let worst = Mutex::new(None::<Failure>);
@@ -69,7 +71,10 @@ pub fn run(r: &Run) -> Option<Failure> {
                     break;
                 }
                 if read_tx
-                    .send((k, io::exr::read_gbuffer_with(&j.input, layer, read)))
+                    .send((
+                        k,
+                        io::exr::read_gbuffer_for(&j.input, layer, read, &required),
+                    ))
                     .is_err()
                 {
                     break;
