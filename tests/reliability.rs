@@ -3,8 +3,8 @@
 //! `docs/reliability.md` lists which test holds which promise.
 
 mod common;
-#[path = "reliability/exr_input.rs"]
-mod exr_input;
+#[path = "reliability/reading.rs"]
+mod reading;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -569,12 +569,12 @@ impl Engine {
 
     /// The passes `plan` records for `scene` on this device (the engine path never
     /// has host tile lists; it culls on the GPU where that applies).
-    fn plan_work_for(
+    fn plan_work_for<'a>(
         &self,
-        scene: &Scene,
-        plan: &Plan,
+        scene: &'a Scene,
+        plan: &'a Plan,
         layout: InputLayout,
-    ) -> Result<record::Work> {
+    ) -> Result<record::Work<'a>> {
         let work = self.unculled_work(scene, plan, layout)?;
         if !self.gpu_culling {
             return Ok(work);
@@ -592,12 +592,12 @@ impl Engine {
         )
     }
 
-    fn unculled_work(
+    fn unculled_work<'a>(
         &self,
-        scene: &Scene,
-        plan: &Plan,
+        scene: &'a Scene,
+        plan: &'a Plan,
         layout: InputLayout,
-    ) -> Result<record::Work> {
+    ) -> Result<record::Work<'a>> {
         record::plan_work_for(
             &self.pipelines,
             self.device.limits(),

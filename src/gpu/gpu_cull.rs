@@ -291,8 +291,8 @@ fn has_reach(l: &PackedLight) -> bool {
 /// by the options); otherwise `work` as it was. `lights_forced`: the options split the
 /// lights into chunks, which culling would not.
 #[allow(clippy::too_many_arguments)]
-pub(super) fn culled(
-    mut work: Work,
+pub(super) fn culled<'a>(
+    mut work: Work<'a>,
     shading: &super::pipelines::Pipelines,
     culling: &CullPipelines,
     light_loop: impl Fn(&crate::VariantKey, usize) -> LightLoop,
@@ -300,7 +300,7 @@ pub(super) fn culled(
     (width, height): (u32, u32),
     capacity: Option<u32>,
     lights_forced: bool,
-) -> Result<Work> {
+) -> Result<Work<'a>> {
     let n = work.lights.len() as u64;
     let tiles_x = width.div_ceil(TILE);
     let tiles_y = height.div_ceil(TILE);
@@ -320,7 +320,7 @@ pub(super) fn culled(
         .min(n);
     let applies = work.variant.positions
         && n >= 2
-        && work.lights.iter().any(has_reach)
+        && work.lights.iter().any(|l| has_reach(&l))
         && work.pixel_spans.len() == 1
         && !lights_forced
         && tiles > 0

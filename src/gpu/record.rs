@@ -50,6 +50,8 @@ impl PackedDecode {
 /// slot makes no device-memory allocation and no descriptor pool.
 pub(super) struct FrameSlot {
     lights: Option<Buffer>,
+    /// The [`PackedLights::id`] whose lights `lights` holds.
+    packed: Option<u64>,
     decode: Option<Buffer>,
     sets: DescriptorSets,
     /// The tile boxes and lists of GPU culling, and their passes' descriptor sets.
@@ -62,6 +64,7 @@ impl FrameSlot {
     pub(super) fn new(device: &Arc<vk::Device>) -> FrameSlot {
         FrameSlot {
             lights: None,
+            packed: None,
             decode: None,
             sets: DescriptorSets::new(device),
             cull: CullSlot::new(device),
@@ -77,7 +80,12 @@ impl FrameSlot {
         }
         let needed = work.lights.len() as u64 * LIGHT_STRIDE;
         if needed > 0 && self.lights.as_ref().is_none_or(|b| b.size() < needed) {
-            self.lights = Some(Buffer::new(device, needed * 2, MemoryUse::Upload)?);
+            self.lights = Some(Buffer::new(
+                device,
+                light_capacity(needed),
+                MemoryUse::Upload,
+            )?);
+            self.packed = None;
         }
         if work.layout.reads_decode() && self.decode.is_none() {
             self.decode = Some(decode_buffer(device)?);
@@ -96,40 +104,86 @@ fn decode_buffer(device: &Arc<vk::Device>) -> Result<Buffer> {
     )
 }
 
-/// A slot's light buffer, holding `data` (none when there are no lights).
+/// A light buffer's size for `needed` bytes: room for as many again, up to 16 MiB
+/// more (131072 lights), so that a scene that gains a light now and then does not
+/// reallocate every time. (Twice as many made a million lights' 128 MB buffer
+/// 256 MB, which lavapipe, whose device memory is the host's, holds resident.)
+fn light_capacity(needed: u64) -> u64 {
+    (needed + needed.min(16 << 20)).max(LIGHT_STRIDE * 16)
+}
+
+/// A slot's light buffer, holding `lights` (none when there are no lights), packed
+/// straight into it: once per [`Work`], however many of its chunks are recorded.
 fn upload_lights<'s>(
     slot: &'s mut Option<Buffer>,
+    packed: &mut Option<u64>,
     device: &Arc<vk::Device>,
-    data: &[PackedLight],
+    lights: &PackedLights,
 ) -> Result<Option<&'s Buffer>> {
-    if data.is_empty() {
+    if lights.is_empty() {
         return Ok(None);
     }
-    let bytes: &[u8] = bytemuck::cast_slice(data);
-    let needed = bytes.len() as u64;
+    let needed = lights.len() as u64 * LIGHT_STRIDE;
     let buffer = match slot.take().filter(|b| b.size() >= needed) {
         Some(b) => slot.insert(b),
-        // Room for twice as many: a scene that gains a light now and then does not
-        // reallocate every time.
         None => {
-            let capacity = (needed * 2).max(LIGHT_STRIDE * 16);
+            *packed = None;
+            let capacity = light_capacity(needed);
             slot.insert(Buffer::new(device, capacity, MemoryUse::Upload)?)
         }
     };
-    buffer.bytes_mut()[..bytes.len()].copy_from_slice(bytes);
+    if *packed != Some(lights.id) {
+        let bytes = &mut buffer.bytes_mut()[..needed as usize];
+        lights.write(bytemuck::cast_slice_mut(bytes));
+        *packed = Some(lights.id);
+    }
     Ok(Some(buffer))
+}
+
+/// The plan's lights for the GPU, packed only where it reads them: into a frame
+/// slot's light buffer when the work is recorded ([`pack::lights_into`]). Packed on
+/// the host first, a million lights were 128 MB beside the scene's own 240 MB and the
+/// buffer's copy.
+#[derive(Clone, Copy)]
+pub(super) struct PackedLights<'a> {
+    scene: &'a Scene,
+    plan: &'a Plan,
+    prescale: pack::Prescale,
+    /// Names this packing, so that a slot that holds it already is not written again.
+    id: u64,
+}
+
+impl PackedLights<'_> {
+    pub fn len(&self) -> usize {
+        self.plan.lights().len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Each light as it is packed (its run, `models[3]`, left zero).
+    pub fn iter(&self) -> impl Iterator<Item = PackedLight> + '_ {
+        pack::light_terms(self.scene, self.plan, self.prescale)
+    }
+    fn write(&self, out: &mut [PackedLight]) {
+        pack::lights_into(self.scene, self.plan, self.prescale, out);
+    }
+}
+
+fn next_packing_id() -> u64 {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+    NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
 }
 
 /// One evaluation, decided: the variant that runs, its pipeline, the packed lights
 /// and push constants, and how pixels and lights split into dispatches.
-pub(super) struct Work {
+pub(super) struct Work<'a> {
     pub variant: VariantKey,
     pub layout: InputLayout,
     pub light_loop: LightLoop,
     pub pipeline: Arc<ComputePipeline>,
     /// Whether the pipeline was compiled for this evaluation.
     pub compiled: bool,
-    pub lights: Vec<PackedLight>,
+    pub lights: PackedLights<'a>,
     pub base: PackedParams,
     pub pixel_spans: Vec<Span>,
     pub light_spans: Vec<Span>,
@@ -141,20 +195,25 @@ pub(super) struct Work {
 /// tile lists when the variant is culled and they fit; `light_loop` picks the loop for
 /// a variant and light count; `layout` says where the channels are read from.
 #[allow(clippy::too_many_arguments)]
-pub(super) fn plan_work_for(
+pub(super) fn plan_work_for<'a>(
     pipelines: &Pipelines,
     limits: &vk::DeviceLimits,
-    scene: &Scene,
-    plan: &Plan,
+    scene: &'a Scene,
+    plan: &'a Plan,
     tiles: Option<&TileLists>,
     light_loop: impl Fn(&VariantKey, usize) -> LightLoop,
     forced: Forced,
     layout: InputLayout,
-) -> Result<Work> {
+) -> Result<Work<'a>> {
     let desc = plan.gbuffer();
     let pixels = desc.width as u64 * desc.height as u64;
     let prescale = pack::Prescale::of(scene, plan);
-    let lights = pack::lights(scene, plan, prescale);
+    let lights = PackedLights {
+        scene,
+        plan,
+        prescale,
+        id: next_packing_id(),
+    };
     let variant = VariantKey {
         culled: tiles.is_some(),
         ..plan.variant()
@@ -267,12 +326,13 @@ pub(super) unsafe fn record_sources(
     slot.used = true;
     let FrameSlot {
         lights,
+        packed,
         decode,
         sets,
         cull,
         ..
     } = slot;
-    let lights = upload_lights(lights, &device, &work.lights)?;
+    let lights = upload_lights(lights, packed, &device, &work.lights)?;
     let Sources {
         channels,
         images,

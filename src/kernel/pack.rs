@@ -131,88 +131,110 @@ fn vec4(v: DVec3, w: f32) -> [f32; 4] {
 
 /// The plan's lights, weights combined in f64, prescaled and rounded once.
 pub fn lights(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<PackedLight> {
-    let mut packed = light_terms(scene, plan, scale);
-    // Each light's run to the end of its block (blocks of the scene's light index).
-    let block = |i: usize| plan.lights()[i] / SUM_BLOCK as usize;
-    for i in (0..packed.len()).rev() {
-        let same = i + 1 < packed.len() && block(i + 1) == block(i);
-        packed[i].models[3] = if same { packed[i + 1].models[3] + 1 } else { 1 };
-    }
+    let mut packed = vec![PackedLight::default(); plan.lights().len()];
+    lights_into(scene, plan, scale, &mut packed);
     packed
 }
 
-fn light_terms(scene: &Scene, plan: &Plan, scale: Prescale) -> Vec<PackedLight> {
+/// [`lights`] written into `out` (one place per light of the plan), in order and
+/// each light once, never read back: `out` may be mapped device memory, so that a
+/// million lights are not held a second time on the host.
+pub fn lights_into(scene: &Scene, plan: &Plan, scale: Prescale, out: &mut [PackedLight]) {
+    let indices = plan.lights();
+    // Each light's run to the end of its block (blocks of the scene's light index).
+    let block = |i: usize| indices[i] / SUM_BLOCK as usize;
+    let mut end = 0;
+    for (i, (place, mut light)) in out
+        .iter_mut()
+        .zip(light_terms(scene, plan, scale))
+        .enumerate()
+    {
+        if i == end {
+            end = i + 1;
+            while end < indices.len() && block(end) == block(i) {
+                end += 1;
+            }
+        }
+        light.models[3] = (end - i) as u32;
+        *place = light;
+    }
+}
+
+/// The plan's lights one by one, as [`lights`] packs them but for their runs
+/// (`models[3]`, zero here).
+pub fn light_terms<'a>(
+    scene: &'a Scene,
+    plan: &'a Plan,
+    scale: Prescale,
+) -> impl Iterator<Item = PackedLight> + 'a {
     let eye = DVec3::from_array(scene.eye);
-    plan.lights()
-        .iter()
-        .map(|&i| {
-            let light = &scene.lights[i];
-            let (diffuse, specular) = scene.light_weights(light);
-            let mut g = PackedLight {
-                diffuse: rgb4(diffuse.scale(1.0 / scale.diffuse)),
-                specular: rgb4(specular.scale(1.0 / scale.specular)),
-                attenuation: [0.0, 0.0, 0.0, f32::MAX],
-                // A scene's lights are far fewer than 2^32.
-                models: [0, 0, i as u32, 0],
-                ..Default::default()
-            };
-            match light {
-                Light::Point {
-                    position,
-                    falloff,
-                    emitter,
-                } => {
-                    g.position = vec4(DVec3::from_array(*position) - eye, 1.0);
-                    if !falloff.is_none() {
-                        g.ambient = rgb4(emitter.ambient.scale(1.0 / scale.ambient));
-                    }
-                    let range = falloff.range.map_or(f32::MAX, |r| r as f32);
-                    g.attenuation = match falloff.attenuation {
-                        Attenuation::None => [0.0, 0.0, 0.0, range],
-                        Attenuation::OpenGl {
-                            constant,
-                            linear,
-                            quadratic,
-                        } => {
-                            g.models[0] = 1;
-                            [constant as f32, linear as f32, quadratic as f32, range]
-                        }
-                        Attenuation::Gltf { range: window } => {
-                            g.models[0] = 2;
-                            [window.map_or(0.0, |r| (1.0 / r) as f32), 0.0, 0.0, range]
-                        }
-                    };
-                    match falloff.spot_cone() {
-                        None => {}
-                        Some(&Spot::OpenGl {
-                            direction,
-                            cutoff_deg,
-                            exponent,
-                        }) => {
-                            g.models[1] = 1;
-                            g.spot_direction = vec4(DVec3::from_array(direction).normalize(), 0.0);
-                            g.spot = [
-                                cutoff_deg.to_radians().cos() as f32,
-                                exponent as f32,
-                                0.0,
-                                0.0,
-                            ];
-                        }
-                        Some(spot @ &Spot::Gltf { direction, .. }) => {
-                            g.models[1] = 2;
-                            g.spot_direction = vec4(DVec3::from_array(direction).normalize(), 0.0);
-                            let (scale, offset) = spot.gltf_terms().unwrap_or((0.0, 0.0));
-                            g.spot = [scale as f32, offset as f32, 0.0, 0.0];
-                        }
-                    }
+    plan.lights().iter().map(move |&i| {
+        let light = &scene.lights[i];
+        let (diffuse, specular) = scene.light_weights(light);
+        let mut g = PackedLight {
+            diffuse: rgb4(diffuse.scale(1.0 / scale.diffuse)),
+            specular: rgb4(specular.scale(1.0 / scale.specular)),
+            attenuation: [0.0, 0.0, 0.0, f32::MAX],
+            // A scene's lights are far fewer than 2^32.
+            models: [0, 0, i as u32, 0],
+            ..Default::default()
+        };
+        match light {
+            Light::Point {
+                position,
+                falloff,
+                emitter,
+            } => {
+                g.position = vec4(DVec3::from_array(*position) - eye, 1.0);
+                if !falloff.is_none() {
+                    g.ambient = rgb4(emitter.ambient.scale(1.0 / scale.ambient));
                 }
-                Light::Directional { direction, .. } => {
-                    g.position = vec4(-DVec3::from_array(*direction).normalize(), 0.0);
+                let range = falloff.range.map_or(f32::MAX, |r| r as f32);
+                g.attenuation = match falloff.attenuation {
+                    Attenuation::None => [0.0, 0.0, 0.0, range],
+                    Attenuation::OpenGl {
+                        constant,
+                        linear,
+                        quadratic,
+                    } => {
+                        g.models[0] = 1;
+                        [constant as f32, linear as f32, quadratic as f32, range]
+                    }
+                    Attenuation::Gltf { range: window } => {
+                        g.models[0] = 2;
+                        [window.map_or(0.0, |r| (1.0 / r) as f32), 0.0, 0.0, range]
+                    }
+                };
+                match falloff.spot_cone() {
+                    None => {}
+                    Some(&Spot::OpenGl {
+                        direction,
+                        cutoff_deg,
+                        exponent,
+                    }) => {
+                        g.models[1] = 1;
+                        g.spot_direction = vec4(DVec3::from_array(direction).normalize(), 0.0);
+                        g.spot = [
+                            cutoff_deg.to_radians().cos() as f32,
+                            exponent as f32,
+                            0.0,
+                            0.0,
+                        ];
+                    }
+                    Some(spot @ &Spot::Gltf { direction, .. }) => {
+                        g.models[1] = 2;
+                        g.spot_direction = vec4(DVec3::from_array(direction).normalize(), 0.0);
+                        let (scale, offset) = spot.gltf_terms().unwrap_or((0.0, 0.0));
+                        g.spot = [scale as f32, offset as f32, 0.0, 0.0];
+                    }
                 }
             }
-            g
-        })
-        .collect()
+            Light::Directional { direction, .. } => {
+                g.position = vec4(-DVec3::from_array(*direction).normalize(), 0.0);
+            }
+        }
+        g
+    })
 }
 
 /// Push constants, without the per-pass counts.

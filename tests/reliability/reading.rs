@@ -1,7 +1,8 @@
-//! Reading G-buffers: corrupt chunk tables and channel lists refused as OpenEXR's own
-//! reader refuses them; every compression, tiling, level mode, line order and shifted
-//! data window still read as the exr crate reads them; passes the scene needs decided
-//! from the header; UTF-8 layer and channel names.
+//! Reading inputs. G-buffers: corrupt chunk tables and channel lists refused as
+//! OpenEXR's own reader refuses them; every compression, tiling, level mode, line
+//! order and shifted data window still read as the exr crate reads them; passes the
+//! scene needs decided from the header; UTF-8 layer and channel names. Scenes: a
+//! million lights shaded in memory proportional to their decoded size.
 
 use super::*;
 use exr::math::RoundingMode;
@@ -588,4 +589,127 @@ fn utf8_layer_names_select_their_layer_and_read_back_unmangled() {
         .to_string();
     assert!(e.contains(layer) && e.contains("Z\\xff"), "{e}");
     assert!(io::exr::read_gbuffer(&two, Some(layer)).is_ok());
+}
+
+// ---- Memory proportional to the scene ----
+
+/// Runs `illum` with `args` and measures it: (output, max RSS in bytes), the RSS
+/// from `wait4` for this child alone.
+#[allow(
+    clippy::zombie_processes,
+    reason = "reaped by wait4, which also reports its resource use"
+)]
+fn measured(args: &[&std::ffi::OsStr]) -> (std::process::Output, u64) {
+    use std::io::Read;
+    use std::os::unix::process::ExitStatusExt;
+    let mut child = illum()
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdout = Vec::new();
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_end(&mut stdout)
+        .unwrap();
+    let mut stderr = Vec::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_end(&mut stderr)
+        .unwrap();
+    let mut status = 0;
+    // SAFETY: plain wait4 on our own child, with valid out-pointers.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    let pid = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut usage) };
+    assert_eq!(pid, child.id() as i32);
+    let output = std::process::Output {
+        status: std::process::ExitStatus::from_raw(status),
+        stdout,
+        stderr,
+    };
+    (output, usage.ru_maxrss as u64 * 1024)
+}
+
+/// A scene of `n` unranged point lights (none culled by range), in the short form a
+/// generator writes.
+fn many_lights(path: &Path, n: usize) {
+    use std::io::Write;
+    let mut out = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    write!(
+        out,
+        r#"{{"eye": [0, 0, 5], "material": {{"kd": 0.8, "ks": 0.2, "shininess": 8}}, "lights": ["#
+    )
+    .unwrap();
+    let mut x = 0x9E37_79B9_7F4A_7C15u64;
+    let mut next = || {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (x >> 40) as f64 / (1u64 << 24) as f64
+    };
+    for k in 0..n {
+        let (a, b, c) = (next(), next(), next());
+        write!(
+            out,
+            r#"{}{{"type":"point","position":[{:.3},{:.3},{:.3}],"intensity":1e-6}}"#,
+            if k == 0 { "" } else { "," },
+            a * 10.0 - 5.0,
+            b * 10.0 - 5.0,
+            c * 5.0 + 1.0
+        )
+        .unwrap();
+    }
+    write!(out, "]}}").unwrap();
+    out.flush().unwrap();
+}
+
+/// A million unranged lights on a 16×16 G-buffer: on each backend, the memory the
+/// shading takes beyond the same run with one light (the process, the driver, the
+/// G-buffer and the image) is at most twice the lights' decoded size. Before, the GPU
+/// took 2.3 times: the packed lights on the host (128 MB), and their upload buffer,
+/// made twice as large as they (256 MB) and resident on lavapipe.
+#[test]
+fn a_million_lights_take_at_most_twice_their_decoded_size_on_every_backend() {
+    let _serial = serial();
+    let f = inputs("many-lights");
+    let n = 1_000_000;
+    let scene = f.dir.join("million.json");
+    many_lights(&scene, n);
+    let one = f.dir.join("one.json");
+    many_lights(&one, 1);
+    let decoded = (n * std::mem::size_of::<illum::scene::Light>()) as u64;
+    for backend in ["cpu", "gpu"] {
+        let out = f.dir.join(format!("out-{backend}.exr"));
+        let run = |scene: &Path| {
+            let args: Vec<&std::ffi::OsStr> = vec![
+                "shade".as_ref(),
+                "--backend".as_ref(),
+                backend.as_ref(),
+                "--gbuffer".as_ref(),
+                f.gbuffer.as_os_str(),
+                "--scene".as_ref(),
+                scene.as_os_str(),
+                "--out".as_ref(),
+                out.as_os_str(),
+            ];
+            let (o, rss) = measured(&args);
+            assert!(o.status.success(), "{backend}: {}", stderr(&o));
+            rss
+        };
+        let base = run(&one);
+        let peak = run(&scene);
+        let ratio = peak.saturating_sub(base) as f64 / decoded as f64;
+        eprintln!(
+            "{backend}: {} MiB peak, {} MiB with one light, {} MiB of lights: {ratio:.2}x",
+            peak >> 20,
+            base >> 20,
+            decoded >> 20
+        );
+        assert!(ratio <= 2.0, "{backend}: {ratio:.2} times the lights' size");
+    }
 }
