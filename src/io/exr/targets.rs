@@ -231,4 +231,33 @@ mod tests {
         c.mark(Vec2(0, 16), Vec2(10, 16)).unwrap();
         assert_eq!(c.first_missing(), None);
     }
+
+    /// The decompressed bytes are counted as the blocks come, whatever the header
+    /// claimed: the block past the budget is refused before it is written anywhere.
+    #[test]
+    fn decompressed_bytes_past_the_budget_are_refused() {
+        let one = ChannelDescription::named("Normal.X", SampleType::F32);
+        let channels = ChannelList::new(std::iter::once(one).collect());
+        // A 4x4 window of one-line chunks; 16 bytes a line; a budget of three lines.
+        let mut t = Targets::new(1, Coverage::new((4, 4), (4, 1)), 48);
+        t.scalar(0, 16);
+        let line = |y: usize| exr::block::UncompressedBlock {
+            index: exr::block::BlockIndex {
+                layer: 0,
+                pixel_position: Vec2(0, y),
+                pixel_size: Vec2(4, 1),
+                level: Vec2(0, 0),
+            },
+            data: 1f32.to_ne_bytes().repeat(4),
+        };
+        for y in 0..3 {
+            t.insert(&channels, &[SampleType::F32], &line(y), 4, 4)
+                .unwrap();
+        }
+        let e = t
+            .insert(&channels, &[SampleType::F32], &line(3), 4, 4)
+            .unwrap_err();
+        assert!(e.to_string().contains("budget of 48 bytes"), "{e}");
+        assert_eq!(t.scalar.as_ref().unwrap()[12..], [0.0; 4]);
+    }
 }
