@@ -669,10 +669,11 @@ fn many_lights(path: &Path, n: usize) {
 }
 
 /// A million unranged lights on a 16×16 G-buffer: on each backend, the memory the
-/// shading takes beyond the same run with one light (the process, the driver, the
-/// G-buffer and the image) is at most twice the lights' decoded size. Before, the GPU
-/// took 2.3 times: the packed lights on the host (128 MB), and their upload buffer,
-/// made twice as large as they (256 MB) and resident on lavapipe.
+/// shading takes beyond the same run with a thousand lights (the process, the
+/// driver, the compiled pipeline, the G-buffer and the image) is at most twice the
+/// lights' decoded size. Before, the GPU took 2.3 times: the packed lights on the
+/// host (128 MB), and their upload buffer, made twice as large as they (256 MB) and
+/// resident on lavapipe.
 #[test]
 fn a_million_lights_take_at_most_twice_their_decoded_size_on_every_backend() {
     let _serial = serial();
@@ -680,8 +681,9 @@ fn a_million_lights_take_at_most_twice_their_decoded_size_on_every_backend() {
     let n = 1_000_000;
     let scene = f.dir.join("million.json");
     many_lights(&scene, n);
-    let one = f.dir.join("one.json");
-    many_lights(&one, 1);
+    // The same variant (compensated blocks) with a thousand lights.
+    let few = f.dir.join("few.json");
+    many_lights(&few, 1000);
     let decoded = (n * std::mem::size_of::<illum::scene::Light>()) as u64;
     for backend in ["cpu", "gpu"] {
         let out = f.dir.join(format!("out-{backend}.exr"));
@@ -701,15 +703,79 @@ fn a_million_lights_take_at_most_twice_their_decoded_size_on_every_backend() {
             assert!(o.status.success(), "{backend}: {}", stderr(&o));
             rss
         };
-        let base = run(&one);
+        let base = run(&few);
         let peak = run(&scene);
         let ratio = peak.saturating_sub(base) as f64 / decoded as f64;
         eprintln!(
-            "{backend}: {} MiB peak, {} MiB with one light, {} MiB of lights: {ratio:.2}x",
+            "{backend}: {} MiB peak, {} MiB with 1000 lights, {} MiB of lights: {ratio:.2}x",
             peak >> 20,
             base >> 20,
             decoded >> 20
         );
         assert!(ratio <= 2.0, "{backend}: {ratio:.2} times the lights' size");
     }
+}
+
+/// Long cluster lists on the fast CPU backend, which gathers them in batches (a
+/// thread held a whole million-light list before): the culled image is the unculled
+/// one bit for bit, so the batches add the same lights in the same order.
+#[test]
+fn long_cluster_lists_shade_as_unculled_on_the_cpu() {
+    use illum::scene::{Emitter, Falloff, Light};
+    let (mut scene, _) = illum::demo::default_scene(48, 32);
+    // A plane facing +z: every light below it is behind every cluster.
+    let (w, h) = (48u32, 32u32);
+    let positions = (0..w * h)
+        .map(|i| {
+            [
+                (i % w) as f32 / 10.0 - 2.4,
+                (i / w) as f32 / 10.0 - 1.6,
+                0.0,
+            ]
+        })
+        .collect();
+    let normals = vec![[0.0, 0.0, 1.0]; (w * h) as usize];
+    let albedo = vec![[0.5, 0.6, 0.7]; (w * h) as usize];
+    let g = GBuffer::new(w, h, normals, Some(positions), Some(albedo)).unwrap();
+    let mut x = 7u64;
+    let mut next = || {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (x >> 40) as f64 / (1u64 << 24) as f64 - 0.5
+    };
+    // Half in front of the surfaces, half far behind them: culling drops the half
+    // behind and keeps lists of some 5000 lights.
+    scene.lights = (0..10_000)
+        .map(|k| Light::Point {
+            position: [
+                next() * 4.0,
+                next() * 4.0,
+                if k % 2 == 0 { 10.0 } else { -1e3 },
+            ],
+            emitter: Emitter {
+                intensity: 1e-3,
+                ..Emitter::default()
+            },
+            falloff: Falloff::default(),
+        })
+        .collect();
+    let plan = Plan::for_gbuffer(&scene, &g, PlanOptions::new()).unwrap();
+    assert!(plan.variant().culled, "{:?}", plan.left_out());
+    let tiles = plan.tiles().unwrap();
+    let longest = (0..tiles.ranges.len())
+        .map(|c| tiles.list(c).len())
+        .max()
+        .unwrap();
+    assert!(longest > 4096, "the longest list has {longest} lights");
+    let full = Plan::for_gbuffer(&scene, &g, PlanOptions::new().full(true)).unwrap();
+    let culled = cpu::fast::shade(&scene, &g, &plan).unwrap();
+    let unculled = cpu::fast::shade(&scene, &g, &full).unwrap();
+    let first = culled
+        .image
+        .pixels
+        .iter()
+        .zip(&unculled.image.pixels)
+        .position(|(a, b)| a != b);
+    assert_eq!(first, None, "culled and --full differ");
 }
