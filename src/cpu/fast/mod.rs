@@ -211,7 +211,7 @@ fn shade_tile(
                 for l in 0..at.count {
                     at.index[l] = first + l;
                 }
-                let block = shade_block(inp, Lights::Run(inp.lights), &at);
+                let block = shade_block(inp, inp.lights, &at);
                 rows[local(first)..local(first) + at.count].copy_from_slice(&block[..at.count]);
                 x += at.count as u32;
             }
@@ -233,16 +233,10 @@ fn shade_tile(
         if scratch.pixels.is_empty() {
             continue;
         }
-        let list = t.list(cluster);
-        // A short list is gathered once for all the cluster's blocks; a long one in
-        // batches for each block, so that a thread never holds more than GATHER.
-        let once = list.len() <= GATHER;
-        if once {
-            scratch.lights.clear();
-            scratch
-                .lights
-                .extend(list.iter().map(|&k| inp.lights[k as usize]));
-        }
+        scratch.lights.clear();
+        scratch
+            .lights
+            .extend(t.list(cluster).iter().map(|&k| inp.lights[k as usize]));
         for chunk in scratch.pixels.chunks(L) {
             let mut at = Lanes {
                 index: [chunk[0].0; L],
@@ -251,16 +245,7 @@ fn shade_tile(
             for (l, &(i, _)) in chunk.iter().enumerate() {
                 at.index[l] = i;
             }
-            let lights = if once {
-                Lights::Run(&scratch.lights)
-            } else {
-                Lights::Listed {
-                    all: inp.lights,
-                    list,
-                    batch: &mut scratch.lights,
-                }
-            };
-            let block = shade_block(inp, lights, &at);
+            let block = shade_block(inp, &scratch.lights, &at);
             for (l, &(_, o)) in chunk.iter().enumerate() {
                 rows[o] = block[l];
             }
@@ -303,68 +288,27 @@ fn position_lanes(inp: &Inputs, at: &Lanes) -> [V; 3] {
     surface_lanes(inp, at, |i| pack::eye_relative(inp.positions[i], inp.eye))
 }
 
-/// Lights a thread gathers at a time from a cluster's list (128 bytes each): a
-/// million-light list gathered whole was 128 MB on every shading thread at once.
-const GATHER: usize = 4096;
-
-/// The lights a block adds, in order.
-enum Lights<'a> {
-    /// Contiguous: the plan's, or a short cluster list gathered once.
-    Run(&'a [PackedLight]),
-    /// A long cluster list, gathered into `batch` [`GATHER`] at a time.
-    Listed {
-        all: &'a [PackedLight],
-        list: &'a [u32],
-        batch: &'a mut Vec<PackedLight>,
-    },
-}
-
-/// `items` less its last when the dropped-light mutant is on.
-fn mutated<T>(items: &[T]) -> &[T] {
-    if mutants::on(Mutant::DroppedLight) && !items.is_empty() {
-        &items[..items.len() - 1]
-    } else {
-        items
-    }
-}
-
-/// Shades the pixels `at` with `lights` (the plan's, or a cluster's): the shader's
-/// `main`, one block of lanes at a time. A list gathered in batches adds the same
-/// lights in the same order, into the same sums, as one gathered whole.
+/// Shades the pixels `at` with `lights` (the plan's, or a cluster's gathered): the
+/// shader's `main`, one block of lanes at a time.
 #[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
-fn shade_block(inp: &Inputs, lights: Lights, at: &Lanes) -> [[f32; 3]; L] {
+fn shade_block(inp: &Inputs, lights: &[PackedLight], at: &Lanes) -> [[f32; 3]; L] {
     let key = inp.plan.variant();
     let Some(px) = pixel::load_pixel(inp, at) else {
         return [[0.0; 3]; L];
     };
     let mut sums = pixel::start_sums(inp);
-    match lights {
-        Lights::Run(run) => add_lights(&key, &px, mutated(run), &mut sums),
-        Lights::Listed { all, list, batch } => {
-            for part in mutated(list).chunks(GATHER) {
-                batch.clear();
-                batch.extend(part.iter().map(|&k| all[k as usize]));
-                add_lights(&key, &px, batch, &mut sums);
-            }
+    let lights = if mutants::on(Mutant::DroppedLight) && !lights.is_empty() {
+        &lights[..lights.len() - 1]
+    } else {
+        lights
+    };
+    for light in lights {
+        pixel::enter_block(&key, light.scene_index(), &mut sums);
+        if key.falloff {
+            light::add_light(&key, &px, light, &mut sums);
+        } else {
+            light::add_light_fused(&key, &px, light, &mut sums);
         }
     }
     pixel::finish(inp, &px, &sums, at)
-}
-
-/// The light loop of [`shade_block`], inlined into each of its target versions.
-#[inline(always)]
-fn add_lights(
-    key: &crate::plan::VariantKey,
-    px: &pixel::Pixel,
-    lights: &[PackedLight],
-    sums: &mut pixel::Sums,
-) {
-    for light in lights {
-        pixel::enter_block(key, light.scene_index(), sums);
-        if key.falloff {
-            light::add_light(key, px, light, sums);
-        } else {
-            light::add_light_fused(key, px, light, sums);
-        }
-    }
 }
