@@ -13,6 +13,8 @@ mod errors;
 mod numerics;
 #[path = "reliability/outputs.rs"]
 mod outputs;
+#[path = "reliability/reading.rs"]
+mod reading;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -124,7 +124,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         .map(|(what, path)| (what.as_str(), Some(path)))
         .collect();
     guard::claims(&inputs, &outputs)?;
-    let (scene, gbuffer) = common::load(&inputs)?;
+    let (scene, gbuffer) = common::load(&inputs, a.full)?;
     let plan = Plan::for_gbuffer(&scene, &gbuffer, PlanOptions::new().full(a.full))?;
     let gpu = common::open(BackendArg::Gpu, &a.device)?;
     let run = common::shade(gpu.as_ref(), &scene, &gbuffer, &plan)?;
