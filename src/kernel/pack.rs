@@ -100,11 +100,11 @@ fn surface_bounds(g: &GBuffer) -> Option<(DVec3, DVec3)> {
     let parts: Vec<(DVec3, DVec3)> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..n)
             .step_by(per)
-            .map(|first| s.spawn(move || bounds(first..(first + per).min(n))))
+            .map(|first| crate::threads::spawn(s, move || bounds(first..(first + per).min(n))))
             .collect();
         handles
             .into_iter()
-            .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .map(crate::threads::Task::join)
             .collect()
     });
     let (lo, hi) = parts.into_iter().fold(

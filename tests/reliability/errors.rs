@@ -485,6 +485,68 @@ fn a_thread_that_cannot_start_is_never_a_panic() {
     }
 }
 
+/// `batch` under the same limits: its read and write stages are threads of their
+/// own, and a stage that cannot start (or dies before its work begins) leaves its
+/// frames to a one-thread pass. Exit 0 means every frame written; out of memory is
+/// 75 (retry), one line; never a panic or a frame silently left out.
+#[test]
+fn batch_without_its_stage_threads_still_writes_every_frame() {
+    let _serial = serial();
+    let f = inputs("no-threads-batch");
+    let frames = f.dir.join("in");
+    std::fs::create_dir_all(&frames).unwrap();
+    for n in 1..=3 {
+        std::fs::copy(&f.gbuffer, frames.join(format!("f.{n}.exr"))).unwrap();
+    }
+    let lit = f.dir.join("lit");
+    let args: Vec<std::ffi::OsString> = vec![
+        "batch".into(),
+        "--backend".into(),
+        "cpu".into(),
+        "--progress".into(),
+        "none".into(),
+        "--scene".into(),
+        f.scene.clone().into_os_string(),
+        "--input".into(),
+        frames.join("f.@.exr").into_os_string(),
+        "--frames".into(),
+        "1-3".into(),
+        "--out-dir".into(),
+        lit.clone().into_os_string(),
+    ];
+    let args: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
+    let (mut passed, mut tried, mut glibc) = (0, 0, 0);
+    for limit in (16..320).step_by(2) {
+        tried += 1;
+        let _ = std::fs::remove_dir_all(&lit);
+        let what = format!("batch under ulimit -v {} MiB", limit);
+        let (status, err) = under_address_limit(&args, limit << 20, 60, false)
+            .unwrap_or_else(|| panic!("{what}: still running after 60 s"));
+        assert!(!err.contains("panicked"), "{what}: a panic: {err}");
+        if status.signal() == Some(libc::SIGABRT) && err.contains("Fatal glibc error") {
+            glibc += 1;
+            continue;
+        }
+        assert_eq!(status.signal(), None, "{what}: killed by a signal: {err}");
+        match status.code() {
+            Some(0) => {
+                passed += 1;
+                for n in 1..=3 {
+                    let out = lit.join(format!("f.{n}.exr"));
+                    assert!(out.is_file(), "{what}: exit 0 without {}", out.display());
+                }
+            }
+            Some(2 | 75) => {
+                assert_eq!(err.trim().lines().count(), 1, "{what}: {err}");
+                assert!(err.starts_with("illum: error: "), "{what}: {err}");
+            }
+            code => panic!("{what}: exit {code:?}: {err}"),
+        }
+    }
+    assert!(passed > 0, "batch never ran: the sweep is too low");
+    assert!(glibc * 4 < tried, "batch: glibc aborted at {glibc} of {tried} limits");
+}
+
 /// Batch's progress lines quote file names and errors: in every mode a frame whose
 /// name holds a newline and a terminal escape is one escaped line (JSON lines stay
 /// valid JSON, with serde's escapes).
