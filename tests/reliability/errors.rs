@@ -544,7 +544,10 @@ fn batch_without_its_stage_threads_still_writes_every_frame() {
         }
     }
     assert!(passed > 0, "batch never ran: the sweep is too low");
-    assert!(glibc * 4 < tried, "batch: glibc aborted at {glibc} of {tried} limits");
+    assert!(
+        glibc * 4 < tried,
+        "batch: glibc aborted at {glibc} of {tried} limits"
+    );
 }
 
 /// Batch's progress lines quote file names and errors: in every mode a frame whose
