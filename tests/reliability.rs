@@ -403,11 +403,7 @@ fn a_failing_run_replaces_none_of_its_outputs() {
     };
     let (mask, image, stats) = (old("mask.png"), old("image.png"), old("stats.json"));
     let shade = |extra: &[&std::ffi::OsStr]| {
-        illum()
-            .args(["shade", "--backend", "cpu", "--gbuffer"])
-            .arg(&f.gbuffer)
-            .arg("--scene")
-            .arg(&f.scene)
+        cpu_shade(&f.gbuffer, &f.scene)
             .args(extra)
             .output()
             .unwrap()
@@ -562,17 +558,19 @@ impl Header {
     }
 }
 
+/// `illum shade --backend cpu` of `gbuffer` with `scene`, to be given its outputs.
+fn cpu_shade(gbuffer: &Path, scene: &Path) -> Command {
+    let mut c = illum();
+    c.args(["shade", "--backend", "cpu", "--gbuffer"])
+        .arg(gbuffer)
+        .arg("--scene")
+        .arg(scene);
+    c
+}
+
 /// Runs `illum shade` on `gbuffer` and measures it (see [`measured`]).
 fn measured_shade(gbuffer: &Path, scene: &Path, out: &Path) -> (std::process::Output, f64, u64) {
-    measured(
-        illum()
-            .args(["shade", "--backend", "cpu", "--gbuffer"])
-            .arg(gbuffer)
-            .arg("--scene")
-            .arg(scene)
-            .arg("--out")
-            .arg(out),
-    )
+    measured(cpu_shade(gbuffer, scene).arg("--out").arg(out))
 }
 
 /// Runs `c` and measures it: (output, wall seconds, peak RSS in bytes).

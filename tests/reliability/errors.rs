@@ -16,11 +16,7 @@ fn assert_escaped_error(o: &std::process::Output, what: &str) {
 }
 
 fn shade_cpu(gbuffer: &Path, scene: &Path, out: &Path) -> std::process::Output {
-    illum()
-        .args(["shade", "--backend", "cpu", "--gbuffer"])
-        .arg(gbuffer)
-        .arg("--scene")
-        .arg(scene)
+    cpu_shade(gbuffer, scene)
         .arg("--out")
         .arg(out)
         .output()
@@ -453,36 +449,55 @@ fn a_thread_that_cannot_start_is_never_a_panic() {
     for (backend, mib, step) in sweeps {
         let args: Vec<std::ffi::OsString> = args(backend);
         let args: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
-        let (mut passed, mut tried, mut glibc) = (0, 0, 0);
-        for limit in mib.step_by(step as usize) {
-            tried += 1;
-            let what = format!("--backend {backend} under ulimit -v {} KiB", limit << 10);
-            let (status, err) = under_address_limit(&args, limit << 20, 60, false)
-                .unwrap_or_else(|| panic!("{what}: still running after 60 s"));
-            assert!(!err.contains("panicked"), "{what}: a panic: {err}");
-            if status.signal() == Some(libc::SIGABRT) && err.contains("Fatal glibc error") {
-                glibc += 1;
-                continue;
-            }
-            assert_eq!(status.signal(), None, "{what}: killed by a signal: {err}");
-            match status.code() {
-                Some(0) => passed += 1,
-                Some(2) => {
-                    assert_eq!(err.trim().lines().count(), 1, "{what}: {err}");
-                    assert!(err.starts_with("illum: error: "), "{what}: {err}");
-                }
-                code => panic!("{what}: exit {code:?}: {err}"),
-            }
-        }
-        assert!(
-            passed > 0,
-            "--backend {backend} never ran: the sweep is too low"
-        );
-        assert!(
-            glibc * 4 < tried,
-            "--backend {backend}: glibc aborted at {glibc} of {tried} limits"
-        );
+        let what = format!("--backend {backend}");
+        let steps = mib.step_by(step as usize);
+        sweep_address_limits(&what, &args, steps, &[2], || {}, |_| {});
     }
+}
+
+/// Runs `illum ARGS` under each address-space limit of `mib` (MiB), after `before`:
+/// it must exit 0 (then `on_success` checks what it wrote), or with one of `error_codes` and one
+/// `illum: error:` line; never a panic, a signal or a hang. glibc's own abort when a
+/// thread's first thread-local destructor finds no memory, which no handler can
+/// reach, is told apart by its message and must stay under a quarter of the limits.
+fn sweep_address_limits(
+    what: &str,
+    args: &[&std::ffi::OsStr],
+    mib: impl Iterator<Item = u64>,
+    error_codes: &[i32],
+    before: impl Fn(),
+    on_success: impl Fn(&str),
+) {
+    let (mut passed, mut tried, mut glibc) = (0, 0, 0);
+    for limit in mib {
+        tried += 1;
+        before();
+        let what = format!("{what} under ulimit -v {} KiB", limit << 10);
+        let (status, err) = under_address_limit(args, limit << 20, 60, false)
+            .unwrap_or_else(|| panic!("{what}: still running after 60 s"));
+        assert!(!err.contains("panicked"), "{what}: a panic: {err}");
+        if status.signal() == Some(libc::SIGABRT) && err.contains("Fatal glibc error") {
+            glibc += 1;
+            continue;
+        }
+        assert_eq!(status.signal(), None, "{what}: killed by a signal: {err}");
+        match status.code() {
+            Some(0) => {
+                passed += 1;
+                on_success(&what);
+            }
+            Some(code) if error_codes.contains(&code) => {
+                assert_eq!(err.trim().lines().count(), 1, "{what}: {err}");
+                assert!(err.starts_with("illum: error: "), "{what}: {err}");
+            }
+            code => panic!("{what}: exit {code:?}: {err}"),
+        }
+    }
+    assert!(passed > 0, "{what} never ran: the sweep is too low");
+    assert!(
+        glibc * 4 < tried,
+        "{what}: glibc aborted at {glibc} of {tried} limits"
+    );
 }
 
 /// `batch` under the same limits: its read and write stages are threads of their
@@ -515,39 +530,17 @@ fn batch_without_its_stage_threads_still_writes_every_frame() {
         lit.clone().into_os_string(),
     ];
     let args: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
-    let (mut passed, mut tried, mut glibc) = (0, 0, 0);
-    for limit in (16..320).step_by(2) {
-        tried += 1;
+    let fresh = || {
         let _ = std::fs::remove_dir_all(&lit);
-        let what = format!("batch under ulimit -v {} MiB", limit);
-        let (status, err) = under_address_limit(&args, limit << 20, 60, false)
-            .unwrap_or_else(|| panic!("{what}: still running after 60 s"));
-        assert!(!err.contains("panicked"), "{what}: a panic: {err}");
-        if status.signal() == Some(libc::SIGABRT) && err.contains("Fatal glibc error") {
-            glibc += 1;
-            continue;
+    };
+    let every_frame = |what: &str| {
+        for n in 1..=3 {
+            let out = lit.join(format!("f.{n}.exr"));
+            assert!(out.is_file(), "{what}: exit 0 without {}", out.display());
         }
-        assert_eq!(status.signal(), None, "{what}: killed by a signal: {err}");
-        match status.code() {
-            Some(0) => {
-                passed += 1;
-                for n in 1..=3 {
-                    let out = lit.join(format!("f.{n}.exr"));
-                    assert!(out.is_file(), "{what}: exit 0 without {}", out.display());
-                }
-            }
-            Some(2 | 75) => {
-                assert_eq!(err.trim().lines().count(), 1, "{what}: {err}");
-                assert!(err.starts_with("illum: error: "), "{what}: {err}");
-            }
-            code => panic!("{what}: exit {code:?}: {err}"),
-        }
-    }
-    assert!(passed > 0, "batch never ran: the sweep is too low");
-    assert!(
-        glibc * 4 < tried,
-        "batch: glibc aborted at {glibc} of {tried} limits"
-    );
+    };
+    let limits = (16..320).step_by(2);
+    sweep_address_limits("batch", &args, limits, &[2, 75], fresh, every_frame);
 }
 
 /// Batch's progress lines quote file names and errors: in every mode a frame whose

@@ -29,11 +29,7 @@ fn assert_refused(o: &Output, what: &str, names: &[&str], file: &Path, before: &
 }
 
 fn shade(i: &Inputs, extra: &[&str]) -> Output {
-    illum()
-        .args(["shade", "--backend", "cpu", "--gbuffer"])
-        .arg(&i.gbuffer)
-        .arg("--scene")
-        .arg(&i.scene)
+    cpu_shade(&i.gbuffer, &i.scene)
         .args(extra)
         .output()
         .unwrap()
