@@ -92,3 +92,27 @@ fn main() -> ExitCode {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    /// clap checks a command's definition only in builds with debug assertions, at
+    /// parse time: three flattened structs called `Args` in `bench` gave one group id
+    /// twice, which panicked there and went unseen in release builds. So the ids are
+    /// checked here, in any build, and clap's own checks run where they exist.
+    #[test]
+    fn the_command_line_definition_is_consistent() {
+        let cli = <super::Cli as clap::CommandFactory>::command();
+        for command in cli.get_subcommands() {
+            let mut seen = std::collections::HashSet::new();
+            for group in command.get_groups() {
+                let id = group.get_id().as_str();
+                assert!(
+                    seen.insert(id),
+                    "{}: group id {id} twice",
+                    command.get_name()
+                );
+            }
+        }
+        cli.debug_assert();
+    }
+}

@@ -28,7 +28,10 @@ use crate::common;
 /// The range of every light of the case.
 pub const RANGE: f64 = 0.4;
 
+// Its own group id: clap names a derived group after its struct, and `bench`
+// flattens three structs called `Args` (a duplicate id panics in debug builds).
 #[derive(clap::Args)]
+#[group(id = "many-lights")]
 pub struct Args {
     /// Run the many-lights case for these ranged light counts (comma-separated)
     /// instead of the matrix.

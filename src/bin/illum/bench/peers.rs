@@ -30,7 +30,9 @@ use crate::common;
 /// pixels included).
 const CHECKED_PIXELS: usize = 20_000;
 
+// Its own group id (see `many_lights::Args`).
 #[derive(clap::Args)]
+#[group(id = "peers")]
 pub struct Args {
     /// Run the peer benchmark instead of the matrix: the peers to run beside illum,
     /// comma-separated (wgpu, taichi, numpy), or `none` for illum alone on the peer
