@@ -50,12 +50,7 @@ pub fn run(r: &Run) -> Option<Failure> {
     let stop = || abort.load(SeqCst) || interrupt::requested().is_some();
     let worst = Mutex::new(None::<Failure>);
     let fail = |j: &Job, e: &anyhow::Error, f: Failure| {
-        // illum's errors already end with their cause; anyhow's chain would repeat it.
-        let message = match e.downcast_ref::<illum::Error>() {
-            Some(ie) => ie.to_string(),
-            None => format!("{e:#}"),
-        };
-        progress.fail(j, &message, f.code());
+        progress.fail(j, &crate::common::error_line(e), f.code());
         let mut w = worst.lock().expect("worst failure");
         *w = (*w).max(Some(f));
         if f.stops_the_run() {
